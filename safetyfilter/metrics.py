@@ -1,5 +1,5 @@
 """Metrics of a run (DESIGN.md section 5). Each is a function of arrays, defined in its docstring;
-:func:`evaluate` applies them all to a :class:`~safetyfilter.Trajectory`.
+:func:`~safetyfilter.evaluate` applies them all to a :class:`~safetyfilter.Trajectory`.
 """
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import numpy as np
 
 METRIC_NAMES = ("switches", "tv_u", "hfc", "overshoot", "overshoot_actual", "violation_time", "intervention",
                 "step_us_median", "step_us_p99", "step_us_max", "failures", "relaxed", "unmet", "max_unmet")
-"""The keys of :func:`evaluate`, in report order."""
+"""The keys of :func:`~safetyfilter.evaluate`, in report order."""
 
 VIOLATION_TOLERANCE = 1e-9
 """``h`` above this counts as a violation in :func:`violation_time` (round-off while sliding is below it)."""
@@ -154,7 +154,7 @@ def max_unmet(z, zhat, active) -> float:
 
 
 def evaluate(traj) -> dict[str, float | int]:
-    """All metrics of a run, keyed by :data:`METRIC_NAMES` (the definitions are the functions of this module).
+    """All metrics of a run, keyed by :data:`.METRIC_NAMES` (the definitions are the functions of this module).
 
     ``overshoot`` is taken on the desired (filtered) trajectory, ``overshoot_actual`` on the tracking robot's.
     """

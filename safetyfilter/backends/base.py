@@ -63,7 +63,7 @@ class BoundBackend:
 
 
 class Backend:
-    """Parameters of a correction backend; :meth:`bind` compiles it for a problem size."""
+    """Parameters of a correction backend; :meth:`Backend.bind` compiles it for a problem size."""
 
     name = "backend"
 

@@ -45,7 +45,7 @@ class QPBackend(Backend):
     multipliers are ``rho`` times the slack: exact for the active-set and interior-point solvers; OSQP and
     ProxQP sometimes do not converge on it, and the step falls back. ``slack_penalty`` 1e4..1e6 is sensible.
 
-    **Large sets**: with more than :data:`COMPACT_ABOVE` rows, the QP gets only the rows that have a bound this
+    **Large sets**: with more than ``COMPACT_ABOVE`` (32) rows, the QP gets only the rows that have a bound this
     step (1000 half-spaces of which 20 are near cost a 32-row QP).
 
     **Every step is checked**: ``u`` is tested against the backend's own rows and bounds; a violation beyond

@@ -66,7 +66,7 @@ class CartesianBox(LinearPositionConstraint):
 
 
 class HalfSpace(LinearPositionConstraint):
-    """Half-spaces ``n_i . p <= d_i``; ``normal`` is (3,) or (m, 3), ``offset`` scalar or (m,).
+    """Half-spaces ``n_i^T p <= d_i``; ``normal`` is (3,) or (m, 3), ``offset`` scalar or (m,).
 
     Normals are normalized (and offsets scaled with them) so that ``h`` is a signed distance in metres and
     ``gamma`` an acceleration along the normal. Many planes in one ``HalfSpace`` are evaluated as one matrix

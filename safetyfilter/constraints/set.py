@@ -13,7 +13,7 @@ from .base import Constraint
 
 @dataclass(eq=False)
 class Rows:
-    """Preallocated row arrays, overwritten by every :meth:`ConstraintSet.evaluate`.
+    """Preallocated row arrays, overwritten by every :meth:`~safetyfilter.ConstraintSet.evaluate`.
 
     ``h``, ``hdot`` (m,); ``A`` (m, nu) and ``b`` (m,) of ``z = A u + b``. ``G`` and ``c`` are the frame-space
     gradient and curvature of the task rows (views of ``A`` and ``b`` when the Jacobian is the identity).

@@ -102,7 +102,7 @@ class ComputedTorquePlant(Plant):
 
     def step(self, desired_state: JointState, desired_accel, wrench=None) -> JointState:
         """Advance the actual robot by one ``dt``: ``desired_state`` is the desired state at the *end* of the step
-        (see the class docstring); returns :attr:`state`."""
+        (see the class docstring); returns ``state``."""
         model, data, robot, st, sp = self.model, self.data, self.robot, self.state, self.setpoint
         robot.validate_state(desired_state)
         q, v = st.q, st.v

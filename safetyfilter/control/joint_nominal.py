@@ -35,7 +35,7 @@ class _SVD:
 
 
 class JointSpaceNominal(Nominal):
-    """Resolved-acceleration control with a null-space posture term (a :class:`Nominal` on ``q_dd``).
+    """Resolved-acceleration control with a null-space posture term (a :class:`.Nominal` on ``q_dd``).
 
     ``task`` gives the desired frame acceleration ``xdd = [p_dd; w_dot]`` (world frame, at the controlled
     frame's origin), e.g. a Cartesian admittance: an object with ``command(t, frame_state, wrench, out)`` or a

@@ -91,7 +91,7 @@ class Scenario:
 
     @property
     def steps(self) -> int:
-        """Number of control steps: ``round(duration / dt)``."""
+        """The number of control steps, ``round(duration / dt)``."""
         return max(1, round(self.duration / self.dt))
 
     def replace(self, **changes) -> Scenario:
