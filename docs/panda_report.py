@@ -1,4 +1,4 @@
-"""The measured tables and the figure of the panda-box section of the README's manipulator section.
+"""The measured tables and the figure of the panda-box section of docs/manipulators.md.
 
     python docs/panda_report.py            # prints the markdown tables, writes docs/figures/panda-box-reduced.png
 

@@ -1,4 +1,4 @@
-"""The measured tables and figures of the README's scenario section.
+"""The measured tables and figures of docs/scenarios.md.
 
     python docs/scenarios_report.py            # prints the markdown tables, writes docs/figures/*.png
 

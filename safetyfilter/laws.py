@@ -204,7 +204,7 @@ class ChatteringReduction(Law):
     The law looks one explicit Euler step ahead (``h+ = h + T hdot``, ``hdot+ = hdot + T z``). On an active
     relative-degree-2 row (``Phi >= 0`` from (6)):
 
-    ``variant="corrected"`` (default), the derivation redone (DESIGN.md section 2):
+    ``variant="corrected"`` (default), the derivation redone (docs/laws.md):
 
     - ``h <= 0``, ``hdot > 0``, ``h^2 - T^2 hdot^2 >= 0``: ``zhat = (h + sqrt(h^2 - T^2 hdot^2)) / T^2``, the
       root of ``Phi_{k+1} = 0`` of smaller magnitude (about ``-hdot^2 / (2|h|)``: brake to stop at the
@@ -226,7 +226,7 @@ class ChatteringReduction(Law):
     the nominal would reach it (``h + T z_nom >= 0``) and whenever the row is on or past it (``h >= 0``, even if
     the nominal returns: an active row keeps other rows' corrections from pushing it out further).
 
-    Parameters the seed leaves open, defaults chosen on ``paper-sim`` (see README): ``n = 10`` steps to
+    Parameters the seed leaves open, defaults chosen on ``paper-sim`` (docs/scenarios.md): ``n = 10`` steps to
     return, ``g = 0.5``, ``gamma_min = -200`` (the strongest braking the law may ask for).
     """
 

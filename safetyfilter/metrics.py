@@ -1,4 +1,4 @@
-"""Metrics of a run (DESIGN.md section 5). Each is a function of arrays, defined in its docstring;
+"""Metrics of a run (docs/scenarios.md, Metrics). Each is a function of arrays, defined in its docstring;
 :func:`~safetyfilter.evaluate` applies them all to a :class:`~safetyfilter.Trajectory`.
 """
 
@@ -214,7 +214,7 @@ def penetration_bound(h, hdot, z, gamma, dt: float, curvature=None, relative_deg
     the largest ``b`` (the recorded ``Trajectory.b``). Neglected: the third-order term of ``h`` along the step and
     the ``O(T^2)`` error of the rate update, ``hdot_{k+1} - hdot_k - T z_k = O(T^2 |v| (|u| + |v|^2))``, which
     adds about ``N^2 T^3 e / 2`` over ``N`` braking steps (a fraction of a micrometre on the Panda; measured in
-    README, section Manipulators). Joint position rows are linear in ``q``: ``b = 0``, the bound is the linear one.
+    docs/manipulators.md). Joint position rows are linear in ``q``: ``b = 0``, the bound is the linear one.
 
     *Relative-degree-1 rows* (``relative_degree`` (m,) given; joint velocity limits): ``h_{k+1} = h_k + T z_k``
     for a linear row, so from an inactive step (``h_k < 0``) ``h_{k+1} < T Z``, and an active one does not

@@ -25,7 +25,7 @@ def eq13(h, hdot, z_nom, gamma):
 
 
 def eq23_24(h, hdot, z_nom, gamma, n, g, gamma_min):
-    """Seed eqs. (23)-(24) as printed, except the root taken with + (DESIGN.md): for active rows."""
+    """Seed eqs. (23)-(24) as printed, except the root taken with + (docs/laws.md): for active rows."""
     phi = phi6(h, hdot, gamma)
     if phi < 0:
         return z_nom

@@ -1,4 +1,4 @@
-"""The QP family of correction backends: the closed form (14) generalized (DESIGN.md section 2)."""
+"""The QP family of correction backends: the closed form (14) generalized (docs/backends.md)."""
 
 from __future__ import annotations
 

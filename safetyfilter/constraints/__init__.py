@@ -1,4 +1,4 @@
-"""Constraint rows ``h(x) <= 0``: geometry and each row's own ``gamma`` (DESIGN.md sections 2-3)."""
+"""Constraint rows ``h(x) <= 0``: geometry and each row's own ``gamma`` (docs/laws.md, docs/concepts.md)."""
 
 from .base import Constraint
 from .cartesian import CartesianBox, HalfSpace, LinearPositionConstraint, Sphere

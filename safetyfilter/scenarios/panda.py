@@ -66,7 +66,7 @@ def panda_box(duration: float = 5.0, seed: int = 36, max_force: float = 50.0, ma
       at its limit) and by 3.5-5.6 m/s^2 with the minimum-norm correction of the analytic backend (y: 6.6, z:
       7.6 at least); asked for more, the clipped command brakes less than the law assumes and the bound on
       penetration no longer holds (``gamma_cart=-18`` shows it: 6.8-8.5 times the bound for every law and
-      backend; see the README, section Manipulators);
+      backend; see docs/manipulators.md);
     - joint rows: :func:`~safetyfilter.joint_limits` (URDF position limits, 14 rows, relative degree 2, and
       velocity limits, 14 rows, relative degree 1, braking at half the acceleration limits);
     - nominal: the admittance above towards a fixed reference (the box centre, the ready orientation), mapped to

@@ -107,8 +107,8 @@ def paper_sim(duration: float = 6.0, plant_kind: str = "pd") -> Scenario:
       along it as the twist turns from z to x, for about 3 s;
     - tracking robot: the PD-controlled damped double integrator of :class:`~safetyfilter.control.PDDoubleIntegrator`
       (defaults), or ``plant_kind="perfect"``;
-    - law parameters: the library defaults (``n`` = 10, ``g`` = 0.5, ``gamma_min`` = -200; see the README for their
-      sensitivity).
+    - law parameters: the library defaults (``n`` = 10, ``g`` = 0.5, ``gamma_min`` = -200; see docs/scenarios.md
+      for their sensitivity).
     """
     dt = TABLE_I["T_A"]
     box = CartesianBox([TABLE_I["x_min"], -np.inf, -np.inf], [TABLE_I["x_max"], np.inf, np.inf],

@@ -1,4 +1,4 @@
-"""Systems give the frame quantities constraint rows need (DESIGN.md section 3)."""
+"""Systems give the frame quantities constraint rows need (docs/concepts.md)."""
 
 from .base import FrameKinematics, System
 from .cartesian import CartesianState, CartesianSystem
