@@ -1,5 +1,5 @@
-"""Metrics of a run (DESIGN.md section 5). Each is a function of arrays, defined in its docstring;
-:func:`evaluate` applies them all to a :class:`~safetyfilter.Trajectory`.
+"""Metrics of a run (docs/scenarios.md, Metrics). Each is a function of arrays, defined in its docstring;
+:func:`~safetyfilter.evaluate` applies them all to a :class:`~safetyfilter.Trajectory`.
 """
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import numpy as np
 
 METRIC_NAMES = ("switches", "tv_u", "hfc", "overshoot", "overshoot_actual", "violation_time", "intervention",
                 "step_us_median", "step_us_p99", "step_us_max", "failures", "relaxed", "unmet", "max_unmet")
-"""The keys of :func:`evaluate`, in report order."""
+"""The keys of :func:`~safetyfilter.evaluate`, in report order."""
 
 VIOLATION_TOLERANCE = 1e-9
 """``h`` above this counts as a violation in :func:`violation_time` (round-off while sliding is below it)."""
@@ -154,7 +154,7 @@ def max_unmet(z, zhat, active) -> float:
 
 
 def evaluate(traj) -> dict[str, float | int]:
-    """All metrics of a run, keyed by :data:`METRIC_NAMES` (the definitions are the functions of this module).
+    """All metrics of a run, keyed by :data:`.METRIC_NAMES` (the definitions are the functions of this module).
 
     ``overshoot`` is taken on the desired (filtered) trajectory, ``overshoot_actual`` on the tracking robot's.
     """
@@ -214,7 +214,7 @@ def penetration_bound(h, hdot, z, gamma, dt: float, curvature=None, relative_deg
     the largest ``b`` (the recorded ``Trajectory.b``). Neglected: the third-order term of ``h`` along the step and
     the ``O(T^2)`` error of the rate update, ``hdot_{k+1} - hdot_k - T z_k = O(T^2 |v| (|u| + |v|^2))``, which
     adds about ``N^2 T^3 e / 2`` over ``N`` braking steps (a fraction of a micrometre on the Panda; measured in
-    README, section Manipulators). Joint position rows are linear in ``q``: ``b = 0``, the bound is the linear one.
+    docs/manipulators.md). Joint position rows are linear in ``q``: ``b = 0``, the bound is the linear one.
 
     *Relative-degree-1 rows* (``relative_degree`` (m,) given; joint velocity limits): ``h_{k+1} = h_k + T z_k``
     for a linear row, so from an inactive step (``h_k < 0``) ``h_{k+1} < T Z``, and an active one does not
