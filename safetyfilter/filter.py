@@ -68,6 +68,18 @@ class SafetyFilter:
     seed's (13)). ``backend``: default :class:`AnalyticBackend` (14). ``system``: default a
     :class:`CartesianSystem` with the law's ``dt``. A law with a ``dt`` must match the system's step (the
     laws look one integrator step ahead): a mismatch is refused.
+
+    The filter evaluates the kinematics on a private workspace of the system (``system.bind()``, when the
+    system has it) and owns its row, law and solver buffers, so filters built on the same objects never share
+    per-step state, also when stepped from different threads (one filter must still be stepped by one thread
+    at a time).
+
+    ``copy.deepcopy`` and ``pickle`` copy the configuration (constraints, law, backend, system) and build the
+    copy's buffers anew, as a new ``SafetyFilter`` on the copied parts: the copy reads the states it is given.
+    Not carried over: the last result and a QP solver's warm start. So a copy gives bit-identical commands to
+    the original's on the same sequence of states when it is made before the original's first step, or at any
+    time with a backend that keeps nothing between steps (the analytic one); a copy made mid-run with a
+    warm-started QP solver agrees with the original to the solver's tolerance.
     """
 
     def __init__(self, constraints: ConstraintSet | Iterable[Constraint] | Constraint, law: Law | None = None,
@@ -86,6 +98,9 @@ class SafetyFilter:
         if constraints.joint and getattr(system, "nq", None) is None:
             raise ValueError("joint-space constraints need a system with joints (e.g. a Manipulator)")
         self.constraints, self.law, self.backend, self.system = constraints, law, backend, system
+        # a private kinematics workspace: filters sharing a system (and threads) never share per-step buffers
+        bind = getattr(system, "bind", None)
+        self._kinematics = bind().kinematics if callable(bind) else system.kinematics
         m, nu = constraints.size, system.input_dim
         self.input_dim = nu
         self._rows = constraints.allocate(nu, system.identity_jacobian)
@@ -97,6 +112,15 @@ class SafetyFilter:
         self._problem = Problem(self._u_nom, rows.A, rows.b, self._z_nom, lr)
         self._result = FilterResult(self._solver.u, self._u_nom, rows.h, rows.hdot, lr.phi, lr.active,
                                     lr.binding, self._z_nom, lr.zhat, lr.z, self._solver.slack)
+
+    def __getstate__(self) -> dict:
+        # Only the configuration: the per-step buffers are views into one another (rows, law and backend
+        # outputs, the system's kinematics), which a pickle or a deep copy would turn into independent arrays
+        # that the evaluation no longer writes. The copy is built anew from the copied parts (__setstate__).
+        return {"constraints": self.constraints, "law": self.law, "backend": self.backend, "system": self.system}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["constraints"], state["law"], state["backend"], state["system"])
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -110,7 +134,7 @@ class SafetyFilter:
         """Filter one nominal command. The result's arrays are reused by the next call (see FilterResult)."""
         self._set_u_nom(u_nom)
         self.system.validate_state(state)
-        rows = self.constraints.evaluate(self.system.kinematics(state), self._rows)
+        rows = self.constraints.evaluate(self._kinematics(state), self._rows)
         z_nom = self._z_nom
         rows.A.dot(self._u_nom, out=z_nom)
         z_nom += rows.b

@@ -62,11 +62,24 @@ class ConstraintSet:
         self.labels = tuple(lab for con in self.constraints for lab in con.labels)
         self.gamma = np.concatenate([con.gamma for con in self.constraints])
         self.relative_degree = np.concatenate([con.relative_degree for con in self.constraints])
+        self._index_rows()
+
+    def _index_rows(self) -> None:
+        # keyed by identity (constraints need not be hashable); ids change in a copy, so __setstate__ re-keys
         self._slices = {}
         start = 0
         for con in self.constraints:
             self._slices[id(con)] = slice(start, start + con.size)
             start += con.size
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state["_slices"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._index_rows()
 
     def __len__(self) -> int:
         return self.size

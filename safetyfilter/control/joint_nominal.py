@@ -24,7 +24,14 @@ class _SVD:
     Eigen decomposition object; numpy's ``svd`` where eigenpy is missing."""
 
     def __init__(self, rows: int, cols: int):
+        self.shape = (rows, cols)
         self._svd = None if eigenpy is None else eigenpy.BDCSVD(rows, cols, _FULL_UV)
+
+    def __getstate__(self) -> dict:
+        return {"shape": self.shape}  # Eigen's decomposition object does not pickle: a copy builds its own
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(*state["shape"])
 
     def __call__(self, J: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         svd = self._svd

@@ -67,7 +67,13 @@ class FrameKinematics:
 
 
 class System(Protocol):
-    """A controlled system: its input size, its Euler step, and the kinematics its constraints read."""
+    """A controlled system: its input size, its Euler step, and the kinematics its constraints read.
+
+    Optionally ``bind()``: a private workspace whose ``kinematics(state)`` is the system's on buffers nobody
+    else writes. A :class:`~safetyfilter.SafetyFilter` takes one at construction when the system has it (the
+    library's systems do), so filters sharing a system can run in different threads; a system without
+    ``bind`` is called as is, and must then be safe to share itself.
+    """
 
     input_dim: int
     dt: float | None

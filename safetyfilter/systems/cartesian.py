@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .._validation import as_unit_quaternion, as_vector, positive
+from .._validation import QUATERNION_TOLERANCE, as_unit_quaternion, as_vector, positive
 from ..rotations import quat_to_matrix
 from .base import FrameKinematics
 
@@ -59,6 +59,26 @@ class CartesianState:
                 f"velocity={f(self.velocity)}, angular_velocity={f(self.angular_velocity)})")
 
 
+_QUAT_TOL2 = (1.0 + QUATERNION_TOLERANCE) ** 2 - 1.0
+"""Tolerance on ``|q|^2 - 1`` of a state's quaternion: ``|q|`` within QUATERNION_TOLERANCE of 1, as at construction."""
+
+
+class CartesianKinematics:
+    """One kinematics workspace of a :class:`CartesianSystem` (from :meth:`CartesianSystem.bind`)."""
+
+    __slots__ = ("_kin",)
+
+    def __init__(self):
+        self._kin = FrameKinematics()
+
+    def kinematics(self, state: CartesianState) -> FrameKinematics:
+        """The pose and twist of ``state`` (views of its arrays), in this workspace's :class:`FrameKinematics`."""
+        kin = self._kin
+        kin.set_pose(state.position, quaternion=state.quaternion)
+        kin.twist = state.twist
+        return kin
+
+
 class CartesianSystem:
     """Input ``u = [linear acceleration, angular acceleration]`` (world frame), ``J = I``, no drift.
 
@@ -72,17 +92,56 @@ class CartesianSystem:
 
     def __init__(self, dt: float | None = None):
         self.dt = None if dt is None else positive(dt, "dt")
-        self._kin = FrameKinematics()
+        self._own = self.bind()
+
+    def __getstate__(self) -> dict:
+        # the kinematics workspace refers to the last state it was given: each copy builds its own
+        return {"dt": self.dt}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["dt"])
+
+    def bind(self) -> CartesianKinematics:
+        """A private kinematics workspace: a :class:`~safetyfilter.SafetyFilter` takes one at construction, so
+        that filters (and threads) sharing this system never write into each other's kinematics.
+
+        Returns
+        -------
+        CartesianKinematics
+            Its ``kinematics(state)`` is :meth:`kinematics` on a :class:`FrameKinematics` nobody else writes.
+        """
+        return CartesianKinematics()
 
     def validate_state(self, state) -> None:
+        """Refuse anything but a :class:`CartesianState` with a unit quaternion.
+
+        The state is validated at construction, but its arrays can be changed in place: the quaternion's
+        norm is checked again here (a few float operations), as a non-unit one would be read as a rotation
+        and scale every orientation row. NaN or inf elsewhere is caught by the filter's row checks.
+
+        Raises
+        ------
+        TypeError
+            ``state`` is not a :class:`CartesianState`.
+        ValueError
+            ``state.quaternion`` does not have 4 entries or its norm is not within 1e-6 of 1 (or is NaN).
+        """
         if not isinstance(state, CartesianState):
             raise TypeError(f"state must be a CartesianState, got {type(state).__name__}")
+        q = state.quaternion.tolist()
+        if len(q) != 4 or type(q[0]) is not float:
+            raise ValueError(f"state.quaternion must be 4 floats (w, x, y, z), got {q!r}")
+        w, x, y, z = q
+        n2 = w * w + x * x + y * y + z * z
+        # |q| within 1e-6 of 1, as CartesianState accepts; NaN fails the test too
+        if not abs(n2 - 1.0) <= _QUAT_TOL2:
+            raise ValueError(f"state.quaternion must be a unit quaternion (w, x, y, z), got {q} with norm "
+                             f"{math.sqrt(n2) if n2 >= 0 else n2!r}: it was changed in place; normalize it "
+                             "(or build a new CartesianState)")
 
     def kinematics(self, state: CartesianState) -> FrameKinematics:
-        kin = self._kin
-        kin.set_pose(state.position, quaternion=state.quaternion)
-        kin.twist = state.twist
-        return kin
+        """The frame kinematics of ``state`` (the system's own workspace, reused by the next call)."""
+        return self._own.kinematics(state)
 
     def step(self, state: CartesianState, u, dt: float | None = None, out: CartesianState | None = None
              ) -> CartesianState:

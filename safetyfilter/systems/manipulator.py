@@ -80,7 +80,7 @@ class Manipulator:
             shown = ", ".join(names[-12:])
             raise ValueError(f"frame {frame!r} is not a frame of the model {model.name!r}; some valid names: "
                              f"{shown}" + (f" ({len(names)} body/fixed frames in all)" if len(names) > 12 else ""))
-        self.model, self.data = model, model.createData()
+        self.model = model
         self.name = name or model.name
         self.frame, self.frame_id = frame, model.getFrameId(frame)
         self.nq, self.nv = model.nq, model.nv
@@ -101,14 +101,39 @@ class Manipulator:
                 raise ValueError(f"acceleration_limit must be > 0 on every joint, got {acc.tolist()}")
             self.acceleration_limit = acc
         self.q_home = pin.neutral(model) if q_home is None else self._q(q_home, "q_home")
-        self._aux = model.createData()  # for helpers off the control loop: they never touch the step's views
-        self._twist, self._drift = np.zeros(6), np.zeros(6)
-        placement = self.data.oMf[self.frame_id]
-        # views into the Pinocchio data: updateFramePlacement rewrites them in place
-        self._kin = FrameKinematics(position=placement.translation, rotation=placement.rotation,
-                                    twist=self._twist, drift=self._drift)
-        self._live_views = True
-        self._live_views = self._views_follow(self.q_home)
+        self._workspaces()
+
+    def _workspaces(self) -> None:
+        """The per-step buffers (never copied or pickled: each copy builds its own, see ``__getstate__``)."""
+        self._aux = self.model.createData()  # for helpers off the control loop: they never touch the step's views
+        self._own = self.bind()
+        self.data = self._own.data
+
+    def __getstate__(self) -> dict:
+        # Pinocchio data and the kinematics views into it are per-object workspaces: a pickle or a deep copy
+        # would turn the views into independent arrays that the data no longer writes (a frozen pose). The
+        # copy keeps the model (pinocchio.Model pickles exactly) and rebuilds its workspaces.
+        state = self.__dict__.copy()
+        for key in ("_aux", "_own", "data"):
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._workspaces()
+
+    def bind(self) -> ManipulatorKinematics:
+        """A private kinematics workspace (its own Pinocchio ``Data`` and output arrays).
+
+        A :class:`~safetyfilter.SafetyFilter` takes one at construction, so that filters (and threads) sharing
+        this robot never write into each other's kinematics; :meth:`kinematics` uses the robot's own one.
+
+        Returns
+        -------
+        ManipulatorKinematics
+            Its ``kinematics(state)`` is :meth:`kinematics` on buffers nobody else writes.
+        """
+        return ManipulatorKinematics(self)
 
     # --- construction -------------------------------------------------------------------------------------
 
@@ -157,38 +182,22 @@ class Manipulator:
     def validate_state(self, state) -> None:
         if type(state) is not JointState and not isinstance(state, JointState):
             raise TypeError(f"state must be a JointState, got {type(state).__name__}")
-        if state.q.shape != (self.nq,) or state.v.shape != (self.nv,):
+        q, v = state.q, state.v
+        if q.shape != (self.nq,) or v.shape != (self.nv,):
             raise ValueError(f"state must have q of shape ({self.nq},) and v of shape ({self.nv},) for "
-                             f"{self.name!r}, got {state.q.shape} and {state.v.shape}")
+                             f"{self.name!r}, got {q.shape} and {v.shape}")
+        # JointState validates at construction, but its arrays can be changed in place: one float sum is
+        # NaN or inf if any entry is (or if the entries overflow, which no joint state does)
+        if not math.isfinite(sum(q.tolist()) + sum(v.tolist())):
+            raise ValueError(f"state must be finite (no NaN or inf), got q={q.tolist()}, v={v.tolist()}")
 
     def kinematics(self, state: JointState) -> FrameKinematics:
         """Frame pose, twist, ``J`` and ``drift = Jdot v`` at ``state`` (see the class docstring).
 
-        The returned object and its arrays are reused by the next call.
+        The returned object and its arrays are reused by the next call (on this robot's own workspace: a
+        filter computes its kinematics on a private one, see :meth:`bind`).
         """
-        model, data, fid = self.model, self.data, self.frame_id
-        q, v = state.q, state.v
-        pin.computeJointJacobiansTimeVariation(model, data, q, v)
-        pin.updateFramePlacement(model, data, fid)
-        J = pin.getFrameJacobian(model, data, fid, _LWA)
-        J.dot(v, out=self._twist)
-        pin.getFrameJacobianTimeVariation(model, data, fid, _LWA).dot(v, out=self._drift)
-        kin = self._kin
-        kin.jacobian, kin.q, kin.qd = J, q, v
-        if not self._live_views:
-            M = data.oMf[fid]
-            kin.set_pose(M.translation, rotation=M.rotation)
-        return kin
-
-    def _views_follow(self, q: np.ndarray) -> bool:
-        """Whether the pose views taken at construction see the data Pinocchio writes (bindings that return
-        copies of ``data.oMf[i]`` would leave them stale: then the pose is read anew every step)."""
-        kin = self.kinematics(JointState(q, np.zeros(self.nv)))
-        M = self.data.oMf[self.frame_id]
-        live = bool(np.array_equal(kin.position, M.translation) and np.array_equal(kin.rotation, M.rotation))
-        if not live:
-            kin.set_pose(M.translation, rotation=M.rotation)
-        return live
+        return self._own.kinematics(state)
 
     def brake(self, state: JointState, out: np.ndarray) -> np.ndarray:
         """The fallback of last resort: ``q_dd = -v / T`` (rest in one step), clipped to the acceleration limits."""
@@ -301,6 +310,58 @@ class Manipulator:
         if T is None or not math.isfinite(T) or T <= 0:
             raise ValueError("dt must be given (here or to Manipulator(dt=...)) and be > 0")
         return T
+
+
+class ManipulatorKinematics:
+    """One kinematics workspace of a :class:`Manipulator` (from :meth:`Manipulator.bind`).
+
+    Holds its own Pinocchio ``Data`` and :class:`FrameKinematics`; ``position`` and ``rotation`` of the
+    latter are views into that data, refreshed in place by every :meth:`kinematics`. Not picklable on
+    purpose (views do not survive a pickle): pickle the robot, and bind again.
+    """
+
+    __slots__ = ("_drift", "_kin", "_live_views", "_twist", "data", "frame_id", "model")
+
+    def __init__(self, robot: Manipulator):
+        self.model, self.frame_id = robot.model, robot.frame_id
+        self.data = robot.model.createData()
+        self._twist, self._drift = np.zeros(6), np.zeros(6)
+        placement = self.data.oMf[self.frame_id]
+        # views into the Pinocchio data: updateFramePlacement rewrites them in place
+        self._kin = FrameKinematics(position=placement.translation, rotation=placement.rotation,
+                                    twist=self._twist, drift=self._drift)
+        self._live_views = True
+        self._live_views = self._views_follow(robot.q_home, robot.nv)
+
+    def __reduce__(self):
+        raise TypeError("a ManipulatorKinematics workspace holds views into its Pinocchio data and cannot be "
+                        "copied or pickled: copy the Manipulator and call bind() on the copy")
+
+    def kinematics(self, state: JointState) -> FrameKinematics:
+        """:meth:`Manipulator.kinematics` on this workspace (the result is reused by the next call)."""
+        model, data, fid = self.model, self.data, self.frame_id
+        q, v = state.q, state.v
+        pin.computeJointJacobiansTimeVariation(model, data, q, v)
+        pin.updateFramePlacement(model, data, fid)
+        J = pin.getFrameJacobian(model, data, fid, _LWA)
+        J.dot(v, out=self._twist)
+        pin.getFrameJacobianTimeVariation(model, data, fid, _LWA).dot(v, out=self._drift)
+        kin = self._kin
+        kin.jacobian, kin.q, kin.qd = J, q, v
+        if not self._live_views:
+            M = data.oMf[fid]
+            kin.set_pose(M.translation, rotation=M.rotation)
+        return kin
+
+    def _views_follow(self, q: np.ndarray, nv: int) -> bool:
+        """Whether the pose views taken at construction see the data Pinocchio writes (bindings that return
+        copies of ``data.oMf[i]`` would leave them stale: then the pose is read anew every step)."""
+        kin = self.kinematics(JointState(q, np.zeros(nv)))
+        M = self.data.oMf[self.frame_id]
+        live = bool(np.array_equal(kin.position, M.translation) and np.array_equal(kin.rotation, M.rotation))
+        if not live:
+            kin.set_pose(M.translation, rotation=M.rotation)
+        return live
 
 
 def _frame_state_from(kin: FrameKinematics, out: CartesianState) -> CartesianState:
