@@ -91,11 +91,11 @@ def test_kinematics_views_follow_the_state(robot, rng):
 
 def test_kinematics_read_the_pose_anew_where_views_would_be_stale(robot, rng):
     """Bindings that return copies of data.oMf[i] are detected at construction; then every call reads it."""
-    other = sf.Manipulator(robot.model, robot.frame)
+    other = sf.Manipulator(robot.model, robot.frame).bind()  # a kinematics workspace
     other._live_views = False
     other._kin.set_pose(np.zeros(3), rotation=np.eye(3))  # what a stale view would hold
     q = robot.random_configuration(rng)
-    kin = other.kinematics(other.state(q))
+    kin = other.kinematics(robot.state(q))
     p, R = robot.frame_pose(q)
     np.testing.assert_allclose(kin.position, p, atol=1e-14)
     np.testing.assert_allclose(kin.rotation, R, atol=1e-14)

@@ -7,6 +7,9 @@ import numpy as np
 from .._validation import as_matrix, as_vector
 from .base import Constraint
 
+_MIN_NORMAL = 1e-12
+"""A half-space normal shorter than this is refused (a direction computed from nearly equal points)."""
+
 
 class LinearPositionConstraint(Constraint):
     """Rows linear in the frame position: ``h = S p - d``.
@@ -69,7 +72,10 @@ class HalfSpace(LinearPositionConstraint):
     """Half-spaces ``n_i . p <= d_i``; ``normal`` is (3,) or (m, 3), ``offset`` scalar or (m,).
 
     Normals are normalized (and offsets scaled with them) so that ``h`` is a signed distance in metres and
-    ``gamma`` an acceleration along the normal. Many planes in one ``HalfSpace`` are evaluated as one matrix
+    ``gamma`` an acceleration along the normal; the norm is computed without overflow or underflow (a normal
+    ``[1e308, 1e308, 0]`` is the direction ``[1, 1, 0] / sqrt(2)``). A ``ValueError`` names the rows whose
+    normal is shorter than 1e-12 (zero, or a direction lost to round-off) or whose ``offset / |normal|``
+    overflows. Many planes in one ``HalfSpace`` are evaluated as one matrix
     product: prefer that to many one-row objects.
     """
 
@@ -79,11 +85,20 @@ class HalfSpace(LinearPositionConstraint):
         if d.shape[0] not in (1, N.shape[0]):
             raise ValueError(f"{name}: offset must be a scalar or have shape ({N.shape[0]},), got {d.shape}")
         d = np.broadcast_to(d, (N.shape[0],))
-        norms = np.linalg.norm(N, axis=1)
-        if (norms < 1e-12).any():
-            raise ValueError(f"{name}: normal rows must be non-zero")
+        # the norm of each row scaled by its largest entry first: |[1e308, 1e308, 0]| would overflow to inf
+        # (and normalize to a zero normal), |[1e-200, 1e-200, 0]| underflow to 0
+        scale = np.abs(N).max(axis=1)
+        tiny = scale == 0.0
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            norms = scale * np.linalg.norm(N / np.where(tiny, 1.0, scale)[:, None], axis=1)
+            unit, off = N / norms[:, None], d / norms
+        bad = tiny | (norms < _MIN_NORMAL) | ~np.isfinite(unit).all(axis=1) | ~np.isfinite(off)
+        if bad.any():
+            rows = np.flatnonzero(bad).tolist()
+            raise ValueError(f"{name}: normal rows {rows} are zero or too small (norm below {_MIN_NORMAL:g}), or "
+                             f"their offset / norm overflows: normal={N[bad].tolist()}, offset={d[bad].tolist()}")
         labels = [str(i) for i in range(N.shape[0])] if N.shape[0] > 1 else ["plane"]
-        super().__init__(N / norms[:, None], d / norms, gamma, labels, name)
+        super().__init__(unit, off, gamma, labels, name)
 
 
 class Sphere(Constraint):

@@ -22,8 +22,11 @@ class FunctionConstraint(Constraint):
     ``p + t v + t^2 a / 2`` and ``exp([t w + t^2 alpha / 2]x) R`` (the Magnus correction is third order), so
     ``hddot = G [a; alpha] + c``.
 
-    - ``gradient(p, R) -> (m, 6)``: analytic ``G``; default central differences with step ``eps``.
-    - ``curvature(p, R, v, w) -> (m,)``: analytic ``c``; default a central second difference of ``F`` along
+    - ``gradient(p, R) -> (m, 6)``: analytic ``G``; default central differences with step ``eps``. Any other
+      shape (e.g. the transpose (6, m)) is refused with a ``ValueError``, never reshaped; a one-row
+      constraint may return (6,).
+    - ``curvature(p, R, v, w) -> (m,)``: analytic ``c`` (another shape is refused; one row: also a scalar);
+      default a central second difference of ``F`` along
       the twist (or of ``G`` along it, when ``gradient`` is given), with a step scaled so the pose moves by
       ``curvature_eps``.
 
@@ -52,10 +55,20 @@ class FunctionConstraint(Constraint):
     def _F(self, p, R, x) -> np.ndarray:
         return self._h(p + x[:3], rotvec_to_matrix(x[3:]) @ R)
 
+    def _gradient(self, p, R) -> np.ndarray:
+        """The user's ``gradient(p, R)``, of shape (rows, 6) exactly (one row: also (6,))."""
+        G = np.asarray(self.gradient(p, R), dtype=float)
+        if G.shape != (self.size, 6):
+            if self.size == 1 and G.shape == (6,):  # one row, as a scalar function value is one row
+                return G[None, :]
+            # never reshaped: a transposed (6, rows) gradient reshaped to (rows, 6) scrambles the rows
+            raise ValueError(f"{self.name}: gradient returned shape {G.shape}, expected ({self.size}, 6): one "
+                             "row per constraint row, columns d/d[position (3), rotation vector (3)]")
+        return G
+
     def _G(self, p, R) -> np.ndarray:
         if self.gradient is not None:
-            G = np.asarray(self.gradient(p, R), dtype=float).reshape(self.size, 6)
-            return G
+            return self._gradient(p, R)
         e = self.eps
         cols = [(self._F(p, R, e * _UNIT[j]) - self._F(p, R, -e * _UNIT[j])) / (2 * e) for j in range(6)]
         return np.stack(cols, axis=1)
@@ -66,7 +79,10 @@ class FunctionConstraint(Constraint):
         G[:] = self._G(p, R)
         hdot[:] = G @ xi
         if self.curvature is not None:
-            c[:] = np.asarray(self.curvature(p, R, xi[:3], xi[3:]), dtype=float)
+            curv = np.atleast_1d(np.asarray(self.curvature(p, R, xi[:3], xi[3:]), dtype=float))
+            if curv.shape != (self.size,):  # a scalar for many rows would be broadcast to all of them
+                raise ValueError(f"{self.name}: curvature returned shape {curv.shape}, expected ({self.size},)")
+            c[:] = curv
             return
         speed = float(np.linalg.norm(xi))
         if speed == 0.0:
@@ -74,8 +90,8 @@ class FunctionConstraint(Constraint):
             return
         s = self.curvature_eps / speed
         if self.gradient is not None:
-            Gp = np.asarray(self.gradient(p + s * xi[:3], rotvec_to_matrix(s * xi[3:]) @ R), dtype=float)
-            Gm = np.asarray(self.gradient(p - s * xi[:3], rotvec_to_matrix(-s * xi[3:]) @ R), dtype=float)
-            c[:] = (Gp.reshape(self.size, 6) - Gm.reshape(self.size, 6)) @ xi / (2 * s)
+            Gp = self._gradient(p + s * xi[:3], rotvec_to_matrix(s * xi[3:]) @ R)
+            Gm = self._gradient(p - s * xi[:3], rotvec_to_matrix(-s * xi[3:]) @ R)
+            c[:] = (Gp - Gm) @ xi / (2 * s)
         else:
             c[:] = (self._F(p, R, s * xi) - 2 * h + self._F(p, R, -s * xi)) / (s * s)

@@ -129,10 +129,11 @@ class CartesianSystem:
         if not isinstance(state, CartesianState):
             raise TypeError(f"state must be a CartesianState, got {type(state).__name__}")
         q = state.quaternion.tolist()
-        if len(q) != 4 or type(q[0]) is not float:
-            raise ValueError(f"state.quaternion must be 4 floats (w, x, y, z), got {q!r}")
-        w, x, y, z = q
-        n2 = w * w + x * x + y * y + z * z
+        try:
+            w, x, y, z = q
+            n2 = w * w + x * x + y * y + z * z
+        except (TypeError, ValueError):  # replaced by an array of another shape
+            raise ValueError(f"state.quaternion must be 4 floats (w, x, y, z), got {q!r}") from None
         # |q| within 1e-6 of 1, as CartesianState accepts; NaN fails the test too
         if not abs(n2 - 1.0) <= _QUAT_TOL2:
             raise ValueError(f"state.quaternion must be a unit quaternion (w, x, y, z), got {q} with norm "
