@@ -43,7 +43,9 @@ class Scenario:
       parameters, for report headers.
 
     Scenarios from :func:`safetyfilter.scenarios.get` are fresh objects; a run never changes a scenario
-    except by resetting its nominal and plant.
+    except by resetting its nominal and plant. A scenario survives ``copy.deepcopy`` and ``pickle`` (the
+    library's systems, constraints, nominals, plants and wrench profiles with it; a user's lambda does not
+    pickle): the copy simulates the same trajectory, as every registered scenario does.
     """
 
     name: str

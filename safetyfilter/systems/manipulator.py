@@ -67,6 +67,10 @@ class Manipulator:
     Build with :meth:`from_urdf`, :meth:`panda` or directly from a ``pinocchio.Model``. ``frame`` is the name
     of a Pinocchio frame (a link, a joint or a fixed frame of the URDF). ``q_home`` is a reference
     configuration (default: the neutral one), used by :meth:`state` when no ``q`` is given.
+
+    **Copies**: ``copy.deepcopy`` and ``pickle`` keep the model (``pinocchio.Model`` pickles exactly, so a pickle
+    is self-contained: no URDF is read again) and every attribute, and build the Pinocchio data and the
+    kinematics views anew. :meth:`bind` gives a private kinematics workspace (what a filter takes).
     """
 
     identity_jacobian = False
