@@ -89,7 +89,7 @@ class SafetyFilter:
         m, nu = constraints.size, system.input_dim
         self.input_dim = nu
         self._rows = constraints.allocate(nu, system.identity_jacobian)
-        self._kernel = law.bind(constraints.gamma, constraints.relative_degree)
+        self._kernel = law.bind(constraints.gamma, constraints.relative_degree, getattr(system, "dt", None))
         self._solver = backend.bind(m, nu)
         self._u_nom = np.zeros(nu)
         self._z_nom = np.zeros(m)
@@ -128,6 +128,8 @@ class SafetyFilter:
             # cannot happen with finite inputs; never hand NaN to a robot
             self.system.brake(state, self._solver.u)
             status = Status.FALLBACK
+        if law.any_violated and (status is Status.OK or status is Status.CORRECTED):
+            status = Status.RECOVERING
         res.status = status
         return res
 

@@ -19,7 +19,7 @@ row). :meth:`Law.evaluate` is the same as a pure function that allocates.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -29,9 +29,26 @@ _INF = np.inf
 VARIANTS = ("corrected", "paper")
 
 
+RECOVERY_STEPS = 100
+"""The conventional law brakes a violated row back once it is deeper than ``RECOVERY_STEPS T^2 |gamma|`` (see
+:class:`InvarianceLaw`)."""
+VIOLATION_TOL = 1e-9
+"""A row with ``h`` above this (in its own unit, m or rad) is *violated*: the state is outside the set there."""
+
+
 @dataclass(eq=False)
 class LawResult:
-    """Per-row output of a law (see the module docstring). Arrays of the kernel, reused every step."""
+    """Per-row output of a law (see the module docstring). Arrays of the kernel, reused every step.
+
+    Besides the law's own outputs it carries, for the backends:
+
+    - ``violated`` (``h > VIOLATION_TOL``) and ``any_violated``: rows the state is already outside of;
+    - ``bound``, via :meth:`fill_bound`: an upper bound on the pseudo input of *every* row, for the rows that a
+      correction of other rows could push out (coupled rows). On active rows it is ``zhat``; on the others it
+      is ``max(guard, z_nom)``, with ``guard`` the largest ``z`` that keeps the row inside the law's own kernel
+      at the next Euler step (``+inf`` for a law that has no step model): a correction may push an inactive
+      row no further than the nominal command would, and never out of its kernel.
+    """
 
     phi: np.ndarray
     active: np.ndarray
@@ -39,14 +56,39 @@ class LawResult:
     zhat: np.ndarray
     z: np.ndarray
     any_binding: bool = False
+    violated: np.ndarray | None = None
+    any_violated: bool = False
+    bound: np.ndarray | None = None
+    _filler: object = field(default=None, repr=False)
+    _bound_ready: bool = field(default=False, repr=False)
+
+    def __post_init__(self):
+        m = self.phi.shape[0]
+        if self.violated is None:
+            self.violated = np.zeros(m, bool)
+        if self.bound is None:
+            self.bound = np.full(m, _INF)
 
     @classmethod
     def empty(cls, m: int) -> LawResult:
         return cls(np.zeros(m), np.zeros(m, bool), np.zeros(m, bool), np.full(m, _INF), np.zeros(m))
 
+    def fill_bound(self) -> np.ndarray:
+        """``bound`` for this step (computed on first use: steps where nothing binds never need it).
+
+        A result built by hand (no law behind it) has no guards: its bound is ``zhat``."""
+        if self._filler is None:
+            return self.bound if self._bound_ready else self.zhat
+        if not self._bound_ready:
+            self._filler()
+            self._bound_ready = True
+        return self.bound
+
     def copy(self) -> LawResult:
+        bound = self.fill_bound().copy()
         return LawResult(self.phi.copy(), self.active.copy(), self.binding.copy(), self.zhat.copy(),
-                         self.z.copy(), self.any_binding)
+                         self.z.copy(), self.any_binding, self.violated.copy(), self.any_violated, bound,
+                         _bound_ready=True)
 
 
 def invariance_function(h, hdot, gamma, relative_degree=2) -> np.ndarray:
@@ -69,8 +111,12 @@ class Law:
     dt: float | None = None
     gamma_min: float | None = None
 
-    def bind(self, gamma, relative_degree) -> _Kernel:
-        """Compile for rows with these ``gamma`` (< 0) and relative degrees (1 or 2)."""
+    def bind(self, gamma, relative_degree, dt: float | None = None) -> _Kernel:
+        """Compile for rows with these ``gamma`` (< 0) and relative degrees (1 or 2).
+
+        ``dt``: the integrator's step, for a law that has none of its own (the conventional law): with it the
+        kernel also guards inactive rows one Euler step ahead (see :class:`LawResult`). A law's own ``dt``
+        wins (the filter refuses a mismatch)."""
         gamma = np.asarray(gamma, dtype=float).copy()
         rd = np.asarray(relative_degree, dtype=int)
         if gamma.ndim != 1 or rd.shape != gamma.shape:
@@ -83,7 +129,9 @@ class Law:
             worst = float(gamma.min())
             raise ValueError(f"gamma_min ({self.gamma_min:g}) must be <= every row's gamma (the most negative "
                              f"is {worst:g}): the law may not ask less braking than a row counts on")
-        return self._kernel(gamma, rd)
+        if dt is not None:
+            dt = positive(dt, "dt")
+        return self._kernel(gamma, rd, self.dt if self.dt is not None else dt)
 
     def evaluate(self, h, hdot, z_nom, gamma, relative_degree=2) -> LawResult:
         """Pure-function form: bind, evaluate once, return a copy."""
@@ -95,7 +143,7 @@ class Law:
         z_nom = np.broadcast_to(np.asarray(z_nom, dtype=float), h.shape)
         return kernel.evaluate(h, hdot, z_nom).copy()
 
-    def _kernel(self, gamma, rd) -> _Kernel:
+    def _kernel(self, gamma, rd, dt) -> _Kernel:
         raise NotImplementedError
 
     def describe(self) -> dict:
@@ -115,25 +163,36 @@ class _Kernel:
     """A law bound to rows: constants precomputed, outputs preallocated.
 
     The hot path uses in-place operations with array operands: on small arrays a Python-scalar operand costs
-    as much as the operation itself.
+    as much as the operation itself. ``dt`` is the step the guards of inactive rows look ahead (``None``: no
+    guards).
     """
 
-    def __init__(self, law: Law, gamma: np.ndarray, rd: np.ndarray):
+    def __init__(self, law: Law, gamma: np.ndarray, rd: np.ndarray, dt: float | None):
         m = gamma.shape[0]
-        self.law, self.gamma, self.m = law, gamma, m
+        self.law, self.gamma, self.m, self.dt = law, gamma, m, dt
         self.rd2 = rd == 2
         self.rd1 = ~self.rd2
         self.has_rd1 = bool(self.rd1.any())
         # Phi = h + k max(hdot, 0)^2 with k = -1/(2 gamma) on rd-2 rows, 0 on rd-1 rows
         self.k_stop = np.where(self.rd2, -0.5 / gamma, 0.0)
+        self.two_a = -2.0 * gamma
         self.out = LawResult.empty(m)
+        self.out._filler = self._fill_bound
         self.any = _any_small if m <= 96 else _any_large
         self._zeros = np.zeros(m)
         self._inf = np.full(m, _INF)
+        self._tol = np.full(m, VIOLATION_TOL)
         self._t = np.zeros(m)
+        self._g = np.zeros(m)
         self._mask = np.zeros(m, bool)
         self._inactive = np.zeros(m, bool)
         self._idle_last = False
+        self._last = (self._zeros, self._zeros, self._zeros)
+
+    def _start(self, h, hdot, z_nom) -> None:
+        """Every evaluate begins here: the step's inputs for the lazy bound."""
+        self._last = (h, hdot, z_nom)
+        self.out._bound_ready = False
 
     def _phi_continuous(self, h, hdot) -> np.ndarray:
         t, phi = self._t, self.out.phi
@@ -142,6 +201,11 @@ class _Kernel:
         t *= self.k_stop
         np.add(h, t, out=phi)
         return phi
+
+    def _flag_violated(self, h) -> None:
+        out = self.out
+        np.greater(h, self._tol, out=out.violated)
+        out.any_violated = self.any(out.violated)
 
     def _finish_bound(self, z_nom) -> LawResult:
         """Given ``zhat`` on active rows: ``+inf`` elsewhere, ``z = min(z_nom, zhat)``, binding."""
@@ -159,10 +223,42 @@ class _Kernel:
         if not self._idle_last:  # after an idle step these already hold their idle values
             out.zhat.fill(_INF)
             out.binding.fill(False)
-            out.any_binding = False
+            out.violated.fill(False)  # idle: Phi < 0 (or h < 0) on every row
+            out.any_binding = out.any_violated = False
             self._idle_last = True
         out.z[:] = z_nom
         return out
+
+    def _guard(self, h, hdot, g) -> None:
+        """The largest ``z`` per row that keeps the row in the law's kernel one Euler step ahead, into ``g``.
+
+        Continuous-time kernel ``Phi <= 0`` of (6) (conventional law, reduction): relative degree 2,
+        ``h1 = h + T hdot``, ``Phi_{k+1} = h1 + max(hdot + T z, 0)^2 / (2a) <= 0`` gives
+        ``z <= (sqrt(2a max(-h1, 0)) - hdot) / T`` (where ``h1 > 0`` no ``z`` keeps it: stop, ``-hdot / T``);
+        relative degree 1, ``h + T z <= 0``: ``z <= -h / T``."""
+        T = self.dt
+        t = self._t
+        np.multiply(hdot, T, out=t)
+        t += h
+        np.negative(t, out=t)
+        np.maximum(t, self._zeros, out=t)
+        t *= self.two_a
+        np.sqrt(t, out=t)
+        np.subtract(t, hdot, out=g)
+        g *= 1.0 / T
+        if self.has_rd1:
+            np.copyto(g, h * (-1.0 / T), where=self.rd1)
+
+    def _fill_bound(self) -> None:
+        """``bound``: ``zhat`` on active rows, ``max(guard, z_nom)`` on the others (see :class:`LawResult`)."""
+        out, bound = self.out, self.out.bound
+        h, hdot, z_nom = self._last
+        if self.dt is None:
+            np.copyto(bound, out.zhat)  # no step model: no guard (zhat is +inf on inactive rows)
+            return
+        self._guard(h, hdot, bound)
+        np.maximum(bound, z_nom, out=bound)
+        np.copyto(bound, out.zhat, where=out.active)
 
     def evaluate(self, h, hdot, z_nom) -> LawResult:
         raise NotImplementedError
@@ -176,23 +272,59 @@ class InvarianceLaw(Law):
     (13) case by case: ``z_nom`` if ``Phi < 0``, or ``hdot < 0`` and ``z_nom <= 0``, or ``z_nom <= gamma``; ``0``
     if ``hdot < 0`` and ``z_nom > 0``; ``gamma`` otherwise. Relative-degree-1 rows: ``zhat = gamma``. No ``dt``:
     the law is continuous-time, and in discrete time it chatters along a boundary (seed section IV).
+
+    *Far outside the set.* (13) lets a violated row that has turned back coast home at the rate it had when it
+    turned (at most ``T |gamma|``): from a metre outside, under an outward push, that takes minutes. So, with
+    ``recovery=True`` (the default), a row deeper than ``d = 100 T^2 |gamma|`` outside (1.8 mm for ``T`` = 1 ms
+    and ``gamma`` = -18; ``T`` is the filter's step) is braked back at ``gamma`` until it returns at least at
+    ``sqrt(2 |gamma| (h - d))``: it comes back from depth ``h`` in about ``2 sqrt(2 h / |gamma|)`` seconds,
+    whatever the nominal command does. Within ``d`` (which holds the law's own penetration from contacts up to
+    about 1 m/s) and inside the set this is (13) exactly, so the seed's chattering along a boundary (Fig. 8)
+    is unchanged. Without a step (no ``dt`` anywhere) ``d = 0``. ``recovery=False``: (13) as printed everywhere.
     """
 
     name = "conventional"
 
-    def _kernel(self, gamma, rd):
-        return _ConventionalKernel(self, gamma, rd)
+    def __init__(self, recovery: bool = True):
+        if not isinstance(recovery, bool):
+            raise TypeError(f"recovery must be True or False, got {recovery!r}")
+        self.recovery = recovery
+
+    def describe(self) -> dict:
+        return {"law": self.name, "recovery": self.recovery}
+
+    def _kernel(self, gamma, rd, dt):
+        return _ConventionalKernel(self, gamma, rd, dt)
 
 
 class _ConventionalKernel(_Kernel):
+    def __init__(self, law: InvarianceLaw, gamma, rd, dt):
+        super().__init__(law, gamma, rd, dt)
+        # within this depth outside the set the law is (13) as printed (see InvarianceLaw)
+        self.recovery_depth = np.full(self.m, 0.0) if dt is None else RECOVERY_STEPS * dt * dt * -gamma
+
     def evaluate(self, h, hdot, z_nom):
         out = self.out
+        self._start(h, hdot, z_nom)
         self._phi_continuous(h, hdot)
         np.greater_equal(out.phi, self._zeros, out=out.active)
         if not self.any(out.active):
             return self._idle(z_nom)
+        self._flag_violated(h)
         out.zhat[:] = self.gamma
-        np.less(hdot, self._zeros, out=self._mask)
+        # zhat = 0 where hdot < -sqrt(2a max(h - depth, 0)): within the depth that is (13)'s "hdot < 0"; deeper
+        # the row keeps braking back at gamma until it returns at least that fast (else it would coast home at
+        # the rate it had when it turned, under an outward push for minutes)
+        t = self._t
+        if self.law.recovery:
+            np.subtract(h, self.recovery_depth, out=t)
+            np.maximum(t, self._zeros, out=t)
+            t *= self.two_a
+            np.sqrt(t, out=t)
+            np.negative(t, out=t)
+        else:
+            t.fill(0.0)
+        np.less(hdot, t, out=self._mask)
         self._mask &= self.rd2
         np.copyto(out.zhat, self._zeros, where=self._mask)
         return self._finish_bound(z_nom)
@@ -256,13 +388,13 @@ class ChatteringReduction(Law):
         return {"law": self.name, "dt": self.dt, "n": self.n, "g": self.g, "gamma_min": self.gamma_min,
                 "variant": self.variant}
 
-    def _kernel(self, gamma, rd):
-        return _ReductionKernel(self, gamma, rd)
+    def _kernel(self, gamma, rd, dt):
+        return _ReductionKernel(self, gamma, rd, dt)
 
 
 class _ReductionKernel(_Kernel):
-    def __init__(self, law: ChatteringReduction, gamma, rd):
-        super().__init__(law, gamma, rd)
+    def __init__(self, law: ChatteringReduction, gamma, rd, dt):
+        super().__init__(law, gamma, rd, dt)
         T, n, g = law.dt, law.n, law.g
         m = self.m
         full = lambda x: np.full(m, float(x))  # noqa: E731
@@ -293,12 +425,14 @@ class _ReductionKernel(_Kernel):
 
     def evaluate(self, h, hdot, z_nom):
         out = self.out
+        self._start(h, hdot, z_nom)
         self._phi_continuous(h, hdot)
         np.greater_equal(out.phi, self._zeros, out=out.active)
         if self.has_rd1:
             self._rd1_active(h, z_nom, out.active)
         if not self.any(out.active):
             return self._idle(z_nom)
+        self._flag_violated(h)
         disc, root, zhat, t = self._disc, self._root, out.zhat, self._t
         # discriminant of (19) and its smaller-magnitude root
         np.multiply(hdot, hdot, out=disc)
@@ -412,8 +546,8 @@ class DiscreteInvarianceLaw(Law):
     def describe(self) -> dict:
         return {"law": self.name, "dt": self.dt, "gamma_min": self.gamma_min}
 
-    def _kernel(self, gamma, rd):
-        return _DiscreteKernel(self, gamma, rd)
+    def _kernel(self, gamma, rd, dt):
+        return _DiscreteKernel(self, gamma, rd, dt)
 
 
 def stopping_distance(v, dt: float, gamma) -> np.ndarray:
@@ -433,8 +567,8 @@ def stopping_distance_inverse(d, dt: float, gamma) -> np.ndarray:
 
 
 class _DiscreteKernel(_Kernel):
-    def __init__(self, law: DiscreteInvarianceLaw, gamma, rd):
-        super().__init__(law, gamma, rd)
+    def __init__(self, law: DiscreteInvarianceLaw, gamma, rd, dt):
+        super().__init__(law, gamma, rd, dt)
         T, m = law.dt, self.m
         a = np.abs(gamma)
         self.T, self.inv_T, self.minus_T = np.full(m, T), np.full(m, 1.0 / T), np.full(m, -T)
@@ -449,6 +583,8 @@ class _DiscreteKernel(_Kernel):
         self._mv = np.zeros(m)
         self._d = np.zeros(m)
         self.half_inv_a = 0.5 / a
+        self._full = np.zeros(m)  # this step's kernel bound on every row, when computed
+        self._full_valid = False
 
     def _may_bind(self, h, hdot, z_nom, d) -> bool:
         """A cheap sufficient test for "no row is active": ``D(v) <= T v + v^2 / (2a)`` for ``v >= 0``, so a
@@ -472,8 +608,48 @@ class _DiscreteKernel(_Kernel):
         np.greater_equal(mv, self._zeros, out=self._mask)
         return self.any(self._mask)
 
+    def _kernel_bound(self, h, hdot, d, zhat) -> None:
+        """``zhat = max((D^-1(d) - hdot) / T, gamma_min)`` on every row (``-h / T`` on rd-1 rows), into ``zhat``."""
+        t, mv, one = self._t, self._mv, self._ones
+        np.maximum(d, self._zeros, out=t)
+        t *= self.eight_inv_T2a
+        t += one
+        np.sqrt(t, out=t)
+        t -= one
+        t *= self._half
+        np.ceil(t, out=t)
+        np.maximum(t, one, out=t)  # the piece m holding d
+        np.subtract(t, one, out=mv)
+        mv *= t
+        mv *= self.half_T2a
+        mv += d
+        t *= self.T
+        mv /= t  # D^-1(d)
+        np.subtract(mv, hdot, out=zhat)
+        zhat *= self.inv_T
+        if self.has_rd1:
+            np.copyto(zhat, h * self.minus_inv_T, where=self.rd1)
+        np.maximum(zhat, self.gamma_min, out=zhat)
+
+    def _fill_bound(self) -> None:
+        """The discrete law's guard is its own bound: the kernel bound on every row, ``max(., z_nom)`` where
+        inactive (there it is above ``z_nom`` already, unless ``gamma_min`` clamps it)."""
+        out, bound = self.out, self.out.bound
+        if self._full_valid:
+            np.copyto(bound, self._full)
+        else:  # an idle step: the bound was not needed by the law itself
+            h, hdot, z_nom = self._last
+            d = self._d
+            np.multiply(hdot, self.minus_T, out=d)
+            d -= h
+            self._kernel_bound(h, hdot, d, bound)
+        np.maximum(bound, self._last[2], out=bound)
+        np.copyto(bound, out.zhat, where=out.active)
+
     def evaluate(self, h, hdot, z_nom):
         out, t, mv, d, one = self.out, self._t, self._mv, self._d, self._ones
+        self._start(h, hdot, z_nom)
+        self._full_valid = False
         # phi = h + D(hdot) = h + T (m v - T a m (m - 1) / 2), m = ceil(v / (T a)), v = max(hdot, 0)
         np.maximum(hdot, self._zeros, out=t)
         np.multiply(t, self.inv_Ta, out=mv)
@@ -492,32 +668,16 @@ class _DiscreteKernel(_Kernel):
         if not self._may_bind(h, hdot, z_nom, d):
             out.active.fill(False)
             return self._idle(z_nom)
-        # zhat = (D^-1(d) - hdot) / T
-        np.maximum(d, self._zeros, out=t)
-        t *= self.eight_inv_T2a
-        t += one
-        np.sqrt(t, out=t)
-        t -= one
-        t *= self._half
-        np.ceil(t, out=t)
-        np.maximum(t, one, out=t)  # the piece m holding d
-        np.subtract(t, one, out=mv)
-        mv *= t
-        mv *= self.half_T2a
-        mv += d
-        t *= self.T
-        mv /= t  # D^-1(d)
         zhat = out.zhat
-        np.subtract(mv, hdot, out=zhat)
-        zhat *= self.inv_T
-        if self.has_rd1:
-            np.copyto(zhat, h * self.minus_inv_T, where=self.rd1)
-        np.maximum(zhat, self.gamma_min, out=zhat)
+        self._kernel_bound(h, hdot, d, zhat)
+        np.copyto(self._full, zhat)
+        self._full_valid = True
         np.less_equal(zhat, z_nom, out=out.active)
         np.greater_equal(h, self._zeros, out=self._mask)  # on or past the boundary: held, binding or not
         out.active |= self._mask
         if not self.any(out.active):
             return self._idle(z_nom)
+        self._flag_violated(h)
         return self._finish_bound(z_nom)
 
 

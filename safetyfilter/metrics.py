@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 METRIC_NAMES = ("switches", "tv_u", "hfc", "overshoot", "overshoot_actual", "violation_time", "intervention",
-                "step_us_median", "step_us_p99", "step_us_max", "failures", "relaxed", "unmet", "max_unmet")
+                "step_us_median", "step_us_p99", "step_us_max", "failures", "relaxed", "recovering", "unmet", "max_unmet")
 """The keys of :func:`evaluate`, in report order."""
 
 VIOLATION_TOLERANCE = 1e-9
@@ -20,6 +20,7 @@ FAILURE_STATUSES = ("overconstrained", "inaccurate", "fallback", "failed", "erro
 """Statuses whose command does not meet every row the backend was asked to enforce."""
 
 RELAXED_STATUSES = ("relaxed",)
+RECOVERING_STATUSES = ("recovering",)
 
 UNMET_TOLERANCE = 1e-6
 """Relative tolerance of :func:`unmet`: an excess below ``1e-6 max(1, |zhat|)`` is round-off."""
@@ -125,6 +126,11 @@ def relaxed(status, legend) -> int:
     return _count(status, legend, RELAXED_STATUSES)
 
 
+def recovering(status, legend) -> int:
+    """Steps that started outside the set (status ``recovering``: some row had ``h > 1e-9``)."""
+    return _count(status, legend, RECOVERING_STATUSES)
+
+
 def _excess(z, zhat, active) -> np.ndarray:
     z, zhat = np.asarray(z, dtype=float), np.asarray(zhat, dtype=float)
     bounded = np.asarray(active, dtype=bool) & np.isfinite(zhat)
@@ -169,6 +175,7 @@ def evaluate(traj) -> dict[str, float | int]:
         **step_times(traj.step_ns),
         "failures": failures(traj.status, traj.status_legend),
         "relaxed": relaxed(traj.status, traj.status_legend),
+        "recovering": recovering(traj.status, traj.status_legend),
         "unmet": unmet(traj.z, traj.zhat, traj.active),
         "max_unmet": max_unmet(traj.z, traj.zhat, traj.active),
     }

@@ -57,11 +57,24 @@ def test_invariance_function_eq_6():
     np.testing.assert_allclose(sf.invariance_function([-0.1], [2.0], -10.0, relative_degree=1), [-0.1])
 
 
+def eq13_outside(h, hdot, z_nom, gamma):
+    """The conventional law on a violated row (h > 0): (13) with "moving away" read as returning at least at
+    sqrt(2 |gamma| h), so that a row outside the set comes back whatever the nominal command does."""
+    away = hdot < -math.sqrt(2 * abs(gamma) * h)
+    if z_nom <= gamma or (away and z_nom <= 0):
+        return z_nom
+    return 0.0 if away else gamma
+
+
 def test_conventional_reproduces_every_case_of_eq_13(rng):
     h, hdot, z_nom = samples(rng)
     res = sf.InvarianceLaw().evaluate(h, hdot, z_nom, -18.0)
-    expected = [eq13(*args, -18.0) for args in zip(h, hdot, z_nom, strict=True)]
+    expected = [eq13(*args, -18.0) if args[0] <= 0 else eq13_outside(*args, -18.0)
+                for args in zip(h, hdot, z_nom, strict=True)]
     np.testing.assert_array_equal(res.z, expected)
+    inside = h <= 0
+    np.testing.assert_array_equal(res.z[inside], [eq13(*a, -18.0) for a in zip(h[inside], hdot[inside],
+                                                                               z_nom[inside], strict=True)])
     # and each case is exercised
     cases = {("nominal" if e == zn else "zero" if e == 0 else "gamma") for e, zn in zip(expected, z_nom, strict=True)}
     assert cases == {"nominal", "zero", "gamma"}

@@ -97,10 +97,10 @@ def test_equality_mode_without_bounds_reproduces_the_analytic_backend(rng, law):
     for _ in range(400):
         state, u_nom = sample_state(rng), rng.normal(0, 5, 6)
         ra, rq = analytic.step(state, u_nom), qp.step(state, u_nom)
-        assert ra.status in (sf.Status.OK, sf.Status.CORRECTED)
+        assert ra.status in (sf.Status.OK, sf.Status.CORRECTED, sf.Status.RECOVERING)  # some samples are outside
         assert rq.status == ra.status
         np.testing.assert_allclose(rq.u, ra.u, rtol=0, atol=1e-9)
-        corrected += ra.status == sf.Status.CORRECTED
+        corrected += ra.status != sf.Status.OK
     assert corrected > 100  # the sampler makes rows bind: the comparison is not vacuous
 
 

@@ -33,7 +33,8 @@ def test_saturation_relaxes_and_reports_the_violation():
     assert scenario.backend_options["slack_penalty"] > 0 and scenario.input_bounds[1].max() == 4.0
     traj = sf.simulate(scenario, law="reduced", backend="qp:daqp")
     m = sf.evaluate(traj)
-    assert m["relaxed"] > 50 and m["failures"] == 0
+    # relaxed while the bounds cannot brake in time, recovering (violated rows relaxed, strict priority) once out
+    assert m["relaxed"] > 10 and m["relaxed"] + m["recovering"] > 50 and m["failures"] == 0
     relaxed = traj.status == list(traj.status_legend).index("relaxed")
     assert (traj.slack[relaxed].max(axis=1) > 0).all()  # the slack says by how much
     np.testing.assert_array_less(np.abs(traj.u), 4.0 + 1e-9)  # within the input bounds

@@ -8,6 +8,9 @@ from scipy.linalg.lapack import dposv as _posv
 from .base import Backend, BoundBackend, Problem, Status
 
 _PARALLEL_TOL = 1e-9
+_BOUND_TOL = 1e-9
+MAX_ROUNDS = 4
+"""Rounds of the active-set loop: rows pushed past their bound by a correction are added and (14) solved again."""
 
 
 class AnalyticBackend(Backend):
@@ -46,33 +49,116 @@ class AnalyticBackend(Backend):
 
 
 class _BoundAnalytic(BoundBackend):
+    def __init__(self, backend: AnalyticBackend, m: int, nu: int):
+        super().__init__(backend, m, nu)
+        self._K = np.zeros(m, bool)
+        self._target = np.zeros(m)
+        self._bound = np.zeros(m)
+        self._zc = np.zeros(m)
+        self._z_rec = np.zeros(m)
+        self._held = np.zeros(m, bool)
+
     def solve(self, problem: Problem) -> Status:
         law, u = problem.law, self.u
+        self.detail = None
         u[:] = problem.u_nom
         if not law.any_binding:
-            return Status.OK  # z_K = z_nom_K: the nominal command already meets every active row
-        active = law.active
-        A_K = problem.A[active]
-        r = law.z[active] - problem.z_nom[active]
+            return Status.OK  # z_K = z_nom_K: the nominal command already meets every row
+        if law.any_violated:
+            return self._recover(problem)
+        du, status = self.correct(problem.A, problem.z_nom, law.active, law.z, law.fill_bound())
+        u += du
+        return status
+
+    def correct(self, A: np.ndarray, z0: np.ndarray, K0: np.ndarray, target: np.ndarray, bound: np.ndarray
+                ) -> tuple[np.ndarray, Status]:
+        """(14) from the pseudo input ``z0``: ``A_K du = target_K - z0_K`` over ``K0``, then over the rows it
+        pushes past their ``bound`` too, pinned there (an active-set loop, :data:`MAX_ROUNDS` rounds at most).
+
+        Returns the correction ``du`` and ``corrected`` (every row of ``K`` met and none past its bound) or
+        ``overconstrained`` (``detail`` says why)."""
+        K, tgt = self._K, self._target
+        np.copyto(K, K0)
+        np.copyto(tgt, target)
+        du, status = self._eq14(A, z0, K, tgt)
+        for _ in range(MAX_ROUNDS):
+            crossed = self._crossed(A, z0, du, K, bound)
+            if crossed is None:
+                return du, status
+            K |= crossed
+            np.copyto(tgt, bound, where=crossed)
+            du, status = self._eq14(A, z0, K, tgt)
+        if status is Status.CORRECTED and self._crossed(A, z0, du, K, bound) is not None:
+            self.detail = f"rows still pushed past their bound after {MAX_ROUNDS} rounds of the active-set loop"
+            status = Status.OVERCONSTRAINED
+        return du, status
+
+    def _crossed(self, A, z0, du, K, bound) -> np.ndarray | None:
+        """Rows outside ``K`` that ``du`` pushes past their bound, or ``None``."""
+        zc = self._zc
+        A.dot(du, out=zc)
+        zc += z0
+        crossed = zc > bound + _BOUND_TOL * (1.0 + np.abs(bound))
+        crossed &= ~K
+        return crossed if crossed.any() else None
+
+    def _eq14(self, A, z0, K, target) -> tuple[np.ndarray, Status]:
+        A_K = A[K]
+        r = target[K] - z0[K]
         k = r.shape[0]
+        if k == 0:
+            return np.zeros(self.nu), Status.CORRECTED
         if k == 1:
             a = A_K[0]
             aa = float(a @ a)
             if aa > 1e-300:
-                u += (r[0] / aa) * a
-                return Status.CORRECTED
-            return Status.OVERCONSTRAINED  # a zero row: no input moves it
+                return (r[0] / aa) * a, Status.CORRECTED
+            self.detail = "the active row's gradient is zero: no input moves it"
+            return np.zeros(self.nu), Status.OVERCONSTRAINED
         if k <= self.nu:
             du = self._min_norm(A_K, r)
             if du is not None:
-                u += du
-                return Status.CORRECTED
+                return du, Status.CORRECTED
         du = self._without_parallel_rows(A_K, r)
         if du is not None:
-            u += du
-            return Status.CORRECTED
-        u += np.linalg.pinv(A_K, rcond=self.backend.rcond) @ r
-        return Status.OVERCONSTRAINED
+            return du, Status.CORRECTED
+        self.detail = (f"{k} rows to meet with {self.nu} inputs" if k > self.nu else
+                       f"the {k} rows to meet are linearly dependent") + ": least-squares correction"
+        return np.linalg.pinv(A_K, rcond=self.backend.rcond) @ r, Status.OVERCONSTRAINED
+
+    def _recover(self, problem: Problem) -> Status:
+        """Outside the set: every row at once if (14) can; else strict priority, the violated rows' correction
+        first, then the held rows corrected from there (they win where the two conflict)."""
+        law, A, u = problem.law, problem.A, self.u
+        bound = law.fill_bound()
+        du, status = self.correct(A, problem.z_nom, law.active, law.z, bound)
+        violated = law.violated
+        held = self._held
+        np.logical_not(violated, out=held)
+        if status is Status.CORRECTED or not self._breaks(A, problem.z_nom, du, held, bound):
+            u += du  # every row met, or a least-squares command that still holds every held row
+            return status
+        du_v, _ = self._eq14(A, problem.z_nom, violated, law.z)
+        z_rec = self._z_rec
+        A.dot(du_v, out=z_rec)
+        z_rec += problem.z_nom
+        held &= law.active
+        np.copyto(self._bound, bound)
+        self._bound[violated] = np.inf  # the held rows' bounds only
+        self.detail = None
+        du_h, status = self.correct(A, z_rec, held, law.z, self._bound)
+        u += du_v
+        u += du_h
+        note = "strict priority: the held rows met, the violated rows corrected as far as they allow"
+        self.detail = note if status is Status.CORRECTED else f"{note}; {self.detail}"
+        return status
+
+    def _breaks(self, A, z0, du, rows, bound) -> bool:
+        """Does ``du`` push one of ``rows`` past its bound?"""
+        zc = self._zc
+        A.dot(du, out=zc)
+        zc += z0
+        return bool((rows & (zc > bound + _BOUND_TOL * (1.0 + np.abs(bound)))).any())
 
     def _min_norm(self, A_K: np.ndarray, r: np.ndarray) -> np.ndarray | None:
         """``A_K^T (A_K A_K^T)^-1 r``, or ``None`` when ``A_K`` is rank deficient."""

@@ -21,6 +21,10 @@ class Status(str, Enum):
     - ``inaccurate``: the solver returned, but ``u`` violates its own rows or bounds by more than 1e-6;
     - ``fallback``: the solver failed (error, NaN, infeasible without slack); ``u`` is the documented
       fallback of the backend;
+    - ``recovering``: the state is outside the set (some row has ``h > 1e-9``); ``u`` holds every row that
+      holds and brings the violated rows back as fast as those rows and the input bounds allow (strict
+      priority: where both cannot be had, the held rows win and ``detail`` says so). It replaces ``ok`` and
+      ``corrected`` until the state is admissible again; a failed step is still ``fallback``.
     """
 
     OK = "ok"
@@ -29,6 +33,7 @@ class Status(str, Enum):
     RELAXED = "relaxed"
     INACCURATE = "inaccurate"
     FALLBACK = "fallback"
+    RECOVERING = "recovering"
 
     def __str__(self) -> str:
         return self.value
@@ -56,6 +61,7 @@ class BoundBackend:
         self.backend, self.m, self.nu = backend, m, nu
         self.u = np.zeros(nu)
         self.slack = np.zeros(m)
+        self.detail: str | None = None
 
     def solve(self, problem: Problem) -> Status:
         """Write the command into ``self.u`` (and ``self.slack``) and return the status."""

@@ -8,6 +8,8 @@ import numpy as np
 
 from .adapter import QPSolver, make_solver
 from .analytic import AnalyticBackend
+from ..laws import LawResult
+from .analytic import MAX_ROUNDS
 from .base import Backend, BoundBackend, Problem, Status
 from .solvers import SolverSpec, solver_spec
 
@@ -169,11 +171,17 @@ class _BoundQP(BoundBackend):
             self._hi_list, self._lo_list = self.u_max.tolist(), self.u_min.tolist()
         self.compact = m > COMPACT_ABOVE
         if self.compact:
-            self._rows_full = np.zeros(m)
-            self._finite = np.zeros(m, bool)
-            self._inf_full = np.full(m, np.inf)
+            self._rows_full, self._lows_full, self._zc_full = np.zeros(m), np.zeros(m), np.zeros(m)
+            self._tol_full = np.full(m, backend.check_tol)
+            self._select, self._crossed = np.zeros(m, bool), np.zeros(m, bool)
             self._idx = np.zeros(0, dtype=np.intp)
             self._k = 0
+        # strict priority outside the set: the held rows' problem, shifted to the violated rows' correction
+        self._u_rec = np.zeros(nu)
+        self._held_law = LawResult.empty(m)
+        self._held_law._bound_ready = True  # no law behind it: its bound is what _priority writes
+        self._held_law.any_binding = True
+        self._shifted = Problem(self._u_rec, np.zeros((m, nu)), np.zeros(m), np.zeros(m), self._held_law)
         self._analytic = AnalyticBackend().bind(m, nu)
         self._inactive = np.zeros(m, bool)
         self._x = np.zeros(nu)
@@ -224,9 +232,13 @@ class _BoundQP(BoundBackend):
             u[:] = u_nom  # du = 0 meets every row and bound: it is the optimum
             self.violation = 0.0
             return Status.OK
-        A = self._fill_bounds(problem)
         try:
-            x = self.solver.solve(A)
+            A, x = self._solve_hard(problem)
+            if x is None and law.any_violated:
+                priority = self._priority(problem)
+                if priority is not None:
+                    return priority
+                A = self._fill_bounds(problem)  # the relaxed path and the fallback read this step's bounds
         except Exception as exc:  # any solver failure: the fallback is there for exactly this
             return self._fallback(problem, f"solver error: {type(exc).__name__}: {exc}")
         if x is None:
@@ -265,41 +277,127 @@ class _BoundQP(BoundBackend):
                 return False
         return True
 
+    def _solve_hard(self, problem: Problem) -> tuple[np.ndarray, np.ndarray | None]:
+        """The hard QP of this step: its row matrix and ``du`` (``None``: infeasible or no solution found).
+
+        Every row with a bound is in it: the law's bound on active rows, the guard on the others (coupled rows).
+        A compacted QP holds the active rows first; rows the solution pushes past their guard are added and the
+        QP solved again (:data:`MAX_ROUNDS` rounds at most)."""
+        A = self._fill_bounds(problem)
+        x = self.solver.solve(A)
+        if not self.compact:
+            return A, x
+        for _ in range(MAX_ROUNDS):
+            if x is None or not self._add_crossed(problem, x):
+                return A, x
+            A = self._gather(problem.A)
+            if self.has_bounds:
+                np.subtract(self.u_max, problem.u_nom, out=self.ub)
+                np.subtract(self.u_min, problem.u_nom, out=self.lb)
+            x = self.solver.solve(A)
+        if x is not None and self._add_crossed(problem, x):
+            self.detail = f"rows still pushed past their guard after {MAX_ROUNDS} rounds"
+        return A, x
+
+    def _add_crossed(self, problem: Problem, x: np.ndarray) -> bool:
+        """Select the rows outside the compacted QP that ``du = x`` pushes past their bound; any?"""
+        zc = self._zc_full
+        problem.A.dot(x, out=zc)
+        zc -= self._rows_full  # z - bound in du terms: A du - (bound - z_nom)
+        np.greater(zc, self._tol_full, out=self._crossed)
+        self._crossed &= ~self._select
+        if not self._crossed.any():
+            return False
+        self._select |= self._crossed
+        return True
+
     def _fill_bounds(self, problem: Problem) -> np.ndarray:
         """This step's rows and bounds in ``du``, written in place into ``upper``/``lower``; returns the QP's
-        row matrix (``problem.A`` itself, or the compacted block)."""
+        row matrix (``problem.A`` itself, or the compacted block).
+
+        Inequality mode: ``A du <= bound - z_nom`` on every row (the law's ``zhat`` on active rows, the guard
+        elsewhere, ``+inf`` without one). Equality mode: ``A_K du = z_K - z_nom_K`` on the active rows, and the
+        guard as an inequality on the others."""
         law, z_nom = problem.law, problem.z_nom
         rows = self._rows_full if self.compact else self.up
+        np.subtract(law.fill_bound(), z_nom, out=rows)
         if self.equality:
-            np.subtract(law.z, z_nom, out=rows)  # A_K du = z_K - z_nom_K on active rows
-            np.logical_not(law.active, out=self._inactive)
-            np.copyto(rows, np.inf, where=self._inactive)
-        else:
-            np.subtract(law.zhat, z_nom, out=rows)  # zhat = +inf on inactive rows: no bound there
+            lows = self._lows_full if self.compact else self.lo
+            np.subtract(law.z, z_nom, out=lows)
+            np.copyto(rows, lows, where=law.active)
+            np.copyto(lows, -np.inf, where=~law.active)
         A = problem.A
         if self.compact:
-            A = self._gather(A, rows)  # may rebuild the arrays: the input bounds go in after it
+            np.copyto(self._select, law.active)
+            A = self._gather(A)  # may rebuild the arrays: the input bounds go in after it
         if self.has_bounds:
             np.subtract(self.u_max, problem.u_nom, out=self.ub)
             np.subtract(self.u_min, problem.u_nom, out=self.lb)
-        if self.equality:
-            np.copyto(self.lo, self.up)
-            np.negative(self.lo, out=self.lo, where=self.lo == np.inf)  # no bound: -inf below as above
         return A
 
-    def _gather(self, A: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Compact the rows with a bound into ``_Ac``/``up``; the slots left free get infinite bounds."""
-        np.less(rows, self._inf_full, out=self._finite)
-        idx = self._finite.nonzero()[0]  # (methods, not np.take/np.flatnonzero: half the call overhead)
+    def _gather(self, A: np.ndarray) -> np.ndarray:
+        """Compact the selected rows into ``_Ac``/``up`` (and ``lo``); the slots left free get infinite bounds."""
+        idx = self._select.nonzero()[0]  # (methods, not np.take/np.flatnonzero: half the call overhead)
         k = idx.shape[0]
         if k > self.rows:
             self._build(min(self.m, 2 * k))  # more rows with a bound than ever: a bigger QP (allocates, rarely)
         A.take(idx, 0, self._Ac[:k])
-        rows.take(idx, None, self.up[:k])
+        self._rows_full.take(idx, None, self.up[:k])
+        if self.equality:
+            self._lows_full.take(idx, None, self.lo[:k])
         if k < self._k:
             self.up[k:self._k] = np.inf  # stale rows in _Ac[k:] are harmless with no bound
+            if self.equality:
+                self.lo[k:self._k] = -np.inf
         self._idx, self._k = idx, k
         return self._Ac
+
+    def _priority(self, problem: Problem) -> Status | None:
+        """Outside the set and infeasible as posed: strict priority. The violated rows' correction (14) first
+        (clipped to the input bounds), then the hard QP over the held rows from that command. ``None`` if the
+        held rows cannot be met either (the caller relaxes or falls back)."""
+        law, A = problem.law, problem.A
+        V = law.violated
+        du_v = np.linalg.lstsq(A[V], law.z[V] - problem.z_nom[V], rcond=None)[0]
+        u_rec = self._u_rec
+        np.add(problem.u_nom, du_v, out=u_rec)
+        if self.has_bounds:
+            np.clip(u_rec, self.u_min, self.u_max, out=u_rec)
+        held = self._held_law
+        np.logical_not(V, out=held.active)
+        held.active &= law.active
+        np.copyto(held.bound, law.fill_bound())
+        held.bound[V] = np.inf
+        np.copyto(held.z, law.z)
+        shifted = self._shifted
+        np.subtract(u_rec, problem.u_nom, out=self._x)
+        A.dot(self._x, out=shifted.z_nom)
+        shifted.z_nom += problem.z_nom
+        shifted.A, shifted.b = A, problem.b
+        held.z[V] = shifted.z_nom[V]
+        Ah, x = self._solve_hard(shifted)
+        if x is None:
+            return None
+        v = self._check(Ah, x)
+        if not math.isfinite(v):
+            return None
+        if v > INACCURATE_LIMIT:
+            return None
+        np.add(u_rec, x, out=self.u)
+        self.violation = v
+        # the slack says how far each violated row misses its bound (held rows: none)
+        np.subtract(self.u, problem.u_nom, out=self._x)
+        A.dot(self._x, out=self.slack)
+        self.slack += problem.z_nom
+        self.slack -= law.fill_bound()
+        np.maximum(self.slack, 0.0, out=self.slack)
+        self.slack[~V] = 0.0
+        self._slack_set = True
+        self.detail = "strict priority: the held rows met, the violated rows corrected as far as they allow"
+        if v <= self.tol:
+            return Status.CORRECTED
+        self.detail += f"; the solution violates its own constraints by {v:.3g}"
+        return Status.INACCURATE
 
     def _check(self, A: np.ndarray, x: np.ndarray) -> float:
         """Max violation of ``du = x`` against ``lower <= [du; A du] <= upper``; NaN if ``x`` has NaN."""
