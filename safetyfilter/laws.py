@@ -32,6 +32,8 @@ VARIANTS = ("corrected", "paper")
 RECOVERY_STEPS = 100
 """The conventional law brakes a violated row back once it is deeper than ``RECOVERY_STEPS T^2 |gamma|`` (see
 :class:`InvarianceLaw`)."""
+RECOVERY_STALL_TIME = 10.0
+"""Within that depth a violated row that returns slower than ``h / RECOVERY_STALL_TIME`` is braked back."""
 VIOLATION_TOL = 1e-9
 """A row with ``h`` above this (in its own unit, m or rad) is *violated*: the state is outside the set there."""
 
@@ -277,10 +279,14 @@ class InvarianceLaw(Law):
     turned (at most ``T |gamma|``): from a metre outside, under an outward push, that takes minutes. So, with
     ``recovery=True`` (the default), a row deeper than ``d = 100 T^2 |gamma|`` outside (1.8 mm for ``T`` = 1 ms
     and ``gamma`` = -18; ``T`` is the filter's step) is braked back at ``gamma`` until it returns at least at
-    ``sqrt(2 |gamma| (h - d))``: it comes back from depth ``h`` in about ``2 sqrt(2 h / |gamma|)`` seconds,
-    whatever the nominal command does. Within ``d`` (which holds the law's own penetration from contacts up to
-    about 1 m/s) and inside the set this is (13) exactly, so the seed's chattering along a boundary (Fig. 8)
-    is unchanged. Without a step (no ``dt`` anywhere) ``d = 0``. ``recovery=False``: (13) as printed everywhere.
+    ``sqrt(2 |gamma| h)``: it comes back from depth ``h`` in about ``2 sqrt(2 h / |gamma|)`` seconds, whatever
+    the nominal command does, and crosses the last ``d`` at ``sqrt(2 |gamma| d)`` or faster. Within ``d``
+    (which holds the law's own penetration from contacts up to about 1 m/s) a violated row is braked back only
+    if it returns slower than ``h / (10 s)``: (13) leaves a row that its last braking step left at
+    ``hdot = -1e-17`` coasting there for ever; one more step at ``gamma`` sends it home in ``h / (T |gamma|)``.
+    In sampled runs that rule fires rarely (``|hdot| < 10^-2 T |gamma|`` after a braking step), so the seed's
+    chattering along a boundary (Fig. 8) is all but unchanged; inside the set this is (13) exactly. Without a
+    step (no ``dt`` anywhere) ``d = 0``. ``recovery=False``: (13) as printed everywhere.
     """
 
     name = "conventional"
@@ -302,6 +308,7 @@ class _ConventionalKernel(_Kernel):
         super().__init__(law, gamma, rd, dt)
         # within this depth outside the set the law is (13) as printed (see InvarianceLaw)
         self.recovery_depth = np.full(self.m, 0.0) if dt is None else RECOVERY_STEPS * dt * dt * -gamma
+        self.inv_stall = np.full(self.m, 1.0 / RECOVERY_STALL_TIME)
 
     def evaluate(self, h, hdot, z_nom):
         out = self.out
@@ -312,15 +319,18 @@ class _ConventionalKernel(_Kernel):
             return self._idle(z_nom)
         self._flag_violated(h)
         out.zhat[:] = self.gamma
-        # zhat = 0 where hdot < -sqrt(2a max(h - depth, 0)): within the depth that is (13)'s "hdot < 0"; deeper
-        # the row keeps braking back at gamma until it returns at least that fast (else it would coast home at
-        # the rate it had when it turned, under an outward push for minutes)
+        # "moving away" (zhat = 0) is hdot < -sqrt(2a h) deeper than the depth (else brake back at gamma: a row
+        # that turned would coast home at the rate it had, for minutes under an outward push), hdot < -h / 10 s
+        # within it (so a row cannot stall outside at hdot = -1e-17), and hdot < 0 inside the set: (13)
         t = self._t
         if self.law.recovery:
-            np.subtract(h, self.recovery_depth, out=t)
-            np.maximum(t, self._zeros, out=t)
+            g = self._g
+            np.maximum(h, self._zeros, out=t)
+            np.multiply(t, self.inv_stall, out=g)  # within the depth: h / RECOVERY_STALL_TIME
             t *= self.two_a
-            np.sqrt(t, out=t)
+            np.sqrt(t, out=t)  # deeper: sqrt(2a h)
+            np.less_equal(h, self.recovery_depth, out=self._mask)
+            np.copyto(t, g, where=self._mask)
             np.negative(t, out=t)
         else:
             t.fill(0.0)

@@ -80,7 +80,8 @@ def test_an_approach_to_a_box_face_is_braked(robot, name, law, bound):
     log = run(robot, law, lambda t: PUSH_X, 1200)
     x_max = log["labels"].index("box.x_max")
     h = log["h"]
-    assert log["status"] <= {sf.Status.OK, sf.Status.CORRECTED}
+    # recovering: the steps that start past the face by more than 1e-9 (the law's own Euler penetration)
+    assert log["status"] <= {sf.Status.OK, sf.Status.CORRECTED, sf.Status.RECOVERING}
     assert h[:, x_max].max() <= bound
     assert h[-1, x_max] > -2e-3  # it came to rest on the face ...
     v_x = robot.kinematics(log["state"]).twist[0]

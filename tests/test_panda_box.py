@@ -117,7 +117,8 @@ def test_desired_penetration_of_every_row_stays_within_the_euler_bound(default_r
         pen, bound = within_bound(tr)
         assert (pen <= bound).all(), (law, {lab: (p, b) for lab, p, b in zip(tr.labels, pen, bound, strict=True)
                                             if p > b})
-        assert tr.status_counts().keys() <= {"ok", "corrected", "relaxed"}
+        # recovering: steps that start past a row by more than 1e-9 (within the Euler bound just checked)
+        assert tr.status_counts().keys() <= {"ok", "corrected", "relaxed", "recovering"}
     reached = {lab for lab, hit in zip(tr.labels, tr.active.any(axis=0), strict=True) if hit}
     assert {"box.x_min", "box.x_max", "cone.angle"} <= reached  # it does meet its boundaries
 

@@ -32,6 +32,18 @@ class AnalyticBackend(Backend):
     z_nom_i) / |a_i|`` along the common direction; if the kept rows have full rank, (14) over them meets every
     dropped row as an inequality, ``a_j u + b_j <= z_j`` (checked), exactly as the QP's solution would, and
     the status is ``corrected``. This runs only where (14) alone fails, so it costs nothing otherwise.
+
+    *Coupled rows* (an active-set loop). The correction of the active rows can push a row the nominal command
+    left alone out of the law's kernel. After (14) every row is checked against its bound (the law's guard on
+    inactive rows, see :class:`~safetyfilter.LawResult`); the rows pushed past it join ``K``, pinned at their
+    bound, and (14) is solved again, :data:`MAX_ROUNDS` rounds at most. If that needs more rows than inputs
+    (or dependent ones) the status is ``overconstrained``.
+
+    *Outside the set* (some row has ``h > 1e-9``): (14) over every active row first; if that cannot be met and
+    its least-squares command pushes a held row (one with ``h <= 1e-9``) past its bound, strict priority: (14)
+    over the violated rows, then (14) over the held rows from that command, so the held rows are met and the
+    violated ones corrected as far as the held rows allow (``detail`` says so). The filter reports such steps
+    as ``recovering``.
     """
 
     name = "analytic"

@@ -47,8 +47,19 @@ class QPBackend(Backend):
     multipliers are ``rho`` times the slack: exact for the active-set and interior-point solvers; OSQP and
     ProxQP sometimes do not converge on it, and the step falls back. ``slack_penalty`` 1e4..1e6 is sensible.
 
-    **Large sets**: with more than :data:`COMPACT_ABOVE` rows, the QP gets only the rows that have a bound this
-    step (1000 half-spaces of which 20 are near cost a 32-row QP).
+    **Coupled rows**: every row with a bound is a row of the QP, not only the active ones: on inactive rows the
+    law's guard (see :class:`~safetyfilter.LawResult`), so that correcting one row never pushes another out of
+    its kernel. With the discrete law, linear rows then never penetrate while the QP is feasible.
+
+    **Outside the set** (some row has ``h > 1e-9``, status ``recovering``): when the hard problem is infeasible
+    (e.g. the violated row's bound fights a held row's guard), strict priority: the violated rows' closed-form
+    correction clipped to the bounds, then the hard QP over the held rows only, from that command. The held rows
+    are met; ``slack`` says how far each violated row misses its bound. Only if the held rows cannot be met
+    either does the step relax (``slack_penalty``) or fall back.
+
+    **Large sets**: with more than :data:`COMPACT_ABOVE` rows, the QP gets only the active rows (1000
+    half-spaces of which 20 are near cost a 32-row QP); rows its solution pushes past their guard are added and
+    the QP solved again, :data:`~safetyfilter.backends.analytic.MAX_ROUNDS` rounds at most.
 
     **Every step is checked**: ``u`` is tested against the backend's own rows and bounds; a violation beyond
     ``check_tol`` (1e-6) gives status ``inaccurate`` (``u`` is still the solver's, ``violation`` says how far),
