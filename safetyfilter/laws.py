@@ -648,7 +648,7 @@ class _DiscreteKernel(_Kernel):
         if self._full_valid:
             np.copyto(bound, self._full)
         else:  # an idle step: the bound was not needed by the law itself
-            h, hdot, z_nom = self._last
+            h, hdot, _ = self._last
             d = self._d
             np.multiply(hdot, self.minus_T, out=d)
             d -= h

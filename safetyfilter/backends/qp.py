@@ -6,10 +6,9 @@ import math
 
 import numpy as np
 
-from .adapter import QPSolver, make_solver
-from .analytic import AnalyticBackend
 from ..laws import LawResult
-from .analytic import MAX_ROUNDS
+from .adapter import QPSolver, make_solver
+from .analytic import MAX_ROUNDS, AnalyticBackend
 from .base import Backend, BoundBackend, Problem, Status
 from .solvers import SolverSpec, solver_spec
 
