@@ -143,9 +143,8 @@ def test_joint_state_changed_in_place_to_nan_or_inf_is_refused(panda, field, bad
 # --- half-space normals --------------------------------------------------------------------------------------
 
 @settings(max_examples=80, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), log10_scale=st.floats(-11.9, 307.5), offset=st.floats(-1.0, 1.0))
-def test_halfspace_normal_of_any_representable_length_is_normalized(seed, log10_scale, offset):
-    """Regression: [1e308, 1e308, 0] overflowed in the norm and became a zero normal (a row that never binds)."""
+@given(seed=st.integers(0, 2**32 - 1), log10_scale=st.floats(-11.9, 150.0), offset=st.floats(-1.0, 1.0))
+def test_halfspace_normal_of_any_normalizable_length_is_normalized(seed, log10_scale, offset):
     rng = np.random.default_rng(seed)
     direction = rng.normal(size=3)
     direction /= np.linalg.norm(direction)
@@ -156,6 +155,13 @@ def test_halfspace_normal_of_any_representable_length_is_normalized(seed, log10_
     assert con.value(p, np.eye(3))[0] == pytest.approx(direction @ p - offset, abs=1e-12)
 
 
+@pytest.mark.parametrize("normal", [[1e308, 1e308, 0.0], [1e200, 0.0, 0.0], [-1e160, 1e160, 1e160]])
+def test_halfspace_normal_whose_norm_overflows_is_refused(normal):
+    """Regression: [1e308, 1e308, 0] overflowed in the norm and became a zero normal (a row that never binds)."""
+    with pytest.raises(ValueError, match=r"plane: normal rows \[1\] cannot be normalized: its norm overflows"):
+        sf.HalfSpace([[1.0, 0.0, 0.0], normal], [0.0, 0.5], gamma=-5.0, name="plane")
+
+
 @pytest.mark.parametrize("normal, offset", [
     ([1e-320, 0.0, 0.0], 0.1),  # subnormal: zero to round-off
     ([0.0, 0.0, 0.0], 0.0),
@@ -163,5 +169,5 @@ def test_halfspace_normal_of_any_representable_length_is_normalized(seed, log10_
     ([1e-10, 0.0, 0.0], 1e300),  # offset / |normal| overflows
 ])
 def test_halfspace_degenerate_normals_are_refused(normal, offset):
-    with pytest.raises(ValueError, match=r"plane: normal rows \[1\] are zero or too small"):
+    with pytest.raises(ValueError, match=r"plane: normal rows \[1\] cannot be normalized"):
         sf.HalfSpace([[1.0, 0.0, 0.0], normal], [0.0, offset], gamma=-5.0, name="plane")

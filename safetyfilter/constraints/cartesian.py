@@ -72,10 +72,10 @@ class HalfSpace(LinearPositionConstraint):
     """Half-spaces ``n_i^T p <= d_i``; ``normal`` is (3,) or (m, 3), ``offset`` scalar or (m,).
 
     Normals are normalized (and offsets scaled with them) so that ``h`` is a signed distance in metres and
-    ``gamma`` an acceleration along the normal; the norm is computed without overflow or underflow (a normal
-    ``[1e308, 1e308, 0]`` is the direction ``[1, 1, 0] / sqrt(2)``). A ``ValueError`` names the rows whose
-    normal is shorter than 1e-12 (zero, or a direction lost to round-off) or whose ``offset / |normal|``
-    overflows. Many planes in one ``HalfSpace`` are evaluated as one matrix
+    ``gamma`` an acceleration along the normal. A ``ValueError`` names the rows whose normal cannot be
+    normalized: shorter than 1e-12 (zero, or a direction lost to round-off), a norm that overflows (such as
+    ``[1e308, 1e308, 0]``), or an ``offset / |normal|`` that overflows. Many planes in one ``HalfSpace`` are
+    evaluated as one matrix
     product: prefer that to many one-row objects.
     """
 
@@ -85,18 +85,20 @@ class HalfSpace(LinearPositionConstraint):
         if d.shape[0] not in (1, N.shape[0]):
             raise ValueError(f"{name}: offset must be a scalar or have shape ({N.shape[0]},), got {d.shape}")
         d = np.broadcast_to(d, (N.shape[0],))
-        # the norm of each row scaled by its largest entry first: |[1e308, 1e308, 0]| would overflow to inf
-        # (and normalize to a zero normal), |[1e-200, 1e-200, 0]| underflow to 0
-        scale = np.abs(N).max(axis=1)
-        tiny = scale == 0.0
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            norms = scale * np.linalg.norm(N / np.where(tiny, 1.0, scale)[:, None], axis=1)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            norms = np.linalg.norm(N, axis=1)
             unit, off = N / norms[:, None], d / norms
-        bad = tiny | (norms < _MIN_NORMAL) | ~np.isfinite(unit).all(axis=1) | ~np.isfinite(off)
+        overflow = ~np.isfinite(norms)
+        small = norms < _MIN_NORMAL
+        bad = overflow | small | ~np.isfinite(off)
         if bad.any():
             rows = np.flatnonzero(bad).tolist()
-            raise ValueError(f"{name}: normal rows {rows} are zero or too small (norm below {_MIN_NORMAL:g}), or "
-                             f"their offset / norm overflows: normal={N[bad].tolist()}, offset={d[bad].tolist()}")
+            why = ("its norm overflows" if overflow[bad].all() else
+                   f"it is zero or too small (norm below {_MIN_NORMAL:g})" if small[bad].all() else
+                   "it is zero, too small or overflows, or offset / norm overflows")
+            raise ValueError(f"{name}: normal rows {rows} cannot be normalized: {why}: normal={N[bad].tolist()}, "
+                             f"offset={d[bad].tolist()}; give each normal with a norm between {_MIN_NORMAL:g} and "
+                             "about 1e154")
         labels = [str(i) for i in range(N.shape[0])] if N.shape[0] > 1 else ["plane"]
         super().__init__(unit, off, gamma, labels, name)
 
