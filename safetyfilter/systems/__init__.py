@@ -1,7 +1,8 @@
 """Systems give the frame quantities constraint rows need (docs/concepts.md)."""
 
 from .base import FrameKinematics, System
-from .cartesian import CartesianState, CartesianSystem
-from .manipulator import JointState, Manipulator
+from .cartesian import CartesianKinematics, CartesianState, CartesianSystem
+from .manipulator import JointState, Manipulator, ManipulatorKinematics
 
-__all__ = ["CartesianState", "CartesianSystem", "FrameKinematics", "JointState", "Manipulator", "System"]
+__all__ = ["CartesianKinematics", "CartesianState", "CartesianSystem", "FrameKinematics", "JointState", "Manipulator",
+           "ManipulatorKinematics", "System"]

@@ -317,9 +317,9 @@ class Manipulator:
 
 
 class ManipulatorKinematics:
-    """One kinematics workspace of a :class:`Manipulator` (from :meth:`Manipulator.bind`).
+    """One kinematics workspace of a :class:`~safetyfilter.Manipulator` (from :meth:`~safetyfilter.Manipulator.bind`).
 
-    Holds its own Pinocchio ``Data`` and :class:`FrameKinematics`; ``position`` and ``rotation`` of the
+    Holds its own Pinocchio ``Data`` and :class:`~safetyfilter.FrameKinematics`; ``position`` and ``rotation`` of the
     latter are views into that data, refreshed in place by every :meth:`kinematics`. Not picklable on
     purpose (views do not survive a pickle): pickle the robot, and bind again.
     """
@@ -342,7 +342,7 @@ class ManipulatorKinematics:
                         "copied or pickled: copy the Manipulator and call bind() on the copy")
 
     def kinematics(self, state: JointState) -> FrameKinematics:
-        """:meth:`Manipulator.kinematics` on this workspace (the result is reused by the next call)."""
+        """:meth:`~safetyfilter.Manipulator.kinematics` on this workspace (the result is reused by the next call)."""
         model, data, fid = self.model, self.data, self.frame_id
         q, v = state.q, state.v
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
