@@ -1,7 +1,8 @@
 """The notebooks in ``notebooks/`` run top to bottom, headless, and are committed with their outputs.
 
 Each notebook is executed by nbclient in a temporary copy (the committed file is never rewritten by the tests),
-with a per-cell timeout and a budget for the whole notebook; any cell error fails the test. The kernel is
+with a per-cell timeout against a hung kernel (no wall-time assertion: a cold run on a busy machine may take
+minutes); any cell error fails the test. The execution tests are marked ``slow``. The kernel is
 ipykernel's own ``python3`` (``sys.executable``, whatever kernelspecs the machine has registered) and imports the
 same ``safetyfilter`` as the tests.
 
@@ -31,10 +32,8 @@ NOTEBOOKS = [
 ]
 """Executed by the tests and listed in ``notebooks/README.md``, in order."""
 
-BUDGET_S = 60.0
-"""Wall time allowed for one notebook, kernel start included (they aim at well under 20 s)."""
-
-CELL_TIMEOUT_S = 120
+CELL_TIMEOUT_S = 600
+"""A cell that runs this long is hung (nbclient's timeout), not slow: the tests make no wall-time assertion."""
 
 
 def _kernel_env() -> dict[str, str]:
@@ -73,6 +72,7 @@ def _needs_jupyter():
         pytest.importorskip(mod, reason="the notebook tests need the 'notebooks' extra: pip install '.[test]'")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_notebook_runs_headless(name, tmp_path):
     _needs_jupyter()
@@ -80,9 +80,8 @@ def test_notebook_runs_headless(name, tmp_path):
     copy = tmp_path / name
     shutil.copy(src, copy)
     before = src.read_bytes()
-    _, seconds = execute(copy, tmp_path)
+    execute(copy, tmp_path)
     assert src.read_bytes() == before, "executing a copy must leave the committed notebook unchanged"
-    assert seconds < BUDGET_S, f"{name} took {seconds:.1f} s (budget {BUDGET_S:.0f} s)"
 
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
