@@ -1,8 +1,17 @@
-"""The benchmark grid: scenarios x laws x backends, every run measured the same way (:func:`evaluate`).
+"""The benchmark grid: scenarios x laws x backends, every run measured the same way (:func:`run_cell`).
 
 Runs go to worker processes (``jobs``; default: the cores). A run that fails is a row with its error, not a
 crash of the grid. Parallel runs contend for the cores, so step times from ``jobs > 1`` are for comparison
 within one report only; timings meant to be quoted come from ``jobs = 1`` (the header says how many ran).
+
+Columns. Every key of a row has its unit and meaning in :func:`schema` (:data:`SCHEMA` and, per group of rows,
+the overshoot columns of :func:`overshoot_schema`). The terminal and markdown tables print a legend of the
+columns they show under the table; the JSON output is an object whose ``columns`` holds the schema of every
+key; the CSV's first line names the keys and ``bench --out`` writes the schema beside it as
+``<name>.columns.csv`` (column, unit, meaning). No column mixes units: the overshoot (the deepest penetration
+``max(0, max_k max_i h_i)``) is reported per group of rows of one unit (:data:`~safetyfilter.metrics.ROW_GROUPS`:
+position rows in mm, orientation and joint position rows in mrad, joint velocity rows in mrad/s), each with the
+row that gives it.
 """
 
 from __future__ import annotations
@@ -24,12 +33,89 @@ from . import report, scenarios
 from .backends.registry import backend as make_backend
 from .backends.registry import backend_names
 from .laws import LAW_NAMES, make_law
-from .metrics import METRIC_NAMES, evaluate, overshoot_by_row
+from .metrics import METRIC_NAMES, ROW_GROUPS, evaluate, overshoot_by_group, overshoot_by_row
 from .suites import SUITES, Suite
 
-COLUMNS = ("scenario", "law", "backend", "switches", "tv_u", "hfc", "overshoot", "worst_row", "overshoot_actual",
-           "violation_time", "intervention", "step_us_median", "step_us_p99", "failures", "relaxed", "unmet", "error")
-"""The columns of the human-readable tables (CSV and JSON carry every key of a row)."""
+MIXED_UNITS = ("overshoot", "overshoot_actual")
+"""Keys of :func:`~safetyfilter.metrics.evaluate` that are maxima over rows of different units: a bench row
+carries their split by group of rows instead (:func:`overshoot_columns`)."""
+
+SCHEMA: dict[str, dict[str, str]] = {
+    "scenario": {"unit": "", "meaning": "registered scenario (`safetyfilter list`)"},
+    "law": {"unit": "", "meaning": "invariance law: conventional (13), reduced-paper (printed), reduced (corrected), "
+                                   "discrete"},
+    "backend": {"unit": "", "meaning": "analytic (closed form (14)) or qp:<solver> / cvxpy:<solver>"},
+    "switches": {"unit": "", "meaning": "flips of any row's 'correction binds' flag between steps (chattering)"},
+    "tv_u": {"unit": "SI/s", "meaning": "total variation of the command per second, summed over inputs (m/s^3 and "
+                                        "rad/s^3 added for the Cartesian system)"},
+    "hfc": {"unit": "SI/s", "meaning": "high-frequency content of the command: sum over frequencies of f times "
+                                       "amplitude, summed over inputs"},
+    "violation_time": {"unit": "s", "meaning": "time with any row of the desired trajectory past its bound "
+                                               "(h > 1e-9)"},
+    "intervention": {"unit": "SI", "meaning": "mean over steps of |u - u_nom|_2, the command's change (m/s^2 and "
+                                              "rad/s^2 combined for the Cartesian system)"},
+    "step_us_median": {"unit": "us", "meaning": "median wall time of SafetyFilter.step (first 100 steps left out)"},
+    "step_us_p99": {"unit": "us", "meaning": "99th percentile of the step time"},
+    "step_us_max": {"unit": "us", "meaning": "largest step time"},
+    "failures": {"unit": "steps", "meaning": "steps whose status says a row was not met (overconstrained, "
+                                             "inaccurate, fallback, failed, error)"},
+    "relaxed": {"unit": "steps", "meaning": "steps solved only with slack on the rows (status relaxed)"},
+    "unmet": {"unit": "steps", "meaning": "steps whose applied command misses an active row's bound by more than "
+                                          "1e-6 max(1, |zhat|)"},
+    "max_unmet": {"unit": "SI", "meaning": "largest such miss, in the row's unit of h_dd (m/s^2, rad/s^2)"},
+    "overshoot_rows": {"unit": "", "meaning": "per violated row: its overshoot on the desired trajectory, in the "
+                                              "row's SI unit (m, rad, rad/s)"},
+    "steps": {"unit": "steps", "meaning": "control steps simulated"},
+    "statuses": {"unit": "steps", "meaning": "steps per filter status"},
+    "wall_s": {"unit": "s", "meaning": "wall time of the whole run (simulation and metrics)"},
+    "error": {"unit": "", "meaning": "empty, or why the run failed (its metrics are then empty)"},
+}
+"""Unit and meaning of the fixed columns of a bench row (the overshoot columns: :func:`overshoot_schema`)."""
+
+_KEYS = ("scenario", "law", "backend")
+_COMMAND = ("switches", "tv_u", "hfc", "intervention", "violation_time")
+_SOLVER = ("step_us_median", "step_us_p99", "failures", "relaxed", "unmet", "error")
+
+
+def overshoot_columns(group: str) -> tuple[str, str, str, str]:
+    """The keys of a group's overshoot: desired value, its row, actual value, its row (e.g. ``overshoot_pos_mm``,
+    ``overshoot_pos_row``, ``overshoot_actual_pos_mm``, ``overshoot_actual_pos_row``)."""
+    unit = ROW_GROUPS[group][1].replace("/", "_")
+    suffix = f"_{unit}" if unit else ""
+    return (f"overshoot_{group}{suffix}", f"overshoot_{group}_row", f"overshoot_actual_{group}{suffix}",
+            f"overshoot_actual_{group}_row")
+
+
+def overshoot_schema(group: str) -> dict[str, dict[str, str]]:
+    """Unit and meaning of a group's four overshoot columns."""
+    _, unit, _, rows = ROW_GROUPS[group]
+    des, des_row, act, act_row = overshoot_columns(group)
+    what = "deepest penetration max(0, max h) over the {}, on the {}" + (" (each row in its own unit)"
+                                                                         if not unit else "")
+    return {des: {"unit": unit, "meaning": what.format(rows, "desired (filtered) trajectory")},
+            des_row: {"unit": "", "meaning": f"the row that gives {des} (empty if none is violated)"},
+            act: {"unit": unit, "meaning": what.format(rows, "tracking robot's trajectory")},
+            act_row: {"unit": "", "meaning": f"the row that gives {act} (empty if none is violated)"}}
+
+
+def schema() -> dict[str, dict[str, str]]:
+    """Unit and meaning of every key a bench row can have (:data:`SCHEMA` and every group's overshoot)."""
+    out = dict(SCHEMA)
+    for g in ROW_GROUPS:
+        out.update(overshoot_schema(g))
+    return out
+
+
+def columns(rows: Sequence[dict]) -> dict[str, list[str]]:
+    """The human tables for ``rows``, as :func:`~safetyfilter.report.render`'s sections: ``command``
+    (chattering and intervention), ``solver`` (step times and statuses) and, per group of rows present in
+    ``rows`` (:data:`ROW_GROUPS`), its overshoot (the deepest penetration of the desired and of the actual
+    trajectory, each with its row), all keyed by scenario, law and backend."""
+    out = {"command": [*_KEYS, *_COMMAND], "solver": [*_KEYS, *_SOLVER]}
+    for g, (_, unit, _, what) in ROW_GROUPS.items():
+        if any(overshoot_columns(g)[0] in r for r in rows):
+            out[f"overshoot: {what}" + (f" [{unit}]" if unit else "")] = [*_KEYS, *overshoot_columns(g)]
+    return out
 
 
 @dataclass(frozen=True)
@@ -65,7 +151,9 @@ def expand(scenario_names: Iterable[str], laws: Iterable[str], backends: Iterabl
     return [Case(s, law, b) for s in scenario_names for law in laws for b in backends]
 
 
-def _scenario_options(name: str, seed: int | None, duration: float | None) -> dict:
+def scenario_options(name: str, seed: int | None, duration: float | None) -> dict:
+    """The grid's ``seed`` and ``duration`` as options of scenario ``name``, each only if its factory takes it
+    (a scenario without random parts has no seed; the header says which seed ran)."""
     accepted = inspect.signature(scenarios.registry._factory(name)).parameters
     options = {}
     if seed is not None and "seed" in accepted:
@@ -75,29 +163,59 @@ def _scenario_options(name: str, seed: int | None, duration: float | None) -> di
     return options
 
 
-def run_case(case: Case, seed: int | None = None, duration: float | None = None) -> dict:
-    """Simulate one case and return its row: the names, :func:`evaluate`'s metrics, the statuses, the wall time,
-    and ``error`` (empty, or what went wrong: the metrics are then NaN)."""
+def run_cell(scenario: str, law: str, backend: str, options: dict | None = None) -> tuple[object, dict]:
+    """Build one cell of the grid (scenario, law, backend, options), simulate it and measure it: what
+    ``safetyfilter bench`` does for each cell and ``safetyfilter run`` for one.
+
+    Parameters
+    ----------
+    scenario, law, backend
+        Registered names (``safetyfilter list``).
+    options
+        Keyword arguments of the scenario's factory (``duration``, ``seed``, ``plant_kind``, ...); an option
+        the factory does not take raises (the bench passes only those it takes: :func:`scenario_options`).
+
+    Returns
+    -------
+    ``(trajectory, row)``: the :class:`~safetyfilter.Trajectory` and its row, with the names, every metric of
+    :func:`~safetyfilter.metrics.evaluate` but the unit-mixing :data:`MIXED_UNITS`, the overshoot per group of
+    rows (:func:`overshoot_columns`), ``overshoot_rows``, ``steps`` and ``statuses``; units in :func:`schema`.
+
+    Raises
+    ------
+    ValueError, TypeError, ImportError
+        From the scenario, law or backend (an unknown name, a bad option, a missing extra).
+    """
     from .sim import simulate
 
+    row: dict = {"scenario": scenario, "law": law, "backend": backend}
+    scen = scenarios.get(scenario, **dict(options or {}))
+    with warnings.catch_warnings():  # qpsolvers warns on every inexact SCS exit; the statuses say it
+        warnings.filterwarnings("ignore", category=UserWarning, module=r"qpsolvers\.")
+        traj = simulate(scen, law=law, backend=backend)
+    row.update({k: v for k, v in evaluate(traj).items() if k not in MIXED_UNITS})
+    for g, entry in overshoot_by_group(traj).items():
+        des, des_row, act, act_row = overshoot_columns(g)
+        scale = ROW_GROUPS[g][2]
+        row[des], row[des_row] = entry["desired"][0] * scale, entry["desired"][1]
+        row[act], row[act_row] = entry["actual"][0] * scale, entry["actual"][1]
+    row["overshoot_rows"] = {label: d for label, (d, _) in overshoot_by_row(traj).items() if d > 0}
+    row["steps"] = traj.steps
+    row["statuses"] = ", ".join(f"{k} {v}" for k, v in sorted(traj.status_counts().items()))
+    row["error"] = ""
+    return traj, row
+
+
+def run_case(case: Case, seed: int | None = None, duration: float | None = None) -> dict:
+    """:func:`run_cell`'s row for one case of the grid, plus ``wall_s``; ``error`` is empty, or what went wrong
+    (the metrics are then NaN: a failed run is a row of the report, not a crash of the grid)."""
     t0 = time.perf_counter()
-    row: dict = {"scenario": case.scenario, "law": case.law, "backend": case.backend}
     try:
-        scen = scenarios.get(case.scenario, **_scenario_options(case.scenario, seed, duration))
-        with warnings.catch_warnings():  # qpsolvers warns on every inexact SCS exit; the statuses say it
-            warnings.filterwarnings("ignore", category=UserWarning, module=r"qpsolvers\.")
-            traj = simulate(scen, law=case.law, backend=case.backend)
-        row.update(evaluate(traj))
-        by_row = {label: d for label, (d, _) in overshoot_by_row(traj).items() if d > 0}
-        # overshoot is the max over rows of different units (m, rad): name the row it comes from
-        row["worst_row"] = max(by_row, key=by_row.get) if by_row else ""
-        row["overshoot_rows"] = by_row
-        row["steps"] = traj.steps
-        row["statuses"] = ", ".join(f"{k} {v}" for k, v in sorted(traj.status_counts().items()))
-        row["error"] = ""
-    except Exception as exc:  # a failed run is a row of the report, not a crash of the grid
-        row.update({name: math.nan for name in METRIC_NAMES})
-        row["worst_row"], row["overshoot_rows"] = "", {}
+        _, row = run_cell(case.scenario, case.law, case.backend, scenario_options(case.scenario, seed, duration))
+    except Exception as exc:
+        row = {"scenario": case.scenario, "law": case.law, "backend": case.backend}
+        row.update({name: math.nan for name in METRIC_NAMES if name not in MIXED_UNITS})
+        row["overshoot_rows"] = {}
         row["error"] = f"{type(exc).__name__}: {exc}"
     row["wall_s"] = time.perf_counter() - t0
     return row
@@ -172,7 +290,7 @@ def header(cases: Sequence[Case], jobs: int, seed: int | None, duration: float |
         out["duration override"] = f"{duration:g} s"
     for name in scen_names:
         try:
-            d = scenarios.get(name, **_scenario_options(name, seed, duration)).describe()
+            d = scenarios.get(name, **scenario_options(name, seed, duration)).describe()
         except Exception:
             continue
         out[f"scenario {name}"] = {k: v for k, v in d.items() if k != "scenario"}
@@ -189,16 +307,57 @@ def header(cases: Sequence[Case], jobs: int, seed: int | None, duration: float |
     return out
 
 
+def render(rows: Sequence[dict], head: dict, fmt: str, title: str = "safetyfilter bench") -> str:
+    """The report of ``rows`` in ``fmt`` (see :func:`~safetyfilter.report.render`): the human tables show
+    :func:`columns` with their legend, the JSON carries :func:`schema` as ``columns``."""
+    return report.render(rows, columns(rows), fmt, header=head, title=title, schema=schema())
+
+
+def schema_csv(rows: Sequence[dict]) -> str:
+    """``column,unit,meaning`` for every key of ``rows`` (the CSV report's sidecar)."""
+    import csv
+    import io
+
+    sch = schema()
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(("column", "unit", "meaning"))
+    writer.writerows((k, sch[k]["unit"], sch[k]["meaning"]) for k in keys if k in sch)
+    return buf.getvalue()
+
+
 def write_outputs(rows: Sequence[dict], head: dict, out_dir: str | Path, name: str) -> list[Path]:
-    """``<name>.md`` (with the header), ``<name>.csv`` and ``<name>.json`` in ``out_dir``."""
+    """``<name>.md`` (with the header and the legend), ``<name>.csv``, ``<name>.columns.csv`` (the CSV's
+    schema: column, unit, meaning) and ``<name>.json`` (header, schema and rows) in ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for fmt, ext in (("markdown", "md"), ("csv", "csv"), ("json", "json")):
         path = out / f"{name}.{ext}"
-        path.write_text(report.render(rows, COLUMNS, fmt, header=head, title=f"safetyfilter bench: {name}"))
+        path.write_text(render(rows, head, fmt, title=f"safetyfilter bench: {name}"))
         paths.append(path)
+    path = out / f"{name}.columns.csv"
+    path.write_text(schema_csv(rows))
+    paths.insert(2, path)
     return paths
+
+
+QP_FIGURES = ("overconstrained", "saturation")
+"""Scenarios whose figure shows a QP backend: they exist for what only a QP does (more active rows than inputs;
+input bounds it holds, with slack when braking in time is infeasible)."""
+
+
+def figure_backend(scenario: str, backends: Sequence[str]) -> tuple[str, str]:
+    """The backend of a scenario's figure among the selected ``backends``, and a note (empty, or why it is not
+    the one the scenario is for): a QP (``qp:daqp`` first) for :data:`QP_FIGURES`, else the first selected."""
+    if scenario not in QP_FIGURES:
+        return backends[0], ""
+    qps = [b for b in backends if b.startswith(("qp:", "cvxpy:"))]
+    if not qps:
+        return backends[0], (f"figure of {scenario} with {backends[0]}: no QP backend selected (the scenario is "
+                             "about what a QP does)")
+    return ("qp:daqp" if "qp:daqp" in qps else qps[0]), ""
 
 
 def plot_scenario(scenario: str, laws: Sequence[str], backend: str, path: str | Path, seed: int | None = None,
@@ -211,24 +370,29 @@ def plot_scenario(scenario: str, laws: Sequence[str], backend: str, path: str | 
     try:
         runs = {}
         for law in laws:
-            scen = scenarios.get(scenario, **_scenario_options(scenario, seed, duration))
+            scen = scenarios.get(scenario, **scenario_options(scenario, seed, duration))
             runs[law] = simulate(scen, law=law, backend=backend)
-        plot_comparison(runs, path, title=f"{scenario}: laws compared ({backend})")
+        plot_comparison(runs, path, title=f"{scenario}: laws compared (backend {backend})")
     except Exception as exc:
         return f"no figure for {scenario}: {type(exc).__name__}: {exc}"
     return str(path)
 
 
-def plot_scenarios(scenario_names: Sequence[str], laws: Sequence[str], backend: str, out_dir: str | Path,
-                   jobs: int = 1, seed: int | None = None, duration: float | None = None) -> list[str]:
+def plot_scenarios(scenario_names: Sequence[str], laws: Sequence[str], backends: Sequence[str],
+                   out_dir: str | Path, jobs: int = 1, seed: int | None = None,
+                   duration: float | None = None) -> list[str]:
+    """A figure per scenario (``<out_dir>/<scenario>.png``), each with :func:`figure_backend`; returns per
+    scenario the path written or why there is none, and the notes of :func:`figure_backend`."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    args = [(s, laws, backend, out / f"{s}.png", seed, duration) for s in scenario_names]
+    chosen = [figure_backend(s, backends) for s in scenario_names]
+    notes = [note for _, note in chosen if note]
+    args = [(s, laws, b, out / f"{s}.png", seed, duration) for s, (b, _) in zip(scenario_names, chosen, strict=True)]
     if jobs == 1:
         with quiet_stdout():
-            return [plot_scenario(*a) for a in args]
+            return [plot_scenario(*a) for a in args] + notes
     with _pool(jobs) as pool:
-        return list(pool.map(plot_scenario, *zip(*args, strict=True)))
+        return list(pool.map(plot_scenario, *zip(*args, strict=True))) + notes
 
 
 def resolve(suite: Suite, scenario_names: Sequence[str] | None, laws: Sequence[str] | None,

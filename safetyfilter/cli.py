@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import os
 import sys
+import textwrap
 import time
 
 FORMATS = ("table", "json")
@@ -16,7 +15,15 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="safetyfilter", description="Safety filters for robots: benchmark and runs.")
     p.add_argument("--version", action="store_true", help="print the version and exit")
     sub = p.add_subparsers(dest="command")
-    bench = sub.add_parser("bench", help="run the benchmark grid: scenarios x laws x backends, one table")
+    bench = sub.add_parser(
+        "bench", help="run the benchmark grid: scenarios x laws x backends, one table",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="columns: the table and markdown formats print each column's unit and meaning under the table; "
+               "json is an\nobject {title, header, columns, rows} whose 'columns' holds the unit and meaning of "
+               "every key; csv\nnames the keys on its first line, and --out writes their units and meanings "
+               "beside it as\n<name>.columns.csv. The overshoot is reported per group of rows of one unit "
+               "(position rows in mm,\norientation and joint position rows in mrad, joint velocity rows in "
+               "mrad/s), each with its row.")
     bench.add_argument("--suite", default="default", help="a named suite (default: default; see `list`)")
     bench.add_argument("--scenario", action="append", help="a scenario to run (repeatable; default: the suite's)")
     bench.add_argument("--law", action="append", help="a law to run (repeatable; default: the suite's)")
@@ -50,45 +57,43 @@ def _fail(message: str) -> int:
     return 2
 
 
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if hasattr(value, "tolist"):
-        return _jsonable(value.tolist())
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    return value
-
-
 def _format_value(v) -> str:
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return str(v)
+    from .report import format_value
+
+    return format_value(v)
 
 
 def _table(report: dict) -> str:
     meta = report["params"]
     law_params = " ".join(f"{k}={v}" for k, v in meta.get("law_params_used", {}).items())
     plant = meta.get("plant_params", {}).get("plant")
+    schema = report["schema"]
     width = max(len(k) for k in report["metrics"])
+    units = {k: schema.get(k, {}).get("unit", "") for k in report["metrics"]}
+    uw = max(len(u) for u in units.values())
     lines = [f"scenario  {report['scenario']}: {meta.get('description', '')}",
              f"law       {report['law']}  {law_params}".rstrip(),
              f"backend   {report['backend']}",
              f"run       {meta.get('steps')} steps of {meta.get('dt')} s, plant {plant}",
-             "", "metric".ljust(width) + "  value"]
-    lines += [k.ljust(width) + "  " + _format_value(v) for k, v in report["metrics"].items()]
-    lines += ["", f"{'row':14s} {'overshoot':>11s} {'actual':>11s} {'bound':>11s} {'switches':>8s}"]
+             "", "metric".ljust(width) + "  " + "value".rjust(10) + "  " + "unit".ljust(uw) + "  meaning"]
+    indent = width + 10 + uw + 6
+    for k, v in report["metrics"].items():  # meanings wrap within 120 columns
+        meaning = textwrap.wrap(schema.get(k, {}).get("meaning", ""), 120 - indent) or [""]
+        lines.append(f"{k.ljust(width)}  {_format_value(v).rjust(10)}  {units[k].ljust(uw)}  {meaning[0]}".rstrip())
+        lines += [" " * indent + more for more in meaning[1:]]
+    lines += ["", f"{'row':14s} {'unit':>6s} {'overshoot':>11s} {'actual':>11s} {'bound':>11s} {'switches':>8s}"]
     for label, r in report["rows"].items():
-        lines.append(f"{label:14s} {r['overshoot']:11.3e} {r['overshoot_actual']:11.3e} {r['bound']:11.3e} "
-                     f"{r['switches']:8d}")
+        lines.append(f"{label:14s} {r['unit']:>6s} {r['overshoot']:11.3e} {r['overshoot_actual']:11.3e} "
+                     f"{r['bound']:11.3e} {r['switches']:8d}")
+    lines += ["", "per row, in the row's SI unit: overshoot = max(0, max h) of the desired (filtered) trajectory, "
+                  "actual = of the", "tracking robot's, bound = the Euler bound B on the desired one "
+                  "(metrics.penetration_bound), switches = flips of", "its 'correction binds' flag"]
     return "\n".join(lines)
 
 
 def _run(args) -> int:
     import safetyfilter as sf
-    from safetyfilter import metrics
+    from safetyfilter import bench, metrics, report
 
     if args.scenario not in sf.scenarios.names():
         return _fail(f"unknown scenario {args.scenario!r}; choose one of {', '.join(sf.scenarios.names())}")
@@ -101,33 +106,35 @@ def _run(args) -> int:
         if value is not None:
             options[key] = value
     try:
-        scenario = sf.scenarios.get(args.scenario, **options)
+        sf.scenarios.get(args.scenario, **options)  # validate the options before the run
     except (ValueError, ImportError) as exc:
         return _fail(str(exc))
     try:
         sf.backend(args.backend)  # validate the name before the run
     except (ValueError, TypeError, ImportError) as exc:
         return _fail(f"backend {args.backend!r}: {exc}")
-    traj = sf.simulate(scenario, law=args.law, backend=args.backend)
+    traj, cell = bench.run_cell(args.scenario, args.law, args.backend, options)
     row_bound = metrics.trajectory_penetration_bound(traj)
     per_row_switches = (traj.binding[1:] != traj.binding[:-1]).sum(axis=0)
-    rows = {lab: {"overshoot": d, "overshoot_actual": a, "bound": float(bnd), "switches": int(s)}
-            for (lab, (d, a)), bnd, s in zip(metrics.overshoot_by_row(traj).items(), row_bound, per_row_switches,
-                                             strict=True)}
+    units = [metrics.ROW_GROUPS[g][0] for g in metrics.row_groups(traj)]
+    rows = {lab: {"unit": unit, "overshoot": d, "overshoot_actual": a, "bound": float(bnd), "switches": int(s)}
+            for (lab, (d, a)), unit, bnd, s in zip(metrics.overshoot_by_row(traj).items(), units, row_bound,
+                                                   per_row_switches, strict=True)}
     meta = dict(traj.meta)
     meta["law_params_used"] = {k: meta[k] for k in ("n", "g", "gamma_min") if k in meta}
-    report = {"scenario": scenario.name, "law": args.law, "backend": args.backend,
-              "metrics": sf.evaluate(traj), "rows": rows, "params": meta}
+    names = ("scenario", "law", "backend", "error", "overshoot_rows")
+    measured = {k: v for k, v in cell.items() if k not in names}
     if args.plot:
         from safetyfilter.plotting import plot_run
 
         plot_run(traj, args.plot)
     if args.format == "json":
-        flat = {"scenario": report["scenario"], "law": report["law"], "backend": report["backend"],
-                **report["metrics"], "rows": rows, "params": meta}
-        print(json.dumps(_jsonable(flat), indent=2))
+        schema = bench.schema()
+        print(report.to_json({**{k: cell[k] for k in ("scenario", "law", "backend")}, **measured, "rows": rows,
+                              "params": meta, "columns": {k: schema[k] for k in measured if k in schema}}), end="")
     else:
-        print(_table(report))
+        print(_table({"scenario": cell["scenario"], "law": args.law, "backend": args.backend, "metrics": measured,
+                      "rows": rows, "params": meta, "schema": bench.schema()}))
     return 0
 
 
@@ -164,12 +171,12 @@ def _bench(args) -> int:
     else:
         rows = bench.run_grid(cases, jobs, args.seed, duration)
     head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped)
-    print(report.render(rows, bench.COLUMNS, args.format, header=head, title="safetyfilter bench"), end="")
+    print(bench.render(rows, head, args.format), end="")
     if args.out:
         name = args.name or (args.suite if not (args.scenario or args.law or args.backend) else "bench")
         paths = bench.write_outputs(rows, head, args.out, name)
         if args.plots:
-            paths += bench.plot_scenarios(runnable, laws, backends[0], args.out, jobs, args.seed, duration)
+            paths += bench.plot_scenarios(runnable, laws, backends, args.out, jobs, args.seed, duration)
         print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr)
     return 0
 

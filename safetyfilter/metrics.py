@@ -156,7 +156,11 @@ def max_unmet(z, zhat, active) -> float:
 def evaluate(traj) -> dict[str, float | int]:
     """All metrics of a run, keyed by :data:`METRIC_NAMES` (the definitions are the functions of this module).
 
-    ``overshoot`` is taken on the desired (filtered) trajectory, ``overshoot_actual`` on the tracking robot's.
+    ``overshoot`` is taken on the desired (filtered) trajectory, ``overshoot_actual`` on the tracking robot's;
+    both are maxima over *all* rows, whatever their unit (m or rad): :func:`overshoot_by_group` splits them by
+    unit and names the row (the bench reports those). ``tv_u``, ``hfc`` and ``intervention`` sum or combine
+    the command's components in their SI units (m/s^2 and rad/s^2 for the Cartesian system, rad/s^2 for a
+    manipulator's joints).
     """
     out = {
         "switches": switches(traj.binding),
@@ -180,6 +184,63 @@ def overshoot_by_row(traj) -> dict[str, tuple[float, float]]:
     des = np.maximum(traj.h.max(axis=0), 0.0)
     act = np.maximum(traj.h_actual.max(axis=0), 0.0)
     return {lab: (float(d), float(a)) for lab, d, a in zip(traj.labels, des, act, strict=True)}
+
+
+ROW_GROUPS = {
+    "pos": ("m", "mm", 1e3, "task-space position rows (box faces, half-spaces, spheres)"),
+    "rot": ("rad", "mrad", 1e3, "orientation rows (cone angles)"),
+    "joint": ("rad", "mrad", 1e3, "joint position rows (revolute joints: radians)"),
+    "jvel": ("rad/s", "mrad/s", 1e3, "joint velocity rows"),
+    "other": ("", "", 1.0, "rows of other kinds (a user's function rows), each in its own unit"),
+}
+"""Rows grouped by their unit, so that no figure mixes metres and radians: per group the SI unit of ``h``, the
+unit reports show it in, the factor from one to the other, and which rows it holds (:func:`row_groups`)."""
+
+
+def row_groups(traj) -> tuple[str, ...]:
+    """The :data:`ROW_GROUPS` key of each row of a run (in the order of ``traj.labels``), from its constraint's
+    kind: ``pos`` (m), ``rot`` (rad), ``joint`` (rad), ``jvel`` (rad/s), ``other`` (rows whose unit the
+    package does not know: :class:`~safetyfilter.FunctionConstraint` and a user's own classes)."""
+    from .constraints import JointPositionLimits, JointVelocityLimits, OrientationCone, Sphere
+    from .constraints.cartesian import LinearPositionConstraint
+
+    kinds = ((LinearPositionConstraint, "pos"), (Sphere, "pos"), (OrientationCone, "rot"),
+             (JointPositionLimits, "joint"), (JointVelocityLimits, "jvel"))
+    cons = traj.constraints
+    if cons is None:
+        return ("other",) * len(traj.labels)
+    out = []
+    for con in cons:
+        group = next((g for cls, g in kinds if isinstance(con, cls)), "other")
+        out += [group] * con.size
+    if len(out) != len(traj.labels):  # a set whose sizes do not add up would mislabel every unit: refuse
+        raise ValueError(f"the run's constraints give {len(out)} rows, its labels {len(traj.labels)}")
+    return tuple(out)
+
+
+def overshoot_by_group(traj) -> dict[str, dict[str, tuple[float, str]]]:
+    """Per group of rows present in the run (:data:`ROW_GROUPS`), the deepest penetration and the row it comes
+    from: ``{group: {"desired": (value, row), "actual": (value, row)}}``.
+
+    ``value`` is ``max(0, max_k max_i h_i)`` over the group's rows, in the group's SI unit (m, rad, rad/s),
+    on the desired (filtered) trajectory and on the tracking robot's; ``row`` is the label of the row that
+    gives it (empty when no row of the group is ever violated, the value then 0).
+    """
+    groups = np.asarray(row_groups(traj))
+    by_row = overshoot_by_row(traj)
+    labels = list(traj.labels)
+    out = {}
+    for g in ROW_GROUPS:
+        idx = np.flatnonzero(groups == g)
+        if idx.size == 0:
+            continue
+        entry = {}
+        for k, which in enumerate(("desired", "actual")):
+            vals = np.array([by_row[labels[i]][k] for i in idx])
+            j = int(np.argmax(vals))
+            entry[which] = (float(vals[j]), labels[idx[j]] if vals[j] > 0 else "")
+        out[g] = entry
+    return out
 
 
 def penetration_bound(h, hdot, z, gamma, dt: float, curvature=None, relative_degree=None) -> np.ndarray:

@@ -16,8 +16,8 @@ from safetyfilter.metrics import METRIC_NAMES
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = ["--scenario", "corner", "--law", "conventional", "--law", "reduced", "--backend", "analytic",
          "--duration", "1.0", "--jobs", "1"]
-KEYS = {"scenario", "law", "backend", "switches", "tv_u", "hfc", "overshoot", "overshoot_actual", "violation_time",
-        "intervention", "step_us_median", "step_us_p99", "failures"}
+KEYS = {"scenario", "law", "backend", "switches", "tv_u", "hfc", "overshoot_pos_mm", "overshoot_actual_pos_mm",
+        "overshoot_rot_mrad", "violation_time", "intervention", "step_us_median", "step_us_p99", "failures"}
 
 
 def cli(*args, check=True):
@@ -29,11 +29,12 @@ def cli(*args, check=True):
     return proc
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", ["table", "markdown", "csv", "json"])
 def test_bench_every_format_end_to_end(fmt):
     out = cli("bench", *SMALL, "--format", fmt).stdout
     if fmt == "json":
-        rows = json.loads(out)
+        rows = json.loads(out)["rows"]
         assert len(rows) == 2 and KEYS <= set(rows[0])
         assert [r["law"] for r in rows] == ["conventional", "reduced"] and rows[0]["error"] == ""
         assert rows[0]["switches"] > 10 * rows[1]["switches"]  # the reduction chatters less, even in 1 s
@@ -47,14 +48,16 @@ def test_bench_every_format_end_to_end(fmt):
         assert "\x1b[" not in out  # no progress bar or colour in the output
 
 
+@pytest.mark.slow
 def test_bench_out_writes_md_csv_json_and_plots(tmp_path):
     proc = cli("bench", *SMALL, "--out", str(tmp_path), "--name", "small", "--plots")
-    for ext in ("md", "csv", "json"):
+    for ext in ("md", "csv", "columns.csv", "json"):
         assert (tmp_path / f"small.{ext}").stat().st_size > 0
     assert (tmp_path / "corner.png").stat().st_size > 10_000
     assert "machine:" in (tmp_path / "small.md").read_text() and "wrote" in proc.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, needle", [
     (["--backend", "qp:nosuch"], "qp:nosuch"),
     (["--scenario", "nope"], "unknown scenario 'nope'; choose one of paper-sim"),
@@ -69,6 +72,7 @@ def test_bench_bad_names_exit_non_zero_naming_the_value(args, needle):
     assert proc.returncode != 0 and needle in proc.stderr and proc.stdout == ""
 
 
+@pytest.mark.slow
 def test_list_names_scenarios_laws_backends_and_suites():
     out = cli("list").stdout
     for needle in ("scenarios:", "paper-sim", "laws:", "discrete", "backends", "analytic", "qp:daqp", "suites:",
@@ -83,7 +87,9 @@ def test_a_failing_run_is_a_row_not_a_crash(monkeypatch):
     monkeypatch.setattr("safetyfilter.sim.simulate", broken)
     row = bench.run_case(bench.Case("corner", "reduced", "analytic"), duration=0.1)
     assert row["error"] == "RuntimeError: solver exploded"
-    assert all(row[name] != row[name] for name in METRIC_NAMES)  # NaN: no number pretends to be a result
+    # NaN: no number pretends to be a result (and no unit-mixing overshoot is carried)
+    assert all(row[name] != row[name] for name in METRIC_NAMES if name not in bench.MIXED_UNITS)
+    assert not set(bench.MIXED_UNITS) & set(row)
 
 
 def test_grid_order_and_parallel_rows_match_serial():
@@ -91,9 +97,11 @@ def test_grid_order_and_parallel_rows_match_serial():
     serial = bench.run_grid(cases, jobs=1, duration=0.2)
     parallel = bench.run_grid(cases, jobs=2, duration=0.2)
     for s, p in zip(serial, parallel, strict=True):
-        assert (s["law"], s["switches"], s["overshoot"]) == (p["law"], p["switches"], p["overshoot"])
+        keys = ("law", "switches", "overshoot_pos_mm", "overshoot_pos_row", "overshoot_actual_rot_mrad")
+        assert [s[k] for k in keys] == [p[k] for k in keys]
 
 
+@pytest.mark.slow
 def test_machine_readable_output_survives_solvers_that_print_from_c():
     """HiGHS prints a banner to file descriptor 1 on its first solve: it must not reach the report."""
     from safetyfilter import backend_names
@@ -103,5 +111,5 @@ def test_machine_readable_output_survives_solvers_that_print_from_c():
     for jobs in ("1", "2"):
         out = cli("bench", "--scenario", "saturation", "--law", "reduced", "--backend", "qp:highs",
                   "--backend", "analytic", "--duration", "0.5", "--jobs", jobs, "--format", "json").stdout
-        rows = json.loads(out)
+        rows = json.loads(out)["rows"]
         assert [r["backend"] for r in rows] == ["qp:highs", "analytic"] and rows[0]["error"] == ""

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from safetyfilter import bench
 from safetyfilter.cli import main
 from safetyfilter.metrics import METRIC_NAMES
 
@@ -18,11 +19,27 @@ def test_run_prints_every_metric_as_json(capsys):
     assert main(["run", "corner", "--law", "conventional", "--duration", "1", "--format", "json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["scenario"] == "corner" and out["law"] == "conventional" and out["backend"] == "analytic"
-    assert set(METRIC_NAMES) <= set(out)
+    assert set(METRIC_NAMES) - set(bench.MIXED_UNITS) <= set(out) and not set(bench.MIXED_UNITS) & set(out)
     assert out["switches"] > 0 and out["failures"] == 0
     assert set(out["rows"]) == {"box.x_min", "box.y_min", "box.z_min", "box.x_max", "box.y_max", "box.z_max",
                                 "cone.angle"}
+    assert {r["unit"] for lab, r in out["rows"].items() if lab.startswith("box.")} == {"m"}
+    assert out["rows"]["cone.angle"]["unit"] == "rad"
     assert out["params"]["M_p"] == 10.0
+    assert out["columns"]["overshoot_pos_mm"]["unit"] == "mm" and out["columns"]["tv_u"]["meaning"]
+
+
+def test_run_measures_its_cell_as_the_bench_does(capsys):
+    """`run` and `bench` share one function: the same cell gives the same metrics (step times aside)."""
+    assert main(["run", "corner", "--law", "reduced", "--backend", "qp:daqp", "--duration", "1",
+                 "--format", "json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    row = bench.run_case(bench.Case("corner", "reduced", "qp:daqp"), duration=1.0)
+    timing = {"step_us_median", "step_us_p99", "step_us_max", "wall_s"}
+    shared = (set(row) & set(out)) - timing
+    assert {"switches", "tv_u", "overshoot_pos_mm", "overshoot_pos_row", "overshoot_actual_pos_mm",
+            "statuses", "unmet"} <= shared
+    assert {k: out[k] for k in shared} == {k: row[k] for k in shared}
 
 
 def test_run_table_and_plot(tmp_path, capsys):
