@@ -4,8 +4,9 @@ robot's, by finite differences). On a manipulator (joint state) the frame's coor
 rows themselves (``x = x_max + h`` or ``x_min - h``), and a last row shows the actuators' load (the largest
 torque ratio, saturated above 1) beside the joint rows' closest approach to their limits.
 
-Uses matplotlib's object API (no pyplot, no display needed): functions return a ``Figure`` and save it
-when given a path.
+Every y-label names the quantity and its unit; one legend below the axes names every line (bounds included),
+so that no legend covers data. Uses matplotlib's object API (no pyplot, no display needed): functions return a
+``Figure`` and save it when given a path.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .constraints import CartesianBox, JointPositionLimits, JointVelocityLimits, OrientationCone
+from .metrics import ROW_GROUPS, row_groups
 
 _AXES = "xyz"
 
@@ -26,6 +28,7 @@ def _quantities(traj) -> list[dict]:
     cons = traj.constraints
     if cons is None:
         return out
+    groups = row_groups(traj)
     for con in cons:
         if isinstance(con, CartesianBox):
             for i, ax in enumerate(_AXES):
@@ -33,16 +36,19 @@ def _quantities(traj) -> list[dict]:
                 if not (np.isfinite(lo) or np.isfinite(hi)):
                     continue
                 rows = [traj.row(f"{con.name}.{ax}_{end}") for end, b in (("min", lo), ("max", hi)) if np.isfinite(b)]
-                out.append({"kind": "position", "axis": i, "label": f"{ax} [m]", "bounds": (lo, hi),
+                out.append({"kind": "position", "axis": i, "label": f"{con.name} {ax} position [m]", "bounds": (lo, hi),
                             "rows": rows, "name": f"{con.name}.{ax}"})
         elif isinstance(con, OrientationCone):
             row = traj.row(f"{con.name}.angle")
-            out.append({"kind": "angle", "label": "angle [deg]", "bounds": (None, np.rad2deg(con.max_angle)),
+            out.append({"kind": "angle", "label": f"{con.name} angle [deg]",
+                        "bounds": (None, np.rad2deg(con.max_angle)),
                         "rows": [row], "name": f"{con.name}.angle", "max_angle": con.max_angle})
         elif con.space == "task":  # half-spaces, spheres, a user's rows: h itself against its bound 0
             for label in con.labels:
-                out.append({"kind": "row", "label": f"{label}: h", "bounds": (None, 0.0),
-                            "rows": [traj.row(label)], "name": label})
+                r = traj.row(label)
+                unit = ROW_GROUPS[groups[r]][0] or "row unit"
+                out.append({"kind": "row", "label": f"{label}: h [{unit}]", "bounds": (None, 0.0),
+                            "rows": [r], "name": label, "unit": unit})
     joints = {"position": [], "velocity": []}
     for con in cons:
         if isinstance(con, (JointPositionLimits, JointVelocityLimits)):
@@ -87,73 +93,85 @@ def _pseudo(traj, q) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     if q["kind"] == "position" and "velocity" in traj.actual:
         i = q["axis"]
         actual = np.diff(traj.actual["velocity"][:, i], append=np.nan) / dt
-        return traj.u_nom[:, i], traj.u[:, i], actual, f"{_AXES[i]}_dd [m/s^2]"
+        return traj.u_nom[:, i], traj.u[:, i], actual, f"{_AXES[i]} acceleration [m/s^2]"
     if q["kind"] == "position":  # a manipulator: the rows' pseudo inputs are the frame's acceleration (+-)
         lo_row, hi_row = _box_rows(traj, q)
         r, sign = (hi_row, 1.0) if hi_row is not None else (lo_row, -1.0)
-        h, label = sign * traj.h_actual[:, r], f"{_AXES[q['axis']]}_dd [m/s^2]"
+        h, label = sign * traj.h_actual[:, r], f"{_AXES[q['axis']]} acceleration [m/s^2]"
         nominal, applied = sign * traj.z_nom[:, r], sign * traj.z[:, r]
     else:
         r = q["rows"][0]
-        h, label = traj.h_actual[:, r], ("z angle [rad/s^2]" if q["kind"] == "angle" else "z = h_dd")
+        h = traj.h_actual[:, r]
+        label = ("angle acceleration z [rad/s^2]" if q["kind"] == "angle"
+                 else f"{q['name']}: z = h_dd [{q['unit']}/s^2]")
         nominal, applied = traj.z_nom[:, r], traj.z[:, r]
     actual = np.full_like(h, np.nan)
     actual[1:-1] = (h[2:] - 2.0 * h[1:-1] + h[:-2]) / (dt * dt)
     return nominal, applied, actual, label
 
 
-def _draw_value(ax, traj, q, legend: bool) -> None:
+BOUND_STYLE = {"color": "tab:red", "lw": 0.8, "ls": ":"}
+ACTUAL_STYLE = {"color": "0.15", "lw": 0.7, "ls": "--", "alpha": 0.8}
+
+
+def _draw_value(ax, traj, q) -> None:
     des, act = _values(traj, q)
-    ax.plot(traj.t, act, color="0.15", lw=0.9, ls="--", label="actual")
-    ax.plot(traj.t, des, color="tab:green", lw=1.2, label="desired")
+    ax.plot(traj.t, act, label="actual robot", **ACTUAL_STYLE)
+    ax.plot(traj.t, des, color="tab:green", lw=1.2, label="desired (filtered)")
     for b in q["bounds"]:
         if b is not None and np.isfinite(b):
-            ax.axhline(b, color="tab:red", lw=0.8, ls=":")
+            ax.axhline(b, label="bound", **BOUND_STYLE)
     ax.set_ylabel(q["label"])
-    if legend:
-        ax.legend(loc="best", fontsize=7)
 
 
-def _draw_pseudo(ax, traj, q, legend: bool) -> None:
+def _draw_pseudo(ax, traj, q) -> None:
     nom, app, actual, label = _pseudo(traj, q)
     ax.plot(traj.t, nom, color="tab:blue", lw=0.8, alpha=0.7, label="nominal")
     ax.plot(traj.t, app, color="tab:orange", lw=0.9, label="applied (desired)")
     if traj.actual is not traj.desired:
-        ax.plot(traj.t, actual, color="0.2", lw=0.6, alpha=0.8, label="actual robot")
+        ax.plot(traj.t, actual, label="actual robot", **ACTUAL_STYLE)
     ax.set_ylabel(label)
-    if legend:
-        ax.legend(loc="best", fontsize=7)
 
 
-def _draw_torque(ax, traj, q, legend: bool) -> None:
+def _draw_torque(ax, traj, q) -> None:
     """The plant's largest torque ratio ``max_i |tau_cmd_i| / tau_max_i``; saturated above 1 (shaded)."""
     if q["ratio"]:
         ax.plot(traj.t, traj.torque_ratio, color="tab:purple", lw=0.9, label="max torque ratio")
-        ax.axhline(1.0, color="tab:red", lw=0.8, ls=":")
+        ax.axhline(1.0, label="bound", **BOUND_STYLE)
         sat = np.asarray(traj.saturated, dtype=bool)
         if sat.any():
             top = max(1.0, float(np.nanmax(traj.torque_ratio)))
             ax.fill_between(traj.t, 0.0, top, where=sat, color="tab:red", alpha=0.15, lw=0, label="saturated")
         ax.set_ylim(bottom=0.0)
-    ax.set_ylabel("|tau| / tau_max")
-    if legend and q["ratio"]:
-        ax.legend(loc="best", fontsize=7)
+    ax.set_ylabel("max |tau| / tau_max [ratio]")
 
 
-def _draw_joints(ax, traj, q, legend: bool) -> None:
+def _draw_joints(ax, traj, q) -> None:
     """The joint rows' closest approach: ``max_i h_i`` over the position rows (rad) and the velocity rows
-    (rad/s), desired and actual; 0 is a limit."""
+    (rad/s), desired (solid) and actual (dashed); 0 is a limit."""
+    units = []
     for kind, color in (("position", "tab:green"), ("velocity", "tab:blue")):
         rows = q["joints"][kind]
         if not rows:
             continue
         unit = "rad" if kind == "position" else "rad/s"
-        ax.plot(traj.t, traj.h_actual[:, rows].max(axis=1), color=color, lw=0.8, ls="--", alpha=0.7)
-        ax.plot(traj.t, traj.h[:, rows].max(axis=1), color=color, lw=1.1, label=f"joint {kind} rows [{unit}]")
-    ax.axhline(0.0, color="tab:red", lw=0.8, ls=":")
-    ax.set_ylabel("max h (joint rows)")
-    if legend and (q["joints"]["position"] or q["joints"]["velocity"]):
-        ax.legend(loc="best", fontsize=7)
+        units.append(unit)
+        ax.plot(traj.t, traj.h_actual[:, rows].max(axis=1), color=color, lw=0.8, ls="--", alpha=0.7,
+                label=f"joint {kind} rows, actual robot")
+        ax.plot(traj.t, traj.h[:, rows].max(axis=1), color=color, lw=1.1, label=f"joint {kind} rows, desired")
+    ax.axhline(0.0, label="bound", **BOUND_STYLE)
+    ax.set_ylabel(f"max h of joint rows [{', '.join(units)}]")
+
+
+def _figure_legend(fig) -> None:
+    """One legend for the whole figure, below the axes (never over data): every label once."""
+    seen = {}
+    for ax in fig.axes:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            seen.setdefault(label, handle)
+    if seen:
+        fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncols=min(len(seen), 6),
+                   fontsize=8, frameon=False)
 
 
 def _title(traj) -> str:
@@ -173,12 +191,12 @@ def plot_run(traj, path: str | Path | None = None, title: str | None = None):
     axes = fig.subplots(len(qs), 2, sharex=True, squeeze=False)
     for i, q in enumerate(qs):
         left, right = q.get("draw", (_draw_value, _draw_pseudo))
-        first = i == 0 or "draw" in q  # the special rows have legends of their own
-        left(axes[i, 0], traj, q, legend=first)
-        right(axes[i, 1], traj, q, legend=first)
+        left(axes[i, 0], traj, q)
+        right(axes[i, 1], traj, q)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     fig.suptitle(title or _title(traj))
+    _figure_legend(fig)
     if path is not None:
         fig.savefig(path, dpi=110)
     return fig
@@ -200,9 +218,8 @@ def plot_comparison(runs: Mapping[str, object], path: str | Path | None = None, 
     for j, (name, traj) in enumerate(runs.items()):
         for i, q in enumerate(qs):
             top, bottom = q.get("draw", (_draw_value, _draw_pseudo))
-            first = (i == 0 or "draw" in q) and j == 0
-            top(axes[2 * i, j], traj, q, legend=first)
-            bottom(axes[2 * i + 1, j], traj, q, legend=first)
+            top(axes[2 * i, j], traj, q)
+            bottom(axes[2 * i + 1, j], traj, q)
         axes[0, j].set_title(name)
         axes[-1, j].set_xlabel("t [s]")
     # one y range per row, so the columns compare at a glance
@@ -213,6 +230,7 @@ def plot_comparison(runs: Mapping[str, object], path: str | Path | None = None, 
             ax.set_ylim(lo, hi)
     if title:
         fig.suptitle(title)
+    _figure_legend(fig)
     if path is not None:
         fig.savefig(path, dpi=110)
     return fig

@@ -157,7 +157,8 @@ def test_plot_of_a_manipulator_run(tmp_path):
     fig = plot_run(tr, tmp_path / "panda.png")
     assert len(fig.axes) == 2 * 5  # x, y, z, the angle, and the actuators beside the joint rows
     labels = [ax.get_ylabel() for ax in fig.axes]
-    assert "|tau| / tau_max" in labels and "max h (joint rows)" in labels and "x_dd [m/s^2]" in labels
+    assert "max |tau| / tau_max [ratio]" in labels and "max h of joint rows [rad, rad/s]" in labels
+    assert "x acceleration [m/s^2]" in labels
     # the coordinates drawn from the rows are the frame's
     x = fig.axes[0].lines[1].get_ydata()  # desired
     robot = sf.scenarios.get("panda-box").system

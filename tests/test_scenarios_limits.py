@@ -50,4 +50,5 @@ def test_figures_draw_rows_that_are_neither_box_nor_cone(tmp_path):
     traj = sf.simulate(sf.scenarios.get("overconstrained", duration=0.6), law="reduced", backend="analytic")
     fig = sf.plotting.plot_run(traj, tmp_path / "pyramid.png")
     assert (tmp_path / "pyramid.png").stat().st_size > 10_000
-    assert sum("pyramid." in ax.get_ylabel() for ax in fig.axes) == 4  # one panel per plane
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert sorted(lab for lab in labels if ": h [" in lab) == [f"pyramid.{i}: h [m]" for i in range(4)]  # per plane
