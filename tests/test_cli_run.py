@@ -63,6 +63,7 @@ def test_bad_names_exit_non_zero_naming_the_value_and_the_choices(args, bad, cho
     assert bad in err and choice in err
 
 
+@pytest.mark.slow
 def test_the_command_line_entry_point_exits_non_zero_on_a_bad_scenario():
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.run([sys.executable, "-m", "safetyfilter", "run", "nope"], capture_output=True, text=True,

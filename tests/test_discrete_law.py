@@ -91,6 +91,7 @@ def test_gamma_min_only_limits_recovery_from_outside_the_kernel(rng):
         assert res.zhat[0] >= -18.0 - 1e-9
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(
     gamma=st.floats(-60.0, -1.0),

@@ -68,6 +68,7 @@ def test_warm_started_solves_agree_with_daqp_along_a_sequence(solver, bounds, rn
     assert corrected > 100
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solver", PERSISTENT)
 def test_infeasible_steps_in_a_sequence_do_not_spoil_the_next_ones(solver, rng):
     # every third step infeasible (no slack: fallback); the feasible ones in between must stay exact
@@ -93,6 +94,7 @@ def test_equality_mode_along_a_sequence(solver, rng):
 # the slack problem's multipliers are slack_penalty * slack: ADMM (osqp) and proxqp's augmented Lagrangian do
 # not always converge on it and may end in the fallback instead (test_qp.FRAGILE_SLACK); when they return, they
 # must agree
+@pytest.mark.slow
 @pytest.mark.parametrize("solver", PERSISTENT)
 def test_relaxed_steps_along_a_sequence(solver, rng):
     options = {"u_min": -2, "u_max": 2, "slack_penalty": 1e6}
@@ -162,6 +164,7 @@ def test_the_solver_table_routes_to_the_native_adapters():
         assert "qpsolvers" not in table[name].modules  # qpsolvers is not needed for them
 
 
+@pytest.mark.slow
 def test_native_solvers_print_nothing_to_stdout():
     # C-level output (HiGHS's banner, PIQP's warnings about infinite rows) would bypass sys.stdout: run in a
     # subprocess and look at what reaches its file descriptor 1

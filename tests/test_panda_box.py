@@ -112,6 +112,7 @@ def test_simulate_records_joint_states_and_evaluates_the_rows_on_the_actual_robo
 # --- what it must show -----------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_desired_penetration_of_every_row_stays_within_the_euler_bound(default_runs):
     for law, tr in default_runs.items():
         pen, bound = within_bound(tr)
@@ -122,6 +123,7 @@ def test_desired_penetration_of_every_row_stays_within_the_euler_bound(default_r
     assert {"box.x_min", "box.x_max", "cone.angle"} <= reached  # it does meet its boundaries
 
 
+@pytest.mark.slow
 def test_the_actual_robot_leaves_only_where_the_desired_does_or_its_torques_saturate(default_runs):
     """The seed's Fig. 11: each violation episode of the actual robot either follows the desired trajectory's own
     (Euler-bounded) penetration, or is caused by saturated torques; with seed 36 the wrist saturates at the

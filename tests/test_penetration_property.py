@@ -2,6 +2,7 @@
 paper-exp set never penetrates beyond the Euler bound (conventional law and corrected reduction)."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -42,6 +43,7 @@ unit3 = st.tuples(*[st.floats(-1, 1)] * 3).filter(lambda v: np.linalg.norm(v) > 
 coordinate = st.one_of(st.floats(0.0, 1.0), st.sampled_from([0.03, 0.97]))
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(u_pos=st.tuples(*[coordinate] * 3), tilt=st.floats(0.0, 0.99), tilt_dir=st.floats(0, 2 * np.pi),
        spin=st.floats(-0.5, 0.5), v_dir=unit3, speed=st.floats(0.0, 3.0), w_dir=unit3, rate=st.floats(0.0, 4.0),

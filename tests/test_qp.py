@@ -177,6 +177,7 @@ def test_every_installed_solver_agrees_with_daqp(solver, random_problems, daqp_s
         np.testing.assert_allclose(bound.u, u, rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solver", [s for s in ("clarabel", "osqp") if s in CVXPY_SOLVERS])
 def test_cvxpy_reference_agrees_with_daqp(solver, random_problems, daqp_solutions):
     backend = sf.CvxpyBackend(solver, u_min=-40, u_max=40)
@@ -250,9 +251,9 @@ def test_more_active_rows_than_translational_inputs_is_solved_by_the_qp():
     assert ref.active.sum() == 4 and ref.status == sf.Status.OVERCONSTRAINED
     for solver in QP_SOLVERS:
         filt = sf.SafetyFilter(wedge(), backend=sf.QPBackend(solver))
-        res = filt.step(state, u_nom)
+        res = filt.step(state, u_nom).copy()
         assert res.status == sf.Status.CORRECTED, solver
-        z = filt._rows.A @ res.u + filt._rows.b
+        z = filt.step(state, res.u).z_nom  # the realized pseudo input A u + b: the command, fed back as nominal
         assert (z[res.active] <= res.zhat[res.active] + 1e-6).all()
         np.testing.assert_allclose(res.u[1:], 0.0, atol=1e-6)  # symmetric apex: brake straight back
         assert res.u[0] < ref.u[0] + 1e-6  # the least squares of (14) does not brake enough
