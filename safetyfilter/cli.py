@@ -30,9 +30,11 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--backend", action="append",
                        help="a backend to run (repeatable; default: analytic and every installed qp:* solver)")
     bench.add_argument("--format", default="table", help="table, markdown, csv or json (default: table)")
-    bench.add_argument("--out", metavar="DIR", help="also write <name>.md, .csv and .json into DIR")
+    bench.add_argument("--out", metavar="DIR", help="also write <name>.md, .csv, .columns.csv and .json into DIR")
     bench.add_argument("--name", help="file name stem for --out (default: the suite's name)")
-    bench.add_argument("--plots", action="store_true", help="with --out: a figure per scenario comparing laws")
+    bench.add_argument("--plots", action="store_true",
+                       help="with --out: a figure per scenario comparing laws, with the first backend selected "
+                            "(overconstrained and saturation: a QP one)")
     bench.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                        help="worker processes (default: the cores); quote timings from --jobs 1")
     bench.add_argument("--seed", type=int, help="seed of the scenarios' random parts")
