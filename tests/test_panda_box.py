@@ -112,6 +112,7 @@ def test_simulate_records_joint_states_and_evaluates_the_rows_on_the_actual_robo
 # --- what it must show -----------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_desired_penetration_of_every_row_stays_within_the_euler_bound(default_runs):
     for law, tr in default_runs.items():
         pen, bound = within_bound(tr)
@@ -123,6 +124,7 @@ def test_desired_penetration_of_every_row_stays_within_the_euler_bound(default_r
     assert {"box.x_min", "box.x_max", "cone.angle"} <= reached  # it does meet its boundaries
 
 
+@pytest.mark.slow
 def test_the_actual_robot_leaves_only_where_the_desired_does_or_its_torques_saturate(default_runs):
     """The seed's Fig. 11: each violation episode of the actual robot either follows the desired trajectory's own
     (Euler-bounded) penetration, or is caused by saturated torques; with seed 36 the wrist saturates at the
@@ -158,7 +160,8 @@ def test_plot_of_a_manipulator_run(tmp_path):
     fig = plot_run(tr, tmp_path / "panda.png")
     assert len(fig.axes) == 2 * 5  # x, y, z, the angle, and the actuators beside the joint rows
     labels = [ax.get_ylabel() for ax in fig.axes]
-    assert "|tau| / tau_max" in labels and "max h (joint rows)" in labels and "x_dd [m/s^2]" in labels
+    assert "max |tau| / tau_max [ratio]" in labels and "max h of joint rows [rad, rad/s]" in labels
+    assert "x acceleration [m/s^2]" in labels
     # the coordinates drawn from the rows are the frame's
     x = fig.axes[0].lines[1].get_ydata()  # desired
     robot = sf.scenarios.get("panda-box").system
