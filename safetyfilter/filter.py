@@ -11,6 +11,7 @@ import numpy as np
 
 from .backends.analytic import AnalyticBackend
 from .backends.base import Backend, Problem, Status
+from .braking import check_constant_rows, out_of_reach_detail
 from .constraints.base import Constraint
 from .constraints.set import ConstraintSet
 from .laws import InvarianceLaw, Law
@@ -25,8 +26,10 @@ class FilterResult:
 
     ``u`` the command; ``u_nom`` the nominal one; per row ``h``, ``hdot``, ``phi``, ``active``, ``binding``,
     ``z_nom = A u_nom + b``, ``zhat`` (upper bound, ``+inf`` on inactive rows), ``z`` (the law's target) and
-    ``slack`` (relaxation of each row, zero unless ``status == "relaxed"``); ``status`` (:class:`Status`) and
-    ``solve_time`` (seconds in the backend).
+    ``slack`` (relaxation of each row, zero unless ``status == "relaxed"``); ``status`` (:class:`Status`),
+    ``solve_time`` (seconds in the backend) and ``detail``: ``None`` on ``ok``/``corrected`` steps, otherwise
+    why (the backend's reason; with input bounds, also the rows whose bound no bounded command reaches,
+    "cannot brake rows [...]").
 
     The arrays belong to the filter and are overwritten by the next step (no allocation in the loop): call
     :meth:`copy` to keep one.
@@ -45,11 +48,12 @@ class FilterResult:
     slack: np.ndarray
     status: Status = Status.OK
     solve_time: float = 0.0
+    detail: str | None = None
 
     def copy(self) -> FilterResult:
         arrays = {k: getattr(self, k).copy() for k in
                   ("u", "u_nom", "h", "hdot", "phi", "active", "binding", "z_nom", "zhat", "z", "slack")}
-        return FilterResult(**arrays, status=self.status, solve_time=self.solve_time)
+        return FilterResult(**arrays, status=self.status, solve_time=self.solve_time, detail=self.detail)
 
     @property
     def ok(self) -> bool:
@@ -74,16 +78,29 @@ class SafetyFilter:
     per-step state, also when stepped from different threads (one filter must still be stepped by one thread
     at a time).
 
-    ``copy.deepcopy`` and ``pickle`` copy the configuration (constraints, law, backend, system) and build the
-    copy's buffers anew, as a new ``SafetyFilter`` on the copied parts: the copy reads the states it is given.
-    Not carried over: the last result and a QP solver's warm start. So a copy gives bit-identical commands to
-    the original's on the same sequence of states when it is made before the original's first step, or at any
-    time with a backend that keeps nothing between steps (the analytic one); a copy made mid-run with a
-    warm-started QP solver agrees with the original to the solver's tolerance.
+    ``copy.deepcopy`` and ``pickle`` copy the configuration (constraints, law, backend, system,
+    ``check_braking``) and build the copy's buffers anew, as a new ``SafetyFilter`` on the copied parts: the
+    copy reads the states it is given. Not carried over: the last result and a QP solver's warm start. So a
+    copy gives bit-identical commands to the original's on the same sequence of states when it is made before
+    the original's first step, or at any time with a backend that keeps nothing between steps (the analytic
+    one); a copy made mid-run with a warm-started QP solver agrees with the original to the solver's
+    tolerance.
+
+    ``check_braking`` (default True): with a backend that has input bounds (a :class:`QPBackend` with
+    ``u_min``/``u_max``), every row whose ``A_i``, ``b_i`` are constant (half-spaces and boxes on the Cartesian
+    system, joint position and velocity limits; :attr:`Constraint.constant_gradient`) must have
+    ``gamma_i >= min over u_min <= u <= u_max of A_i u + b_i = b_i + sum_j min(A_ij u_min_j, A_ij u_max_j)``:
+    a row may count only on braking the bounds deliver, else the law activates it too late and the robot
+    leaves the set. A row beyond it is refused (ValueError naming the row, its ``gamma`` and that minimum).
+    Only ``gamma`` is checked: a law's ``gamma_min`` (the most it may ask on recovery from outside) may exceed
+    the bounds; such steps are reported (``recovering``/``relaxed``/``fallback`` with the rows in ``detail``).
+    ``check_braking=False`` skips the check, for users who accept that risk knowingly. Rows whose gradient
+    depends on the state (spheres, the cone, a manipulator's task rows) cannot be checked once: see
+    :func:`~safetyfilter.braking_capacity` and the ``detail`` of steps that cannot brake them.
     """
 
     def __init__(self, constraints: ConstraintSet | Iterable[Constraint] | Constraint, law: Law | None = None,
-                 backend: Backend | None = None, system=None):
+                 backend: Backend | None = None, system=None, *, check_braking: bool = True):
         if not isinstance(constraints, ConstraintSet):
             constraints = ConstraintSet(constraints)
         law = InvarianceLaw() if law is None else law
@@ -103,9 +120,16 @@ class SafetyFilter:
         self._kinematics = bind().kinematics if callable(bind) else system.kinematics
         m, nu = constraints.size, system.input_dim
         self.input_dim = nu
+        if not isinstance(check_braking, bool):
+            raise TypeError(f"check_braking must be True or False, got {check_braking!r}")
+        self.check_braking = check_braking
         self._rows = constraints.allocate(nu, system.identity_jacobian)
         self._kernel = law.bind(constraints.gamma, constraints.relative_degree, getattr(system, "dt", None))
         self._solver = backend.bind(m, nu)
+        if check_braking:
+            # right after allocate: prepare() has written the constant rows' A and b
+            check_constant_rows(constraints, self._rows.A, self._rows.b, self._rows.identity_jacobian,
+                                *self.input_bounds)
         self._u_nom = np.zeros(nu)
         self._z_nom = np.zeros(m)
         rows, lr = self._rows, self._kernel.out
@@ -117,10 +141,12 @@ class SafetyFilter:
         # Only the configuration: the per-step buffers are views into one another (rows, law and backend
         # outputs, the system's kinematics), which a pickle or a deep copy would turn into independent arrays
         # that the evaluation no longer writes. The copy is built anew from the copied parts (__setstate__).
-        return {"constraints": self.constraints, "law": self.law, "backend": self.backend, "system": self.system}
+        return {"constraints": self.constraints, "law": self.law, "backend": self.backend, "system": self.system,
+                "check_braking": self.check_braking}
 
     def __setstate__(self, state: dict) -> None:
-        self.__init__(state["constraints"], state["law"], state["backend"], state["system"])
+        self.__init__(state["constraints"], state["law"], state["backend"], state["system"],
+                      check_braking=state.get("check_braking", True))
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -129,6 +155,11 @@ class SafetyFilter:
     @property
     def dt(self) -> float | None:
         return getattr(self.system, "dt", None)
+
+    @property
+    def input_bounds(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """``(u_min, u_max)`` (nu,) the backend enforces, or ``(None, None)`` (e.g. the analytic backend)."""
+        return self._solver.u_min, self._solver.u_max
 
     def step(self, state, u_nom) -> FilterResult:
         """Filter one nominal command. The result's arrays are reused by the next call (see FilterResult)."""
@@ -155,7 +186,23 @@ class SafetyFilter:
         if law.any_violated and (status is Status.OK or status is Status.CORRECTED):
             status = Status.RECOVERING
         res.status = status
+        if status is Status.OK or status is Status.CORRECTED:
+            res.detail = None
+        else:
+            res.detail = self._detail(status)
         return res
+
+    def _detail(self, status: Status) -> str | None:
+        """Why a step is not ok: the backend's reason, and the rows whose bound is beyond the input bounds'
+        reach (computed only on such steps: nothing on the normal path). A recovering step that met its rows
+        names only rows out of reach, if any."""
+        detail = getattr(self._solver, "detail", None)
+        rows = self._rows
+        reach = out_of_reach_detail(self.constraints.labels, rows.A, rows.b, self._kernel.out.zhat,
+                                    *self.input_bounds, report_none=status is not Status.RECOVERING)
+        if reach is None:
+            return detail
+        return reach if not detail else f"{detail}; {reach}"
 
     def _set_u_nom(self, u_nom) -> None:
         u = self._u_nom

@@ -212,7 +212,9 @@ def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str 
     ``law_params`` override the scenario's for a law given by name; ``backend_options`` go to a backend
     given by name (with the scenario's ``input_bounds`` as ``u_min``, ``u_max``). ``plant`` replaces the
     scenario's tracking robot, ``duration`` its length. A law whose ``dt`` differs from the scenario's
-    ``T_A`` is refused: the laws look one Euler step of exactly that length ahead.
+    ``T_A`` is refused: the laws look one Euler step of exactly that length ahead. The filter gets the
+    scenario's ``check_braking`` (a row whose ``gamma`` the backend's input bounds cannot deliver is refused
+    unless the scenario opts out).
     """
     if isinstance(scenario, str):
         from . import scenarios
@@ -225,7 +227,8 @@ def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str 
     law_obj = _resolve_law(law, scenario, law_params)
     backend_obj = _resolve_backend(backend, scenario, backend_options)
     plant = scenario.plant if plant is None else plant
-    filt = SafetyFilter(scenario.constraints, law=law_obj, backend=backend_obj, system=scenario.system)
+    filt = SafetyFilter(scenario.constraints, law=law_obj, backend=backend_obj, system=scenario.system,
+                        check_braking=scenario.check_braking)
     return _run(scenario, filt, plant)
 
 

@@ -137,7 +137,8 @@ def test_equality_mode_with_bounds(rng):
     assert res.status == sf.Status.CORRECTED
     np.testing.assert_allclose(res.u, [ref.u[0], 1, 0, 0, 0, 0], atol=1e-9)
     # the target needs u_x = ref.u[0] < -18; u_min = -5 makes it infeasible: (14) clipped, status fallback
-    tight = sf.SafetyFilter(box, backend=sf.QPBackend(mode="equality", u_min=-5.0)).step(state, u_nom)
+    tight = sf.SafetyFilter(box, backend=sf.QPBackend(mode="equality", u_min=-5.0),
+                            check_braking=False).step(state, u_nom)  # too tight on purpose
     assert tight.status == sf.Status.FALLBACK
     np.testing.assert_allclose(tight.u, np.maximum(ref.u, -5.0))
 
@@ -278,7 +279,9 @@ def test_no_binding_row_returns_nominal_without_calling_the_solver():
 
 
 def test_nominal_outside_the_bounds_is_clipped_even_with_no_active_row():
-    filt = sf.SafetyFilter(paper_exp(), backend=sf.QPBackend(u_min=-2.0, u_max=[2, 2, 2, 1, 1, 1]))
+    # bounds tighter than the rows' gamma: only the clipping matters here, so the braking check is off
+    filt = sf.SafetyFilter(paper_exp(), backend=sf.QPBackend(u_min=-2.0, u_max=[2, 2, 2, 1, 1, 1]),
+                           check_braking=False)
     res = filt.step(sf.CartesianState([0.6, 0.2, -0.4]), np.array([5.0, -5, 0, 3, 0, 0]))
     assert not res.active.any() and res.status == sf.Status.CORRECTED
     np.testing.assert_allclose(res.u, [2, -2, 0, 1, 0, 0], atol=1e-9)
@@ -287,7 +290,7 @@ def test_nominal_outside_the_bounds_is_clipped_even_with_no_active_row():
 def fast_approach(**options):
     """x_max at 0.7, 1 cm away at 1 m/s: braking at gamma = -18 needs |u_x| >= 18; the bound allows 5."""
     box = sf.CartesianBox(lower=[0.57, -np.inf, -np.inf], upper=[0.70, np.inf, np.inf], gamma=-18.0)
-    filt = sf.SafetyFilter(box, backend=sf.QPBackend(u_min=-5, u_max=5, **options))
+    filt = sf.SafetyFilter(box, backend=sf.QPBackend(u_min=-5, u_max=5, **options), check_braking=False)
     return filt, filt.step(sf.CartesianState([0.69, 0.2, -0.4], velocity=[1.0, 0, 0]), np.ones(6))
 
 
@@ -341,7 +344,8 @@ def test_relaxed_solution_is_the_least_violating_one(rng):
 @pytest.mark.parametrize("solver", [s for s in ("clarabel",) if s in CVXPY_SOLVERS])
 def test_cvxpy_backend_relaxes_and_reproduces_14_too(solver, rng):
     filt = sf.SafetyFilter(fast_approach()[0].constraints,
-                           backend=sf.CvxpyBackend(solver, u_min=-5, u_max=5, slack_penalty=1e6))
+                           backend=sf.CvxpyBackend(solver, u_min=-5, u_max=5, slack_penalty=1e6),
+                           check_braking=False)
     res = filt.step(sf.CartesianState([0.69, 0.2, -0.4], velocity=[1.0, 0, 0]), np.ones(6))
     assert res.status == sf.Status.RELAXED
     np.testing.assert_allclose(res.slack, [0.0, 13.0], atol=1e-5)

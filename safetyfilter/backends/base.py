@@ -55,7 +55,14 @@ class Problem:
 
 
 class BoundBackend:
-    """A backend compiled for ``m`` rows and ``nu`` inputs, with its workspace preallocated."""
+    """A backend compiled for ``m`` rows and ``nu`` inputs, with its workspace preallocated.
+
+    ``u_min``, ``u_max``: the input bounds (nu,) it enforces, ``None`` if it has none (the filter checks the
+    rows' braking against them, see :mod:`safetyfilter.braking`).
+    """
+
+    u_min: np.ndarray | None = None
+    u_max: np.ndarray | None = None
 
     def __init__(self, backend: Backend, m: int, nu: int):
         self.backend, self.m, self.nu = backend, m, nu

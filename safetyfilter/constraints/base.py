@@ -17,12 +17,17 @@ class Constraint:
     pseudo-input terms ``A = G J`` and ``b = G drift + c`` once for all rows. A *joint-space* constraint
     (``space == "joint"``) writes ``A`` and ``b`` in input space directly.
 
-    Every row carries its own ``gamma < 0``: the braking (rate of ``hdot``) it may count on, seed eq. (6).
+    Every row carries its own ``gamma < 0``: the braking (rate of ``hdot``) it may count on, seed eq. (6); with
+    input bounds it must be braking the bounds can deliver (see :mod:`safetyfilter.braking`).
     :meth:`prepare` writes, once at allocation, the parts of ``G`` and ``c`` that never change (all of them for
     linear rows), so that :meth:`evaluate` skips them on every step.
     """
 
     space = "task"
+    constant_gradient = False
+    """True if the rows' ``G`` and ``c`` (``A`` and ``b`` for joint rows) never depend on the state and
+    :meth:`prepare` writes them: then the filter checks each row's ``gamma`` against the input bounds once, at
+    construction (on the Cartesian system, ``A = G``; a manipulator's task rows still vary with ``J(q)``)."""
 
     def __init__(self, size: int, gamma, relative_degree, labels, name: str):
         self.size = int(size)

@@ -18,6 +18,8 @@ class LinearPositionConstraint(Constraint):
     ``z = S a`` on the Cartesian system (and ``S (J_lin u + drift_lin)`` on a manipulator).
     """
 
+    constant_gradient = True
+
     def __init__(self, S: np.ndarray, d: np.ndarray, gamma, labels, name: str):
         self.S = np.ascontiguousarray(S, dtype=float)
         self.d = np.ascontiguousarray(d, dtype=float)

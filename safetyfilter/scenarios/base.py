@@ -39,6 +39,8 @@ class Scenario:
       (those that take them) and used to clip the applied command;
     - ``backend_options``: further options for backends built by name (e.g. ``slack_penalty``; backends that
       have no such option, like ``analytic``, ignore it);
+    - ``check_braking``: passed to :class:`~safetyfilter.SafetyFilter` (default True: a constant row whose
+      ``gamma`` the input bounds cannot deliver is refused); False only in a scenario made to show it;
     - ``seed``: the seed of its random parts (``None`` if it has none); ``params``: the values of its open
       parameters, for report headers.
 
@@ -62,6 +64,7 @@ class Scenario:
     law_params: Mapping[str, float] = field(default_factory=dict)
     input_bounds: tuple[np.ndarray, np.ndarray] | None = None
     backend_options: Mapping[str, Any] = field(default_factory=dict)
+    check_braking: bool = True
     seed: int | None = None
     doc: str = ""
     params: Mapping[str, Any] = field(default_factory=dict)
@@ -90,6 +93,8 @@ class Scenario:
         set_(self, "backend_options", dict(self.backend_options))
         if self.input_bounds is not None:
             set_(self, "input_bounds", _bounds(self.input_bounds, self.system.input_dim))
+        if not isinstance(self.check_braking, bool):
+            raise TypeError(f"check_braking must be True or False, got {self.check_braking!r}")
 
     @property
     def steps(self) -> int:
@@ -108,6 +113,8 @@ class Scenario:
             out["input_bounds"] = f"[{self.input_bounds[0].min():g}, {self.input_bounds[1].max():g}]"
         if self.backend_options:
             out["backend_options"] = dict(self.backend_options)
+        if not self.check_braking:
+            out["check_braking"] = False
         return out
 
 

@@ -79,6 +79,9 @@ def saturation(duration: float = 1.5, force: float = 80.0, limit: float = SATURA
     least-violating command (full braking) with status ``relaxed`` and the slack; without slack a QP falls
     back. The analytic backend cannot see the bound: its command is clipped on application. Either way the
     desired pose penetrates, by about ``v^2 / 2 (1/limit - 1/|gamma|)``: measured and reported, not hidden.
+    The filter's construction-time braking check would refuse these rows (``gamma`` = -18 beyond the -4 the
+    bounds deliver): the scenario sets ``check_braking=False`` on purpose, since showing that failure is its
+    point; a real set-up would give the rows ``gamma >= -limit``.
     Chosen here:
 
     - constraints: the experiment's box (seed section VI) without the cone, ``gamma`` = -18;
@@ -99,5 +102,5 @@ def saturation(duration: float = 1.5, force: float = 80.0, limit: float = SATURA
         dt=dt, duration=duration, system=CartesianSystem(dt), constraints=ConstraintSet([box]),
         initial_state=CartesianState(start), nominal=admittance(ref), reference=ref, wrench=wrench,
         plant=plant(plant_kind, dt), input_bounds=bounds, backend_options={"slack_penalty": SLACK_PENALTY},
-        doc=saturation.__doc__,
+        check_braking=False, doc=saturation.__doc__,
         params={**_common_params(), "plant": plant_kind, "force_N": force, "limit": limit})
