@@ -8,6 +8,7 @@ The data flow: state -> system kinematics -> constraint rows (h, hdot, A, b) -> 
 
 from . import control, metrics, scenarios
 from .backends import AnalyticBackend, Backend, CvxpyBackend, Problem, QPBackend, Status, backend, backend_names
+from .braking import BrakingCapacity, braking_capacity
 from .constraints import (
     CartesianBox,
     Constraint,
@@ -53,6 +54,7 @@ __all__ = [
     "LAW_NAMES",
     "AnalyticBackend",
     "Backend",
+    "BrakingCapacity",
     "CartesianBox",
     "CartesianState",
     "CartesianSystem",
@@ -84,6 +86,7 @@ __all__ = [
     "__version__",
     "backend",
     "backend_names",
+    "braking_capacity",
     "control",
     "evaluate",
     "invariance_function",
