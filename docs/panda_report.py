@@ -1,6 +1,7 @@
 """The measured tables and the figure of the panda-box section of docs/manipulators.md.
 
     python docs/panda_report.py            # prints the markdown tables, writes docs/figures/panda-box-reduced.png
+    python docs/panda_report.py braking    # only the braking capacity of the box and cone rows (about 30 s)
 
 Every run is ``sf.simulate(sf.scenarios.get("panda-box", ...), law, backend)``, with every installed backend
 among ``analytic`` and ``qp:daqp``; one run by hand: ``safetyfilter run panda-box --law LAW --backend B``.
@@ -137,6 +138,37 @@ def capability(tr) -> str:
     return table(["axis", "every joint at its limit (m/s^2)", "minimum-norm correction (m/s^2)"], rows)
 
 
+def braking_table(step: int = 5) -> str:
+    """``sf.braking_capacity`` of the box and cone rows over the states of the default panda-box run (reduced
+    law, ``qp:daqp`` with the joint acceleration limits as input bounds), every ``step``-th step: the strongest
+    braking ``min_u A_i u + b_i`` the bounds deliver (``b`` includes the drift ``G Jdot qd`` and the curvature),
+    against each row's ``gamma``."""
+    sc = sf.scenarios.get("panda-box")
+    tr = sf.simulate(sc, "reduced", "qp:daqp")
+    filt = sf.SafetyFilter(sc.constraints, law=sf.make_law("reduced", dt=sc.dt),
+                           backend=sf.backend("qp:daqp", u_min=sc.input_bounds[0], u_max=sc.input_bounds[1]),
+                           system=sc.system)
+    idx = [i for i, lab in enumerate(filt.labels) if lab.startswith(("box.", "cone."))]
+    caps = np.array([sf.braking_capacity(filt, sf.JointState(tr.desired["q"][k], tr.desired["v"][k])).capacity[idx]
+                     for k in range(0, tr.steps, step)])
+    gamma = filt.constraints.gamma[idx]
+    cone = next(con for con in sc.constraints if isinstance(con, sf.OrientationCone))
+    active = tr.active[::step]
+    rows = []
+    for j, i in enumerate(idx):
+        c = caps[:, j]
+        moved = c != 0.0  # exactly 0 only where no input moves the row (A_i = 0, b_i = 0: the cone on its axis)
+        p = np.percentile(c[moved], [50, 99, 100])  # the weakest braking is the largest (least negative) value
+        short = moved & (c > gamma[j])
+        alpha = np.rad2deg(tr.h[::step, i][short] + cone.max_angle) if filt.labels[i] == "cone.angle" else []
+        where = f" (alpha {', '.join(f'{a:.2f}' for a in alpha)} deg)" if len(alpha) else ""
+        rows.append([filt.labels[i], f"{gamma[j]:g}", f"{c[moved].min():.2f}", f"{p[0]:.2f}", f"{p[1]:.2f}",
+                     f"{p[2]:.2f}", f"{int(short.sum())}{where}", str(int((short & active[:, i]).sum())),
+                     str(int((~moved).sum()))])
+    return table(["row", "gamma", "strongest (m/s^2, rad/s^2)", "median", "99th percentile", "weakest",
+                  f"states short of gamma (of {len(caps)})", "short while active", "states with A_i = 0"], rows)
+
+
 def wall_times(repeat: int = 3) -> str:
     rows = []
     for backend in BACKENDS:
@@ -184,4 +216,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:] == ["braking"]:
+        print(braking_table())
+    else:
+        main()

@@ -164,3 +164,18 @@ def test_plot_of_a_manipulator_run(tmp_path):
     robot = sf.scenarios.get("panda-box").system
     np.testing.assert_allclose(x[[0, -1]], [robot.frame_pose(tr.desired["q"][k])[0][0] for k in (0, -1)], atol=1e-12)
     assert (tmp_path / "panda.png").stat().st_size > 10_000
+
+
+def test_the_box_gamma_is_within_the_braking_the_joint_limits_deliver_over_the_default_run(default_runs):
+    # the docstring's justification of gamma_cart = -2.5: at every (25th) state of the run the box rows can brake
+    # harder than -2.5 within the acceleration limits, and never as hard as the seed's -18
+    sc = sf.scenarios.get("panda-box")
+    tr = default_runs["reduced"]
+    filt = sf.SafetyFilter(sc.constraints, law=sf.make_law("reduced", dt=sc.dt),
+                           backend=sf.backend("qp:daqp", u_min=sc.input_bounds[0], u_max=sc.input_bounds[1]),
+                           system=sc.system)
+    box = [i for i, lab in enumerate(filt.labels) if lab.startswith("box.")]
+    caps = np.array([sf.braking_capacity(filt, sf.JointState(tr.desired["q"][k], tr.desired["v"][k])).capacity
+                     for k in range(0, tr.steps, 25)])
+    assert (caps[:, box] < sc.params["gamma_cart"] - 3.0).all() and (caps[:, box] > -18.0).all()
+    assert "docs/panda_report.py braking" in sc.doc

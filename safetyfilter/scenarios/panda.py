@@ -19,8 +19,8 @@ from .registry import register
 PLANTS = ("computed-torque", "perfect")
 
 GAMMA_CART = -2.5
-"""Braking of the box rows on the Panda (m/s^2), instead of the seed's -18: what the arm can deliver within its
-joint acceleration limits (see :func:`panda_box`)."""
+"""Braking of the box rows on the Panda (m/s^2), instead of the seed's -18: within what its joint acceleration
+limits deliver at every state of the default run (-6.6 m/s^2 at worst; see :func:`panda_box`)."""
 
 
 @functools.cache
@@ -61,12 +61,20 @@ def panda_box(duration: float = 5.0, seed: int = 36, max_force: float = 50.0, ma
     - cone: the seed bounds the angle between the end effector's y axis and the robot's y axis. The Panda's TCP
       at the ready pose has its y axis along the world's -y (``R_home = diag(1, -1, -1)``, pointing down), so the
       row keeps the TCP's y axis within 9 deg of -y: the same constraint, measured from the start orientation;
-    - box braking ``gamma_cart`` = -2.5 m/s^2, not the seed's -18: within its joint acceleration limits the Panda
-      can decelerate its TCP along x by at most 6.6-8.9 m/s^2 over the default run's configurations (every joint
-      at its limit) and by 3.5-5.6 m/s^2 with the minimum-norm correction of the analytic backend (y: 6.6, z:
-      7.6 at least); asked for more, the clipped command brakes less than the law assumes and the bound on
-      penetration no longer holds (``gamma_cart=-18`` shows it: 6.8-8.5 times the bound for every law and
-      backend; see docs/manipulators.md);
+    - box braking ``gamma_cart`` = -2.5 m/s^2, not the seed's -18: a row may count only on braking the joint
+      acceleration limits deliver. :func:`~safetyfilter.braking_capacity` (the most negative pseudo input
+      ``min_u A_i u + b_i`` within the limits, drift and curvature included) over the default run's states
+      (reduced, ``qp:daqp``, every 5th of 5000 steps) gives, on the box rows, at best -8.9 (x), -12.7 (y),
+      -11.3 (z) m/s^2 and at worst -6.6 (x), -9.7 (y), -9.0 (z): -18 is out of reach at every state, -2.5 within
+      it at every state with a margin of 4 m/s^2 left for the other rows sharing the joints (and below the
+      3.5-5.6 m/s^2 along x of the analytic backend's minimum-norm correction). The cone (``gamma`` -12 rad/s^2)
+      has -48 at best, -27 at the 99th percentile, -11.6 at worst: short of -12 at 1 state of 1000, at 0.45 deg
+      from its axis (far inside, the row inactive), where the curvature grows as ``|w|^2 / alpha``; on its axis
+      (52 states at rest) no input moves it. Reproduce: ``python docs/panda_report.py braking``. Asked for more
+      than the limits deliver, the clipped command brakes less than the law assumes and the bound on penetration
+      no longer holds (``gamma_cart=-18`` shows it: 6.8-8.5 times the bound for every law and backend; see
+      docs/manipulators.md). These are task rows (``A = G J(q)``), so the filter cannot check them at
+      construction; its steps that cannot brake them name them in ``detail``;
     - joint rows: :func:`~safetyfilter.joint_limits` (URDF position limits, 14 rows, relative degree 2, and
       velocity limits, 14 rows, relative degree 1, braking at half the acceleration limits);
     - nominal: the admittance above towards a fixed reference (the box centre, the ready orientation), mapped to
