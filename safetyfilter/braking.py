@@ -11,14 +11,14 @@ bound, an infinite bound on the side ``A_ij`` needs gives ``-inf``: unlimited br
 ``gamma_i < z_min_i`` promises braking the actuator cannot deliver: the laws place the row's activation too
 late and the robot leaves the set.
 
-- Rows whose ``A_i``, ``b_i`` do not depend on the state (:attr:`Constraint.constant_gradient`: half-spaces
-  and boxes on the Cartesian system, joint position and velocity limits on a manipulator) are checked once,
-  at construction (:func:`check_constant_rows`, called by :class:`~safetyfilter.SafetyFilter` unless
-  ``check_braking=False``).
+- Rows whose ``A_i``, ``b_i`` do not depend on the state
+  (:attr:`~safetyfilter.Constraint.constant_gradient`: half-spaces and boxes on the Cartesian system, joint
+  position and velocity limits on a manipulator) are checked once, at construction
+  (:func:`check_constant_rows`, called by :class:`~safetyfilter.SafetyFilter` unless ``check_braking=False``).
 - Other rows (spheres, the orientation cone, every task row of a manipulator) have a ``z_min`` that changes
-  with the state: :func:`braking_capacity` reports it at a state (off the control loop), and a filter step
-  whose backend could not meet its rows names, in ``FilterResult.detail``, the rows whose bound was out of
-  reach (:func:`unreachable_rows`, evaluated only on such steps).
+  with the state: :func:`~safetyfilter.braking_capacity` reports it at a state (off the control loop), and a
+  filter step whose backend could not meet its rows names, in ``FilterResult.detail``, the rows whose bound
+  was out of reach (:func:`unreachable_rows`, evaluated only on such steps).
 
 This is a per-row bound: rows that are each within reach may still conflict (a command cannot lower two rows
 at once); the QP reports that as infeasible (``relaxed``/``fallback``) and the detail says no single row
@@ -47,19 +47,19 @@ def min_pseudo_input(A: np.ndarray, b: np.ndarray, u_min: np.ndarray | None, u_m
 
     Parameters
     ----------
-    A : (m, nu) array
-        The rows' input matrix of ``z = A u + b``.
-    b : (m,) array
-        Their offset (drift and curvature terms).
-    u_min, u_max : (nu,) arrays or None
-        Input bounds (``-inf``/``+inf`` entries: unbounded; ``None``: no bound on that side).
-    out : (m,) array, optional
-        Written in place and returned.
+    A : array
+        (m, nu): the rows' input matrix of ``z = A u + b``.
+    b : array
+        (m,): their offset (drift and curvature terms).
+    u_min, u_max : array or None
+        (nu,) input bounds (``-inf``/``+inf`` entries: unbounded; ``None``: no bound on that side).
+    out : array, optional
+        (m,), written in place and returned.
 
     Returns
     -------
-    (m,) array
-        ``b_i + sum_j min(A_ij u_min_j, A_ij u_max_j)``; ``-inf`` where an input the row depends on is unbounded
+    array
+        (m,): ``b_i + sum_j min(A_ij u_min_j, A_ij u_max_j)``; ``-inf`` where an input the row depends on is unbounded
         on the side that lowers it; ``b_i`` on a row with ``A_i = 0`` (no input moves it).
 
     Raises
@@ -91,19 +91,19 @@ def unreachable_rows(A: np.ndarray, b: np.ndarray, zhat: np.ndarray, u_min: np.n
 
     Parameters
     ----------
-    A, b : (m, nu), (m,) arrays
-        This step's ``z = A u + b``.
-    zhat : (m,) array
-        The law's bounds (``+inf`` on rows without one: never out of reach).
-    u_min, u_max : (nu,) arrays or None
-        The input bounds.
+    A, b : array
+        (m, nu) and (m,): this step's ``z = A u + b``.
+    zhat : array
+        (m,): the law's bounds (``+inf`` on rows without one: never out of reach).
+    u_min, u_max : array or None
+        (nu,): the input bounds.
     tol : float
-        Relative tolerance, see :data:`REACH_TOLERANCE`.
+        Relative tolerance, ``REACH_TOLERANCE`` (1e-9) by default.
 
     Returns
     -------
-    (m,) bool array
-        ``min_u A_i u + b_i > zhat_i + tol (1 + |zhat_i|)``.
+    array
+        (m,) bool: ``min_u A_i u + b_i > zhat_i + tol (1 + |zhat_i|)``.
     """
     zmin = min_pseudo_input(A, b, u_min, u_max)
     zhat = np.asarray(zhat, dtype=float)
@@ -147,15 +147,16 @@ def check_constant_rows(constraints: ConstraintSet, A: np.ndarray, b: np.ndarray
 
     Parameters
     ----------
-    constraints : ConstraintSet
+    constraints : ~safetyfilter.ConstraintSet
         The rows (their ``gamma``, labels and declared ``constant_gradient``).
-    A, b : (m, nu), (m,) arrays
-        The rows' ``z = A u + b`` as written by the constraints' ``prepare`` (exact for the constant rows).
+    A, b : array
+        (m, nu) and (m,): the rows' ``z = A u + b`` as written by the constraints' ``prepare`` (exact for the
+        constant rows).
     identity_jacobian : bool
         Whether the system maps task rows to inputs by ``J = I`` with no drift (then constant task rows are
         constant in input space).
-    u_min, u_max : (nu,) arrays or None
-        The backend's input bounds (``None`` for both: nothing to check).
+    u_min, u_max : array or None
+        (nu,): the backend's input bounds (``None`` for both: nothing to check).
 
     Raises
     ------
@@ -213,7 +214,7 @@ def braking_capacity(filt: SafetyFilter, state) -> BrakingCapacity:
 
     Parameters
     ----------
-    filt : SafetyFilter
+    filt : ~safetyfilter.SafetyFilter
         The filter (its constraints, system and backend's bounds; a backend without bounds, e.g. the analytic
         one, gives ``-inf`` on every row that an input moves).
     state
@@ -221,7 +222,7 @@ def braking_capacity(filt: SafetyFilter, state) -> BrakingCapacity:
 
     Returns
     -------
-    BrakingCapacity
+    ~safetyfilter.BrakingCapacity
 
     Raises
     ------
