@@ -200,11 +200,11 @@ def test_unreachable_rows_are_the_rows_whose_lp_minimum_exceeds_their_bound(m, s
     np.testing.assert_array_equal(unreachable_rows(A, b, zhat, lo, hi), reach > zhat)
 
 
-def test_rows_that_are_each_reachable_but_conflict_are_said_to_conflict():
+def test_rows_that_are_each_reachable_but_conflict_are_said_to_be_within_reach():
     A = np.zeros((2, 6))
     A[0, 0], A[1, 0] = 1.0, -1.0  # u_x <= -1 and -u_x <= -1: infeasible, each alone within +-5
     detail = out_of_reach_detail(("a", "b"), A, np.zeros(2), np.array([-1.0, -1.0]), -5 * np.ones(6), 5 * np.ones(6))
-    assert "conflict" in detail
+    assert "no row's bound is out of the input bounds' reach alone" in detail
     assert out_of_reach_detail(("a", "b"), A, np.zeros(2), np.array([-1.0, -1.0]), None, None) is None
 
 
@@ -217,19 +217,23 @@ def test_sphere_pushed_outward_beyond_the_bounds_names_its_row_in_the_steps_deta
                            backend=qp(-5, 5, slack_penalty=slack), system=sf.CartesianSystem(T))
     system, x = filt.system, sf.CartesianState((0.0, 0, 0))
     push = np.array([3.0, 0, 0, 0, 0, 0])
-    named = not_ok = 0
+    failed = recovering = 0
     for _ in range(800):
         res = filt.step(x, push)
         if res.ok:
             assert res.detail is None
         else:
-            not_ok += 1
-            assert res.status in (sf.Status.RELAXED, sf.Status.FALLBACK)
-            named += "cannot brake rows [sphere.in (bound" in res.detail
-            kept = res.copy()
-            assert kept.detail == res.detail
+            named = "cannot brake rows [sphere.in (bound" in (res.detail or "")
+            assert res.copy().detail == res.detail
+            if res.status is sf.Status.RECOVERING:  # outside: named exactly when its bound is out of reach
+                recovering += 1
+                cap = sf.braking_capacity(filt, x).capacity[0]
+                assert named == (cap > res.zhat[0] + 1e-9 * (1 + abs(res.zhat[0])))
+            else:
+                failed += 1
+                assert res.status in (sf.Status.RELAXED, sf.Status.FALLBACK) and named
         system.step(x, res.u, out=x)
-    assert not_ok > 0 and named == not_ok
+    assert failed > 0 and recovering > 0
 
 
 # ------------------------------------------------------------------------------------------- the scenarios
@@ -252,3 +256,14 @@ def test_saturation_opts_out_of_the_braking_check_on_purpose_and_says_why():
         sf.simulate(sc.replace(check_braking=True), "reduced", "qp:daqp", duration=0.01)
     with pytest.raises(TypeError, match="check_braking must be True or False"):
         sc.replace(check_braking=None)
+
+
+def test_copies_and_pickles_keep_the_opt_out():
+    import copy
+    import pickle
+
+    filt = fast_box(check_braking=False)
+    for twin in (copy.deepcopy(filt), pickle.loads(pickle.dumps(filt))):
+        assert twin.check_braking is False
+        state = sf.CartesianState([0.49, 0, 0], velocity=[1.0, 0, 0])
+        assert "cannot brake rows [box.x_max" in twin.step(state, np.zeros(6)).detail
