@@ -15,7 +15,7 @@ import safetyfilter as sf
     (lambda: sf.CartesianBox([0, 0], [1, 1, 1], gamma=-1.0), r"lower must have shape \(3,\)"),
     (lambda: sf.CartesianBox([-np.inf] * 3, [np.inf] * 3, gamma=-1.0), "no rows"),
     (lambda: sf.CartesianBox([0, 0, 0], [1, 1, 1], gamma=[-1.0, -2.0]), "gamma must be a scalar or have shape"),
-    (lambda: sf.HalfSpace([0, 0, 0], 1.0, gamma=-1.0), r"normal rows \[0\] are zero or too small"),
+    (lambda: sf.HalfSpace([0, 0, 0], 1.0, gamma=-1.0), r"normal rows \[0\] cannot be normalized: it is zero or too small"),
     (lambda: sf.HalfSpace([[1, 0, 0], [0, 1, 0]], [1.0, 2.0, 3.0], gamma=-1.0), "offset"),
     (lambda: sf.HalfSpace([1, 0, np.inf], 1.0, gamma=-1.0), "normal"),
     (lambda: sf.Sphere([0, 0, 0], -1.0, gamma=-1.0), "radius must be > 0"),

@@ -64,7 +64,10 @@ _QUAT_TOL2 = (1.0 + QUATERNION_TOLERANCE) ** 2 - 1.0
 
 
 class CartesianKinematics:
-    """One kinematics workspace of a :class:`~safetyfilter.CartesianSystem` (from :meth:`~safetyfilter.CartesianSystem.bind`)."""
+    """One kinematics workspace of a :class:`~safetyfilter.CartesianSystem`.
+
+    Made by :meth:`~safetyfilter.CartesianSystem.bind`: each filter has its own.
+    """
 
     __slots__ = ("_kin",)
 
@@ -72,7 +75,8 @@ class CartesianKinematics:
         self._kin = FrameKinematics()
 
     def kinematics(self, state: CartesianState) -> FrameKinematics:
-        """The pose and twist of ``state`` (views of its arrays), in this workspace's :class:`~safetyfilter.FrameKinematics`."""
+        """The pose and twist of ``state`` (views of its arrays), in this workspace's
+        :class:`~safetyfilter.FrameKinematics`."""
         kin = self._kin
         kin.set_pose(state.position, quaternion=state.quaternion)
         kin.twist = state.twist
