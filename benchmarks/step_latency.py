@@ -155,7 +155,7 @@ def violation_of(rows, res, backend_name: str) -> float:
     if not res.active.any():
         return 0.0
     z = rows.A @ res.u + rows.b
-    bound = res.z if backend_name == "analytic" else res.zhat  # what each backend is asked to meet
+    bound = res.z_law if backend_name == "analytic" else res.zhat  # what each backend is asked to meet
     return max(float((z - bound)[res.active].max()), 0.0)
 
 

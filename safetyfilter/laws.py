@@ -69,8 +69,9 @@ class Law:
     dt: float | None = None
     gamma_min: float | None = None
 
-    def bind(self, gamma, relative_degree) -> _Kernel:
-        """Compile for rows with these ``gamma`` (< 0) and relative degrees (1 or 2)."""
+    def bind(self, gamma, relative_degree, out: LawResult | None = None) -> _Kernel:
+        """Compile for rows with these ``gamma`` (< 0) and relative degrees (1 or 2); ``out`` (optional, e.g.
+        views of a caller's block) receives every evaluation in place (``zhat`` must start at ``+inf``)."""
         gamma = np.asarray(gamma, dtype=float).copy()
         rd = np.asarray(relative_degree, dtype=int)
         if gamma.ndim != 1 or rd.shape != gamma.shape:
@@ -83,7 +84,15 @@ class Law:
             worst = float(gamma.min())
             raise ValueError(f"gamma_min ({self.gamma_min:g}) must be <= every row's gamma (the most negative "
                              f"is {worst:g}): the law may not ask less braking than a row counts on")
-        return self._kernel(gamma, rd)
+        kernel = self._kernel(gamma, rd)
+        if out is not None:
+            m = gamma.shape[0]
+            for name in ("phi", "active", "binding", "zhat", "z"):
+                arr = getattr(out, name)
+                if not isinstance(arr, np.ndarray) or arr.shape != (m,):
+                    raise ValueError(f"out.{name} must be an array of shape ({m},)")
+            kernel.out = out
+        return kernel
 
     def evaluate(self, h, hdot, z_nom, gamma, relative_degree=2) -> LawResult:
         """Pure-function form: bind, evaluate once, return a copy."""

@@ -109,18 +109,23 @@ def step_times(step_ns, warmup: int = WARMUP_STEPS) -> dict[str, float]:
 
 
 def _count(status, legend, names) -> int:
-    codes = [i for i, name in enumerate(legend) if name in names]
-    return int(np.isin(np.asarray(status), codes).sum()) if codes else 0
+    status = np.asarray(status)
+    if status.dtype.kind in "iu":  # integer codes into a legend
+        if legend is None:
+            raise ValueError("integer status codes need their legend")
+        codes = [i for i, name in enumerate(legend) if name in names]
+        return int(np.isin(status, codes).sum()) if codes else 0
+    return int(np.isin(status.astype(str), [str(n) for n in names]).sum())
 
 
-def failures(status, legend) -> int:
+def failures(status, legend=None) -> int:
     """Steps whose status says the command does not meet every row it was asked to (:data:`FAILURE_STATUSES`:
     ``overconstrained`` analytic steps, ``inaccurate`` solver output, ``fallback`` after a solver failure).
-    ``status`` (N,) codes into ``legend``."""
+    ``status`` (N,): status names (``Trajectory.status``), or integer codes into ``legend``."""
     return _count(status, legend, FAILURE_STATUSES)
 
 
-def relaxed(status, legend) -> int:
+def relaxed(status, legend=None) -> int:
     """Steps solved only with slack on the rows (status ``relaxed``)."""
     return _count(status, legend, RELAXED_STATUSES)
 

@@ -25,13 +25,17 @@ from .backends import backend as make_backend
 from .constraints import ConstraintSet
 from .constraints.batch import h_along
 from .control.plant import Plant, state_fields
+from .fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS, STEP_FIELDS
 from .filter import SafetyFilter, check_dt
 from .laws import LAW_NAMES, Law, make_law
 from .scenarios.base import Scenario
 from .systems import CartesianSystem
 
 STATUS_LEGEND = tuple(str(s) for s in Status)
-"""The status names, indexed by the codes in ``Trajectory.status`` (a backend's new status is appended)."""
+"""Every status name, in :class:`Status` order (``Trajectory.status_legend``)."""
+STATUS_DTYPE = "<U15"
+"""The dtype of ``Trajectory.status``: the status names as strings (``Status`` is a ``str`` enum, so
+``traj.status == sf.Status.RELAXED`` compares element-wise)."""
 
 
 @dataclass(eq=False)
@@ -47,7 +51,9 @@ class Trajectory:
       "correction binds" flag, ``z_law != z_nom``), ``z_nom = A u_nom + b``, ``zhat`` (bound, ``inf`` on
       inactive rows), ``z_law`` (the law's target), ``z = A u + b`` (the pseudo input realized by the applied
       command), ``b`` (its drift and curvature part), ``slack``; ``h_actual``: the rows evaluated on the actual state;
-    - ``status`` (N,) codes into ``status_legend``; ``step_ns`` (N,) wall time of ``SafetyFilter.step``;
+    - ``status`` (N,) the status of every step as a string array (compare it with :class:`Status` members or
+      their names: ``(traj.status == sf.Status.RELAXED).sum()``); ``status_legend`` every status name;
+      ``step_ns`` (N,) wall time of ``SafetyFilter.step``;
       ``saturated`` (N,) the plant's actuator saturation and ``torque_ratio`` (N,) its largest actuator load
       ``max_i |tau_cmd_i| / tau_max_i`` (above 1: saturated; NaN for plants without a ``max_torque_ratio``),
       both of the plant step that led to the actual state of row ``k``; ``wrench`` (N, 6) the human wrench;
@@ -102,12 +108,15 @@ class Trajectory:
             raise KeyError(f"no row {label!r}; rows: {list(self.labels)}") from None
 
     def status_names(self) -> np.ndarray:
-        """The status of every step as strings."""
-        return np.asarray(self.status_legend, dtype=object)[self.status]
+        """The status of every step as strings (an object array, a copy of ``status``)."""
+        return self.status.astype(object)
 
     def status_counts(self) -> dict[str, int]:
-        counts = np.bincount(self.status, minlength=len(self.status_legend))
-        return {name: int(c) for name, c in zip(self.status_legend, counts, strict=True) if c}
+        """How many steps had each status (statuses that never occurred are left out), in legend order."""
+        names, counts = np.unique(self.status, return_counts=True)
+        found = dict(zip(names.tolist(), counts.tolist(), strict=True))
+        order = [*self.status_legend, *sorted(set(found) - set(self.status_legend))]
+        return {name: int(found[name]) for name in order if name in found}
 
 
 def _with_views(fields: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -192,16 +201,12 @@ class _Recorder:
         return _with_views({k: col[f"{prefix}.{k}"].reshape((-1, *shape)) for k, shape in shapes.items()})
 
 
-def _status_codes(statuses: list) -> tuple[np.ndarray, tuple[str, ...]]:
-    """Statuses as int8 codes into a legend: :data:`STATUS_LEGEND`, then any status a backend adds."""
+def _status_array(statuses: list) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Statuses as a string array and the legend: :data:`STATUS_LEGEND`, then any status a backend adds."""
     legend = list(STATUS_LEGEND)
-    lookup = {}
-    for st in set(statuses):
-        name = str(st)
-        if name not in legend:
-            legend.append(name)
-        lookup[st] = legend.index(name)
-    return np.fromiter(map(lookup.__getitem__, statuses), dtype=np.int8, count=len(statuses)), tuple(legend)
+    names = {st: str(st) for st in set(statuses)}
+    legend += sorted(set(names.values()) - set(legend))
+    return np.array([names[st] for st in statuses], dtype=STATUS_DTYPE), tuple(legend)
 
 
 def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str | Backend = "analytic", *,
@@ -240,7 +245,8 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
     plant.reset(x)
     exact = bool(getattr(plant, "exact", False))
     m, nu = cons.size, filt.input_dim
-    res = filt.step(x, np.zeros(nu))  # the reused result object (a first step, discarded, also warms up)
+    res = filt.new_result()  # filled in place every step (step(..., out=res)): the recorder reads its arrays
+    filt.step(x, np.zeros(nu), out=res)  # a first step, discarded, warms up
     rows = filt._rows  # A and b of the current step, for the realized pseudo input z = A u + b
     # rows on the actual state: after the run, vectorized, where the library knows how (Cartesian poses)
     batch = not exact and isinstance(system, CartesianSystem) and not cons.joint
@@ -249,9 +255,9 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
     u_apply, z_real, u_nom = np.zeros(nu), np.zeros(m), np.zeros(nu)
     u = u_apply if bounds is not None else res.u
 
-    fixed = {"u_nom": u_nom, "u": u, "h": res.h, "hdot": res.hdot, "phi": res.phi, "z_nom": res.z_nom,
-             "zhat": res.zhat, "z_law": res.z, "z": z_real, "b": rows.b, "slack": res.slack, "active": res.active,
-             "binding": res.binding}
+    # the filter's fields (fields.STEP_FIELDS), the applied command and the realized pseudo input
+    fixed = {name: getattr(res, name) for name in STEP_FIELDS}
+    fixed.update(u_nom=u_nom, u=u, z=z_real, b=rows.b)
     if rows_actual is not None:
         fixed["h_actual"] = rows_actual.h
     desired, actual = state_fields(x), state_fields(plant.state)
@@ -269,7 +275,7 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
         w = wrench_rows[k]
         command(tlist[k], x, w, u_nom)
         t0 = clock()
-        res = fstep(x, u_nom)
+        fstep(x, u_nom, out=res)
         t1 = clock()
         if lo is not None:  # two ufuncs: np.clip's wrapper costs more than both on short arrays
             np.minimum(res.u, hi, out=u_apply)
@@ -306,7 +312,7 @@ def _trajectory(scenario, filt, plant, rec: _Recorder, times, W, step_ns, status
     col = rec.columns()
     des = rec.states(col, "desired")
     act = des if exact else rec.states(col, "actual")
-    status, legend = _status_codes(statuses)
+    status, legend = _status_array(statuses)
     cons = scenario.constraints
     if exact:
         h_actual = col["h"]
@@ -319,11 +325,11 @@ def _trajectory(scenario, filt, plant, rec: _Recorder, times, W, step_ns, status
             "plant_params": plant.describe() if hasattr(plant, "describe") else {"plant": type(plant).__name__},
             "input_bounds": None if scenario.input_bounds is None else [b.tolist() for b in scenario.input_bounds],
             "steps": len(times)}
+    records = {name: col[name] for name in (*INPUT_FIELDS, *ROW_FIELDS, "z", "b")}
+    records.update({name: col[name] != 0 for name in ROW_FLAGS})
     return Trajectory(
-        t=times, dt=scenario.dt, desired=des, actual=act, u_nom=col["u_nom"], u=col["u"], h=col["h"],
-        hdot=col["hdot"], phi=col["phi"], active=col["active"] != 0, binding=col["binding"] != 0,
-        z_nom=col["z_nom"], zhat=col["zhat"], z_law=col["z_law"], z=col["z"], b=col["b"], slack=col["slack"],
-        h_actual=h_actual, status=status, status_legend=legend,
+        t=times, dt=scenario.dt, desired=des, actual=act, **records, h_actual=h_actual, status=status,
+        status_legend=legend,
         step_ns=np.asarray(step_ns, dtype=np.int64), saturated=np.asarray(saturated, dtype=bool), wrench=W,
         labels=tuple(cons.labels), gamma=cons.gamma.copy(), relative_degree=cons.relative_degree.copy(),
         constraints=cons, meta=meta,

@@ -18,18 +18,18 @@ def test_quickstart_corrects_a_fast_approach():
     np.testing.assert_array_equal(res.active, [False, True, False])
     assert res.u[0] < -18.0  # brakes at least as hard as gamma
     np.testing.assert_allclose(res.u[1:], 0.0)
-    assert res.z[1] == pytest.approx(res.u[0]) and res.solve_time >= 0
+    assert res.z_law[1] == pytest.approx(res.u[0]) and res.solve_time >= 0
 
 
-def test_result_is_reused_and_copy_keeps_it():
+def test_each_result_is_the_callers_and_copy_keeps_it():
     filt = sf.SafetyFilter(paper_set())
     s1 = sf.CartesianState([0.69, 0, 0], velocity=[0.8, 0, 0])
     s2 = sf.CartesianState([0.6, 0, 0])
     r1 = filt.step(s1, np.zeros(6))
     kept = r1.copy()
     r2 = filt.step(s2, np.zeros(6))
-    assert r1 is r2 and kept.status == sf.Status.CORRECTED and r2.status == sf.Status.OK
-    assert kept.u[0] < 0 and r2.u[0] == 0
+    assert r1 is not r2 and r1.status == kept.status == sf.Status.CORRECTED and r2.status == sf.Status.OK
+    assert r1.u[0] == kept.u[0] < 0 and r2.u[0] == 0
 
 
 def test_law_dt_must_match_the_system_step():

@@ -89,7 +89,7 @@ def hand_trajectory():
     return sf.Trajectory(
         t=np.arange(n) * dt, dt=dt, desired=state, actual=state, u_nom=u_nom, u=u, h=h, hdot=z, phi=h,
         active=np.array([[0], [1], [1], [0]], bool), binding=np.array([[0], [1], [1], [0]], bool), z_nom=z,
-        zhat=z, z_law=z, z=z, b=z, slack=z, h_actual=h + 0.1, status=np.array([0, 1, 3, 0], np.int8),
+        zhat=z, z_law=z, z=z, b=z, slack=z, h_actual=h + 0.1, status=np.array(["ok", "corrected", "relaxed", "ok"]),
         status_legend=("ok", "corrected", "overconstrained", "relaxed"), step_ns=np.array([1000, 2000, 3000, 4000]),
         saturated=np.zeros(n, bool), wrench=np.zeros((n, 6)), labels=("wall",), gamma=np.array([-1.0]),
         relative_degree=np.array([2]))
@@ -134,7 +134,7 @@ def episodes_trajectory(saturated, ratio, actual_q):
     return sf.Trajectory(
         t=np.arange(n) * dt, dt=dt, desired={"q": q_des}, actual={"q": actual_q}, u_nom=zeros, u=zeros, h=h,
         hdot=zeros, phi=h, active=zeros.astype(bool), binding=zeros.astype(bool), z_nom=zeros, zhat=zeros,
-        z_law=zeros, z=zeros, b=zeros, slack=zeros, h_actual=h_act, status=np.zeros(n, np.int8),
+        z_law=zeros, z=zeros, b=zeros, slack=zeros, h_actual=h_act, status=np.full(n, "ok"),
         status_legend=("ok",), step_ns=np.zeros(n, np.int64), saturated=np.asarray(saturated, bool),
         wrench=np.zeros((n, 6)), labels=("box.x_max",), gamma=np.array([-1.0]), relative_degree=np.array([2]),
         torque_ratio=np.asarray(ratio, float))

@@ -34,7 +34,7 @@ def test_saturation_relaxes_and_reports_the_violation():
     traj = sf.simulate(scenario, law="reduced", backend="qp:daqp")
     m = sf.evaluate(traj)
     assert m["relaxed"] > 50 and m["failures"] == 0
-    relaxed = traj.status == list(traj.status_legend).index("relaxed")
+    relaxed = traj.status == sf.Status.RELAXED
     assert (traj.slack[relaxed].max(axis=1) > 0).all()  # the slack says by how much
     np.testing.assert_array_less(np.abs(traj.u), 4.0 + 1e-9)  # within the input bounds
     # the violation is measured, not hidden: about v^2/2 (1/4 - 1/18) at the contact speed

@@ -46,9 +46,14 @@ class AnalyticBackend(Backend):
 
 
 class _BoundAnalytic(BoundBackend):
+    """``violation``: the largest ``|A_K u + b_K - z_K|`` over the active rows (the targets (14) sets), on a
+    dropped parallel row its excess over the target; ``detail`` says why a step is ``overconstrained``."""
+
     def solve(self, problem: Problem) -> Status:
         law, u = problem.law, self.u
         u[:] = problem.u_nom
+        self.detail = None
+        self.violation = 0.0
         if not law.any_binding:
             return Status.OK  # z_K = z_nom_K: the nominal command already meets every active row
         active = law.active
@@ -59,19 +64,30 @@ class _BoundAnalytic(BoundBackend):
             a = A_K[0]
             aa = float(a @ a)
             if aa > 1e-300:
-                u += (r[0] / aa) * a
+                step = r[0] / aa
+                u += step * a
+                self.violation = abs(step * aa - float(r[0]))
                 return Status.CORRECTED
-            return Status.OVERCONSTRAINED  # a zero row: no input moves it
+            self.detail = "the active row does not depend on the input (a zero row of A): u = u_nom"
+            self.violation = abs(float(r[0]))
+            return Status.OVERCONSTRAINED
         if k <= self.nu:
             du = self._min_norm(A_K, r)
             if du is not None:
                 u += du
+                self.violation = _residual(A_K, du, r, equality=True)
                 return Status.CORRECTED
         du = self._without_parallel_rows(A_K, r)
         if du is not None:
             u += du
+            self.violation = _residual(A_K, du, r, equality=False)
             return Status.CORRECTED
-        u += np.linalg.pinv(A_K, rcond=self.backend.rcond) @ r
+        du = np.linalg.pinv(A_K, rcond=self.backend.rcond) @ r
+        u += du
+        self.violation = _residual(A_K, du, r, equality=True)
+        why = f"{k} active rows for {self.nu} inputs" if k > self.nu else f"the {k} active rows are rank deficient"
+        self.detail = (f"{why}: least-squares correction, the active rows' targets missed by up to "
+                       f"{self.violation:.3g}")
         return Status.OVERCONSTRAINED
 
     def _min_norm(self, A_K: np.ndarray, r: np.ndarray) -> np.ndarray | None:
@@ -102,3 +118,10 @@ class _BoundAnalytic(BoundBackend):
         if du is None or (A_K @ du > r + 1e-9 * (1.0 + np.abs(r))).any():
             return None
         return du
+
+
+def _residual(A_K: np.ndarray, du: np.ndarray, r: np.ndarray, equality: bool) -> float:
+    """``max |A_K du - r|`` (or only the excess ``A_K du - r > 0`` on rows met as inequalities)."""
+    res = A_K.dot(du)
+    res -= r
+    return max(0.0, max(res.tolist())) if not equality else max(max(res.tolist()), -min(res.tolist()))

@@ -38,8 +38,8 @@ class Status(str, Enum):
 class Problem:
     """One step's data, filled in place by the filter and read by the backend.
 
-    ``A`` (m, nu), ``b`` (m,) of ``z = A u + b`` over all rows; ``law`` holds ``active``, ``zhat``, ``z``,
-    ``binding``. Backends must not modify these arrays.
+    ``A`` (m, nu), ``b`` (m,) of ``z = A u + b`` over all rows; ``law`` holds ``active``, ``zhat``, ``z`` (the
+    law's target, ``FilterResult.z_law``), ``binding``. Backends must not modify these arrays.
     """
 
     u_nom: np.ndarray
@@ -50,15 +50,37 @@ class Problem:
 
 
 class BoundBackend:
-    """A backend compiled for ``m`` rows and ``nu`` inputs, with its workspace preallocated."""
+    """A backend compiled for ``m`` rows and ``nu`` inputs, with its workspace preallocated.
+
+    The contract of :meth:`solve`, which a user-written backend meets too: write the command into ``u`` (a
+    float64 array of shape ``(nu,)``; the filter copies it out after every call), on ``relaxed`` the
+    relaxation of each row into ``slack`` (m,), set ``detail`` (``None``, or why the step is not plainly
+    ``ok``/``corrected``, in words) and ``violation`` (the largest violation of the backend's own rows and
+    bounds by ``u``; ``None`` lets the filter compute it against the law's bounds on the active rows), and
+    return a :class:`Status`. The filter checks the result: an exception, a status that is not a
+    :class:`Status`, or a ``u`` that is not a finite float array of shape ``(nu,)`` gives ``fallback``
+    (see :class:`~safetyfilter.SafetyFilter`).
+    """
 
     def __init__(self, backend: Backend, m: int, nu: int):
         self.backend, self.m, self.nu = backend, m, nu
         self.u = np.zeros(nu)
         self.slack = np.zeros(m)
+        self.detail: str | None = None
+        self.violation: float | None = 0.0
 
     def solve(self, problem: Problem) -> Status:
-        """Write the command into ``self.u`` (and ``self.slack``) and return the status."""
+        """Write the command into ``self.u`` (and ``self.slack``, ``self.detail``, ``self.violation``) and
+        return the status (class docstring).
+
+        Parameters
+        ----------
+        problem : this step's rows and the law's output (read only).
+
+        Returns
+        -------
+        Status
+        """
         raise NotImplementedError
 
 

@@ -84,14 +84,21 @@ class ConstraintSet:
         except KeyError:
             raise KeyError(f"{constraint!r} is not in this set") from None
 
-    def allocate(self, input_dim: int, identity_jacobian: bool = False) -> Rows:
-        """Buffers for :meth:`evaluate`, with each constraint's views taken once."""
+    def allocate(self, input_dim: int, identity_jacobian: bool = False, h: np.ndarray | None = None,
+                 hdot: np.ndarray | None = None) -> Rows:
+        """Buffers for :meth:`evaluate`, with each constraint's views taken once; ``h`` and ``hdot`` may be
+        given (float64 arrays of shape (m,), e.g. views of a caller's block) to be written in place."""
         m, mt = self.size, self.task_size
         A, b = np.zeros((m, input_dim)), np.zeros(m)
+        h = np.zeros(m) if h is None else h
+        hdot = np.zeros(m) if hdot is None else hdot
+        for arr, name in ((h, "h"), (hdot, "hdot")):
+            if not isinstance(arr, np.ndarray) or arr.shape != (m,) or arr.dtype != np.float64:
+                raise ValueError(f"{name} must be a float64 array of shape ({m},)")
         share = identity_jacobian and input_dim == 6
         G = A[:mt] if share else np.zeros((mt, 6))
         c = b[:mt] if share else np.zeros(mt)
-        rows = Rows(np.zeros(m), np.zeros(m), A, b, G, c, share, A_task=A[:mt], b_task=b[:mt])
+        rows = Rows(h, hdot, A, b, G, c, share, A_task=A[:mt], b_task=b[:mt])
         for con in self.task:
             sl = self.rows_of(con)
             job = (con, rows.h[sl], rows.hdot[sl], G[sl], c[sl])
