@@ -33,67 +33,56 @@ class FilterResult:
     targets) and ``solve_time`` (seconds in the backend).
 
     A result belongs to whoever holds it: :meth:`SafetyFilter.step` returns a new one each call, or fills the
-    one given as ``out=`` (see :meth:`empty` and :meth:`SafetyFilter.new_result`); nothing else writes it.
-    The arrays are views of three blocks (inputs (2, nu), row values (7, m), row flags (2, m)), so that a
-    result costs three array copies.
+    one given as ``out=`` (make it with :meth:`SafetyFilter.new_result` or ``FilterResult(m, nu)``); nothing
+    else writes it. The arrays are views of one float and one bool block, so a new result costs two array
+    copies.
     """
 
-    __slots__ = ("_flags", "_inputs", "_values", "detail", "solve_time", "status", "violation")
+    __slots__ = ("_b", "_f", "_sl", "detail", "solve_time", "status", "violation")
 
-    def __init__(self, inputs: np.ndarray, values: np.ndarray, flags: np.ndarray, status: Status = Status.OK,
-                 solve_time: float = 0.0, detail: str | None = None, violation: float = 0.0):
-        """Wrap blocks laid out as :mod:`safetyfilter.fields` says (use :meth:`empty` to make one).
-
-        Parameters
-        ----------
-        inputs : float64 array (2, nu), the rows of :data:`~safetyfilter.fields.INPUT_FIELDS`.
-        values : float64 array (7, m), the rows of :data:`~safetyfilter.fields.ROW_FIELDS`.
-        flags : bool array (2, m), the rows of :data:`~safetyfilter.fields.ROW_FLAGS`.
-
-        Raises
-        ------
-        ConfigurationError
-            if a block has another type, dtype or shape.
-        """
-        for blk, name, rows, dtype in ((inputs, "inputs", len(INPUT_FIELDS), np.float64),
-                                       (values, "values", len(ROW_FIELDS), np.float64),
-                                       (flags, "flags", len(ROW_FLAGS), np.bool_)):
-            if type(blk) is not np.ndarray or blk.ndim != 2 or blk.shape[0] != rows or blk.dtype != dtype:
-                raise ConfigurationError(f"{name} must be a {np.dtype(dtype).name} array of shape ({rows}, n), got "
-                                         f"{type(blk).__name__} {getattr(blk, 'shape', '')}")
-        if values.shape[1] != flags.shape[1]:
-            raise ConfigurationError(f"values and flags must have one row count, got {values.shape[1]} and "
-                                     f"{flags.shape[1]}")
-        self._inputs, self._values, self._flags = inputs, values, flags
-        self.status, self.solve_time, self.detail, self.violation = status, solve_time, detail, violation
-
-    @classmethod
-    def empty(cls, m: int, nu: int) -> FilterResult:
-        """A result for a filter with ``m`` rows and ``nu`` inputs, to pass as ``step(..., out=)``.
+    def __init__(self, m: int, nu: int):
+        """An empty result (zeros, ``zhat = +inf``, status ``ok``) for ``m`` rows and ``nu`` inputs.
 
         Parameters
         ----------
         m : number of constraint rows (``SafetyFilter.constraints.size``).
         nu : number of inputs (``SafetyFilter.input_dim``).
 
-        Returns
-        -------
-        FilterResult
-            zeros, ``zhat = +inf``, status ``ok``.
+        Raises
+        ------
+        ConfigurationError
+            ``m`` or ``nu`` is not an integer >= 0 (``nu`` >= 1).
         """
-        values = np.zeros((len(ROW_FIELDS), int(m)))
-        values[_ZHAT] = np.inf
-        return cls(np.zeros((len(INPUT_FIELDS), int(nu))), values, np.zeros((len(ROW_FLAGS), int(m)), bool))
+        for value, name, low in ((m, "m", 0), (nu, "nu", 1)):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+                raise ConfigurationError(f"{name} must be an integer >= {low}, got {value!r}")
+        self._sl = sl = _layout(int(m), int(nu))
+        self._f = np.zeros(sl[-1].stop)
+        self._f[sl[len(INPUT_FIELDS) + _ZHAT]] = np.inf
+        self._b = np.zeros(len(ROW_FLAGS) * int(m), bool)
+        self.status, self.solve_time, self.detail, self.violation = Status.OK, 0.0, None, 0.0
+
+    @classmethod
+    def empty(cls, m: int, nu: int) -> FilterResult:
+        """``FilterResult(m, nu)``: an empty result to pass as ``step(..., out=)``."""
+        return cls(m, nu)
+
+    @classmethod
+    def _wrap(cls, f: np.ndarray, b: np.ndarray, sl: tuple, status: Status, solve_time: float, detail, violation):
+        res = object.__new__(cls)  # no checks: the filter's own blocks
+        res._f, res._b, res._sl = f, b, sl
+        res.status, res.solve_time, res.detail, res.violation = status, solve_time, detail, violation
+        return res
 
     @property
     def size(self) -> tuple[int, int]:
         """``(m, nu)``: rows and inputs."""
-        return self._values.shape[1], self._inputs.shape[1]
+        return self._b.shape[0] // len(ROW_FLAGS), self._sl[0].stop
 
     def copy(self) -> FilterResult:
         """An independent copy (arrays and scalars)."""
-        return FilterResult(self._inputs.copy(), self._values.copy(), self._flags.copy(), self.status,
-                            self.solve_time, self.detail, self.violation)
+        return FilterResult._wrap(self._f.copy(), self._b.copy(), self._sl, self.status, self.solve_time,
+                                  self.detail, self.violation)
 
     @property
     def ok(self) -> bool:
@@ -106,20 +95,41 @@ class FilterResult:
                 f"violation={self.violation:.3g}, detail={self.detail!r})")
 
 
-def _view(block: str, index: int, doc: str) -> property:
+_LAYOUTS: dict[tuple[int, int], tuple[slice, ...]] = {}
+_ZHAT = ROW_FIELDS.index("zhat")
+
+
+def _layout(m: int, nu: int) -> tuple[slice, ...]:
+    """Slices of the float block (INPUT_FIELDS of nu, then ROW_FIELDS of m), then of the bool block."""
+    key = (m, nu)
+    if key not in _LAYOUTS:
+        sizes = [nu] * len(INPUT_FIELDS) + [m] * len(ROW_FIELDS)
+        ends = np.cumsum(sizes).tolist()
+        floats = [slice(e - n, e) for e, n in zip(ends, sizes, strict=True)]
+        flags = [slice(i * m, (i + 1) * m) for i in range(len(ROW_FLAGS))]
+        _LAYOUTS[key] = (*floats, *flags, floats[-1])  # the last entry again: the block's end (``stop``)
+    return _LAYOUTS[key]
+
+
+def _float_view(index: int, doc: str) -> property:
     def get(self):
-        return getattr(self, block)[index]
+        return self._f[self._sl[index]]
 
     return property(get, doc=doc)
 
 
-for _i, _name in enumerate(INPUT_FIELDS):
-    setattr(FilterResult, _name, _view("_inputs", _i, f"``{_name}`` (nu,), see the class docstring"))
-for _i, _name in enumerate(ROW_FIELDS):
-    setattr(FilterResult, _name, _view("_values", _i, f"``{_name}`` (m,), see the class docstring"))
+def _flag_view(index: int, doc: str) -> property:
+    def get(self):
+        return self._b[self._sl[index]]
+
+    return property(get, doc=doc)
+
+
+for _i, _name in enumerate((*INPUT_FIELDS, *ROW_FIELDS)):
+    setattr(FilterResult, _name, _float_view(_i, f"``{_name}``, see the class docstring"))
 for _i, _name in enumerate(ROW_FLAGS):
-    setattr(FilterResult, _name, _view("_flags", _i, f"``{_name}`` (m,) bool, see the class docstring"))
-_ZHAT = ROW_FIELDS.index("zhat")
+    setattr(FilterResult, _name, _flag_view(len(INPUT_FIELDS) + len(ROW_FIELDS) + _i,
+                                            f"``{_name}`` (m,) bool, see the class docstring"))
 
 
 class SafetyFilter:
@@ -162,13 +172,19 @@ class SafetyFilter:
         m, nu = constraints.size, system.input_dim
         self.input_dim = nu
         # the workspace is a result's blocks: rows, law and the filter write into their views in place
-        self._work = work = FilterResult.empty(m, nu)
+        self._work = work = FilterResult(m, nu)
+        self._f, self._b, self._sl, self._checked_out = work._f, work._b, work._sl, None
         self._u_nom, self._u, self._z_nom = work.u_nom, work.u, work.z_nom
         self._rows = constraints.allocate(nu, system.identity_jacobian, h=work.h, hdot=work.hdot)
         self._kernel = law.bind(constraints.gamma, constraints.relative_degree,
                                 out=LawResult(work.phi, work.active, work.binding, work.zhat, work.z_law))
-        self._solver = backend.bind(m, nu)
-        self._slack, self._slack_set = work.slack, False
+        self._solver = solver = backend.bind(m, nu)
+        self._slack = work.slack
+        # the backend writes its command and slack straight into the workspace (BoundBackend contract); one
+        # that replaces them instead is noticed after its solve and read from its own arrays, checked
+        if type(solver.u) is np.ndarray and solver.u.shape == (nu,) and type(solver.slack) is np.ndarray \
+                and solver.slack.shape == (m,):
+            solver.u, solver.slack = self._u, self._slack
         self._u_shape = (nu,)
         self._problem = Problem(self._u_nom, self._rows.A, self._rows.b, self._z_nom, self._kernel.out)
         self._fallback: AnalyticBackend | None = None
@@ -183,7 +199,7 @@ class SafetyFilter:
 
     def new_result(self) -> FilterResult:
         """An empty result of this filter's size, to fill with ``step(state, u_nom, out=result)``."""
-        return FilterResult.empty(self.constraints.size, self.input_dim)
+        return FilterResult(self.constraints.size, self.input_dim)
 
     def step(self, state, u_nom, out: FilterResult | None = None) -> FilterResult:
         """Filter one nominal command.
@@ -207,9 +223,8 @@ class SafetyFilter:
         ConfigurationError
             ``out`` is not a result of this filter's size.
         """
-        if out is not None and (type(out) is not FilterResult or out._values.shape != self._work._values.shape
-                                or out._inputs.shape != self._work._inputs.shape):
-            self._refuse_out(out)
+        if out is not None and out is not self._checked_out:
+            self._check_out(out)
         self._set_u_nom(u_nom)
         self.system.validate_state(state)
         rows = self.constraints.evaluate(self.system.kinematics(state), self._rows)
@@ -231,44 +246,45 @@ class SafetyFilter:
         else:
             why = None
         solve_time = (time.perf_counter_ns() - t0) * 1e-9
-        u, su = self._u, solver.u
+        u = self._u
         if why is None:
-            if type(su) is np.ndarray and su.shape == self._u_shape:
-                u[:] = su
-                if status.__class__ is not Status:
-                    why = self._check_status(status)
-                elif not math.isfinite(u.dot(u)):
-                    why = f"the backend returned a command with NaN or inf (status {status.value})"
-            else:
+            su = solver.u
+            if su is not u:  # a backend that replaced its array (the contract says: write into it)
                 why = self._take_command(su)
-        if why is None and status is Status.RELAXED:  # the only status with slack (Status)
-            why = self._take_slack(solver.slack)
-        elif self._slack_set:
-            self._slack.fill(0.0)
-            self._slack_set = False
+            if why is not None:
+                pass
+            elif status.__class__ is not Status:
+                why = self._check_status(status)
+            elif not math.isfinite(u.dot(u)):
+                why = f"the backend returned a command with NaN or inf (status {status.value})"
         if why is None:
-            detail, violation = getattr(solver, "detail", None), getattr(solver, "violation", None)
-        else:
+            if solver.slack is not self._slack:
+                why = self._take_slack(solver.slack, status)
+            try:
+                detail, violation = solver.detail, solver.violation
+            except AttributeError:  # a backend that does not set them (BoundBackend.__init__ does)
+                detail, violation = None, None
+        if why is not None:
             status, detail, violation = Status.FALLBACK, self._last_resort(state, why), None
-        work = self._work
         if violation is None:
             violation = self._row_violation()
         if out is None:
-            return FilterResult(work._inputs.copy(), work._values.copy(), work._flags.copy(), status, solve_time,
-                                detail, violation)
-        np.copyto(out._inputs, work._inputs)
-        np.copyto(out._values, work._values)
-        np.copyto(out._flags, work._flags)
+            return FilterResult._wrap(self._f.copy(), self._b.copy(), self._sl, status, solve_time, detail, violation)
+        out._f[:] = self._f
+        out._b[:] = self._b
         out.status, out.solve_time, out.detail, out.violation = status, solve_time, detail, violation
         return out
 
-    def _refuse_out(self, out) -> None:
+    def _check_out(self, out) -> None:
+        """Accept ``out`` if it is a result of this filter's size (remembered: the next call with it is free)."""
         m, nu = self._work.size
-        if not isinstance(out, FilterResult):
+        if type(out) is not FilterResult:
             raise ConfigurationError(f"out must be a FilterResult (from filter.new_result()), got "
                                      f"{type(out).__name__}")
-        raise ConfigurationError(f"out is a result for {out.size[0]} rows and {out.size[1]} inputs; this filter has "
-                                 f"{m} rows and {nu} inputs: use filter.new_result()")
+        if out.size != (m, nu) or out._f.shape != self._f.shape or out._b.shape != self._b.shape:
+            raise ConfigurationError(f"out is a result for {out.size[0]} rows and {out.size[1]} inputs; this filter "
+                                     f"has {m} rows and {nu} inputs: use filter.new_result()")
+        self._checked_out = out
 
     def _set_u_nom(self, u_nom) -> None:
         u = self._u_nom
@@ -321,25 +337,29 @@ class SafetyFilter:
             return f"the backend returned {status!r}, not a Status"
         return f"the backend returned the status {status!r} as a {type(status).__name__}, not a Status"
 
-    def _take_command(self, su) -> str:
+    def _take_command(self, su) -> str | None:
+        """Read the command of a backend that replaced its ``u`` array: only a float array of shape (nu,)."""
+        if type(su) is np.ndarray and su.shape == self._u_shape and su.dtype.kind == "f":
+            self._u[:] = su
+            return None
         shape = getattr(su, "shape", None)
         return (f"the backend's command is a {type(su).__name__}"
                 f"{'' if shape is None else f' of shape {shape}'}, not a float array of shape {self._u_shape}")
 
-    def _take_slack(self, slack) -> str | None:
-        self._slack_set = True
-        try:
-            if type(slack) is not np.ndarray or slack.shape != self._slack.shape:
-                raise ValueError(f"shape {getattr(slack, 'shape', None)}")
-            self._slack[:] = slack
-        except (TypeError, ValueError) as exc:
-            return f"the backend's slack is not a float array of shape {self._slack.shape} ({exc})"
+    def _take_slack(self, slack, status: Status) -> str | None:
+        if status is not Status.RELAXED:
+            self._slack.fill(0.0)  # slack is zero unless relaxed (Status)
+            return None
+        if type(slack) is not np.ndarray or slack.shape != self._slack.shape:
+            return (f"the backend's slack is a {type(slack).__name__} of shape {getattr(slack, 'shape', None)}, "
+                    f"not a float array of shape {self._slack.shape}")
+        self._slack[:] = slack
         return None
 
     def _last_resort(self, state, why: str) -> str:
         """The command of last resort (class docstring) into the workspace; returns the detail."""
         u = self._u
-        self._slack.fill(0.0)
+        self._slack.fill(0.0)  # the workspace's slack (a backend may have written into it)
         if self.dt is not None:
             try:
                 self.system.brake(state, u)

@@ -124,4 +124,6 @@ def _residual(A_K: np.ndarray, du: np.ndarray, r: np.ndarray, equality: bool) ->
     """``max |A_K du - r|`` (or only the excess ``A_K du - r > 0`` on rows met as inequalities)."""
     res = A_K.dot(du)
     res -= r
-    return max(0.0, max(res.tolist())) if not equality else max(max(res.tolist()), -min(res.tolist()))
+    if equality:
+        return max(map(abs, res.tolist()))  # lists: ~3x cheaper than ndarray reductions on a few rows
+    return max(0.0, *res.tolist())

@@ -17,10 +17,15 @@ class Status(str, Enum):
     - ``corrected``: ``u`` corrected and every constraint of the backend met;
     - ``overconstrained``: analytic backend with more active rows than inputs or a rank-deficient ``A_K``:
       ``u`` is the least-squares correction, the rows are not all met;
-    - ``relaxed``: QP infeasible as posed, solved with slack on the rows (``slack`` says by how much);
-    - ``inaccurate``: the solver returned, but ``u`` violates its own rows or bounds by more than 1e-6;
-    - ``fallback``: the solver failed (error, NaN, infeasible without slack); ``u`` is the documented
-      fallback of the backend;
+    - ``relaxed``: QP infeasible as posed, solved with slack on the rows (``slack`` says by how much), within
+      the input bounds and violating the rows no more than the fallback would;
+    - ``inaccurate``: the solver returned, but its solution violates its own rows or bounds by more than 1e-6
+      (a solution outside the input bounds is clipped into them: a command outside them is never returned);
+    - ``fallback``: the solver failed (error, NaN or inf, a malformed solution, infeasible without slack, or a
+      solution worse than the fallback); ``u`` is the documented fallback of the backend, or the filter's last
+      resort when the backend itself fails (:class:`~safetyfilter.SafetyFilter`).
+
+    Every status but ``ok`` and ``corrected`` comes with ``FilterResult.detail`` saying why.
     """
 
     OK = "ok"

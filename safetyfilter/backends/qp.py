@@ -18,6 +18,9 @@ CHECK_TOLERANCE = 1e-6
 """A returned command that violates its own rows or bounds by more than this is ``inaccurate``."""
 INACCURATE_LIMIT = 1e-3
 """An inaccurate solution off by more than this is replaced by the fallback when that violates less."""
+SLACK_COST_RTOL = 1e-3
+"""A slack solution whose cost in the slack problem exceeds the fallback's by more than this (relative) is a
+solver failure: the step falls back."""
 
 
 class QPBackend(Backend):
@@ -233,19 +236,41 @@ class _BoundQP(BoundBackend):
             if self.soft is None:
                 return self._fallback(problem, self.solver.reason + " and no slack_penalty")
             return self._relaxed(problem)
+        if type(x) is not np.ndarray or x.shape != self._x.shape or x.dtype != np.float64:
+            return self._fallback(problem, _not_a_solution(x, self.nu))
         v = self._check(A, x)
         np.add(u_nom, x, out=u)
         self.violation = v
         if v <= self.tol:
             return Status.CORRECTED
         if math.isfinite(v):
-            return self._inaccurate(problem, v)
+            return self._inaccurate(problem, v, A)
         return self._fallback(problem, "the solver returned NaN or inf")
 
-    def _inaccurate(self, problem: Problem, v: float) -> Status:
+    def _clip_to_bounds(self, problem: Problem, A: np.ndarray) -> tuple[float, float]:
+        """Input bounds are hard: clip ``u`` into them. Returns (how far ``u`` was outside, the violation of
+        the clipped ``u``)."""
+        u = self.u
+        outside = max(max((u - self.u_max).tolist()), max((self.u_min - u).tolist()))
+        np.clip(u, self.u_min, self.u_max, out=u)
+        np.subtract(u, problem.u_nom, out=self._x)
+        return outside, self._check(A, self._x)
+
+    def _inaccurate(self, problem: Problem, v: float, A: np.ndarray) -> Status:
         """Keep a slightly inaccurate solution (switching to another law for a 1e-5 miss would chatter), but
-        not one off by more than INACCURATE_LIMIT if the fallback violates the rows less."""
+        not one off by more than INACCURATE_LIMIT if the fallback violates the rows less. A solution outside
+        the input bounds is clipped into them first (a command outside them is never returned)."""
         detail = f"the solution violates its own constraints by {v:.3g}"
+        if self.has_bounds:
+            outside, v_clipped = self._clip_to_bounds(problem, A)
+            if outside > self.tol:
+                detail = (f"{detail}, the input bounds by {outside:.3g}: clipped to the bounds, which leaves "
+                          f"{v_clipped:.3g}")
+                v = v_clipped
+                self.violation = v
+            if v <= self.tol:
+                self.detail = detail
+                return Status.INACCURATE
         if v > INACCURATE_LIMIT:
             self._keep[:] = self.u
             self._fallback(problem, "")
@@ -330,6 +355,8 @@ class _BoundQP(BoundBackend):
             return self._fallback(problem, f"infeasible, and the slack problem failed: {type(exc).__name__}: {exc}")
         if x is None:
             return self._fallback(problem, f"infeasible, and the slack problem too: {self.soft.reason}")
+        if type(x) is not np.ndarray or x.shape != self._x.shape or x.dtype != np.float64:
+            return self._fallback(problem, "infeasible, and the slack problem failed: " + _not_a_solution(x, self.nu))
         v = self._check(A, x)
         if not math.isfinite(v):
             return self._fallback(problem, "the slack problem returned NaN or inf")
@@ -337,18 +364,44 @@ class _BoundQP(BoundBackend):
         self.violation = v
         if v <= self.tol:
             return Status.CORRECTED  # the hard problem was feasible after all (to the check's tolerance)
+        clipped = ""
+        if self.has_bounds:  # the bounds stay hard in the slack problem: a solution outside them is clipped
+            outside, v_clipped = self._clip_to_bounds(problem, A)
+            if outside > self.tol:
+                clipped = f"; the slack solution violated the input bounds by {outside:.3g} and was clipped to them"
+                v = self.violation = v_clipped
+        # checked like the hard path: the slack problem's optimum costs no more than any other command within
+        # the bounds, the fallback included; a solution that costs more is a solver failure, not kept
+        cost = self._soft_cost(problem, A)
+        self._keep[:] = u
+        self._fallback(problem, "")
+        fallback_cost = self._soft_cost(problem, A)
+        if fallback_cost < cost * (1.0 - SLACK_COST_RTOL):
+            self.detail = (f"infeasible as posed; the slack solution (rows violated by up to {v:.3g}{clipped}) costs "
+                           f"{cost:.6g} in the slack problem, more than the fallback ({fallback_cost:.6g})")
+            return Status.FALLBACK
+        u[:] = self._keep
+        self.violation = v
+        np.subtract(u, problem.u_nom, out=self._x)
+        self._check(A, self._x)  # residuals of the returned command: its slack
         if self.compact:
             self.slack[self._idx] = np.maximum(self._res_rows[: self._k], 0.0)
         else:
             np.maximum(self._res_rows, self._zeros, out=self.slack)
         self._slack_set = True
-        if self.has_bounds:
-            bounds = max(self._res_up[: self.nb].max(), self._res_lo[: self.nb].max())
-            if bounds > self.tol:
-                self.detail = f"relaxed, and the input bounds are violated by {bounds:.3g}"
-                return Status.INACCURATE
+        if clipped:
+            self.detail = f"infeasible as posed; rows violated by up to {v:.3g}{clipped}"
+            return Status.INACCURATE
         self.detail = f"infeasible as posed; rows relaxed by up to {float(self.slack.max()):.3g}"
         return Status.RELAXED
+
+    def _soft_cost(self, problem: Problem, A: np.ndarray) -> float:
+        """The slack problem's cost ``1/2 du^T W du + rho/2 |s|^2`` of ``u`` (``s``: its excess over the rows)."""
+        du = self._x
+        np.subtract(self.u, problem.u_nom, out=du)
+        self._check(A, du)
+        s = np.maximum(self._res_rows, 0.0)
+        return 0.5 * float(du @ self.H @ du) + 0.5 * self.backend.slack_penalty * float(s @ s)
 
     def _fallback(self, problem: Problem, reason: str) -> Status:
         """The closed form (14) over the active rows, clipped to the input bounds (see QPBackend)."""
@@ -362,6 +415,13 @@ class _BoundQP(BoundBackend):
         np.subtract(u, problem.u_nom, out=self._x)
         self.violation = self._check(self._Ac if self.compact else problem.A, self._x)
         return Status.FALLBACK
+
+
+def _not_a_solution(x, nu: int) -> str:
+    shape = getattr(x, "shape", None)
+    dtype = getattr(x, "dtype", None)
+    what = type(x).__name__ + ("" if shape is None else f" of shape {shape}, dtype {dtype}")
+    return f"the solver returned a {what}, not a float64 array of shape ({nu},)"
 
 
 def _bound(value, name: str, sign: float) -> np.ndarray | None:
