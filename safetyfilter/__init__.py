@@ -21,6 +21,7 @@ from .constraints import (
     joint_limits,
 )
 from .control import ComputedTorquePlant, JointSpaceNominal
+from .errors import ConfigurationError, SafetyFilterError, SolverNotInstalledError, StateError
 from .filter import FilterResult, SafetyFilter
 from .laws import (
     LAW_NAMES,
@@ -58,6 +59,7 @@ __all__ = [
     "CartesianSystem",
     "ChatteringReduction",
     "ComputedTorquePlant",
+    "ConfigurationError",
     "Constraint",
     "ConstraintSet",
     "CvxpyBackend",
@@ -78,7 +80,10 @@ __all__ = [
     "Problem",
     "QPBackend",
     "SafetyFilter",
+    "SafetyFilterError",
+    "SolverNotInstalledError",
     "Sphere",
+    "StateError",
     "Status",
     "Trajectory",
     "__version__",

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validation import positive
+from .errors import ConfigurationError, check_options
 
 _INF = np.inf
 VARIANTS = ("corrected", "paper")
@@ -75,14 +76,15 @@ class Law:
         gamma = np.asarray(gamma, dtype=float).copy()
         rd = np.asarray(relative_degree, dtype=int)
         if gamma.ndim != 1 or rd.shape != gamma.shape:
-            raise ValueError(f"gamma and relative_degree must be 1-D of one length, got {gamma.shape}, {rd.shape}")
+            raise ConfigurationError(f"gamma and relative_degree must be 1-D of one length, got {gamma.shape}, "
+                                     f"{rd.shape}")
         if not np.isfinite(gamma).all() or (gamma >= 0).any():
-            raise ValueError(f"gamma must be finite and < 0 on every row, got {gamma.tolist()}")
+            raise ConfigurationError(f"gamma must be finite and < 0 on every row, got {gamma.tolist()}")
         if not np.isin(rd, (1, 2)).all():
-            raise ValueError(f"relative_degree must be 1 or 2, got {rd.tolist()}")
+            raise ConfigurationError(f"relative_degree must be 1 or 2, got {rd.tolist()}")
         if self.gamma_min is not None and (self.gamma_min > gamma).any():
             worst = float(gamma.min())
-            raise ValueError(f"gamma_min ({self.gamma_min:g}) must be <= every row's gamma (the most negative "
+            raise ConfigurationError(f"gamma_min ({self.gamma_min:g}) must be <= every row's gamma (the most negative "
                              f"is {worst:g}): the law may not ask less braking than a row counts on")
         kernel = self._kernel(gamma, rd)
         if out is not None:
@@ -90,7 +92,7 @@ class Law:
             for name in ("phi", "active", "binding", "zhat", "z"):
                 arr = getattr(out, name)
                 if not isinstance(arr, np.ndarray) or arr.shape != (m,):
-                    raise ValueError(f"out.{name} must be an array of shape ({m},)")
+                    raise ConfigurationError(f"out.{name} must be an array of shape ({m},)")
             kernel.out = out
         return kernel
 
@@ -245,18 +247,18 @@ class ChatteringReduction(Law):
                  variant: str = "corrected"):
         self.dt = positive(dt, "dt")
         if isinstance(n, bool) or not float(n).is_integer() or n < 2:
-            raise ValueError(f"n must be an integer >= 2 (steps to return to the boundary), got {n!r}")
+            raise ConfigurationError(f"n must be an integer >= 2 (steps to return to the boundary), got {n!r}")
         self.n = int(n)
         g = float(g)
         if not 0.0 <= g <= 1.0:
-            raise ValueError(f"g must be in [0, 1] (weight of gamma_vel in (22)), got {g!r}")
+            raise ConfigurationError(f"g must be in [0, 1] (weight of gamma_vel in (22)), got {g!r}")
         self.g = g
         gamma_min = float(gamma_min)
         if not math.isfinite(gamma_min) or gamma_min >= 0:
-            raise ValueError(f"gamma_min must be finite and < 0, got {gamma_min!r}")
+            raise ConfigurationError(f"gamma_min must be finite and < 0, got {gamma_min!r}")
         self.gamma_min = gamma_min
         if variant not in VARIANTS:
-            raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+            raise ConfigurationError(f"variant must be one of {VARIANTS}, got {variant!r}")
         self.variant = variant
         if variant == "paper":
             self.name = "reduced-paper"
@@ -415,7 +417,7 @@ class DiscreteInvarianceLaw(Law):
         self.dt = positive(dt, "dt")
         gamma_min = float(gamma_min)
         if not math.isfinite(gamma_min) or gamma_min >= 0:
-            raise ValueError(f"gamma_min must be finite and < 0, got {gamma_min!r}")
+            raise ConfigurationError(f"gamma_min must be finite and < 0, got {gamma_min!r}")
         self.gamma_min = gamma_min
 
     def describe(self) -> dict:
@@ -542,17 +544,41 @@ LAW_DESCRIPTIONS = {
 """One line per law, for ``safetyfilter list`` and reports."""
 
 
+LAW_OPTIONS: dict[str, tuple[str, ...]] = {
+    "conventional": (),
+    "reduced-paper": ("n", "g", "gamma_min"),
+    "reduced": ("n", "g", "gamma_min"),
+    "discrete": ("gamma_min",),
+}
+"""The options each law name takes in :func:`make_law` (besides ``dt``)."""
+
+
 def make_law(name: str, dt: float | None = None, **params) -> Law:
-    """Build a law from its command-line name: ``conventional``, ``reduced`` (corrected), ``reduced-paper``,
-    ``discrete``. ``dt`` is required by all but ``conventional``; ``params`` go to the constructor (``n``,
-    ``g``, ``gamma_min``; only those the law takes are used)."""
+    """Build a law from its command-line name.
+
+    Parameters
+    ----------
+    name : ``conventional``, ``reduced`` (corrected), ``reduced-paper`` or ``discrete`` (:data:`LAW_NAMES`).
+    dt : the integrator step; required by all but ``conventional`` (which has none and ignores it).
+    params : the law's options, :data:`LAW_OPTIONS` (``n``, ``g``, ``gamma_min`` for the reductions,
+        ``gamma_min`` for ``discrete``, none for ``conventional``).
+
+    Returns
+    -------
+    Law
+
+    Raises
+    ------
+    ConfigurationError
+        an unknown name, a missing ``dt``, or an option the law does not take (named, with the valid ones).
+    """
+    if name not in LAW_NAMES:
+        raise ConfigurationError(f"unknown law {name!r}; choose one of {', '.join(LAW_NAMES)}")
+    check_options(params, LAW_OPTIONS[name], f"the {name!r} law")
     if name == "conventional":
         return InvarianceLaw()
-    if name not in LAW_NAMES:
-        raise ValueError(f"unknown law {name!r}; choose one of {', '.join(LAW_NAMES)}")
     if dt is None:
-        raise ValueError(f"the {name!r} law needs dt (the integrator step)")
+        raise ConfigurationError(f"the {name!r} law needs dt (the integrator step)")
     if name == "discrete":
-        return DiscreteInvarianceLaw(dt, **{k: v for k, v in params.items() if k == "gamma_min"})
-    keep = {k: v for k, v in params.items() if k in ("n", "g", "gamma_min")}
-    return ChatteringReduction(dt, variant="paper" if name == "reduced-paper" else "corrected", **keep)
+        return DiscreteInvarianceLaw(dt, **params)
+    return ChatteringReduction(dt, variant="paper" if name == "reduced-paper" else "corrected", **params)

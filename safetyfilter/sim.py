@@ -22,12 +22,14 @@ import numpy as np
 
 from .backends import Backend, Status
 from .backends import backend as make_backend
+from .backends.registry import ANALYTIC_OPTIONS, QP_OPTIONS
 from .constraints import ConstraintSet
 from .constraints.batch import h_along
 from .control.plant import Plant, state_fields
+from .errors import ConfigurationError
 from .fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS, STEP_FIELDS
 from .filter import SafetyFilter, check_dt
-from .laws import LAW_NAMES, Law, make_law
+from .laws import LAW_NAMES, LAW_OPTIONS, Law, make_law
 from .scenarios.base import Scenario
 from .systems import CartesianSystem
 
@@ -126,27 +128,39 @@ def _with_views(fields: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return fields
 
 
-def _resolve_law(law, scenario: Scenario, law_params: Mapping | None) -> Law:
+def _resolve_law(law, scenario: Scenario, law_params: Mapping | None, skipped: list[str]) -> Law:
     if isinstance(law, str):
-        return make_law(law, dt=scenario.dt, **{**scenario.law_params, **dict(law_params or {})})
+        if law not in LAW_NAMES:
+            raise ConfigurationError(f"unknown law {law!r}; choose one of {', '.join(LAW_NAMES)}")
+        takes = LAW_OPTIONS[law]
+        # the scenario's law_params are defaults for any law: only those this law takes; the caller's are strict
+        params = {k: v for k, v in scenario.law_params.items() if k in takes}
+        skipped += [f"law_params.{k}" for k in scenario.law_params if k not in takes]
+        return make_law(law, dt=scenario.dt, **{**params, **dict(law_params or {})})
     if not isinstance(law, Law):
         raise TypeError(f"law must be a name ({', '.join(LAW_NAMES)}) or a Law, got {type(law).__name__}")
     if law_params:
-        raise ValueError("law_params apply to a law given by name; set them on the Law object instead")
+        raise ConfigurationError("law_params apply to a law given by name; set them on the Law object instead")
+    skipped += [f"law_params.{k}" for k in scenario.law_params]
     check_dt(law, scenario.dt, f"the T_A of scenario {scenario.name!r}")
     return law
 
 
-def _resolve_backend(backend, scenario: Scenario, options: Mapping | None) -> Backend:
+def _resolve_backend(backend, scenario: Scenario, options: Mapping | None, skipped: list[str]) -> Backend:
+    defaults = dict(scenario.backend_options)
+    if scenario.input_bounds is not None:
+        defaults.update(u_min=scenario.input_bounds[0], u_max=scenario.input_bounds[1])
     if isinstance(backend, str):
-        opts = dict(scenario.backend_options)
-        if scenario.input_bounds is not None:
-            opts.update(u_min=scenario.input_bounds[0], u_max=scenario.input_bounds[1])
+        # the scenario's options are defaults for any backend: only those this one takes; the caller's are strict
+        takes = ANALYTIC_OPTIONS if backend == "analytic" else QP_OPTIONS
+        skipped += [f"backend_options.{k}" for k in defaults if k not in takes]
+        opts = {k: v for k, v in defaults.items() if k in takes}
         return make_backend(backend, **{**opts, **dict(options or {})})
     if not isinstance(backend, Backend):
         raise TypeError(f"backend must be a name (e.g. 'analytic') or a Backend, got {type(backend).__name__}")
     if options:
-        raise ValueError("backend_options apply to a backend given by name")
+        raise ConfigurationError("backend_options apply to a backend given by name")
+    skipped += [f"backend_options.{k}" for k in defaults]
     return backend
 
 
@@ -215,7 +229,12 @@ def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str 
     """Run ``scenario`` (an object or a registered name) with a law and a backend (names or objects).
 
     ``law_params`` override the scenario's for a law given by name; ``backend_options`` go to a backend
-    given by name (with the scenario's ``input_bounds`` as ``u_min``, ``u_max``). ``plant`` replaces the
+    given by name (with the scenario's ``input_bounds`` as ``u_min``, ``u_max``). The scenario's own
+    ``law_params``, ``backend_options`` and ``input_bounds`` are defaults: each goes only to a law or backend
+    that takes it, and ``meta["not_applied"]`` lists those that did not (e.g. ``backend_options.u_min`` for
+    ``analytic``, which has no bounds: the applied command is still clipped to them); the caller's
+    ``law_params`` and ``backend_options`` are strict (an option the law or backend does not take is a
+    ConfigurationError). ``plant`` replaces the
     scenario's tracking robot, ``duration`` its length. A law whose ``dt`` differs from the scenario's
     ``T_A`` is refused: the laws look one Euler step of exactly that length ahead.
     """
@@ -227,11 +246,16 @@ def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str 
         raise TypeError(f"scenario must be a Scenario or a registered name, got {type(scenario).__name__}")
     if duration is not None:
         scenario = scenario.replace(duration=duration)
-    law_obj = _resolve_law(law, scenario, law_params)
-    backend_obj = _resolve_backend(backend, scenario, backend_options)
+    skipped: list[str] = []
+    law_obj = _resolve_law(law, scenario, law_params, skipped)
+    backend_obj = _resolve_backend(backend, scenario, backend_options, skipped)
     plant = scenario.plant if plant is None else plant
     filt = SafetyFilter(scenario.constraints, law=law_obj, backend=backend_obj, system=scenario.system)
-    return _run(scenario, filt, plant)
+    traj = _run(scenario, filt, plant)
+    # the scenario's defaults this law or backend does not take (u_min/u_max: the input bounds, which the run
+    # still applies by clipping the command)
+    traj.meta["not_applied"] = sorted(set(skipped))
+    return traj
 
 
 def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:

@@ -195,7 +195,9 @@ def test_make_law_by_name():
     red = sf.make_law("reduced", T, n=5, g=0.2, gamma_min=-100.0)
     assert (red.variant, red.n, red.g, red.gamma_min) == ("corrected", 5, 0.2, -100.0)
     assert sf.make_law("reduced-paper", T).variant == "paper"
-    assert sf.make_law("discrete", T, n=5, gamma_min=-50.0).gamma_min == -50.0
+    assert sf.make_law("discrete", T, gamma_min=-50.0).gamma_min == -50.0
+    with pytest.raises(sf.ConfigurationError, match=r"'n'.*valid options: gamma_min"):
+        sf.make_law("discrete", T, n=5)  # an option the law does not take is refused, not dropped
     with pytest.raises(ValueError, match="unknown law 'nope'; choose one of conventional"):
         sf.make_law("nope", T)
     with pytest.raises(ValueError, match="needs dt"):

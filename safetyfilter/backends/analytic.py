@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg.lapack import dposv as _posv
 
+from ..errors import ConfigurationError
 from .base import Backend, BoundBackend, Problem, Status
 
 _PARALLEL_TOL = 1e-9
@@ -35,7 +36,7 @@ class AnalyticBackend(Backend):
 
     def __init__(self, rcond: float = 1e-10):
         if not 0 < rcond < 1:
-            raise ValueError(f"rcond must be in (0, 1), got {rcond!r}")
+            raise ConfigurationError(f"rcond must be in (0, 1), got {rcond!r}")
         self.rcond = float(rcond)
 
     def bind(self, m: int, nu: int) -> BoundBackend:

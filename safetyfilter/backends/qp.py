@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from ..errors import ConfigurationError
 from .adapter import QPSolver, make_solver
 from .analytic import AnalyticBackend
 from .base import Backend, BoundBackend, Problem, Status
@@ -67,7 +68,8 @@ class QPBackend(Backend):
     clarabel, piqp and highs through their native persistent APIs, set up once and updated every step; quadprog
     and scs through qpsolvers). ``weight``: ``W`` as a scalar, a diagonal (nu,)
     or a symmetric positive-definite (nu, nu) matrix. ``settings``: overrides of the solver's settings (see
-    the solver table; loosening them is how to *see* ``inaccurate``).
+    the solver table; loosening them is how to *see* ``inaccurate``); a name the solver does not have is refused
+    (ConfigurationError listing the valid ones, read from the solver's own settings object).
     """
 
     family = "qp"
@@ -78,7 +80,7 @@ class QPBackend(Backend):
         self.spec: SolverSpec = solver_spec(self.family, solver)
         self.spec.require()
         if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+            raise ConfigurationError(f"mode must be one of {MODES}, got {mode!r}")
         self.mode = mode
         self.u_min = _bound(u_min, "u_min", -1.0)
         self.u_max = _bound(u_max, "u_max", 1.0)
@@ -86,28 +88,29 @@ class QPBackend(Backend):
             try:
                 bad = np.broadcast_arrays(self.u_min, self.u_max)
             except ValueError:
-                raise ValueError(f"u_min and u_max must have one shape, got {self.u_min.shape} and "
+                raise ConfigurationError(f"u_min and u_max must have one shape, got {self.u_min.shape} and "
                                  f"{self.u_max.shape}") from None
             if (bad[0] > bad[1]).any():
-                raise ValueError(f"u_min must be <= u_max, got u_min={self.u_min.tolist()}, "
+                raise ConfigurationError(f"u_min must be <= u_max, got u_min={self.u_min.tolist()}, "
                                  f"u_max={self.u_max.tolist()}")
         self.weight = _weight(weight)
         if slack_penalty is not None:
             slack_penalty = float(slack_penalty)
             if not math.isfinite(slack_penalty) or slack_penalty <= 0:
-                raise ValueError(f"slack_penalty must be a finite number > 0 (or None: no slack), got "
+                raise ConfigurationError(f"slack_penalty must be a finite number > 0 (or None: no slack), got "
                                  f"{slack_penalty!r}")
             if mode == "equality":
-                raise ValueError("slack_penalty applies to mode='inequality' only; in equality mode the "
+                raise ConfigurationError("slack_penalty applies to mode='inequality' only; in equality mode the "
                                  "relaxation of (14) is its least-squares correction (the fallback)")
         self.slack_penalty = slack_penalty
         if settings is not None and not isinstance(settings, dict):
             raise TypeError(f"settings must be a dict of solver settings, got {type(settings).__name__}")
+        self.spec.check_settings(settings or {})
         self.user_settings = dict(settings or {})
         self.settings = {**self.spec.settings, **self.user_settings}
         check_tol = float(check_tol)
         if not math.isfinite(check_tol) or check_tol <= 0:
-            raise ValueError(f"check_tol must be a finite number > 0, got {check_tol!r}")
+            raise ConfigurationError(f"check_tol must be a finite number > 0, got {check_tol!r}")
         self.check_tol = check_tol
 
     @property
@@ -145,7 +148,7 @@ class QPBackend(Backend):
             H = np.diag(_broadcast(W, nu, "weight", 1.0))
         else:
             if W.shape != (nu, nu):
-                raise ValueError(f"weight must be a scalar, shape ({nu},) or ({nu}, {nu}), got {W.shape}")
+                raise ConfigurationError(f"weight must be a scalar, shape ({nu},) or ({nu}, {nu}), got {W.shape}")
             H = W.copy()
         return lo, hi, H
 
@@ -433,11 +436,12 @@ def _bound(value, name: str, sign: float) -> np.ndarray | None:
     except (TypeError, ValueError) as exc:
         raise TypeError(f"{name} must be a number or an array of numbers, got {value!r}") from exc
     if arr.ndim > 1:
-        raise ValueError(f"{name} must be a scalar or 1-D, got shape {arr.shape}")
+        raise ConfigurationError(f"{name} must be a scalar or 1-D, got shape {arr.shape}")
     if np.isnan(arr).any():
-        raise ValueError(f"{name} contains NaN")
+        raise ConfigurationError(f"{name} contains NaN")
     if (arr == -sign * np.inf).any():
-        raise ValueError(f"{name} may not be {'+' if sign < 0 else '-'}inf (that would leave no admissible input)")
+        raise ConfigurationError(f"{name} may not be {'+' if sign < 0 else '-'}inf (that would leave no admissible "
+                                 "input)")
     return arr
 
 
@@ -449,19 +453,19 @@ def _weight(value) -> np.ndarray | None:
     except (TypeError, ValueError) as exc:
         raise TypeError(f"weight must be a number or an array of numbers, got {value!r}") from exc
     if not np.isfinite(W).all():
-        raise ValueError("weight contains NaN or inf")
+        raise ConfigurationError("weight contains NaN or inf")
     if W.ndim <= 1:
         if (W <= 0).any():
-            raise ValueError(f"weight must be > 0 (a diagonal W), got {W.tolist()}")
+            raise ConfigurationError(f"weight must be > 0 (a diagonal W), got {W.tolist()}")
         return W
     if W.ndim != 2 or W.shape[0] != W.shape[1]:
-        raise ValueError(f"weight must be a scalar, a vector or a square matrix, got shape {W.shape}")
+        raise ConfigurationError(f"weight must be a scalar, a vector or a square matrix, got shape {W.shape}")
     if not np.allclose(W, W.T, rtol=1e-12, atol=1e-12 * np.abs(W).max()):
-        raise ValueError("weight must be symmetric")
+        raise ConfigurationError("weight must be symmetric")
     try:
         np.linalg.cholesky(W)
     except np.linalg.LinAlgError:
-        raise ValueError("weight must be positive definite") from None
+        raise ConfigurationError("weight must be positive definite") from None
     return W
 
 
@@ -471,5 +475,5 @@ def _broadcast(value: np.ndarray | None, nu: int, name: str, default: float) -> 
     if value.ndim == 0:
         return np.full(nu, float(value))
     if value.shape != (nu,):
-        raise ValueError(f"{name} must be a scalar or have shape ({nu},) (the input size), got {value.shape}")
+        raise ConfigurationError(f"{name} must be a scalar or have shape ({nu},) (the input size), got {value.shape}")
     return value.astype(float, copy=True)

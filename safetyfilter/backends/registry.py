@@ -2,31 +2,41 @@
 
 from __future__ import annotations
 
+from ..errors import ConfigurationError, check_options
 from .analytic import AnalyticBackend
 from .base import Backend
 from .solvers import FAMILIES, SOLVERS, installed_solvers
+
+ANALYTIC_OPTIONS = ("rcond",)
+"""The options of ``backend("analytic", ...)``."""
+QP_OPTIONS = ("mode", "u_min", "u_max", "weight", "slack_penalty", "settings", "check_tol")
+"""The options of ``backend("qp:<solver>", ...)`` and ``backend("cvxpy:<solver>", ...)``."""
 
 
 def backend(name: str, **options) -> Backend:
     """Build a backend from its name; ``options`` go to the backend's constructor.
 
-    ``qp:<solver>`` and ``cvxpy:<solver>`` take the :class:`QPBackend` options (``mode``, ``u_min``, ``u_max``,
-    ``weight``, ``slack_penalty``, ``settings``, ``check_tol``); ``analytic`` takes ``rcond`` and ignores the rest
-    (it has no bounds, weight or slack). An unknown solver is a ValueError listing the valid ones; a known
-    solver that is not installed is an ImportError naming the pip extra that brings it.
+    ``qp:<solver>`` and ``cvxpy:<solver>`` take the :class:`QPBackend` options (:data:`QP_OPTIONS`: ``mode``,
+    ``u_min``, ``u_max``, ``weight``, ``slack_penalty``, ``settings``, ``check_tol``); ``analytic`` takes only
+    ``rcond`` (it has no bounds, weight or slack: any other option is refused). An unknown backend, solver or
+    option is a :class:`~safetyfilter.errors.ConfigurationError` (a ValueError) listing the valid ones; a known
+    solver that is not installed is a :class:`~safetyfilter.errors.SolverNotInstalledError` (an ImportError)
+    naming the pip extra that brings it.
     """
     if not isinstance(name, str):
         raise TypeError(f"backend name must be a string, got {type(name).__name__}")
     if name == "analytic":
-        return AnalyticBackend(**{k: v for k, v in options.items() if k == "rcond"})
+        check_options(options, ANALYTIC_OPTIONS, "backend 'analytic'")
+        return AnalyticBackend(**options)
     family, sep, solver = name.partition(":")
     if sep and family in FAMILIES:
         if family == "qp":
             from .qp import QPBackend as cls
         else:
             from .cvxpy_backend import CvxpyBackend as cls
+        check_options(options, QP_OPTIONS, f"backend {name!r}")
         return cls(solver=solver, **options)
-    raise ValueError(f"unknown backend {name!r}; available: {', '.join(backend_names())} "
+    raise ConfigurationError(f"unknown backend {name!r}; available: {', '.join(backend_names())} "
                      f"(forms: analytic, qp:<solver>, cvxpy:<solver>)")
 
 

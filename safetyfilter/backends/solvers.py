@@ -17,6 +17,8 @@ import importlib
 import importlib.util
 from dataclasses import dataclass, field
 
+from ..errors import ConfigurationError, SolverNotInstalledError
+
 FAMILIES = ("qp", "cvxpy")
 """Name prefixes: ``qp:<solver>`` (native persistent adapters; qpsolvers for quadprog and SCS), ``cvxpy:<solver>``."""
 
@@ -68,13 +70,82 @@ class SolverSpec:
         return True
 
     def require(self) -> None:
-        """Import what the solver needs, or raise ImportError naming the extra that brings it."""
+        """Import what the solver needs, or raise :class:`~safetyfilter.errors.SolverNotInstalledError` (an
+        ImportError) naming the extra that brings it."""
         for mod in self.modules:
             try:
                 importlib.import_module(mod)
             except ImportError as exc:
-                raise ImportError(f"solver {self.label!r} needs the Python package {mod!r}, which is not installed "
-                                  f"here: {self.install_hint}") from exc
+                raise SolverNotInstalledError(f"solver {self.label!r} needs the Python package {mod!r}, which is not "
+                                              f"installed here: {self.install_hint}") from exc
+
+    def check_settings(self, settings) -> None:
+        """Refuse a setting the solver does not have (it would be ignored, or fail every step).
+
+        Parameters
+        ----------
+        settings : the user's settings (names to values).
+
+        Raises
+        ------
+        ConfigurationError
+            naming the unknown settings and the valid ones (read from the solver's own settings object).
+        """
+        unknown = [key for key in settings if not _has_setting(self.name, key)]
+        if unknown:
+            valid = known_settings(self.name)
+            listed = ", ".join(sorted(valid)) if valid is not None else "see the solver's documentation"
+            raise ConfigurationError(f"settings: solver {self.label!r} has no setting "
+                                     f"{', '.join(map(repr, unknown))}; valid settings: {listed or 'none'}")
+
+
+# SCS has no settings object to read them from: its documented settings (scs 3.x)
+_SCS_SETTINGS = frozenset({
+    "normalize", "scale", "adaptive_scale", "rho_x", "max_iters", "eps_abs", "eps_rel", "eps_infeas", "alpha",
+    "time_limit_secs", "verbose", "warm_start", "acceleration_lookback", "acceleration_interval",
+    "write_data_filename", "log_csv_filename"})
+
+
+def known_settings(solver: str) -> frozenset[str] | None:
+    """The setting names of ``solver`` (a solver name, e.g. ``"daqp"``), read from its own settings object;
+    ``None`` for HiGHS (whose options are checked one by one, :meth:`SolverSpec.check_settings`)."""
+    if solver == "daqp":
+        import daqp
+
+        return frozenset(daqp.Model().settings)
+    if solver == "proxqp":
+        from proxsuite import proxqp
+
+        return _attributes(proxqp.Settings())
+    if solver == "osqp":
+        from osqp import ext_builtin
+
+        return _attributes(ext_builtin.OSQPSettings())
+    if solver == "clarabel":
+        import clarabel
+
+        return _attributes(clarabel.DefaultSettings())
+    if solver == "piqp":
+        import piqp
+
+        return _attributes(piqp.DenseSolver().settings)
+    if solver == "scs":
+        return _SCS_SETTINGS
+    if solver == "quadprog":
+        return frozenset()  # quadprog has no settings
+    return None
+
+
+def _attributes(obj) -> frozenset[str]:
+    return frozenset(a for a in dir(obj) if not a.startswith("_") and not callable(getattr(obj, a)))
+
+
+def _has_setting(solver: str, key: str) -> bool:
+    if solver == "highs":
+        import highspy
+
+        return highspy.Highs().getOptionType(key)[0] == highspy.HighsStatus.kOk
+    return key in known_settings(solver)
 
 
 _TIGHT = 1e-9
@@ -154,12 +225,13 @@ SOLVERS: dict[str, dict[str, SolverSpec]] = {
 
 
 def solver_spec(family: str, name: str) -> SolverSpec:
-    """The spec of ``family:name``; ValueError listing the valid choices for an unknown name."""
+    """The spec of ``family:name``; ConfigurationError (a ValueError) listing the valid choices for an unknown
+    name."""
     if family not in SOLVERS:
-        raise ValueError(f"unknown solver family {family!r}; choose one of {', '.join(FAMILIES)}")
+        raise ConfigurationError(f"unknown solver family {family!r}; choose one of {', '.join(FAMILIES)}")
     table = SOLVERS[family]
     if not isinstance(name, str) or name not in table:
-        raise ValueError(f"unknown {family} solver {name!r}; valid choices: {', '.join(table)} "
+        raise ConfigurationError(f"unknown {family} solver {name!r}; valid choices: {', '.join(table)} "
                          f"(installed here: {', '.join(installed_solvers(family)) or 'none'}; backends are "
                          "analytic, qp:<solver> or cvxpy:<solver>)")
     return table[name]

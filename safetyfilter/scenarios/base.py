@@ -37,8 +37,10 @@ class Scenario:
     - ``law_params``: ``n``, ``g``, ``gamma_min`` for laws built by name (explicit ones win);
     - ``input_bounds``: ``(u_min, u_max)`` actuator or acceleration limits: passed to backends built by name
       (those that take them) and used to clip the applied command;
-    - ``backend_options``: further options for backends built by name (e.g. ``slack_penalty``; backends that
-      have no such option, like ``analytic``, ignore it);
+    - ``backend_options``: further options for QP backends built by name (e.g. ``slack_penalty``; names of
+      :data:`~safetyfilter.backends.registry.QP_OPTIONS`, checked here). ``law_params``, ``input_bounds`` and
+      ``backend_options`` are the scenario's defaults for any law and backend: a run passes a law or backend
+      built by name only those it takes, and its ``meta["not_applied"]`` lists the rest;
     - ``seed``: the seed of its random parts (``None`` if it has none); ``params``: the values of its open
       parameters, for report headers.
 
@@ -85,6 +87,10 @@ class Scenario:
         if unknown:
             raise ValueError(f"law_params: unknown {unknown}; allowed: {list(LAW_PARAMETERS)}")
         set_(self, "law_params", dict(self.law_params))
+        from ..backends.registry import QP_OPTIONS
+        from ..errors import check_options
+
+        check_options(self.backend_options, QP_OPTIONS, "Scenario.backend_options (options of the qp backends)")
         set_(self, "backend_options", dict(self.backend_options))
         if self.input_bounds is not None:
             set_(self, "input_bounds", _bounds(self.input_bounds, self.system.input_dim))
