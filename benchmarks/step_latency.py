@@ -2,6 +2,7 @@
 
     python benchmarks/step_latency.py            # full run (~1 min on the 2-core development machine)
     python benchmarks/step_latency.py --quick    # fewer steps, for a smoke test
+    python benchmarks/step_latency.py --out      # time step(..., out=result), the loop that allocates nothing
     python benchmarks/step_latency.py --states recorded.npz   # states recorded from a scenario instead
 
 Part 1, the ``paper-exp`` constraint set (box x in [0.57, 0.7], y in [0.13, 0.4], z in [-0.5, -0.35] with gamma
@@ -49,6 +50,8 @@ BOX_LOWER, BOX_UPPER = np.array([0.57, 0.13, -0.5]), np.array([0.7, 0.4, -0.35])
 MAX_ANGLE = np.deg2rad(9.0)
 DT = 1e-3
 CVXPY_DEFAULT = ("clarabel", "osqp")
+OUT = False
+"""``--out``: time ``step(state, u_nom, out=result)`` (a loop that allocates nothing) instead of a new result."""
 TARGETS_US = {"analytic": 15.0, "qp:daqp": 25.0, "rows_1000": 100.0}
 
 
@@ -172,10 +175,11 @@ def time_backend(cs: sf.ConstraintSet, name: str, samples: list[Sample], n: int,
     worst, statuses, active, max_active = 0.0, {}, 0, 0
     perf = time.perf_counter_ns
     step = filt.step
+    out = filt.new_result() if OUT else None  # --out: the caller's result, filled in place
     for i, s in enumerate(steps):
         gc.disable()
         t0 = perf()
-        res = step(s.state, s.u_nom)
+        res = step(s.state, s.u_nom, out=out)
         t1 = perf()
         gc.enable()
         times[i] = t1 - t0
@@ -222,7 +226,8 @@ def header(args, law) -> list[str]:
         f"packages: {versions()}",
         f"law: {law.describe()}; system: CartesianSystem(dt={DT})",
         f"timing: time.perf_counter_ns around one step, {args.warmup} warm-up steps, gc off while timing; "
-        f"{args.n} steps per native backend, {args.n_slow} per qpsolvers/cvxpy backend; seed {args.seed}",
+        f"{args.n} steps per native backend, {args.n_slow} per qpsolvers/cvxpy backend; seed {args.seed}; "
+        f"{'step(..., out=result)' if args.out else 'a new result per step'}",
         "solver settings:",
     ]
     for family in ("qp", "cvxpy"):
@@ -263,6 +268,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n-slow", type=int, default=1000, help="timed steps per qpsolvers or cvxpy backend")
     ap.add_argument("--warmup", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", action="store_true", help="time step(..., out=result) (no new result per step)")
     ap.add_argument("--states", type=Path, help="an .npz of recorded states (see the module docstring)")
     ap.add_argument("--backend", action="append", help="only these backends (repeatable)")
     ap.add_argument("--cvxpy", action="append", default=None,
@@ -271,6 +277,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-scaling", action="store_true")
     ap.add_argument("--quick", action="store_true", help="n=500, n-slow=100: a smoke test, not for quoting")
     args = ap.parse_args(argv)
+    global OUT
+    OUT = args.out
     if args.quick:
         args.n, args.n_slow, args.warmup = 500, 100, 50
     warnings.simplefilter("ignore")  # qpsolvers/cvxpy warn on failed solves; the statuses count them
