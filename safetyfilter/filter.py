@@ -8,8 +8,9 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from .backends.analytic import AnalyticBackend
+from .backends.analytic import AnalyticBackend, _BoundAnalytic
 from .backends.base import Backend, Problem, Status
+from .backends.qp import _BoundQP
 from .constraints.base import Constraint
 from .constraints.set import ConstraintSet
 from .errors import ConfigurationError, StateError
@@ -18,6 +19,8 @@ from .laws import InvarianceLaw, Law, LawResult
 from .systems.cartesian import CartesianSystem
 
 _DT_RTOL = 1e-9
+_F64 = np.dtype(np.float64)
+_clock = time.perf_counter_ns
 
 
 class FilterResult:
@@ -188,6 +191,7 @@ class SafetyFilter:
         self._u_shape = (nu,)
         self._problem = Problem(self._u_nom, self._rows.A, self._rows.b, self._z_nom, self._kernel.out)
         self._fallback: AnalyticBackend | None = None
+        self._trusted = type(solver) in _TRUSTED
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -225,7 +229,10 @@ class SafetyFilter:
         """
         if out is not None and out is not self._checked_out:
             self._check_out(out)
-        self._set_u_nom(u_nom)
+        if type(u_nom) is np.ndarray and u_nom.dtype is _F64 and u_nom.shape == self._u_shape:
+            self._u_nom[:] = u_nom  # the fast path: no conversion
+        else:
+            self._set_u_nom(u_nom)
         self.system.validate_state(state)
         rows = self.constraints.evaluate(self.system.kinematics(state), self._rows)
         z_nom = self._z_nom
@@ -238,14 +245,14 @@ class SafetyFilter:
         if not math.isfinite(law.phi.dot(law.phi)):
             self._refuse_nonfinite(rows, "phi")
         solver = self._solver
-        t0 = time.perf_counter_ns()
+        t0 = _clock()
         try:
             status = solver.solve(self._problem)
         except Exception as exc:  # a user backend's error must not leave the robot without a command
             status, why = None, f"the backend raised {type(exc).__name__}: {exc}"
         else:
             why = None
-        solve_time = (time.perf_counter_ns() - t0) * 1e-9
+        solve_time = (_clock() - t0) * 1e-9
         u = self._u
         if why is None:
             su = solver.u
@@ -255,7 +262,8 @@ class SafetyFilter:
                 pass
             elif status.__class__ is not Status:
                 why = self._check_status(status)
-            elif not math.isfinite(u.dot(u)):
+            elif (status is not Status.OK or not self._trusted) and not math.isfinite(u.dot(u)):
+                # (this library's backends return u = u_nom on ok, which the z_nom check found finite)
                 why = f"the backend returned a command with NaN or inf (status {status.value})"
         if why is None:
             if solver.slack is not self._slack:
@@ -385,6 +393,10 @@ class SafetyFilter:
         with np.errstate(all="ignore"):
             r = (rows.A @ work.u + rows.b - work.zhat)[work.active]
         return max(0.0, float(r.max()))
+
+
+_TRUSTED = (_BoundAnalytic, _BoundQP)
+"""Bound backends of this library: their ``ok`` means ``u = u_nom`` (finite: the filter checked ``z_nom``)."""
 
 
 def check_dt(law: Law, dt: float | None, what: str) -> None:

@@ -224,8 +224,10 @@ def test_any_solver_fault_gives_a_finite_command_within_the_bounds(monkeypatch, 
         assert res.status in (sf.Status.FALLBACK, sf.Status.INACCURATE, sf.Status.CORRECTED)
         if res.status != sf.Status.CORRECTED:
             assert res.detail
-        else:  # only a fault the solver's answer survives: the command meets every row
-            assert fault in ("violating",) and res.violation <= 1e-6
+        else:  # only a shifted point can still meet every row (checked independently here)
+            assert fault in ("violating", "outside-bounds") and res.violation <= 1e-6
+            rows = rows_at(filt, state)
+            assert ((rows.A @ res.u + rows.b - res.zhat)[res.active] <= 1e-6).all()
 
 
 def infeasible_case():

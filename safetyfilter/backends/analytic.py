@@ -58,8 +58,8 @@ class _BoundAnalytic(BoundBackend):
         if not law.any_binding:
             return Status.OK  # z_K = z_nom_K: the nominal command already meets every active row
         active = law.active
-        A_K = problem.A[active]
-        r = law.z[active] - problem.z_nom[active]
+        A_K = problem.A.compress(active, 0)  # half the cost of A[active] on small matrices
+        r = np.subtract(law.z, problem.z_nom)[active]
         k = r.shape[0]
         if k == 1:
             a = A_K[0]
