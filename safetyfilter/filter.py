@@ -37,11 +37,11 @@ class FilterResult:
 
     A result belongs to whoever holds it: :meth:`SafetyFilter.step` returns a new one each call, or fills the
     one given as ``out=`` (make it with :meth:`SafetyFilter.new_result` or ``FilterResult(m, nu)``); nothing
-    else writes it. The arrays are views of one float and one bool block, so a new result costs two array
-    copies.
+    else writes it. The arrays are views of one buffer (a float block, then a bool block), so a new result
+    costs one array copy.
     """
 
-    __slots__ = ("_b", "_f", "_sl", "detail", "solve_time", "status", "violation")
+    __slots__ = ("_b", "_buf", "_f", "_sl", "detail", "solve_time", "status", "violation")
 
     def __init__(self, m: int, nu: int):
         """An empty result (zeros, ``zhat = +inf``, status ``ok``) for ``m`` rows and ``nu`` inputs.
@@ -60,9 +60,11 @@ class FilterResult:
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
                 raise ConfigurationError(f"{name} must be an integer >= {low}, got {value!r}")
         self._sl = sl = _layout(int(m), int(nu))
-        self._f = np.zeros(sl[-1].stop)
+        nf = sl[-1].stop
+        # one byte buffer: the float block, then the bool block (a result is one copy)
+        self._buf = np.zeros(8 * nf + len(ROW_FLAGS) * int(m), np.uint8)
+        self._f, self._b = self._buf[: 8 * nf].view(np.float64), self._buf[8 * nf:].view(np.bool_)
         self._f[sl[len(INPUT_FIELDS) + _ZHAT]] = np.inf
-        self._b = np.zeros(len(ROW_FLAGS) * int(m), bool)
         self.status, self.solve_time, self.detail, self.violation = Status.OK, 0.0, None, 0.0
 
     @classmethod
@@ -71,9 +73,10 @@ class FilterResult:
         return cls(m, nu)
 
     @classmethod
-    def _wrap(cls, f: np.ndarray, b: np.ndarray, sl: tuple, status: Status, solve_time: float, detail, violation):
-        res = object.__new__(cls)  # no checks: the filter's own blocks
-        res._f, res._b, res._sl = f, b, sl
+    def _wrap(cls, buf: np.ndarray, nf: int, sl: tuple, status: Status, solve_time: float, detail, violation):
+        res = object.__new__(cls)  # no checks: a copy of a result's buffer
+        res._buf, res._sl = buf, sl
+        res._f, res._b = buf[: 8 * nf].view(np.float64), buf[8 * nf:].view(np.bool_)
         res.status, res.solve_time, res.detail, res.violation = status, solve_time, detail, violation
         return res
 
@@ -84,7 +87,7 @@ class FilterResult:
 
     def copy(self) -> FilterResult:
         """An independent copy (arrays and scalars)."""
-        return FilterResult._wrap(self._f.copy(), self._b.copy(), self._sl, self.status, self.solve_time,
+        return FilterResult._wrap(self._buf.copy(), self._f.shape[0], self._sl, self.status, self.solve_time,
                                   self.detail, self.violation)
 
     @property
@@ -176,7 +179,7 @@ class SafetyFilter:
         self.input_dim = nu
         # the workspace is a result's blocks: rows, law and the filter write into their views in place
         self._work = work = FilterResult(m, nu)
-        self._f, self._b, self._sl, self._checked_out = work._f, work._b, work._sl, None
+        self._buf, self._nf, self._sl, self._checked_out = work._buf, work._f.shape[0], work._sl, None
         self._u_nom, self._u, self._z_nom = work.u_nom, work.u, work.z_nom
         self._rows = constraints.allocate(nu, system.identity_jacobian, h=work.h, hdot=work.hdot)
         self._kernel = law.bind(constraints.gamma, constraints.relative_degree,
@@ -229,12 +232,13 @@ class SafetyFilter:
         """
         if out is not None and out is not self._checked_out:
             self._check_out(out)
-        if type(u_nom) is np.ndarray and u_nom.dtype is _F64 and u_nom.shape == self._u_shape:
+        if type(u_nom) is np.ndarray and u_nom.dtype is _F64 and u_nom.shape == self._u_shape:  # else: checked
             self._u_nom[:] = u_nom  # the fast path: no conversion
         else:
             self._set_u_nom(u_nom)
-        self.system.validate_state(state)
-        rows = self.constraints.evaluate(self.system.kinematics(state), self._rows)
+        system = self.system
+        system.validate_state(state)
+        rows = self.constraints.evaluate(system.kinematics(state), self._rows)
         z_nom = self._z_nom
         rows.A.dot(self._u_nom, out=z_nom)
         z_nom += rows.b
@@ -244,20 +248,14 @@ class SafetyFilter:
         law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
         if not math.isfinite(law.phi.dot(law.phi)):
             self._refuse_nonfinite(rows, "phi")
-        solver = self._solver
+        solver, u = self._solver, self._u
         t0 = _clock()
         try:
             status = solver.solve(self._problem)
-        except Exception as exc:  # a user backend's error must not leave the robot without a command
-            status, why = None, f"the backend raised {type(exc).__name__}: {exc}"
-        else:
+            t1 = _clock()
             why = None
-        solve_time = (_clock() - t0) * 1e-9
-        u = self._u
-        if why is None:
-            su = solver.u
-            if su is not u:  # a backend that replaced its array (the contract says: write into it)
-                why = self._take_command(su)
+            if solver.u is not u:  # a backend that replaced its array (the contract: write into it)
+                why = self._take_command(solver.u)
             if why is not None:
                 pass
             elif status.__class__ is not Status:
@@ -265,22 +263,21 @@ class SafetyFilter:
             elif (status is not Status.OK or not self._trusted) and not math.isfinite(u.dot(u)):
                 # (this library's backends return u = u_nom on ok, which the z_nom check found finite)
                 why = f"the backend returned a command with NaN or inf (status {status.value})"
-        if why is None:
-            if solver.slack is not self._slack:
+            elif solver.slack is not self._slack:
                 why = self._take_slack(solver.slack, status)
-            try:
-                detail, violation = solver.detail, solver.violation
-            except AttributeError:  # a backend that does not set them (BoundBackend.__init__ does)
-                detail, violation = None, None
+            detail, violation = solver.detail, solver.violation
+        except Exception as exc:  # a user backend's error must not leave the robot without a command
+            t1 = _clock()
+            why = f"the backend raised {type(exc).__name__}: {exc}"
         if why is not None:
             status, detail, violation = Status.FALLBACK, self._last_resort(state, why), None
         if violation is None:
             violation = self._row_violation()
         if out is None:
-            return FilterResult._wrap(self._f.copy(), self._b.copy(), self._sl, status, solve_time, detail, violation)
-        out._f[:] = self._f
-        out._b[:] = self._b
-        out.status, out.solve_time, out.detail, out.violation = status, solve_time, detail, violation
+            buf = self._buf.copy()
+            return FilterResult._wrap(buf, self._nf, self._sl, status, (t1 - t0) * 1e-9, detail, violation)
+        out._buf[:] = self._buf
+        out.status, out.solve_time, out.detail, out.violation = status, (t1 - t0) * 1e-9, detail, violation
         return out
 
     def _check_out(self, out) -> None:
@@ -289,7 +286,7 @@ class SafetyFilter:
         if type(out) is not FilterResult:
             raise ConfigurationError(f"out must be a FilterResult (from filter.new_result()), got "
                                      f"{type(out).__name__}")
-        if out.size != (m, nu) or out._f.shape != self._f.shape or out._b.shape != self._b.shape:
+        if out.size != (m, nu) or out._buf.shape != self._buf.shape:
             raise ConfigurationError(f"out is a result for {out.size[0]} rows and {out.size[1]} inputs; this filter "
                                      f"has {m} rows and {nu} inputs: use filter.new_result()")
         self._checked_out = out

@@ -239,10 +239,11 @@ class _BoundQP(BoundBackend):
             if self.soft is None:
                 return self._fallback(problem, self.solver.reason + " and no slack_penalty")
             return self._relaxed(problem)
-        if type(x) is not np.ndarray or x.shape != self._x.shape or x.dtype != np.float64:
+        try:  # a malformed x (a list, a wrong size, (nu, 1)) fails here, at no cost to a well-formed one
+            v = self._check(A, x)
+            np.add(u_nom, x, out=u)
+        except Exception:
             return self._fallback(problem, _not_a_solution(x, self.nu))
-        v = self._check(A, x)
-        np.add(u_nom, x, out=u)
         self.violation = v
         if v <= self.tol:
             return Status.CORRECTED
@@ -358,12 +359,13 @@ class _BoundQP(BoundBackend):
             return self._fallback(problem, f"infeasible, and the slack problem failed: {type(exc).__name__}: {exc}")
         if x is None:
             return self._fallback(problem, f"infeasible, and the slack problem too: {self.soft.reason}")
-        if type(x) is not np.ndarray or x.shape != self._x.shape or x.dtype != np.float64:
+        try:
+            v = self._check(A, x)
+            np.add(problem.u_nom, x, out=u)
+        except Exception:
             return self._fallback(problem, "infeasible, and the slack problem failed: " + _not_a_solution(x, self.nu))
-        v = self._check(A, x)
         if not math.isfinite(v):
             return self._fallback(problem, "the slack problem returned NaN or inf")
-        np.add(problem.u_nom, x, out=u)
         self.violation = v
         if v <= self.tol:
             return Status.CORRECTED  # the hard problem was feasible after all (to the check's tolerance)
