@@ -44,7 +44,10 @@ class QPBackend(Backend):
     **Slack** (``slack_penalty = rho``, inequality mode): when the hard problem is infeasible (input limits too
     tight to brake in time, contradictory rows), the rows are relaxed, ``A_K du - s <= zhat_K - z_nom_K`` with
     ``s >= 0`` and the cost ``+ rho/2 |s|^2``; the bounds stay hard. The result is the least-violating command
-    (to ``O(|W| / rho)``), status ``relaxed``, and ``slack`` says by how much each row is violated. The soft
+    (to ``O(|W| / rho)``), status ``relaxed``, and ``slack`` says by how much each row is violated. It is checked
+    like the hard solution: outside the input bounds it is clipped into them (status ``inaccurate``); costing
+    more in the slack problem than the fallback (by :data:`SLACK_COST_RTOL`), it is a solver failure
+    (``fallback``). The soft
     problem is solved only after the hard one is found infeasible, so a feasible step is never softened. Its
     multipliers are ``rho`` times the slack: exact for the active-set and interior-point solvers; OSQP and
     ProxQP sometimes do not converge on it, and the step falls back. ``slack_penalty`` 1e4..1e6 is sensible.
@@ -53,8 +56,10 @@ class QPBackend(Backend):
     step (1000 half-spaces of which 20 are near cost a 32-row QP).
 
     **Every step is checked**: ``u`` is tested against the backend's own rows and bounds; a violation beyond
-    ``check_tol`` (1e-6) gives status ``inaccurate`` (``u`` is still the solver's, ``violation`` says how far),
-    unless it is beyond 1e-3 and the fallback violates less: then the fallback.
+    ``check_tol`` (1e-6) gives status ``inaccurate`` (``u`` is still the solver's, clipped into the input bounds
+    if it left them: a command outside them is never returned; ``violation`` says how far), unless it is beyond
+    1e-3 and the fallback violates less: then the fallback. A malformed solution (a list, a wrong size, NaN)
+    falls back.
     Statuses: ``ok`` (no active row binds and ``u_nom`` is within the bounds: ``u = u_nom`` is the optimum,
     returned without calling the solver), ``corrected``, ``relaxed``, ``inaccurate``, ``fallback``.
 
@@ -62,7 +67,7 @@ class QPBackend(Backend):
     infeasible step without ``slack_penalty``, ``u`` is the closed-form correction (14) over the active rows
     (least squares if overconstrained, see :class:`AnalyticBackend`), clipped to the input bounds. It needs no
     solver, so it cannot fail the same way; clipped, it brakes as hard as the actuator allows in the direction
-    (14) asks for. If that were not finite, the filter brakes the system to rest (its last resort).
+    (14) asks for. If that were not finite, the filter's last resort applies (:class:`~safetyfilter.SafetyFilter`).
 
     ``solver``: a name of :data:`~safetyfilter.backends.solvers.SOLVERS` (``daqp`` default; daqp, proxqp, osqp,
     clarabel, piqp and highs through their native persistent APIs, set up once and updated every step; quadprog
