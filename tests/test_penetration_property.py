@@ -57,6 +57,6 @@ def test_desired_trajectory_never_penetrates_beyond_the_bound(u_pos, tilt, tilt_
     for law in ("conventional", "reduced"):
         # gamma_min leaves room to brake: the corrected reduction's case (22) asks at most about
         # 2.6 (|gamma| + Z) near the boundary (see metrics.penetration_bound), here < 150
-        tr = sf.simulate(sc, law, law_params={"gamma_min": gamma_min})
+        tr = sf.simulate(sc, law, law_params={"gamma_min": gamma_min} if law != "conventional" else None)
         pen = tr.h.max(axis=0)
         assert (pen <= trajectory_penetration_bound(tr) + 1e-15).all(), (law, dict(zip(tr.labels, pen, strict=True)))
