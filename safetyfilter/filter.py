@@ -73,22 +73,21 @@ class FilterResult:
         return cls(m, nu)
 
     @classmethod
-    def _wrap(cls, buf: np.ndarray, nf: int, sl: tuple, status: Status, solve_time: float, detail, violation):
-        res = object.__new__(cls)  # no checks: a copy of a result's buffer
-        res._buf, res._sl = buf, sl
-        res._f, res._b = buf[: 8 * nf].view(np.float64), buf[8 * nf:].view(np.bool_)
+    def _wrap(cls, buf: np.ndarray, sl: tuple, status: Status, solve_time: float, detail, violation):
+        res = object.__new__(cls)  # no checks: a copy of a result's buffer; its views are made when first read
+        res._buf, res._sl, res._f, res._b = buf, sl, None, None
         res.status, res.solve_time, res.detail, res.violation = status, solve_time, detail, violation
         return res
 
     @property
     def size(self) -> tuple[int, int]:
         """``(m, nu)``: rows and inputs."""
-        return self._b.shape[0] // len(ROW_FLAGS), self._sl[0].stop
+        return (self._buf.shape[0] - 8 * self._sl[-1].stop) // len(ROW_FLAGS), self._sl[0].stop
 
     def copy(self) -> FilterResult:
         """An independent copy (arrays and scalars)."""
-        return FilterResult._wrap(self._buf.copy(), self._f.shape[0], self._sl, self.status, self.solve_time,
-                                  self.detail, self.violation)
+        return FilterResult._wrap(self._buf.copy(), self._sl, self.status, self.solve_time, self.detail,
+                                  self.violation)
 
     @property
     def ok(self) -> bool:
@@ -117,8 +116,15 @@ def _layout(m: int, nu: int) -> tuple[slice, ...]:
     return _LAYOUTS[key]
 
 
+def _views(res: FilterResult) -> None:
+    nf = res._sl[-1].stop
+    res._f, res._b = res._buf[: 8 * nf].view(np.float64), res._buf[8 * nf:].view(np.bool_)
+
+
 def _float_view(index: int, doc: str) -> property:
     def get(self):
+        if self._f is None:
+            _views(self)
         return self._f[self._sl[index]]
 
     return property(get, doc=doc)
@@ -126,6 +132,8 @@ def _float_view(index: int, doc: str) -> property:
 
 def _flag_view(index: int, doc: str) -> property:
     def get(self):
+        if self._b is None:
+            _views(self)
         return self._b[self._sl[index]]
 
     return property(get, doc=doc)
@@ -179,7 +187,7 @@ class SafetyFilter:
         self.input_dim = nu
         # the workspace is a result's blocks: rows, law and the filter write into their views in place
         self._work = work = FilterResult(m, nu)
-        self._buf, self._nf, self._sl, self._checked_out = work._buf, work._f.shape[0], work._sl, None
+        self._buf, self._sl, self._checked_out = work._buf, work._sl, None
         self._u_nom, self._u, self._z_nom = work.u_nom, work.u, work.z_nom
         self._rows = constraints.allocate(nu, system.identity_jacobian, h=work.h, hdot=work.hdot)
         self._kernel = law.bind(constraints.gamma, constraints.relative_degree,
@@ -274,8 +282,7 @@ class SafetyFilter:
         if violation is None:
             violation = self._row_violation()
         if out is None:
-            buf = self._buf.copy()
-            return FilterResult._wrap(buf, self._nf, self._sl, status, (t1 - t0) * 1e-9, detail, violation)
+            return FilterResult._wrap(self._buf.copy(), self._sl, status, (t1 - t0) * 1e-9, detail, violation)
         out._buf[:] = self._buf
         out.status, out.solve_time, out.detail, out.violation = status, (t1 - t0) * 1e-9, detail, violation
         return out
