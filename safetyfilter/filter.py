@@ -5,68 +5,156 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass
 
 import numpy as np
 
-from .backends.analytic import AnalyticBackend
+from .backends.analytic import AnalyticBackend, _BoundAnalytic
 from .backends.base import Backend, Problem, Status
 from .braking import check_constant_rows, out_of_reach_detail
+from .backends.qp import _BoundQP
 from .constraints.base import Constraint
 from .constraints.set import ConstraintSet
-from .laws import InvarianceLaw, Law
+from .errors import ConfigurationError, StateError
+from .fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS
+from .laws import InvarianceLaw, Law, LawResult
 from .systems.cartesian import CartesianSystem
 
 _DT_RTOL = 1e-9
+_F64 = np.dtype(np.float64)
+_clock = time.perf_counter_ns
 
 
-@dataclass(eq=False)
 class FilterResult:
     """Everything one :meth:`SafetyFilter.step` decided.
 
-    ``u`` the command; ``u_nom`` the nominal one; per row ``h``, ``hdot``, ``phi``, ``active``, ``binding``,
-    ``z_nom = A u_nom + b``, ``zhat`` (upper bound, ``+inf`` on inactive rows), ``z`` (the law's target) and
-    ``slack`` (relaxation of each row, zero unless ``status == "relaxed"``); ``status`` (:class:`Status`),
-    ``solve_time`` (seconds in the backend) and ``detail``: ``None`` on ``ok``/``corrected`` steps, otherwise
-    why (the backend's reason; with input bounds, also the rows whose bound no bounded command reaches,
-    "cannot brake rows [...]").
+    Arrays (the names of :data:`~safetyfilter.fields.STEP_FIELDS`): ``u`` the command; ``u_nom`` the nominal
+    one; per row ``h``, ``hdot``, ``phi``, ``z_nom = A u_nom + b``, ``zhat`` (upper bound, ``+inf`` on
+    inactive rows), ``z_law`` (the law's target: ``min(z_nom, zhat)`` on active rows, ``z_nom`` elsewhere),
+    ``slack`` (relaxation of each row, zero unless ``status == "relaxed"``), ``active`` and ``binding``
+    (bool). Scalars: ``status`` (:class:`Status`), ``detail`` (``None`` on ``ok``/``corrected`` steps, or why
+    the step is not plainly ``ok``/``corrected``: the solver's verdict or the failed check, in words; with
+    input bounds, also the rows whose bound no bounded command reaches, "cannot brake rows [...]"; on
+    ``recovering`` steps the rows the state violates), ``violation`` (the largest violation of the backend's own
+    rows and bounds by ``u``; for the analytic backend its rows are the active rows' targets) and
+    ``solve_time`` (seconds in the backend).
 
-    The arrays belong to the filter and are overwritten by the next step (no allocation in the loop): call
-    :meth:`copy` to keep one.
+    A result belongs to whoever holds it: :meth:`SafetyFilter.step` returns a new one each call, or fills the
+    one given as ``out=`` (make it with :meth:`SafetyFilter.new_result` or ``FilterResult(m, nu)``); nothing
+    else writes it. The arrays are views of one buffer (a float block, then a bool block), so a new result
+    costs one array copy.
     """
 
-    u: np.ndarray
-    u_nom: np.ndarray
-    h: np.ndarray
-    hdot: np.ndarray
-    phi: np.ndarray
-    active: np.ndarray
-    binding: np.ndarray
-    z_nom: np.ndarray
-    zhat: np.ndarray
-    z: np.ndarray
-    slack: np.ndarray
-    status: Status = Status.OK
-    solve_time: float = 0.0
-    detail: str | None = None
+    __slots__ = ("_b", "_buf", "_f", "_sl", "detail", "solve_time", "status", "violation")
+
+    def __init__(self, m: int, nu: int):
+        """An empty result (zeros, ``zhat = +inf``, status ``ok``) for ``m`` rows and ``nu`` inputs.
+
+        Parameters
+        ----------
+        m : number of constraint rows (``SafetyFilter.constraints.size``).
+        nu : number of inputs (``SafetyFilter.input_dim``).
+
+        Raises
+        ------
+        ConfigurationError
+            ``m`` or ``nu`` is not an integer >= 0 (``nu`` >= 1).
+        """
+        for value, name, low in ((m, "m", 0), (nu, "nu", 1)):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+                raise ConfigurationError(f"{name} must be an integer >= {low}, got {value!r}")
+        self._sl = sl = _layout(int(m), int(nu))
+        nf = sl[-1].stop
+        # one byte buffer: the float block, then the bool block (a result is one copy)
+        self._buf = np.zeros(8 * nf + len(ROW_FLAGS) * int(m), np.uint8)
+        self._f, self._b = self._buf[: 8 * nf].view(np.float64), self._buf[8 * nf:].view(np.bool_)
+        self._f[sl[len(INPUT_FIELDS) + _ZHAT]] = np.inf
+        self.status, self.solve_time, self.detail, self.violation = Status.OK, 0.0, None, 0.0
+
+    @classmethod
+    def empty(cls, m: int, nu: int) -> FilterResult:
+        """``FilterResult(m, nu)``: an empty result to pass as ``step(..., out=)``."""
+        return cls(m, nu)
+
+    @classmethod
+    def _wrap(cls, buf: np.ndarray, sl: tuple, status: Status, solve_time: float, detail, violation):
+        res = object.__new__(cls)  # no checks: a copy of a result's buffer; its views are made when first read
+        res._buf, res._sl, res._f, res._b = buf, sl, None, None
+        res.status, res.solve_time, res.detail, res.violation = status, solve_time, detail, violation
+        return res
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """``(m, nu)``: rows and inputs."""
+        return (self._buf.shape[0] - 8 * self._sl[-1].stop) // len(ROW_FLAGS), self._sl[0].stop
 
     def copy(self) -> FilterResult:
-        arrays = {k: getattr(self, k).copy() for k in
-                  ("u", "u_nom", "h", "hdot", "phi", "active", "binding", "z_nom", "zhat", "z", "slack")}
-        return FilterResult(**arrays, status=self.status, solve_time=self.solve_time, detail=self.detail)
+        """An independent copy (arrays and scalars)."""
+        return FilterResult._wrap(self._buf.copy(), self._sl, self.status, self.solve_time, self.detail,
+                                  self.violation)
 
     @property
     def ok(self) -> bool:
         """True when the command meets every row the backend was asked to enforce."""
         return self.status in (Status.OK, Status.CORRECTED)
 
+    def __repr__(self) -> str:
+        m, nu = self.size
+        return (f"FilterResult(status={self.status.value!r}, m={m}, nu={nu}, u={self.u.tolist()}, "
+                f"violation={self.violation:.3g}, detail={self.detail!r})")
+
+
+_LAYOUTS: dict[tuple[int, int], tuple[slice, ...]] = {}
+_ZHAT = ROW_FIELDS.index("zhat")
+
+
+def _layout(m: int, nu: int) -> tuple[slice, ...]:
+    """Slices of the float block (INPUT_FIELDS of nu, then ROW_FIELDS of m), then of the bool block."""
+    key = (m, nu)
+    if key not in _LAYOUTS:
+        sizes = [nu] * len(INPUT_FIELDS) + [m] * len(ROW_FIELDS)
+        ends = np.cumsum(sizes).tolist()
+        floats = [slice(e - n, e) for e, n in zip(ends, sizes, strict=True)]
+        flags = [slice(i * m, (i + 1) * m) for i in range(len(ROW_FLAGS))]
+        _LAYOUTS[key] = (*floats, *flags, floats[-1])  # the last entry again: the block's end (``stop``)
+    return _LAYOUTS[key]
+
+
+def _views(res: FilterResult) -> None:
+    nf = res._sl[-1].stop
+    res._f, res._b = res._buf[: 8 * nf].view(np.float64), res._buf[8 * nf:].view(np.bool_)
+
+
+def _float_view(index: int, doc: str) -> property:
+    def get(self):
+        if self._f is None:
+            _views(self)
+        return self._f[self._sl[index]]
+
+    return property(get, doc=doc)
+
+
+def _flag_view(index: int, doc: str) -> property:
+    def get(self):
+        if self._b is None:
+            _views(self)
+        return self._b[self._sl[index]]
+
+    return property(get, doc=doc)
+
+
+for _i, _name in enumerate((*INPUT_FIELDS, *ROW_FIELDS)):
+    setattr(FilterResult, _name, _float_view(_i, f"``{_name}``, see the class docstring"))
+for _i, _name in enumerate(ROW_FLAGS):
+    setattr(FilterResult, _name, _flag_view(len(INPUT_FIELDS) + len(ROW_FIELDS) + _i,
+                                            f"``{_name}`` (m,) bool, see the class docstring"))
+
 
 class SafetyFilter:
     """Supervises a nominal command and corrects it only when needed to stay in the admissible set.
 
     Each :meth:`step`: the system gives the frame kinematics; the constraint set stacks every row into
-    ``h, hdot`` and ``z = A u + b``; the law turns ``(h, hdot, z_nom)`` into the active set and the bound
-    ``zhat``; the backend returns ``u`` and a status.
+    ``h, hdot`` and ``z = A u + b``; the law turns ``(h, hdot, z_nom)`` into the active set, the bound
+    ``zhat`` and the target ``z_law``; the backend returns ``u`` and a status, which the filter checks.
 
     ``constraints``: a :class:`ConstraintSet` or constraints. ``law``: default :class:`InvarianceLaw` (the
     seed's (13)). ``backend``: default :class:`AnalyticBackend` (14). ``system``: default a
@@ -97,6 +185,13 @@ class SafetyFilter:
     ``check_braking=False`` skips the check, for users who accept that risk knowingly. Rows whose gradient
     depends on the state (spheres, the cone, a manipulator's task rows) cannot be checked once: see
     :func:`~safetyfilter.braking_capacity` and the ``detail`` of steps that cannot brake them.
+    **The filter's own check** (whatever the backend): a backend that raises, returns something that is not
+    a :class:`Status`, or leaves a command that is not a finite float array of shape ``(nu,)``, gives status
+    ``fallback`` with ``detail`` saying what happened, and ``u`` is the last resort: with a ``dt`` (the
+    system's), the system's brake to rest in one step (``system.brake``); without one (the conventional law
+    on a system built without ``dt``), the closed-form correction (14) over the active rows (what
+    :class:`AnalyticBackend` computes; finite for the finite rows the filter has checked), or ``u = 0`` if
+    even that is not finite.
     """
 
     def __init__(self, constraints: ConstraintSet | Iterable[Constraint] | Constraint, law: Law | None = None,
@@ -113,7 +208,7 @@ class SafetyFilter:
             system = CartesianSystem(dt=law.dt)
         check_dt(law, getattr(system, "dt", None), "the system's dt")
         if constraints.joint and getattr(system, "nq", None) is None:
-            raise ValueError("joint-space constraints need a system with joints (e.g. a Manipulator)")
+            raise ConfigurationError("joint-space constraints need a system with joints (e.g. a Manipulator)")
         self.constraints, self.law, self.backend, self.system = constraints, law, backend, system
         # a private kinematics workspace: filters sharing a system (and threads) never share per-step buffers
         bind = getattr(system, "bind", None)
@@ -121,21 +216,30 @@ class SafetyFilter:
         m, nu = constraints.size, system.input_dim
         self.input_dim = nu
         if not isinstance(check_braking, bool):
-            raise TypeError(f"check_braking must be True or False, got {check_braking!r}")
+            raise ConfigurationError(f"check_braking must be True or False, got {check_braking!r}")
         self.check_braking = check_braking
-        self._rows = constraints.allocate(nu, system.identity_jacobian)
-        self._kernel = law.bind(constraints.gamma, constraints.relative_degree, getattr(system, "dt", None))
-        self._solver = backend.bind(m, nu)
+        # the workspace is a result's blocks: rows, law and the filter write into their views in place
+        self._work = work = FilterResult(m, nu)
+        self._buf, self._sl, self._checked_out = work._buf, work._sl, None
+        self._u_nom, self._u, self._z_nom = work.u_nom, work.u, work.z_nom
+        self._rows = constraints.allocate(nu, system.identity_jacobian, h=work.h, hdot=work.hdot)
+        self._kernel = law.bind(constraints.gamma, constraints.relative_degree, getattr(system, "dt", None),
+                                out=LawResult(work.phi, work.active, work.binding, work.zhat, work.z_law))
+        self._solver = solver = backend.bind(m, nu)
         if check_braking:
             # right after allocate: prepare() has written the constant rows' A and b
             check_constant_rows(constraints, self._rows.A, self._rows.b, self._rows.identity_jacobian,
                                 *self.input_bounds)
-        self._u_nom = np.zeros(nu)
-        self._z_nom = np.zeros(m)
-        rows, lr = self._rows, self._kernel.out
-        self._problem = Problem(self._u_nom, rows.A, rows.b, self._z_nom, lr)
-        self._result = FilterResult(self._solver.u, self._u_nom, rows.h, rows.hdot, lr.phi, lr.active,
-                                    lr.binding, self._z_nom, lr.zhat, lr.z, self._solver.slack)
+        self._slack = work.slack
+        # the backend writes its command and slack straight into the workspace (BoundBackend contract); one
+        # that replaces them instead is noticed after its solve and read from its own arrays, checked
+        if type(solver.u) is np.ndarray and solver.u.shape == (nu,) and type(solver.slack) is np.ndarray \
+                and solver.slack.shape == (m,):
+            solver.u, solver.slack = self._u, self._slack
+        self._u_shape = (nu,)
+        self._problem = Problem(self._u_nom, self._rows.A, self._rows.b, self._z_nom, self._kernel.out)
+        self._fallback: AnalyticBackend | None = None
+        self._trusted = type(solver) in _TRUSTED
 
     def __getstate__(self) -> dict:
         # Only the configuration: the per-step buffers are views into one another (rows, law and backend
@@ -161,9 +265,38 @@ class SafetyFilter:
         """``(u_min, u_max)`` (nu,) the backend enforces, or ``(None, None)`` (e.g. the analytic backend)."""
         return self._solver.u_min, self._solver.u_max
 
-    def step(self, state, u_nom) -> FilterResult:
-        """Filter one nominal command. The result's arrays are reused by the next call (see FilterResult)."""
-        self._set_u_nom(u_nom)
+    def new_result(self) -> FilterResult:
+        """An empty result of this filter's size, to fill with ``step(state, u_nom, out=result)``."""
+        return FilterResult(self.constraints.size, self.input_dim)
+
+    def step(self, state, u_nom, out: FilterResult | None = None) -> FilterResult:
+        """Filter one nominal command.
+
+        Parameters
+        ----------
+        state : a state of the filter's system (e.g. :class:`CartesianState`).
+        u_nom : the nominal command, a float array of shape exactly ``(nu,)``.
+        out : optional result to fill in place (from :meth:`new_result`), for a loop that allocates nothing.
+
+        Returns
+        -------
+        FilterResult
+            a new result (or ``out``); nothing else writes its arrays.
+
+        Raises
+        ------
+        StateError
+            ``u_nom`` of another shape, not numeric, NaN or inf, or a state whose rows are not finite (the
+            message names the rows and the culprit).
+        ConfigurationError
+            ``out`` is not a result of this filter's size.
+        """
+        if out is not None and out is not self._checked_out:
+            self._check_out(out)
+        if type(u_nom) is np.ndarray and u_nom.dtype is _F64 and u_nom.shape == self._u_shape:  # else: checked
+            self._u_nom[:] = u_nom  # the fast path: no conversion
+        else:
+            self._set_u_nom(u_nom)
         self.system.validate_state(state)
         rows = self.constraints.evaluate(self._kinematics(state), self._rows)
         z_nom = self._z_nom
@@ -171,54 +304,179 @@ class SafetyFilter:
         z_nom += rows.b
         # NaN or inf in u_nom, A or b reaches every z_nom, and in h or hdot reaches phi: two checks cover all
         if not math.isfinite(z_nom.dot(z_nom)):
-            self._refuse_nonfinite(rows)
+            self._refuse_nonfinite(rows, "z_nom")
         law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
         if not math.isfinite(law.phi.dot(law.phi)):
-            self._refuse_nonfinite(rows)
-        t0 = time.perf_counter_ns()
-        status = self._solver.solve(self._problem)
-        res = self._result
-        res.solve_time = (time.perf_counter_ns() - t0) * 1e-9
-        if status is not Status.OK and not math.isfinite(self._solver.u.dot(self._solver.u)):
-            # cannot happen with finite inputs; never hand NaN to a robot
-            self.system.brake(state, self._solver.u)
-            status = Status.FALLBACK
+            self._refuse_nonfinite(rows, "phi")
+        solver, u = self._solver, self._u
+        t0 = _clock()
+        try:
+            status = solver.solve(self._problem)
+            t1 = _clock()
+            why = None
+            if solver.u is not u:  # a backend that replaced its array (the contract: write into it)
+                why = self._take_command(solver.u)
+            if why is not None:
+                pass
+            elif status.__class__ is not Status:
+                why = self._check_status(status)
+            elif (status is not Status.OK or not self._trusted) and not math.isfinite(u.dot(u)):
+                # (this library's backends return u = u_nom on ok, which the z_nom check found finite)
+                why = f"the backend returned a command with NaN or inf (status {status.value})"
+            elif solver.slack is not self._slack:
+                why = self._take_slack(solver.slack, status)
+            detail, violation = solver.detail, solver.violation
+        except Exception as exc:  # a user backend's error must not leave the robot without a command
+            t1 = _clock()
+            why = f"the backend raised {type(exc).__name__}: {exc}"
+        if why is not None:
+            status, detail, violation = Status.FALLBACK, self._last_resort(state, why), None
+        if violation is None:
+            violation = self._row_violation()
         if law.any_violated and (status is Status.OK or status is Status.CORRECTED):
             status = Status.RECOVERING
-        res.status = status
-        if status is Status.OK or status is Status.CORRECTED:
-            res.detail = None
-        else:
-            res.detail = self._detail(status)
-        return res
+        if status is not Status.OK and status is not Status.CORRECTED:
+            detail = self._detail(status, detail)
+        if out is None:
+            return FilterResult._wrap(self._buf.copy(), self._sl, status, (t1 - t0) * 1e-9, detail, violation)
+        out._buf[:] = self._buf
+        out.status, out.solve_time, out.detail, out.violation = status, (t1 - t0) * 1e-9, detail, violation
+        return out
 
-    def _detail(self, status: Status) -> str | None:
-        """Why a step is not ok: the backend's reason, and the rows whose bound is beyond the input bounds'
-        reach (computed only on such steps: nothing on the normal path). A recovering step that met its rows
-        names only rows out of reach, if any."""
-        detail = getattr(self._solver, "detail", None)
+    def _check_out(self, out) -> None:
+        """Accept ``out`` if it is a result of this filter's size (remembered: the next call with it is free)."""
+        m, nu = self._work.size
+        if type(out) is not FilterResult:
+            raise ConfigurationError(f"out must be a FilterResult (from filter.new_result()), got "
+                                     f"{type(out).__name__}")
+        if out.size != (m, nu) or out._buf.shape != self._buf.shape:
+            raise ConfigurationError(f"out is a result for {out.size[0]} rows and {out.size[1]} inputs; this filter "
+                                     f"has {m} rows and {nu} inputs: use filter.new_result()")
+        self._checked_out = out
+
+    def _detail(self, status: Status, detail: str | None) -> str | None:
+        """Why a step is not ok (computed only on such steps: nothing on the normal path): the backend's reason;
+        on a recovering step the rows the state violates; with input bounds, the rows whose bound is beyond
+        their reach (a recovering step that met its rows names only rows out of reach, if any)."""
+        if status is Status.RECOVERING:
+            law = self._kernel.out
+            names = [self.constraints.labels[i] for i in np.flatnonzero(law.violated).tolist()]
+            worst = float(self._rows.h.max())
+            outside = f"recovering: outside the set on rows {names} (by up to {worst:.3g})"
+            detail = outside if not detail else f"{outside}; {detail}"
+        lo, hi = self.input_bounds
+        if lo is None and hi is None:
+            return detail
         rows = self._rows
-        reach = out_of_reach_detail(self.constraints.labels, rows.A, rows.b, self._kernel.out.zhat,
-                                    *self.input_bounds, report_none=status is not Status.RECOVERING)
+        reach = out_of_reach_detail(self.constraints.labels, rows.A, rows.b, self._kernel.out.zhat, lo, hi,
+                                    report_none=status is not Status.RECOVERING)
         if reach is None:
             return detail
         return reach if not detail else f"{detail}; {reach}"
 
     def _set_u_nom(self, u_nom) -> None:
         u = self._u_nom
+        if type(u_nom) is np.ndarray and u_nom.shape == self._u_shape and u_nom.dtype.kind in "fiu":
+            u[:] = u_nom  # the fast path: no conversion
+            return
         try:
-            u[:] = u_nom
-        except (ValueError, TypeError) as exc:
-            raise ValueError(f"u_nom must have shape ({self.input_dim},), got {np.shape(u_nom)}") from exc
-        if np.ndim(u_nom) != 1:
-            raise ValueError(f"u_nom must have shape ({self.input_dim},), got {np.shape(u_nom)}")
+            arr = np.asarray(u_nom)
+        except Exception as exc:
+            raise StateError(f"u_nom must be an array of {self.input_dim} numbers, got {type(u_nom).__name__}") from exc
+        if arr.dtype.kind not in "fiub":
+            raise StateError(f"u_nom must be an array of numbers (shape ({self.input_dim},)), got an array of "
+                             f"dtype {arr.dtype} holding {arr.ravel()[:3].tolist()}...")
+        if arr.shape != self._u_shape:
+            raise StateError(f"u_nom must have shape exactly ({self.input_dim},) (one value per input; nothing is "
+                             f"broadcast), got shape {arr.shape}")
+        u[:] = arr
 
-    def _refuse_nonfinite(self, rows) -> None:
+    def _refuse_nonfinite(self, rows, where: str) -> None:
+        """Name the culprit: u_nom, the rows whose own values are not finite, or the rows whose products
+        overflow (recomputed here, in the error path only)."""
         if not np.isfinite(self._u_nom).all():
-            raise ValueError(f"u_nom contains NaN or inf: {self._u_nom.tolist()}")
-        bad = ~(np.isfinite(rows.h) & np.isfinite(rows.hdot) & np.isfinite(rows.b) & np.isfinite(rows.A).all(axis=1))
-        names = [lab for lab, is_bad in zip(self.constraints.labels, bad, strict=True) if is_bad]
-        raise ValueError(f"the state gives NaN or inf on the rows {names}: check the state and the constraints")
+            raise StateError(f"u_nom contains NaN or inf: {self._u_nom.tolist()}")
+        labels = self.constraints.labels
+
+        def names(mask) -> list[str]:
+            return [lab for lab, is_bad in zip(labels, mask, strict=True) if is_bad]
+
+        own = ~(np.isfinite(rows.h) & np.isfinite(rows.hdot) & np.isfinite(rows.b) & np.isfinite(rows.A).all(axis=1))
+        if own.any():
+            raise StateError(f"the state gives NaN or inf on the rows {names(own)}: check the state and the "
+                             "constraints")
+        with np.errstate(all="ignore"):
+            z = rows.A @ self._u_nom + rows.b
+            phi = self._work.phi
+        if where == "z_nom":
+            bad = ~np.isfinite(z)
+            raise StateError(f"z_nom = A u_nom + b overflows on the rows {names(bad)} (largest |u_nom| "
+                             f"{float(np.abs(self._u_nom).max()):.3g}, largest |A| on them "
+                             f"{float(np.abs(rows.A[bad]).max()):.3g}): u_nom or the state is out of range")
+        bad = ~np.isfinite(phi)
+        raise StateError(f"the law's Phi overflows on the rows {names(bad)} (h {rows.h[bad].tolist()}, hdot "
+                         f"{rows.hdot[bad].tolist()}): the state is out of range")
+
+    def _check_status(self, status) -> str | None:
+        """A backend status that is not a Status member: accepted if it is a Status value, else refused."""
+        try:
+            Status(status)
+        except ValueError:
+            return f"the backend returned {status!r}, not a Status"
+        return f"the backend returned the status {status!r} as a {type(status).__name__}, not a Status"
+
+    def _take_command(self, su) -> str | None:
+        """Read the command of a backend that replaced its ``u`` array: only a float array of shape (nu,)."""
+        if type(su) is np.ndarray and su.shape == self._u_shape and su.dtype.kind == "f":
+            self._u[:] = su
+            return None
+        shape = getattr(su, "shape", None)
+        return (f"the backend's command is a {type(su).__name__}"
+                f"{'' if shape is None else f' of shape {shape}'}, not a float array of shape {self._u_shape}")
+
+    def _take_slack(self, slack, status: Status) -> str | None:
+        if status is not Status.RELAXED:
+            self._slack.fill(0.0)  # slack is zero unless relaxed (Status)
+            return None
+        if type(slack) is not np.ndarray or slack.shape != self._slack.shape:
+            return (f"the backend's slack is a {type(slack).__name__} of shape {getattr(slack, 'shape', None)}, "
+                    f"not a float array of shape {self._slack.shape}")
+        self._slack[:] = slack
+        return None
+
+    def _last_resort(self, state, why: str) -> str:
+        """The command of last resort (class docstring) into the workspace; returns the detail."""
+        u = self._u
+        self._slack.fill(0.0)  # the workspace's slack (a backend may have written into it)
+        if self.dt is not None:
+            try:
+                self.system.brake(state, u)
+                if math.isfinite(u.dot(u)):
+                    return f"{why}; braking to rest in one step (system.brake)"
+            except Exception as exc:  # fall through to (14)
+                why = f"{why}; system.brake failed ({type(exc).__name__}: {exc})"
+        if self._fallback is None:
+            self._fallback = AnalyticBackend().bind(*self._work.size)
+        self._fallback.solve(self._problem)
+        u[:] = self._fallback.u
+        if math.isfinite(u.dot(u)):
+            return f"{why}; the closed-form correction (14) over the active rows instead"
+        u.fill(0.0)
+        return f"{why}; the closed form (14) is not finite either: u = 0"
+
+
+    def _row_violation(self) -> float:
+        """Largest violation of the law's bounds ``A u + b <= zhat`` on the active rows by the command."""
+        rows, work = self._rows, self._work
+        if not work.active.any():
+            return 0.0
+        with np.errstate(all="ignore"):
+            r = (rows.A @ work.u + rows.b - work.zhat)[work.active]
+        return max(0.0, float(r.max()))
+
+
+_TRUSTED = (_BoundAnalytic, _BoundQP)
+"""Bound backends of this library: their ``ok`` means ``u = u_nom`` (finite: the filter checked ``z_nom``)."""
 
 
 def check_dt(law: Law, dt: float | None, what: str) -> None:
@@ -226,5 +484,5 @@ def check_dt(law: Law, dt: float | None, what: str) -> None:
     if law.dt is None or dt is None:
         return
     if not math.isclose(law.dt, dt, rel_tol=_DT_RTOL, abs_tol=0.0):
-        raise ValueError(f"the law's dt ({law.dt:g} s) differs from {what} ({dt:g} s): the law predicts one "
+        raise ConfigurationError(f"the law's dt ({law.dt:g} s) differs from {what} ({dt:g} s): the law predicts one "
                          "integrator step ahead and is only correct at the step it is integrated with")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg.lapack import dposv as _posv
 
+from ..errors import ConfigurationError
 from .base import Backend, BoundBackend, Problem, Status
 
 _PARALLEL_TOL = 1e-9
@@ -50,7 +51,7 @@ class AnalyticBackend(Backend):
 
     def __init__(self, rcond: float = 1e-10):
         if not 0 < rcond < 1:
-            raise ValueError(f"rcond must be in (0, 1), got {rcond!r}")
+            raise ConfigurationError(f"rcond must be in (0, 1), got {rcond!r}")
         self.rcond = float(rcond)
 
     def bind(self, m: int, nu: int) -> BoundBackend:
@@ -61,6 +62,10 @@ class AnalyticBackend(Backend):
 
 
 class _BoundAnalytic(BoundBackend):
+    """``violation``: the largest ``|A_K u + b_K - z_K|`` over the rows (14) pins (the active rows' targets and
+    any crossed row's bound), on a dropped parallel row its excess over the target, and any excess of the other
+    rows over their bound; ``detail`` says why a step is ``overconstrained`` or how it recovered."""
+
     def __init__(self, backend: AnalyticBackend, m: int, nu: int):
         super().__init__(backend, m, nu)
         self._K = np.zeros(m, bool)
@@ -69,11 +74,13 @@ class _BoundAnalytic(BoundBackend):
         self._zc = np.zeros(m)
         self._z_rec = np.zeros(m)
         self._held = np.zeros(m, bool)
+        self._zeros = np.zeros(nu)
 
     def solve(self, problem: Problem) -> Status:
         law, u = problem.law, self.u
-        self.detail = None
         u[:] = problem.u_nom
+        self.detail = None
+        self.violation = 0.0
         if not law.any_binding:
             return Status.OK  # z_K = z_nom_K: the nominal command already meets every row
         if law.any_violated:
@@ -85,10 +92,10 @@ class _BoundAnalytic(BoundBackend):
     def correct(self, A: np.ndarray, z0: np.ndarray, K0: np.ndarray, target: np.ndarray, bound: np.ndarray
                 ) -> tuple[np.ndarray, Status]:
         """(14) from the pseudo input ``z0``: ``A_K du = target_K - z0_K`` over ``K0``, then over the rows it
-        pushes past their ``bound`` too, pinned there (an active-set loop, :data:`MAX_ROUNDS` rounds at most).
+        pushes past their ``bound`` too, pinned there (an active-set loop, ``MAX_ROUNDS`` rounds at most).
 
         Returns the correction ``du`` and ``corrected`` (every row of ``K`` met and none past its bound) or
-        ``overconstrained`` (``detail`` says why)."""
+        ``overconstrained`` (``detail`` says why); sets ``violation``."""
         K, tgt = self._K, self._target
         np.copyto(K, K0)
         np.copyto(tgt, target)
@@ -100,47 +107,66 @@ class _BoundAnalytic(BoundBackend):
             K |= crossed
             np.copyto(tgt, bound, where=crossed)
             du, status = self._eq14(A, z0, K, tgt)
-        if status is Status.CORRECTED and self._crossed(A, z0, du, K, bound) is not None:
-            self.detail = f"rows still pushed past their bound after {MAX_ROUNDS} rounds of the active-set loop"
-            status = Status.OVERCONSTRAINED
+        excess = self._crossed(A, z0, du, K, bound, excess=True)
+        if excess > 0.0:
+            self.violation = max(self.violation, excess)
+            if status is Status.CORRECTED:
+                self.detail = (f"rows still pushed past their bound (by up to {excess:.3g}) after {MAX_ROUNDS} "
+                               "rounds of the active-set loop")
+                status = Status.OVERCONSTRAINED
         return du, status
 
-    def _crossed(self, A, z0, du, K, bound) -> np.ndarray | None:
-        """Rows outside ``K`` that ``du`` pushes past their bound, or ``None``."""
+    def _crossed(self, A, z0, du, K, bound, excess: bool = False):
+        """Rows outside ``K`` that ``du`` pushes past their bound (``None`` if none); or their largest excess."""
         zc = self._zc
         A.dot(du, out=zc)
         zc += z0
-        crossed = zc > bound + _BOUND_TOL * (1.0 + np.abs(bound))
+        zc -= bound
+        if excess:
+            zc[K] = 0.0
+            return max(0.0, float(zc.max()))
+        crossed = zc > _BOUND_TOL * (1.0 + np.abs(bound))
         crossed &= ~K
         return crossed if crossed.any() else None
 
     def _eq14(self, A, z0, K, target) -> tuple[np.ndarray, Status]:
-        A_K = A[K]
-        r = target[K] - z0[K]
+        """(14) over the rows ``K``: ``du`` and its status; sets ``violation`` (and ``detail`` if overconstrained)."""
+        A_K = A.compress(K, 0)  # half the cost of A[K] on small matrices
+        r = np.subtract(target, z0)[K]
         k = r.shape[0]
         if k == 0:
-            return np.zeros(self.nu), Status.CORRECTED
+            self.violation = 0.0
+            return self._zeros, Status.CORRECTED
         if k == 1:
             a = A_K[0]
             aa = float(a @ a)
             if aa > 1e-300:
-                return (r[0] / aa) * a, Status.CORRECTED
-            self.detail = "the active row's gradient is zero: no input moves it"
-            return np.zeros(self.nu), Status.OVERCONSTRAINED
+                step = r[0] / aa
+                self.violation = abs(step * aa - float(r[0]))
+                return step * a, Status.CORRECTED
+            self.detail = "the active row does not depend on the input (a zero row of A): u = u_nom"
+            self.violation = abs(float(r[0]))
+            return self._zeros, Status.OVERCONSTRAINED
         if k <= self.nu:
             du = self._min_norm(A_K, r)
             if du is not None:
+                self.violation = _residual(A_K, du, r, equality=True)
                 return du, Status.CORRECTED
         du = self._without_parallel_rows(A_K, r)
         if du is not None:
+            self.violation = _residual(A_K, du, r, equality=False)
             return du, Status.CORRECTED
-        self.detail = (f"{k} rows to meet with {self.nu} inputs" if k > self.nu else
-                       f"the {k} rows to meet are linearly dependent") + ": least-squares correction"
-        return np.linalg.pinv(A_K, rcond=self.backend.rcond) @ r, Status.OVERCONSTRAINED
+        du = np.linalg.pinv(A_K, rcond=self.backend.rcond) @ r
+        self.violation = _residual(A_K, du, r, equality=True)
+        why = f"{k} rows to meet with {self.nu} inputs" if k > self.nu else f"the {k} rows to meet are rank deficient"
+        self.detail = (f"{why}: least-squares correction, the rows' targets missed by up to "
+                       f"{self.violation:.3g}")
+        return du, Status.OVERCONSTRAINED
 
     def _recover(self, problem: Problem) -> Status:
-        """Outside the set: every row at once if (14) can; else strict priority, the violated rows' correction
-        first, then the held rows corrected from there (they win where the two conflict)."""
+        """Outside the set: every row at once if (14) can; else, where its least squares pushes a held row past
+        its bound, strict priority: the violated rows' correction first, then the held rows corrected from
+        there (they win where the two conflict)."""
         law, A, u = problem.law, problem.A, self.u
         bound = law.fill_bound()
         du, status = self.correct(A, problem.z_nom, law.active, law.z, bound)
@@ -161,7 +187,8 @@ class _BoundAnalytic(BoundBackend):
         du_h, status = self.correct(A, z_rec, held, law.z, self._bound)
         u += du_v
         u += du_h
-        note = "strict priority: the held rows met, the violated rows corrected as far as they allow"
+        note = ("strict priority: the held rows met, the violated rows corrected as far as they allow "
+                "(violation: the held rows')")
         self.detail = note if status is Status.CORRECTED else f"{note}; {self.detail}"
         return status
 
@@ -200,3 +227,12 @@ class _BoundAnalytic(BoundBackend):
         if du is None or (A_K @ du > r + 1e-9 * (1.0 + np.abs(r))).any():
             return None
         return du
+
+
+def _residual(A_K: np.ndarray, du: np.ndarray, r: np.ndarray, equality: bool) -> float:
+    """``max |A_K du - r|`` (or only the excess ``A_K du - r > 0`` on rows met as inequalities)."""
+    res = A_K.dot(du)
+    res -= r
+    if equality:
+        return max(map(abs, res.tolist()))  # lists: ~3x cheaper than ndarray reductions on a few rows
+    return max(0.0, *res.tolist())

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from ..errors import ConfigurationError
 from ..laws import LawResult
 from .adapter import QPSolver, make_solver
 from .analytic import MAX_ROUNDS, AnalyticBackend
@@ -19,6 +20,9 @@ CHECK_TOLERANCE = 1e-6
 """A returned command that violates its own rows or bounds by more than this is ``inaccurate``."""
 INACCURATE_LIMIT = 1e-3
 """An inaccurate solution off by more than this is replaced by the fallback when that violates less."""
+SLACK_COST_RTOL = 1e-3
+"""A slack solution whose cost in the slack problem exceeds the fallback's by more than this (relative) is a
+solver failure: the step falls back."""
 
 
 class QPBackend(Backend):
@@ -41,7 +45,10 @@ class QPBackend(Backend):
     **Slack** (``slack_penalty = rho``, inequality mode): when the hard problem is infeasible (input limits too
     tight to brake in time, contradictory rows), the rows are relaxed, ``A_K du - s <= zhat_K - z_nom_K`` with
     ``s >= 0`` and the cost ``+ rho/2 |s|^2``; the bounds stay hard. The result is the least-violating command
-    (to ``O(|W| / rho)``), status ``relaxed``, and ``slack`` says by how much each row is violated. The soft
+    (to ``O(|W| / rho)``), status ``relaxed``, and ``slack`` says by how much each row is violated. It is checked
+    like the hard solution: outside the input bounds it is clipped into them (status ``inaccurate``); costing
+    more in the slack problem than the fallback (by :data:`SLACK_COST_RTOL`), it is a solver failure
+    (``fallback``). The soft
     problem is solved only after the hard one is found infeasible, so a feasible step is never softened. Its
     multipliers are ``rho`` times the slack: exact for the active-set and interior-point solvers; OSQP and
     ProxQP sometimes do not converge on it, and the step falls back. ``slack_penalty`` 1e4..1e6 is sensible.
@@ -61,8 +68,10 @@ class QPBackend(Backend):
     the QP solved again, ``MAX_ROUNDS`` (4) rounds at most.
 
     **Every step is checked**: ``u`` is tested against the backend's own rows and bounds; a violation beyond
-    ``check_tol`` (1e-6) gives status ``inaccurate`` (``u`` is still the solver's, ``violation`` says how far),
-    unless it is beyond 1e-3 and the fallback violates less: then the fallback.
+    ``check_tol`` (1e-6) gives status ``inaccurate`` (``u`` is still the solver's, clipped into the input bounds
+    if it left them: a command outside them is never returned; ``violation`` says how far), unless it is beyond
+    1e-3 and the fallback violates less: then the fallback. A malformed solution (a list, a wrong size, NaN)
+    falls back.
     Statuses: ``ok`` (no active row binds and ``u_nom`` is within the bounds: ``u = u_nom`` is the optimum,
     returned without calling the solver), ``corrected``, ``relaxed``, ``inaccurate``, ``fallback``.
 
@@ -70,13 +79,14 @@ class QPBackend(Backend):
     infeasible step without ``slack_penalty``, ``u`` is the closed-form correction (14) over the active rows
     (least squares if overconstrained, see :class:`AnalyticBackend`), clipped to the input bounds. It needs no
     solver, so it cannot fail the same way; clipped, it brakes as hard as the actuator allows in the direction
-    (14) asks for. If that were not finite, the filter brakes the system to rest (its last resort).
+    (14) asks for. If that were not finite, the filter's last resort applies (:class:`~safetyfilter.SafetyFilter`).
 
     ``solver``: a name of :data:`~safetyfilter.backends.solvers.SOLVERS` (``daqp`` default; daqp, proxqp, osqp,
     clarabel, piqp and highs through their native persistent APIs, set up once and updated every step; quadprog
     and scs through qpsolvers). ``weight``: ``W`` as a scalar, a diagonal (nu,)
     or a symmetric positive-definite (nu, nu) matrix. ``settings``: overrides of the solver's settings (see
-    the solver table; loosening them is how to *see* ``inaccurate``).
+    the solver table; loosening them is how to *see* ``inaccurate``); a name the solver does not have is refused
+    (ConfigurationError listing the valid ones, read from the solver's own settings object).
     """
 
     family = "qp"
@@ -87,7 +97,7 @@ class QPBackend(Backend):
         self.spec: SolverSpec = solver_spec(self.family, solver)
         self.spec.require()
         if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+            raise ConfigurationError(f"mode must be one of {MODES}, got {mode!r}")
         self.mode = mode
         self.u_min = _bound(u_min, "u_min", -1.0)
         self.u_max = _bound(u_max, "u_max", 1.0)
@@ -95,28 +105,29 @@ class QPBackend(Backend):
             try:
                 bad = np.broadcast_arrays(self.u_min, self.u_max)
             except ValueError:
-                raise ValueError(f"u_min and u_max must have one shape, got {self.u_min.shape} and "
+                raise ConfigurationError(f"u_min and u_max must have one shape, got {self.u_min.shape} and "
                                  f"{self.u_max.shape}") from None
             if (bad[0] > bad[1]).any():
-                raise ValueError(f"u_min must be <= u_max, got u_min={self.u_min.tolist()}, "
+                raise ConfigurationError(f"u_min must be <= u_max, got u_min={self.u_min.tolist()}, "
                                  f"u_max={self.u_max.tolist()}")
         self.weight = _weight(weight)
         if slack_penalty is not None:
             slack_penalty = float(slack_penalty)
             if not math.isfinite(slack_penalty) or slack_penalty <= 0:
-                raise ValueError(f"slack_penalty must be a finite number > 0 (or None: no slack), got "
+                raise ConfigurationError(f"slack_penalty must be a finite number > 0 (or None: no slack), got "
                                  f"{slack_penalty!r}")
             if mode == "equality":
-                raise ValueError("slack_penalty applies to mode='inequality' only; in equality mode the "
+                raise ConfigurationError("slack_penalty applies to mode='inequality' only; in equality mode the "
                                  "relaxation of (14) is its least-squares correction (the fallback)")
         self.slack_penalty = slack_penalty
         if settings is not None and not isinstance(settings, dict):
             raise TypeError(f"settings must be a dict of solver settings, got {type(settings).__name__}")
+        self.spec.check_settings(settings or {})
         self.user_settings = dict(settings or {})
         self.settings = {**self.spec.settings, **self.user_settings}
         check_tol = float(check_tol)
         if not math.isfinite(check_tol) or check_tol <= 0:
-            raise ValueError(f"check_tol must be a finite number > 0, got {check_tol!r}")
+            raise ConfigurationError(f"check_tol must be a finite number > 0, got {check_tol!r}")
         self.check_tol = check_tol
 
     @property
@@ -154,7 +165,7 @@ class QPBackend(Backend):
             H = np.diag(_broadcast(W, nu, "weight", 1.0))
         else:
             if W.shape != (nu, nu):
-                raise ValueError(f"weight must be a scalar, shape ({nu},) or ({nu}, {nu}), got {W.shape}")
+                raise ConfigurationError(f"weight must be a scalar, shape ({nu},) or ({nu}, {nu}), got {W.shape}")
             H = W.copy()
         return lo, hi, H
 
@@ -255,19 +266,42 @@ class _BoundQP(BoundBackend):
             if self.soft is None:
                 return self._fallback(problem, self.solver.reason + " and no slack_penalty")
             return self._relaxed(problem)
-        v = self._check(A, x)
-        np.add(u_nom, x, out=u)
+        try:  # a malformed x (a list, a wrong size, (nu, 1)) fails here, at no cost to a well-formed one
+            v = self._check(A, x)
+            np.add(u_nom, x, out=u)
+        except Exception:
+            return self._fallback(problem, _not_a_solution(x, self.nu))
         self.violation = v
         if v <= self.tol:
             return Status.CORRECTED
         if math.isfinite(v):
-            return self._inaccurate(problem, v)
+            return self._inaccurate(problem, v, A)
         return self._fallback(problem, "the solver returned NaN or inf")
 
-    def _inaccurate(self, problem: Problem, v: float) -> Status:
+    def _clip_to_bounds(self, problem: Problem, A: np.ndarray) -> tuple[float, float]:
+        """Input bounds are hard: clip ``u`` into them. Returns (how far ``u`` was outside, the violation of
+        the clipped ``u``)."""
+        u = self.u
+        outside = max(max((u - self.u_max).tolist()), max((self.u_min - u).tolist()))
+        np.clip(u, self.u_min, self.u_max, out=u)
+        np.subtract(u, problem.u_nom, out=self._x)
+        return outside, self._check(A, self._x)
+
+    def _inaccurate(self, problem: Problem, v: float, A: np.ndarray) -> Status:
         """Keep a slightly inaccurate solution (switching to another law for a 1e-5 miss would chatter), but
-        not one off by more than INACCURATE_LIMIT if the fallback violates the rows less."""
+        not one off by more than INACCURATE_LIMIT if the fallback violates the rows less. A solution outside
+        the input bounds is clipped into them first (a command outside them is never returned)."""
         detail = f"the solution violates its own constraints by {v:.3g}"
+        if self.has_bounds:
+            outside, v_clipped = self._clip_to_bounds(problem, A)
+            if outside > self.tol:
+                detail = (f"{detail}, the input bounds by {outside:.3g}: clipped to the bounds, which leaves "
+                          f"{v_clipped:.3g}")
+                v = v_clipped
+                self.violation = v
+            if v <= self.tol:
+                self.detail = detail
+                return Status.INACCURATE
         if v > INACCURATE_LIMIT:
             self._keep[:] = self.u
             self._fallback(problem, "")
@@ -394,6 +428,10 @@ class _BoundQP(BoundBackend):
         if v > INACCURATE_LIMIT:
             return None
         np.add(u_rec, x, out=self.u)
+        if self.has_bounds and v > self.tol:  # input bounds are hard: never return a command outside them
+            np.clip(self.u, self.u_min, self.u_max, out=self.u)
+            np.subtract(self.u, u_rec, out=self._x)
+            v = self._check(Ah, self._x)
         self.violation = v
         # the slack says how far each violated row misses its bound (held rows: none)
         np.subtract(self.u, problem.u_nom, out=self._x)
@@ -438,25 +476,54 @@ class _BoundQP(BoundBackend):
             return self._fallback(problem, f"infeasible, and the slack problem failed: {type(exc).__name__}: {exc}")
         if x is None:
             return self._fallback(problem, f"infeasible, and the slack problem too: {self.soft.reason}")
-        v = self._check(A, x)
+        try:
+            v = self._check(A, x)
+            np.add(problem.u_nom, x, out=u)
+        except Exception:
+            return self._fallback(problem, "infeasible, and the slack problem failed: " + _not_a_solution(x, self.nu))
         if not math.isfinite(v):
             return self._fallback(problem, "the slack problem returned NaN or inf")
-        np.add(problem.u_nom, x, out=u)
         self.violation = v
         if v <= self.tol:
             return Status.CORRECTED  # the hard problem was feasible after all (to the check's tolerance)
+        clipped = ""
+        if self.has_bounds:  # the bounds stay hard in the slack problem: a solution outside them is clipped
+            outside, v_clipped = self._clip_to_bounds(problem, A)
+            if outside > self.tol:
+                clipped = f"; the slack solution violated the input bounds by {outside:.3g} and was clipped to them"
+                v = self.violation = v_clipped
+        # checked like the hard path: the slack problem's optimum costs no more than any other command within
+        # the bounds, the fallback included; a solution that costs more is a solver failure, not kept
+        cost = self._soft_cost(problem, A)
+        self._keep[:] = u
+        self._fallback(problem, "")
+        fallback_cost = self._soft_cost(problem, A)
+        if fallback_cost < cost * (1.0 - SLACK_COST_RTOL):
+            self.detail = (f"infeasible as posed; the slack solution (rows violated by up to {v:.3g}{clipped}) costs "
+                           f"{cost:.6g} in the slack problem, more than the fallback ({fallback_cost:.6g})")
+            return Status.FALLBACK
+        u[:] = self._keep
+        self.violation = v
+        np.subtract(u, problem.u_nom, out=self._x)
+        self._check(A, self._x)  # residuals of the returned command: its slack
         if self.compact:
             self.slack[self._idx] = np.maximum(self._res_rows[: self._k], 0.0)
         else:
             np.maximum(self._res_rows, self._zeros, out=self.slack)
         self._slack_set = True
-        if self.has_bounds:
-            bounds = max(self._res_up[: self.nb].max(), self._res_lo[: self.nb].max())
-            if bounds > self.tol:
-                self.detail = f"relaxed, and the input bounds are violated by {bounds:.3g}"
-                return Status.INACCURATE
+        if clipped:
+            self.detail = f"infeasible as posed; rows violated by up to {v:.3g}{clipped}"
+            return Status.INACCURATE
         self.detail = f"infeasible as posed; rows relaxed by up to {float(self.slack.max()):.3g}"
         return Status.RELAXED
+
+    def _soft_cost(self, problem: Problem, A: np.ndarray) -> float:
+        """The slack problem's cost ``1/2 du^T W du + rho/2 |s|^2`` of ``u`` (``s``: its excess over the rows)."""
+        du = self._x
+        np.subtract(self.u, problem.u_nom, out=du)
+        self._check(A, du)
+        s = np.maximum(self._res_rows, 0.0)
+        return 0.5 * float(du @ self.H @ du) + 0.5 * self.backend.slack_penalty * float(s @ s)
 
     def _fallback(self, problem: Problem, reason: str) -> Status:
         """The closed form (14) over the active rows, clipped to the input bounds (see QPBackend)."""
@@ -472,6 +539,13 @@ class _BoundQP(BoundBackend):
         return Status.FALLBACK
 
 
+def _not_a_solution(x, nu: int) -> str:
+    shape = getattr(x, "shape", None)
+    dtype = getattr(x, "dtype", None)
+    what = type(x).__name__ + ("" if shape is None else f" of shape {shape}, dtype {dtype}")
+    return f"the solver returned a {what}, not a float64 array of shape ({nu},)"
+
+
 def _bound(value, name: str, sign: float) -> np.ndarray | None:
     """``u_min``/``u_max``: None, a scalar or a 1-D array; NaN refused, and the infinity on the wrong side."""
     if value is None:
@@ -481,11 +555,12 @@ def _bound(value, name: str, sign: float) -> np.ndarray | None:
     except (TypeError, ValueError) as exc:
         raise TypeError(f"{name} must be a number or an array of numbers, got {value!r}") from exc
     if arr.ndim > 1:
-        raise ValueError(f"{name} must be a scalar or 1-D, got shape {arr.shape}")
+        raise ConfigurationError(f"{name} must be a scalar or 1-D, got shape {arr.shape}")
     if np.isnan(arr).any():
-        raise ValueError(f"{name} contains NaN")
+        raise ConfigurationError(f"{name} contains NaN")
     if (arr == -sign * np.inf).any():
-        raise ValueError(f"{name} may not be {'+' if sign < 0 else '-'}inf (that would leave no admissible input)")
+        raise ConfigurationError(f"{name} may not be {'+' if sign < 0 else '-'}inf (that would leave no admissible "
+                                 "input)")
     return arr
 
 
@@ -497,19 +572,19 @@ def _weight(value) -> np.ndarray | None:
     except (TypeError, ValueError) as exc:
         raise TypeError(f"weight must be a number or an array of numbers, got {value!r}") from exc
     if not np.isfinite(W).all():
-        raise ValueError("weight contains NaN or inf")
+        raise ConfigurationError("weight contains NaN or inf")
     if W.ndim <= 1:
         if (W <= 0).any():
-            raise ValueError(f"weight must be > 0 (a diagonal W), got {W.tolist()}")
+            raise ConfigurationError(f"weight must be > 0 (a diagonal W), got {W.tolist()}")
         return W
     if W.ndim != 2 or W.shape[0] != W.shape[1]:
-        raise ValueError(f"weight must be a scalar, a vector or a square matrix, got shape {W.shape}")
+        raise ConfigurationError(f"weight must be a scalar, a vector or a square matrix, got shape {W.shape}")
     if not np.allclose(W, W.T, rtol=1e-12, atol=1e-12 * np.abs(W).max()):
-        raise ValueError("weight must be symmetric")
+        raise ConfigurationError("weight must be symmetric")
     try:
         np.linalg.cholesky(W)
     except np.linalg.LinAlgError:
-        raise ValueError("weight must be positive definite") from None
+        raise ConfigurationError("weight must be positive definite") from None
     return W
 
 
@@ -519,5 +594,5 @@ def _broadcast(value: np.ndarray | None, nu: int, name: str, default: float) -> 
     if value.ndim == 0:
         return np.full(nu, float(value))
     if value.shape != (nu,):
-        raise ValueError(f"{name} must be a scalar or have shape ({nu},) (the input size), got {value.shape}")
+        raise ConfigurationError(f"{name} must be a scalar or have shape ({nu},) (the input size), got {value.shape}")
     return value.astype(float, copy=True)
