@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .constraints.set import ConstraintSet
+from .errors import ConfigurationError
 
 if TYPE_CHECKING:  # pragma: no cover
     from .filter import SafetyFilter
@@ -176,7 +177,7 @@ def check_constant_rows(constraints: ConstraintSet, A: np.ndarray, b: np.ndarray
         return
     rows = "; ".join(f"{constraints.labels[i]}: gamma = {g:g}, the bounds allow braking down to {z:.6g}"
                      for i, g, z in zip(idx[bad].tolist(), gamma[bad].tolist(), zmin[bad].tolist(), strict=True))
-    raise ValueError(
+    raise ConfigurationError(
         f"gamma beyond the input bounds' reach on {int(bad.sum())} row(s): {rows}. A row may count only on "
         "braking the bounds can deliver (the most negative A u + b over u_min <= u <= u_max): give those rows a "
         "gamma >= that value or widen the bounds; SafetyFilter(..., check_braking=False) accepts it knowingly "

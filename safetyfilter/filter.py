@@ -10,8 +10,8 @@ import numpy as np
 
 from .backends.analytic import AnalyticBackend, _BoundAnalytic
 from .backends.base import Backend, Problem, Status
-from .braking import check_constant_rows, out_of_reach_detail
 from .backends.qp import _BoundQP
+from .braking import check_constant_rows, out_of_reach_detail
 from .constraints.base import Constraint
 from .constraints.set import ConstraintSet
 from .errors import ConfigurationError, StateError
@@ -27,7 +27,7 @@ _clock = time.perf_counter_ns
 class FilterResult:
     """Everything one :meth:`SafetyFilter.step` decided.
 
-    Arrays (the names of :data:`~safetyfilter.fields.STEP_FIELDS`): ``u`` the command; ``u_nom`` the nominal
+    Arrays (the names of ``safetyfilter.fields.STEP_FIELDS``): ``u`` the command; ``u_nom`` the nominal
     one; per row ``h``, ``hdot``, ``phi``, ``z_nom = A u_nom + b``, ``zhat`` (upper bound, ``+inf`` on
     inactive rows), ``z_law`` (the law's target: ``min(z_nom, zhat)`` on active rows, ``z_nom`` elsewhere),
     ``slack`` (relaxation of each row, zero unless ``status == "relaxed"``), ``active`` and ``binding``
@@ -216,7 +216,7 @@ class SafetyFilter:
         m, nu = constraints.size, system.input_dim
         self.input_dim = nu
         if not isinstance(check_braking, bool):
-            raise ConfigurationError(f"check_braking must be True or False, got {check_braking!r}")
+            raise TypeError(f"check_braking must be True or False, got {check_braking!r}")
         self.check_braking = check_braking
         # the workspace is a result's blocks: rows, law and the filter write into their views in place
         self._work = work = FilterResult(m, nu)
@@ -333,6 +333,8 @@ class SafetyFilter:
             status, detail, violation = Status.FALLBACK, self._last_resort(state, why), None
         if violation is None:
             violation = self._row_violation()
+        elif violation < 0.0:
+            violation = 0.0  # every row met with room to spare: no violation (the residuals are negative)
         if law.any_violated and (status is Status.OK or status is Status.CORRECTED):
             status = Status.RECOVERING
         if status is not Status.OK and status is not Status.CORRECTED:

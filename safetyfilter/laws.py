@@ -735,9 +735,9 @@ def make_law(name: str, dt: float | None = None, **params) -> Law:
 
     Parameters
     ----------
-    name : ``conventional``, ``reduced`` (corrected), ``reduced-paper`` or ``discrete`` (:data:`LAW_NAMES`).
+    name : ``conventional``, ``reduced`` (corrected), ``reduced-paper`` or ``discrete`` (``LAW_NAMES``).
     dt : the integrator step; required by all but ``conventional`` (which has none and ignores it).
-    params : the law's options, :data:`LAW_OPTIONS` (``n``, ``g``, ``gamma_min`` for the reductions,
+    params : the law's options, ``LAW_OPTIONS`` (``n``, ``g``, ``gamma_min`` for the reductions,
         ``gamma_min`` for ``discrete``, none for ``conventional``).
 
     Returns

@@ -169,7 +169,7 @@ def evaluate(traj) -> dict[str, float | int]:
     """All metrics of a run, keyed by :data:`.METRIC_NAMES` (the definitions are the functions of this module).
 
     ``overshoot`` is taken on the desired (filtered) trajectory, ``overshoot_actual`` on the tracking robot's;
-    both are maxima over *all* rows, whatever their unit (m or rad): :func:`overshoot_by_group` splits them by
+    both are maxima over *all* rows, whatever their unit (m or rad): :func:`~safetyfilter.metrics.overshoot_by_group` splits them by
     unit and names the row (the bench reports those). ``tv_u``, ``hfc`` and ``intervention`` sum or combine
     the command's components in their SI units (m/s^2 and rad/s^2 for the Cartesian system, rad/s^2 for a
     manipulator's joints).
@@ -206,7 +206,7 @@ ROW_GROUPS = {
     "jvel": ("rad/s", "mrad/s", 1e3, "joint velocity rows"),
     "other": ("", "", 1.0, "rows of other kinds (a user's function rows), each in its own unit"),
 }
-"""Rows grouped by their unit, so that no figure mixes metres and radians: per group the SI unit of ``h``, the
+"""Rows grouped by their unit, so that no figure mixes metres and radians. Per group the SI unit of ``h``, the
 unit reports show it in, the factor from one to the other, and which rows it holds (:func:`row_groups`)."""
 
 

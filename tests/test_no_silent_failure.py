@@ -221,8 +221,8 @@ def test_any_solver_fault_gives_a_finite_command_within_the_bounds(monkeypatch, 
     if bounded:
         assert np.abs(res.u).max() <= 30.0
     if res.binding.any() or (bounded and np.abs(u_nom).max() > 30):  # the solver ran
-        assert res.status in (sf.Status.FALLBACK, sf.Status.INACCURATE, sf.Status.CORRECTED)
-        if res.status != sf.Status.CORRECTED:
+        assert res.status in (sf.Status.FALLBACK, sf.Status.INACCURATE, sf.Status.CORRECTED, sf.Status.RECOVERING)
+        if res.status not in (sf.Status.CORRECTED, sf.Status.RECOVERING):  # (recovering: corrected, from outside)
             assert res.detail
         else:  # only a shifted point can still meet every row (checked independently here)
             assert fault in ("violating", "outside-bounds") and res.violation <= 1e-6
@@ -234,7 +234,8 @@ def infeasible_case():
     """Braking needs more than the input bounds give: the hard QP is infeasible, the slack one is not."""
     state = sf.CartesianState([0.695, 0.2, -0.4], velocity=[1.0, 0, 0])
     filt = sf.SafetyFilter(paper_exp(), law=sf.make_law("reduced", dt=1e-3),
-                           backend=sf.QPBackend(u_min=-4.0, u_max=4.0, slack_penalty=1e6))
+                           backend=sf.QPBackend(u_min=-4.0, u_max=4.0, slack_penalty=1e6),
+                           check_braking=False)  # bounds too tight to brake on purpose
     return filt, state, np.full(6, 3.0)
 
 
@@ -258,7 +259,8 @@ def test_a_loose_solver_never_returns_a_command_outside_the_input_bounds(slack_p
     # OSQP stopped at 0.1: on main its answers left the bounds by up to 20 (status inaccurate)
     filt = sf.SafetyFilter(paper_exp(), law=sf.make_law("reduced", dt=1e-3),
                            backend=sf.QPBackend("osqp", u_min=-4.0, u_max=4.0, slack_penalty=slack_penalty,
-                                                settings={"eps_abs": 0.1, "eps_rel": 0.1, "polishing": False}))
+                                                settings={"eps_abs": 0.1, "eps_rel": 0.1, "polishing": False}),
+                           check_braking=False)  # bounds too tight to brake on purpose
     rng = np.random.default_rng(3)
     statuses = set()
     for _ in range(200):

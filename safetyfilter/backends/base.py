@@ -67,8 +67,8 @@ class BoundBackend:
     relaxation of each row into ``slack`` (m,), set ``detail`` (``None``, or why the step is not plainly
     ``ok``/``corrected``, in words) and ``violation`` (the largest violation of the backend's own rows and
     bounds by ``u``; ``None`` lets the filter compute it against the law's bounds on the active rows), and
-    return a :class:`Status`. The filter checks the result: an exception, a status that is not a
-    :class:`Status`, or a ``u`` that is not a finite float array of shape ``(nu,)`` gives ``fallback``
+    return a :class:`~safetyfilter.Status`. The filter checks the result: an exception, a status that is not a
+    :class:`~safetyfilter.Status`, or a ``u`` that is not a finite float array of shape ``(nu,)`` gives ``fallback``
     (see :class:`~safetyfilter.SafetyFilter`).
 
     ``u_min``, ``u_max``: the input bounds (nu,) it enforces, ``None`` if it has none (the filter checks the
@@ -91,11 +91,12 @@ class BoundBackend:
 
         Parameters
         ----------
-        problem : this step's rows and the law's output (read only).
+        problem : Problem
+            this step's rows and the law's output (read only).
 
         Returns
         -------
-        Status
+        safetyfilter.Status
         """
         raise NotImplementedError
 

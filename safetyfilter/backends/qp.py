@@ -47,7 +47,7 @@ class QPBackend(Backend):
     ``s >= 0`` and the cost ``+ rho/2 |s|^2``; the bounds stay hard. The result is the least-violating command
     (to ``O(|W| / rho)``), status ``relaxed``, and ``slack`` says by how much each row is violated. It is checked
     like the hard solution: outside the input bounds it is clipped into them (status ``inaccurate``); costing
-    more in the slack problem than the fallback (by :data:`SLACK_COST_RTOL`), it is a solver failure
+    more in the slack problem than the fallback (by ``SLACK_COST_RTOL``), it is a solver failure
     (``fallback``). The soft
     problem is solved only after the hard one is found infeasible, so a feasible step is never softened. Its
     multipliers are ``rho`` times the slack: exact for the active-set and interior-point solvers; OSQP and
@@ -273,6 +273,8 @@ class _BoundQP(BoundBackend):
             return self._fallback(problem, _not_a_solution(x, self.nu))
         self.violation = v
         if v <= self.tol:
+            if v > 0.0 and self.has_bounds:  # within tolerance, but input bounds are hard: never a command outside
+                np.clip(u, self.u_min, self.u_max, out=u)
             return Status.CORRECTED
         if math.isfinite(v):
             return self._inaccurate(problem, v, A)
@@ -428,7 +430,7 @@ class _BoundQP(BoundBackend):
         if v > INACCURATE_LIMIT:
             return None
         np.add(u_rec, x, out=self.u)
-        if self.has_bounds and v > self.tol:  # input bounds are hard: never return a command outside them
+        if self.has_bounds:  # input bounds are hard: never return a command outside them
             np.clip(self.u, self.u_min, self.u_max, out=self.u)
             np.subtract(self.u, u_rec, out=self._x)
             v = self._check(Ah, self._x)

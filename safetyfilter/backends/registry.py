@@ -16,11 +16,11 @@ QP_OPTIONS = ("mode", "u_min", "u_max", "weight", "slack_penalty", "settings", "
 def backend(name: str, **options) -> Backend:
     """Build a backend from its name; ``options`` go to the backend's constructor.
 
-    ``qp:<solver>`` and ``cvxpy:<solver>`` take the :class:`QPBackend` options (:data:`QP_OPTIONS`: ``mode``,
+    ``qp:<solver>`` and ``cvxpy:<solver>`` take the :class:`QPBackend` options (``QP_OPTIONS``: ``mode``,
     ``u_min``, ``u_max``, ``weight``, ``slack_penalty``, ``settings``, ``check_tol``); ``analytic`` takes only
     ``rcond`` (it has no bounds, weight or slack: any other option is refused). An unknown backend, solver or
-    option is a :class:`~safetyfilter.errors.ConfigurationError` (a ValueError) listing the valid ones; a known
-    solver that is not installed is a :class:`~safetyfilter.errors.SolverNotInstalledError` (an ImportError)
+    option is a :class:`~safetyfilter.ConfigurationError` (a ValueError) listing the valid ones; a known
+    solver that is not installed is a :class:`~safetyfilter.SolverNotInstalledError` (an ImportError)
     naming the pip extra that brings it.
     """
     if not isinstance(name, str):

@@ -70,7 +70,7 @@ class SolverSpec:
         return True
 
     def require(self) -> None:
-        """Import what the solver needs, or raise :class:`~safetyfilter.errors.SolverNotInstalledError` (an
+        """Import what the solver needs, or raise :class:`~safetyfilter.SolverNotInstalledError` (an
         ImportError) naming the extra that brings it."""
         for mod in self.modules:
             try:
@@ -84,7 +84,8 @@ class SolverSpec:
 
         Parameters
         ----------
-        settings : the user's settings (names to values).
+        settings : dict
+            the user's settings (names to values).
 
         Raises
         ------

@@ -38,7 +38,7 @@ class Scenario:
     - ``input_bounds``: ``(u_min, u_max)`` actuator or acceleration limits: passed to backends built by name
       (those that take them) and used to clip the applied command;
     - ``backend_options``: further options for QP backends built by name (e.g. ``slack_penalty``; names of
-      :data:`~safetyfilter.backends.registry.QP_OPTIONS`, checked here). ``law_params``, ``input_bounds`` and
+      ``safetyfilter.backends.registry.QP_OPTIONS``, checked here). ``law_params``, ``input_bounds`` and
       ``backend_options`` are the scenario's defaults for any law and backend: a run passes a law or backend
       built by name only those it takes, and its ``meta["not_applied"]`` lists the rest;
     - ``check_braking``: passed to :class:`~safetyfilter.SafetyFilter` (default True: a constant row whose
