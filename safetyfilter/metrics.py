@@ -169,8 +169,9 @@ def evaluate(traj) -> dict[str, float | int]:
     """All metrics of a run, keyed by :data:`.METRIC_NAMES` (the definitions are the functions of this module).
 
     ``overshoot`` is taken on the desired (filtered) trajectory, ``overshoot_actual`` on the tracking robot's;
-    both are maxima over *all* rows, whatever their unit (m or rad): :func:`~safetyfilter.metrics.overshoot_by_group` splits them by
-    unit and names the row (the bench reports those). ``tv_u``, ``hfc`` and ``intervention`` sum or combine
+    both are maxima over *all* rows, whatever their unit (m or rad):
+    :func:`~safetyfilter.metrics.overshoot_by_group` splits them by unit and names the row (the bench reports
+    those). ``tv_u``, ``hfc`` and ``intervention`` sum or combine
     the command's components in their SI units (m/s^2 and rad/s^2 for the Cartesian system, rad/s^2 for a
     manipulator's joints).
     """
