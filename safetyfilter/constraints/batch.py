@@ -36,7 +36,10 @@ def h_along(constraints: ConstraintSet, positions: np.ndarray, quaternions: np.n
         elif isinstance(con, OrientationCone):
             y = rotate_batch(quaternions, con.axis)
             s = np.linalg.norm(np.cross(con.reference, y), axis=1)
-            out[:, sl] = (np.arctan2(s, y @ con.reference) - con.max_angle)[:, None]
+            f = con.regularized(np.arctan2(s, y @ con.reference))
+            out[:, sl.start] = f - con.max_angle
+            if con.through_axis:  # the far row (see OrientationCone)
+                out[:, sl.start + 1] = -f - con.max_angle + 2.0 * con.axis_zone
         elif isinstance(con, Sphere):
             rho = np.linalg.norm(positions[:, None, :] - con.center[None], axis=2)
             out[:, sl] = con._sign * (rho - con.radius)

@@ -1,4 +1,5 @@
-"""Orientation cone: the angle between a body axis and a world axis stays below a bound (seed (18), (25))."""
+"""Orientation cone: the angle between a body axis and a world axis stays below a bound (seed (18), (25));
+by default with a second row for the far side of the cone, so that spins through its axis brake in time."""
 
 from __future__ import annotations
 
@@ -6,42 +7,133 @@ import math
 
 import numpy as np
 
-from .._validation import unit_vector
+from .._validation import as_gamma, unit_vector
 from .base import Constraint
 
 _DEGENERATE = 1e-9
 
 
 class OrientationCone(Constraint):
-    """``h = alpha - max_angle`` with ``alpha`` the angle between the body axis ``e`` and the world axis ``r``.
+    """The angle ``alpha`` between a body axis ``e`` and a world axis ``r`` stays below ``max_angle``.
 
     With ``y = R(q) e`` (the body axis in the world), ``c = r x y`` and ``s = |c|``:
 
     - ``alpha = atan2(s, r . y)`` (seed (25) for ``e = r = y-axis``: ``tan(alpha) = sqrt(y_x^2 + y_z^2) / y_y``);
     - ``alpha_dot = n . w`` with ``n = c / s``: ``d/dt cos(alpha) = r . (w x y) = -(r x y) . w`` and
-      ``d/dt cos(alpha) = -sin(alpha) alpha_dot = -s alpha_dot``; the gradient is ``[0, n]`` (angular input
-      only);
-    - curvature ``w . n_dot`` with ``n_dot = (c_dot - n (n . c_dot)) / s`` and ``c_dot = r x (w x y)``.
+      ``d/dt cos(alpha) = -sin(alpha) alpha_dot = -s alpha_dot``; the gradient of ``alpha`` is ``[0, n]``
+      (angular input only);
+    - ``d/dt alpha_dot = n . w_dot + w . n_dot``, ``w . n_dot = (w . c_dot - alpha_dot (n . c_dot)) / s`` with
+      ``c_dot = r x (w x y)``; near the axis it is about ``|w_t|^2 / alpha`` (``w_t``: the part of ``w`` that
+      moves ``y`` across ``n``).
 
-    The gradient is undefined where ``s -> 0``: at ``alpha = 0`` (far inside, since ``max_angle > 0``) and at
-    ``alpha = pi`` (deep violation). There the gradient and curvature are set to zero; the row cannot be active
-    at ``alpha = 0`` and no corrective direction exists at ``alpha = pi``.
+    **Seed form** (``through_axis=False``): one row ``cone.angle``, ``h = alpha - max_angle`` (seed (18)). It is
+    unsafe through the axis: ``alpha`` is unsigned, so on a path through the axis ``alpha_dot`` jumps from
+    ``-|w_t|`` to ``+|w_t|``. A state spinning towards the axis has ``hdot < 0`` and ``Phi = h`` whatever its
+    speed; it learns about the far side of the cone after the axis, too late to brake at ``gamma``. Paths
+    that miss the axis by less than about ``T |w_t|`` have the same jump within one step, and a curvature
+    ``|w_t|^2 / alpha`` that the laws' one-step model turns into corrections of any size.
+
+    **Default form** (``through_axis=True``): the angle regularized in a zone of radius ``z = axis_zone``
+    around the axis, ``f(alpha) = alpha`` for ``alpha >= z`` and ``(alpha^2 + z^2) / (2 z)`` inside (``C^1``,
+    smooth in ``y`` at the axis since ``alpha^2`` is), and two rows:
+
+    - ``cone.angle``: ``h = f(alpha) - max_angle``, the seed's row wherever ``alpha >= z`` (the set is exactly
+      the cone, and ``gamma`` is the braking of ``alpha`` at the boundary);
+    - ``cone.far``: ``h_far = -f(alpha) - max_angle + 2 z``: going towards the axis the far side of the cone is
+      ahead, at ``alpha + max_angle`` along the path; ``Phi_far <= 0`` asks to be able to stop before
+      ``alpha + max_angle - 2 z``.
+
+    Rates: ``hdot = f'(alpha) alpha_dot``; gradient ``f'(alpha) [0, n]`` (``f' = alpha / z`` in the zone, a
+    smooth multiple of ``c``, zero at the axis); curvature ``f'' alpha_dot^2 + f' w . n_dot`` (``f'' = 1 / z``
+    in the zone, 0 outside), bounded by about ``|w|^2 / z`` everywhere (``|w_perp|^2 / z`` at the axis);
+    the far row has the negated rate, gradient and curvature.
+
+    *Why this holds through the axis* (``a = |gamma|``, straight paths through the zone): a state entering the
+    zone with ``Phi_far <= 0`` has ``alpha_dot^2 <= 2 a (max_angle - z)``. Coasting through the zone keeps its
+    speed and leaves it at ``alpha = z`` with ``Phi = z - max_angle + alpha_dot^2 / (2 a) <= 0``: from there
+    the seed's row brakes at ``gamma`` and stops inside the cone. Inside the zone neither row's ``Phi``
+    exceeds 0 on that coasting path (``f <= z``, ``|hdot| <= |alpha_dot|``, for ``z <= max_angle / 2``), so the
+    rows do not fight. The cost is ``2 z`` of stopping room on spins through the axis; the gain is a
+    curvature of at most about ``|w|^2 / z`` on near misses instead of ``|w_t|^2 / alpha``.
+
+    *What holds* (tested): from a state with ``Phi <= 0`` on both rows (each law's own ``Phi``), spins
+    through or near the axis stay within the largest Euler penetration bound of the two rows
+    (:func:`safetyfilter.metrics.penetration_bound`, whose curvature term takes the recorded ``b``), for every
+    law with the analytic backend and ``qp:daqp``.
+
+    *What does not.* Sliding along the cone's boundary at a high tangential speed: the rows' gradients are
+    radial, so the correction never removes speed around the axis, and the explicit Euler orbit gains speed
+    every step (a relative ``(T |w_t| / max_angle)^2``); a nominal that keeps pushing along the boundary can
+    raise it without limit. ``alpha = pi`` (deep violation): no corrective direction exists, gradient and
+    curvature are set to zero there (``s < 1e-9``); at the axis (inside the zone) they are exact.
+
+    Parameters
+    ----------
+    axis, reference:
+        The body axis ``e`` and the world axis ``r`` (3-vectors, normalized).
+    max_angle:
+        The bound on ``alpha``, in (0, pi) rad.
+    gamma:
+        The braking of the rows (< 0, rad/s^2 of ``alpha`` at the boundary): a scalar or one value; both
+        rows share it (the far row hands its braking on to the near one).
+    name:
+        Prefix of the row labels (``name.angle``, ``name.far``).
+    through_axis:
+        ``True`` (default): the two regularized rows, safe through the axis. ``False``: the seed's single row,
+        to reproduce the seed's figures.
+    axis_zone:
+        ``z``, the radius of the zone around the axis, in (0, max_angle / 2] rad; default ``max_angle / 4``.
+        Only with ``through_axis=True``.
+
+    Raises
+    ------
+    ValueError
+        A zero ``axis`` or ``reference``; ``max_angle`` outside (0, pi); ``gamma`` not finite and < 0 or with
+        more than one value; ``through_axis`` not a bool; ``axis_zone`` outside (0, max_angle / 2] or given
+        with ``through_axis=False``.
     """
 
-    def __init__(self, axis, reference, max_angle: float, gamma: float, name: str = "cone"):
+    def __init__(self, axis, reference, max_angle: float, gamma: float, name: str = "cone",
+                 through_axis: bool = True, axis_zone: float | None = None):
         self.axis = unit_vector(axis, f"{name}: axis")
         self.reference = unit_vector(reference, f"{name}: reference")
         max_angle = float(max_angle)
         if not (0.0 < max_angle < math.pi):
             raise ValueError(f"{name}: max_angle must be in (0, pi) rad, got {max_angle!r}")
+        if not isinstance(through_axis, (bool, np.bool_)):
+            raise ValueError(f"{name}: through_axis must be True (two rows, safe through the axis) or False "
+                             f"(the seed's single row), got {through_axis!r}")
         self.max_angle = max_angle
+        self.through_axis = bool(through_axis)
+        if axis_zone is not None and not self.through_axis:
+            raise ValueError(f"{name}: axis_zone applies to through_axis=True only (the seed's row has no zone)")
+        if self.through_axis:
+            zone = 0.25 * max_angle if axis_zone is None else float(axis_zone)
+            if not (0.0 < zone <= 0.5 * max_angle):
+                raise ValueError(f"{name}: axis_zone must be in (0, max_angle / 2] = (0, {0.5 * max_angle:g}] rad, "
+                                 f"got {axis_zone!r}")
+            self.axis_zone = zone
+        else:
+            self.axis_zone = 0.0
         self._axis, self._reference = tuple(self.axis.tolist()), tuple(self.reference.tolist())
-        super().__init__(1, gamma, 2, ["angle"], name)
+        g = as_gamma(gamma, f"{name}: gamma", 1)
+        if self.through_axis:
+            super().__init__(2, np.repeat(g, 2), 2, ["angle", "far"], name)
+        else:
+            super().__init__(1, g, 2, ["angle"], name)
 
     def angle(self, rotation: np.ndarray) -> float:
         """``alpha`` for a rotation matrix (not on the hot path)."""
         y = rotation @ self.axis
         return math.atan2(float(np.linalg.norm(np.cross(self.reference, y))), float(self.reference @ y))
+
+    def regularized(self, alpha):
+        """``f(alpha)`` of the rows (``alpha`` itself for the seed form): ``h = f(alpha) - max_angle``."""
+        alpha = np.asarray(alpha, dtype=float)
+        z = self.axis_zone
+        if z == 0.0:
+            return alpha
+        return np.where(alpha < z, (alpha * alpha + z * z) / (2.0 * z), alpha)
 
     def evaluate(self, kin, h, hdot, G, c) -> None:
         # Scalar arithmetic: one row of 3-vectors is faster in floats than in numpy calls.
@@ -49,22 +141,45 @@ class OrientationCone(Constraint):
         rx, ry, rz = self._reference
         cx, cy, cz = ry * yz - rz * yy, rz * yx - rx * yz, rx * yy - ry * yx
         s = math.sqrt(cx * cx + cy * cy + cz * cz)
-        h[0] = math.atan2(s, rx * yx + ry * yy + rz * yz) - self.max_angle
-        if s < _DEGENERATE:
-            hdot[0] = 0.0
-            G[0, 3:] = 0.0
-            c[0] = 0.0
-            return
-        nx, ny, nz = cx / s, cy / s, cz / s
+        alpha = math.atan2(s, rx * yx + ry * yy + rz * yz)
+        z = self.axis_zone
+        inside = alpha < z  # never for the seed form (z = 0)
+        if inside:  # f = (alpha^2 + z^2) / (2 z), f' = alpha / z, f'' = 1 / z
+            f, fp, fpp = (alpha * alpha + z * z) / (2.0 * z), alpha / z, 1.0 / z
+        else:
+            f, fp, fpp = alpha, 1.0, 0.0
+        h[0] = f - self.max_angle
+        far = self.through_axis
+        if far:
+            h[1] = -f - self.max_angle + 2.0 * z
         _, _, _, wx, wy, wz = kin.twist.tolist()
         # w x y, then c_dot = r x (w x y)
         ux, uy, uz = wy * yz - wz * yy, wz * yx - wx * yz, wx * yy - wy * yx
         dx, dy, dz = ry * uz - rz * uy, rz * ux - rx * uz, rx * uy - ry * ux
+        wd = wx * dx + wy * dy + wz * dz
+        if s < _DEGENERATE:
+            hdot[:] = 0.0
+            G[:, 3:] = 0.0
+            # at the axis (inside the zone) the limit of f'' alpha_dot^2 + f' w . n_dot is w . c_dot / z
+            # (= |w x r|^2 / z); at alpha = pi no direction exists
+            c[0] = wd / z if inside else 0.0
+            if far:
+                c[1] = -c[0]
+            return
+        nx, ny, nz = cx / s, cy / s, cz / s
         nd = nx * dx + ny * dy + nz * dz
-        nw = nx * wx + ny * wy + nz * wz
-        hdot[0] = nw
-        G[0, 3] = nx
-        G[0, 4] = ny
-        G[0, 5] = nz
-        # w . n_dot = (w . c_dot - (n . w)(n . c_dot)) / s
-        c[0] = (wx * dx + wy * dy + wz * dz - nw * nd) / s
+        nw = nx * wx + ny * wy + nz * wz  # alpha_dot
+        # f'' alpha_dot^2 + f' (w . n_dot), w . n_dot = (w . c_dot - alpha_dot (n . c_dot)) / s
+        curv = fpp * nw * nw + fp * (wd - nw * nd) / s
+        gx, gy, gz = fp * nx, fp * ny, fp * nz
+        hdot[0] = fp * nw
+        G[0, 3] = gx
+        G[0, 4] = gy
+        G[0, 5] = gz
+        c[0] = curv
+        if far:
+            hdot[1] = -hdot[0]
+            G[1, 3] = -gx
+            G[1, 4] = -gy
+            G[1, 5] = -gz
+            c[1] = -curv
