@@ -7,9 +7,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import safetyfilter as sf
+from safetyfilter.constraints.batch import h_along
 from safetyfilter.control import Nominal, PerfectTracking, ZeroWrench
 from safetyfilter.metrics import trajectory_penetration_bound
-from safetyfilter.rotations import quat_exp, quat_to_matrix
+from safetyfilter.rotations import quat_exp, quat_multiply, quat_to_matrix
 from safetyfilter.scenarios import Scenario
 
 T = 1e-3
@@ -92,9 +93,30 @@ def test_spins_through_the_axis_stay_within_the_euler_bound(law_name, backend, m
                      system=sf.CartesianSystem(T), constraints=[cone], initial_state=x0, nominal=Spin(accel),
                      wrench=ZeroWrench(), plant=PerfectTracking())
     tr = sf.simulate(sc, law, backend)
+    # the batch evaluation (used on the actual state after a run) agrees with the per-step rows
+    np.testing.assert_allclose(h_along(tr.constraints, tr.desired["position"], tr.desired["quaternion"]), tr.h,
+                               atol=1e-12)
     alpha = np.array([cone.angle(quat_to_matrix(q)) for q in tr.desired["quaternion"]])
     overshoot = float(alpha.max() - max_angle)
     # the step that crosses the axis hands the braking from one row to the other: the larger bound of the two
     bound = float(trajectory_penetration_bound(tr).max())
     assert overshoot <= bound + 1e-12, (overshoot, bound, dict(zip(tr.labels, trajectory_penetration_bound(tr),
                                                                   strict=True)))
+
+
+@pytest.mark.parametrize("through_axis", [True, False])
+def test_batch_rows_match_per_pose_rows_on_and_near_the_axis(through_axis, rng):
+    cone = sf.OrientationCone([0.3, 0.2, 1.0], [1.0, -1.0, 0.5], 0.4, gamma=-7.0, through_axis=through_axis)
+    assert cone.size == (2 if through_axis else 1)
+    # the body axis mapped to the reference, then tilted by 0 to 2 zones (0.1 rad) and some random poses
+    k = np.cross(cone.axis, cone.reference)
+    to_r = quat_exp(k / np.linalg.norm(k) * np.arctan2(np.linalg.norm(k), cone.axis @ cone.reference))
+    tilts = [np.cross(cone.reference, rng.normal(size=3)) for _ in range(40)]
+    angles = np.concatenate([[0.0, 1e-12, 0.1, 0.1 + 1e-9], rng.uniform(0.0, 0.2, 36)])
+    Q = [quat_multiply(quat_exp(t / np.linalg.norm(t) * a), to_r) for t, a in zip(tilts, angles, strict=True)]
+    Q = np.array(Q + [quat_exp(rng.normal(size=3)) for _ in range(20)])
+    P = rng.normal(size=(len(Q), 3))
+    expect = np.array([cone.value(p, quat_to_matrix(q)) for p, q in zip(P, Q, strict=True)])
+    np.testing.assert_allclose(h_along(sf.ConstraintSet([cone]), P, Q), expect, atol=1e-12)
+    if through_axis:  # the far row is the near one mirrored about -max_angle + z
+        np.testing.assert_allclose(expect[:, 1], -expect[:, 0] - 2 * cone.max_angle + 2 * cone.axis_zone, atol=1e-15)

@@ -2,9 +2,11 @@
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 import safetyfilter as sf
-from safetyfilter.rotations import quat_to_matrix
+from safetyfilter.rotations import quat_multiply, quat_to_matrix
 from tests.conftest import fd_check, random_quaternion, rotation_about
 
 
@@ -31,6 +33,8 @@ CONSTRAINTS = {
     "sphere-out": lambda: sf.Sphere([[0.1, -0.2, 0.3], [1.0, 1.0, 0.0]], [0.4, 0.2], gamma=-4.0, keep="out"),
     "cone": lambda: sf.OrientationCone([0, 1, 0], [0, 1, 0], np.deg2rad(9.0), gamma=-12.0),
     "cone-skew": lambda: sf.OrientationCone([0.3, 0.2, 1.0], [1.0, -1.0, 0.5], 0.7, gamma=-3.0),
+    "cone-seed": lambda: sf.OrientationCone([0, 1, 0], [0, 1, 0], np.deg2rad(9.0), gamma=-12.0, through_axis=False),
+    "cone-wide-zone": lambda: sf.OrientationCone([0.3, 0.2, 1.0], [1.0, -1.0, 0.5], 2.5, gamma=-3.0, axis_zone=1.2),
     "function": lambda: sf.FunctionConstraint(
         lambda p, R: np.array([p @ p + R[0, 1] - 1.0, np.sin(p[0]) * R[2, 2]]), gamma=-2.0),
 }
@@ -55,10 +59,12 @@ def test_cone_near_and_far_from_its_boundary(angle_deg, rng):
 
         q = quat_multiply(rotation_about(tilt, np.deg2rad(angle_deg)), spin)
         state = random_state(rng, quaternion=q, speed=0.5)
-        # near alpha = 0 and pi the curvature grows like 1/sin(alpha): a shorter difference step
+        # near alpha = pi the curvature grows like 1/sin(alpha): a shorter difference step
         rows = assert_rows_match_fd(cone, state, rng.normal(size=6), rtol=1e-5, atol=1e-5, delta=1e-5)
-        np.testing.assert_allclose(rows.h[0], np.deg2rad(angle_deg - 9.0), atol=1e-12)
-        np.testing.assert_allclose(rows.A[0, :3], 0.0)  # the cone never sees the linear input
+        f = cone.regularized(np.deg2rad(angle_deg))  # alpha outside the zone around the axis (2.25 deg)
+        assert (f == np.deg2rad(angle_deg)) == (angle_deg >= 2.25)
+        np.testing.assert_allclose(rows.h, [f - np.deg2rad(9.0), -f - np.deg2rad(9.0) + np.deg2rad(4.5)], atol=1e-12)
+        np.testing.assert_allclose(rows.A[:, :3], 0.0)  # the cone never sees the linear input
 
 
 def test_cone_matches_seed_eq_25(rng):
@@ -72,11 +78,65 @@ def test_cone_matches_seed_eq_25(rng):
 
 
 def test_cone_degenerate_axis_gives_zero_gradient():
-    cone = sf.OrientationCone([0, 1, 0], [0, 1, 0], np.deg2rad(9.0), gamma=-12.0)
+    """The seed's row at alpha = 0: no direction, zeros. The default rows are smooth there: gradient zero, the
+    curvature |w x r|^2 / z (the limit of the zone's f'' alpha_dot^2 + f' w . n_dot), checked against FD."""
     state = sf.CartesianState([0, 0, 0], [1, 0, 0, 0], [0, 0, 0], [0.3, 0.2, 0.1])
-    rows = sf.ConstraintSet([cone]).evaluate_state(sf.CartesianSystem(), state)
+    seed = sf.OrientationCone([0, 1, 0], [0, 1, 0], np.deg2rad(9.0), gamma=-12.0, through_axis=False)
+    rows = sf.ConstraintSet([seed]).evaluate_state(sf.CartesianSystem(), state)
     assert rows.h[0] == pytest.approx(-np.deg2rad(9.0))
     assert np.all(rows.A == 0) and rows.b[0] == 0 and rows.hdot[0] == 0
+    cone = sf.OrientationCone([0, 1, 0], [0, 1, 0], np.deg2rad(9.0), gamma=-12.0)
+    z = cone.axis_zone
+    rows = assert_rows_match_fd(cone, state, np.array([0, 0, 0, 1.0, -2.0, 0.5]), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(rows.h, [z / 2 - np.deg2rad(9.0), -z / 2 - np.deg2rad(9.0) + 2 * z], atol=1e-15)
+    assert np.all(rows.A == 0) and np.all(rows.hdot == 0)
+    np.testing.assert_allclose(rows.b, np.array([1, -1]) * (0.3**2 + 0.1**2) / z, rtol=1e-12)
+
+
+def near_axis_state(rng, cone, alpha, speed):
+    """A pose at angle alpha from the reference (rotated about a random axis across it), a random twist."""
+    r = cone.reference
+    tilt = np.cross(r, rng.normal(size=3))
+    y_pose = quat_multiply(rotation_about(tilt, alpha), rotation_about(r, rng.uniform(-np.pi, np.pi)))
+    # the body axis e is mapped to r by the rotation taking e to r, then tilted
+    e = cone.axis
+    k = np.cross(e, r)
+    to_r = rotation_about(k, np.arctan2(np.linalg.norm(k), e @ r)) if np.linalg.norm(k) > 1e-12 else np.array(
+        [1.0, 0, 0, 0])
+    return random_state(rng, quaternion=quat_multiply(y_pose, to_r), speed=speed)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), zone_fraction=st.floats(0.05, 0.5),
+       alpha_fraction=st.one_of(st.just(0.0), st.floats(0.0, 0.05), st.floats(0.0, 2.5)),
+       through=st.booleans(), speed=st.floats(0.1, 15.0))
+def test_cone_rows_match_fd_through_and_near_the_axis(seed, zone_fraction, alpha_fraction, through, speed):
+    """States on, near and around the axis (inside and outside the zone), random twists up to 15 rad/s: hdot,
+    A and b of both rows against central differences of h along the trajectory (the default rows are smooth
+    across the axis, so the difference may straddle it)."""
+    rng = np.random.default_rng(seed)
+    m = 0.6
+    if through:
+        cone = sf.OrientationCone([0.3, 0.2, 1.0], [1.0, -1.0, 0.5], m, gamma=-5.0, axis_zone=zone_fraction * m)
+        z = cone.axis_zone
+    else:
+        cone = sf.OrientationCone([0.3, 0.2, 1.0], [1.0, -1.0, 0.5], m, gamma=-5.0, through_axis=False)
+        z = zone_fraction * m
+    alpha = alpha_fraction * z
+    state = near_axis_state(rng, cone, alpha, speed / 1.7)
+    assert cone.angle(quat_to_matrix(state.quaternion)) == pytest.approx(alpha, abs=1e-9)
+    accel = rng.normal(size=6) * 5.0
+    w = np.linalg.norm(state.angular_velocity) + 1.0
+    # the difference step is short against the length over which the curvature changes (z for the default
+    # rows, alpha for the seed's) and stays off f's step in curvature at alpha = z (and the seed row's kink at
+    # the axis): a trajectory that passes within 3 delta |w| of one of them is no smooth test case
+    length = z if through else alpha
+    assume(length > 1e-4)
+    delta = 1e-4 * min(1.0, length / w)
+    assume(abs(alpha - z) > 3 * delta * w or not through)
+    assume(through or alpha > 3 * delta * w)
+    scale = 1.0 + w**2 / length  # the curvature, up to about |w|^2 / z (seed: / alpha)
+    assert_rows_match_fd(cone, state, accel, rtol=1e-4, atol=1e-7 * scale + 1e-15 / delta**2, delta=delta)
 
 
 def test_box_skips_infinite_bounds_and_orders_rows_as_eq_17():
@@ -126,10 +186,12 @@ def test_constraint_set_stacks_rows_and_labels():
     box = sf.CartesianBox([0.57, -np.inf, -np.inf], [0.70, np.inf, np.inf], gamma=-18.0)
     cone = sf.OrientationCone([0, 1, 0], [0, 1, 0], np.deg2rad(9.0), gamma=-12.0)
     cs = sf.ConstraintSet([box, cone])
-    assert cs.size == 3 and cs.labels == ("box.x_min", "box.x_max", "cone.angle")
-    np.testing.assert_array_equal(cs.gamma, [-18, -18, -12])
-    np.testing.assert_array_equal(cs.relative_degree, [2, 2, 2])
-    assert cs.rows_of(cone) == slice(2, 3)
+    assert cs.size == 4 and cs.labels == ("box.x_min", "box.x_max", "cone.angle", "cone.far")
+    np.testing.assert_array_equal(cs.gamma, [-18, -18, -12, -12])
+    np.testing.assert_array_equal(cs.relative_degree, [2, 2, 2, 2])
+    assert cs.rows_of(cone) == slice(2, 4)
+    seed = sf.OrientationCone([0, 1, 0], [0, 1, 0], np.deg2rad(9.0), gamma=-12.0, name="seed", through_axis=False)
+    assert sf.ConstraintSet([box, seed]).labels == ("box.x_min", "box.x_max", "seed.angle")
     with pytest.raises(ValueError, match="unique"):
         sf.ConstraintSet([box, sf.CartesianBox([0, 0, 0], [1, 1, 1], gamma=-1.0)])
     with pytest.raises(TypeError, match="Constraint"):

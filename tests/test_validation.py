@@ -24,6 +24,14 @@ import safetyfilter as sf
     (lambda: sf.OrientationCone([0, 1, 0], [0, 1, 0], np.pi, gamma=-1.0), "max_angle"),
     (lambda: sf.OrientationCone([0, 0, 0], [0, 1, 0], 0.1, gamma=-1.0), "axis must be a non-zero"),
     (lambda: sf.OrientationCone([0, 1, 0], [0, 1, 0], 0.1, gamma=-0.0), "gamma"),
+    (lambda: sf.OrientationCone([0, 1, 0], [0, 1, 0], 0.1, gamma=[-1.0, -2.0]), r"gamma must be a scalar or have "
+                                                                                 r"shape \(1,\)"),
+    (lambda: sf.OrientationCone([0, 1, 0], [0, 1, 0], 0.1, gamma=-1.0, through_axis="yes"), "through_axis must be"),
+    (lambda: sf.OrientationCone([0, 1, 0], [0, 1, 0], 0.1, gamma=-1.0, axis_zone=0.06), r"axis_zone must be in \(0, "
+                                                                                        r"max_angle / 2\]"),
+    (lambda: sf.OrientationCone([0, 1, 0], [0, 1, 0], 0.1, gamma=-1.0, axis_zone=0.0), "axis_zone"),
+    (lambda: sf.OrientationCone([0, 1, 0], [0, 1, 0], 0.1, gamma=-1.0, through_axis=False, axis_zone=0.02),
+     "axis_zone applies to through_axis=True only"),
     (lambda: sf.CartesianState([0, 0, 0], [1, 0, 0, 0.01]), "unit quaternion"),
     (lambda: sf.CartesianState([0, 0, 0], [2, 0, 0, 0]), "unit quaternion"),
     (lambda: sf.CartesianState([0, 0, np.inf]), "position contains NaN or inf"),
