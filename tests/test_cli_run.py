@@ -21,7 +21,7 @@ def test_run_prints_every_metric_as_json(capsys):
     assert set(METRIC_NAMES) <= set(out)
     assert out["switches"] > 0 and out["failures"] == 0
     assert set(out["rows"]) == {"box.x_min", "box.y_min", "box.z_min", "box.x_max", "box.y_max", "box.z_max",
-                                "cone.angle"}
+                                "cone.angle", "cone.far"}
     assert out["params"]["M_p"] == 10.0
 
 

@@ -15,7 +15,7 @@ def test_quickstart_corrects_a_fast_approach():
     state = sf.CartesianState([0.69, 0.2, -0.4], [1, 0, 0, 0], [0.8, 0, 0], [0, 0, 0])
     res = filt.step(state, np.zeros(6))
     assert res.status == sf.Status.CORRECTED and res.ok
-    np.testing.assert_array_equal(res.active, [False, True, False])
+    np.testing.assert_array_equal(res.active, [False, True, False, False])  # x_min, x_max, cone.angle, cone.far
     assert res.u[0] < -18.0  # brakes at least as hard as gamma
     np.testing.assert_allclose(res.u[1:], 0.0)
     assert res.z[1] == pytest.approx(res.u[0]) and res.solve_time >= 0

@@ -60,7 +60,7 @@ def test_panda_box_is_the_seed_experiment_on_the_panda():
     assert cone.max_angle == pytest.approx(np.deg2rad(9.0)) and cone.angle(R) == pytest.approx(0.0, abs=1e-9)
     labels = sc.constraints.labels
     assert sum(lab.startswith("joints.") for lab in labels) == 14
-    assert sum(lab.startswith("joint_velocity.") for lab in labels) == 14 and len(labels) == 35
+    assert sum(lab.startswith("joint_velocity.") for lab in labels) == 14 and len(labels) == 36  # cone: 2 rows
     np.testing.assert_array_equal(sc.input_bounds[1], robot.acceleration_limit)
     np.testing.assert_array_equal(sc.input_bounds[0], -robot.acceleration_limit)
     assert isinstance(sc.nominal, sf.JointSpaceNominal) and isinstance(sc.plant, sf.ComputedTorquePlant)
@@ -91,7 +91,7 @@ def test_simulate_records_joint_states_and_evaluates_the_rows_on_the_actual_robo
     shove = Pushes([Push(0.05, 0.05, 0.15, 0.05, (80.0, 0, 0, 0, 0, 0))])  # more than the wrist holds (46 N)
     tr = sf.simulate(sc.replace(wrench=shove), "reduced")
     assert tr.desired["q"].shape == (400, 7) and tr.actual["v"].shape == (400, 7)
-    assert tr.u.shape == (400, 7) and tr.h.shape == (400, 35)
+    assert tr.u.shape == (400, 7) and tr.h.shape == (400, 36)
     assert (np.abs(tr.u) <= sc.system.acceleration_limit + 1e-12).all()  # the applied command is clipped
     assert np.isfinite(tr.torque_ratio).all() and tr.torque_ratio.max() > 1.0 and tr.saturated.any()
     # the actual robot equals the desired one until its torques saturate, and its rows are its own

@@ -57,15 +57,20 @@ class OrientationCone(Constraint):
     curvature of at most about ``|w|^2 / z`` on near misses instead of ``|w_t|^2 / alpha``.
 
     *What holds* (tested): from a state with ``Phi <= 0`` on both rows (each law's own ``Phi``), spins
-    through or near the axis stay within the largest Euler penetration bound of the two rows
-    (:func:`safetyfilter.metrics.penetration_bound`, whose curvature term takes the recorded ``b``), for every
-    law with the analytic backend and ``qp:daqp``.
+    through the axis or past it at up to about 0.4 times the start's angle, up to 15 rad/s with one step
+    sweeping at most half the zone (``T |w| <= z / 2``), stay within the largest Euler penetration bound of the
+    two rows (:func:`safetyfilter.metrics.penetration_bound`, whose curvature term takes the recorded ``b``),
+    for the laws ``conventional``, ``reduced`` and ``discrete`` with the analytic backend and ``qp:daqp``.
 
-    *What does not.* Sliding along the cone's boundary at a high tangential speed: the rows' gradients are
-    radial, so the correction never removes speed around the axis, and the explicit Euler orbit gains speed
-    every step (a relative ``(T |w_t| / max_angle)^2``); a nominal that keeps pushing along the boundary can
-    raise it without limit. ``alpha = pi`` (deep violation): no corrective direction exists, gradient and
-    curvature are set to zero there (``s < 1e-9``); at the axis (inside the zone) they are exact.
+    *What does not.* (i) Faster spins (``T |w|`` near ``z`` or more): the body crosses the zone in a step or
+    two and the laws' one-step model of the rows no longer holds. (ii) Motion *across* the axis direction
+    (tangential, ``alpha_dot`` about 0): both rows' ``Phi`` ignore the tangential speed, as for any curved
+    boundary, so a fast tangential start is in the kernel although braking at ``gamma`` cannot stop it inside
+    the cone; the laws then ask for the centripetal acceleration of an orbit along the boundary (far more than
+    ``gamma``), and under explicit Euler such an orbit gains speed every step (a relative
+    ``(T |w_t| / max_angle)^2``): the rows' gradients are radial and never remove speed around the axis.
+    (iii) ``alpha = pi`` (deep violation): no corrective direction exists; gradient and curvature are set to
+    zero there (``s < 1e-9``). At the axis (inside the zone) they are exact.
 
     Parameters
     ----------
