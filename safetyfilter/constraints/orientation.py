@@ -69,8 +69,13 @@ class OrientationCone(Constraint):
     the cone; the laws then ask for the centripetal acceleration of an orbit along the boundary (far more than
     ``gamma``), and under explicit Euler such an orbit gains speed every step (a relative
     ``(T |w_t| / max_angle)^2``): the rows' gradients are radial and never remove speed around the axis.
-    (iii) ``alpha = pi`` (deep violation): no corrective direction exists; gradient and curvature are set to
-    zero there (``s < 1e-9``). At the axis (inside the zone) they are exact.
+    (iii) Starts outside the kernel (a spin towards the axis too fast to stop before the far side): inside the
+    zone the gradient ``f'(alpha) = alpha / z`` is small and the curvature about ``|w|^2 / z``, so the laws'
+    correction (the curvature over the gradient) is large; they mostly stop the spin within the zone, but with
+    ``T |w|`` above about ``z / 5`` the corrections can overshoot, reverse the spin and grow from step to step
+    (with unbounded inputs the run diverges). Give the actuators' bounds to the backend. (iv) ``alpha = pi``
+    (deep violation): no corrective direction exists; gradient and curvature are set to zero there
+    (``s < 1e-9``). At the axis (inside the zone) they are exact.
 
     Parameters
     ----------
