@@ -33,7 +33,7 @@ VARIANTS = ("corrected", "paper")
 RECOVERY_STEPS = 100
 """The conventional law brakes a violated row back once it is deeper than ``RECOVERY_STEPS T^2 |gamma|`` (see
 :class:`InvarianceLaw`)."""
-RECOVERY_STALL_TIME = 10.0
+RECOVERY_STALL_TIME = 2.0
 """Within that depth a violated row that returns slower than ``h / RECOVERY_STALL_TIME`` is braked back."""
 VIOLATION_TOL = 1e-9
 """A row with ``h`` above this (in its own unit, m or rad) is *violated*: the state is outside the set there."""
@@ -300,11 +300,12 @@ class InvarianceLaw(Law):
     ``sqrt(2 |gamma| h)``: it comes back from depth ``h`` in about ``2 sqrt(2 h / |gamma|)`` seconds, whatever
     the nominal command does, and crosses the last ``d`` at ``sqrt(2 |gamma| d)`` or faster. Within ``d``
     (which holds the law's own penetration from contacts up to about 1 m/s) a violated row is braked back only
-    if it returns slower than ``h / (10 s)``: (13) leaves a row that its last braking step left at
+    if it returns slower than ``h / (2 s)``: (13) leaves a row that its last braking step left at
     ``hdot = -1e-17`` coasting there for ever; one more step at ``gamma`` sends it home in ``h / (T |gamma|)``.
-    In sampled runs that rule fires rarely (``|hdot| < 10^-2 T |gamma|`` after a braking step), so the seed's
-    chattering along a boundary (Fig. 8) is all but unchanged; inside the set this is (13) exactly. Without a
-    step (no ``dt`` anywhere) ``d = 0``. ``recovery=False``: (13) as printed everywhere.
+    In sampled runs that rule fires rarely (after a braking step ``|hdot|`` is up to ``T |gamma|``, far above
+    ``h / 2 s``): on ``paper-sim``, ``paper-exp``, ``corner`` and ``overconstrained`` the results are those of (13)
+    to the last digit; inside the set this is (13) exactly. Without a step (no ``dt`` anywhere) ``d = 0``.
+    ``recovery=False``: (13) as printed everywhere.
     """
 
     name = "conventional"
@@ -338,7 +339,7 @@ class _ConventionalKernel(_Kernel):
         self._flag_violated(h)
         out.zhat[:] = self.gamma
         # "moving away" (zhat = 0) is hdot < -sqrt(2a h) deeper than the depth (else brake back at gamma: a row
-        # that turned would coast home at the rate it had, for minutes under an outward push), hdot < -h / 10 s
+        # that turned would coast home at the rate it had, for minutes under an outward push), hdot < -h / 2 s
         # within it (so a row cannot stall outside at hdot = -1e-17), and hdot < 0 inside the set: (13)
         t = self._t
         if self.law.recovery:

@@ -148,7 +148,7 @@ def test_braking_capacity_of_sphere_and_cone_rows_is_the_lp_minimum(p, v, w, axi
     cap = sf.braking_capacity(filt, state)
     ref = lp_capacity(filt, state)
     np.testing.assert_allclose(cap.capacity, ref, rtol=1e-7, atol=1e-6)  # HiGHS drops ~1e-7 coefficients
-    assert cap.labels == ("sphere.in", "ob.out", "cone.angle")
+    assert cap.labels == ("sphere.in", "ob.out", "cone.angle", "cone.far")
     np.testing.assert_array_equal(cap.short, ref > cap.gamma)
     np.testing.assert_allclose(cap.margin(), cap.gamma - cap.capacity)
     assert not cap.constant.any()

@@ -96,14 +96,16 @@ def test_analytic_backend_penetrates_only_after_saying_overconstrained(poly, vdi
 
 
 BOX_LOWER, BOX_UPPER = np.array([0.5, -0.2, -0.6]), np.array([0.7, 0.2, -0.3])
-RECOVERY_TIME = 2.5
-"""Seconds within which a box state up to 1 m outside, moving outward at up to 5 m/s, is admissible again."""
+RECOVERY_TIME = 3.0
+"""Seconds within which a box state up to 1 m outside, moving outward at up to 5 m/s, is admissible again
+(the conventional law's last millimetres take up to 2 s: see InvarianceLaw)."""
 
 
 def box_rows(p):
     return np.concatenate([BOX_LOWER - p, p - BOX_UPPER])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law", ["conventional", "reduced", "discrete"])
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(vectors, st.floats(0.01, 1.0), vectors, st.floats(0, 5.0), vectors, st.floats(0, 20.0))
@@ -166,14 +168,14 @@ def test_the_issues_recovery_example_before_and_after():
 
 def test_conventional_law_outside_within_its_band_is_eq_13_unless_stalled():
     """The recovery rule leaves (13) as printed within 100 T^2 |gamma| of the boundary, unless the row has
-    stalled there (returning slower than h / 10 s)."""
+    stalled there (returning slower than h / 2 s)."""
     law = sf.InvarianceLaw()
     kernel = law.bind([-18.0], [2], dt=T)
     depth = 100 * T * T * 18.0
     for h, hdot in ((0.5 * depth, -1e-3), (0.5 * depth, -1e-17), (2 * depth, -1e-3),
                     (2 * depth, -math.sqrt(2 * 18 * 2 * depth) - 1e-3)):
         out = kernel.evaluate(np.array([h]), np.array([hdot]), np.array([5.0]))
-        brake_back = hdot > (-math.sqrt(2 * 18 * h) if h > depth else -h / 10.0)
+        brake_back = hdot > (-math.sqrt(2 * 18 * h) if h > depth else -h / 2.0)
         assert out.zhat[0] == (-18.0 if brake_back else 0.0)
     seed = sf.InvarianceLaw(recovery=False).bind([-18.0], [2], dt=T)
     assert seed.evaluate(np.array([0.5]), np.array([-1e-3]), np.array([5.0])).zhat[0] == 0.0

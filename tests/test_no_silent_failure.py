@@ -73,11 +73,11 @@ def test_each_result_belongs_to_the_caller(samples, backend):
 def test_out_must_be_a_result_of_this_filter():
     filt = sf.SafetyFilter(paper_exp())
     state = sf.CartesianState([0.6, 0.2, -0.4])
-    with pytest.raises(sf.ConfigurationError, match="7 rows and 6 inputs"):
+    with pytest.raises(sf.ConfigurationError, match="8 rows and 6 inputs"):
         filt.step(state, np.zeros(6), out=sf.FilterResult(3, 6))
     with pytest.raises(sf.ConfigurationError, match="must be a FilterResult"):
         filt.step(state, np.zeros(6), out=np.zeros(6))
-    res = filt.step(state, np.zeros(6), out=sf.FilterResult.empty(7, 6))
+    res = filt.step(state, np.zeros(6), out=sf.FilterResult.empty(filt.constraints.size, 6))
     assert res.status == sf.Status.OK
 
 
@@ -227,7 +227,9 @@ def test_any_solver_fault_gives_a_finite_command_within_the_bounds(monkeypatch, 
         else:  # only a shifted point can still meet every row (checked independently here)
             assert fault in ("violating", "outside-bounds") and res.violation <= 1e-6
             rows = rows_at(filt, state)
-            assert ((rows.A @ res.u + rows.b - res.zhat)[res.active] <= 1e-6).all()
+            held = res.active & (res.h <= 1e-9)  # recovering: the violated rows may miss (strict priority)
+            checked = held if res.status == sf.Status.RECOVERING else res.active
+            assert ((rows.A @ res.u + rows.b - res.zhat)[checked] <= 1e-6).all()
 
 
 def infeasible_case():
