@@ -395,7 +395,8 @@ class SafetyFilter:
 
     def _refuse_nonfinite(self, rows, where: str) -> None:
         """Name the culprit: u_nom, the rows whose own values are not finite, or the rows whose products
-        overflow (recomputed here, in the error path only)."""
+        overflow (recomputed here, in the error path only). Returns if every value is finite after all (the
+        check's dot product of large values overflowed)."""
         if not np.isfinite(self._u_nom).all():
             raise StateError(f"u_nom contains NaN or inf: {self._u_nom.tolist()}")
         labels = self.constraints.labels
@@ -412,10 +413,14 @@ class SafetyFilter:
             phi = self._work.phi
         if where == "z_nom":
             bad = ~np.isfinite(z)
+            if not bad.any():
+                return  # only the dot product of the finiteness check overflowed: large, finite values
             raise StateError(f"z_nom = A u_nom + b overflows on the rows {names(bad)} (largest |u_nom| "
                              f"{float(np.abs(self._u_nom).max()):.3g}, largest |A| on them "
                              f"{float(np.abs(rows.A[bad]).max()):.3g}): u_nom or the state is out of range")
         bad = ~np.isfinite(phi)
+        if not bad.any():
+            return  # large, finite values (the check's dot product overflowed)
         raise StateError(f"the law's Phi overflows on the rows {names(bad)} (h {rows.h[bad].tolist()}, hdot "
                          f"{rows.hdot[bad].tolist()}): the state is out of range")
 

@@ -179,3 +179,43 @@ def test_conventional_law_outside_within_its_band_is_eq_13_unless_stalled():
         assert out.zhat[0] == (-18.0 if brake_back else 0.0)
     seed = sf.InvarianceLaw(recovery=False).bind([-18.0], [2], dt=T)
     assert seed.evaluate(np.array([0.5]), np.array([-1e-3]), np.array([5.0])).zhat[0] == 0.0
+
+
+def quat_about(axis, angle):
+    axis = unit(axis)
+    return np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * axis])
+
+
+CONE_RECOVERY_TIME = 1.5
+"""Seconds within which an orientation up to 180 deg off a 9 deg cone, turning at up to 2 rad/s and twisted
+outward at up to 5 rad/s^2, is admissible again (measured worst: 0.84 s from 180 deg)."""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("law", ["conventional", "reduced", "discrete"])
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(vectors, st.floats(0.2, math.pi), st.floats(-2.0, 2.0), st.floats(0, 5.0))
+def test_recovery_from_any_cone_angle(law, tilt_axis, angle, spin, push):
+    """From up to 180 deg off the cone's axis, turning in the tilt plane at up to 2 rad/s either way: admissible
+    again within CONE_RECOVERY_TIME, recovering until then, and the far-side row (which holds) never violated.
+    (A spin with a component across the tilt plane is not covered: see OrientationCone, tangential speed.)"""
+    e = np.array([0.0, 1.0, 0.0])
+    axis = np.cross(e, unit(tilt_axis))
+    assume(np.linalg.norm(axis) > 0.2)  # a tilt away from the axis, not a turn about it
+    axis = unit(axis)
+    cone = sf.OrientationCone(e, e, math.radians(9.0), gamma=-12.0)
+    filt = sf.SafetyFilter([cone], law=sf.make_law(law, dt=T), backend=sf.backend("qp:daqp"),
+                           system=sf.CartesianSystem(dt=T))
+    state = sf.CartesianState(np.zeros(3), quaternion=quat_about(axis, angle), angular_velocity=axis * spin)
+    twist = unit(axis) * push  # an outward twist, held
+    admissible_at = None
+    for k in range(int(CONE_RECOVERY_TIME / T)):
+        res = filt.step(state, np.concatenate([np.zeros(3), twist]))
+        if admissible_at is None:
+            assert res.status in (sf.Status.RECOVERING, sf.Status.FALLBACK, sf.Status.INACCURATE), res.status
+            assert res.detail
+        assert res.h[1] <= 1e-9  # the far side held
+        filt.system.step(state, res.u, out=state)
+        if admissible_at is None and cone.value(np.zeros(3), state.rotation)[0] <= 1e-9:
+            admissible_at = (k + 1) * T
+    assert admissible_at is not None, np.degrees(cone.angle(state.rotation))
