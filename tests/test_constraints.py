@@ -211,3 +211,21 @@ def test_constant_rows_survive_repeated_evaluation(rng):
         fresh = cs.evaluate_state(system, state)
         np.testing.assert_array_equal(rows.A, fresh.A)
         np.testing.assert_array_equal(rows.b, fresh.b)
+
+
+@pytest.mark.parametrize("through_axis", [True, False])
+def test_cone_at_pi_has_a_direction_back(through_axis):
+    """At alpha = pi (the axis pointing away from the reference) every rotation across r turns it back in: the
+    row takes a fixed one, and braking along it lowers the angle (recovery from pi has a direction)."""
+    cone = sf.OrientationCone([0, 1, 0], [0, 1, 0], np.deg2rad(9.0), gamma=-12.0, through_axis=through_axis)
+    state = sf.CartesianState([0, 0, 0], rotation_about([1, 0, 0], np.pi), [0, 0, 0], [0, 0, 0])
+    rows = sf.ConstraintSet([cone]).evaluate_state(sf.CartesianSystem(), state)
+    assert rows.h[0] == pytest.approx(np.pi - np.deg2rad(9.0))
+    n = rows.A[0, 3:]
+    assert np.linalg.norm(n) == pytest.approx(1.0) and abs(n @ cone.reference) < 1e-12
+    filt = sf.SafetyFilter([cone], law=sf.make_law("reduced", dt=1e-3))
+    res = filt.step(state, np.zeros(6))
+    assert res.status == sf.Status.RECOVERING and np.linalg.norm(res.u[3:]) > 0
+    after = filt.system.step(state, res.u)
+    after = filt.system.step(after, np.zeros(6))
+    assert cone.angle(after.rotation) < np.pi - 1e-9

@@ -74,8 +74,10 @@ class OrientationCone(Constraint):
     correction (the curvature over the gradient) is large; they mostly stop the spin within the zone, but with
     ``T |w|`` above about ``z / 5`` the corrections can overshoot, reverse the spin and grow from step to step
     (with unbounded inputs the run diverges). Give the actuators' bounds to the backend. (iv) ``alpha = pi``
-    (deep violation): no corrective direction exists; gradient and curvature are set to zero there
-    (``s < 1e-9``). At the axis (inside the zone) they are exact.
+    (deep violation, ``s < 1e-9``): every rotation across ``r`` turns the axis back in, and the rows take a
+    fixed one, ``n = r x e_k / |r x e_k|`` with ``e_k`` the world axis least aligned with ``r`` (one-sided: at
+    ``pi`` the angle is at its maximum), so recovery from ``pi`` has a direction. At the axis (inside the zone)
+    gradient and curvature are exact.
 
     Parameters
     ----------
@@ -126,6 +128,9 @@ class OrientationCone(Constraint):
         else:
             self.axis_zone = 0.0
         self._axis, self._reference = tuple(self.axis.tolist()), tuple(self.reference.tolist())
+        e_k = np.eye(3)[int(np.argmin(np.abs(self.reference)))]
+        across = np.cross(self.reference, e_k)
+        self._across = tuple((across / np.linalg.norm(across)).tolist())  # a direction at alpha = pi
         g = as_gamma(gamma, f"{name}: gamma", 1)
         if self.through_axis:
             super().__init__(2, np.repeat(g, 2), 2, ["angle", "far"], name)
@@ -167,6 +172,12 @@ class OrientationCone(Constraint):
         ux, uy, uz = wy * yz - wz * yy, wz * yx - wx * yz, wx * yy - wy * yx
         dx, dy, dz = ry * uz - rz * uy, rz * ux - rx * uz, rx * uy - ry * ux
         wd = wx * dx + wy * dy + wz * dz
+        if s < _DEGENERATE and not inside and alpha > 1.0:
+            # alpha = pi: every rotation about an axis across r turns y back in; take a fixed one (the law asks
+            # for z < 0, i.e. an angular acceleration about -n, which lowers alpha whatever n is): recovery has a
+            # direction. (At pi itself alpha is at its maximum: a one-sided choice, not a derivative.)
+            cx, cy, cz = self._across
+            s = 1.0
         if s < _DEGENERATE:
             hdot[:] = 0.0
             G[:, 3:] = 0.0
