@@ -61,9 +61,11 @@ def test_cone_near_and_far_from_its_boundary(angle_deg, rng):
         state = random_state(rng, quaternion=q, speed=0.5)
         # near alpha = pi the curvature grows like 1/sin(alpha): a shorter difference step
         rows = assert_rows_match_fd(cone, state, rng.normal(size=6), rtol=1e-5, atol=1e-5, delta=1e-5)
-        f = cone.regularized(np.deg2rad(angle_deg))  # alpha outside the zone around the axis (2.25 deg)
-        assert (f == np.deg2rad(angle_deg)) == (angle_deg >= 2.25)
-        np.testing.assert_allclose(rows.h, [f - np.deg2rad(9.0), -f - np.deg2rad(9.0) + np.deg2rad(4.5)], atol=1e-12)
+        f = cone.regularized(np.deg2rad(angle_deg))  # alpha outside the zone around the axis (4.5 deg)
+        z = cone.axis_zone
+        assert z == pytest.approx(np.deg2rad(4.5))
+        assert (f == np.deg2rad(angle_deg)) == (angle_deg >= 4.5)
+        np.testing.assert_allclose(rows.h, [f - np.deg2rad(9.0), -f - np.deg2rad(9.0) + 2 * z], atol=1e-12)
         np.testing.assert_allclose(rows.A[:, :3], 0.0)  # the cone never sees the linear input
 
 

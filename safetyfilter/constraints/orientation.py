@@ -94,7 +94,7 @@ class OrientationCone(Constraint):
         ``True`` (default): the two regularized rows, safe through the axis. ``False``: the seed's single row,
         to reproduce the seed's figures.
     axis_zone:
-        ``z``, the radius of the zone around the axis, in (0, max_angle / 2] rad; default ``max_angle / 4``.
+        ``z``, the radius of the zone around the axis, in (0, max_angle / 2] rad; default ``max_angle / 2``.
         Only with ``through_axis=True``.
 
     Raises
@@ -120,7 +120,7 @@ class OrientationCone(Constraint):
         if axis_zone is not None and not self.through_axis:
             raise ValueError(f"{name}: axis_zone applies to through_axis=True only (the seed's row has no zone)")
         if self.through_axis:
-            zone = 0.25 * max_angle if axis_zone is None else float(axis_zone)
+            zone = 0.5 * max_angle if axis_zone is None else float(axis_zone)
             if not (0.0 < zone <= 0.5 * max_angle):
                 raise ValueError(f"{name}: axis_zone must be in (0, max_angle / 2] = (0, {0.5 * max_angle:g}] rad, "
                                  f"got {axis_zone!r}")
