@@ -74,7 +74,7 @@ BACKENDS = ("analytic", "qp:daqp")
 def test_spins_through_the_axis_stay_within_the_euler_bound(law_name, backend, max_angle, depth, tilt_dir, rate,
                                                             miss, spin_about_axis, push, margin, gamma_floor,
                                                             brake_room):
-    # the documented domain: one step sweeps at most half the zone around the axis (max_angle / 4 with the default zone): T |w| <= z / 2
+    # the documented domain: one step sweeps at most half the zone around the axis: T |w| <= z / 2
     rate = min(rate, max_angle / (8.0 * T))
     gamma, x0, accel = spin_case(max_angle, depth, tilt_dir, rate, miss, spin_about_axis, push, margin,
                                  gamma_floor)
