@@ -60,6 +60,8 @@ SCHEMA: dict[str, dict[str, str]] = {
     "failures": {"unit": "steps", "meaning": "steps whose status says a row was not met (overconstrained, "
                                              "inaccurate, fallback, failed, error)"},
     "relaxed": {"unit": "steps", "meaning": "steps solved only with slack on the rows (status relaxed)"},
+    "recovering": {"unit": "steps", "meaning": "steps that started outside the set (status recovering: some row "
+                                               "had h > 1e-9)"},
     "unmet": {"unit": "steps", "meaning": "steps whose applied command misses an active row's bound by more than "
                                           "1e-6 max(1, |zhat|)"},
     "max_unmet": {"unit": "SI", "meaning": "largest such miss, in the row's unit of h_dd (m/s^2, rad/s^2)"},
