@@ -38,6 +38,7 @@ from .laws import (
 )
 from .metrics import evaluate
 from .sim import Trajectory, simulate
+from .store import load_results
 from .systems import CartesianState, CartesianSystem, FrameKinematics, JointState, Manipulator
 
 __version__ = "0.1.0"
@@ -96,6 +97,7 @@ __all__ = [
     "evaluate",
     "invariance_function",
     "joint_limits",
+    "load_results",
     "make_law",
     "metrics",
     "plotting",

@@ -1,8 +1,10 @@
 """The benchmark grid: scenarios x laws x backends, every run measured the same way (:func:`run_cell`).
 
-Runs go to worker processes (``jobs``; default: the cores). A run that fails is a row with its error, not a
-crash of the grid. Parallel runs contend for the cores, so step times from ``jobs > 1`` are for comparison
-within one report only; timings meant to be quoted come from ``jobs = 1`` (the header says how many ran).
+Runs go to the worker processes of a local Dask cluster (``jobs``; default: the cores; 1: in this process) or
+to an existing Dask cluster (``scheduler``), through :class:`~safetyfilter.executor.Executor`. A run that
+fails is a row with its error, not a crash of the grid. Parallel runs contend for the cores, so step times
+from ``jobs > 1`` are for comparison within one report only; timings meant to be quoted come from
+``jobs = 1`` (the header says how many ran).
 
 Columns. Every key of a row has its unit and meaning in :func:`schema` (:data:`SCHEMA` and, per group of rows,
 the overshoot columns of :func:`overshoot_schema`). The terminal and markdown tables print a legend of the
@@ -18,13 +20,11 @@ from __future__ import annotations
 
 import inspect
 import math
-import multiprocessing as mp
 import os
 import sys
 import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -163,7 +163,8 @@ def scenario_options(name: str, seed: int | None, duration: float | None) -> dic
     return options
 
 
-def run_cell(scenario: str, law: str, backend: str, options: dict | None = None) -> tuple[object, dict]:
+def run_cell(scenario: str, law: str, backend: str, options: dict | None = None, *,
+             law_params: dict | None = None, backend_options: dict | None = None) -> tuple[object, dict]:
     """Build one cell of the grid (scenario, law, backend, options), simulate it and measure it: what
     ``safetyfilter bench`` does for each cell and ``safetyfilter run`` for one.
 
@@ -174,6 +175,9 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None)
     options
         Keyword arguments of the scenario's factory (``duration``, ``seed``, ``plant_kind``, ...); an option
         the factory does not take raises (the bench passes only those it takes: :func:`scenario_options`).
+    law_params, backend_options
+        Options of the law and of the backend (``sweep --param``), passed to
+        :func:`~safetyfilter.simulate` (strict there: an option the law or backend does not take raises).
 
     Returns
     -------
@@ -192,7 +196,7 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None)
     scen = scenarios.get(scenario, **dict(options or {}))
     with warnings.catch_warnings():  # qpsolvers warns on every inexact SCS exit; the statuses say it
         warnings.filterwarnings("ignore", category=UserWarning, module=r"qpsolvers\.")
-        traj = simulate(scen, law=law, backend=backend)
+        traj = simulate(scen, law=law, backend=backend, law_params=law_params, backend_options=backend_options)
     row.update({k: v for k, v in evaluate(traj).items() if k not in MIXED_UNITS})
     for g, entry in overshoot_by_group(traj).items():
         des, des_row, act, act_row = overshoot_columns(g)
@@ -238,38 +242,52 @@ def quiet_stdout():
         os.close(saved)
 
 
-def _worker_init() -> None:
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
-    os.close(devnull)
+class GridInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`run_grid`: ``rows`` holds the rows that finished (grid order), ``total`` the cases.
+    A ``KeyboardInterrupt``, so code that does not know it still stops."""
+
+    def __init__(self, rows: list[dict], total: int) -> None:
+        super().__init__(f"interrupted after {len(rows)} of {total} runs")
+        self.rows, self.total = rows, total
 
 
-def _pool(jobs: int) -> ProcessPoolExecutor:
-    # spawn: workers import afresh (no forked solver or BLAS threads); one BLAS thread each, the matrices are tiny
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=_worker_init)
+def _run_case_task(item: tuple) -> dict:
+    return run_case(*item)
 
 
 def run_grid(cases: Sequence[Case], jobs: int = 1, seed: int | None = None, duration: float | None = None,
-             progress: Callable[[int, int], None] | None = None) -> list[dict]:
-    """Every case, in order; ``jobs`` worker processes (1: in this process). ``progress(done, total)``."""
+             progress: Callable[[int, int], None] | None = None, scheduler: str | None = None) -> list[dict]:
+    """Every case, in order, on :class:`~safetyfilter.executor.Executor`: ``jobs`` worker processes of a local
+    Dask cluster (1: in this process) or the Dask cluster at ``scheduler``. ``progress(done, total)``.
+
+    Raises
+    ------
+    ValueError
+        ``jobs`` < 1 or a bad ``scheduler`` address.
+    GridInterrupted
+        On Ctrl-C, with the rows that finished (the workers are stopped first).
+    """
+    from .executor import Executor
+
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     rows: list[dict | None] = [None] * len(cases)
-    if jobs == 1:
-        with quiet_stdout():
-            for i, case in enumerate(cases):
-                rows[i] = run_case(case, seed, duration)
+    done = 0
+    try:
+        with Executor(jobs, scheduler) as ex:
+            for outcome in ex.run(_run_case_task, [(case, seed, duration) for case in cases]):
+                if outcome.ok:
+                    rows[outcome.index] = outcome.value
+                else:  # the executor lost the run (its worker died): a row with the error, like a failed run
+                    case = cases[outcome.index]
+                    rows[outcome.index] = {"scenario": case.scenario, "law": case.law, "backend": case.backend,
+                                           **{n: math.nan for n in METRIC_NAMES if n not in MIXED_UNITS},
+                                           "overshoot_rows": {}, "error": outcome.error, "wall_s": math.nan}
+                done += 1
                 if progress:
-                    progress(i + 1, len(cases))
-        return rows
-    with _pool(jobs) as pool:
-        futures = {pool.submit(run_case, case, seed, duration): i for i, case in enumerate(cases)}
-        for done, fut in enumerate(as_completed(futures), start=1):
-            rows[futures[fut]] = fut.result()
-            if progress:
-                progress(done, len(cases))
+                    progress(done, len(cases))
+    except KeyboardInterrupt:
+        raise GridInterrupted([r for r in rows if r is not None], len(cases)) from None
     return rows
 
 
@@ -388,11 +406,18 @@ def plot_scenarios(scenario_names: Sequence[str], laws: Sequence[str], backends:
     chosen = [figure_backend(s, backends) for s in scenario_names]
     notes = [note for _, note in chosen if note]
     args = [(s, laws, b, out / f"{s}.png", seed, duration) for s, (b, _) in zip(scenario_names, chosen, strict=True)]
-    if jobs == 1:
-        with quiet_stdout():
-            return [plot_scenario(*a) for a in args] + notes
-    with _pool(jobs) as pool:
-        return list(pool.map(plot_scenario, *zip(*args, strict=True))) + notes
+    from .executor import Executor
+
+    done: list[str] = [""] * len(args)
+    with Executor(min(jobs, max(1, len(args)))) as ex:
+        for outcome in ex.run(_plot_task, args):
+            done[outcome.index] = outcome.value if outcome.ok else f"no figure for {args[outcome.index][0]}: " \
+                                                                     f"{outcome.error}"
+    return done + notes
+
+
+def _plot_task(item: tuple) -> str:
+    return plot_scenario(*item)
 
 
 def resolve(suite: Suite, scenario_names: Sequence[str] | None, laws: Sequence[str] | None,

@@ -36,9 +36,15 @@ def _parser() -> argparse.ArgumentParser:
                        help="with --out: a figure per scenario comparing laws, with the first backend selected "
                             "(overconstrained and saturation: a QP one)")
     bench.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
-                       help="worker processes (default: the cores); quote timings from --jobs 1")
+                       help="worker processes of a local Dask cluster (1: in this process; default: the cores); "
+                            "quote timings from --jobs 1")
+    bench.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                       help="run the grid on this existing Dask cluster instead")
     bench.add_argument("--seed", type=int, help="seed of the scenarios' random parts")
     bench.add_argument("--duration", type=float, help="simulated seconds per run (default: each scenario's)")
+    from .sweep_command import add_parser as add_sweep
+
+    add_sweep(sub)
     sub.add_parser("list", help="scenarios, laws, backends and the solvers installed here")
     run = sub.add_parser("run", help="run one scenario with one law and backend; print its metrics")
     run.add_argument("scenario", help="a registered scenario (paper-sim, paper-exp, corner, ...)")
@@ -103,6 +109,15 @@ def _run(args) -> int:
         return _fail(f"unknown law {args.law!r}; choose one of {', '.join(sf.LAW_NAMES)}")
     if args.format not in FORMATS:
         return _fail(f"unknown format {args.format!r}; choose one of {', '.join(FORMATS)}")
+    from safetyfilter import preflight
+
+    try:  # before the run: a bad --plot path must not cost a simulation
+        preflight.duration(args.duration)
+        preflight.seed(args.seed)
+        if args.plot:
+            preflight.figure_file(args.plot)
+    except ValueError as exc:
+        return _fail(str(exc))
     options = {}
     for key, value in (("duration", args.duration), ("seed", args.seed), ("plant_kind", args.plant)):
         if value is not None:
@@ -149,6 +164,17 @@ def _bench(args) -> int:
         return _fail(f"--jobs must be >= 1, got {args.jobs}")
     if args.plots and not args.out:
         return _fail("--plots needs --out DIR (the figures are written there)")
+    from . import preflight
+
+    name = args.name or (args.suite if not (args.scenario or args.law or args.backend) else "bench")
+    try:  # everything the grid needs, before its first run
+        preflight.duration(args.duration)
+        preflight.seed(args.seed)
+        preflight.name(name)
+        if args.out:
+            preflight.writable_dir(args.out, "--out")
+    except ValueError as exc:
+        return _fail(str(exc))
     try:
         suite = bench.suite(args.suite)
         scen, laws, backends = bench.resolve(suite, args.scenario, args.law, args.backend)
@@ -167,15 +193,26 @@ def _bench(args) -> int:
     jobs = min(args.jobs, max(1, len(cases)))
     bar, progress = bench.progress_bar(len(cases))
     t0 = time.perf_counter()
-    if bar is not None:
-        with bar:
-            rows = bench.run_grid(cases, jobs, args.seed, duration, progress)
-    else:
-        rows = bench.run_grid(cases, jobs, args.seed, duration)
+    try:
+        if bar is not None:
+            with bar:
+                rows = bench.run_grid(cases, jobs, args.seed, duration, progress, args.scheduler)
+        else:
+            rows = bench.run_grid(cases, jobs, args.seed, duration, scheduler=args.scheduler)
+    except bench.GridInterrupted as stop:  # Ctrl-C: the workers are stopped; print what finished
+        head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped)
+        head["interrupted"] = f"Ctrl-C: {len(stop.rows)} of {stop.total} runs finished (shown), nothing written"
+        if stop.rows:
+            print(bench.render(stop.rows, head, args.format), end="")
+        print(f"safetyfilter bench: interrupted, {len(stop.rows)} of {stop.total} runs finished", file=sys.stderr)
+        return 130
+    except (ValueError, ImportError, OSError) as exc:
+        return _fail(str(exc))
     head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped)
+    if args.scheduler:
+        head["jobs"] = f"the Dask cluster at {args.scheduler}"
     print(bench.render(rows, head, args.format), end="")
     if args.out:
-        name = args.name or (args.suite if not (args.scenario or args.law or args.backend) else "bench")
         paths = bench.write_outputs(rows, head, args.out, name)
         if args.plots:
             paths += bench.plot_scenarios(runnable, laws, backends, args.out, jobs, args.seed, duration)
@@ -207,6 +244,14 @@ def _list() -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C outside the runs (bench and sweep handle it around them): no traceback
+        print("safetyfilter: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     if args.version:
         from . import __version__
@@ -215,6 +260,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == "bench":
         return _bench(args)
+    if args.command == "sweep":
+        from .sweep_command import main as sweep_main
+
+        return sweep_main(args)
     if args.command == "list":
         return _list()
     if args.command == "run":

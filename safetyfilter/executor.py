@@ -1,0 +1,229 @@
+"""Where the runs of ``bench`` and ``sweep`` execute: in this process, on a local Dask cluster, or on an existing
+Dask cluster.
+
+:class:`Executor` is a context manager; :meth:`Executor.run` yields each task's outcome as soon as it is
+finished (in completion order), so that the caller can store it at once. Three modes:
+
+- ``jobs == 1`` and no ``scheduler``: every task in this process, one after the other (no Dask needed);
+- ``jobs > 1``: a local Dask cluster (``distributed.LocalCluster``: ``jobs`` worker processes of one thread,
+  on 127.0.0.1, dashboard off), started on entry and stopped on exit;
+- ``scheduler="tcp://HOST:PORT"``: the tasks go to the Dask cluster behind that scheduler (its workers must
+  be able to import ``safetyfilter``); ``jobs`` is then not used.
+
+A task whose worker dies is rescheduled by Dask on another worker (up to Dask's
+``distributed.scheduler.allowed-failures``, 3 by default); after that its outcome is an error
+(``KilledWorker: ...``), not a crash of the whole run. If the cluster has no worker for ``worker_wait``
+seconds the executor stops with :class:`NoWorkersError` (the tasks not finished are lost, a resumable sweep
+runs them later).
+
+On Ctrl-C (``KeyboardInterrupt`` in the caller, or while waiting here) the exit cancels the tasks in flight
+and stops a local cluster within about a second; workers ignore SIGINT so that a Ctrl-C on the terminal (which
+reaches the whole process group) prints no traceback from them.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+DASK_HINT = "pip install 'dask[distributed]>=2024.1' (a dependency of safetyfilter: reinstall it)"
+
+
+class NoWorkersError(RuntimeError):
+    """The Dask cluster had no worker for longer than the executor waits."""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What became of one task: ``index`` into the tasks, ``ok`` and ``value`` (the task's return value), or
+    ``ok=False`` and ``error`` (why the executor could not get a value, e.g. ``KilledWorker: ...``)."""
+
+    index: int
+    ok: bool
+    value: Any = None
+    error: str = ""
+
+
+def _quiet_call(fn: Callable, item: Any) -> Any:
+    # solvers print from C (HiGHS's banner) and a local worker shares the client's stdout, which carries the report
+    from .bench import quiet_stdout
+
+    with quiet_stdout():
+        return fn(item)
+
+
+def _ignore_sigint() -> None:
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _import_distributed():
+    try:
+        import distributed
+    except ImportError as exc:
+        raise ImportError(f"running on Dask needs the distributed scheduler: {DASK_HINT} ({exc})") from exc
+    return distributed
+
+
+class Executor:
+    """Runs tasks ``fn(item)`` in this process or on Dask (see the module docstring).
+
+    Parameters
+    ----------
+    jobs
+        Worker processes of the local cluster (1: in this process, no cluster). Must be >= 1.
+    scheduler
+        Address ``tcp://HOST:PORT`` of an existing Dask scheduler; overrides ``jobs``.
+    worker_wait
+        Seconds the executor waits while the cluster has no worker before it raises :class:`NoWorkersError`.
+
+    Raises
+    ------
+    ValueError
+        ``jobs`` < 1, a ``scheduler`` that is not ``tcp://HOST:PORT`` or ``worker_wait`` <= 0.
+    ImportError
+        Dask's ``distributed`` is needed (``jobs > 1`` or a ``scheduler``) and not installed.
+    OSError
+        On entry: the scheduler cannot be reached (its address in the message).
+    """
+
+    def __init__(self, jobs: int = 1, scheduler: str | None = None, worker_wait: float = 60.0) -> None:
+        if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
+            raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
+        if scheduler is not None:
+            host, _, port = scheduler.removeprefix("tcp://").rpartition(":")
+            if not scheduler.startswith("tcp://") or not host or not port.isdigit():
+                raise ValueError(f"scheduler must be tcp://HOST:PORT, got {scheduler!r}")
+        if not worker_wait > 0:
+            raise ValueError(f"worker_wait must be > 0 seconds, got {worker_wait!r}")
+        self.jobs, self.scheduler, self.worker_wait = jobs, scheduler, worker_wait
+        self.kind = "remote" if scheduler else ("local" if jobs > 1 else "serial")
+        if self.kind != "serial":
+            _import_distributed()
+        self._cluster = self._client = None
+        self._futures: list = []
+
+    def describe(self) -> str:
+        """One line for a report header: where the tasks ran."""
+        if self.kind == "serial":
+            return "1 process (this one)"
+        if self.kind == "local":
+            return f"local Dask cluster: {self.jobs} worker processes of 1 thread"
+        return f"Dask cluster at {self.scheduler}"
+
+    def __enter__(self) -> Executor:
+        if self.kind == "serial":
+            return self
+        # before distributed is imported in the workers: their logs stay quiet (a cancelled task is no warning
+        # here), one BLAS thread each (the matrices are tiny)
+        os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
+        distributed = _import_distributed()
+        import logging
+
+        logging.getLogger("distributed").setLevel(logging.ERROR)
+        if self.kind == "local":
+            # worker processes inherit an ignored SIGINT (the client alone handles Ctrl-C and stops them)
+            main = threading.current_thread() is threading.main_thread()
+            old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+            try:
+                self._cluster = distributed.LocalCluster(
+                    n_workers=self.jobs, threads_per_worker=1, processes=True, dashboard_address=None,
+                    host="127.0.0.1", silence_logs=40)
+            finally:
+                if main:
+                    signal.signal(signal.SIGINT, old)
+            self._client = distributed.Client(self._cluster)
+            # also on workers the nanny restarts (not on a remote cluster: its workers are the user's)
+            self._client.register_plugin(_no_sigint_plugin(), name="safetyfilter-no-sigint")
+        else:
+            try:
+                self._client = distributed.Client(self.scheduler, timeout=10)
+            except (OSError, TimeoutError) as exc:
+                raise OSError(f"cannot reach the Dask scheduler at {self.scheduler}: {exc}") from exc
+        return self
+
+    def run(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Outcome]:
+        """``fn(item)`` for every item, yielded as each finishes (completion order; serial: in order).
+
+        ``fn`` must be importable by the workers (a module-level function) and its items picklable. In this
+        process an exception of ``fn`` propagates; on Dask it becomes an :class:`Outcome` with ``ok=False``
+        (``fn`` should catch what it means to report itself).
+        """
+        if self.kind == "serial":
+            for i, item in enumerate(items):
+                yield Outcome(i, True, _quiet_call(fn, item))
+            return
+        distributed = _import_distributed()
+        client = self._client
+        self._futures = futures = client.map(_quiet_call, [fn] * len(items), items, pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        pending = distributed.as_completed(futures)
+        no_workers_since = None
+        while not pending.is_empty():
+            batch = pending.next_batch(block=False)
+            if not batch:
+                # poll: Ctrl-C is seen at once, and a cluster that lost every worker is noticed
+                time.sleep(0.05)
+                if self.kind == "remote" and not client.scheduler_info(n_workers=1).get("workers"):
+                    no_workers_since = no_workers_since or time.monotonic()
+                    if time.monotonic() - no_workers_since > self.worker_wait:
+                        raise NoWorkersError(f"the Dask cluster at {self.scheduler} has had no worker for "
+                                             f"{self.worker_wait:g} s")
+                else:
+                    no_workers_since = None
+                continue
+            for fut in batch:
+                i = index[fut.key]
+                if fut.status == "finished":
+                    yield Outcome(i, True, fut.result())
+                else:
+                    exc = fut.exception()
+                    yield Outcome(i, False, error=f"{type(exc).__name__}: {exc}")
+                fut.release()
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self.kind == "serial":
+            return
+        main = threading.current_thread() is threading.main_thread()
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None  # a second Ctrl-C: no traceback
+        try:
+            if self._futures:
+                try:
+                    self._client.cancel(self._futures, force=True)
+                except Exception:  # the cluster may be gone already; closing follows either way
+                    pass
+            self._futures = []
+            self._client.close(timeout=2)
+            if self._cluster is not None:
+                self._cluster.close(timeout=2)
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, old)
+            sys.stderr.flush()
+
+
+def _no_sigint_plugin():
+    """A Dask worker plugin: the worker ignores SIGINT (a terminal's Ctrl-C reaches the whole process group;
+    the client stops the work)."""
+    return NoSigintPlugin()
+
+
+try:  # the plugin class must be importable by name in the workers
+    from distributed import WorkerPlugin as _WorkerPlugin
+except ImportError:  # pragma: no cover - only the serial executor works then
+    _WorkerPlugin = object
+
+
+class NoSigintPlugin(_WorkerPlugin):
+    """Dask worker plugin of the local cluster: the worker ignores SIGINT."""
+
+    def setup(self, worker) -> None:
+        _ignore_sigint()

@@ -1,0 +1,200 @@
+"""``safetyfilter sweep``: its arguments and what it does (the library part is :mod:`safetyfilter.sweep`)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+EPILOG = """\
+examples:
+  safetyfilter sweep --scenario paper-exp --param n=1,2,3 --param g=0.1,0.5 --episodes 5 --duration 1
+  safetyfilter sweep --scenario paper-exp --param n=1,2,3 --param g=0.1,0.5 --episodes 5 --duration 1 --resume
+  safetyfilter sweep --scenario paper-exp --param max_force=40,80 --scheduler tcp://10.0.0.5:8786
+  safetyfilter sweep --store sweep.sqlite --export runs.csv        # export only
+
+Every finished run is committed to the store at once (one row per run, keyed by its parameters and seed).
+An existing store is only added to with --resume (the runs it holds are not run again; failed ones only with
+--retry-failed). Ctrl-C stops the workers, prints what finished and exits with status 130."""
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    """Add the ``sweep`` subcommand to the CLI's subparsers ``sub``."""
+    p = sub.add_parser("sweep", help="a parameter sweep on Dask, each run stored at once (resumable)",
+                       formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG)
+    p.add_argument("--scenario", action="append", help="a scenario to sweep (repeatable; required to run)")
+    p.add_argument("--law", action="append", help="a law (repeatable; default: reduced)")
+    p.add_argument("--backend", action="append", help="a backend (repeatable; default: analytic)")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
+                   help="a law, backend or scenario parameter and its values (repeatable; law.NAME, backend.NAME, "
+                        "scenario.NAME when two take NAME)")
+    p.add_argument("--episodes", type=int, default=1,
+                   help="seeds per configuration of a scenario with random parts: --seed, --seed + 1, ... "
+                        "(default: 1)")
+    p.add_argument("--seed", type=int, default=0, help="the first seed (default: 0)")
+    p.add_argument("--duration", type=float, help="simulated seconds per run (default: each scenario's)")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                   help="worker processes of the local Dask cluster (1: in this process; default: the cores)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this existing Dask cluster instead")
+    p.add_argument("--store", metavar="PATH", help="the SQLite results store (default: sweep.sqlite in --out or "
+                                                   "the current directory)")
+    p.add_argument("--resume", action="store_true", help="add to an existing store: run only the missing runs")
+    p.add_argument("--retry-failed", action="store_true", help="with --resume: also run again the failed runs")
+    p.add_argument("--out", metavar="DIR", help="also write the store's table as <name>.csv and <name>.json into DIR")
+    p.add_argument("--name", default="sweep", help="file name stem for --out (default: sweep)")
+    p.add_argument("--export", action="append", default=[], metavar="FILE",
+                   help="write the store's table to FILE (.csv or .json; repeatable); without --scenario: "
+                        "export only")
+    p.add_argument("--format", default="table", help="the table on stdout: table, markdown, csv or json "
+                                                     "(default: table)")
+    return p
+
+
+def _fail(message: str) -> int:
+    print(f"safetyfilter: {message}", file=sys.stderr)
+    return 2
+
+
+def main(args) -> int:
+    """Run ``safetyfilter sweep`` with parsed ``args``; the exit status (0, 1 on lost runs or no workers, 2 on
+    bad arguments, 130 on Ctrl-C)."""
+    from . import preflight, report, scenarios
+    from .backends.registry import backend as make_backend
+    from .laws import LAW_NAMES
+    from .store import ResultStore, export
+    from .sweep import SUMMARY_COLUMNS, expand, progress_bar, resolve_params, run_sweep, table_rows, validate
+
+    # everything the sweep needs is checked before the first run
+    try:
+        if args.format not in report.FORMATS:
+            raise ValueError(f"unknown format {args.format!r}; choose one of {', '.join(report.FORMATS)}")
+        preflight.duration(args.duration)
+        preflight.seed(args.seed)
+        preflight.positive_int(args.episodes, "--episodes")
+        preflight.positive_int(args.jobs, "--jobs")
+        preflight.name(args.name)
+        if args.retry_failed and not args.resume:
+            raise ValueError("--retry-failed needs --resume (it reruns failed runs of an existing store)")
+        out = preflight.writable_dir(args.out, "--out") if args.out else None
+        store_path = Path(args.store) if args.store else (out or Path.cwd()) / "sweep.sqlite"
+        for path in args.export:
+            if Path(path).suffix.lower() not in (".csv", ".json"):
+                raise ValueError(f"--export {path}: the file must end in .csv or .json")
+            preflight.writable_file(path, "--export", parents=True)
+        if not args.scenario:
+            if not args.export:
+                raise ValueError("give --scenario to run a sweep, or --export FILE to export a store")
+            if args.param or args.law or args.backend or args.resume:
+                raise ValueError("--param, --law, --backend and --resume need --scenario")
+            if not store_path.is_file():
+                raise ValueError(f"--store {store_path}: no results store there to export")
+            with ResultStore(store_path) as store:
+                rows = store.rows()
+            for path in args.export:
+                print(f"wrote {export(rows, path)}", file=sys.stderr)
+            return 0
+        known = scenarios.names()
+        for s in args.scenario:
+            if s not in known:
+                raise ValueError(f"unknown scenario {s!r}; choose one of {', '.join(known)}")
+            ok, why = scenarios.available(s)
+            if not ok:
+                raise ValueError(why)
+        laws = list(dict.fromkeys(args.law or ["reduced"]))
+        for law in laws:
+            if law not in LAW_NAMES:
+                raise ValueError(f"unknown law {law!r}; choose one of {', '.join(LAW_NAMES)}")
+        backends = list(dict.fromkeys(args.backend or ["analytic"]))
+        for b in backends:
+            try:
+                make_backend(b)
+            except (ValueError, TypeError, ImportError) as exc:
+                raise ValueError(f"backend {b!r}: {exc}") from exc
+        from .sweep import parse_param
+
+        specs = [parse_param(t) for t in args.param]
+        if args.duration is not None:
+            if any(n.rpartition(".")[2] == "duration" for n, _ in specs):
+                raise ValueError("--duration and --param duration=... both set the duration: give one")
+            specs.append(("scenario.duration", (args.duration,)))
+        scen = list(dict.fromkeys(args.scenario))
+        params = resolve_params(specs, scen, laws, backends)
+        runs = expand(scen, laws, backends, params, args.seed, args.episodes)
+        validate(runs)
+        if store_path.exists() and not args.resume:
+            with ResultStore(store_path) as store:
+                held = len(store)
+            if held:
+                raise ValueError(f"--store {store_path} already holds {held} runs: pass --resume to add to it, "
+                                 "or choose another --store")
+        preflight.writable_file(store_path, "--store", parents=True)
+        store = ResultStore(store_path)
+    except (ValueError, TypeError, ImportError) as exc:
+        return _fail(str(exc))
+
+    from .executor import Executor, NoWorkersError
+
+    unseeded = [s for s in scen if not _takes_seed(s)]
+    if unseeded and args.episodes > 1:
+        print(f"safetyfilter sweep: {', '.join(unseeded)} has no random parts: one run per configuration, not "
+              f"{args.episodes}", file=sys.stderr)
+    status = 0
+    with store:
+        try:
+            executor = Executor(args.jobs, args.scheduler)
+        except (ValueError, ImportError) as exc:
+            return _fail(str(exc))
+        bar, update = progress_bar(len(runs))
+        summary = None
+        try:
+            with executor:
+                print(f"safetyfilter sweep: {len(runs)} runs on {executor.describe()}, store {store_path}",
+                      file=sys.stderr)
+                if bar is not None:
+                    with bar:
+                        summary = run_sweep(runs, store, executor, args.retry_failed, update)
+                else:
+                    summary = run_sweep(runs, store, executor, args.retry_failed)
+        except KeyboardInterrupt:  # during the cluster's start or stop
+            summary = summary or _interrupted(runs, store)
+            summary.interrupted = True
+        except (OSError, NoWorkersError) as exc:
+            print(f"safetyfilter: {exc}; the finished runs are in {store_path} (--resume runs the rest)",
+                  file=sys.stderr)
+            return 1
+        rows = table_rows(store, runs)
+        if rows:
+            pcols = list(dict.fromkeys(k for r in rows for k in r if "." in k))
+            cols = ["scenario", "law", "backend", *pcols, "seed", "status", *SUMMARY_COLUMNS, "error"]
+            from .bench import schema
+
+            print(report.render(rows, cols, args.format, header={"store": str(store_path), "runs": summary.line()},
+                                title="safetyfilter sweep", schema=schema()), end="")
+        paths = []
+        if out is not None:
+            everything = store.rows()
+            paths += [export(everything, out / f"{args.name}.csv"), export(everything, out / f"{args.name}.json")]
+        for path in args.export:
+            paths.append(export(store.rows(), path))
+        if paths:
+            print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr)
+        print(f"safetyfilter sweep: {summary.line()}", file=sys.stderr)
+        if summary.interrupted:
+            return 130
+        if summary.lost:
+            status = 1
+    return status
+
+
+def _takes_seed(scenario: str) -> bool:
+    from .sweep import takes_seed
+
+    return takes_seed(scenario)
+
+
+def _interrupted(runs, store):
+    from .sweep import Summary, pending
+
+    left = pending(runs, store)
+    return Summary(total=len(runs), skipped=len(runs) - len(left), interrupted=True)
