@@ -216,7 +216,7 @@ def export(rows: Sequence[dict], path: str | Path) -> Path:
         return path
     keys = list(dict.fromkeys(k for r in rows for k in r))
     with path.open("w", newline="") as fh:
-        writer = csv.writer(fh, lineterminator="\n")
+        writer = csv.writer(fh)  # RFC 4180 line ends: a field with \r or \n is quoted (with "\n" alone, "\r" is not)
         writer.writerow(keys)
         for r in rows:
             writer.writerow([_csv(r.get(k)) for k in keys])

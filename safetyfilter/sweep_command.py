@@ -57,8 +57,9 @@ def _fail(message: str) -> int:
 
 
 def main(args) -> int:
-    """Run ``safetyfilter sweep`` with parsed ``args``; the exit status (0, 1 on lost runs or no workers, 2 on
-    bad arguments, 130 on Ctrl-C)."""
+    """Run ``safetyfilter sweep`` with parsed ``args``; the exit status: 0 when every run of the grid is stored
+    ``ok``, 1 when one failed or was lost (or the cluster lost every worker), 2 on bad arguments, 130 on
+    Ctrl-C."""
     from . import preflight, report, scenarios
     from .backends.registry import backend as make_backend
     from .laws import LAW_NAMES
@@ -129,11 +130,12 @@ def main(args) -> int:
                 raise ValueError(f"--store {store_path} already holds {held} runs: pass --resume to add to it, "
                                  "or choose another --store")
         preflight.writable_file(store_path, "--store", parents=True)
+        from .executor import Executor, NoWorkersError
+
+        executor = Executor(args.jobs, args.scheduler)  # checks the address (connects only when entered)
         store = ResultStore(store_path)
     except (ValueError, TypeError, ImportError) as exc:
         return _fail(str(exc))
-
-    from .executor import Executor, NoWorkersError
 
     unseeded = [s for s in scen if not _takes_seed(s)]
     if unseeded and args.episodes > 1:
@@ -141,10 +143,10 @@ def main(args) -> int:
               f"{args.episodes}", file=sys.stderr)
     status = 0
     with store:
-        try:
-            executor = Executor(args.jobs, args.scheduler)
-        except (ValueError, ImportError) as exc:
-            return _fail(str(exc))
+        from .sweep import pending
+
+        if not pending(runs, store, args.retry_failed):  # a complete store: no cluster to start
+            executor = Executor(1)
         bar, update = progress_bar(len(runs))
         summary = None
         try:
@@ -182,7 +184,7 @@ def main(args) -> int:
         print(f"safetyfilter sweep: {summary.line()}", file=sys.stderr)
         if summary.interrupted:
             return 130
-        if summary.lost:
+        if any(r["status"] != "ok" for r in rows):  # a failed or lost run of this grid: said, and the status says so
             status = 1
     return status
 
