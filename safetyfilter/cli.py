@@ -166,11 +166,11 @@ def _bench(args) -> int:
         return _fail("--plots needs --out DIR (the figures are written there)")
     from . import preflight
 
-    name = args.name or (args.suite if not (args.scenario or args.law or args.backend) else "bench")
+    stem = args.name or (args.suite if not (args.scenario or args.law or args.backend) else "bench")
     try:  # everything the grid needs, before its first run
         preflight.duration(args.duration)
         preflight.seed(args.seed)
-        preflight.name(name)
+        preflight.name(stem)
         if args.out:
             preflight.writable_dir(args.out, "--out")
     except ValueError as exc:
@@ -213,7 +213,7 @@ def _bench(args) -> int:
         head["jobs"] = f"the Dask cluster at {args.scheduler}"
     print(bench.render(rows, head, args.format), end="")
     if args.out:
-        paths = bench.write_outputs(rows, head, args.out, name)
+        paths = bench.write_outputs(rows, head, args.out, stem)
         if args.plots:
             paths += bench.plot_scenarios(runnable, laws, backends, args.out, jobs, args.seed, duration)
         print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr)

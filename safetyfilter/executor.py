@@ -120,35 +120,64 @@ class Executor:
     def __enter__(self) -> Executor:
         if self.kind == "serial":
             return self
-        # before distributed is imported in the workers: their logs stay quiet (a cancelled task is no warning
-        # here), one BLAS thread each (the matrices are tiny)
-        os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")
+        # before distributed is imported in the local workers: their logs stay quiet (a cancelled task is no
+        # warning here), one BLAS thread each (the matrices are tiny);
+        # critical: the local cluster is ours, a task's error comes back with its future, and a worker's
+        # heartbeat to a scheduler that is closing (Ctrl-C) is no error worth a traceback
+        os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "critical")
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, "1")
         distributed = _import_distributed()
         import logging
 
-        logging.getLogger("distributed").setLevel(logging.ERROR)
+        logging.getLogger("distributed").setLevel(logging.CRITICAL if self.kind == "local" else logging.ERROR)
         if self.kind == "local":
-            # worker processes inherit an ignored SIGINT (the client alone handles Ctrl-C and stops them)
-            main = threading.current_thread() is threading.main_thread()
-            old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-            try:
-                self._cluster = distributed.LocalCluster(
-                    n_workers=self.jobs, threads_per_worker=1, processes=True, dashboard_address=None,
-                    host="127.0.0.1", silence_logs=40)
-            finally:
-                if main:
-                    signal.signal(signal.SIGINT, old)
-            self._client = distributed.Client(self._cluster)
-            # also on workers the nanny restarts (not on a remote cluster: its workers are the user's)
-            self._client.register_plugin(_no_sigint_plugin(), name="safetyfilter-no-sigint")
+            self._start_local(distributed)
         else:
             try:
                 self._client = distributed.Client(self.scheduler, timeout=10)
             except (OSError, TimeoutError) as exc:
                 raise OSError(f"cannot reach the Dask scheduler at {self.scheduler}: {exc}") from exc
         return self
+
+    def _start_local(self, distributed) -> None:
+        # While the cluster starts, a Ctrl-C is noted (not raised inside Dask's start-up) and acted on once it
+        # stands. The workers are spawned with stdout and stderr on the null device: a Ctrl-C reaching the whole
+        # process group prints no traceback from them (they report through their futures), nothing they print
+        # reaches the report; they ignore SIGINT once up (the plugin, also on workers the nanny restarts).
+        main = threading.current_thread() is threading.main_thread()
+        noted: list[int] = []
+        old = signal.signal(signal.SIGINT, lambda *_: noted.append(1)) if main else None
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = os.dup(1), os.dup(2)  # stdout too: it carries the report
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        os.close(devnull)
+        try:
+            self._cluster = distributed.LocalCluster(
+                n_workers=self.jobs, threads_per_worker=1, processes=True, dashboard_address=None,
+                host="127.0.0.1", silence_logs=50)
+            self._client = distributed.Client(self._cluster)
+            self._client.register_plugin(NoSigintPlugin(), name="safetyfilter-no-sigint")
+        except Exception:
+            if not noted:
+                raise
+            # the Ctrl-C also reached a worker that was starting: Dask's start failed because of it
+            self._futures = []
+            if self._cluster is not None:
+                self.__exit__(KeyboardInterrupt, None, None)
+        finally:
+            for fd, copy in enumerate(saved, start=1):
+                os.dup2(copy, fd)
+                os.close(copy)
+            if main:
+                signal.signal(signal.SIGINT, old)
+        if noted:
+            if self._client is not None:
+                self.__exit__(KeyboardInterrupt, None, None)
+            raise KeyboardInterrupt
 
     def run(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Outcome]:
         """``fn(item)`` for every item, yielded as each finishes (completion order; serial: in order).
@@ -201,19 +230,14 @@ class Executor:
                 except Exception:  # the cluster may be gone already; closing follows either way
                     pass
             self._futures = []
-            self._client.close(timeout=2)
+            if self._client is not None:
+                self._client.close(timeout=2)
             if self._cluster is not None:
                 self._cluster.close(timeout=2)
         finally:
             if main:
                 signal.signal(signal.SIGINT, old)
             sys.stderr.flush()
-
-
-def _no_sigint_plugin():
-    """A Dask worker plugin: the worker ignores SIGINT (a terminal's Ctrl-C reaches the whole process group;
-    the client stops the work)."""
-    return NoSigintPlugin()
 
 
 try:  # the plugin class must be importable by name in the workers
