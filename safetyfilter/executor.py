@@ -82,6 +82,9 @@ class Executor:
         Address ``tcp://HOST:PORT`` of an existing Dask scheduler; overrides ``jobs``.
     worker_wait
         Seconds the executor waits while the cluster has no worker before it raises :class:`NoWorkersError`.
+    cluster
+        Start the local Dask cluster also for ``jobs == 1`` (one worker process; e.g. to measure Dask's
+        overhead per task against the in-process executor).
 
     Raises
     ------
@@ -93,7 +96,8 @@ class Executor:
         On entry: the scheduler cannot be reached (its address in the message).
     """
 
-    def __init__(self, jobs: int = 1, scheduler: str | None = None, worker_wait: float = 60.0) -> None:
+    def __init__(self, jobs: int = 1, scheduler: str | None = None, worker_wait: float = 60.0,
+                 cluster: bool = False) -> None:
         if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
             raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
         if scheduler is not None:
@@ -103,7 +107,7 @@ class Executor:
         if not worker_wait > 0:
             raise ValueError(f"worker_wait must be > 0 seconds, got {worker_wait!r}")
         self.jobs, self.scheduler, self.worker_wait = jobs, scheduler, worker_wait
-        self.kind = "remote" if scheduler else ("local" if jobs > 1 else "serial")
+        self.kind = "remote" if scheduler else ("local" if jobs > 1 or cluster else "serial")
         if self.kind != "serial":
             _import_distributed()
         self._cluster = self._client = None
