@@ -164,7 +164,7 @@ class Executor:
                 n_workers=self.jobs, threads_per_worker=1, processes=True, dashboard_address=None,
                 host="127.0.0.1", silence_logs=50)
             self._client = distributed.Client(self._cluster)
-            self._client.register_plugin(NoSigintPlugin(), name="safetyfilter-no-sigint")
+            self._client.register_plugin(_NoSigintPlugin(), name="safetyfilter-no-sigint")
         except Exception:
             if not noted:
                 raise
@@ -250,7 +250,7 @@ except ImportError:  # pragma: no cover - only the serial executor works then
     _WorkerPlugin = object
 
 
-class NoSigintPlugin(_WorkerPlugin):
+class _NoSigintPlugin(_WorkerPlugin):
     """Dask worker plugin of the local cluster: the worker ignores SIGINT."""
 
     def setup(self, worker) -> None:

@@ -2,7 +2,7 @@
 :class:`~safetyfilter.executor.Executor` (in this process, on a local Dask cluster, or on an existing one) and
 stored run by run in a :class:`~safetyfilter.store.ResultStore` (``safetyfilter sweep``).
 
-Parameters. ``--param NAME=V1,V2,...`` sweeps an option of the law (:data:`~safetyfilter.laws.LAW_OPTIONS`:
+Parameters. ``--param NAME=V1,V2,...`` sweeps an option of the law (``safetyfilter.laws.LAW_OPTIONS``:
 ``n``, ``g``, ``gamma_min``), of the backend (``rcond`` for ``analytic``; ``mode``, ``slack_penalty``, ... for
 ``qp:*``) or of the scenario (a keyword argument of its factory, ``safetyfilter.scenarios.get(name,
 **options)``: ``duration``, ``max_force``, ``plant_kind``, and whatever a scenario adds). A name is resolved

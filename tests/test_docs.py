@@ -13,7 +13,7 @@ import safetyfilter as sf
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
-SUBCOMMANDS = ("bench", "run", "list")
+SUBCOMMANDS = ("bench", "sweep", "run", "list")
 
 
 def help_text(*args: str) -> str:

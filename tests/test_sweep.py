@@ -285,3 +285,27 @@ def test_run_plot_to_a_bad_path_fails_before_simulating(tmp_path, capsys, plot, 
 def test_run_refuses_a_bad_duration_or_seed(capsys, args):
     assert main(["run", "paper-exp", *args]) == 2
     assert args[0] in capsys.readouterr().err
+
+
+# --- progress -------------------------------------------------------------------------------------------------
+
+@given(ok=st.integers(0, 50), failed=st.integers(0, 50), lost=st.integers(0, 5), left=st.integers(0, 50))
+def test_progress_bar_shows_done_failed_rate_and_time_left_on_a_terminal_only(ok, failed, lost, left):
+    import io
+    from unittest import mock
+
+    from rich.console import Console
+
+    from safetyfilter.sweep import Summary, progress_bar
+
+    total = ok + failed + lost + left
+    with mock.patch.object(sys.stderr, "isatty", return_value=False):
+        assert progress_bar(total) == (None, None)  # quiet when stderr is not a terminal
+    with mock.patch.object(sys.stderr, "isatty", return_value=True):
+        bar, update = progress_bar(total)
+    update(Summary(total=total, ok=ok, failed=failed, lost=lost))
+    console = Console(file=io.StringIO(), width=200)
+    console.print(bar.make_tasks_table(bar.tasks))
+    text = console.file.getvalue()
+    assert f"{ok + failed + lost}/{total}" in text and f"{failed + lost} failed" in text
+    assert "runs/min" in text and "left" in text
