@@ -145,9 +145,10 @@ def main(args) -> int:
     with store:
         from .sweep import pending
 
-        if not pending(runs, store, args.retry_failed):  # a complete store: no cluster to start
+        todo = len(pending(runs, store, args.retry_failed))
+        if not todo:  # a complete store: no cluster to start
             executor = Executor(1)
-        bar, update = progress_bar(len(runs))
+        bar, update = progress_bar(todo)  # the runs this sweep does (not those the store holds)
         summary = None
         try:
             with executor:

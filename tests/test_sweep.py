@@ -309,3 +309,15 @@ def test_progress_bar_shows_done_failed_rate_and_time_left_on_a_terminal_only(ok
     text = console.file.getvalue()
     assert f"{ok + failed + lost}/{total}" in text and f"{failed + lost} failed" in text
     assert "runs/min" in text and "left" in text
+
+
+@given(params=st.dictionaries(st.sampled_from(["law.n", "law.g", "scenario.max_force", "backend.rcond"]),
+                              st.integers(0, 100), max_size=4), seed=st.one_of(st.none(), st.integers(0, 10**6)))
+def test_run_key_does_not_depend_on_the_order_of_the_parameters(params, seed):
+    reordered = dict(reversed(list(params.items())))
+    assert run_key("paper-exp", "reduced", "analytic", params, seed) == \
+        run_key("paper-exp", "reduced", "analytic", reordered, seed)
+    if params:
+        changed = {k: v + 1 for k, v in params.items()}
+        assert run_key("paper-exp", "reduced", "analytic", changed, seed) != \
+            run_key("paper-exp", "reduced", "analytic", params, seed)

@@ -51,17 +51,22 @@ def wait_for(condition, timeout: float, what: str) -> None:
         time.sleep(0.05)
 
 
-def group_gone(pgid: int) -> bool:
-    """No live process left in the process group (zombies, already dead, are not counted: this container's
-    init may reap them late)."""
+def members(pgid: int) -> list[int]:
+    """The live processes of a process group (zombies, already dead, are not counted: this container's init may
+    reap them late)."""
+    out = []
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             fields = stat.read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
         if int(fields[2]) == pgid and fields[0] != "Z":
-            return False
-    return True
+            out.append(int(stat.parent.name))
+    return out
+
+
+def group_gone(pgid: int) -> bool:
+    return not members(pgid)
 
 
 def stored(path: Path) -> int:
@@ -159,11 +164,12 @@ def test_sigint_stops_a_sweep_keeps_the_finished_runs_and_resume_does_no_run_twi
 def test_sigint_stops_the_bench_and_prints_what_finished(tmp_path):
     args = ["-m", "safetyfilter", "bench", "--scenario", "paper-exp", "--scenario", "corner", "--law", "reduced",
             "--law", "conventional", "--law", "discrete", "--backend", "analytic", "--backend", "qp:daqp",
-            "--duration", "4", "--jobs", "2", "--format", "csv"]
+            "--duration", "30", "--jobs", "2", "--format", "csv"]  # runs of >= 1.5 s: it cannot end first
     proc = subprocess.Popen([sys.executable, *args], env=ENV, cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        time.sleep(5)  # the cluster starts and the first runs finish (the outcome is checked either way)
+        wait_for(lambda: len(members(proc.pid)) >= 3, 60, "the workers")  # the bench and its two workers
+        time.sleep(3)  # the first runs may finish (the outcome is checked either way)
         os.killpg(proc.pid, signal.SIGINT)
         out, err = proc.communicate(timeout=30)
         wait_for(lambda: group_gone(proc.pid), 10, "the workers to stop")
