@@ -9,8 +9,8 @@ from pathlib import Path
 
 EPILOG = """\
 examples:
-  safetyfilter sweep --scenario paper-exp --param n=1,2,3 --param g=0.1,0.5 --episodes 5 --duration 1
-  safetyfilter sweep --scenario paper-exp --param n=1,2,3 --param g=0.1,0.5 --episodes 5 --duration 1 --resume
+  safetyfilter sweep --scenario paper-exp --param n=2,5,10 --param g=0.2,0.5 --episodes 5 --duration 1
+  safetyfilter sweep --scenario paper-exp --param n=2,5,10 --param g=0.2,0.5 --episodes 10 --duration 1 --resume
   safetyfilter sweep --scenario paper-exp --param max_force=40,80 --scheduler tcp://10.0.0.5:8786
   safetyfilter sweep --store sweep.sqlite --export runs.csv        # export only
 
