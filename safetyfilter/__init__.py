@@ -6,7 +6,7 @@ The data flow: state -> system kinematics -> constraint rows (h, hdot, A, b) -> 
 -> backend (u) -> integrator.
 """
 
-from . import control, metrics, scenarios
+from . import _compat
 from .backends import AnalyticBackend, Backend, CvxpyBackend, Problem, QPBackend, Status, backend, backend_names
 from .braking import BrakingCapacity, braking_capacity
 from .constraints import (
@@ -21,9 +21,12 @@ from .constraints import (
     Sphere,
     joint_limits,
 )
-from .control import ComputedTorquePlant, JointSpaceNominal
 from .errors import ConfigurationError, SafetyFilterError, SolverNotInstalledError, StateError
 from .filter import FilterResult, SafetyFilter
+from .harness import control, metrics, scenarios
+from .harness.control import ComputedTorquePlant, JointSpaceNominal
+from .harness.metrics import evaluate
+from .harness.simulation import Trajectory, simulate
 from .laws import (
     LAW_NAMES,
     ChatteringReduction,
@@ -36,11 +39,11 @@ from .laws import (
     stopping_distance,
     stopping_distance_inverse,
 )
-from .metrics import evaluate
-from .sim import Trajectory, simulate
 from .systems import CartesianState, CartesianSystem, FrameKinematics, JointState, Manipulator
 
 __version__ = "0.1.0"
+
+_compat.install()  # the old module paths (safetyfilter.sim, ...) as aliases
 
 
 def __getattr__(name: str):
@@ -48,7 +51,7 @@ def __getattr__(name: str):
     if name == "plotting":
         import importlib
 
-        return importlib.import_module(".plotting", __name__)
+        return importlib.import_module(".harness.plotting", __name__)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [

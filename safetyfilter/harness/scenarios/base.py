@@ -9,12 +9,12 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import as_vector, positive
-from ..constraints import Constraint, ConstraintSet
-from ..control.nominal import Nominal
-from ..control.plant import Plant
-from ..control.reference import Reference
-from ..control.wrench import WrenchProfile
+from ..._validation import as_vector, positive
+from ...constraints import Constraint, ConstraintSet
+from ..nominal.base import Nominal
+from ..nominal.references import Reference
+from ..plants.base import Plant
+from ..wrenches import WrenchProfile
 
 LAW_PARAMETERS = ("n", "g", "gamma_min")
 """Law parameters a scenario may carry (see :func:`~safetyfilter.make_law`)."""
@@ -92,8 +92,8 @@ class Scenario:
         if unknown:
             raise ValueError(f"law_params: unknown {unknown}; allowed: {list(LAW_PARAMETERS)}")
         set_(self, "law_params", dict(self.law_params))
-        from ..backends.registry import QP_OPTIONS
-        from ..errors import check_options
+        from ...backends.registry import QP_OPTIONS
+        from ...errors import check_options
 
         check_options(self.backend_options, QP_OPTIONS, "Scenario.backend_options (options of the qp backends)")
         set_(self, "backend_options", dict(self.backend_options))

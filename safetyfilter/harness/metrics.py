@@ -215,8 +215,8 @@ def row_groups(traj) -> tuple[str, ...]:
     """The :data:`ROW_GROUPS` key of each row of a run (in the order of ``traj.labels``), from its constraint's
     kind: ``pos`` (m), ``rot`` (rad), ``joint`` (rad), ``jvel`` (rad/s), ``other`` (rows whose unit the
     package does not know: :class:`~safetyfilter.FunctionConstraint` and a user's own classes)."""
-    from .constraints import JointPositionLimits, JointVelocityLimits, OrientationCone, Sphere
-    from .constraints.cartesian import LinearPositionConstraint
+    from ..constraints import JointPositionLimits, JointVelocityLimits, OrientationCone, Sphere
+    from ..constraints.cartesian import LinearPositionConstraint
 
     kinds = ((LinearPositionConstraint, "pos"), (Sphere, "pos"), (OrientationCone, "rot"),
              (JointPositionLimits, "joint"), (JointVelocityLimits, "jvel"))

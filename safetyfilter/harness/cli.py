@@ -95,7 +95,7 @@ def _table(report: dict) -> str:
 
 def _run(args) -> int:
     import safetyfilter as sf
-    from safetyfilter import bench, metrics, report
+    from safetyfilter.harness import bench, metrics, report
 
     if args.scenario not in sf.scenarios.names():
         return _fail(f"unknown scenario {args.scenario!r}; choose one of {', '.join(sf.scenarios.names())}")
@@ -127,7 +127,7 @@ def _run(args) -> int:
     names = ("scenario", "law", "backend", "error", "overshoot_rows")
     measured = {k: v for k, v in cell.items() if k not in names}
     if args.plot:
-        from safetyfilter.plotting import plot_run
+        from safetyfilter.harness.plotting import plot_run
 
         plot_run(traj, args.plot)
     if args.format == "json":
@@ -185,8 +185,8 @@ def _bench(args) -> int:
 
 def _list() -> int:
     import safetyfilter as sf
-    from safetyfilter import bench
     from safetyfilter.backends import registry
+    from safetyfilter.harness import bench
 
     print("scenarios:")
     for name in sf.scenarios.names():
@@ -209,7 +209,7 @@ def _list() -> int:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.version:
-        from . import __version__
+        from .. import __version__
 
         print(__version__)
         return 0

@@ -20,18 +20,18 @@ from typing import Any
 
 import numpy as np
 
-from .backends import Backend, Status
-from .backends import backend as make_backend
-from .backends.registry import ANALYTIC_OPTIONS, QP_OPTIONS
-from .constraints import ConstraintSet
-from .constraints.batch import h_along
-from .control.plant import Plant, state_fields
-from .errors import ConfigurationError
-from .fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS, STEP_FIELDS
-from .filter import SafetyFilter, check_dt
-from .laws import LAW_NAMES, LAW_OPTIONS, Law, make_law
+from ..backends import Backend, Status
+from ..backends import backend as make_backend
+from ..backends.registry import ANALYTIC_OPTIONS, QP_OPTIONS
+from ..constraints import ConstraintSet
+from ..constraints.batch import h_along
+from ..errors import ConfigurationError
+from ..fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS, STEP_FIELDS
+from ..filter import SafetyFilter, check_dt
+from ..laws import LAW_NAMES, LAW_OPTIONS, Law, make_law
+from ..systems import CartesianSystem
+from .plants.base import Plant, state_fields
 from .scenarios.base import Scenario
-from .systems import CartesianSystem
 
 STATUS_LEGEND = tuple(str(s) for s in Status)
 """Every status name, in :class:`Status` order (``Trajectory.status_legend``)."""

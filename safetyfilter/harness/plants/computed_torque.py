@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from .._validation import as_vector, positive
-from ..systems.manipulator import JointState, Manipulator
-from .plant import Plant
+from ..._validation import as_vector, positive
+from ...systems.manipulator import JointState, Manipulator
+from ..plants.base import Plant
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 INTEGRATORS = ("explicit", "semi-implicit")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .laws import LAW_NAMES
+from ..laws import LAW_NAMES
 
 
 @dataclass(frozen=True)

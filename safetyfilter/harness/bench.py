@@ -29,10 +29,10 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..backends.registry import backend as make_backend
+from ..backends.registry import backend_names
+from ..laws import LAW_NAMES, make_law
 from . import report, scenarios
-from .backends.registry import backend as make_backend
-from .backends.registry import backend_names
-from .laws import LAW_NAMES, make_law
 from .metrics import METRIC_NAMES, ROW_GROUPS, evaluate, overshoot_by_group, overshoot_by_row
 from .suites import SUITES, Suite
 
@@ -186,7 +186,7 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None)
     ValueError, TypeError, ImportError
         From the scenario, law or backend (an unknown name, a bad option, a missing extra).
     """
-    from .sim import simulate
+    from .simulation import simulate
 
     row: dict = {"scenario": scenario, "law": law, "backend": backend}
     scen = scenarios.get(scenario, **dict(options or {}))
@@ -365,7 +365,7 @@ def plot_scenario(scenario: str, laws: Sequence[str], backend: str, path: str | 
     """A figure comparing the laws on one scenario (one backend); returns the path written, or a line saying
     why there is none (a figure that fails is reported, not a crash of the bench)."""
     from .plotting import plot_comparison
-    from .sim import simulate
+    from .simulation import simulate
 
     try:
         runs = {}

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validation import as_vector, positive
-from .reference import smoothstep
+from .nominal.references import smoothstep
 
 
 class WrenchProfile:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...systems import CartesianState, CartesianSystem
 from ..control import FixedPose, Push, Pushes
-from ..systems import CartesianState, CartesianSystem
 from .base import Scenario
 from .paper import EXPERIMENT_BOX, TABLE_I, _common_params, admittance, experiment_constraints, plant
 from .registry import register

@@ -6,11 +6,11 @@ import functools
 
 import numpy as np
 
-from ..constraints import CartesianBox, ConstraintSet, OrientationCone, joint_limits
+from ...constraints import CartesianBox, ConstraintSet, OrientationCone, joint_limits
+from ...rotations import from_matrix
+from ...systems import Manipulator
+from ...systems import panda as _panda
 from ..control import ComputedTorquePlant, FixedPose, JointSpaceNominal, PerfectTracking, Push, Pushes, RandomPushes
-from ..rotations import from_matrix
-from ..systems import Manipulator
-from ..systems import panda as _panda
 from .base import Scenario
 from .limits import SLACK_PENALTY
 from .paper import EXPERIMENT_BOX, TABLE_I, _common_params, admittance

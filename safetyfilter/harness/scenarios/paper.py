@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..constraints import CartesianBox, ConstraintSet, OrientationCone
+from ...constraints import CartesianBox, ConstraintSet, OrientationCone
+from ...systems import CartesianState, CartesianSystem
 from ..control import (
     CartesianAdmittance,
     FixedPose,
@@ -17,7 +18,6 @@ from ..control import (
     Reference,
     smoothstep,
 )
-from ..systems import CartesianState, CartesianSystem
 from .base import Scenario
 from .registry import register
 

@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .._validation import as_unit_quaternion, as_vector
+from ..._validation import as_unit_quaternion, as_vector
 
 
 def smoothstep(t, start: float, end: float) -> np.ndarray:

@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validation import positive
-from .errors import ConfigurationError, check_options
+from .._validation import positive
+from ..errors import ConfigurationError, check_options
 
 _INF = np.inf
 VARIANTS = ("corrected", "paper")

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .constraints import CartesianBox, JointPositionLimits, JointVelocityLimits, OrientationCone
+from ..constraints import CartesianBox, JointPositionLimits, JointVelocityLimits, OrientationCone
 from .metrics import ROW_GROUPS, row_groups
 
 _AXES = "xyz"

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from .._validation import as_vector
-from ..systems.manipulator import JointState, Manipulator
-from .nominal import Nominal
+from ..._validation import as_vector
+from ...systems.manipulator import JointState, Manipulator
+from ..nominal.base import Nominal
 
 try:  # Eigen's SVD through eigenpy (Pinocchio's own bindings need it): half the cost of numpy's on a 6 x 7 J
     import eigenpy

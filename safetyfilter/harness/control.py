@@ -1,13 +1,13 @@
 """Control around the safety filter: the nominal admittance, references, human wrenches, tracking robots."""
 
-from .admittance import CartesianAdmittance
-from .computed_torque import ComputedTorquePlant
-from .joint_nominal import JointSpaceNominal
-from .nominal import Nominal
-from .pd import PDDoubleIntegrator
-from .plant import PerfectTracking, Plant, state_fields
-from .reference import FixedPose, PoseTrajectory, Reference, quat_from_rotvec, smoothstep
-from .wrench import Push, Pushes, RandomPushes, SampledWrench, WrenchProfile, ZeroWrench
+from .nominal.admittance import CartesianAdmittance
+from .nominal.base import Nominal
+from .nominal.joint_space import JointSpaceNominal
+from .nominal.references import FixedPose, PoseTrajectory, Reference, quat_from_rotvec, smoothstep
+from .plants.base import PerfectTracking, Plant, state_fields
+from .plants.computed_torque import ComputedTorquePlant
+from .plants.double_integrator import PDDoubleIntegrator
+from .wrenches import Push, Pushes, RandomPushes, SampledWrench, WrenchProfile, ZeroWrench
 
 __all__ = [
     "CartesianAdmittance",

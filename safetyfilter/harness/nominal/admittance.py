@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_vector
-from .nominal import Nominal
-from .reference import FixedPose, Reference
+from ..._validation import as_vector
+from ..nominal.base import Nominal
+from ..nominal.references import FixedPose, Reference
 
 
 def _diagonal(value, name: str, *, strict: bool) -> tuple[float, float, float]:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 
-from .._validation import positive
-from .plant import Plant
+from ..._validation import positive
+from ..plants.base import Plant
 
 
 class PDDoubleIntegrator(Plant):

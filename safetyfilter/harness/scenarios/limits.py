@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..constraints import CartesianBox, ConstraintSet, HalfSpace
+from ...constraints import CartesianBox, ConstraintSet, HalfSpace
+from ...systems import CartesianState, CartesianSystem
 from ..control import FixedPose, Push, Pushes
-from ..systems import CartesianState, CartesianSystem
 from .base import Scenario
 from .paper import EXPERIMENT_BOX, TABLE_I, _common_params, admittance, plant
 from .registry import register
