@@ -9,14 +9,15 @@ from collections.abc import Iterable
 import numpy as np
 
 from .backends.analytic import AnalyticBackend, _BoundAnalytic
-from .backends.base import Backend, Problem, Status
+from .backends.base import Backend
 from .backends.qp import _BoundQP
 from .braking import check_constant_rows, out_of_reach_detail
 from .constraints.base import Constraint
 from .constraints.set import ConstraintSet
 from .errors import ConfigurationError, StateError
 from .fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS
-from .laws import InvarianceLaw, Law, LawResult
+from .laws import InvarianceLaw, Law
+from .problem import LawResult, Problem, Status
 from .systems.cartesian import CartesianSystem
 
 _DT_RTOL = 1e-9

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from ..errors import ConfigurationError
-from ..laws import LawResult
+from ..problem import LawResult
 from .adapter import QPSolver, make_solver
 from .analytic import MAX_ROUNDS, AnalyticBackend
 from .base import Backend, BoundBackend, Problem, Status

@@ -1,0 +1,82 @@
+"""The conventional invariance law, the seed's eq. (13)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import RECOVERY_STALL_TIME, RECOVERY_STEPS, Law, _Kernel
+
+
+class InvarianceLaw(Law):
+    """The conventional invariance law, seed eq. (13), as an upper bound on the pseudo input.
+
+    Active rows ``K = {Phi >= 0}`` with ``Phi`` from (6). On an active row ``z = min(z_nom, zhat)`` with
+    ``zhat = 0`` if ``hdot < 0`` (moving away: do not accelerate back) and ``zhat = gamma`` otherwise. This is
+    (13) case by case: ``z_nom`` if ``Phi < 0``, or ``hdot < 0`` and ``z_nom <= 0``, or ``z_nom <= gamma``; ``0``
+    if ``hdot < 0`` and ``z_nom > 0``; ``gamma`` otherwise. Relative-degree-1 rows: ``zhat = gamma``. No ``dt``:
+    the law is continuous-time, and in discrete time it chatters along a boundary (seed section IV).
+
+    *Far outside the set.* (13) lets a violated row that has turned back coast home at the rate it had when it
+    turned (at most ``T |gamma|``): from a metre outside, under an outward push, that takes minutes. So, with
+    ``recovery=True`` (the default), a row deeper than ``d = 100 T^2 |gamma|`` outside (1.8 mm for ``T`` = 1 ms
+    and ``gamma`` = -18; ``T`` is the filter's step) is braked back at ``gamma`` until it returns at least at
+    ``sqrt(2 |gamma| h)``: it comes back from depth ``h`` in about ``2 sqrt(2 h / |gamma|)`` seconds, whatever
+    the nominal command does, and crosses the last ``d`` at ``sqrt(2 |gamma| d)`` or faster. Within ``d``
+    (which holds the law's own penetration from contacts up to about 1 m/s) a violated row is braked back only
+    if it returns slower than ``h / (2 s)``: (13) leaves a row that its last braking step left at
+    ``hdot = -1e-17`` coasting there for ever; one more step at ``gamma`` sends it home in ``h / (T |gamma|)``.
+    In sampled runs that rule fires rarely (after a braking step ``|hdot|`` is up to ``T |gamma|``, far above
+    ``h / 2 s``): on ``paper-sim``, ``paper-exp``, ``corner`` and ``overconstrained`` the results are those of (13)
+    to the last digit; inside the set this is (13) exactly. Without a step (no ``dt`` anywhere) ``d = 0``.
+    ``recovery=False``: (13) as printed everywhere.
+    """
+
+    name = "conventional"
+
+    def __init__(self, recovery: bool = True):
+        if not isinstance(recovery, bool):
+            raise TypeError(f"recovery must be True or False, got {recovery!r}")
+        self.recovery = recovery
+
+    def describe(self) -> dict:
+        return {"law": self.name, "recovery": self.recovery}
+
+    def _kernel(self, gamma, rd, dt):
+        return _ConventionalKernel(self, gamma, rd, dt)
+
+
+class _ConventionalKernel(_Kernel):
+    def __init__(self, law: InvarianceLaw, gamma, rd, dt):
+        super().__init__(law, gamma, rd, dt)
+        # within this depth outside the set the law is (13) as printed (see InvarianceLaw)
+        self.recovery_depth = np.full(self.m, 0.0) if dt is None else RECOVERY_STEPS * dt * dt * -gamma
+        self.inv_stall = np.full(self.m, 1.0 / RECOVERY_STALL_TIME)
+
+    def evaluate(self, h, hdot, z_nom):
+        out = self.out
+        self._start(h, hdot, z_nom)
+        self._phi_continuous(h, hdot)
+        np.greater_equal(out.phi, self._zeros, out=out.active)
+        if not self.any(out.active):
+            return self._idle(z_nom)
+        self._flag_violated(h)
+        out.zhat[:] = self.gamma
+        # "moving away" (zhat = 0) is hdot < -sqrt(2a h) deeper than the depth (else brake back at gamma: a row
+        # that turned would coast home at the rate it had, for minutes under an outward push), hdot < -h / 2 s
+        # within it (so a row cannot stall outside at hdot = -1e-17), and hdot < 0 inside the set: (13)
+        t = self._t
+        if self.law.recovery:
+            g = self._g
+            np.maximum(h, self._zeros, out=t)
+            np.multiply(t, self.inv_stall, out=g)  # within the depth: h / RECOVERY_STALL_TIME
+            t *= self.two_a
+            np.sqrt(t, out=t)  # deeper: sqrt(2a h)
+            np.less_equal(h, self.recovery_depth, out=self._mask)
+            np.copyto(t, g, where=self._mask)
+            np.negative(t, out=t)
+        else:
+            t.fill(0.0)
+        np.less(hdot, t, out=self._mask)
+        self._mask &= self.rd2
+        np.copyto(out.zhat, self._zeros, where=self._mask)
+        return self._finish_bound(z_nom)

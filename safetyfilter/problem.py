@@ -1,0 +1,118 @@
+"""What a law hands a backend and what a step reports: :class:`LawResult`, :class:`Problem`, :class:`Status`.
+
+A neutral module: laws produce a :class:`LawResult`, the filter fills a :class:`Problem` with it, backends read
+the problem and answer with a :class:`Status`. Neither laws nor backends import each other.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+_INF = np.inf
+
+
+@dataclass(eq=False)
+class LawResult:
+    """Per-row output of a law (see :mod:`safetyfilter.laws`). Arrays of the kernel, reused every step.
+
+    Besides the law's own outputs it carries, for the backends:
+
+    - ``violated`` (``h > VIOLATION_TOL``) and ``any_violated``: rows the state is already outside of;
+    - ``bound``, via :meth:`fill_bound`: an upper bound on the pseudo input of *every* row, for the rows that a
+      correction of other rows could push out (coupled rows). On active rows it is ``zhat``; on the others it
+      is ``max(guard, z_nom)``, with ``guard`` the largest ``z`` that keeps the row inside the law's own kernel
+      at the next Euler step (``+inf`` for a law that has no step model): a correction may push an inactive
+      row no further than the nominal command would, and never out of its kernel.
+    """
+
+    phi: np.ndarray
+    active: np.ndarray
+    binding: np.ndarray
+    zhat: np.ndarray
+    z: np.ndarray
+    any_binding: bool = False
+    violated: np.ndarray | None = None
+    any_violated: bool = False
+    bound: np.ndarray | None = None
+    _filler: object = field(default=None, repr=False)
+    _bound_ready: bool = field(default=False, repr=False)
+
+    def __post_init__(self):
+        m = self.phi.shape[0]
+        if self.violated is None:
+            self.violated = np.zeros(m, bool)
+        if self.bound is None:
+            self.bound = np.full(m, _INF)
+
+    @classmethod
+    def empty(cls, m: int) -> LawResult:
+        return cls(np.zeros(m), np.zeros(m, bool), np.zeros(m, bool), np.full(m, _INF), np.zeros(m))
+
+    def fill_bound(self) -> np.ndarray:
+        """``bound`` for this step (computed on first use: steps where nothing binds never need it).
+
+        A result built by hand (no law behind it) has no guards: its bound is ``zhat``."""
+        if self._filler is None:
+            return self.bound if self._bound_ready else self.zhat
+        if not self._bound_ready:
+            self._filler()
+            self._bound_ready = True
+        return self.bound
+
+    def copy(self) -> LawResult:
+        bound = self.fill_bound().copy()
+        return LawResult(self.phi.copy(), self.active.copy(), self.binding.copy(), self.zhat.copy(),
+                         self.z.copy(), self.any_binding, self.violated.copy(), self.any_violated, bound,
+                         _bound_ready=True)
+
+
+class Status(str, Enum):
+    """What a filter step did. Every :class:`~safetyfilter.FilterResult` carries one.
+
+    - ``ok``: no row binds, ``u = u_nom``;
+    - ``corrected``: ``u`` corrected and every constraint of the backend met;
+    - ``overconstrained``: analytic backend with more active rows than inputs or a rank-deficient ``A_K``:
+      ``u`` is the least-squares correction, the rows are not all met;
+    - ``relaxed``: QP infeasible as posed, solved with slack on the rows (``slack`` says by how much), within
+      the input bounds and violating the rows no more than the fallback would;
+    - ``inaccurate``: the solver returned, but its solution violates its own rows or bounds by more than 1e-6
+      (a solution outside the input bounds is clipped into them: a command outside them is never returned);
+    - ``fallback``: the solver failed (error, NaN or inf, a malformed solution, infeasible without slack, or a
+      solution worse than the fallback); ``u`` is the documented fallback of the backend, or the filter's last
+      resort when the backend itself fails (:class:`~safetyfilter.SafetyFilter`);
+    - ``recovering``: the state is outside the set (some row has ``h > 1e-9``); ``u`` holds every row that
+      holds and brings the violated rows back as fast as those rows and the input bounds allow (strict
+      priority: where both cannot be had, the held rows win and ``detail`` says so). It replaces ``ok`` and
+      ``corrected`` until the state is admissible again; a failed step is still ``fallback``.
+
+    Every status but ``ok`` and ``corrected`` comes with ``FilterResult.detail`` saying why.
+    """
+
+    OK = "ok"
+    CORRECTED = "corrected"
+    OVERCONSTRAINED = "overconstrained"
+    RELAXED = "relaxed"
+    INACCURATE = "inaccurate"
+    FALLBACK = "fallback"
+    RECOVERING = "recovering"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+@dataclass(eq=False)
+class Problem:
+    """One step's data, filled in place by the filter and read by the backend.
+
+    ``A`` (m, nu), ``b`` (m,) of ``z = A u + b`` over all rows; ``law`` holds ``active``, ``zhat``, ``z`` (the
+    law's target, ``FilterResult.z_law``), ``binding``. Backends must not modify these arrays.
+    """
+
+    u_nom: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+    z_nom: np.ndarray
+    law: LawResult
