@@ -87,3 +87,20 @@ def unit_vector(value, name: str) -> np.ndarray:
     if norm < 1e-12:
         raise ValueError(f"{name} must be a non-zero 3-vector, got {v.tolist()}")
     return v / norm
+
+
+def as_poses(positions, quaternions) -> tuple[np.ndarray, np.ndarray]:
+    """Poses along a trajectory: ``positions`` (N, 3) and unit ``quaternions`` (w, x, y, z) (N, 4), one N, finite.
+
+    Quaternions are taken as given (a recorded trajectory is normalized by the system that produced it)."""
+    P = np.asarray(positions, dtype=float)
+    Q = np.asarray(quaternions, dtype=float)
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"positions must have shape (N, 3), got shape {P.shape}")
+    if Q.ndim != 2 or Q.shape[1] != 4:
+        raise ValueError(f"quaternions must have shape (N, 4) (w, x, y, z), got shape {Q.shape}")
+    if P.shape[0] != Q.shape[0]:
+        raise ValueError(f"positions and quaternions must have one length, got {P.shape[0]} and {Q.shape[0]}")
+    check_finite(P, "positions")
+    check_finite(Q, "quaternions")
+    return P, Q

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_gamma
+from .._validation import as_gamma, as_poses
+from ..rotations import quat_to_matrix
 from ..systems.base import FrameKinematics
 
 
@@ -57,6 +58,39 @@ class Constraint:
         self.prepare(G, c)
         self.evaluate(kin, h, hdot, G, c)
         return h
+
+    def values_along(self, positions, quaternions) -> np.ndarray:
+        """``h`` at every pose of a trajectory (after a run, e.g. on the tracking robot's recorded poses).
+
+        This default calls :meth:`value` once per pose; the rows the library defines on the Cartesian system
+        override it with a few array operations over all poses.
+
+        Parameters
+        ----------
+        positions : numpy.ndarray
+            Frame positions, shape (N, 3).
+        quaternions : numpy.ndarray
+            Frame orientations as unit quaternions ``(w, x, y, z)``, shape (N, 4).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``h``, shape (N, size): row ``k`` is :meth:`value` at pose ``k``.
+
+        Raises
+        ------
+        ValueError
+            ``positions`` or ``quaternions`` of the wrong shape, of different lengths, or not finite; a
+            joint-space constraint (its rows need the joint state, not a frame pose).
+        """
+        P, Q = as_poses(positions, quaternions)
+        if self.space != "task":
+            raise ValueError(f"{self.name}: joint-space rows need the joint state; evaluate them with the "
+                             "system's kinematics")
+        out = np.empty((P.shape[0], self.size))
+        for k in range(P.shape[0]):
+            out[k] = self.value(P[k], quat_to_matrix(Q[k]))
+        return out
 
     def __len__(self) -> int:
         return self.size

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_matrix, as_vector
+from .._validation import as_matrix, as_poses, as_vector
 from .base import Constraint
 
 _MIN_NORMAL = 1e-12
@@ -35,6 +35,11 @@ class LinearPositionConstraint(Constraint):
         self.S.dot(kin.position, out=h)
         h -= self.d
         self._G.dot(kin.twist, out=hdot)
+
+    def values_along(self, positions, quaternions) -> np.ndarray:
+        """``h = S p - d`` at every pose, in one product (see :meth:`Constraint.values_along`)."""
+        P, _ = as_poses(positions, quaternions)
+        return P @ self.S.T - self.d
 
 
 class CartesianBox(LinearPositionConstraint):
@@ -144,3 +149,9 @@ class Sphere(Constraint):
         np.multiply(n, s, out=G[:, :3])
         G[:, 3:] = 0.0
         np.multiply((v @ v - nv * nv) * inv, s, out=c)
+
+    def values_along(self, positions, quaternions) -> np.ndarray:
+        """``h = s (|p - c| - r)`` at every pose, for every centre at once (see :meth:`Constraint.values_along`)."""
+        P, _ = as_poses(positions, quaternions)
+        rho = np.linalg.norm(P[:, None, :] - self.center[None], axis=2)
+        return self._sign * (rho - self.radius)

@@ -7,8 +7,9 @@ import math
 
 import numpy as np
 
-from .._validation import as_gamma, unit_vector
+from .._validation import as_gamma, as_poses, unit_vector
 from .base import Constraint
+from .batch import rotate_batch
 
 _DEGENERATE = 1e-9
 
@@ -144,6 +145,18 @@ class OrientationCone(Constraint):
         if z == 0.0:
             return alpha
         return np.where(alpha < z, (alpha * alpha + z * z) / (2.0 * z), alpha)
+
+    def values_along(self, positions, quaternions) -> np.ndarray:
+        """``h`` of both forms at every pose, vectorized over poses (see :meth:`Constraint.values_along`)."""
+        _, Q = as_poses(positions, quaternions)
+        y = rotate_batch(Q, self.axis)
+        s = np.linalg.norm(np.cross(self.reference, y), axis=1)
+        f = self.regularized(np.arctan2(s, y @ self.reference))
+        out = np.empty((Q.shape[0], self.size))
+        out[:, 0] = f - self.max_angle
+        if self.through_axis:  # the far row
+            out[:, 1] = -f - self.max_angle + 2.0 * self.axis_zone
+        return out
 
     def evaluate(self, kin, h, hdot, G, c) -> None:
         # Scalar arithmetic: one row of 3-vectors is faster in floats than in numpy calls.
