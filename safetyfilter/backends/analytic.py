@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg.lapack import dposv as _posv
 
 from ..errors import ConfigurationError
 from .base import Backend, BoundBackend, Problem, Status
+
+
+def _lapack_posv():
+    # scipy.linalg costs ~0.3 s to import: loaded when a filter binds this backend, not by ``import safetyfilter``
+    from scipy.linalg.lapack import dposv
+
+    return dposv
 
 _PARALLEL_TOL = 1e-9
 _BOUND_TOL = 1e-9
@@ -75,6 +81,7 @@ class _BoundAnalytic(BoundBackend):
         self._z_rec = np.zeros(m)
         self._held = np.zeros(m, bool)
         self._zeros = np.zeros(nu)
+        self._posv = _lapack_posv()
 
     def solve(self, problem: Problem) -> Status:
         law, u = problem.law, self.u
@@ -204,7 +211,7 @@ class _BoundAnalytic(BoundBackend):
         M = A_K.dot(A_K.T)
         scale = max(M.diagonal().tolist())
         # LAPACK's Cholesky solve in one call (numpy.linalg costs ~10x more on small matrices)
-        factor, y, info = _posv(M, r)
+        factor, y, info = self._posv(M, r)
         if info != 0 or min(factor.diagonal().tolist()) ** 2 <= self.backend.rcond * scale:
             return None
         return A_K.T.dot(y)

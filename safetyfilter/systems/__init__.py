@@ -1,8 +1,23 @@
-"""Systems give the frame quantities constraint rows need (docs/concepts.md)."""
+"""Systems give the frame quantities constraint rows need (docs/concepts.md).
+
+:class:`Manipulator` (and :class:`ManipulatorKinematics`) load Pinocchio: they are imported on first use, so
+``import safetyfilter`` does not load it.
+"""
+
+import importlib
 
 from .base import FrameKinematics, System
 from .cartesian import CartesianKinematics, CartesianState, CartesianSystem
-from .manipulator import JointState, Manipulator, ManipulatorKinematics
+from .joint_state import JointState
+
+_PINOCCHIO = ("Manipulator", "ManipulatorKinematics")
+
+
+def __getattr__(name: str):
+    if name in _PINOCCHIO:
+        return getattr(importlib.import_module(".manipulator", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["CartesianKinematics", "CartesianState", "CartesianSystem", "FrameKinematics", "JointState", "Manipulator",
            "ManipulatorKinematics", "System"]

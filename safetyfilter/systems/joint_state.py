@@ -1,0 +1,30 @@
+"""The joint state of a :class:`~safetyfilter.Manipulator`, in a module without Pinocchio (importing it is cheap)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validation import as_vector
+
+
+class JointState:
+    """Joint position ``q`` (nq,) and velocity ``v`` (nv,), copied and validated (1-D, no NaN or inf).
+
+    The sizes are checked against a robot by :meth:`Manipulator.validate_state` (or :meth:`Manipulator.state`,
+    which builds a state and checks it). ``nq == nv`` for revolute and prismatic joints; Pinocchio's
+    configuration space is used as is for others (a continuous joint has ``nq = 2``: ``(cos, sin)``).
+    """
+
+    __slots__ = ("q", "v")
+
+    def __init__(self, q, v=None):
+        self.q = as_vector(q, "q")
+        self.v = np.zeros_like(self.q) if v is None else as_vector(v, "v")
+
+    def copy(self) -> JointState:
+        new = JointState.__new__(JointState)
+        new.q, new.v = self.q.copy(), self.v.copy()
+        return new
+
+    def __repr__(self) -> str:
+        return f"JointState(q={np.array2string(self.q)}, v={np.array2string(self.v)})"

@@ -1,0 +1,125 @@
+"""``import safetyfilter`` is light (no Pinocchio, matplotlib, QP solver, scipy or harness), Pinocchio loads
+when a Manipulator is used, and every 0.1 import path and top-level name still resolves to the object that
+now lives in its subpackage."""
+
+import importlib
+import subprocess
+import sys
+
+import pytest
+
+import safetyfilter as sf
+
+HEAVY = ("pinocchio", "matplotlib", "proxsuite", "osqp", "qpsolvers", "cvxpy", "clarabel", "piqp", "highspy",
+         "scipy", "safetyfilter.harness", "rich")
+
+
+def loaded_after(code: str) -> set[str]:
+    """The heavy modules in ``sys.modules`` of a fresh interpreter after running ``code``."""
+    probe = f"{code}\nimport sys\nprint(' '.join(m for m in {HEAVY!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    return set(out.stdout.split())
+
+
+def test_import_loads_no_robot_model_plotting_solver_or_harness():
+    assert loaded_after("import safetyfilter") == set()
+
+
+def test_a_filter_on_the_cartesian_system_needs_no_solver_but_the_default():
+    code = ("import numpy as np, safetyfilter as sf\n"
+            "f = sf.SafetyFilter([sf.CartesianBox([-1, -1, -1], [1, 1, 1], -18.0)], "
+            "law=sf.make_law('reduced', dt=1e-3), backend=sf.backend('qp:daqp'))\n"
+            "state = sf.CartesianState(position=[0.99, 0, 0], velocity=[1.0, 0, 0])\n"
+            "assert f.step(state, np.zeros(6)).status is not sf.Status.OK")
+    assert loaded_after(code) <= {"scipy"}  # the analytic fallback's LAPACK: daqp is not in HEAVY
+
+
+def test_pinocchio_loads_when_a_manipulator_is_used():
+    assert "pinocchio" in loaded_after("import safetyfilter as sf\nsf.Manipulator")
+    assert "pinocchio" not in loaded_after("import safetyfilter as sf\nsf.JointState([0.0, 1.0])")
+
+
+def test_the_top_level_is_what_a_user_of_the_filter_needs():
+    assert 20 <= len(sf.__all__) <= 32
+    for name in sf.__all__:
+        assert getattr(sf, name) is not None
+    assert not any(name in sf.__all__ for name in ("simulate", "evaluate", "scenarios", "control", "harness"))
+
+
+OLD_TOP_LEVEL = (
+    "LAW_NAMES AnalyticBackend Backend BrakingCapacity CartesianBox CartesianState CartesianSystem "
+    "ChatteringReduction ComputedTorquePlant ConfigurationError Constraint ConstraintSet CvxpyBackend "
+    "DiscreteInvarianceLaw FilterResult FrameKinematics FunctionConstraint HalfSpace InvarianceLaw "
+    "JointPositionLimits JointSpaceNominal JointState JointVelocityLimits Law LawResult Manipulator "
+    "OrientationCone Problem QPBackend SafetyFilter SafetyFilterError SolverNotInstalledError Sphere StateError "
+    "Status Trajectory __version__ backend backend_names braking_capacity control evaluate invariance_function "
+    "joint_limits make_law metrics plotting scenarios simulate stopping_distance stopping_distance_inverse"
+).split()
+
+
+@pytest.mark.parametrize("name", OLD_TOP_LEVEL)
+def test_every_old_top_level_name_still_resolves(name):
+    assert getattr(sf, name) is not None
+
+
+@pytest.mark.parametrize(("old", "new", "attr"), [
+    ("safetyfilter.sim", "safetyfilter.harness.simulation", "simulate"),
+    ("safetyfilter.metrics", "safetyfilter.harness.metrics", "evaluate"),
+    ("safetyfilter.bench", "safetyfilter.harness.bench", "run_cell"),
+    ("safetyfilter.report", "safetyfilter.harness.report", "to_json"),
+    ("safetyfilter.suites", "safetyfilter.harness.suites", "SUITES"),
+    ("safetyfilter.cli", "safetyfilter.harness.cli", "main"),
+    ("safetyfilter.control", "safetyfilter.harness.control", "Plant"),
+    ("safetyfilter.control.plant", "safetyfilter.harness.plants.base", "Plant"),
+    ("safetyfilter.control.pd", "safetyfilter.harness.plants.double_integrator", "PDDoubleIntegrator"),
+    ("safetyfilter.control.computed_torque", "safetyfilter.harness.plants.computed_torque", "ComputedTorquePlant"),
+    ("safetyfilter.control.nominal", "safetyfilter.harness.nominal.base", "Nominal"),
+    ("safetyfilter.control.admittance", "safetyfilter.harness.nominal.admittance", "CartesianAdmittance"),
+    ("safetyfilter.control.joint_nominal", "safetyfilter.harness.nominal.joint_space", "JointSpaceNominal"),
+    ("safetyfilter.control.reference", "safetyfilter.harness.nominal.references", "FixedPose"),
+    ("safetyfilter.control.wrench", "safetyfilter.harness.wrenches", "RandomPushes"),
+    ("safetyfilter.scenarios", "safetyfilter.harness.scenarios", "get"),
+    ("safetyfilter.scenarios.paper", "safetyfilter.harness.scenarios.paper", "TABLE_I"),
+    ("safetyfilter.scenarios.base", "safetyfilter.harness.scenarios.base", "Scenario"),
+])
+def test_old_module_paths_are_the_new_modules(old, new, attr):
+    # the same module object: no second copy of a class, and patching one path patches the other
+    assert importlib.import_module(old) is importlib.import_module(new)
+    assert getattr(importlib.import_module(old), attr) is getattr(importlib.import_module(new), attr)
+    assert importlib.import_module(new).__spec__.name == new
+
+
+def test_from_old_package_import_submodule():
+    from safetyfilter.control import plant
+    from safetyfilter.scenarios import paper
+
+    assert plant is importlib.import_module("safetyfilter.harness.plants.base")
+    assert paper is importlib.import_module("safetyfilter.harness.scenarios.paper")
+
+
+OLD_LAWS = ("LawResult invariance_function Law InvarianceLaw ChatteringReduction DiscreteInvarianceLaw "
+            "stopping_distance stopping_distance_inverse LAW_NAMES LAW_DESCRIPTIONS LAW_OPTIONS make_law "
+            "VARIANTS RECOVERY_STEPS RECOVERY_STALL_TIME VIOLATION_TOL _Kernel _ConventionalKernel "
+            "_ReductionKernel _DiscreteKernel _any_small _any_large").split()
+
+
+@pytest.mark.parametrize("name", OLD_LAWS)
+def test_every_name_of_the_old_laws_module_is_in_the_laws_package(name):
+    import safetyfilter.laws as laws
+
+    assert getattr(laws, name) is not None
+
+
+def test_backends_do_not_import_the_laws():
+    code = ("import sys, importlib\n"
+            "for m in ['safetyfilter.backends.analytic', 'safetyfilter.backends.qp']:\n"
+            "    importlib.import_module(m)\n"
+            "print('safetyfilter.laws' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    # importing a backend loads the package __init__ (and so the laws); the backend modules themselves
+    # take LawResult, Problem and Status from safetyfilter.problem
+    for path in ("analytic", "qp", "base", "registry"):
+        src = importlib.util.find_spec(f"safetyfilter.backends.{path}").origin
+        text = open(src).read()
+        assert "..laws" not in text and "safetyfilter.laws" not in text, path
+    assert out.returncode == 0
