@@ -38,11 +38,12 @@ _NB.mkdir()
 for nb in sorted((ROOT / "notebooks").glob("*.ipynb")):
     shutil.copy2(nb, _NB / nb.name)
 
-# Objects are documented where users import them (``sf.SafetyFilter``, ``sf.control.Plant``), not in the
+# Objects are documented where users import them (``sf.SafetyFilter``, ``sf.harness.Plant``), not in the
 # private module that defines them: naming them so makes type hints and docstring references resolve to one
-# target (autodoc names an annotation by its ``__module__``). Affects this build only.
-_PUBLIC = ["safetyfilter", "safetyfilter.control", "safetyfilter.scenarios", "safetyfilter.backends",
-           "safetyfilter.constraints", "safetyfilter.systems"]
+# target (autodoc names an annotation by its ``__module__``); the first module listing a name claims it.
+# Affects this build only.
+_PUBLIC = ["safetyfilter", "safetyfilter.laws", "safetyfilter.backends", "safetyfilter.constraints",
+           "safetyfilter.systems", "safetyfilter.harness", "safetyfilter.harness.scenarios"]
 
 
 def _public_names() -> None:
@@ -89,7 +90,7 @@ nitpick_ignore_regex = [
     (r"py:.*", r"(np|numpy|npt|numpy\.typing|scipy|pinocchio|pin|matplotlib|collections\.abc|typing)(\..*)?"),
     (r"py:class", r"(pathlib|enum)\..*"),  # the standard library's, in signatures and base classes
     # Law.bind returns the law's private compiled form; users call it through SafetyFilter only
-    (r"py:class", r"safetyfilter\.laws\._Kernel"),
+    (r"py:class", r"safetyfilter\.laws\.(base\.)?_Kernel"),
     (r"py:class", r"(ArrayLike|NDArray|Callable|Iterable|Sequence|Mapping|Any|Path|TextIO|Figure|Axes)"),
     (r"py:class", r"(optional|default.*|array.like|array|float|int|bool|str|dict|list|tuple|None|callable)"),
 ]

@@ -8,7 +8,7 @@ The data flow: state -> system kinematics -> constraint rows (h, hdot, A, b) -> 
 The top level holds what a user of the filter needs (``__all__``). The rest lives in its subpackage:
 
 - the core: :mod:`safetyfilter.constraints`, :mod:`safetyfilter.systems`, :mod:`safetyfilter.laws`,
-  :mod:`safetyfilter.backends`, :mod:`safetyfilter.braking`, :mod:`safetyfilter.problem` (what a law hands a
+  :mod:`safetyfilter.backends`, :mod:`safetyfilter.braking`, ``safetyfilter.problem`` (what a law hands a
   backend), :mod:`safetyfilter.errors`;
 - the evaluation harness, :mod:`safetyfilter.harness`: nominal controllers, plants, human wrenches,
   scenarios, :func:`~safetyfilter.harness.simulate`, :func:`~safetyfilter.harness.evaluate`, the bench, the

@@ -1,7 +1,7 @@
 """The record layout of one filter step, defined once.
 
 :class:`~safetyfilter.FilterResult`, its :meth:`~safetyfilter.FilterResult.copy`, the filter's workspace and
-the simulation's recorder (hence :class:`~safetyfilter.Trajectory`) all take their per-step arrays from these
+the simulation's recorder (hence :class:`~safetyfilter.harness.Trajectory`) all take their per-step arrays from these
 tuples, in this order.
 """
 

@@ -42,7 +42,7 @@ class AnalyticBackend(Backend):
 
     *Coupled rows* (an active-set loop). The correction of the active rows can push a row the nominal command
     left alone out of the law's kernel. After (14) every row is checked against its bound (the law's guard on
-    inactive rows, see :class:`~safetyfilter.LawResult`); the rows pushed past it join ``K``, pinned at their
+    inactive rows, see :class:`~safetyfilter.laws.LawResult`); the rows pushed past it join ``K``, pinned at their
     bound, and (14) is solved again, ``MAX_ROUNDS`` (4) rounds at most. If that needs more rows than inputs
     (or dependent ones) the status is ``overconstrained``.
 

@@ -20,9 +20,10 @@ _INFEASIBLE = ("infeasible", "infeasible_inaccurate")
 
 
 class CvxpyBackend(QPBackend):
-    """:class:`QPBackend` with the problem stated in cvxpy and solved by ``cvxpy:<solver>``.
+    """:class:`~safetyfilter.QPBackend` with the problem stated in cvxpy and solved by ``cvxpy:<solver>``.
 
-    Same problem, options, checks, statuses and fallback as :class:`QPBackend`. Parameters: ``A`` (m, nu) and
+    Same problem, options, checks, statuses and fallback as :class:`~safetyfilter.QPBackend`. Parameters: ``A`` (m,
+    nu) and
     the row bounds (m,), plus the finite input bounds; rows without a bound this step are zeroed (``0 <= 1``)
     so the problem keeps its shape and stays DPP (built once, canonicalized once). ``W = L L^T`` enters as
     ``1/2 |L^T du|^2``. Slack as an extra variable ``s >= 0`` with ``rho/2 |s|^2``.

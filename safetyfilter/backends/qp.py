@@ -54,7 +54,7 @@ class QPBackend(Backend):
     ProxQP sometimes do not converge on it, and the step falls back. ``slack_penalty`` 1e4..1e6 is sensible.
 
     **Coupled rows**: every row with a bound is a row of the QP, not only the active ones: on inactive rows the
-    law's guard (see :class:`~safetyfilter.LawResult`), so that correcting one row never pushes another out of
+    law's guard (see :class:`~safetyfilter.laws.LawResult`), so that correcting one row never pushes another out of
     its kernel. With the discrete law, linear rows then never penetrate while the QP is feasible.
 
     **Outside the set** (some row has ``h > 1e-9``, status ``recovering``): when the hard problem is infeasible

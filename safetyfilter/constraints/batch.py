@@ -2,7 +2,7 @@
 
 The simulation evaluates the rows on the *desired* state inside its loop (the filter needs them); on the
 *actual* state it needs only ``h``, after the run. Each constraint evaluates itself over all poses
-(:meth:`Constraint.values_along`): the rows the library defines on the Cartesian system in a few array
+(:meth:`~safetyfilter.Constraint.values_along`): the rows the library defines on the Cartesian system in a few array
 operations, other rows with one :meth:`Constraint.value` call per pose.
 """
 

@@ -37,7 +37,7 @@ class LinearPositionConstraint(Constraint):
         self._G.dot(kin.twist, out=hdot)
 
     def values_along(self, positions, quaternions) -> np.ndarray:
-        """``h = S p - d`` at every pose, in one product (see :meth:`Constraint.values_along`)."""
+        """``h = S p - d`` at every pose, in one product (see :meth:`~safetyfilter.Constraint.values_along`)."""
         P, _ = as_poses(positions, quaternions)
         return P @ self.S.T - self.d
 
@@ -151,7 +151,8 @@ class Sphere(Constraint):
         np.multiply((v @ v - nv * nv) * inv, s, out=c)
 
     def values_along(self, positions, quaternions) -> np.ndarray:
-        """``h = s (|p - c| - r)`` at every pose, for every centre at once (see :meth:`Constraint.values_along`)."""
+        """``h = s (|p - c| - r)`` at every pose, for every centre at once (see
+        :meth:`~safetyfilter.Constraint.values_along`)."""
         P, _ = as_poses(positions, quaternions)
         rho = np.linalg.norm(P[:, None, :] - self.center[None], axis=2)
         return self._sign * (rho - self.radius)

@@ -60,7 +60,7 @@ class OrientationCone(Constraint):
     *What holds* (tested): from a state with ``Phi <= 0`` on both rows (each law's own ``Phi``), spins
     through the axis or past it at up to about 0.4 times the start's angle, up to 15 rad/s with one step
     sweeping at most half the zone (``T |w| <= z / 2``), stay within the largest Euler penetration bound of the
-    two rows (:func:`safetyfilter.metrics.penetration_bound`, whose curvature term takes the recorded ``b``),
+    two rows (:func:`safetyfilter.harness.metrics.penetration_bound`, whose curvature term takes the recorded ``b``),
     for the laws ``conventional``, ``reduced`` and ``discrete`` with the analytic backend and ``qp:daqp``.
 
     *What does not.* (i) Faster spins (``T |w|`` near ``z`` or more): the body crosses the zone in a step or
@@ -147,7 +147,8 @@ class OrientationCone(Constraint):
         return np.where(alpha < z, (alpha * alpha + z * z) / (2.0 * z), alpha)
 
     def values_along(self, positions, quaternions) -> np.ndarray:
-        """``h`` of both forms at every pose, vectorized over poses (see :meth:`Constraint.values_along`)."""
+        """``h`` of both forms at every pose, vectorized over poses (see
+        :meth:`~safetyfilter.Constraint.values_along`)."""
         _, Q = as_poses(positions, quaternions)
         y = rotate_batch(Q, self.axis)
         s = np.linalg.norm(np.cross(self.reference, y), axis=1)

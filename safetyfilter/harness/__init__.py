@@ -1,18 +1,18 @@
 """The evaluation harness around the safety filter: what runs it and judges it, not part of it.
 
-- :mod:`safetyfilter.harness.nominal`: nominal controllers (the Cartesian admittance, the joint-space nominal)
+- ``safetyfilter.harness.nominal``: nominal controllers (the Cartesian admittance, the joint-space nominal)
   and the references they track;
-- :mod:`safetyfilter.harness.plants`: the tracking robots (perfect tracking, the PD double integrator,
+- ``safetyfilter.harness.plants``: the tracking robots (perfect tracking, the PD double integrator,
   computed torque on a manipulator);
-- :mod:`safetyfilter.harness.wrenches`: human wrenches (pushes, random pushes, sampled wrenches);
+- ``safetyfilter.harness.wrenches``: human wrenches (pushes, random pushes, sampled wrenches);
 - :mod:`safetyfilter.harness.scenarios`: scenarios by name;
-- :mod:`safetyfilter.harness.simulation`: :func:`simulate` and the recorded :class:`Trajectory`;
+- ``safetyfilter.harness.simulation``: :func:`simulate` and the recorded :class:`Trajectory`;
 - :mod:`safetyfilter.harness.metrics`: :func:`evaluate` and the metrics of a trajectory;
-- :mod:`safetyfilter.harness.bench`, :mod:`~safetyfilter.harness.suites`, :mod:`~safetyfilter.harness.report`:
+- ``safetyfilter.harness.bench``, ``safetyfilter.harness.suites``, ``safetyfilter.harness.report``:
   the benchmark grid, its named suites and its output formats;
-- :mod:`safetyfilter.harness.plotting` (matplotlib, imported on first use) and :mod:`~safetyfilter.harness.cli`.
+- :mod:`safetyfilter.harness.plotting` (matplotlib, imported on first use) and ``safetyfilter.harness.cli``.
 
-:mod:`safetyfilter.harness.control` gathers the controllers, plants, references and wrenches in one namespace
+``safetyfilter.harness.control`` gathers the controllers, plants, references and wrenches in one namespace
 (the old ``safetyfilter.control``).
 """
 

@@ -9,7 +9,8 @@ the overshoot columns of :func:`overshoot_schema`). The terminal and markdown ta
 columns they show under the table; the JSON output is an object whose ``columns`` holds the schema of every
 key; the CSV's first line names the keys and ``bench --out`` writes the schema beside it as
 ``<name>.columns.csv`` (column, unit, meaning). No column mixes units: the overshoot (the deepest penetration
-``max(0, max_k max_i h_i)``) is reported per group of rows of one unit (:data:`~safetyfilter.metrics.ROW_GROUPS`:
+``max(0, max_k max_i h_i)``) is reported per group of rows of one unit
+(:data:`~safetyfilter.harness.metrics.ROW_GROUPS`:
 position rows in mm, orientation and joint position rows in mrad, joint velocity rows in mrad/s), each with the
 row that gives it.
 """
@@ -37,7 +38,7 @@ from .metrics import METRIC_NAMES, ROW_GROUPS, evaluate, overshoot_by_group, ove
 from .suites import SUITES, Suite
 
 MIXED_UNITS = ("overshoot", "overshoot_actual")
-"""Keys of :func:`~safetyfilter.metrics.evaluate` that are maxima over rows of different units: a bench row
+"""Keys of :func:`~safetyfilter.harness.metrics.evaluate` that are maxima over rows of different units: a bench row
 carries their split by group of rows instead (:func:`overshoot_columns`)."""
 
 SCHEMA: dict[str, dict[str, str]] = {
@@ -177,8 +178,8 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None)
 
     Returns
     -------
-    ``(trajectory, row)``: the :class:`~safetyfilter.Trajectory` and its row, with the names, every metric of
-    :func:`~safetyfilter.metrics.evaluate` but the unit-mixing :data:`MIXED_UNITS`, the overshoot per group of
+    ``(trajectory, row)``: the :class:`~safetyfilter.harness.Trajectory` and its row, with the names, every metric of
+    :func:`~safetyfilter.harness.metrics.evaluate` but the unit-mixing :data:`MIXED_UNITS`, the overshoot per group of
     rows (:func:`overshoot_columns`), ``overshoot_rows``, ``steps`` and ``statuses``; units in :func:`schema`.
 
     Raises

@@ -1,5 +1,5 @@
 """Metrics of a run (docs/scenarios.md, Metrics). Each is a function of arrays, defined in its docstring;
-:func:`~safetyfilter.evaluate` applies them all to a :class:`~safetyfilter.Trajectory`.
+:func:`~safetyfilter.harness.evaluate` applies them all to a :class:`~safetyfilter.harness.Trajectory`.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 METRIC_NAMES = ("switches", "tv_u", "hfc", "overshoot", "overshoot_actual", "violation_time", "intervention",
                 "step_us_median", "step_us_p99", "step_us_max", "failures", "relaxed", "recovering", "unmet",
                 "max_unmet")
-"""The keys of :func:`~safetyfilter.evaluate`, in report order."""
+"""The keys of :func:`~safetyfilter.harness.evaluate`, in report order."""
 
 VIOLATION_TOLERANCE = 1e-9
 """``h`` above this counts as a violation in :func:`violation_time` (round-off while sliding is below it)."""
@@ -170,7 +170,7 @@ def evaluate(traj) -> dict[str, float | int]:
 
     ``overshoot`` is taken on the desired (filtered) trajectory, ``overshoot_actual`` on the tracking robot's;
     both are maxima over *all* rows, whatever their unit (m or rad):
-    :func:`~safetyfilter.metrics.overshoot_by_group` splits them by unit and names the row (the bench reports
+    :func:`~safetyfilter.harness.metrics.overshoot_by_group` splits them by unit and names the row (the bench reports
     those). ``tv_u``, ``hfc`` and ``intervention`` sum or combine
     the command's components in their SI units (m/s^2 and rad/s^2 for the Cartesian system, rad/s^2 for a
     manipulator's joints).
@@ -359,7 +359,7 @@ def violation_episodes(traj, tolerance: float = VIOLATION_TOLERANCE, lookback: f
       the largest ``max_i |tau_cmd_i| / tau_max_i`` in it (``nan`` for plants that do not report it);
     - ``tracked_before``: whether (a) was found (the actual robot tracked exactly before the episode).
 
-    With a plant that tracks exactly unless it saturates (:class:`~safetyfilter.ComputedTorquePlant`), an
+    With a plant that tracks exactly unless it saturates (:class:`~safetyfilter.harness.ComputedTorquePlant`), an
     episode without saturation in its window is a violation the desired trajectory made itself.
     """
     h = np.asarray(traj.h_actual, dtype=float)

@@ -34,7 +34,7 @@ from .plants.base import Plant, state_fields
 from .scenarios.base import Scenario
 
 STATUS_LEGEND = tuple(str(s) for s in Status)
-"""Every status name, in :class:`Status` order (``Trajectory.status_legend``)."""
+"""Every status name, in :class:`~safetyfilter.Status` order (``Trajectory.status_legend``)."""
 STATUS_DTYPE = "<U15"
 """The dtype of ``Trajectory.status``: the status names as strings (``Status`` is a ``str`` enum, so
 ``traj.status == sf.Status.RELAXED`` compares element-wise)."""
@@ -53,7 +53,8 @@ class Trajectory:
       "correction binds" flag, ``z_law != z_nom``), ``z_nom = A u_nom + b``, ``zhat`` (bound, ``inf`` on
       inactive rows), ``z_law`` (the law's target), ``z = A u + b`` (the pseudo input realized by the applied
       command), ``b`` (its drift and curvature part), ``slack``; ``h_actual``: the rows evaluated on the actual state;
-    - ``status`` (N,) the status of every step as a string array (compare it with :class:`Status` members or
+    - ``status`` (N,) the status of every step as a string array (compare it with :class:`~safetyfilter.Status`
+      members or
       their names: ``(traj.status == sf.Status.RELAXED).sum()``); ``status_legend`` every status name;
       ``step_ns`` (N,) wall time of ``SafetyFilter.step``;
       ``saturated`` (N,) the plant's actuator saturation and ``torque_ratio`` (N,) its largest actuator load

@@ -16,7 +16,7 @@ from .nominal.references import smoothstep
 
 
 class WrenchProfile:
-    """A wrench as a function of time; :meth:`sample` gives (N, 6) on a time grid."""
+    """A wrench as a function of time; :meth:`~WrenchProfile.sample` gives (N, 6) on a time grid."""
 
     def sample(self, times) -> np.ndarray:
         times = np.asarray(times, dtype=float)

@@ -16,11 +16,12 @@ parameters object; :meth:`Law.bind` compiles it for one constraint set (its ``ga
 into a kernel with preallocated arrays, whose ``evaluate`` is vectorized over rows (no Python loop per
 row). :meth:`Law.evaluate` is the same as a pure function that allocates.
 
-Modules: :mod:`~safetyfilter.laws.base` (:class:`Law`, :func:`invariance_function`, the constants),
-:mod:`~safetyfilter.laws.conventional` (:class:`InvarianceLaw`), :mod:`~safetyfilter.laws.reduction`
-(:class:`ChatteringReduction`), :mod:`~safetyfilter.laws.discrete` (:class:`DiscreteInvarianceLaw`) and
-:mod:`~safetyfilter.laws.registry` (the names: :func:`make_law`). :class:`LawResult` lives in
-:mod:`safetyfilter.problem` (backends read it without importing the laws).
+Modules: ``safetyfilter.laws.base`` (:class:`Law`, :func:`invariance_function`, the constants),
+``safetyfilter.laws.conventional`` (:class:`~safetyfilter.InvarianceLaw`), ``safetyfilter.laws.reduction``
+(:class:`~safetyfilter.ChatteringReduction`), ``safetyfilter.laws.discrete``
+(:class:`~safetyfilter.DiscreteInvarianceLaw`) and
+``safetyfilter.laws.registry`` (the names: :func:`~safetyfilter.make_law`). :class:`LawResult` lives in
+``safetyfilter.problem`` (backends read it without importing the laws).
 """
 
 from .._validation import positive  # noqa: F401  (the old single module had these names)

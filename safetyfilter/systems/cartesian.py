@@ -76,7 +76,7 @@ class CartesianKinematics:
 
     def kinematics(self, state: CartesianState) -> FrameKinematics:
         """The pose and twist of ``state`` (views of its arrays), in this workspace's
-        :class:`~safetyfilter.FrameKinematics`."""
+        :class:`~safetyfilter.systems.FrameKinematics`."""
         kin = self._kin
         kin.set_pose(state.position, quaternion=state.quaternion)
         kin.twist = state.twist
@@ -112,12 +112,13 @@ class CartesianSystem:
         Returns
         -------
         CartesianKinematics
-            Its ``kinematics(state)`` is :meth:`kinematics` on a :class:`FrameKinematics` nobody else writes.
+            Its ``kinematics(state)`` is :meth:`kinematics` on a :class:`~safetyfilter.systems.FrameKinematics`
+            nobody else writes.
         """
         return CartesianKinematics()
 
     def validate_state(self, state) -> None:
-        """Refuse anything but a :class:`CartesianState` with a unit quaternion.
+        """Refuse anything but a :class:`~safetyfilter.CartesianState` with a unit quaternion.
 
         The state is validated at construction, but its arrays can be changed in place: the quaternion's
         norm is checked again here (a few float operations), as a non-unit one would be read as a rotation
@@ -126,7 +127,7 @@ class CartesianSystem:
         Raises
         ------
         TypeError
-            ``state`` is not a :class:`CartesianState`.
+            ``state`` is not a :class:`~safetyfilter.CartesianState`.
         ValueError
             ``state.quaternion`` does not have 4 entries or its norm is not within 1e-6 of 1 (or is NaN).
         """

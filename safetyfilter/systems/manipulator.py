@@ -297,7 +297,8 @@ class Manipulator:
 class ManipulatorKinematics:
     """One kinematics workspace of a :class:`~safetyfilter.Manipulator` (from :meth:`~safetyfilter.Manipulator.bind`).
 
-    Holds its own Pinocchio ``Data`` and :class:`~safetyfilter.FrameKinematics`; ``position`` and ``rotation`` of the
+    Holds its own Pinocchio ``Data`` and :class:`~safetyfilter.systems.FrameKinematics`; ``position`` and
+    ``rotation`` of the
     latter are views into that data, refreshed in place by every :meth:`kinematics`. Not picklable on
     purpose (views do not survive a pickle): pickle the robot, and bind again.
     """

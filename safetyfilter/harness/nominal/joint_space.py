@@ -46,7 +46,7 @@ class JointSpaceNominal(Nominal):
 
     ``task`` gives the desired frame acceleration ``xdd = [p_dd; w_dot]`` (world frame, at the controlled
     frame's origin), e.g. a Cartesian admittance: an object with ``command(t, frame_state, wrench, out)`` or a
-    callable with that signature, where ``frame_state`` is the frame's :class:`CartesianState` (pose,
+    callable with that signature, where ``frame_state`` is the frame's :class:`~safetyfilter.CartesianState` (pose,
     world twist) and ``out`` a (6,) buffer it may fill (its return value is used when not ``None``). Then
 
         q_dd = J^#_lambda (xdd - Jdot v) + N (K_p diff(q, q_posture) - K_d v)
@@ -68,7 +68,7 @@ class JointSpaceNominal(Nominal):
     :meth:`command` writes into ``out`` (nv,) when given. ``task_acceleration`` (the last ``xdd``) and
     ``damping`` (the last ``lambda^2``) are kept for logging. The robot's kinematics buffers are reused.
     :meth:`reset` passes the run's time grid on to ``task`` when it has a ``reset`` (a
-    :class:`~safetyfilter.control.CartesianAdmittance` precomputes its reference there).
+    :class:`~safetyfilter.harness.CartesianAdmittance` precomputes its reference there).
     """
 
     def __init__(self, robot: Manipulator, task, *, q_posture=None, kp_posture: float = 25.0,

@@ -18,7 +18,7 @@ INTEGRATORS = ("explicit", "semi-implicit")
 class ComputedTorquePlant(Plant):
     """The robot that tracks the filtered desired joint trajectory, as in the seed's experiment (Fig. 11).
 
-    A :class:`~safetyfilter.control.Plant`: :meth:`step` gets the desired state at the *end* of the step,
+    A :class:`~safetyfilter.harness.Plant`: :meth:`step` gets the desired state at the *end* of the step,
     ``x_{k+1}``, with the step's desired acceleration ``qdd_d = u_k`` (the filter's output) and the human wrench
     ``w_k`` (``simulate`` integrates the desired state first). The controller's setpoint during the step is
     the desired state at its *start*, ``x_k = (q_d, v_d)``: kept from the previous call (from :meth:`reset` on
@@ -46,7 +46,8 @@ class ComputedTorquePlant(Plant):
     joint; default ``omega = 30 rad/s`` critically damped, ``kp = 900``, ``kd = 60`` (explicit Euler at 1 kHz:
     error eigenvalues of modulus 0.97). Not modelled: friction, joint stops, motor dynamics.
 
-    After a step: ``state`` (the actual :class:`JointState`), ``setpoint`` (the desired state the next step
+    After a step: ``state`` (the actual :class:`~safetyfilter.JointState`), ``setpoint`` (the desired state the next
+    step
     tracks: the last ``x_{k+1}``), ``saturated`` (any joint at its limit this step), ``last_torque``
     (``tau_cmd``), ``applied_torque`` (``tau``), ``external_torque`` (``tau_ext``), ``torque_ratio``
     (``|tau_cmd| / tau_max`` per joint: above 1 means saturated) and its maximum ``max_torque_ratio``.

@@ -22,18 +22,18 @@ LAW_PARAMETERS = ("n", "g", "gamma_min")
 
 @dataclass(frozen=True, eq=False)
 class Scenario:
-    """A runnable set-up for :func:`~safetyfilter.simulate`.
+    """A runnable set-up for :func:`~safetyfilter.harness.simulate`.
 
     - ``name``, ``description`` (one line), ``doc`` (its source and every parameter the seed leaves open);
     - ``dt``: the control period ``T_A`` (explicit Euler step of the desired state); ``duration`` in s;
     - ``system``: the controlled system (decides the state type), with ``system.dt == dt``;
     - ``constraints``: a :class:`~safetyfilter.ConstraintSet` (or constraints, stacked on construction);
     - ``initial_state``: copied at the start of every run;
-    - ``nominal``: the nominal controller (:class:`~safetyfilter.control.Nominal`), ``reference`` the pose it
+    - ``nominal``: the nominal controller (:class:`~safetyfilter.harness.Nominal`), ``reference`` the pose it
       tracks (for plots; the nominal holds it);
-    - ``wrench``: the human wrench ``[f, tau]``: a :class:`~safetyfilter.control.WrenchProfile`, a callable
+    - ``wrench``: the human wrench ``[f, tau]``: a :class:`~safetyfilter.harness.WrenchProfile`, a callable
       ``wrench(t) -> (6,)``, or an array (steps, 6);
-    - ``plant``: the tracking robot (:class:`~safetyfilter.control.Plant`), reset at the start of every run;
+    - ``plant``: the tracking robot (:class:`~safetyfilter.harness.Plant`), reset at the start of every run;
     - ``law_params``: ``n``, ``g``, ``gamma_min`` for laws built by name (explicit ones win);
     - ``input_bounds``: ``(u_min, u_max)`` actuator or acceleration limits: passed to backends built by name
       (those that take them) and used to clip the applied command;
@@ -46,7 +46,7 @@ class Scenario:
     - ``seed``: the seed of its random parts (``None`` if it has none); ``params``: the values of its open
       parameters, for report headers.
 
-    Scenarios from :func:`safetyfilter.scenarios.get` are fresh objects; a run never changes a scenario
+    Scenarios from :func:`safetyfilter.harness.scenarios.get` are fresh objects; a run never changes a scenario
     except by resetting its nominal and plant. A scenario survives ``copy.deepcopy`` and ``pickle`` (the
     library's systems, constraints, nominals, plants and wrench profiles with it; a user's lambda does not
     pickle): the copy simulates the same trajectory, as every registered scenario does.

@@ -78,19 +78,19 @@ def panda_box(duration: float = 5.0, seed: int = 36, max_force: float = 50.0, ma
     - joint rows: :func:`~safetyfilter.joint_limits` (URDF position limits, 14 rows, relative degree 2, and
       velocity limits, 14 rows, relative degree 1, braking at half the acceleration limits);
     - nominal: the admittance above towards a fixed reference (the box centre, the ready orientation), mapped to
-      joint accelerations by :class:`~safetyfilter.JointSpaceNominal` (damped pseudo-inverse, null-space posture
+      joint accelerations by :class:`~safetyfilter.harness.JointSpaceNominal` (damped pseudo-inverse, null-space posture
       towards ``q_home``);
     - input bounds: Franka's joint acceleration limits ``[15, 7.5, 10, 12.5, 15, 20, 20]`` rad/s^2 (a QP backend
       gets them, with ``slack_penalty`` = 1e6 so that a step too tight to brake returns the least-violating
       command as ``relaxed``; the applied command is clipped to them);
-    - human wrench: :class:`~safetyfilter.control.RandomPushes` with ``seed``, pushes up to ``max_force`` = 50 N and
+    - human wrench: :class:`~safetyfilter.harness.RandomPushes` with ``seed``, pushes up to ``max_force`` = 50 N and
       twists up to ``max_torque`` = 5 N m at the TCP (magnitudes uniform in [0.25, 1] of these; ramps 0.15-0.4 s,
       holds 0.1-0.8 s). The x faces need 39 N and the z faces 45 N to be held against the spring (y: 81 N), 3.1 N m
       holds the cone; the Panda's wrist (12 Nm) saturates at about 46 N along x, 54 N along y or 10-12 N m, so
       saturation happens only in the strongest pushes, as in the seed's Fig. 11. With ``seed`` = 36 (default) the
       5 s run meets ``x_min``, ``x_max`` and the cone and saturates the wrist three times; at this force most
       seeds meet one face or none;
-    - tracking robot: :class:`~safetyfilter.ComputedTorquePlant` (computed torque, ``kp`` 900, ``kd`` 60, URDF
+    - tracking robot: :class:`~safetyfilter.harness.ComputedTorquePlant` (computed torque, ``kp`` 900, ``kd`` 60, URDF
       torque limits 87 / 12 N m, the measured wrench fed forward, explicit Euler): the actual state equals the
       desired one until a torque saturates; or ``plant_kind="perfect"``;
     - ``duration`` 5 s, the law parameters: library defaults.

@@ -105,7 +105,7 @@ def paper_sim(duration: float = 6.0, plant_kind: str = "pd") -> Scenario:
       (2.3-5.3 s, 1 s ramp up, 0.5 s ramp down): 3.5 N m alone would hold the angle at 10 deg, so the y axis is
       pressed against the 9 deg cone, with a nominal pseudo input of about 1 rad/s^2 as in Fig. 8, and slides
       along it as the twist turns from z to x, for about 3 s;
-    - tracking robot: the PD-controlled damped double integrator of :class:`~safetyfilter.control.PDDoubleIntegrator`
+    - tracking robot: the PD-controlled damped double integrator of :class:`~safetyfilter.harness.PDDoubleIntegrator`
       (defaults), or ``plant_kind="perfect"``;
     - law parameters: the library defaults (``n`` = 10, ``g`` = 0.5, ``gamma_min`` = -200; see docs/scenarios.md
       for their sensitivity).
@@ -141,7 +141,7 @@ def paper_exp(duration: float = 6.0, seed: int = 0, max_force: float = 80.0, max
     Chosen here:
 
     - reference: fixed at the box centre (0.635, 0.265, -0.425) m, identity orientation; the run starts there;
-    - human wrench: :class:`~safetyfilter.control.RandomPushes` with ``seed``: pushes up to ``max_force`` = 80 N
+    - human wrench: :class:`~safetyfilter.harness.RandomPushes` with ``seed``: pushes up to ``max_force`` = 80 N
       (the spring needs 39-81 N to hold the pose at a face) and twists up to ``max_torque`` = 6 N m (3.1 N m holds
       the y axis at 9 deg), directions uniform on the sphere, magnitudes uniform in [0.25, 1] of the maximum,
       ramps 0.15-0.4 s, holds 0.1-0.8 s, gaps -0.2-0.5 s: smooth and irregular like a hand. With ``seed`` = 0 the
