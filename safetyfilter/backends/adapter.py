@@ -8,13 +8,17 @@ An adapter is a solver compiled for one problem shape. It solves, in the correct
                 lower[:nb] <= du <= upper[:nb]               nb = nu with input bounds, 0 without
                                                  [s >= 0]
 
-The bracketed slack terms are there only for a *soft* adapter (``slack_penalty = rho``, inequality rows only).
+The bracketed slack terms are there only for a *soft* adapter (``slack_penalty = rho``, inequality rows only);
+:func:`slack_problem` writes that ``[du, s]`` problem once for every native adapter (cvxpy states the same
+problem in its own modelling language).
 ``upper`` and ``lower`` belong to the backend, which refills them in place before every :meth:`solve`; the layout
 (simple bounds first, then the rows) is daqp's, so the daqp adapter passes them through untouched. At
 construction the bound entries hold ``u_max`` and ``u_min`` themselves, so an adapter can see which are finite.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -40,6 +44,69 @@ class QPSolver:
         """``du`` (nu,), or ``None`` when there is no solution (infeasible, or none found: :attr:`reason` says
         which). Raises on a solver error. The returned array may be reused by the next call."""
         raise NotImplementedError
+
+
+@dataclass(frozen=True, eq=False)
+class SlackProblem:
+    """The problem in the variables ``x = [du, s]`` (``n = nu + m``; without slack ``x = du``, ``n = nu``).
+
+    ``H`` (n, n) is the cost ``[H 0; 0 rho I]``; ``rows`` (m, n) is the row block ``[A, -I]`` (``A du - s``),
+    with its first ``nu`` columns zero: the adapter writes each step's ``A`` there; ``lower`` and ``upper``
+    (n,) bound the variables: the input bounds (or +-inf) on ``du`` and ``s >= 0``. Adapters copy or convert
+    these arrays (Fortran order, sparse patterns, rows per solver) but never re-derive them.
+    """
+
+    H: np.ndarray
+    rows: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    nu: int
+    soft: bool
+    """Whether the rows are soft (one slack variable per row; none if ``m = 0``)."""
+
+    @property
+    def n(self) -> int:
+        """Number of variables: ``nu`` plus one slack per row if soft."""
+        return self.H.shape[0]
+
+
+def slack_problem(H: np.ndarray, m: int, slack_penalty: float | None, input_lower: np.ndarray | None = None,
+                  input_upper: np.ndarray | None = None, order: str = "C") -> SlackProblem:
+    """The augmented ``[du, s]`` problem of the module docstring, written once for every adapter.
+
+    Parameters
+    ----------
+    H : numpy.ndarray
+        The cost on ``du``, (nu, nu), symmetric positive definite.
+    m : int
+        Number of rows (one slack variable each).
+    slack_penalty : float or None
+        ``rho`` of the slack cost; ``None``: no slack (``x = du``, ``rows`` zeros (m, nu)).
+    input_lower, input_upper : numpy.ndarray, optional
+        Bounds (nu,) of ``du``; ``None``: unbounded.
+    order : str
+        Memory order of ``H`` and ``rows`` (``"F"`` for solvers whose bindings want column-major arrays).
+
+    Returns
+    -------
+    SlackProblem
+    """
+    nu = H.shape[0]
+    soft = slack_penalty is not None
+    n = nu + m if soft else nu
+    Hs = np.zeros((n, n), order=order)
+    Hs[:nu, :nu] = H
+    rows = np.zeros((m, n), order=order)
+    lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
+    if input_lower is not None:
+        lower[:nu] = input_lower
+    if input_upper is not None:
+        upper[:nu] = input_upper
+    if soft:
+        Hs[nu:, nu:] = slack_penalty * np.eye(m)
+        rows[:, nu:] = -np.eye(m)  # A du - s <= up
+        lower[nu:] = 0.0  # s >= 0
+    return SlackProblem(Hs, rows, lower, upper, nu, soft)
 
 
 def csc_pattern(values: np.ndarray, pattern: np.ndarray):

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .adapter import QPSolver, SolverError, csc_pattern
+from .adapter import QPSolver, SolverError, csc_pattern, slack_problem
 
 _FORCED = {"verbose": False, "presolve_enable": False, "input_sparse_dropzeros": False}
 
@@ -46,7 +46,8 @@ class ClarabelSolver(QPSolver):
         import scipy.sparse
 
         soft = self.soft
-        n = nu + m if soft else nu
+        sp = slack_problem(H, m, slack_penalty)
+        n = sp.n
         self._ub_idx = np.flatnonzero(np.isfinite(upper[:nb]))
         self._lb_idx = np.flatnonzero(np.isfinite(lower[:nb]))
         nub, nlb = self._ub_idx.shape[0], self._lb_idx.shape[0]
@@ -61,11 +62,10 @@ class ClarabelSolver(QPSolver):
         values[r + np.arange(nlb), self._lb_idx] = -1.0
         r += nlb
         if soft:
-            eye = np.eye(m, dtype=bool)
-            pattern[:m, nu:] = eye
-            values[:m, nu:] = -np.eye(m)  # A du - s <= up
-            pattern[r:, nu:] = eye
-            values[r:, nu:] = -np.eye(m)  # -s <= 0
+            pattern[:m, nu:] = sp.rows[:, nu:] != 0
+            values[:m, nu:] = sp.rows[:, nu:]  # A du - s <= up
+            pattern[r:, nu:] = np.eye(m, dtype=bool)
+            values[r:, nu:] = -np.eye(m)  # s >= 0 as the cone row -s <= -lower_s = 0
         Acl, pos = csc_pattern(values, pattern)
         self._data = Acl.data.copy()
         self._pos = np.ascontiguousarray(pos[:m, :nu])
@@ -79,11 +79,7 @@ class ClarabelSolver(QPSolver):
         self._keep = np.zeros((m, 1))
         self._Ak = np.zeros((m, nu))
         self._inf = np.full(m, np.inf)
-        Pfull = np.zeros((n, n))
-        Pfull[:nu, :nu] = H
-        if soft:
-            Pfull[nu:, nu:] = slack_penalty * np.eye(m)
-        self._P = scipy.sparse.triu(scipy.sparse.csc_matrix(Pfull), format="csc")
+        self._P = scipy.sparse.triu(scipy.sparse.csc_matrix(sp.H), format="csc")
         self._q = np.zeros(n)
         self._Acl = Acl
         self._cones = [clarabel.ZeroConeT(m)] if equality else [clarabel.NonnegativeConeT(m)]

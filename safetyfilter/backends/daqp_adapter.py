@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .adapter import QPSolver, SolverError
+from .adapter import QPSolver, SolverError, slack_problem
 
 _DAQP_INF = 1e30
 _OPTIMAL, _INFEASIBLE = 1, -1
@@ -31,21 +31,15 @@ class DaqpSolver(QPSolver):
         super().__init__(spec, H, m, nu, nb, equality, slack_penalty, settings, upper, lower)
         import daqp
 
-        if self.soft:
-            # variables [du, s]; simple bounds on all of them (du: the input bounds or none; s >= 0), then rows
-            n, ns = nu + m, nu + m
-            Hs = np.zeros((n, n))
-            Hs[:nu, :nu] = H
-            Hs[nu:, nu:] = slack_penalty * np.eye(m)
-            self._Aw = np.zeros((m, n))
-            self._Aw[:, nu:] = -np.eye(m)
-            H, A0 = Hs, self._Aw
-        else:
-            n, ns = nu, nb
-            A0, self._Aw = np.zeros((m, nu)), None
+        sp = slack_problem(H, m, slack_penalty)
+        # variables [du, s] if soft; simple bounds on all of them (du: the input bounds or none; s >= 0), then rows
+        n = sp.n
+        ns = n if self.soft else nb
+        H, A0 = sp.H, sp.rows
+        self._Aw = sp.rows if self.soft else None
         self._bu, self._bl = np.full(ns + m, _DAQP_INF), np.full(ns + m, -_DAQP_INF)
         if self.soft:
-            self._bl[nu:ns] = 0.0  # s >= 0
+            np.maximum(sp.lower, -_DAQP_INF, out=self._bl[:ns])  # s >= 0 (du's bounds are refilled per step)
         self._big, self._minus_big = np.full(nb + m, _DAQP_INF), np.full(nb + m, -_DAQP_INF)
         # where upper/lower (layout [bounds of du (nb); rows (m)]) go in daqp's arrays
         self._rows = slice(ns, ns + m)

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .adapter import QPSolver, SolverError
+from .adapter import QPSolver, SolverError, slack_problem
 
 
 class HighsSolver(QPSolver):
@@ -35,7 +35,8 @@ class HighsSolver(QPSolver):
         import highspy
 
         soft = self.soft
-        n = nu + m if soft else nu
+        sp = slack_problem(H, m, slack_penalty, lower[:nb] if nb else None, upper[:nb] if nb else None)
+        n = sp.n
         cls = getattr(highspy, "_Highs", None) or highspy.Highs
         h = cls()
         h.setOptionValue("output_flag", False)
@@ -45,21 +46,14 @@ class HighsSolver(QPSolver):
                 raise SolverError(f"highs refused the option {key}={value!r}")
         inf = highspy.kHighsInf
         self._inf = inf
-        col_lo, col_hi = np.full(n, -inf), np.full(n, inf)
-        if soft:
-            col_lo[nu:] = 0.0  # s >= 0
-        if nb:
-            col_lo[:nu], col_hi[:nu] = np.maximum(lower[:nb], -inf), np.minimum(upper[:nb], inf)
+        col_lo, col_hi = np.maximum(sp.lower, -inf), np.minimum(sp.upper, inf)  # du's bounds, s >= 0
         lp = highspy.HighsLp()
         lp.num_col_, lp.num_row_ = n, 0
         lp.col_cost_, lp.col_lower_, lp.col_upper_ = np.zeros(n), col_lo, col_hi
         lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
         lp.a_matrix_.start_ = np.zeros(n + 1, dtype=np.int32)
         self._check(h.passModel(lp), "passModel")
-        Hfull = np.zeros((n, n))
-        Hfull[:nu, :nu] = H
-        if soft:
-            Hfull[nu:, nu:] = slack_penalty * np.eye(m)
+        Hfull = sp.H
         tri = np.tril(np.ones((n, n), bool)) & (Hfull != 0)  # HiGHS: lower triangle, column-wise
         cols = [np.flatnonzero(tri[:, j]) for j in range(n)]
         start = np.concatenate([[0], np.cumsum([c.shape[0] for c in cols])]).astype(np.int32)
@@ -71,7 +65,7 @@ class HighsSolver(QPSolver):
         per_row = nu + 1 if soft else nu
         self._values = np.zeros((m, per_row))
         if soft:
-            self._values[:, nu] = -1.0
+            self._values[:, nu] = np.diagonal(sp.rows[:, nu:])  # the -1 of row i's slack
         idx = np.tile(np.arange(per_row, dtype=np.int32), (m, 1))
         if soft:
             idx[:, nu] = nu + np.arange(m, dtype=np.int32)

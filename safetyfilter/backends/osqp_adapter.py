@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .adapter import QPSolver, SolverError, csc_pattern
+from .adapter import QPSolver, SolverError, csc_pattern, slack_problem
 
 _OSQP_INF = 1e30
 _NOT_A_SETTING = ("raise_error",)  # qpsolvers-level keyword, not an OSQP setting
@@ -49,7 +49,8 @@ class OsqpSolver(QPSolver):
         import scipy.sparse
 
         soft = self.soft
-        n = nu + m if soft else nu
+        sp = slack_problem(H, m, slack_penalty)
+        n = sp.n
         k = nb + m + (m if soft else 0)  # rows: bounds of du, the m rows, s >= 0
         pattern, values = np.zeros((k, n), bool), np.zeros((k, n))
         if nb:
@@ -57,21 +58,17 @@ class OsqpSolver(QPSolver):
             values[:nb, :nu] = np.eye(nu)
         pattern[nb:nb + m, :nu] = True
         if soft:
-            pattern[nb:nb + m, nu:] = np.eye(m, dtype=bool)
-            values[nb:nb + m, nu:] = -np.eye(m)
-            pattern[nb + m:, nu:] = np.eye(m, dtype=bool)
+            pattern[nb:nb + m, nu:] = sp.rows[:, nu:] != 0
+            values[nb:nb + m, nu:] = sp.rows[:, nu:]
+            pattern[nb + m:, nu:] = np.eye(m, dtype=bool)  # s's bounds as rows: OSQP has no simple bounds
             values[nb + m:, nu:] = np.eye(m)
         C, pos = csc_pattern(values, pattern)
         self._Ax = C.data.copy()
         self._A_pos = np.ascontiguousarray(pos[nb:nb + m, :nu])
-        Pfull = np.zeros((n, n))
-        Pfull[:nu, :nu] = H
-        if soft:
-            Pfull[nu:, nu:] = slack_penalty * np.eye(m)
-        P = scipy.sparse.triu(scipy.sparse.csc_matrix(Pfull), format="csc")
+        P = scipy.sparse.triu(scipy.sparse.csc_matrix(sp.H), format="csc")
         self._l, self._u = np.full(k, -_OSQP_INF), np.full(k, _OSQP_INF)
         if soft:
-            self._l[nb + m:] = 0.0  # s >= 0
+            self._l[nb + m:] = sp.lower[nu:]  # s >= 0
         self._head = slice(0, nb + m)  # the part of l/u that comes from the backend's lower/upper
         np.maximum(lower, -_OSQP_INF, out=self._l[self._head])
         np.minimum(upper, _OSQP_INF, out=self._u[self._head])

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .adapter import QPSolver, SolverError
+from .adapter import QPSolver, SolverError, slack_problem
 
 
 class PiqpSolver(QPSolver):
@@ -37,13 +37,8 @@ class PiqpSolver(QPSolver):
         import piqp
 
         soft = self.soft
-        n = nu + m if soft else nu
-        P = np.zeros((n, n), order="F")
-        P[:nu, :nu] = H
-        self._G = np.zeros((m, n), order="F")
-        if soft:
-            P[nu:, nu:] = slack_penalty * np.eye(m)
-            self._G[:, nu:] = -np.eye(m)
+        sp = slack_problem(H, m, slack_penalty, order="F")  # F-ordered, as PIQP's binding requires
+        n, P, self._G = sp.n, sp.H, sp.rows
         self._up, self._lo = upper[nb:], lower[nb:]
         self._h_u, self._h_l = np.ones(m), np.full(m, -1.0)  # what PIQP gets: 0 <= 1 on a row without a bound
         self._finite = np.zeros(m, bool)
@@ -51,8 +46,7 @@ class PiqpSolver(QPSolver):
         self._inf = np.full(m, np.inf)
         self._x_l = self._x_u = None
         if soft:
-            self._x_l = np.concatenate([np.full(nu, -np.inf), np.zeros(m)])
-            self._x_u = np.full(n, np.inf)
+            self._x_l, self._x_u = sp.lower, sp.upper
             self._bl, self._bu = self._x_l[:nb], self._x_u[:nb]
         elif nb:
             self._x_l, self._x_u = lower[:nb], upper[:nb]

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .adapter import QPSolver, SolverError
+from .adapter import QPSolver, SolverError, slack_problem
 
 _DUAL_SIGN_TOL = 1e-6
 _CONFIRM_PRIMAL_INF = 1e-8
@@ -49,13 +49,9 @@ class ProxqpSolver(QPSolver):
         self._max_iter = proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED
         self._lo, self._up = lower[nb:], upper[nb:]
         if self.soft:
-            self._H = np.zeros((n, n))
-            self._H[:nu, :nu] = H
-            self._H[nu:, nu:] = slack_penalty * np.eye(m)
-            self._C = np.zeros((m, n))
-            self._C[:, nu:] = -np.eye(m)
-            self._l_box = np.concatenate([lower[:nb] if nb else np.full(nu, -np.inf), np.zeros(m)])
-            self._u_box = np.concatenate([upper[:nb] if nb else np.full(nu, np.inf), np.full(m, np.inf)])
+            sp = slack_problem(H, m, slack_penalty, lower[:nb] if nb else None, upper[:nb] if nb else None)
+            self._H, self._C = sp.H, sp.rows
+            self._l_box, self._u_box = sp.lower, sp.upper
         else:
             self._H = np.ascontiguousarray(H)
             self._C = None

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .adapter import QPSolver
+from .adapter import QPSolver, slack_problem
 
 
 class QpsolversSolver(QPSolver):
@@ -31,7 +31,6 @@ class QpsolversSolver(QPSolver):
         self._inf = np.full(m, np.inf)
         self._q = np.zeros(nu)
         self._P = self._matrix(np.ascontiguousarray(H))
-        self._lb_free, self._ub_free = np.full(nu, -np.inf), np.full(nu, np.inf)
 
     def _matrix(self, M: np.ndarray):
         if not self.spec.sparse:
@@ -56,14 +55,10 @@ class QpsolversSolver(QPSolver):
             G, h = self._matrix(A[rows]), up[rows]
         elif k:
             # [du, s]: A_K du - s <= up_K, s >= 0, cost 1/2 du' H du + rho/2 |s|^2
-            n = nu + k
-            Ps = np.zeros((n, n))
-            Ps[:nu, :nu] = self.H
-            Ps[nu:, nu:] = self.slack_penalty * np.eye(k)
-            Gs = np.hstack([A[rows], -np.eye(k)])
-            P, q, G, h = self._matrix(Ps), np.zeros(n), self._matrix(Gs), up[rows]
-            lb = np.concatenate([self._lb_free if lb is None else lb, np.zeros(k)])
-            ub = np.concatenate([self._ub_free if ub is None else ub, np.full(k, np.inf)])
+            sp = slack_problem(self.H, k, self.slack_penalty, lb, ub)  # per step: only the rows with a bound
+            sp.rows[:, :nu] = A[rows]
+            P, q, G, h = self._matrix(sp.H), np.zeros(sp.n), self._matrix(sp.rows), up[rows]
+            lb, ub = sp.lower, sp.upper
         problem = self._Problem(P, q, G, h, Aeq, beq, lb, ub)
         sol = self._solve_problem(problem, solver=self.spec.ident, **self.settings)
         if not sol.found or sol.x is None:
