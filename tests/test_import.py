@@ -111,15 +111,16 @@ def test_every_name_of_the_old_laws_module_is_in_the_laws_package(name):
 
 
 def test_backends_do_not_import_the_laws():
-    code = ("import sys, importlib\n"
-            "for m in ['safetyfilter.backends.analytic', 'safetyfilter.backends.qp']:\n"
-            "    importlib.import_module(m)\n"
-            "print('safetyfilter.laws' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    # importing a backend loads the package __init__ (and so the laws); the backend modules themselves
-    # take LawResult, Problem and Status from safetyfilter.problem
-    for path in ("analytic", "qp", "base", "registry"):
-        src = importlib.util.find_spec(f"safetyfilter.backends.{path}").origin
-        text = open(src).read()
-        assert "..laws" not in text and "safetyfilter.laws" not in text, path
-    assert out.returncode == 0
+    # backends take LawResult, Problem and Status from the neutral safetyfilter.problem
+    import ast
+    import pathlib
+
+    import safetyfilter.backends
+
+    for path in pathlib.Path(safetyfilter.backends.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                module = "." * node.level + (node.module or "")
+                assert module.lstrip(".").split(".")[0] != "laws" and "safetyfilter.laws" not in module, path.name
+            elif isinstance(node, ast.Import):
+                assert not any(a.name.startswith("safetyfilter.laws") for a in node.names), path.name
