@@ -7,8 +7,11 @@ wrong, so bad input never turns into a silent wrong answer further down the pipe
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 import numpy as np
+
+from .errors import ConfigurationError
 
 QUATERNION_TOLERANCE = 1e-6
 """A quaternion whose norm differs from 1 by more than this is refused; within it, it is renormalized."""
@@ -41,6 +44,7 @@ def as_matrix(value, name: str, cols: int) -> np.ndarray:
 
 
 def check_finite(arr: np.ndarray, name: str, *, allow_inf: bool = False) -> None:
+    """Refuse NaN (and inf unless allowed) in ``arr``."""
     if allow_inf:
         if np.isnan(arr).any():
             raise ValueError(f"{name} contains NaN")
@@ -75,6 +79,7 @@ def as_gamma(value, name: str, rows: int) -> np.ndarray:
 
 
 def positive(value, name: str) -> float:
+    """A finite number > 0."""
     v = float(value)
     if not math.isfinite(v) or v <= 0:
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
@@ -82,6 +87,7 @@ def positive(value, name: str) -> float:
 
 
 def unit_vector(value, name: str) -> np.ndarray:
+    """A non-zero 3-vector, normalized."""
     v = as_vector(value, name, 3)
     norm = float(np.linalg.norm(v))
     if norm < 1e-12:
@@ -104,3 +110,110 @@ def as_poses(positions, quaternions) -> tuple[np.ndarray, np.ndarray]:
     check_finite(P, "positions")
     check_finite(Q, "quaternions")
     return P, Q
+
+
+def nonnegative(value, name: str) -> float:
+    """A finite number >= 0."""
+    v = float(value)
+    if not math.isfinite(v) or v < 0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return v
+
+
+def as_diagonal(value, name: str, *, strict: bool) -> tuple[float, float, float]:
+    """A scalar or three diagonal entries; > 0 if ``strict``, else >= 0."""
+    v = np.broadcast_to(np.asarray(value, dtype=float), (3,)) if np.ndim(value) == 0 else as_vector(value, name, 3)
+    if not np.isfinite(v).all() or (v <= 0 if strict else v < 0).any():
+        raise ValueError(f"{name} must be finite and {'> 0' if strict else '>= 0'} (a scalar or 3 diagonal "
+                         f"entries), got {np.asarray(value).tolist()}")
+    return tuple(float(x) for x in v)
+
+
+def nonnegative_vector(value, name: str, n: int) -> np.ndarray:
+    """A scalar or ``n`` values, every one finite and >= 0, as an (n,) array."""
+    m = np.broadcast_to(np.asarray(value, dtype=float), (n,)) if np.ndim(value) == 0 else \
+        as_vector(value, name, n)
+    if not np.isfinite(m).all() or (m < 0).any():
+        raise ValueError(f"{name} must be finite and >= 0, got {np.asarray(value).tolist()}")
+    return m
+
+
+def as_indices(value, name: str, n: int) -> np.ndarray:
+    """``n`` distinct non-negative integer indices."""
+    arr = np.asarray(value)
+    if arr.shape != (n,) or (arr.size and not np.issubdtype(arr.dtype, np.integer)):
+        raise ValueError(f"{name} must be {n} integers, got {value!r}")
+    arr = arr.astype(np.intp)
+    if (arr < 0).any() or np.unique(arr).size != n:
+        raise ValueError(f"{name} must be distinct and >= 0, got {arr.tolist()}")
+    return arr
+
+
+def as_input_bounds(bounds: Iterable, nu: int) -> tuple[np.ndarray, np.ndarray]:
+    """An ``input_bounds`` pair ``(u_min, u_max)``, each a scalar or (nu,), as two (nu,) arrays, u_min <= u_max."""
+    try:
+        lo, hi = bounds
+    except (TypeError, ValueError) as exc:
+        raise ValueError("input_bounds must be a pair (u_min, u_max)") from exc
+    lo = np.broadcast_to(as_vector(np.atleast_1d(lo), "u_min", allow_inf=True), (nu,)).copy() if np.ndim(lo) == 0 \
+        else as_vector(lo, "u_min", nu, allow_inf=True)
+    hi = np.broadcast_to(as_vector(np.atleast_1d(hi), "u_max", allow_inf=True), (nu,)).copy() if np.ndim(hi) == 0 \
+        else as_vector(hi, "u_max", nu, allow_inf=True)
+    if (lo > hi).any():
+        raise ValueError(f"input_bounds: u_min > u_max at inputs {np.flatnonzero(lo > hi).tolist()}")
+    return lo, hi
+
+
+def input_bound(value, name: str, sign: float) -> np.ndarray | None:
+    """``u_min``/``u_max``: None, a scalar or a 1-D array; NaN refused, and the infinity on the wrong side."""
+    if value is None:
+        return None
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be a number or an array of numbers, got {value!r}") from exc
+    if arr.ndim > 1:
+        raise ConfigurationError(f"{name} must be a scalar or 1-D, got shape {arr.shape}")
+    if np.isnan(arr).any():
+        raise ConfigurationError(f"{name} contains NaN")
+    if (arr == -sign * np.inf).any():
+        raise ConfigurationError(f"{name} may not be {'+' if sign < 0 else '-'}inf (that would leave no admissible "
+                                 "input)")
+    return arr
+
+
+def weight_matrix(value) -> np.ndarray | None:
+    """The QP cost weight ``W``: None, a positive scalar or vector (diagonal), or a symmetric positive definite
+    matrix."""
+    if value is None:
+        return None
+    try:
+        W = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"weight must be a number or an array of numbers, got {value!r}") from exc
+    if not np.isfinite(W).all():
+        raise ConfigurationError("weight contains NaN or inf")
+    if W.ndim <= 1:
+        if (W <= 0).any():
+            raise ConfigurationError(f"weight must be > 0 (a diagonal W), got {W.tolist()}")
+        return W
+    if W.ndim != 2 or W.shape[0] != W.shape[1]:
+        raise ConfigurationError(f"weight must be a scalar, a vector or a square matrix, got shape {W.shape}")
+    if not np.allclose(W, W.T, rtol=1e-12, atol=1e-12 * np.abs(W).max()):
+        raise ConfigurationError("weight must be symmetric")
+    try:
+        np.linalg.cholesky(W)
+    except np.linalg.LinAlgError:
+        raise ConfigurationError("weight must be positive definite") from None
+    return W
+
+
+def broadcast_to_inputs(value: np.ndarray | None, nu: int, name: str, default: float) -> np.ndarray:
+    """``value`` (None, a scalar or (nu,)) as an (nu,) array; ``default`` where it is None."""
+    if value is None:
+        return np.full(nu, default)
+    if value.ndim == 0:
+        return np.full(nu, float(value))
+    if value.shape != (nu,):
+        raise ConfigurationError(f"{name} must be a scalar or have shape ({nu},) (the input size), got {value.shape}")
+    return value.astype(float, copy=True)

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from .._validation import broadcast_to_inputs, input_bound, weight_matrix
 from ..errors import ConfigurationError
 from ..problem import LawResult
 from .adapter import QPSolver, make_solver
@@ -99,8 +100,8 @@ class QPBackend(Backend):
         if mode not in MODES:
             raise ConfigurationError(f"mode must be one of {MODES}, got {mode!r}")
         self.mode = mode
-        self.u_min = _bound(u_min, "u_min", -1.0)
-        self.u_max = _bound(u_max, "u_max", 1.0)
+        self.u_min = input_bound(u_min, "u_min", -1.0)
+        self.u_max = input_bound(u_max, "u_max", 1.0)
         if self.u_min is not None and self.u_max is not None:
             try:
                 bad = np.broadcast_arrays(self.u_min, self.u_max)
@@ -110,7 +111,7 @@ class QPBackend(Backend):
             if (bad[0] > bad[1]).any():
                 raise ConfigurationError(f"u_min must be <= u_max, got u_min={self.u_min.tolist()}, "
                                  f"u_max={self.u_max.tolist()}")
-        self.weight = _weight(weight)
+        self.weight = weight_matrix(weight)
         if slack_penalty is not None:
             slack_penalty = float(slack_penalty)
             if not math.isfinite(slack_penalty) or slack_penalty <= 0:
@@ -152,8 +153,8 @@ class QPBackend(Backend):
         """Bounds broadcast to (nu,) (``None`` if every entry is infinite) and the Hessian ``W`` (nu, nu)."""
         lo = hi = None
         if self.u_min is not None or self.u_max is not None:
-            lo = _broadcast(self.u_min, nu, "u_min", -np.inf)
-            hi = _broadcast(self.u_max, nu, "u_max", np.inf)
+            lo = broadcast_to_inputs(self.u_min, nu, "u_min", -np.inf)
+            hi = broadcast_to_inputs(self.u_max, nu, "u_max", np.inf)
             if not (np.isfinite(lo).any() or np.isfinite(hi).any()):
                 lo = hi = None
         W = self.weight
@@ -162,7 +163,7 @@ class QPBackend(Backend):
         elif W.ndim == 0:
             H = float(W) * np.eye(nu)
         elif W.ndim == 1:
-            H = np.diag(_broadcast(W, nu, "weight", 1.0))
+            H = np.diag(broadcast_to_inputs(W, nu, "weight", 1.0))
         else:
             if W.shape != (nu, nu):
                 raise ConfigurationError(f"weight must be a scalar, shape ({nu},) or ({nu}, {nu}), got {W.shape}")
@@ -547,54 +548,3 @@ def _not_a_solution(x, nu: int) -> str:
     what = type(x).__name__ + ("" if shape is None else f" of shape {shape}, dtype {dtype}")
     return f"the solver returned a {what}, not a float64 array of shape ({nu},)"
 
-
-def _bound(value, name: str, sign: float) -> np.ndarray | None:
-    """``u_min``/``u_max``: None, a scalar or a 1-D array; NaN refused, and the infinity on the wrong side."""
-    if value is None:
-        return None
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be a number or an array of numbers, got {value!r}") from exc
-    if arr.ndim > 1:
-        raise ConfigurationError(f"{name} must be a scalar or 1-D, got shape {arr.shape}")
-    if np.isnan(arr).any():
-        raise ConfigurationError(f"{name} contains NaN")
-    if (arr == -sign * np.inf).any():
-        raise ConfigurationError(f"{name} may not be {'+' if sign < 0 else '-'}inf (that would leave no admissible "
-                                 "input)")
-    return arr
-
-
-def _weight(value) -> np.ndarray | None:
-    if value is None:
-        return None
-    try:
-        W = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"weight must be a number or an array of numbers, got {value!r}") from exc
-    if not np.isfinite(W).all():
-        raise ConfigurationError("weight contains NaN or inf")
-    if W.ndim <= 1:
-        if (W <= 0).any():
-            raise ConfigurationError(f"weight must be > 0 (a diagonal W), got {W.tolist()}")
-        return W
-    if W.ndim != 2 or W.shape[0] != W.shape[1]:
-        raise ConfigurationError(f"weight must be a scalar, a vector or a square matrix, got shape {W.shape}")
-    if not np.allclose(W, W.T, rtol=1e-12, atol=1e-12 * np.abs(W).max()):
-        raise ConfigurationError("weight must be symmetric")
-    try:
-        np.linalg.cholesky(W)
-    except np.linalg.LinAlgError:
-        raise ConfigurationError("weight must be positive definite") from None
-    return W
-
-
-def _broadcast(value: np.ndarray | None, nu: int, name: str, default: float) -> np.ndarray:
-    if value is None:
-        return np.full(nu, default)
-    if value.ndim == 0:
-        return np.full(nu, float(value))
-    if value.shape != (nu,):
-        raise ConfigurationError(f"{name} must be a scalar or have shape ({nu},) (the input size), got {value.shape}")
-    return value.astype(float, copy=True)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_vector
+from .._validation import as_indices, as_vector, nonnegative_vector
 from .base import Constraint
 
 DEFAULT_GAMMA = -5.0
@@ -52,8 +52,8 @@ class JointBounds(Constraint):
         if (lower == np.inf).any() or (upper == -np.inf).any():
             raise ValueError(f"{name}: lower may not be +inf and upper may not be -inf")
         self._default_indices = indices is None
-        idx = _indices(np.arange(n) if indices is None else indices, f"{name}: indices", n)
-        label_idx = idx if label_indices is None else _indices(label_indices, f"{name}: q_indices", n)
+        idx = as_indices(np.arange(n) if indices is None else indices, f"{name}: indices", n)
+        label_idx = idx if label_indices is None else as_indices(label_indices, f"{name}: q_indices", n)
         g = np.array(gamma, dtype=float)
         if g.ndim == 0:
             g = np.full(n, float(g))
@@ -184,7 +184,7 @@ def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_p
     qsel = np.array([q_of_v[i] for i in sel], dtype=int)
     out: list[JointBounds] = []
     if position:
-        m = _margin(margin, "margin", sel.size)
+        m = nonnegative_vector(margin, "margin", sel.size)
         lower, upper = robot.position_lower[qsel] + m, robot.position_upper[qsel] - m
         if (lower > upper).any():
             raise ValueError(f"margin {margin!r} is larger than half the position range of joints "
@@ -195,7 +195,7 @@ def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_p
             out.append(JointPositionLimits(lower[keep], upper[keep], g[keep], indices=sel[keep],
                                            q_indices=qsel[keep]))
     if velocity:
-        m = _margin(velocity_margin, "velocity_margin", sel.size)
+        m = nonnegative_vector(velocity_margin, "velocity_margin", sel.size)
         vmax = robot.velocity_limit[sel] - m
         if (vmax < 0).any():
             raise ValueError(f"velocity_margin {velocity_margin!r} is larger than the velocity limit of joints "
@@ -205,24 +205,6 @@ def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_p
             g = _gamma(robot, gamma_velocity, sel, "gamma_velocity")
             out.append(JointVelocityLimits(-vmax[keep], vmax[keep], g[keep], indices=sel[keep]))
     return out
-
-
-def _indices(value, name: str, n: int) -> np.ndarray:
-    arr = np.asarray(value)
-    if arr.shape != (n,) or (arr.size and not np.issubdtype(arr.dtype, np.integer)):
-        raise ValueError(f"{name} must be {n} integers, got {value!r}")
-    arr = arr.astype(np.intp)
-    if (arr < 0).any() or np.unique(arr).size != n:
-        raise ValueError(f"{name} must be distinct and >= 0, got {arr.tolist()}")
-    return arr
-
-
-def _margin(value, name: str, n: int) -> np.ndarray:
-    m = np.broadcast_to(np.asarray(value, dtype=float), (n,)) if np.ndim(value) == 0 else \
-        as_vector(value, name, n)
-    if not np.isfinite(m).all() or (m < 0).any():
-        raise ValueError(f"{name} must be finite and >= 0, got {np.asarray(value).tolist()}")
-    return m
 
 
 def _gamma(robot, gamma, sel: np.ndarray, name: str) -> np.ndarray:

@@ -4,18 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..._validation import as_vector
+from ..._validation import as_diagonal
 from ..nominal.base import Nominal
 from ..nominal.references import FixedPose, Reference
-
-
-def _diagonal(value, name: str, *, strict: bool) -> tuple[float, float, float]:
-    """A scalar or three diagonal entries; > 0 if ``strict``, else >= 0."""
-    v = np.broadcast_to(np.asarray(value, dtype=float), (3,)) if np.ndim(value) == 0 else as_vector(value, name, 3)
-    if not np.isfinite(v).all() or (v <= 0 if strict else v < 0).any():
-        raise ValueError(f"{name} must be finite and {'> 0' if strict else '>= 0'} (a scalar or 3 diagonal "
-                         f"entries), got {np.asarray(value).tolist()}")
-    return tuple(float(x) for x in v)
 
 
 class CartesianAdmittance(Nominal):
@@ -54,12 +45,12 @@ class CartesianAdmittance(Nominal):
         if not isinstance(reference, Reference):
             raise TypeError(f"reference must be a Reference (e.g. FixedPose), got {type(reference).__name__}")
         self.reference = reference
-        self.stiffness = _diagonal(stiffness, "stiffness", strict=False)
-        self.damping = _diagonal(damping, "damping", strict=False)
-        self.inertia = _diagonal(inertia, "inertia", strict=True)
-        self.rotational_stiffness = _diagonal(rotational_stiffness, "rotational_stiffness", strict=False)
-        self.rotational_damping = _diagonal(rotational_damping, "rotational_damping", strict=False)
-        self.rotational_inertia = _diagonal(rotational_inertia, "rotational_inertia", strict=True)
+        self.stiffness = as_diagonal(stiffness, "stiffness", strict=False)
+        self.damping = as_diagonal(damping, "damping", strict=False)
+        self.inertia = as_diagonal(inertia, "inertia", strict=True)
+        self.rotational_stiffness = as_diagonal(rotational_stiffness, "rotational_stiffness", strict=False)
+        self.rotational_damping = as_diagonal(rotational_damping, "rotational_damping", strict=False)
+        self.rotational_inertia = as_diagonal(rotational_inertia, "rotational_inertia", strict=True)
         self._times: list[float] = []
         self._refs: list[tuple] = []
         self._next = 0

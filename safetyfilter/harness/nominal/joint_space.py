@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from ..._validation import as_vector
+from ..._validation import as_vector, nonnegative
 from ...systems.manipulator import JointState, Manipulator
 from ..nominal.base import Nominal
 
@@ -80,11 +80,11 @@ class JointSpaceNominal(Nominal):
             raise TypeError("task must have command(t, frame_state, wrench, out) or be such a callable")
         self.robot, self.task, self._task_fn = robot, task, fn
         self.q_posture = robot.q_home.copy() if q_posture is None else as_vector(q_posture, "q_posture", robot.nq)
-        self.kp_posture = _nonneg(kp_posture, "kp_posture")
-        self.kd_posture = 2.0 * math.sqrt(self.kp_posture) if kd_posture is None else _nonneg(kd_posture,
+        self.kp_posture = nonnegative(kp_posture, "kp_posture")
+        self.kd_posture = 2.0 * math.sqrt(self.kp_posture) if kd_posture is None else nonnegative(kd_posture,
                                                                                                 "kd_posture")
-        self.singular_region = _nonneg(singular_region, "singular_region")
-        self.max_damping = _nonneg(max_damping, "max_damping")
+        self.singular_region = nonnegative(singular_region, "singular_region")
+        self.max_damping = nonnegative(max_damping, "max_damping")
         self.input_dim = robot.nv
         self._k = min(6, robot.nv)
         self._svd = _SVD(6, robot.nv)
@@ -145,9 +145,3 @@ class JointSpaceNominal(Nominal):
             out += (V0 @ y) @ V0
         return out
 
-
-def _nonneg(value, name: str) -> float:
-    v = float(value)
-    if not math.isfinite(v) or v < 0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return v

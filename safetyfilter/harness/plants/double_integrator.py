@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from ..._validation import positive
+from ..._validation import nonnegative, positive
 from ..plants.base import Plant
 
 
@@ -40,11 +40,11 @@ class PDDoubleIntegrator(Plant):
                  force_limit=150.0, torque_limit=15.0):
         super().__init__(positive(dt, "dt"))
         self.mass, self.inertia = positive(mass, "mass"), positive(inertia, "inertia")
-        self.stiffness, self.damping = positive(stiffness, "stiffness"), _nonneg(damping, "damping")
-        self.viscous = _nonneg(viscous, "viscous")
+        self.stiffness, self.damping = positive(stiffness, "stiffness"), nonnegative(damping, "damping")
+        self.viscous = nonnegative(viscous, "viscous")
         self.rotational_stiffness = positive(rotational_stiffness, "rotational_stiffness")
-        self.rotational_damping = _nonneg(rotational_damping, "rotational_damping")
-        self.rotational_viscous = _nonneg(rotational_viscous, "rotational_viscous")
+        self.rotational_damping = nonnegative(rotational_damping, "rotational_damping")
+        self.rotational_viscous = nonnegative(rotational_viscous, "rotational_viscous")
         self.force_limit = positive(force_limit, "force_limit")
         self.torque_limit = positive(torque_limit, "torque_limit")
         for name, k, m in (("translation", self.stiffness, self.mass),
@@ -101,9 +101,3 @@ class PDDoubleIntegrator(Plant):
         inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
         s.quaternion[...] = (nw * inv, nx * inv, ny * inv, nz * inv)
 
-
-def _nonneg(value, name: str) -> float:
-    v = float(value)
-    if not math.isfinite(v) or v < 0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return v

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from ..._validation import as_vector, positive
+from ..._validation import as_input_bounds, positive
 from ...constraints import Constraint, ConstraintSet
 from ..nominal.base import Nominal
 from ..nominal.references import Reference
@@ -98,7 +98,7 @@ class Scenario:
         check_options(self.backend_options, QP_OPTIONS, "Scenario.backend_options (options of the qp backends)")
         set_(self, "backend_options", dict(self.backend_options))
         if self.input_bounds is not None:
-            set_(self, "input_bounds", _bounds(self.input_bounds, self.system.input_dim))
+            set_(self, "input_bounds", as_input_bounds(self.input_bounds, self.system.input_dim))
         if not isinstance(self.check_braking, bool):
             raise TypeError(f"check_braking must be True or False, got {self.check_braking!r}")
 
@@ -123,16 +123,3 @@ class Scenario:
             out["check_braking"] = False
         return out
 
-
-def _bounds(bounds: Iterable, nu: int) -> tuple[np.ndarray, np.ndarray]:
-    try:
-        lo, hi = bounds
-    except (TypeError, ValueError) as exc:
-        raise ValueError("input_bounds must be a pair (u_min, u_max)") from exc
-    lo = np.broadcast_to(as_vector(np.atleast_1d(lo), "u_min", allow_inf=True), (nu,)).copy() if np.ndim(lo) == 0 \
-        else as_vector(lo, "u_min", nu, allow_inf=True)
-    hi = np.broadcast_to(as_vector(np.atleast_1d(hi), "u_max", allow_inf=True), (nu,)).copy() if np.ndim(hi) == 0 \
-        else as_vector(hi, "u_max", nu, allow_inf=True)
-    if (lo > hi).any():
-        raise ValueError(f"input_bounds: u_min > u_max at inputs {np.flatnonzero(lo > hi).tolist()}")
-    return lo, hi
