@@ -47,6 +47,21 @@ class CartesianBox(LinearPositionConstraint):
 
     Infinite bounds are allowed and produce no row. Rows are ordered as (17): the finite lower bounds
     (x, y, z), then the finite upper bounds. ``gamma`` is a scalar or one value per produced row.
+
+    Parameters
+    ----------
+    lower, upper : array_like
+        The box's corners (3,), metres; ``-inf`` / ``+inf`` leave an axis open on that side.
+    gamma : float or array_like
+        The braking each row may count on (< 0, m/s^2): a scalar or one value per produced row.
+    name : str
+        The prefix of the rows' labels.
+
+    Raises
+    ------
+    ValueError
+        ``lower`` or ``upper`` not (3,) or NaN, ``lower > upper`` on an axis, no finite bound at all, or a bad
+        ``gamma``.
     """
 
     def __init__(self, lower, upper, gamma, name: str = "box"):
@@ -84,6 +99,22 @@ class HalfSpace(LinearPositionConstraint):
     ``[1e308, 1e308, 0]``), or an ``offset / |normal|`` that overflows. Many planes in one ``HalfSpace`` are
     evaluated as one matrix
     product: prefer that to many one-row objects.
+
+    Parameters
+    ----------
+    normal : array_like
+        The outward normals, (3,) or (m, 3); normalized here.
+    offset : float or array_like
+        ``d``, a scalar or (m,), metres along the normal before normalization.
+    gamma : float or array_like
+        The braking each row may count on (< 0, m/s^2), scalar or (m,).
+    name : str
+        The prefix of the rows' labels.
+
+    Raises
+    ------
+    ValueError
+        Shapes that do not match, NaN or inf, a normal that cannot be normalized (see above), or a bad ``gamma``.
     """
 
     def __init__(self, normal, offset, gamma, name: str = "halfspace"):
@@ -118,6 +149,24 @@ class Sphere(Constraint):
     ``c = s (|v|^2 - (n . v)^2) / rho``. At the centre (``rho -> 0``) the gradient is undefined; the row is then
     far inside (keep-in) or deep in violation (keep-out) and its gradient and curvature are set to zero.
     ``center`` is (3,) or (m, 3), ``radius`` scalar or (m,).
+
+    Parameters
+    ----------
+    center : array_like
+        The centres, (3,) or (m, 3), metres.
+    radius : float or array_like
+        The radii (> 0), scalar or (m,).
+    gamma : float or array_like
+        The braking each row may count on (< 0, m/s^2), scalar or (m,).
+    keep : str
+        ``"in"`` (stay inside every sphere) or ``"out"`` (stay outside).
+    name : str
+        The prefix of the rows' labels.
+
+    Raises
+    ------
+    ValueError
+        ``keep`` not ``"in"``/``"out"``, shapes that do not match, a radius <= 0, NaN or inf, or a bad ``gamma``.
     """
 
     def __init__(self, center, radius, gamma, keep: str = "in", name: str = "sphere"):

@@ -31,6 +31,31 @@ class FunctionConstraint(Constraint):
       ``curvature_eps``.
 
     Finite differences cost 12-14 calls of ``h`` per step: give the analytic terms on a fast loop.
+
+    Parameters
+    ----------
+    function : callable
+        ``h(p, R)``: a scalar or an (m,) array for a position (3,) and a rotation matrix (3, 3).
+    gamma : float or array_like
+        The braking each row may count on (< 0), scalar or (m,).
+    size : int, optional
+        The number of rows; default: found by calling ``function`` once at ``p = 0``, ``R = I``.
+    gradient, curvature : callable, optional
+        The analytic ``G`` and ``c`` (see above); default: finite differences.
+    eps, curvature_eps : float
+        The finite-difference steps (> 0) of ``G`` and of ``c``.
+    name : str
+        The prefix of the rows' labels.
+    labels : sequence of str, optional
+        One label per row; default ``0, 1, ...`` (``h`` for one row).
+
+    Raises
+    ------
+    TypeError
+        ``function`` not callable.
+    ValueError
+        A bad ``gamma``, ``eps``, ``curvature_eps`` or label count; at a step, ``h``, ``G`` or ``c`` of
+        another shape than the rows' (never reshaped).
     """
 
     def __init__(self, function: Callable, gamma, size: int | None = None, *, gradient: Callable | None = None,

@@ -111,6 +111,25 @@ class JointPositionLimits(JointBounds):
     row is linear in ``q``). ``gamma`` is the joint deceleration the row may count on when braking (rad/s^2).
     ``q_indices``: where each joint's position sits in ``q`` when ``nq != nv`` (default: ``indices``); only
     1-DoF joints (revolute, prismatic) have a position row.
+
+    Parameters
+    ----------
+    lower, upper : array_like
+        The limits (k,) of the selected joints (rad or m), ``lower <= upper``.
+    gamma : float or array_like
+        The deceleration each joint's rows may count on (< 0, rad/s^2), scalar or (k,).
+    indices : array_like of int, optional
+        The joints' velocity indices (k,); default ``0 .. k-1``.
+    q_indices : array_like of int, optional
+        Their position indices in ``q`` (default ``indices``).
+    name : str
+        The prefix of the rows' labels.
+
+    Raises
+    ------
+    ValueError
+        Shapes that do not match, NaN, ``lower > upper``, every bound infinite, indices that are not
+        distinct non-negative integers, or a bad ``gamma``; when bound to a system, indices out of its range.
     """
 
     symbol = "q"
@@ -135,6 +154,23 @@ class JointVelocityLimits(JointBounds):
     laws read ``h`` and ``z_nom = A u_nom + b``; Phi = h). ``gamma`` (< 0, rad/s^2) is the deceleration the
     conventional law applies on an active row; the reduced and discrete laws use the exact one-step bound
     ``zhat = -h / T`` instead.
+
+    Parameters
+    ----------
+    lower, upper : array_like
+        The velocity limits (k,) of the selected joints (rad/s or m/s), ``lower <= upper``.
+    gamma : float or array_like
+        The deceleration each joint's rows may count on (< 0, rad/s^2), scalar or (k,).
+    indices : array_like of int, optional
+        The joints' velocity indices (k,); default ``0 .. k-1``.
+    name : str
+        The prefix of the rows' labels.
+
+    Raises
+    ------
+    ValueError
+        Shapes that do not match, NaN, ``lower > upper``, every bound infinite, indices that are not
+        distinct non-negative integers, or a bad ``gamma``; when bound to a system, indices out of its range.
     """
 
     symbol = "v"
@@ -161,6 +197,30 @@ def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_p
     - ``indices``: restrict to these joints, by velocity index or by joint name.
 
     Returns a list of constraints, to add to a :class:`ConstraintSet` with the task-space ones.
+
+    Parameters
+    ----------
+    robot : safetyfilter.Manipulator
+        The robot whose URDF limits are read.
+    position, velocity : bool
+        Whether to build the position rows and the velocity rows.
+    gamma_position, gamma_velocity : float or array_like, optional
+        Per-joint braking (< 0); defaults above.
+    margin, velocity_margin : float or array_like
+        Shrink the limits by this much (>= 0), scalar or per joint.
+    indices : sequence of int or str, optional
+        The joints to limit (velocity indices or joint names); default all.
+
+    Returns
+    -------
+    list of safetyfilter.Constraint
+        Zero, one or two constraints (no row for a joint without finite limits).
+
+    Raises
+    ------
+    ValueError
+        Unknown joint names, indices that are not 1-DoF joints, negative or non-finite margins, a margin
+        larger than half a joint's range (or than its velocity limit), or a bad ``gamma``.
     """
     dofs = [(name, iq, iv) for name, iq, iv, nq, nv in robot.joint_dofs() if nq == 1 and nv == 1]
     by_name = {name: iv for name, _, iv in dofs}

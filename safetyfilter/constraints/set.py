@@ -38,6 +38,18 @@ class ConstraintSet:
     ``gamma`` and ``relative_degree`` follow that row order and :meth:`rows_of` finds a constraint's rows.
     The pass loops over *constraints*, never over rows: each constraint fills its block with array
     operations, and the task rows are mapped to the input space by one product with the Jacobian.
+
+    Parameters
+    ----------
+    constraints : iterable of safetyfilter.Constraint
+        The constraints, each object at most once.
+
+    Raises
+    ------
+    TypeError
+        An element that is not a :class:`~safetyfilter.Constraint`.
+    ValueError
+        No constraint, or two constraints with one name (names label the rows).
     """
 
     def __init__(self, constraints: Iterable[Constraint]):
