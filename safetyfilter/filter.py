@@ -193,6 +193,29 @@ class SafetyFilter:
     on a system built without ``dt``), the closed-form correction (14) over the active rows (what
     :class:`AnalyticBackend` computes; finite for the finite rows the filter has checked), or ``u = 0`` if
     even that is not finite.
+
+    Parameters
+    ----------
+    constraints : safetyfilter.ConstraintSet, safetyfilter.Constraint or iterable of safetyfilter.Constraint
+        The rows to keep.
+    law : safetyfilter.laws.Law, optional
+        Default :class:`~safetyfilter.InvarianceLaw`.
+    backend : safetyfilter.backends.Backend, optional
+        Default :class:`~safetyfilter.AnalyticBackend`.
+    system : optional
+        A :class:`~safetyfilter.CartesianSystem` (default, with the law's ``dt``) or a
+        :class:`~safetyfilter.Manipulator`.
+    check_braking : bool
+        Refuse constant rows the input bounds cannot brake (see above).
+
+    Raises
+    ------
+    TypeError
+        ``law`` not a :class:`~safetyfilter.laws.Law`, ``backend`` not a :class:`~safetyfilter.backends.Backend`,
+        ``check_braking`` not a bool, or bad constraints (see :class:`~safetyfilter.ConstraintSet`).
+    safetyfilter.ConfigurationError
+        Joint-space rows on a system without joints, a law ``dt`` that differs from the system's, or (with
+        ``check_braking``) a constant row whose ``gamma`` the input bounds cannot deliver.
     """
 
     def __init__(self, constraints: ConstraintSet | Iterable[Constraint] | Constraint, law: Law | None = None,

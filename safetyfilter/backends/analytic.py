@@ -51,6 +51,16 @@ class AnalyticBackend(Backend):
     over the violated rows, then (14) over the held rows from that command, so the held rows are met and the
     violated ones corrected as far as the held rows allow (``detail`` says so). The filter reports such steps
     as ``recovering``.
+
+    Parameters
+    ----------
+    rcond : float
+        The relative cutoff of the rank test and of the least-squares fallback, in (0, 1).
+
+    Raises
+    ------
+    safetyfilter.ConfigurationError
+        ``rcond`` outside (0, 1).
     """
 
     name = "analytic"

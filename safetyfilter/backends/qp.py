@@ -88,6 +88,34 @@ class QPBackend(Backend):
     or a symmetric positive-definite (nu, nu) matrix. ``settings``: overrides of the solver's settings (see
     the solver table; loosening them is how to *see* ``inaccurate``); a name the solver does not have is refused
     (ConfigurationError listing the valid ones, read from the solver's own settings object).
+
+    Parameters
+    ----------
+    solver : str
+        The solver (``safetyfilter.backends.SOLVERS``: ``daqp``, ``proxqp``, ``osqp``, ...).
+    mode : str
+        ``"inequality"`` (default) or ``"equality"`` (see above).
+    u_min, u_max : float or array_like, optional
+        Input bounds, scalar or (nu,); ``-inf`` / ``+inf`` leave an input open on that side.
+    weight : float or array_like, optional
+        ``W``: a positive scalar or vector (diagonal) or a symmetric positive definite matrix; default ``I``.
+    slack_penalty : float, optional
+        ``rho`` (> 0) of the slack; ``None``: no slack (inequality mode only).
+    settings : dict, optional
+        Solver settings on top of the table's (unknown names are refused).
+    check_tol : float
+        The tolerance (> 0) of the check of every solution against its rows and bounds.
+
+    Raises
+    ------
+    safetyfilter.ConfigurationError
+        An unknown ``solver``, ``mode`` or setting; bounds with NaN, of different shapes, with ``u_min > u_max``
+        or an infinity on the wrong side; a bad ``weight``; ``slack_penalty`` or ``check_tol`` not > 0; slack in
+        equality mode.
+    safetyfilter.SolverNotInstalledError
+        A known solver whose package is not installed.
+    TypeError
+        ``settings`` not a dict; bounds or weight that are not numbers.
     """
 
     family = "qp"

@@ -22,6 +22,24 @@ def backend(name: str, **options) -> Backend:
     option is a :class:`~safetyfilter.ConfigurationError` (a ValueError) listing the valid ones; a known
     solver that is not installed is a :class:`~safetyfilter.SolverNotInstalledError` (an ImportError)
     naming the pip extra that brings it.
+
+    Parameters
+    ----------
+    name : str
+        ``analytic``, ``qp:<solver>`` or ``cvxpy:<solver>`` (:func:`~safetyfilter.backends.backend_names`).
+    **options
+        The backend's constructor options.
+
+    Returns
+    -------
+    safetyfilter.backends.Backend
+
+    Raises
+    ------
+    safetyfilter.ConfigurationError
+        An unknown backend, solver or option.
+    safetyfilter.SolverNotInstalledError
+        A known solver that is not installed.
     """
     if not isinstance(name, str):
         raise TypeError(f"backend name must be a string, got {type(name).__name__}")
@@ -41,7 +59,13 @@ def backend(name: str, **options) -> Backend:
 
 
 def backend_names() -> list[str]:
-    """The backend names usable here (installed solvers only; nothing is imported to find out)."""
+    """The backend names usable here (installed solvers only; nothing is imported to find out).
+
+    Returns
+    -------
+    list of str
+        The names :func:`~safetyfilter.backend` can build here: ``analytic`` and those whose solver is installed.
+    """
     return ["analytic"] + [f"{family}:{s}" for family in FAMILIES for s in installed_solvers(family)]
 
 

@@ -29,6 +29,16 @@ class InvarianceLaw(Law):
     ``h / 2 s``): on ``paper-sim``, ``paper-exp``, ``corner`` and ``overconstrained`` the results are those of (13)
     to the last digit; inside the set this is (13) exactly. Without a step (no ``dt`` anywhere) ``d = 0``.
     ``recovery=False``: (13) as printed everywhere.
+
+    Parameters
+    ----------
+    recovery : bool
+        Brake violated rows back (see above); ``False``: (13) as printed.
+
+    Raises
+    ------
+    TypeError
+        ``recovery`` not a bool.
     """
 
     name = "conventional"

@@ -42,6 +42,20 @@ class DiscreteInvarianceLaw(Law):
     others, which could push a violated row further out step after step.
     Relative-degree-1 rows: ``zhat = max(-h / T, gamma_min)``, ``phi = h``. For nonlinear rows (cone, sphere)
     and manipulator rows the Euler model of ``h`` holds to first order only: measure the penetration.
+
+    Parameters
+    ----------
+    dt : float
+        The integrator step ``T`` (> 0, s); the filter's system must have the same.
+    gamma_min : float
+        The floor on ``zhat`` (finite, < 0): the most braking the law may ask.
+
+    Raises
+    ------
+    ValueError
+        ``dt`` not a finite number > 0.
+    safetyfilter.ConfigurationError
+        ``gamma_min`` not finite and < 0.
     """
 
     name = "discrete"

@@ -41,6 +41,27 @@ class ChatteringReduction(Law):
 
     Parameters the seed leaves open, defaults chosen on ``paper-sim`` (docs/scenarios.md): ``n = 10`` steps to
     return, ``g = 0.5``, ``gamma_min = -200`` (the strongest braking the law may ask for).
+
+    Parameters
+    ----------
+    dt : float
+        The integrator step ``T`` (> 0, s) the law looks ahead; the filter's system must have the same.
+    n : int
+        Steps to return to the boundary in (20)-(21), an integer >= 2.
+    g : float
+        The weight of ``gamma_vel`` in (22), in [0, 1].
+    gamma_min : float
+        The floor (24) on ``zhat`` (finite, < 0): the most braking the law may ask.
+    variant : str
+        ``"corrected"`` (default) or ``"paper"`` (see above).
+
+    Raises
+    ------
+    ValueError
+        ``dt`` not a finite number > 0.
+    safetyfilter.ConfigurationError
+        ``n`` not an integer >= 2, ``g`` outside [0, 1], ``gamma_min`` not finite and < 0, or an unknown
+        ``variant``.
     """
 
     name = "reduced"

@@ -17,6 +17,20 @@ class CartesianState:
     ``quaternion`` is ``(w, x, y, z)``, scalar first as in the seed; a norm within 1e-6 of 1 is renormalized,
     anything else is refused. Arrays are copied and validated at construction (shape, NaN, inf). ``velocity``
     and ``angular_velocity`` are views into one ``twist`` array ``[v, w]`` (assigning to them copies in).
+
+    Parameters
+    ----------
+    position : array_like
+        The frame position (3,), metres.
+    quaternion : array_like
+        The orientation ``(w, x, y, z)`` (4,), unit norm (within 1e-6).
+    velocity, angular_velocity : array_like
+        The linear (m/s) and angular (rad/s, world frame) velocity (3,).
+
+    Raises
+    ------
+    ValueError
+        A wrong shape, NaN or inf, or a quaternion whose norm is not 1 within 1e-6.
     """
 
     __slots__ = ("position", "quaternion", "twist")
@@ -89,6 +103,16 @@ class CartesianSystem:
     Explicit Euler at ``dt`` (the seed's ``T_A``): ``p+ = p + T v``, ``v+ = v + T a``, ``w+ = w + T alpha``,
     and ``q+ = exp(T w / 2) * q`` on the unit sphere, renormalized. The position moves on the *old* velocity;
     this is what the sampled laws account for.
+
+    Parameters
+    ----------
+    dt : float, optional
+        The integrator step ``T_A`` (> 0, s); :meth:`step` needs it, here or per call.
+
+    Raises
+    ------
+    ValueError
+        ``dt`` not a finite number > 0.
     """
 
     input_dim = 6

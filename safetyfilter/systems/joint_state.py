@@ -13,6 +13,20 @@ class JointState:
     The sizes are checked against a robot by :meth:`Manipulator.validate_state` (or :meth:`Manipulator.state`,
     which builds a state and checks it). ``nq == nv`` for revolute and prismatic joints; Pinocchio's
     configuration space is used as is for others (a continuous joint has ``nq = 2``: ``(cos, sin)``).
+
+    Parameters
+    ----------
+    q : array_like
+        The joint configuration (nq,).
+    v : array_like, optional
+        The joint velocity (nv,); default zeros like ``q``.
+
+    Raises
+    ------
+    ValueError
+        ``q`` or ``v`` not 1-D, or containing NaN or inf.
+    TypeError
+        ``q`` or ``v`` not numbers.
     """
 
     __slots__ = ("q", "v")
