@@ -92,7 +92,8 @@ nitpick_ignore_regex = [
     # Law.bind returns the law's private compiled form; users call it through SafetyFilter only
     (r"py:class", r"safetyfilter\.laws\.(base\.)?_Kernel"),
     (r"py:class", r"(ArrayLike|NDArray|Callable|Iterable|Sequence|Mapping|Any|Path|TextIO|Figure|Axes)"),
-    (r"py:class", r"(optional|default.*|array.like|array|float|int|bool|str|dict|list|tuple|None|callable|iterable|sequence)"),
+    (r"py:class", r"(optional|default.*|array.like|array|float|int|bool|str|dict|list|tuple|None|callable)"),
+    (r"py:class", r"(iterable|sequence)"),
 ]
 
 html_theme = "furo"

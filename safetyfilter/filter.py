@@ -73,7 +73,19 @@ class FilterResult:
 
     @classmethod
     def empty(cls, m: int, nu: int) -> FilterResult:
-        """``FilterResult(m, nu)``: an empty result to pass as ``step(..., out=)``."""
+        """``FilterResult(m, nu)``: an empty result to pass as ``step(..., out=)``.
+
+        Parameters
+        ----------
+        m : int
+            Number of rows.
+        nu : int
+            Number of inputs.
+
+        Returns
+        -------
+        safetyfilter.FilterResult
+        """
         return cls(m, nu)
 
     @classmethod
@@ -89,7 +101,12 @@ class FilterResult:
         return (self._buf.shape[0] - 8 * self._sl[-1].stop) // len(ROW_FLAGS), self._sl[0].stop
 
     def copy(self) -> FilterResult:
-        """An independent copy (arrays and scalars)."""
+        """An independent copy (arrays and scalars).
+
+        Returns
+        -------
+        safetyfilter.FilterResult
+        """
         return FilterResult._wrap(self._buf.copy(), self._sl, self.status, self.solve_time, self.detail,
                                   self.violation)
 
@@ -290,7 +307,12 @@ class SafetyFilter:
         return self._solver.u_min, self._solver.u_max
 
     def new_result(self) -> FilterResult:
-        """An empty result of this filter's size, to fill with ``step(state, u_nom, out=result)``."""
+        """An empty result of this filter's size, to fill with ``step(state, u_nom, out=result)``.
+
+        Returns
+        -------
+        safetyfilter.FilterResult
+        """
         return FilterResult(self.constraints.size, self.input_dim)
 
     def step(self, state, u_nom, out: FilterResult | None = None) -> FilterResult:

@@ -44,14 +44,50 @@ class Constraint:
 
     def evaluate(self, kin: FrameKinematics, h: np.ndarray, hdot: np.ndarray, G: np.ndarray,
                  c: np.ndarray) -> None:
-        """Write the rows' ``h``, ``hdot``, gradient ``G`` and curvature ``c`` into the given views."""
+        """Write the rows' ``h``, ``hdot``, gradient ``G`` and curvature ``c`` into the given views.
+
+        Parameters
+        ----------
+        kin : safetyfilter.systems.FrameKinematics
+            The frame kinematics of this step.
+        h, hdot : numpy.ndarray
+            Views (size,) to write the rows' values and rates into.
+        G : numpy.ndarray
+            View (size, 6) for the gradient (joint rows: ``A``, (size, nu)).
+        c : numpy.ndarray
+            View (size,) for the curvature (joint rows: ``b``).
+
+        Raises
+        ------
+        NotImplementedError
+            On the base class: every constraint implements it.
+        """
         raise NotImplementedError
 
     def prepare(self, G: np.ndarray, c: np.ndarray) -> None:
-        """Write the constant parts of ``G`` and ``c`` once (buffers start at zero)."""
+        """Write the constant parts of ``G`` and ``c`` once (buffers start at zero).
+
+        Parameters
+        ----------
+        G, c : numpy.ndarray
+            The constraint's views of the gradient and curvature buffers.
+        """
 
     def value(self, position, rotation) -> np.ndarray:
-        """``h`` at a pose (for plotting and tests; not on the hot path)."""
+        """``h`` at a pose (for plotting and tests; not on the hot path).
+
+        Parameters
+        ----------
+        position : array_like
+            The frame position (3,).
+        rotation : array_like
+            The frame rotation matrix (3, 3).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``h`` (size,).
+        """
         kin = FrameKinematics(position=np.asarray(position, dtype=float), rotation=np.asarray(rotation, dtype=float))
         h, hdot = np.empty(self.size), np.empty(self.size)
         G, c = np.zeros((self.size, 6)), np.zeros(self.size)

@@ -103,7 +103,22 @@ class ConstraintSet:
         return f"ConstraintSet({self.constraints!r}, rows={self.size})"
 
     def rows_of(self, constraint: Constraint) -> slice:
-        """The slice of the stacked rows that belongs to ``constraint``."""
+        """The slice of the stacked rows that belongs to ``constraint``.
+
+        Parameters
+        ----------
+        constraint : safetyfilter.Constraint
+            A constraint of this set (the object itself).
+
+        Returns
+        -------
+        slice
+
+        Raises
+        ------
+        KeyError
+            ``constraint`` is not in this set.
+        """
         try:
             return self._slices[id(constraint)]
         except KeyError:
@@ -112,7 +127,26 @@ class ConstraintSet:
     def allocate(self, input_dim: int, identity_jacobian: bool = False, h: np.ndarray | None = None,
                  hdot: np.ndarray | None = None) -> Rows:
         """Buffers for :meth:`evaluate`, with each constraint's views taken once; ``h`` and ``hdot`` may be
-        given (float64 arrays of shape (m,), e.g. views of a caller's block) to be written in place."""
+        given (float64 arrays of shape (m,), e.g. views of a caller's block) to be written in place.
+
+        Parameters
+        ----------
+        input_dim : int
+            The system's number of inputs.
+        identity_jacobian : bool
+            Whether the system's Jacobian is the identity (the Cartesian system: ``A = G``).
+        h, hdot : numpy.ndarray, optional
+            Float64 arrays (m,) to write ``h`` and ``hdot`` into.
+
+        Returns
+        -------
+        safetyfilter.constraints.Rows
+
+        Raises
+        ------
+        ValueError
+            ``h`` or ``hdot`` not float64 arrays of shape (m,); joint rows that do not fit ``input_dim``.
+        """
         m, mt = self.size, self.task_size
         A, b = np.zeros((m, input_dim)), np.zeros(m)
         h = np.zeros(m) if h is None else h
@@ -137,7 +171,20 @@ class ConstraintSet:
         return rows
 
     def evaluate(self, kin: FrameKinematics, rows: Rows) -> Rows:
-        """Fill ``rows`` (from :meth:`allocate`) at the kinematics ``kin``."""
+        """Fill ``rows`` (from :meth:`allocate`) at the kinematics ``kin``.
+
+        Parameters
+        ----------
+        kin : safetyfilter.systems.FrameKinematics
+            The frame kinematics of this step.
+        rows : safetyfilter.constraints.Rows
+            The buffers from :meth:`allocate`.
+
+        Returns
+        -------
+        safetyfilter.constraints.Rows
+            ``rows``, filled.
+        """
         for con, h, hdot, X, y in rows.jobs:
             con.evaluate(kin, h, hdot, X, y)
         if self.task_size and not rows.identity_jacobian:
@@ -151,6 +198,19 @@ class ConstraintSet:
         return rows
 
     def evaluate_state(self, system, state) -> Rows:
-        """Allocate and evaluate in one call (convenient; allocates, so not for the control loop)."""
+        """Allocate and evaluate in one call (convenient; allocates, so not for the control loop).
+
+        Parameters
+        ----------
+        system : safetyfilter.CartesianSystem or safetyfilter.Manipulator
+            The system whose kinematics the rows read.
+        state : safetyfilter.CartesianState or safetyfilter.JointState
+            The state to evaluate at.
+
+        Returns
+        -------
+        safetyfilter.constraints.Rows
+            New buffers, filled.
+        """
         rows = self.allocate(system.input_dim, system.identity_jacobian)
         return self.evaluate(system.kinematics(state), rows)

@@ -26,6 +26,20 @@ def invariance_function(h, hdot, gamma, relative_degree=2) -> np.ndarray:
 
     ``r = 1``: ``Phi = h``. ``r = 2``: ``Phi = h`` if ``hdot <= 0``, else ``h - hdot^2 / (2 gamma)``: ``h`` plus
     the distance needed to stop when braking at ``gamma < 0``.
+
+    Parameters
+    ----------
+    h, hdot : array_like
+        The rows' values and rates.
+    gamma : float or array_like
+        The rows' braking (< 0), broadcast to ``h``.
+    relative_degree : int or array_like of int
+        1 or 2, broadcast to ``h``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``Phi``, the shape of ``h``.
     """
     h, hdot = np.asarray(h, float), np.asarray(hdot, float)
     gamma = np.broadcast_to(np.asarray(gamma, float), h.shape)
@@ -47,7 +61,32 @@ class Law:
         ``dt``: the integrator's step, for a law that has none of its own (the conventional law): with it the
         kernel also guards inactive rows one Euler step ahead (see :class:`LawResult`). A law's own ``dt``
         wins (the filter refuses a mismatch). ``out`` (optional, e.g. views of a caller's block) receives every
-        evaluation in place (``zhat`` must start at ``+inf``)."""
+        evaluation in place (``zhat`` must start at ``+inf``).
+
+        Parameters
+        ----------
+        gamma : array_like
+            Each row's braking (m,), finite and < 0.
+        relative_degree : array_like of int
+            Each row's relative degree (m,), 1 or 2.
+        dt : float, optional
+            The integrator step (> 0), for a law without its own.
+        out : safetyfilter.laws.LawResult, optional
+            Arrays of shape (m,) to write every evaluation into.
+
+        Returns
+        -------
+        object
+            The kernel; its ``evaluate(h, hdot, z_nom)`` returns the :class:`~safetyfilter.laws.LawResult`.
+
+        Raises
+        ------
+        safetyfilter.ConfigurationError
+            ``gamma`` and ``relative_degree`` not 1-D of one length, ``gamma`` not finite and < 0, a relative degree
+            other than 1 or 2, a row's ``gamma`` below the law's ``gamma_min``, or ``out`` arrays of another shape.
+        ValueError
+            ``dt`` not a finite number > 0.
+        """
         gamma = np.asarray(gamma, dtype=float).copy()
         rd = np.asarray(relative_degree, dtype=int)
         if gamma.ndim != 1 or rd.shape != gamma.shape:
@@ -74,7 +113,27 @@ class Law:
         return kernel
 
     def evaluate(self, h, hdot, z_nom, gamma, relative_degree=2) -> LawResult:
-        """Pure-function form: bind, evaluate once, return a copy."""
+        """Pure-function form: bind, evaluate once, return a copy.
+
+        Parameters
+        ----------
+        h, hdot, z_nom : array_like
+            Per row: the constraint value, its rate and the nominal pseudo input (scalars broadcast to ``h``).
+        gamma : float or array_like
+            Each row's braking (< 0).
+        relative_degree : int or array_like of int
+            1 or 2, per row or for all.
+
+        Returns
+        -------
+        safetyfilter.laws.LawResult
+            A copy that belongs to the caller.
+
+        Raises
+        ------
+        safetyfilter.ConfigurationError
+            As :meth:`bind`.
+        """
         h = np.atleast_1d(np.asarray(h, dtype=float))
         gamma = np.broadcast_to(np.asarray(gamma, dtype=float), h.shape)
         rd = np.broadcast_to(np.asarray(relative_degree, dtype=int), h.shape)
@@ -87,7 +146,13 @@ class Law:
         raise NotImplementedError
 
     def describe(self) -> dict:
-        """Parameters, for report headers."""
+        """Parameters, for report headers.
+
+        Returns
+        -------
+        dict
+            ``{"law": name}`` and the law's parameters.
+        """
         return {"law": self.name}
 
 

@@ -75,7 +75,22 @@ class DiscreteInvarianceLaw(Law):
 
 
 def stopping_distance(v, dt: float, gamma) -> np.ndarray:
-    """Exact discrete stopping distance ``D(v)`` of the Euler double integrator braking at ``|gamma|``."""
+    """Exact discrete stopping distance ``D(v)`` of the Euler double integrator braking at ``|gamma|``.
+
+    Parameters
+    ----------
+    v : array_like
+        The rates ``hdot`` (<= 0 gives 0).
+    dt : float
+        The step ``T`` (> 0).
+    gamma : float or array_like
+        The braking (< 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``D(v)``, the broadcast shape of ``v`` and ``gamma``.
+    """
     v = np.asarray(v, dtype=float)
     Ta = dt * np.abs(np.asarray(gamma, dtype=float))
     m = np.ceil(np.maximum(v, 0.0) / Ta)
@@ -83,7 +98,22 @@ def stopping_distance(v, dt: float, gamma) -> np.ndarray:
 
 
 def stopping_distance_inverse(d, dt: float, gamma) -> np.ndarray:
-    """The largest ``v`` with ``D(v) <= d``; continued as ``d / T`` for ``d < 0`` (see the law)."""
+    """The largest ``v`` with ``D(v) <= d``; continued as ``d / T`` for ``d < 0`` (see the law).
+
+    Parameters
+    ----------
+    d : array_like
+        The distances.
+    dt : float
+        The step ``T`` (> 0).
+    gamma : float or array_like
+        The braking (< 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``D^-1(d)``, the broadcast shape of ``d`` and ``gamma``.
+    """
     d = np.asarray(d, dtype=float)
     T2a = dt * dt * np.abs(np.asarray(gamma, dtype=float))
     m = np.maximum(1.0, np.ceil((np.sqrt(1.0 + 8.0 * np.maximum(d, 0.0) / T2a) - 1.0) / 2.0))

@@ -154,6 +154,10 @@ class CartesianSystem:
             ``state`` is not a :class:`~safetyfilter.CartesianState`.
         ValueError
             ``state.quaternion`` does not have 4 entries or its norm is not within 1e-6 of 1 (or is NaN).
+
+        Parameters
+        ----------
+        state : safetyfilter.CartesianState
         """
         if not isinstance(state, CartesianState):
             raise TypeError(f"state must be a CartesianState, got {type(state).__name__}")
@@ -170,7 +174,16 @@ class CartesianSystem:
                              "(or build a new CartesianState)")
 
     def kinematics(self, state: CartesianState) -> FrameKinematics:
-        """The frame kinematics of ``state`` (the system's own workspace, reused by the next call)."""
+        """The frame kinematics of ``state`` (the system's own workspace, reused by the next call).
+
+        Parameters
+        ----------
+        state : safetyfilter.CartesianState
+
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
+        """
         return self._own.kinematics(state)
 
     def step(self, state: CartesianState, u, dt: float | None = None, out: CartesianState | None = None
@@ -179,6 +192,26 @@ class CartesianSystem:
 
         Returns a new state, or writes into ``out`` (which may be ``state`` itself: an in-place step, the
         cheap one for a control loop: scalar float arithmetic, no temporaries).
+
+        Parameters
+        ----------
+        state : safetyfilter.CartesianState
+            The state at the start of the step.
+        u : array_like
+            The input (6,): linear and angular acceleration (world frame).
+        dt : float, optional
+            The step (> 0); default the system's.
+        out : safetyfilter.CartesianState, optional
+            Where to write the new state (may be ``state``).
+
+        Returns
+        -------
+        safetyfilter.CartesianState
+
+        Raises
+        ------
+        ValueError
+            ``u`` not of shape (6,), or no ``dt`` here nor in the system.
         """
         T = self.dt if dt is None and self.dt is not None else self._step_size(dt)
         if type(u) is not np.ndarray or u.dtype != np.float64:
@@ -207,7 +240,19 @@ class CartesianSystem:
         return out
 
     def brake(self, state: CartesianState, out: np.ndarray) -> np.ndarray:
-        """The input that brings the frame to rest in one step: the fallback of last resort."""
+        """The input that brings the frame to rest in one step: the fallback of last resort.
+
+        Parameters
+        ----------
+        state : safetyfilter.CartesianState
+        out : numpy.ndarray
+            Where to write the input (6,).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``out``.
+        """
         T = self._step_size(None)
         np.multiply(state.twist, -1.0 / T, out=out)
         return out

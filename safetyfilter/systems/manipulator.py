@@ -49,6 +49,28 @@ class Manipulator:
     **Copies**: ``copy.deepcopy`` and ``pickle`` keep the model (``pinocchio.Model`` pickles exactly, so a pickle
     is self-contained: no URDF is read again) and every attribute, and build the Pinocchio data and the
     kinematics views anew. :meth:`bind` gives a private kinematics workspace (what a filter takes).
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        The robot's model.
+    frame : str
+        The controlled frame's name in the model.
+    dt : float, optional
+        The integrator step (> 0); :meth:`step` needs it, here or per call.
+    acceleration_limit : float or array_like, optional
+        Joint acceleration limits (nv,) (> 0, inf: none), used by :meth:`brake` and the joint-limit defaults.
+    q_home : array_like, optional
+        The home configuration (nq,); default the model's neutral one.
+    name : str, optional
+        A name for reports; default the model's.
+
+    Raises
+    ------
+    TypeError
+        ``model`` not a ``pinocchio.Model``.
+    ValueError
+        An unknown ``frame``, ``dt`` not > 0, an acceleration limit <= 0, or arrays of the wrong shape.
     """
 
     identity_jacobian = False
@@ -127,6 +149,30 @@ class Manipulator:
         ``locked_joints``: joint names to freeze (e.g. a gripper's fingers), a list (frozen at the neutral
         configuration) or a ``{name: position}`` mapping. ``base_position`` (3,) and ``base_rotation`` (3 x 3)
         place the robot's root in the world (default: the URDF's world frame).
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            The URDF file.
+        frame : str
+            The controlled frame.
+        dt, acceleration_limit, q_home
+            As for :class:`~safetyfilter.Manipulator`.
+        locked_joints : sequence of str or dict, optional
+            Joints to freeze (see above).
+        base_position, base_rotation : array_like, optional
+            The root's placement in the world.
+
+        Returns
+        -------
+        safetyfilter.Manipulator
+
+        Raises
+        ------
+        FileNotFoundError
+            No file at ``path``.
+        ValueError
+            A URDF that cannot be read, unknown joints to lock, or the errors of :class:`~safetyfilter.Manipulator`.
         """
         path = Path(path)
         if not path.is_file():
@@ -152,6 +198,24 @@ class Manipulator:
         ``[0, -pi/4, 0, -3 pi/4, 0, pi/2, pi/4]`` (TCP at about (0.307, 0, 0.487) m, pointing down).
         See :mod:`safetyfilter.systems.panda` for the limits, including the acceleration limits (Franka's
         datasheet; URDF has none).
+
+        Parameters
+        ----------
+        dt : float, optional
+            The integrator step (> 0).
+        frame : str
+            The controlled frame.
+        base_position, base_rotation : array_like, optional
+            The robot's base in the world.
+
+        Returns
+        -------
+        safetyfilter.Manipulator
+
+        Raises
+        ------
+        ImportError
+            ``example-robot-data`` (the ``robots`` extra) is not installed.
         """
         from . import panda as _panda
 
@@ -178,11 +242,31 @@ class Manipulator:
 
         The returned object and its arrays are reused by the next call (on this robot's own workspace: a
         filter computes its kinematics on a private one, see :meth:`bind`).
+
+        Parameters
+        ----------
+        state : safetyfilter.JointState
+
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
         """
         return self._own.kinematics(state)
 
     def brake(self, state: JointState, out: np.ndarray) -> np.ndarray:
-        """The fallback of last resort: ``q_dd = -v / T`` (rest in one step), clipped to the acceleration limits."""
+        """The fallback of last resort: ``q_dd = -v / T`` (rest in one step), clipped to the acceleration limits.
+
+        Parameters
+        ----------
+        state : safetyfilter.JointState
+        out : numpy.ndarray
+            Where to write the input (nv,).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``out``.
+        """
         np.multiply(state.v, -1.0 / self._step_size(None), out=out)
         if self.acceleration_limit is not None:
             np.clip(out, -self.acceleration_limit, self.acceleration_limit, out=out)
@@ -194,6 +278,26 @@ class Manipulator:
         """One explicit Euler step of length ``dt`` (default: the robot's) under ``q_dd = u``.
 
         Returns a new state, or writes into ``out`` (which may be ``state`` itself: an in-place step).
+
+        Parameters
+        ----------
+        state : safetyfilter.JointState
+            The state at the start of the step.
+        u : array_like
+            The joint accelerations (nv,).
+        dt : float, optional
+            The step (> 0); default the robot's.
+        out : safetyfilter.JointState, optional
+            Where to write the new state (may be ``state``).
+
+        Returns
+        -------
+        safetyfilter.JointState
+
+        Raises
+        ------
+        ValueError
+            ``u`` not of shape (nv,), or no ``dt`` here nor in the robot.
         """
         T = self._step_size(dt)
         u = np.asarray(u, dtype=float)
@@ -210,13 +314,41 @@ class Manipulator:
         return out
 
     def state(self, q=None, v=None) -> JointState:
-        """A validated :class:`JointState` for this robot (defaults: ``q_home`` and rest)."""
+        """A validated :class:`JointState` for this robot (defaults: ``q_home`` and rest).
+
+        Parameters
+        ----------
+        q : array_like, optional
+            The configuration (nq,); default ``q_home``.
+        v : array_like, optional
+            The velocity (nv,); default zeros.
+
+        Returns
+        -------
+        safetyfilter.JointState
+
+        Raises
+        ------
+        ValueError
+            Sizes that do not match the robot, NaN or inf.
+        """
         q = self.q_home if q is None else self._q(q, "q")
         v = np.zeros(self.nv) if v is None else as_vector(v, "v", self.nv)
         return JointState(q, v)
 
     def frame_pose(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """The controlled frame's ``(position, rotation)`` at ``q`` (copies; not for the control loop)."""
+        """The controlled frame's ``(position, rotation)`` at ``q`` (copies; not for the control loop).
+
+        Parameters
+        ----------
+        q : array_like
+            The configuration (nq,).
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            The position (3,) and the rotation matrix (3, 3).
+        """
         q = self._q(q, "q")
         pin.framesForwardKinematics(self.model, self._aux, q)
         M = self._aux.oMf[self.frame_id]
@@ -231,6 +363,18 @@ class Manipulator:
         that a sequence of calls gives a continuous quaternion (``q`` and ``-q`` are the same rotation).
         ``kinematics``: the result of :meth:`kinematics` at this very ``state``, to read the pose and twist
         from it instead of a second forward-kinematics pass (a control loop that has them already).
+
+        Parameters
+        ----------
+        state : safetyfilter.JointState
+        out : safetyfilter.CartesianState, optional
+            Where to write the frame state.
+        kinematics : safetyfilter.systems.FrameKinematics, optional
+            :meth:`kinematics` at ``state``, to reuse.
+
+        Returns
+        -------
+        safetyfilter.CartesianState
         """
         self.validate_state(state)
         if kinematics is not None and out is not None:
@@ -250,7 +394,18 @@ class Manipulator:
         return out
 
     def frame_jacobian(self, q) -> np.ndarray:
-        """``J(q)`` (6 x nv, LOCAL_WORLD_ALIGNED, rows [linear; angular]); a copy, off the control loop."""
+        """``J(q)`` (6 x nv, LOCAL_WORLD_ALIGNED, rows [linear; angular]); a copy, off the control loop.
+
+        Parameters
+        ----------
+        q : array_like
+            The configuration (nq,).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``J`` (6, nv).
+        """
         return pin.computeFrameJacobian(self.model, self._aux, self._q(q, "q"), self.frame_id, _LWA).copy()
 
     @property
@@ -268,12 +423,30 @@ class Manipulator:
         return tuple(self.model.names[j] for j in range(1, self.model.njoints))
 
     def joint_dofs(self) -> list[tuple[str, int, int, int, int]]:
-        """``(name, idx_q, idx_v, nq, nv)`` of every joint, in model order."""
+        """``(name, idx_q, idx_v, nq, nv)`` of every joint, in model order.
+
+        Returns
+        -------
+        list of tuple
+            ``(name, idx_q, idx_v, nq, nv)`` per joint.
+        """
         return [(self.model.names[j], jm.idx_q, jm.idx_v, jm.nq, jm.nv)
                 for j, jm in enumerate(self.model.joints) if j > 0]
 
     def random_configuration(self, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
-        """A uniformly random ``q`` inside the position limits shrunk by ``margin`` (bounded 1-DoF joints)."""
+        """A uniformly random ``q`` inside the position limits shrunk by ``margin`` (bounded 1-DoF joints).
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+        margin : float
+            Distance (>= 0, rad or m) kept from every position limit.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``q`` (nq,).
+        """
         q = self.q_home.copy()
         for _, iq, _, nq, nv in self.joint_dofs():
             lo, up = self.position_lower[iq], self.position_upper[iq]
