@@ -118,6 +118,23 @@ def out_of_reach_detail(labels, A, b, zhat, u_min, u_max, *, report_none: bool =
     ``None`` without input bounds (then every bound is reachable); otherwise it names the rows out of reach
     with their bound and the strongest braking the bounds allow, or (``report_none``) says that no row alone
     is out of reach (then the rows conflict, or the solver failed), else ``None``.
+
+    Parameters
+    ----------
+    labels : sequence of str
+        The rows' labels (m,).
+    A, b : numpy.ndarray
+        The rows' ``z = A u + b`` terms, (m, nu) and (m,).
+    zhat : numpy.ndarray
+        The rows' bounds (m,) (``+inf``: none).
+    u_min, u_max : numpy.ndarray or None
+        The input bounds (nu,).
+    report_none : bool
+        Say so when no row alone is out of reach (else ``None``).
+
+    Returns
+    -------
+    str or None
     """
     if u_min is None and u_max is None:
         return None
@@ -134,7 +151,19 @@ def out_of_reach_detail(labels, A, b, zhat, u_min, u_max, *, report_none: bool =
 def constant_rows(constraints: ConstraintSet, identity_jacobian: bool) -> np.ndarray:
     """Mask (m,) of the rows whose ``A_i``, ``b_i`` are constant in input space: rows of constraints that declare
     :attr:`~safetyfilter.Constraint.constant_gradient`, task rows only on a system with ``J = I`` and no drift
-    (the Cartesian system; a manipulator's task rows go through ``J(q)``)."""
+    (the Cartesian system; a manipulator's task rows go through ``J(q)``).
+
+    Parameters
+    ----------
+    constraints : safetyfilter.ConstraintSet
+    identity_jacobian : bool
+        Whether the system's Jacobian is the identity without drift.
+
+    Returns
+    -------
+    numpy.ndarray
+        Boolean mask (m,).
+    """
     mask = np.zeros(constraints.size, bool)
     for con in constraints:
         if con.constant_gradient and (con.space == "joint" or identity_jacobian):
@@ -201,7 +230,12 @@ class BrakingCapacity:
     constant: np.ndarray
 
     def margin(self) -> np.ndarray:
-        """``gamma - capacity`` (m,): how much stronger than promised the bounds can brake (< 0: short)."""
+        """``gamma - capacity`` (m,): how much stronger than promised the bounds can brake (< 0: short).
+
+        Returns
+        -------
+        numpy.ndarray
+        """
         return self.gamma - self.capacity
 
 

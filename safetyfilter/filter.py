@@ -528,7 +528,21 @@ _TRUSTED = (_BoundAnalytic, _BoundQP)
 
 
 def check_dt(law: Law, dt: float | None, what: str) -> None:
-    """Refuse a law whose ``dt`` differs from the integrator's step ``dt``."""
+    """Refuse a law whose ``dt`` differs from the integrator's step ``dt``.
+
+    Parameters
+    ----------
+    law : safetyfilter.laws.Law
+    dt : float or None
+        The integrator's step (``None``: nothing to compare).
+    what : str
+        What ``dt`` is, for the message (e.g. ``"the system's dt"``).
+
+    Raises
+    ------
+    safetyfilter.ConfigurationError
+        Both steps given and not equal (to a relative 1e-9).
+    """
     if law.dt is None or dt is None:
         return
     if not math.isclose(law.dt, dt, rel_tol=_DT_RTOL, abs_tol=0.0):

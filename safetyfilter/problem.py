@@ -49,12 +49,29 @@ class LawResult:
 
     @classmethod
     def empty(cls, m: int) -> LawResult:
+        """A result for ``m`` rows: nothing active, ``zhat = +inf``.
+
+        Parameters
+        ----------
+        m : int
+            Number of rows.
+
+        Returns
+        -------
+        safetyfilter.laws.LawResult
+        """
         return cls(np.zeros(m), np.zeros(m, bool), np.zeros(m, bool), np.full(m, _INF), np.zeros(m))
 
     def fill_bound(self) -> np.ndarray:
         """``bound`` for this step (computed on first use: steps where nothing binds never need it).
 
-        A result built by hand (no law behind it) has no guards: its bound is ``zhat``."""
+        A result built by hand (no law behind it) has no guards: its bound is ``zhat``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``bound`` (m,).
+        """
         if self._filler is None:
             return self.bound if self._bound_ready else self.zhat
         if not self._bound_ready:
@@ -63,6 +80,12 @@ class LawResult:
         return self.bound
 
     def copy(self) -> LawResult:
+        """An independent copy, with this step's ``bound`` computed.
+
+        Returns
+        -------
+        safetyfilter.laws.LawResult
+        """
         bound = self.fill_bound().copy()
         return LawResult(self.phi.copy(), self.active.copy(), self.binding.copy(), self.zhat.copy(),
                          self.z.copy(), self.any_binding, self.violated.copy(), self.any_violated, bound,

@@ -21,6 +21,15 @@ class BoundBackend:
 
     ``u_min``, ``u_max``: the input bounds (nu,) it enforces, ``None`` if it has none (the filter checks the
     rows' braking against them, see :mod:`safetyfilter.braking`).
+
+    Parameters
+    ----------
+    backend : safetyfilter.backends.Backend
+        The parameters it was compiled from.
+    m : int
+        Number of constraint rows.
+    nu : int
+        Number of inputs.
     """
 
     u_min: np.ndarray | None = None
@@ -45,6 +54,11 @@ class BoundBackend:
         Returns
         -------
         safetyfilter.Status
+
+        Raises
+        ------
+        NotImplementedError
+            On the base class: every bound backend implements it.
         """
         raise NotImplementedError
 
@@ -55,7 +69,33 @@ class Backend:
     name = "backend"
 
     def bind(self, m: int, nu: int) -> BoundBackend:
+        """Compile for ``m`` rows and ``nu`` inputs (the filter calls this once, at construction).
+
+        Parameters
+        ----------
+        m : int
+            Number of constraint rows.
+        nu : int
+            Number of inputs.
+
+        Returns
+        -------
+        safetyfilter.backends.BoundBackend
+            The backend with its workspace preallocated; one per filter.
+
+        Raises
+        ------
+        NotImplementedError
+            On the base class: every backend implements it.
+        """
         raise NotImplementedError
 
     def describe(self) -> dict:
+        """Parameters, for report headers.
+
+        Returns
+        -------
+        dict
+            ``{"backend": name}`` and the backend's options.
+        """
         return {"backend": self.name}

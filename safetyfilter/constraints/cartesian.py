@@ -37,7 +37,25 @@ class LinearPositionConstraint(Constraint):
         self._G.dot(kin.twist, out=hdot)
 
     def values_along(self, positions, quaternions) -> np.ndarray:
-        """``h = S p - d`` at every pose, in one product (see :meth:`~safetyfilter.Constraint.values_along`)."""
+        """``h = S p - d`` at every pose, in one product (see :meth:`~safetyfilter.Constraint.values_along`).
+
+        Parameters
+        ----------
+        positions : numpy.ndarray
+            Frame positions (N, 3).
+        quaternions : numpy.ndarray
+            Frame orientations ``(w, x, y, z)`` (N, 4).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``h`` (N, size).
+
+        Raises
+        ------
+        ValueError
+            Poses of the wrong shape, of different lengths, or not finite.
+        """
         P, _ = as_poses(positions, quaternions)
         return P @ self.S.T - self.d
 
@@ -201,7 +219,25 @@ class Sphere(Constraint):
 
     def values_along(self, positions, quaternions) -> np.ndarray:
         """``h = s (|p - c| - r)`` at every pose, for every centre at once (see
-        :meth:`~safetyfilter.Constraint.values_along`)."""
+        :meth:`~safetyfilter.Constraint.values_along`).
+
+        Parameters
+        ----------
+        positions : numpy.ndarray
+            Frame positions (N, 3).
+        quaternions : numpy.ndarray
+            Frame orientations ``(w, x, y, z)`` (N, 4).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``h`` (N, size).
+
+        Raises
+        ------
+        ValueError
+            Poses of the wrong shape, of different lengths, or not finite.
+        """
         P, _ = as_poses(positions, quaternions)
         rho = np.linalg.norm(P[:, None, :] - self.center[None], axis=2)
         return self._sign * (rho - self.radius)

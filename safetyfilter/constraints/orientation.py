@@ -134,12 +134,34 @@ class OrientationCone(Constraint):
             super().__init__(1, g, 2, ["angle"], name)
 
     def angle(self, rotation: np.ndarray) -> float:
-        """``alpha`` for a rotation matrix (not on the hot path)."""
+        """``alpha`` for a rotation matrix (not on the hot path).
+
+        Parameters
+        ----------
+        rotation : numpy.ndarray
+            The frame rotation (3, 3).
+
+        Returns
+        -------
+        float
+            The angle (rad) between the rotated axis and the reference.
+        """
         y = rotation @ self.axis
         return math.atan2(float(np.linalg.norm(np.cross(self.reference, y))), float(self.reference @ y))
 
     def regularized(self, alpha):
-        """``f(alpha)`` of the rows (``alpha`` itself for the seed form): ``h = f(alpha) - max_angle``."""
+        """``f(alpha)`` of the rows (``alpha`` itself for the seed form): ``h = f(alpha) - max_angle``.
+
+        Parameters
+        ----------
+        alpha : float or array_like
+            Angles (rad).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``f(alpha)``, the shape of ``alpha``.
+        """
         alpha = np.asarray(alpha, dtype=float)
         z = self.axis_zone
         if z == 0.0:
@@ -148,7 +170,25 @@ class OrientationCone(Constraint):
 
     def values_along(self, positions, quaternions) -> np.ndarray:
         """``h`` of both forms at every pose, vectorized over poses (see
-        :meth:`~safetyfilter.Constraint.values_along`)."""
+        :meth:`~safetyfilter.Constraint.values_along`).
+
+        Parameters
+        ----------
+        positions : numpy.ndarray
+            Frame positions (N, 3).
+        quaternions : numpy.ndarray
+            Frame orientations ``(w, x, y, z)`` (N, 4).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``h`` (N, size).
+
+        Raises
+        ------
+        ValueError
+            Poses of the wrong shape, of different lengths, or not finite.
+        """
         _, Q = as_poses(positions, quaternions)
         y = rotate_batch(Q, self.axis)
         s = np.linalg.norm(np.cross(self.reference, y), axis=1)

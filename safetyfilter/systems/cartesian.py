@@ -59,6 +59,12 @@ class CartesianState:
         self.twist[3:] = value
 
     def copy(self) -> CartesianState:
+        """An independent copy (no validation: the arrays are this state's).
+
+        Returns
+        -------
+        safetyfilter.CartesianState
+        """
         new = CartesianState.__new__(CartesianState)
         new.position, new.quaternion, new.twist = self.position.copy(), self.quaternion.copy(), self.twist.copy()
         return new

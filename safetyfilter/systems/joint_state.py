@@ -36,6 +36,12 @@ class JointState:
         self.v = np.zeros_like(self.q) if v is None else as_vector(v, "v")
 
     def copy(self) -> JointState:
+        """An independent copy.
+
+        Returns
+        -------
+        safetyfilter.JointState
+        """
         new = JointState.__new__(JointState)
         new.q, new.v = self.q.copy(), self.v.copy()
         return new

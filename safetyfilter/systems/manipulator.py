@@ -226,6 +226,19 @@ class Manipulator:
     # --- the System protocol ------------------------------------------------------------------------------
 
     def validate_state(self, state) -> None:
+        """Refuse anything but a finite :class:`~safetyfilter.JointState` of this robot's sizes.
+
+        Parameters
+        ----------
+        state : safetyfilter.JointState
+
+        Raises
+        ------
+        TypeError
+            ``state`` is not a :class:`~safetyfilter.JointState`.
+        ValueError
+            ``q`` not (nq,) or ``v`` not (nv,), or NaN or inf in them.
+        """
         if type(state) is not JointState and not isinstance(state, JointState):
             raise TypeError(f"state must be a JointState, got {type(state).__name__}")
         q, v = state.q, state.v
