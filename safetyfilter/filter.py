@@ -9,7 +9,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from .backends.analytic import AnalyticBackend, _BoundAnalytic
-from .backends.base import Backend
+from .backends.base import Backend, BoundBackend
 from .backends.qp import _BoundQP
 from .braking import check_constant_rows, out_of_reach_detail
 from .constraints.base import Constraint
@@ -300,6 +300,19 @@ class SafetyFilter:
     @property
     def dt(self) -> float | None:
         return getattr(self.system, "dt", None)
+
+    @property
+    def bound_backend(self) -> BoundBackend:
+        """The backend compiled for this filter (``backend.bind(m, nu)``), for inspection.
+
+        After a step it holds what the backend reported (``detail``, ``violation``, ``slack``) and, for a QP
+        backend, its solver adapter (``solver``). The filter owns it: do not step or modify it.
+
+        Returns
+        -------
+        safetyfilter.backends.BoundBackend
+        """
+        return self._solver
 
     @property
     def input_bounds(self) -> tuple[np.ndarray | None, np.ndarray | None]:

@@ -274,7 +274,7 @@ def test_no_binding_row_returns_nominal_without_calling_the_solver():
     def boom(A):
         raise AssertionError("the solver must not be called")
 
-    filt._solver.solver.solve = boom
+    filt.bound_backend.solver.solve = boom
     res = filt.step(sf.CartesianState([0.6, 0.2, -0.4]), np.ones(6))
     assert res.status == sf.Status.OK and (res.u == 1.0).all()
 
@@ -306,7 +306,7 @@ def test_infeasible_step_is_relaxed_with_the_slack_reported(solver):
     if solver in FRAGILE_SLACK and res.status == sf.Status.FALLBACK:
         np.testing.assert_allclose(res.u, [-5, 1, 1, 1, 1, 1])
         return
-    assert res.status == sf.Status.RELAXED, filt._solver.detail
+    assert res.status == sf.Status.RELAXED, filt.bound_backend.detail
     np.testing.assert_allclose(res.u, [-5, 1, 1, 1, 1, 1], atol=1e-5)  # brake as hard as allowed, rest nominal
     np.testing.assert_allclose(res.slack, [0.0, 13.0], atol=1e-4)  # z = -5 where the law asks for -18
     # the next, feasible step clears the slack
@@ -361,7 +361,7 @@ def test_cvxpy_backend_relaxes_and_reproduces_14_too(solver, rng):
 def test_infeasible_without_slack_falls_back_to_braking_as_hard_as_allowed():
     filt, res = fast_approach()
     assert res.status == sf.Status.FALLBACK and not res.ok
-    assert "infeasible" in filt._solver.detail
+    assert "infeasible" in filt.bound_backend.detail
     np.testing.assert_allclose(res.u, [-5, 1, 1, 1, 1, 1])  # (14) asks u_x = -18, clipped to u_min
     assert not res.slack.any()
 
@@ -371,7 +371,7 @@ def test_solver_failure_gives_the_analytic_fallback_never_nan(failure):
     box = sf.CartesianBox(lower=[0.57, -np.inf, -np.inf], upper=[0.70, np.inf, np.inf], gamma=-18.0)
     filt = sf.SafetyFilter(box, backend=sf.QPBackend())
     bad = {"raise": lambda A: 1 / 0, "nan": lambda A: np.full(6, np.nan), "none": lambda A: None}[failure]
-    filt._solver.solver.solve = bad
+    filt.bound_backend.solver.solve = bad
     res = filt.step(sf.CartesianState([0.69, 0.2, -0.4], velocity=[0.8, 0, 0]), np.zeros(6))
     ref = sf.SafetyFilter(box).step(sf.CartesianState([0.69, 0.2, -0.4], velocity=[0.8, 0, 0]), np.zeros(6))
     assert res.status == sf.Status.FALLBACK and np.isfinite(res.u).all()
@@ -383,17 +383,17 @@ def test_inaccurate_solutions_are_flagged():
     # a mock solver off by 1e-3 on every input ...
     box = sf.CartesianBox(lower=[0.57, -np.inf, -np.inf], upper=[0.70, np.inf, np.inf], gamma=-18.0)
     filt = sf.SafetyFilter(box, backend=sf.QPBackend())
-    real = filt._solver.solver.solve
+    real = filt.bound_backend.solver.solve
     state = sf.CartesianState([0.69, 0.2, -0.4], velocity=[0.8, 0, 0])
     exact = filt.step(state, np.zeros(6)).u.copy()
-    filt._solver.solver.solve = lambda A: real(A) + 1e-4
+    filt.bound_backend.solver.solve = lambda A: real(A) + 1e-4
     res = filt.step(state, np.zeros(6))
-    assert res.status == sf.Status.INACCURATE and filt._solver.violation == pytest.approx(1e-4)
+    assert res.status == sf.Status.INACCURATE and filt.bound_backend.violation == pytest.approx(1e-4)
     np.testing.assert_allclose(res.u, exact + 1e-4)  # kept: a small miss does not switch laws
     # ... way off: the fallback (14) violates less, so it is returned instead
-    filt._solver.solver.solve = lambda A: real(A) + 1.0
+    filt.bound_backend.solver.solve = lambda A: real(A) + 1.0
     res = filt.step(state, np.zeros(6))
-    assert res.status == sf.Status.FALLBACK and "violates its own constraints by 1" in filt._solver.detail
+    assert res.status == sf.Status.FALLBACK and "violates its own constraints by 1" in filt.bound_backend.detail
     np.testing.assert_allclose(res.u, exact, atol=1e-12)
     # ... and OSQP at loose tolerances without polishing (what its defaults would ship)
     if "osqp" in QP_SOLVERS:
