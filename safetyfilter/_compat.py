@@ -59,14 +59,17 @@ class _AliasFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
             return None
         return importlib.util.spec_from_loader(fullname, self)
 
+    def __init__(self):
+        self._specs: dict[str, importlib.machinery.ModuleSpec] = {}  # by real name: imports may interleave
+
     def create_module(self, spec):
         module = importlib.import_module(target(spec.name))
-        self._spec = module.__spec__
+        self._specs[module.__name__] = module.__spec__
         return module
 
     def exec_module(self, module):
         # the import system set the alias's spec on the real module: give it its own back
-        module.__spec__ = self._spec
+        module.__spec__ = self._specs.pop(module.__name__, module.__spec__)
         if module.__name__ == f"{_H}.control" and not hasattr(module, "__path__"):
             # the old ``safetyfilter.control`` was a package: its submodule paths need a (here empty) __path__
             # to be looked up at all, and this finder answers them
