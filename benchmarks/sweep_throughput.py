@@ -4,7 +4,7 @@ local Dask cluster of 1 and 2 workers (what ``safetyfilter sweep --jobs 2`` uses
     python benchmarks/sweep_throughput.py                  # 40 runs of 2 simulated seconds
     python benchmarks/sweep_throughput.py --runs 100 --duration 0.2
 
-Every mode runs the same runs (seeds 0, 1, ...) through :func:`safetyfilter.sweep.run_one`, the function a
+Every mode runs the same runs (seeds 0, 1, ...) through :func:`safetyfilter.harness.sweep.run_one`, the function a
 sweep's workers execute; the results store is left out (one SQLite commit per run costs well under a
 millisecond). The cluster's start and stop are timed apart from the runs. The overhead per run is the round
 trip of an empty task (a run's description sent to one worker and returned: scheduling and pickling), and, as a
@@ -20,8 +20,8 @@ import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-from safetyfilter.executor import Executor
-from safetyfilter.sweep import Param, expand, run_one
+from safetyfilter.harness.executor import Executor
+from safetyfilter.harness.sweep import Param, expand, run_one
 
 
 def runs(count: int, duration: float):

@@ -17,8 +17,8 @@ from hypothesis import strategies as st
 import safetyfilter as sf
 from safetyfilter import preflight
 from safetyfilter.cli import main
-from safetyfilter.store import SCHEMA_VERSION, ResultStore, export, run_key
-from safetyfilter.sweep import expand, parse_param, resolve_params, takes_seed
+from safetyfilter.harness.store import SCHEMA_VERSION, ResultStore, export, run_key
+from safetyfilter.harness.sweep import expand, parse_param, resolve_params, takes_seed
 
 TIMINGS = ("step_us_median", "step_us_p99", "step_us_max", "wall_s", "finished_at")
 FAST = ["--scenario", "paper-exp", "--duration", "0.05", "--jobs", "1"]
@@ -296,7 +296,7 @@ def test_progress_bar_shows_done_failed_rate_and_time_left_on_a_terminal_only(ok
 
     from rich.console import Console
 
-    from safetyfilter.sweep import Summary, progress_bar
+    from safetyfilter.harness.sweep import Summary, progress_bar
 
     total = ok + failed + lost + left
     with mock.patch.object(sys.stderr, "isatty", return_value=False):

@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg.lapack import dposv as _posv
 
 from ..errors import ConfigurationError
 from .base import Backend, BoundBackend, Problem, Status
+
+
+def _lapack_posv():
+    # scipy.linalg costs ~0.3 s to import: loaded when a filter binds this backend, not by ``import safetyfilter``
+    from scipy.linalg.lapack import dposv
+
+    return dposv
 
 _PARALLEL_TOL = 1e-9
 _BOUND_TOL = 1e-9
@@ -36,7 +42,7 @@ class AnalyticBackend(Backend):
 
     *Coupled rows* (an active-set loop). The correction of the active rows can push a row the nominal command
     left alone out of the law's kernel. After (14) every row is checked against its bound (the law's guard on
-    inactive rows, see :class:`~safetyfilter.LawResult`); the rows pushed past it join ``K``, pinned at their
+    inactive rows, see :class:`~safetyfilter.laws.LawResult`); the rows pushed past it join ``K``, pinned at their
     bound, and (14) is solved again, ``MAX_ROUNDS`` (4) rounds at most. If that needs more rows than inputs
     (or dependent ones) the status is ``overconstrained``.
 
@@ -45,6 +51,16 @@ class AnalyticBackend(Backend):
     over the violated rows, then (14) over the held rows from that command, so the held rows are met and the
     violated ones corrected as far as the held rows allow (``detail`` says so). The filter reports such steps
     as ``recovering``.
+
+    Parameters
+    ----------
+    rcond : float
+        The relative cutoff of the rank test and of the least-squares fallback, in (0, 1).
+
+    Raises
+    ------
+    safetyfilter.ConfigurationError
+        ``rcond`` outside (0, 1).
     """
 
     name = "analytic"
@@ -75,6 +91,7 @@ class _BoundAnalytic(BoundBackend):
         self._z_rec = np.zeros(m)
         self._held = np.zeros(m, bool)
         self._zeros = np.zeros(nu)
+        self._posv = _lapack_posv()
 
     def solve(self, problem: Problem) -> Status:
         law, u = problem.law, self.u
@@ -204,7 +221,7 @@ class _BoundAnalytic(BoundBackend):
         M = A_K.dot(A_K.T)
         scale = max(M.diagonal().tolist())
         # LAPACK's Cholesky solve in one call (numpy.linalg costs ~10x more on small matrices)
-        factor, y, info = _posv(M, r)
+        factor, y, info = self._posv(M, r)
         if info != 0 or min(factor.diagonal().tolist()) ** 2 <= self.backend.rcond * scale:
             return None
         return A_K.T.dot(y)

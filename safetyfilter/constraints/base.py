@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_gamma
+from .._validation import as_gamma, as_poses
+from ..rotations import quat_to_matrix
 from ..systems.base import FrameKinematics
 
 
@@ -43,20 +44,89 @@ class Constraint:
 
     def evaluate(self, kin: FrameKinematics, h: np.ndarray, hdot: np.ndarray, G: np.ndarray,
                  c: np.ndarray) -> None:
-        """Write the rows' ``h``, ``hdot``, gradient ``G`` and curvature ``c`` into the given views."""
+        """Write the rows' ``h``, ``hdot``, gradient ``G`` and curvature ``c`` into the given views.
+
+        Parameters
+        ----------
+        kin : safetyfilter.systems.FrameKinematics
+            The frame kinematics of this step.
+        h, hdot : numpy.ndarray
+            Views (size,) to write the rows' values and rates into.
+        G : numpy.ndarray
+            View (size, 6) for the gradient (joint rows: ``A``, (size, nu)).
+        c : numpy.ndarray
+            View (size,) for the curvature (joint rows: ``b``).
+
+        Raises
+        ------
+        NotImplementedError
+            On the base class: every constraint implements it.
+        """
         raise NotImplementedError
 
     def prepare(self, G: np.ndarray, c: np.ndarray) -> None:
-        """Write the constant parts of ``G`` and ``c`` once (buffers start at zero)."""
+        """Write the constant parts of ``G`` and ``c`` once (buffers start at zero).
+
+        Parameters
+        ----------
+        G, c : numpy.ndarray
+            The constraint's views of the gradient and curvature buffers.
+        """
 
     def value(self, position, rotation) -> np.ndarray:
-        """``h`` at a pose (for plotting and tests; not on the hot path)."""
+        """``h`` at a pose (for plotting and tests; not on the hot path).
+
+        Parameters
+        ----------
+        position : array_like
+            The frame position (3,).
+        rotation : array_like
+            The frame rotation matrix (3, 3).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``h`` (size,).
+        """
         kin = FrameKinematics(position=np.asarray(position, dtype=float), rotation=np.asarray(rotation, dtype=float))
         h, hdot = np.empty(self.size), np.empty(self.size)
         G, c = np.zeros((self.size, 6)), np.zeros(self.size)
         self.prepare(G, c)
         self.evaluate(kin, h, hdot, G, c)
         return h
+
+    def values_along(self, positions, quaternions) -> np.ndarray:
+        """``h`` at every pose of a trajectory (after a run, e.g. on the tracking robot's recorded poses).
+
+        This default calls :meth:`value` once per pose; the rows the library defines on the Cartesian system
+        override it with a few array operations over all poses.
+
+        Parameters
+        ----------
+        positions : numpy.ndarray
+            Frame positions, shape (N, 3).
+        quaternions : numpy.ndarray
+            Frame orientations as unit quaternions ``(w, x, y, z)``, shape (N, 4).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``h``, shape (N, size): row ``k`` is :meth:`value` at pose ``k``.
+
+        Raises
+        ------
+        ValueError
+            ``positions`` or ``quaternions`` of the wrong shape, of different lengths, or not finite; a
+            joint-space constraint (its rows need the joint state, not a frame pose).
+        """
+        P, Q = as_poses(positions, quaternions)
+        if self.space != "task":
+            raise ValueError(f"{self.name}: joint-space rows need the joint state; evaluate them with the "
+                             "system's kinematics")
+        out = np.empty((P.shape[0], self.size))
+        for k in range(P.shape[0]):
+            out[k] = self.value(P[k], quat_to_matrix(Q[k]))
+        return out
 
     def __len__(self) -> int:
         return self.size

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_vector
+from .._validation import as_indices, as_vector, nonnegative_vector
 from .base import Constraint
 
 DEFAULT_GAMMA = -5.0
@@ -52,8 +52,8 @@ class JointBounds(Constraint):
         if (lower == np.inf).any() or (upper == -np.inf).any():
             raise ValueError(f"{name}: lower may not be +inf and upper may not be -inf")
         self._default_indices = indices is None
-        idx = _indices(np.arange(n) if indices is None else indices, f"{name}: indices", n)
-        label_idx = idx if label_indices is None else _indices(label_indices, f"{name}: q_indices", n)
+        idx = as_indices(np.arange(n) if indices is None else indices, f"{name}: indices", n)
+        label_idx = idx if label_indices is None else as_indices(label_indices, f"{name}: q_indices", n)
         g = np.array(gamma, dtype=float)
         if g.ndim == 0:
             g = np.full(n, float(g))
@@ -111,6 +111,25 @@ class JointPositionLimits(JointBounds):
     row is linear in ``q``). ``gamma`` is the joint deceleration the row may count on when braking (rad/s^2).
     ``q_indices``: where each joint's position sits in ``q`` when ``nq != nv`` (default: ``indices``); only
     1-DoF joints (revolute, prismatic) have a position row.
+
+    Parameters
+    ----------
+    lower, upper : array_like
+        The limits (k,) of the selected joints (rad or m), ``lower <= upper``.
+    gamma : float or array_like
+        The deceleration each joint's rows may count on (< 0, rad/s^2), scalar or (k,).
+    indices : array_like of int, optional
+        The joints' velocity indices (k,); default ``0 .. k-1``.
+    q_indices : array_like of int, optional
+        Their position indices in ``q`` (default ``indices``).
+    name : str
+        The prefix of the rows' labels.
+
+    Raises
+    ------
+    ValueError
+        Shapes that do not match, NaN, ``lower > upper``, every bound infinite, indices that are not
+        distinct non-negative integers, or a bad ``gamma``; when bound to a system, indices out of its range.
     """
 
     symbol = "q"
@@ -135,6 +154,23 @@ class JointVelocityLimits(JointBounds):
     laws read ``h`` and ``z_nom = A u_nom + b``; Phi = h). ``gamma`` (< 0, rad/s^2) is the deceleration the
     conventional law applies on an active row; the reduced and discrete laws use the exact one-step bound
     ``zhat = -h / T`` instead.
+
+    Parameters
+    ----------
+    lower, upper : array_like
+        The velocity limits (k,) of the selected joints (rad/s or m/s), ``lower <= upper``.
+    gamma : float or array_like
+        The deceleration each joint's rows may count on (< 0, rad/s^2), scalar or (k,).
+    indices : array_like of int, optional
+        The joints' velocity indices (k,); default ``0 .. k-1``.
+    name : str
+        The prefix of the rows' labels.
+
+    Raises
+    ------
+    ValueError
+        Shapes that do not match, NaN, ``lower > upper``, every bound infinite, indices that are not
+        distinct non-negative integers, or a bad ``gamma``; when bound to a system, indices out of its range.
     """
 
     symbol = "v"
@@ -161,6 +197,30 @@ def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_p
     - ``indices``: restrict to these joints, by velocity index or by joint name.
 
     Returns a list of constraints, to add to a :class:`ConstraintSet` with the task-space ones.
+
+    Parameters
+    ----------
+    robot : safetyfilter.Manipulator
+        The robot whose URDF limits are read.
+    position, velocity : bool
+        Whether to build the position rows and the velocity rows.
+    gamma_position, gamma_velocity : float or array_like, optional
+        Per-joint braking (< 0); defaults above.
+    margin, velocity_margin : float or array_like
+        Shrink the limits by this much (>= 0), scalar or per joint.
+    indices : sequence of int or str, optional
+        The joints to limit (velocity indices or joint names); default all.
+
+    Returns
+    -------
+    list of safetyfilter.Constraint
+        Zero, one or two constraints (no row for a joint without finite limits).
+
+    Raises
+    ------
+    ValueError
+        Unknown joint names, indices that are not 1-DoF joints, negative or non-finite margins, a margin
+        larger than half a joint's range (or than its velocity limit), or a bad ``gamma``.
     """
     dofs = [(name, iq, iv) for name, iq, iv, nq, nv in robot.joint_dofs() if nq == 1 and nv == 1]
     by_name = {name: iv for name, _, iv in dofs}
@@ -184,7 +244,7 @@ def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_p
     qsel = np.array([q_of_v[i] for i in sel], dtype=int)
     out: list[JointBounds] = []
     if position:
-        m = _margin(margin, "margin", sel.size)
+        m = nonnegative_vector(margin, "margin", sel.size)
         lower, upper = robot.position_lower[qsel] + m, robot.position_upper[qsel] - m
         if (lower > upper).any():
             raise ValueError(f"margin {margin!r} is larger than half the position range of joints "
@@ -195,7 +255,7 @@ def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_p
             out.append(JointPositionLimits(lower[keep], upper[keep], g[keep], indices=sel[keep],
                                            q_indices=qsel[keep]))
     if velocity:
-        m = _margin(velocity_margin, "velocity_margin", sel.size)
+        m = nonnegative_vector(velocity_margin, "velocity_margin", sel.size)
         vmax = robot.velocity_limit[sel] - m
         if (vmax < 0).any():
             raise ValueError(f"velocity_margin {velocity_margin!r} is larger than the velocity limit of joints "
@@ -205,24 +265,6 @@ def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_p
             g = _gamma(robot, gamma_velocity, sel, "gamma_velocity")
             out.append(JointVelocityLimits(-vmax[keep], vmax[keep], g[keep], indices=sel[keep]))
     return out
-
-
-def _indices(value, name: str, n: int) -> np.ndarray:
-    arr = np.asarray(value)
-    if arr.shape != (n,) or (arr.size and not np.issubdtype(arr.dtype, np.integer)):
-        raise ValueError(f"{name} must be {n} integers, got {value!r}")
-    arr = arr.astype(np.intp)
-    if (arr < 0).any() or np.unique(arr).size != n:
-        raise ValueError(f"{name} must be distinct and >= 0, got {arr.tolist()}")
-    return arr
-
-
-def _margin(value, name: str, n: int) -> np.ndarray:
-    m = np.broadcast_to(np.asarray(value, dtype=float), (n,)) if np.ndim(value) == 0 else \
-        as_vector(value, name, n)
-    if not np.isfinite(m).all() or (m < 0).any():
-        raise ValueError(f"{name} must be finite and >= 0, got {np.asarray(value).tolist()}")
-    return m
 
 
 def _gamma(robot, gamma, sel: np.ndarray, name: str) -> np.ndarray:

@@ -7,8 +7,9 @@ import math
 
 import numpy as np
 
-from .._validation import as_gamma, unit_vector
+from .._validation import as_gamma, as_poses, unit_vector
 from .base import Constraint
+from .batch import rotate_batch
 
 _DEGENERATE = 1e-9
 
@@ -59,7 +60,7 @@ class OrientationCone(Constraint):
     *What holds* (tested): from a state with ``Phi <= 0`` on both rows (each law's own ``Phi``), spins
     through the axis or past it at up to about 0.4 times the start's angle, up to 15 rad/s with one step
     sweeping at most half the zone (``T |w| <= z / 2``), stay within the largest Euler penetration bound of the
-    two rows (:func:`safetyfilter.metrics.penetration_bound`, whose curvature term takes the recorded ``b``),
+    two rows (:func:`safetyfilter.harness.metrics.penetration_bound`, whose curvature term takes the recorded ``b``),
     for the laws ``conventional``, ``reduced`` and ``discrete`` with the analytic backend and ``qp:daqp``.
 
     *What does not.* (i) Faster spins (``T |w|`` near ``z`` or more): the body crosses the zone in a step or
@@ -138,17 +139,70 @@ class OrientationCone(Constraint):
             super().__init__(1, g, 2, ["angle"], name)
 
     def angle(self, rotation: np.ndarray) -> float:
-        """``alpha`` for a rotation matrix (not on the hot path)."""
+        """``alpha`` for a rotation matrix (not on the hot path).
+
+        Parameters
+        ----------
+        rotation : numpy.ndarray
+            The frame rotation (3, 3).
+
+        Returns
+        -------
+        float
+            The angle (rad) between the rotated axis and the reference.
+        """
         y = rotation @ self.axis
         return math.atan2(float(np.linalg.norm(np.cross(self.reference, y))), float(self.reference @ y))
 
     def regularized(self, alpha):
-        """``f(alpha)`` of the rows (``alpha`` itself for the seed form): ``h = f(alpha) - max_angle``."""
+        """``f(alpha)`` of the rows (``alpha`` itself for the seed form): ``h = f(alpha) - max_angle``.
+
+        Parameters
+        ----------
+        alpha : float or array_like
+            Angles (rad).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``f(alpha)``, the shape of ``alpha``.
+        """
         alpha = np.asarray(alpha, dtype=float)
         z = self.axis_zone
         if z == 0.0:
             return alpha
         return np.where(alpha < z, (alpha * alpha + z * z) / (2.0 * z), alpha)
+
+    def values_along(self, positions, quaternions) -> np.ndarray:
+        """``h`` of both forms at every pose, vectorized over poses (see
+        :meth:`~safetyfilter.Constraint.values_along`).
+
+        Parameters
+        ----------
+        positions : numpy.ndarray
+            Frame positions (N, 3).
+        quaternions : numpy.ndarray
+            Frame orientations ``(w, x, y, z)`` (N, 4).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``h`` (N, size).
+
+        Raises
+        ------
+        ValueError
+            Poses of the wrong shape, of different lengths, or not finite.
+        """
+        _, Q = as_poses(positions, quaternions)
+        y = rotate_batch(Q, self.axis)
+        s = np.linalg.norm(np.cross(self.reference, y), axis=1)
+        f = self.regularized(np.arctan2(s, y @ self.reference))
+        out = np.empty((Q.shape[0], self.size))
+        out[:, 0] = f - self.max_angle
+        if self.through_axis:  # the far row
+            out[:, 1] = -f - self.max_angle + 2.0 * self.axis_zone
+        return out
 
     def evaluate(self, kin, h, hdot, G, c) -> None:
         # Scalar arithmetic: one row of 3-vectors is faster in floats than in numpy calls.

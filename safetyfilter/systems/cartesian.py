@@ -17,6 +17,20 @@ class CartesianState:
     ``quaternion`` is ``(w, x, y, z)``, scalar first as in the seed; a norm within 1e-6 of 1 is renormalized,
     anything else is refused. Arrays are copied and validated at construction (shape, NaN, inf). ``velocity``
     and ``angular_velocity`` are views into one ``twist`` array ``[v, w]`` (assigning to them copies in).
+
+    Parameters
+    ----------
+    position : array_like
+        The frame position (3,), metres.
+    quaternion : array_like
+        The orientation ``(w, x, y, z)`` (4,), unit norm (within 1e-6).
+    velocity, angular_velocity : array_like
+        The linear (m/s) and angular (rad/s, world frame) velocity (3,).
+
+    Raises
+    ------
+    ValueError
+        A wrong shape, NaN or inf, or a quaternion whose norm is not 1 within 1e-6.
     """
 
     __slots__ = ("position", "quaternion", "twist")
@@ -45,6 +59,12 @@ class CartesianState:
         self.twist[3:] = value
 
     def copy(self) -> CartesianState:
+        """An independent copy (no validation: the arrays are this state's).
+
+        Returns
+        -------
+        safetyfilter.CartesianState
+        """
         new = CartesianState.__new__(CartesianState)
         new.position, new.quaternion, new.twist = self.position.copy(), self.quaternion.copy(), self.twist.copy()
         return new
@@ -76,7 +96,7 @@ class CartesianKinematics:
 
     def kinematics(self, state: CartesianState) -> FrameKinematics:
         """The pose and twist of ``state`` (views of its arrays), in this workspace's
-        :class:`~safetyfilter.FrameKinematics`."""
+        :class:`~safetyfilter.systems.FrameKinematics`."""
         kin = self._kin
         kin.set_pose(state.position, quaternion=state.quaternion)
         kin.twist = state.twist
@@ -89,6 +109,16 @@ class CartesianSystem:
     Explicit Euler at ``dt`` (the seed's ``T_A``): ``p+ = p + T v``, ``v+ = v + T a``, ``w+ = w + T alpha``,
     and ``q+ = exp(T w / 2) * q`` on the unit sphere, renormalized. The position moves on the *old* velocity;
     this is what the sampled laws account for.
+
+    Parameters
+    ----------
+    dt : float, optional
+        The integrator step ``T_A`` (> 0, s); :meth:`step` needs it, here or per call.
+
+    Raises
+    ------
+    ValueError
+        ``dt`` not a finite number > 0.
     """
 
     input_dim = 6
@@ -112,12 +142,13 @@ class CartesianSystem:
         Returns
         -------
         CartesianKinematics
-            Its ``kinematics(state)`` is :meth:`kinematics` on a :class:`FrameKinematics` nobody else writes.
+            Its ``kinematics(state)`` is :meth:`kinematics` on a :class:`~safetyfilter.systems.FrameKinematics`
+            nobody else writes.
         """
         return CartesianKinematics()
 
     def validate_state(self, state) -> None:
-        """Refuse anything but a :class:`CartesianState` with a unit quaternion.
+        """Refuse anything but a :class:`~safetyfilter.CartesianState` with a unit quaternion.
 
         The state is validated at construction, but its arrays can be changed in place: the quaternion's
         norm is checked again here (a few float operations), as a non-unit one would be read as a rotation
@@ -126,9 +157,13 @@ class CartesianSystem:
         Raises
         ------
         TypeError
-            ``state`` is not a :class:`CartesianState`.
+            ``state`` is not a :class:`~safetyfilter.CartesianState`.
         ValueError
             ``state.quaternion`` does not have 4 entries or its norm is not within 1e-6 of 1 (or is NaN).
+
+        Parameters
+        ----------
+        state : safetyfilter.CartesianState
         """
         if not isinstance(state, CartesianState):
             raise TypeError(f"state must be a CartesianState, got {type(state).__name__}")
@@ -145,7 +180,16 @@ class CartesianSystem:
                              "(or build a new CartesianState)")
 
     def kinematics(self, state: CartesianState) -> FrameKinematics:
-        """The frame kinematics of ``state`` (the system's own workspace, reused by the next call)."""
+        """The frame kinematics of ``state`` (the system's own workspace, reused by the next call).
+
+        Parameters
+        ----------
+        state : safetyfilter.CartesianState
+
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
+        """
         return self._own.kinematics(state)
 
     def step(self, state: CartesianState, u, dt: float | None = None, out: CartesianState | None = None
@@ -154,6 +198,26 @@ class CartesianSystem:
 
         Returns a new state, or writes into ``out`` (which may be ``state`` itself: an in-place step, the
         cheap one for a control loop: scalar float arithmetic, no temporaries).
+
+        Parameters
+        ----------
+        state : safetyfilter.CartesianState
+            The state at the start of the step.
+        u : array_like
+            The input (6,): linear and angular acceleration (world frame).
+        dt : float, optional
+            The step (> 0); default the system's.
+        out : safetyfilter.CartesianState, optional
+            Where to write the new state (may be ``state``).
+
+        Returns
+        -------
+        safetyfilter.CartesianState
+
+        Raises
+        ------
+        ValueError
+            ``u`` not of shape (6,), or no ``dt`` here nor in the system.
         """
         T = self.dt if dt is None and self.dt is not None else self._step_size(dt)
         if type(u) is not np.ndarray or u.dtype != np.float64:
@@ -182,7 +246,19 @@ class CartesianSystem:
         return out
 
     def brake(self, state: CartesianState, out: np.ndarray) -> np.ndarray:
-        """The input that brings the frame to rest in one step: the fallback of last resort."""
+        """The input that brings the frame to rest in one step: the fallback of last resort.
+
+        Parameters
+        ----------
+        state : safetyfilter.CartesianState
+        out : numpy.ndarray
+            Where to write the input (6,).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``out``.
+        """
         T = self._step_size(None)
         np.multiply(state.twist, -1.0 / T, out=out)
         return out

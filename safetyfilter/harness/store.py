@@ -44,7 +44,7 @@ def run_key(scenario: str, law: str, backend: str, params: Mapping[str, Any], se
 
 
 def _version() -> str:
-    from . import __version__
+    from .. import __version__
 
     return __version__
 

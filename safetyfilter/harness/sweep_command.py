@@ -61,8 +61,8 @@ def main(args) -> int:
     ``ok``, 1 when one failed or was lost (or the cluster lost every worker), 2 on bad arguments, 130 on
     Ctrl-C."""
     from . import preflight, report, scenarios
-    from .backends.registry import backend as make_backend
-    from .laws import LAW_NAMES
+    from ..backends.registry import backend as make_backend
+    from ..laws import LAW_NAMES
     from .store import ResultStore, export
     from .sweep import SUMMARY_COLUMNS, expand, progress_bar, resolve_params, run_sweep, table_rows, validate
 

@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from . import scenarios
-from .backends.registry import ANALYTIC_OPTIONS, QP_OPTIONS
-from .laws import LAW_OPTIONS
+from ..backends.registry import ANALYTIC_OPTIONS, QP_OPTIONS
+from ..laws import LAW_OPTIONS
 from .store import ResultStore, run_key
 
 TARGETS = ("law", "backend", "scenario")
@@ -251,8 +251,8 @@ def validate(runs: Sequence[Run]) -> None:
     ValueError
         A value a factory refuses (the message names the run's part and the values).
     """
-    from .backends.registry import backend as make_backend
-    from .laws import make_law
+    from ..backends.registry import backend as make_backend
+    from ..laws import make_law
 
     dts: dict[tuple, float] = {}
     for run in runs:

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from .._validation import as_vector
-from ..systems.manipulator import JointState, Manipulator
-from .nominal import Nominal
+from ..._validation import as_vector, nonnegative
+from ...systems.manipulator import JointState, Manipulator
+from ..nominal.base import Nominal
 
 try:  # Eigen's SVD through eigenpy (Pinocchio's own bindings need it): half the cost of numpy's on a 6 x 7 J
     import eigenpy
@@ -46,7 +46,7 @@ class JointSpaceNominal(Nominal):
 
     ``task`` gives the desired frame acceleration ``xdd = [p_dd; w_dot]`` (world frame, at the controlled
     frame's origin), e.g. a Cartesian admittance: an object with ``command(t, frame_state, wrench, out)`` or a
-    callable with that signature, where ``frame_state`` is the frame's :class:`CartesianState` (pose,
+    callable with that signature, where ``frame_state`` is the frame's :class:`~safetyfilter.CartesianState` (pose,
     world twist) and ``out`` a (6,) buffer it may fill (its return value is used when not ``None``). Then
 
         q_dd = J^#_lambda (xdd - Jdot v) + N (K_p diff(q, q_posture) - K_d v)
@@ -68,7 +68,7 @@ class JointSpaceNominal(Nominal):
     :meth:`command` writes into ``out`` (nv,) when given. ``task_acceleration`` (the last ``xdd``) and
     ``damping`` (the last ``lambda^2``) are kept for logging. The robot's kinematics buffers are reused.
     :meth:`reset` passes the run's time grid on to ``task`` when it has a ``reset`` (a
-    :class:`~safetyfilter.control.CartesianAdmittance` precomputes its reference there).
+    :class:`~safetyfilter.harness.CartesianAdmittance` precomputes its reference there).
     """
 
     def __init__(self, robot: Manipulator, task, *, q_posture=None, kp_posture: float = 25.0,
@@ -80,11 +80,11 @@ class JointSpaceNominal(Nominal):
             raise TypeError("task must have command(t, frame_state, wrench, out) or be such a callable")
         self.robot, self.task, self._task_fn = robot, task, fn
         self.q_posture = robot.q_home.copy() if q_posture is None else as_vector(q_posture, "q_posture", robot.nq)
-        self.kp_posture = _nonneg(kp_posture, "kp_posture")
-        self.kd_posture = 2.0 * math.sqrt(self.kp_posture) if kd_posture is None else _nonneg(kd_posture,
+        self.kp_posture = nonnegative(kp_posture, "kp_posture")
+        self.kd_posture = 2.0 * math.sqrt(self.kp_posture) if kd_posture is None else nonnegative(kd_posture,
                                                                                                 "kd_posture")
-        self.singular_region = _nonneg(singular_region, "singular_region")
-        self.max_damping = _nonneg(max_damping, "max_damping")
+        self.singular_region = nonnegative(singular_region, "singular_region")
+        self.max_damping = nonnegative(max_damping, "max_damping")
         self.input_dim = robot.nv
         self._k = min(6, robot.nv)
         self._svd = _SVD(6, robot.nv)
@@ -145,9 +145,3 @@ class JointSpaceNominal(Nominal):
             out += (V0 @ y) @ V0
         return out
 
-
-def _nonneg(value, name: str) -> float:
-    v = float(value)
-    if not math.isfinite(v) or v < 0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return v

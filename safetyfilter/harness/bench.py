@@ -1,7 +1,7 @@
 """The benchmark grid: scenarios x laws x backends, every run measured the same way (:func:`run_cell`).
 
 Runs go to the worker processes of a local Dask cluster (``jobs``; default: the cores; 1: in this process) or
-to an existing Dask cluster (``scheduler``), through :class:`~safetyfilter.executor.Executor`. A run that
+to an existing Dask cluster (``scheduler``), through :class:`~safetyfilter.harness.executor.Executor`. A run that
 fails is a row with its error, not a crash of the grid. Parallel runs contend for the cores, so step times
 from ``jobs > 1`` are for comparison within one report only; timings meant to be quoted come from
 ``jobs = 1`` (the header says how many ran).
@@ -11,7 +11,8 @@ the overshoot columns of :func:`overshoot_schema`). The terminal and markdown ta
 columns they show under the table; the JSON output is an object whose ``columns`` holds the schema of every
 key; the CSV's first line names the keys and ``bench --out`` writes the schema beside it as
 ``<name>.columns.csv`` (column, unit, meaning). No column mixes units: the overshoot (the deepest penetration
-``max(0, max_k max_i h_i)``) is reported per group of rows of one unit (:data:`~safetyfilter.metrics.ROW_GROUPS`:
+``max(0, max_k max_i h_i)``) is reported per group of rows of one unit
+(:data:`~safetyfilter.harness.metrics.ROW_GROUPS`:
 position rows in mm, orientation and joint position rows in mrad, joint velocity rows in mrad/s), each with the
 row that gives it.
 """
@@ -29,15 +30,15 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..backends.registry import backend as make_backend
+from ..backends.registry import backend_names
+from ..laws import LAW_NAMES, make_law
 from . import report, scenarios
-from .backends.registry import backend as make_backend
-from .backends.registry import backend_names
-from .laws import LAW_NAMES, make_law
 from .metrics import METRIC_NAMES, ROW_GROUPS, evaluate, overshoot_by_group, overshoot_by_row
 from .suites import SUITES, Suite
 
 MIXED_UNITS = ("overshoot", "overshoot_actual")
-"""Keys of :func:`~safetyfilter.metrics.evaluate` that are maxima over rows of different units: a bench row
+"""Keys of :func:`~safetyfilter.harness.metrics.evaluate` that are maxima over rows of different units: a bench row
 carries their split by group of rows instead (:func:`overshoot_columns`)."""
 
 SCHEMA: dict[str, dict[str, str]] = {
@@ -183,8 +184,8 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None,
 
     Returns
     -------
-    ``(trajectory, row)``: the :class:`~safetyfilter.Trajectory` and its row, with the names, every metric of
-    :func:`~safetyfilter.metrics.evaluate` but the unit-mixing :data:`MIXED_UNITS`, the overshoot per group of
+    ``(trajectory, row)``: the :class:`~safetyfilter.harness.Trajectory` and its row, with the names, every metric of
+    :func:`~safetyfilter.harness.metrics.evaluate` but the unit-mixing :data:`MIXED_UNITS`, the overshoot per group of
     rows (:func:`overshoot_columns`), ``overshoot_rows``, ``steps`` and ``statuses``; units in :func:`schema`.
 
     Raises
@@ -192,7 +193,7 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None,
     ValueError, TypeError, ImportError
         From the scenario, law or backend (an unknown name, a bad option, a missing extra).
     """
-    from .sim import simulate
+    from .simulation import simulate
 
     row: dict = {"scenario": scenario, "law": law, "backend": backend}
     scen = scenarios.get(scenario, **dict(options or {}))
@@ -259,7 +260,7 @@ def _run_case_task(item: tuple) -> dict:
 
 def run_grid(cases: Sequence[Case], jobs: int = 1, seed: int | None = None, duration: float | None = None,
              progress: Callable[[int, int], None] | None = None, scheduler: str | None = None) -> list[dict]:
-    """Every case, in order, on :class:`~safetyfilter.executor.Executor`: ``jobs`` worker processes of a local
+    """Every case, in order, on :class:`~safetyfilter.harness.executor.Executor`: ``jobs`` worker processes of a local
     Dask cluster (1: in this process) or the Dask cluster at ``scheduler``. ``progress(done, total)``.
 
     Raises
@@ -385,7 +386,7 @@ def plot_scenario(scenario: str, laws: Sequence[str], backend: str, path: str | 
     """A figure comparing the laws on one scenario (one backend); returns the path written, or a line saying
     why there is none (a figure that fails is reported, not a crash of the bench)."""
     from .plotting import plot_comparison
-    from .sim import simulate
+    from .simulation import simulate
 
     try:
         runs = {}

@@ -3,18 +3,18 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from .._validation import as_vector, positive
-from ..constraints import Constraint, ConstraintSet
-from ..control.nominal import Nominal
-from ..control.plant import Plant
-from ..control.reference import Reference
-from ..control.wrench import WrenchProfile
+from ..._validation import as_input_bounds, positive
+from ...constraints import Constraint, ConstraintSet
+from ..nominal.base import Nominal
+from ..nominal.references import Reference
+from ..plants.base import Plant
+from ..wrenches import WrenchProfile
 
 LAW_PARAMETERS = ("n", "g", "gamma_min")
 """Law parameters a scenario may carry (see :func:`~safetyfilter.make_law`)."""
@@ -22,18 +22,18 @@ LAW_PARAMETERS = ("n", "g", "gamma_min")
 
 @dataclass(frozen=True, eq=False)
 class Scenario:
-    """A runnable set-up for :func:`~safetyfilter.simulate`.
+    """A runnable set-up for :func:`~safetyfilter.harness.simulate`.
 
     - ``name``, ``description`` (one line), ``doc`` (its source and every parameter the seed leaves open);
     - ``dt``: the control period ``T_A`` (explicit Euler step of the desired state); ``duration`` in s;
     - ``system``: the controlled system (decides the state type), with ``system.dt == dt``;
     - ``constraints``: a :class:`~safetyfilter.ConstraintSet` (or constraints, stacked on construction);
     - ``initial_state``: copied at the start of every run;
-    - ``nominal``: the nominal controller (:class:`~safetyfilter.control.Nominal`), ``reference`` the pose it
+    - ``nominal``: the nominal controller (:class:`~safetyfilter.harness.Nominal`), ``reference`` the pose it
       tracks (for plots; the nominal holds it);
-    - ``wrench``: the human wrench ``[f, tau]``: a :class:`~safetyfilter.control.WrenchProfile`, a callable
+    - ``wrench``: the human wrench ``[f, tau]``: a :class:`~safetyfilter.harness.WrenchProfile`, a callable
       ``wrench(t) -> (6,)``, or an array (steps, 6);
-    - ``plant``: the tracking robot (:class:`~safetyfilter.control.Plant`), reset at the start of every run;
+    - ``plant``: the tracking robot (:class:`~safetyfilter.harness.Plant`), reset at the start of every run;
     - ``law_params``: ``n``, ``g``, ``gamma_min`` for laws built by name (explicit ones win);
     - ``input_bounds``: ``(u_min, u_max)`` actuator or acceleration limits: passed to backends built by name
       (those that take them) and used to clip the applied command;
@@ -46,7 +46,7 @@ class Scenario:
     - ``seed``: the seed of its random parts (``None`` if it has none); ``params``: the values of its open
       parameters, for report headers.
 
-    Scenarios from :func:`safetyfilter.scenarios.get` are fresh objects; a run never changes a scenario
+    Scenarios from :func:`safetyfilter.harness.scenarios.get` are fresh objects; a run never changes a scenario
     except by resetting its nominal and plant. A scenario survives ``copy.deepcopy`` and ``pickle`` (the
     library's systems, constraints, nominals, plants and wrench profiles with it; a user's lambda does not
     pickle): the copy simulates the same trajectory, as every registered scenario does.
@@ -92,13 +92,13 @@ class Scenario:
         if unknown:
             raise ValueError(f"law_params: unknown {unknown}; allowed: {list(LAW_PARAMETERS)}")
         set_(self, "law_params", dict(self.law_params))
-        from ..backends.registry import QP_OPTIONS
-        from ..errors import check_options
+        from ...backends.registry import QP_OPTIONS
+        from ...errors import check_options
 
         check_options(self.backend_options, QP_OPTIONS, "Scenario.backend_options (options of the qp backends)")
         set_(self, "backend_options", dict(self.backend_options))
         if self.input_bounds is not None:
-            set_(self, "input_bounds", _bounds(self.input_bounds, self.system.input_dim))
+            set_(self, "input_bounds", as_input_bounds(self.input_bounds, self.system.input_dim))
         if not isinstance(self.check_braking, bool):
             raise TypeError(f"check_braking must be True or False, got {self.check_braking!r}")
 
@@ -123,16 +123,3 @@ class Scenario:
             out["check_braking"] = False
         return out
 
-
-def _bounds(bounds: Iterable, nu: int) -> tuple[np.ndarray, np.ndarray]:
-    try:
-        lo, hi = bounds
-    except (TypeError, ValueError) as exc:
-        raise ValueError("input_bounds must be a pair (u_min, u_max)") from exc
-    lo = np.broadcast_to(as_vector(np.atleast_1d(lo), "u_min", allow_inf=True), (nu,)).copy() if np.ndim(lo) == 0 \
-        else as_vector(lo, "u_min", nu, allow_inf=True)
-    hi = np.broadcast_to(as_vector(np.atleast_1d(hi), "u_max", allow_inf=True), (nu,)).copy() if np.ndim(hi) == 0 \
-        else as_vector(hi, "u_max", nu, allow_inf=True)
-    if (lo > hi).any():
-        raise ValueError(f"input_bounds: u_min > u_max at inputs {np.flatnonzero(lo > hi).tolist()}")
-    return lo, hi

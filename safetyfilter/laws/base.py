@@ -1,0 +1,276 @@
+"""What every law shares: :class:`Law`, the kernel base, the invariance function (6) and the constants."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validation import positive
+from ..errors import ConfigurationError
+from ..problem import LawResult
+
+_INF = np.inf
+VARIANTS = ("corrected", "paper")
+
+
+RECOVERY_STEPS = 100
+"""The conventional law brakes a violated row back once it is deeper than ``RECOVERY_STEPS T^2 |gamma|`` (see
+:class:`InvarianceLaw`)."""
+RECOVERY_STALL_TIME = 2.0
+"""Within that depth a violated row that returns slower than ``h / RECOVERY_STALL_TIME`` is braked back."""
+VIOLATION_TOL = 1e-9
+"""A row with ``h`` above this (in its own unit, m or rad) is *violated*: the state is outside the set there."""
+
+
+def invariance_function(h, hdot, gamma, relative_degree=2) -> np.ndarray:
+    """The seed's invariance function (6), per row.
+
+    ``r = 1``: ``Phi = h``. ``r = 2``: ``Phi = h`` if ``hdot <= 0``, else ``h - hdot^2 / (2 gamma)``: ``h`` plus
+    the distance needed to stop when braking at ``gamma < 0``.
+
+    Parameters
+    ----------
+    h, hdot : array_like
+        The rows' values and rates.
+    gamma : float or array_like
+        The rows' braking (< 0), broadcast to ``h``.
+    relative_degree : int or array_like of int
+        1 or 2, broadcast to ``h``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``Phi``, the shape of ``h``.
+    """
+    h, hdot = np.asarray(h, float), np.asarray(hdot, float)
+    gamma = np.broadcast_to(np.asarray(gamma, float), h.shape)
+    rd2 = np.broadcast_to(np.asarray(relative_degree) == 2, h.shape)
+    stop = np.where(rd2 & (hdot > 0), hdot * hdot / (-2.0 * gamma), 0.0)
+    return h + stop
+
+
+class Law:
+    """Base class of the laws: parameters, validation, and binding to a constraint set."""
+
+    name = "law"
+    dt: float | None = None
+    gamma_min: float | None = None
+
+    def bind(self, gamma, relative_degree, dt: float | None = None, out: LawResult | None = None) -> _Kernel:
+        """Compile for rows with these ``gamma`` (< 0) and relative degrees (1 or 2).
+
+        ``dt``: the integrator's step, for a law that has none of its own (the conventional law): with it the
+        kernel also guards inactive rows one Euler step ahead (see :class:`LawResult`). A law's own ``dt``
+        wins (the filter refuses a mismatch). ``out`` (optional, e.g. views of a caller's block) receives every
+        evaluation in place (``zhat`` must start at ``+inf``).
+
+        Parameters
+        ----------
+        gamma : array_like
+            Each row's braking (m,), finite and < 0.
+        relative_degree : array_like of int
+            Each row's relative degree (m,), 1 or 2.
+        dt : float, optional
+            The integrator step (> 0), for a law without its own.
+        out : safetyfilter.laws.LawResult, optional
+            Arrays of shape (m,) to write every evaluation into.
+
+        Returns
+        -------
+        object
+            The kernel; its ``evaluate(h, hdot, z_nom)`` returns the :class:`~safetyfilter.laws.LawResult`.
+
+        Raises
+        ------
+        safetyfilter.ConfigurationError
+            ``gamma`` and ``relative_degree`` not 1-D of one length, ``gamma`` not finite and < 0, a relative degree
+            other than 1 or 2, a row's ``gamma`` below the law's ``gamma_min``, or ``out`` arrays of another shape.
+        ValueError
+            ``dt`` not a finite number > 0.
+        """
+        gamma = np.asarray(gamma, dtype=float).copy()
+        rd = np.asarray(relative_degree, dtype=int)
+        if gamma.ndim != 1 or rd.shape != gamma.shape:
+            raise ConfigurationError(f"gamma and relative_degree must be 1-D of one length, got {gamma.shape}, "
+                                     f"{rd.shape}")
+        if not np.isfinite(gamma).all() or (gamma >= 0).any():
+            raise ConfigurationError(f"gamma must be finite and < 0 on every row, got {gamma.tolist()}")
+        if not np.isin(rd, (1, 2)).all():
+            raise ConfigurationError(f"relative_degree must be 1 or 2, got {rd.tolist()}")
+        if self.gamma_min is not None and (self.gamma_min > gamma).any():
+            worst = float(gamma.min())
+            raise ConfigurationError(f"gamma_min ({self.gamma_min:g}) must be <= every row's gamma (the most negative "
+                             f"is {worst:g}): the law may not ask less braking than a row counts on")
+        if dt is not None:
+            dt = positive(dt, "dt")
+        kernel = self._kernel(gamma, rd, self.dt if self.dt is not None else dt)
+        if out is not None:
+            m = gamma.shape[0]
+            for name in ("phi", "active", "binding", "zhat", "z"):
+                arr = getattr(out, name)
+                if not isinstance(arr, np.ndarray) or arr.shape != (m,):
+                    raise ConfigurationError(f"out.{name} must be an array of shape ({m},)")
+            kernel.adopt(out)
+        return kernel
+
+    def evaluate(self, h, hdot, z_nom, gamma, relative_degree=2) -> LawResult:
+        """Pure-function form: bind, evaluate once, return a copy.
+
+        Parameters
+        ----------
+        h, hdot, z_nom : array_like
+            Per row: the constraint value, its rate and the nominal pseudo input (scalars broadcast to ``h``).
+        gamma : float or array_like
+            Each row's braking (< 0).
+        relative_degree : int or array_like of int
+            1 or 2, per row or for all.
+
+        Returns
+        -------
+        safetyfilter.laws.LawResult
+            A copy that belongs to the caller.
+
+        Raises
+        ------
+        safetyfilter.ConfigurationError
+            As :meth:`bind`.
+        """
+        h = np.atleast_1d(np.asarray(h, dtype=float))
+        gamma = np.broadcast_to(np.asarray(gamma, dtype=float), h.shape)
+        rd = np.broadcast_to(np.asarray(relative_degree, dtype=int), h.shape)
+        kernel = self.bind(gamma, rd)
+        hdot = np.broadcast_to(np.asarray(hdot, dtype=float), h.shape)
+        z_nom = np.broadcast_to(np.asarray(z_nom, dtype=float), h.shape)
+        return kernel.evaluate(h, hdot, z_nom).copy()
+
+    def _kernel(self, gamma, rd, dt) -> _Kernel:
+        raise NotImplementedError
+
+    def describe(self) -> dict:
+        """Parameters, for report headers.
+
+        Returns
+        -------
+        dict
+            ``{"law": name}`` and the law's parameters.
+        """
+        return {"law": self.name}
+
+
+def _any_small(mask: np.ndarray) -> bool:
+    return True in mask.tolist()  # cheaper than a numpy reduction below ~100 elements
+
+
+def _any_large(mask: np.ndarray) -> bool:
+    return np.count_nonzero(mask) > 0
+
+
+class _Kernel:
+    """A law bound to rows: constants precomputed, outputs preallocated.
+
+    The hot path uses in-place operations with array operands: on small arrays a Python-scalar operand costs
+    as much as the operation itself. ``dt`` is the step the guards of inactive rows look ahead (``None``: no
+    guards).
+    """
+
+    def __init__(self, law: Law, gamma: np.ndarray, rd: np.ndarray, dt: float | None):
+        m = gamma.shape[0]
+        self.law, self.gamma, self.m, self.dt = law, gamma, m, dt
+        self.rd2 = rd == 2
+        self.rd1 = ~self.rd2
+        self.has_rd1 = bool(self.rd1.any())
+        # Phi = h + k max(hdot, 0)^2 with k = -1/(2 gamma) on rd-2 rows, 0 on rd-1 rows
+        self.k_stop = np.where(self.rd2, -0.5 / gamma, 0.0)
+        self.two_a = -2.0 * gamma
+        self.out = LawResult.empty(m)
+        self.out._filler = self._fill_bound
+        self.any = _any_small if m <= 96 else _any_large
+        self._zeros = np.zeros(m)
+        self._inf = np.full(m, _INF)
+        self._tol = np.full(m, VIOLATION_TOL)
+        self._t = np.zeros(m)
+        self._g = np.zeros(m)
+        self._mask = np.zeros(m, bool)
+        self._inactive = np.zeros(m, bool)
+        self._idle_last = False
+        self._last = (self._zeros, self._zeros, self._zeros)
+
+    def adopt(self, out: LawResult) -> None:
+        """Evaluate into ``out`` (the caller's arrays, e.g. views of a filter's result block) from now on."""
+        out._filler = self._fill_bound
+        out._bound_ready = False
+        self.out = out
+        self._idle_last = False  # out's arrays hold whatever they held: write them all on the next step
+
+    def _start(self, h, hdot, z_nom) -> None:
+        """Every evaluate begins here: the step's inputs for the lazy bound."""
+        self._last = (h, hdot, z_nom)
+        self.out._bound_ready = False
+
+    def _phi_continuous(self, h, hdot) -> np.ndarray:
+        t, phi = self._t, self.out.phi
+        np.maximum(hdot, self._zeros, out=t)
+        t *= t
+        t *= self.k_stop
+        np.add(h, t, out=phi)
+        return phi
+
+    def _flag_violated(self, h) -> None:
+        out = self.out
+        np.greater(h, self._tol, out=out.violated)
+        out.any_violated = self.any(out.violated)
+
+    def _finish_bound(self, z_nom) -> LawResult:
+        """Given ``zhat`` on active rows: ``+inf`` elsewhere, ``z = min(z_nom, zhat)``, binding."""
+        out = self.out
+        np.logical_not(out.active, out=self._inactive)
+        np.copyto(out.zhat, self._inf, where=self._inactive)
+        np.minimum(z_nom, out.zhat, out=out.z)
+        np.less(out.zhat, z_nom, out=out.binding)
+        out.any_binding = self.any(out.binding)
+        self._idle_last = False
+        return out
+
+    def _idle(self, z_nom) -> LawResult:
+        out = self.out
+        if not self._idle_last:  # after an idle step these already hold their idle values
+            out.zhat.fill(_INF)
+            out.binding.fill(False)
+            out.violated.fill(False)  # idle: Phi < 0 (or h < 0) on every row
+            out.any_binding = out.any_violated = False
+            self._idle_last = True
+        out.z[:] = z_nom
+        return out
+
+    def _guard(self, h, hdot, g) -> None:
+        """The largest ``z`` per row that keeps the row in the law's kernel one Euler step ahead, into ``g``.
+
+        Continuous-time kernel ``Phi <= 0`` of (6) (conventional law, reduction): relative degree 2,
+        ``h1 = h + T hdot``, ``Phi_{k+1} = h1 + max(hdot + T z, 0)^2 / (2a) <= 0`` gives
+        ``z <= (sqrt(2a max(-h1, 0)) - hdot) / T`` (where ``h1 > 0`` no ``z`` keeps it: stop, ``-hdot / T``);
+        relative degree 1, ``h + T z <= 0``: ``z <= -h / T``."""
+        T = self.dt
+        t = self._t
+        np.multiply(hdot, T, out=t)
+        t += h
+        np.negative(t, out=t)
+        np.maximum(t, self._zeros, out=t)
+        t *= self.two_a
+        np.sqrt(t, out=t)
+        np.subtract(t, hdot, out=g)
+        g *= 1.0 / T
+        if self.has_rd1:
+            np.copyto(g, h * (-1.0 / T), where=self.rd1)
+
+    def _fill_bound(self) -> None:
+        """``bound``: ``zhat`` on active rows, ``max(guard, z_nom)`` on the others (see :class:`LawResult`)."""
+        out, bound = self.out, self.out.bound
+        h, hdot, z_nom = self._last
+        if self.dt is None:
+            np.copyto(bound, out.zhat)  # no step model: no guard (zhat is +inf on inactive rows)
+            return
+        self._guard(h, hdot, bound)
+        np.maximum(bound, z_nom, out=bound)
+        np.copyto(bound, out.zhat, where=out.active)
+
+    def evaluate(self, h, hdot, z_nom) -> LawResult:
+        raise NotImplementedError
