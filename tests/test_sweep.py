@@ -15,8 +15,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import safetyfilter as sf
-from safetyfilter import preflight
-from safetyfilter.cli import main
+from safetyfilter.harness import preflight
+from safetyfilter.harness.cli import main
 from safetyfilter.harness.store import SCHEMA_VERSION, ResultStore, export, run_key
 from safetyfilter.harness.sweep import expand, parse_param, resolve_params, takes_seed
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 import safetyfilter as sf
-from safetyfilter.cli import main
+from safetyfilter.harness.cli import main
 
 pytestmark = pytest.mark.slow
 

@@ -109,7 +109,7 @@ def _run(args) -> int:
         return _fail(f"unknown law {args.law!r}; choose one of {', '.join(sf.LAW_NAMES)}")
     if args.format not in FORMATS:
         return _fail(f"unknown format {args.format!r}; choose one of {', '.join(FORMATS)}")
-    from safetyfilter import preflight
+    from . import preflight
 
     try:  # before the run: a bad --plot path must not cost a simulation
         preflight.duration(args.duration)

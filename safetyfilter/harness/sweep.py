@@ -1,6 +1,6 @@
 """Parameter sweeps: a grid of runs over scenarios, laws, backends, parameter values and seeds, executed by
-:class:`~safetyfilter.executor.Executor` (in this process, on a local Dask cluster, or on an existing one) and
-stored run by run in a :class:`~safetyfilter.store.ResultStore` (``safetyfilter sweep``).
+:class:`~safetyfilter.harness.executor.Executor` (in this process, on a local Dask cluster, or on an existing one) and
+stored run by run in a :class:`~safetyfilter.harness.store.ResultStore` (``safetyfilter sweep``).
 
 Parameters. ``--param NAME=V1,V2,...`` sweeps an option of the law (``safetyfilter.laws.LAW_OPTIONS``:
 ``n``, ``g``, ``gamma_min``), of the backend (``rcond`` for ``analytic``; ``mode``, ``slack_penalty``, ... for
@@ -29,9 +29,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from . import scenarios
 from ..backends.registry import ANALYTIC_OPTIONS, QP_OPTIONS
 from ..laws import LAW_OPTIONS
+from . import scenarios
 from .store import ResultStore, run_key
 
 TARGETS = ("law", "backend", "scenario")
@@ -89,7 +89,7 @@ class Run:
 
     @property
     def key(self) -> str:
-        """The run's key in the store (:func:`~safetyfilter.store.run_key`)."""
+        """The run's key in the store (:func:`~safetyfilter.harness.store.run_key`)."""
         return run_key(self.scenario, self.law, self.backend, dict(self.params), self.seed)
 
     def identity(self) -> dict:

@@ -1,4 +1,4 @@
-"""``safetyfilter sweep``: its arguments and what it does (the library part is :mod:`safetyfilter.sweep`)."""
+"""``safetyfilter sweep``: its arguments and what it does (the library part is :mod:`safetyfilter.harness.sweep`)."""
 
 from __future__ import annotations
 
@@ -60,9 +60,9 @@ def main(args) -> int:
     """Run ``safetyfilter sweep`` with parsed ``args``; the exit status: 0 when every run of the grid is stored
     ``ok``, 1 when one failed or was lost (or the cluster lost every worker), 2 on bad arguments, 130 on
     Ctrl-C."""
-    from . import preflight, report, scenarios
     from ..backends.registry import backend as make_backend
     from ..laws import LAW_NAMES
+    from . import preflight, report, scenarios
     from .store import ResultStore, export
     from .sweep import SUMMARY_COLUMNS, expand, progress_bar, resolve_params, run_sweep, table_rows, validate
 
