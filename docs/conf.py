@@ -82,6 +82,9 @@ autodoc_typehints_format = "short"
 napoleon_numpy_docstring = True
 napoleon_google_docstring = True
 napoleon_use_rtype = False
+# "Attributes" sections as fields: the class template lists the attributes already (:undoc-members:), an
+# attribute directive per entry would describe each object twice
+napoleon_use_ivar = True
 
 # Every cross-reference must resolve; these are third-party types in signatures, which the site does not
 # document (no intersphinx: the build needs no network)

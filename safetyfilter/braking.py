@@ -221,6 +221,19 @@ class BrakingCapacity:
     rows' promise; ``labels`` (m,); ``short`` (m,) bool: ``capacity > gamma``, the bounds cannot brake the
     row at its ``gamma`` at this state; ``constant`` (m,) bool: rows checked once at construction (their
     capacity is the same at every state).
+
+    Attributes
+    ----------
+    capacity : numpy.ndarray
+        (m,): ``min_u A_i u + b_i`` over the input bounds (``-inf``: unbounded braking).
+    gamma : numpy.ndarray
+        (m,): each row's braking promise.
+    labels : tuple of str
+        (m,): the row labels.
+    short : numpy.ndarray
+        (m,) bool: ``capacity > gamma``: the bounds cannot brake the row at its ``gamma`` at this state.
+    constant : numpy.ndarray
+        (m,) bool: rows whose capacity does not depend on the state (checked once at construction).
     """
 
     capacity: np.ndarray

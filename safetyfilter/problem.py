@@ -26,6 +26,27 @@ class LawResult:
       is ``max(guard, z_nom)``, with ``guard`` the largest ``z`` that keeps the row inside the law's own kernel
       at the next Euler step (``+inf`` for a law that has no step model): a correction may push an inactive
       row no further than the nominal command would, and never out of its kernel.
+
+    Attributes
+    ----------
+    phi : numpy.ndarray
+        (m,): the rows' invariance function (the law's activation measure).
+    active : numpy.ndarray
+        (m,) bool: rows whose bound ``z_i <= zhat_i`` the backend must meet.
+    binding : numpy.ndarray
+        (m,) bool: active rows that the nominal command would violate (``z_nom_i > zhat_i``).
+    zhat : numpy.ndarray
+        (m,): the bound on each row's pseudo input (``+inf`` on rows without one).
+    z : numpy.ndarray
+        (m,): the law's target pseudo input (``FilterResult.z_law``).
+    any_binding : bool
+        Whether some row binds (``binding.any()``).
+    violated : numpy.ndarray
+        (m,) bool: rows with ``h > 1e-9`` (``safetyfilter.laws.VIOLATION_TOL``): the state is outside them.
+    any_violated : bool
+        Whether some row is violated.
+    bound : numpy.ndarray
+        (m,): the bound on every row's pseudo input, valid after :meth:`fill_bound` (``+inf`` if not given).
     """
 
     phi: np.ndarray
@@ -112,6 +133,25 @@ class Status(str, Enum):
       ``corrected`` until the state is admissible again; a failed step is still ``fallback``.
 
     Every status but ``ok`` and ``corrected`` comes with ``FilterResult.detail`` saying why.
+
+    A ``str`` enum: ``Status.OK == "ok"`` and ``str(Status.OK) == "ok"``.
+
+    Attributes
+    ----------
+    OK : str
+        ``"ok"``.
+    CORRECTED : str
+        ``"corrected"``.
+    OVERCONSTRAINED : str
+        ``"overconstrained"``.
+    RELAXED : str
+        ``"relaxed"``.
+    INACCURATE : str
+        ``"inaccurate"``.
+    FALLBACK : str
+        ``"fallback"``.
+    RECOVERING : str
+        ``"recovering"``.
     """
 
     OK = "ok"
@@ -132,6 +172,19 @@ class Problem:
 
     ``A`` (m, nu), ``b`` (m,) of ``z = A u + b`` over all rows; ``law`` holds ``active``, ``zhat``, ``z`` (the
     law's target, ``FilterResult.z_law``), ``binding``. Backends must not modify these arrays.
+
+    Attributes
+    ----------
+    u_nom : numpy.ndarray
+        (nu,): the nominal command.
+    A : numpy.ndarray
+        (m, nu): the rows' input matrix of ``z = A u + b``.
+    b : numpy.ndarray
+        (m,): their offset (drift and curvature terms).
+    z_nom : numpy.ndarray
+        (m,): the pseudo input of the nominal command, ``A u_nom + b``.
+    law : safetyfilter.laws.LawResult
+        The law's output for this step.
     """
 
     u_nom: np.ndarray

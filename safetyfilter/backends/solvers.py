@@ -35,6 +35,31 @@ class SolverSpec:
     ``settings``: passed to the solver as they are; ``soft_settings``: overrides for the slack problem, whose
     multipliers are ``slack_penalty`` times the slack (1e6..1e8): absolute tolerances of 1e-9 are below
     round-off there, so the solvers that stop on them get relative ones; ``note``: why these settings.
+
+    Attributes
+    ----------
+    name : str
+        The solver's name within its family (``"daqp"``, ``"osqp"``, ...).
+    family : str
+        The backend family that runs it (a key of ``SOLVERS``).
+    adapter : str
+        The adapter that drives it (see above).
+    ident : str
+        The name the adapter's library uses for the solver.
+    modules : tuple of str
+        The Python modules that must import.
+    pip : str
+        The pip package that installs it.
+    extra : str or None
+        The safetyfilter extra that installs it; ``None`` for a base dependency.
+    settings : dict
+        Passed to the solver as they are.
+    soft_settings : dict
+        Overrides of ``settings`` for the slack problem.
+    sparse : bool
+        Whether the solver takes only sparse matrices.
+    note : str
+        Why these settings.
     """
 
     name: str
@@ -51,16 +76,23 @@ class SolverSpec:
 
     @property
     def label(self) -> str:
+        """``"family:name"``, as the backends and the command line name the solver."""
         return f"{self.family}:{self.name}"
 
     @property
     def install_hint(self) -> str:
+        """The pip command that installs the solver (the one its error message suggests)."""
         if self.extra is None:
             return f"pip install {self.pip} (a base dependency of safetyfilter: reinstall it)"
         return f"pip install 'safetyfilter[{self.extra}]'"
 
     def installed(self) -> bool:
-        """Whether every module it needs can be found (without importing them: cheap)."""
+        """Whether every module it needs can be found (without importing them: cheap).
+
+        Returns
+        -------
+        bool
+        """
         for mod in self.modules:
             try:
                 if importlib.util.find_spec(mod) is None:
@@ -71,7 +103,13 @@ class SolverSpec:
 
     def require(self) -> None:
         """Import what the solver needs, or raise :class:`~safetyfilter.SolverNotInstalledError` (an
-        ImportError) naming the extra that brings it."""
+        ImportError) naming the extra that brings it.
+
+        Raises
+        ------
+        safetyfilter.SolverNotInstalledError
+            A module the solver needs does not import; the message names the package and the install command.
+        """
         for mod in self.modules:
             try:
                 importlib.import_module(mod)

@@ -22,6 +22,40 @@ class Constraint:
     input bounds it must be braking the bounds can deliver (see :mod:`safetyfilter.braking`).
     :meth:`prepare` writes, once at allocation, the parts of ``G`` and ``c`` that never change (all of them for
     linear rows), so that :meth:`evaluate` skips them on every step.
+
+    Parameters
+    ----------
+    size : int
+        Number of rows.
+    gamma : float or array_like
+        The rows' braking ``gamma < 0``: a scalar for every row or one finite value per row (size,).
+    relative_degree : int or array_like
+        1 or 2, for every row or per row (size,).
+    labels : iterable of str
+        One label per row; the row's label is ``"<name>.<label>"``.
+    name : str
+        The constraint's name (unique within a :class:`ConstraintSet`).
+
+    Attributes
+    ----------
+    size : int
+        Number of rows.
+    name : str
+        The constraint's name.
+    gamma : numpy.ndarray
+        (size,): the rows' braking, every entry < 0.
+    relative_degree : numpy.ndarray
+        (size,) int: 1 or 2 per row.
+    labels : tuple of str
+        (size,): ``"<name>.<label>"`` per row.
+    space : str
+        ``"task"`` (rows of the frame pose) or ``"joint"`` (rows of the joint state).
+
+    Raises
+    ------
+    ValueError
+        ``gamma`` not a scalar or of shape (size,), not finite, or not < 0; a ``relative_degree`` other than
+        1 or 2, or of a shape that does not broadcast to (size,); a number of labels other than ``size``.
     """
 
     space = "task"
@@ -70,7 +104,13 @@ class Constraint:
         Parameters
         ----------
         G, c : numpy.ndarray
-            The constraint's views of the gradient and curvature buffers.
+            The constraint's views of the gradient and curvature buffers (joint rows: of ``A`` and ``b``).
+
+        Raises
+        ------
+        ValueError
+            Joint rows whose joint indices do not fit the system's number of inputs (the joint-limit
+            constraints check this here, where the input size is first known).
         """
 
     def value(self, position, rotation) -> np.ndarray:

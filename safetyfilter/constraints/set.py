@@ -17,6 +17,31 @@ class Rows:
 
     ``h``, ``hdot`` (m,); ``A`` (m, nu) and ``b`` (m,) of ``z = A u + b``. ``G`` and ``c`` are the frame-space
     gradient and curvature of the task rows (views of ``A`` and ``b`` when the Jacobian is the identity).
+    Built by :meth:`~safetyfilter.ConstraintSet.allocate`, not by hand.
+
+    Attributes
+    ----------
+    h : numpy.ndarray
+        (m,): the rows' values.
+    hdot : numpy.ndarray
+        (m,): the rows' rates.
+    A : numpy.ndarray
+        (m, nu): the input matrix of ``z = A u + b``.
+    b : numpy.ndarray
+        (m,): the offset of ``z = A u + b``.
+    G : numpy.ndarray
+        (m_task, 6): the task rows' frame-space gradient.
+    c : numpy.ndarray
+        (m_task,): the task rows' curvature term.
+    identity_jacobian : bool
+        Whether ``G`` and ``c`` are views of ``A`` and ``b`` (a Cartesian system with 6 inputs).
+    jobs : list
+        Each constraint with its views, in row order (what :meth:`~safetyfilter.ConstraintSet.evaluate`
+        iterates over).
+    A_task : numpy.ndarray
+        View of the task rows of ``A``.
+    b_task : numpy.ndarray
+        View of the task rows of ``b``.
     """
 
     h: np.ndarray
@@ -43,6 +68,25 @@ class ConstraintSet:
     ----------
     constraints : iterable of safetyfilter.Constraint
         The constraints, each object at most once.
+
+    Attributes
+    ----------
+    constraints : list of safetyfilter.Constraint
+        The constraints in row order (task-space first).
+    task : list of safetyfilter.Constraint
+        The task-space constraints.
+    joint : list of safetyfilter.Constraint
+        The joint-space constraints.
+    size : int
+        Total number of rows ``m``.
+    task_size : int
+        Number of task-space rows (the first ``task_size`` rows).
+    labels : tuple of str
+        (m,): the row labels.
+    gamma : numpy.ndarray
+        (m,): the rows' braking.
+    relative_degree : numpy.ndarray
+        (m,) int: the rows' relative degree.
 
     Raises
     ------

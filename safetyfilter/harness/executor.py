@@ -42,7 +42,19 @@ class NoWorkersError(RuntimeError):
 @dataclass(frozen=True)
 class Outcome:
     """What became of one task: ``index`` into the tasks, ``ok`` and ``value`` (the task's return value), or
-    ``ok=False`` and ``error`` (why the executor could not get a value, e.g. ``KilledWorker: ...``)."""
+    ``ok=False`` and ``error`` (why the executor could not get a value, e.g. ``KilledWorker: ...``).
+
+    Attributes
+    ----------
+    index : int
+        Position of the task's item in the ``items`` given to :meth:`Executor.run`.
+    ok : bool
+        Whether the task returned a value.
+    value : Any
+        The task's return value (``None`` when not ``ok``).
+    error : str
+        ``"ExceptionType: message"`` when not ``ok``, else empty.
+    """
 
     index: int
     ok: bool
@@ -76,13 +88,13 @@ class Executor:
 
     Parameters
     ----------
-    jobs
+    jobs : int
         Worker processes of the local cluster (1: in this process, no cluster). Must be >= 1.
-    scheduler
+    scheduler : str, optional
         Address ``tcp://HOST:PORT`` of an existing Dask scheduler; overrides ``jobs``.
-    worker_wait
+    worker_wait : float
         Seconds the executor waits while the cluster has no worker before it raises :class:`NoWorkersError`.
-    cluster
+    cluster : bool
         Start the local Dask cluster also for ``jobs == 1`` (one worker process; e.g. to measure Dask's
         overhead per task against the in-process executor).
 
@@ -114,7 +126,12 @@ class Executor:
         self._futures: list = []
 
     def describe(self) -> str:
-        """One line for a report header: where the tasks ran."""
+        """One line for a report header: where the tasks ran.
+
+        Returns
+        -------
+        str
+        """
         if self.kind == "serial":
             return "1 process (this one)"
         if self.kind == "local":
@@ -189,6 +206,27 @@ class Executor:
         ``fn`` must be importable by the workers (a module-level function) and its items picklable. In this
         process an exception of ``fn`` propagates; on Dask it becomes an :class:`Outcome` with ``ok=False``
         (``fn`` should catch what it means to report itself).
+
+        Call it inside the ``with`` block (a Dask executor's client exists only there).
+
+        Parameters
+        ----------
+        fn : callable
+            ``fn(item)``, a module-level function.
+        items : sequence
+            The tasks' arguments.
+
+        Yields
+        ------
+        safetyfilter.harness.executor.Outcome
+            One per item, as each finishes.
+
+        Raises
+        ------
+        NoWorkersError
+            A remote cluster had no worker for ``worker_wait`` seconds.
+        Exception
+            In this process (``jobs == 1``, no cluster): whatever ``fn`` raises.
         """
         if self.kind == "serial":
             for i, item in enumerate(items):

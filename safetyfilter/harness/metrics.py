@@ -21,7 +21,9 @@ FAILURE_STATUSES = ("overconstrained", "inaccurate", "fallback", "failed", "erro
 """Statuses whose command does not meet every row the backend was asked to enforce."""
 
 RELAXED_STATUSES = ("relaxed",)
+"""Statuses :func:`relaxed` counts."""
 RECOVERING_STATUSES = ("recovering",)
+"""Statuses :func:`recovering` counts."""
 
 UNMET_TOLERANCE = 1e-6
 """Relative tolerance of :func:`unmet`: an excess below ``1e-6 max(1, |zhat|)`` is round-off."""
@@ -31,6 +33,15 @@ def switches(binding) -> int:
     """Flips of the per-row "correction binds" flag (``z != z_nom``) between consecutive steps, summed over rows.
 
     ``binding`` (N, m) bool. A row that binds for one stretch contributes 2 (on, off); chattering many.
+
+    Parameters
+    ----------
+    binding : array_like
+        (N, m) or (N,) bool, per step and row.
+
+    Returns
+    -------
+    int
     """
     b = np.asarray(binding, dtype=bool)
     if b.ndim == 1:
@@ -43,6 +54,22 @@ def total_variation(u, duration: float) -> float:
 
     ``u`` (N, nu); ``duration`` the run's length (``N dt``). Units: those of ``u`` per second, summed over inputs
     (m/s^3 and rad/s^3 for the Cartesian system).
+
+    Parameters
+    ----------
+    u : array_like
+        (N, nu) or (N,) commands.
+    duration : float
+        The run's length in seconds, > 0.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    ValueError
+        ``duration <= 0``.
     """
     u = np.asarray(u, dtype=float)
     if u.ndim == 1:
@@ -59,6 +86,18 @@ def hfc(u, dt: float) -> float:
     ``(2/N) |U_k|`` is the amplitude of the component at ``f_k``. So a sinusoid of amplitude ``A`` at ``f``
     (an integer number of periods) scores ``A f``: fast oscillations weigh more than slow ones of the same size.
     After Pizarro Bejarano et al., CDC 2023. Units: those of ``u`` per second.
+
+    Parameters
+    ----------
+    u : array_like
+        (N, nu) or (N,) commands.
+    dt : float
+        Sample spacing in seconds.
+
+    Returns
+    -------
+    float
+        0 for fewer than 2 samples.
     """
     u = np.asarray(u, dtype=float)
     if u.ndim == 1:
@@ -73,13 +112,38 @@ def hfc(u, dt: float) -> float:
 
 def overshoot(h) -> float:
     """``max_k max_i h_i``, or 0 if no row is ever violated: the deepest penetration, in the row's unit (m for
-    position rows, rad for the cone)."""
+    position rows, rad for the cone).
+
+    Parameters
+    ----------
+    h : array_like
+        Row values, any shape (N, m).
+
+    Returns
+    -------
+    float
+        0 for an empty ``h``.
+    """
     h = np.asarray(h, dtype=float)
     return max(0.0, float(h.max())) if h.size else 0.0
 
 
 def violation_time(h, dt: float, tolerance: float = VIOLATION_TOLERANCE) -> float:
-    """Seconds during which any row has ``h_i > tolerance`` (default 1e-9): steps counted times ``dt``."""
+    """Seconds during which any row has ``h_i > tolerance`` (default 1e-9): steps counted times ``dt``.
+
+    Parameters
+    ----------
+    h : array_like
+        (N, m) or (N,) row values.
+    dt : float
+        The step in seconds.
+    tolerance : float
+        ``h`` above it counts as a violation.
+
+    Returns
+    -------
+    float
+    """
     h = np.asarray(h, dtype=float)
     if h.ndim == 1:
         h = h[:, None]
@@ -87,7 +151,17 @@ def violation_time(h, dt: float, tolerance: float = VIOLATION_TOLERANCE) -> floa
 
 
 def intervention(u, u_nom) -> float:
-    """Mean over steps of ``|u - u_nom|_2``: how much the filter changed the command (0 if never)."""
+    """Mean over steps of ``|u - u_nom|_2``: how much the filter changed the command (0 if never).
+
+    Parameters
+    ----------
+    u, u_nom : array_like
+        (N, nu) or (N,) applied and nominal commands.
+
+    Returns
+    -------
+    float
+    """
     d = np.asarray(u, dtype=float) - np.asarray(u_nom, dtype=float)
     if d.ndim == 1:
         d = d[:, None]
@@ -99,6 +173,18 @@ def step_times(step_ns, warmup: int = WARMUP_STEPS) -> dict[str, float]:
 
     ``step_ns`` (N,) from ``perf_counter_ns`` around ``SafetyFilter.step``; the first ``warmup`` steps are left
     out (all are kept if the run is not longer than that).
+
+    Parameters
+    ----------
+    step_ns : array_like
+        (N,) step times in nanoseconds.
+    warmup : int
+        Steps left out at the start.
+
+    Returns
+    -------
+    dict
+        ``step_us_median``, ``step_us_p99``, ``step_us_max`` (all 0 when there is no step).
     """
     s = np.asarray(step_ns, dtype=float)
     if s.shape[0] > warmup:
@@ -123,17 +209,68 @@ def _count(status, legend, names) -> int:
 def failures(status, legend=None) -> int:
     """Steps whose status says the command does not meet every row it was asked to (:data:`FAILURE_STATUSES`:
     ``overconstrained`` analytic steps, ``inaccurate`` solver output, ``fallback`` after a solver failure).
-    ``status`` (N,): status names (``Trajectory.status``), or integer codes into ``legend``."""
+    ``status`` (N,): status names (``Trajectory.status``), or integer codes into ``legend``.
+
+    Parameters
+    ----------
+    status : array_like
+        (N,) status names, or integer codes.
+    legend : sequence of str, optional
+        The status name of each code (``Trajectory.status_legend``); needed for integer codes.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    ValueError
+        Integer codes without ``legend``.
+    """
     return _count(status, legend, FAILURE_STATUSES)
 
 
 def relaxed(status, legend=None) -> int:
-    """Steps solved only with slack on the rows (status ``relaxed``)."""
+    """Steps solved only with slack on the rows (status ``relaxed``).
+
+    Parameters
+    ----------
+    status : array_like
+        (N,) status names, or integer codes.
+    legend : sequence of str, optional
+        The status name of each code; needed for integer codes.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    ValueError
+        Integer codes without ``legend``.
+    """
     return _count(status, legend, RELAXED_STATUSES)
 
 
 def recovering(status, legend) -> int:
-    """Steps that started outside the set (status ``recovering``: some row had ``h > 1e-9``)."""
+    """Steps that started outside the set (status ``recovering``: some row had ``h > 1e-9``).
+
+    Parameters
+    ----------
+    status : array_like
+        (N,) status names, or integer codes.
+    legend : sequence of str or None
+        The status name of each code; needed for integer codes.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    ValueError
+        Integer codes with ``legend=None``.
+    """
     return _count(status, legend, RECOVERING_STATUSES)
 
 
@@ -153,6 +290,18 @@ def unmet(z, zhat, active, tolerance: float = UNMET_TOLERANCE) -> int:
     is what the statuses cannot always say: a least-squares (``overconstrained``) step, a ``relaxed`` QP, an
     ``inaccurate`` solver, and a command clipped to the input bounds after the filter (the analytic backend does
     not know them) all show here.
+
+    Parameters
+    ----------
+    z, zhat, active : array_like
+        (N, m) each (see above).
+    tolerance : float
+        Relative tolerance.
+
+    Returns
+    -------
+    int
+        The number of such steps.
     """
     excess, scale = _excess(z, zhat, active)
     return int(np.count_nonzero((excess > tolerance * scale).any(axis=1)))
@@ -160,7 +309,17 @@ def unmet(z, zhat, active, tolerance: float = UNMET_TOLERANCE) -> int:
 
 def max_unmet(z, zhat, active) -> float:
     """The largest excess of a realized pseudo input over the law's bound on an active row (0 if never), in the
-    row's unit of ``hddot`` (m/s^2, rad/s^2)."""
+    row's unit of ``hddot`` (m/s^2, rad/s^2).
+
+    Parameters
+    ----------
+    z, zhat, active : array_like
+        (N, m) each: realized pseudo inputs, the law's bounds and the active rows.
+
+    Returns
+    -------
+    float
+    """
     excess, _ = _excess(z, zhat, active)
     return float(excess.max()) if excess.size else 0.0
 
@@ -174,6 +333,21 @@ def evaluate(traj) -> dict[str, float | int]:
     those). ``tv_u``, ``hfc`` and ``intervention`` sum or combine
     the command's components in their SI units (m/s^2 and rad/s^2 for the Cartesian system, rad/s^2 for a
     manipulator's joints).
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run.
+
+    Returns
+    -------
+    dict
+        Metric name to value (int for counts, float otherwise).
+
+    Raises
+    ------
+    ValueError
+        A run of zero duration; integer status codes without their legend.
     """
     out = {
         "switches": switches(traj.binding),
@@ -194,7 +368,18 @@ def evaluate(traj) -> dict[str, float | int]:
 
 
 def overshoot_by_row(traj) -> dict[str, tuple[float, float]]:
-    """Per row label: ``(overshoot, overshoot_actual)``, each ``max(0, max_k h)`` in the row's unit."""
+    """Per row label: ``(overshoot, overshoot_actual)``, each ``max(0, max_k h)`` in the row's unit.
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run.
+
+    Returns
+    -------
+    dict
+        Row label to a tuple of two floats.
+    """
     des = np.maximum(traj.h.max(axis=0), 0.0)
     act = np.maximum(traj.h_actual.max(axis=0), 0.0)
     return {lab: (float(d), float(a)) for lab, d, a in zip(traj.labels, des, act, strict=True)}
@@ -214,7 +399,23 @@ unit reports show it in, the factor from one to the other, and which rows it hol
 def row_groups(traj) -> tuple[str, ...]:
     """The :data:`ROW_GROUPS` key of each row of a run (in the order of ``traj.labels``), from its constraint's
     kind: ``pos`` (m), ``rot`` (rad), ``joint`` (rad), ``jvel`` (rad/s), ``other`` (rows whose unit the
-    package does not know: :class:`~safetyfilter.FunctionConstraint` and a user's own classes)."""
+    package does not know: :class:`~safetyfilter.FunctionConstraint` and a user's own classes).
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run (``traj.constraints`` ``None``: every row is ``other``).
+
+    Returns
+    -------
+    tuple of str
+        One group per row.
+
+    Raises
+    ------
+    ValueError
+        The run's constraints and labels have different numbers of rows.
+    """
     from ..constraints import JointPositionLimits, JointVelocityLimits, OrientationCone, Sphere
     from ..constraints.cartesian import LinearPositionConstraint
 
@@ -239,6 +440,21 @@ def overshoot_by_group(traj) -> dict[str, dict[str, tuple[float, str]]]:
     ``value`` is ``max(0, max_k max_i h_i)`` over the group's rows, in the group's SI unit (m, rad, rad/s),
     on the desired (filtered) trajectory and on the tracking robot's; ``row`` is the label of the row that
     gives it (empty when no row of the group is ever violated, the value then 0).
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run.
+
+    Returns
+    -------
+    dict
+        Only the groups the run has.
+
+    Raises
+    ------
+    ValueError
+        See :func:`row_groups`.
     """
     groups = np.asarray(row_groups(traj))
     by_row = overshoot_by_row(traj)
@@ -300,6 +516,24 @@ def penetration_bound(h, hdot, z, gamma, dt: float, curvature=None, relative_deg
     The bound assumes the law's pseudo input is realized. An applied command clipped to input bounds (a
     scenario's ``input_bounds`` with a backend that ignores them) may brake less than the law asked, and then
     penetrate further. Arrays ``h``, ``hdot``, ``z`` (and ``curvature``) (N, m); ``gamma`` (m,).
+
+    Parameters
+    ----------
+    h, hdot, z : array_like
+        (N, m): the rows' values, rates and realized pseudo inputs.
+    gamma : array_like
+        (m,) the rows' braking (< 0).
+    dt : float
+        The Euler step ``T`` in seconds.
+    curvature : array_like, optional
+        (N, m) the rows' drift terms ``b``; ``None``: 0 (linear rows).
+    relative_degree : array_like, optional
+        (m,) 1 or 2; ``None``: every row relative degree 2.
+
+    Returns
+    -------
+    numpy.ndarray
+        (m,) the bound ``B`` per row.
     """
     T = float(dt)
     a = np.abs(np.asarray(gamma, dtype=float))
@@ -317,7 +551,20 @@ def penetration_bound(h, hdot, z, gamma, dt: float, curvature=None, relative_deg
 
 
 def near_boundary(h, hdot, gamma) -> np.ndarray:
-    """(N, m) bool: steps with ``Phi >= 0`` (eq. (6)) and the step before each (where the law detects it)."""
+    """(N, m) bool: steps with ``Phi >= 0`` (eq. (6)) and the step before each (where the law detects it).
+
+    Parameters
+    ----------
+    h, hdot : array_like
+        (N, m) the rows' values and rates.
+    gamma : array_like
+        (m,) the rows' braking (< 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, m) bool.
+    """
     h, hdot = np.asarray(h, dtype=float), np.asarray(hdot, dtype=float)
     a = np.abs(np.asarray(gamma, dtype=float))
     near = h + np.maximum(hdot, 0.0) ** 2 / (2.0 * a) >= 0.0
@@ -326,14 +573,38 @@ def near_boundary(h, hdot, gamma) -> np.ndarray:
 
 
 def contact_speed(h, hdot, gamma) -> np.ndarray:
-    """Per row, the largest ``hdot`` near the boundary (see :func:`near_boundary`), 0 if never near."""
+    """Per row, the largest ``hdot`` near the boundary (see :func:`near_boundary`), 0 if never near.
+
+    Parameters
+    ----------
+    h, hdot : array_like
+        (N, m) the rows' values and rates.
+    gamma : array_like
+        (m,) the rows' braking (< 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        (m,).
+    """
     near = near_boundary(h, hdot, gamma)
     return np.where(near, np.maximum(np.asarray(hdot, dtype=float), 0.0), 0.0).max(axis=0)
 
 
 def trajectory_penetration_bound(traj) -> np.ndarray:
     """:func:`penetration_bound` of a run's rows, from its recorded ``h``, ``hdot``, ``z``, ``b`` and the rows'
-    relative degrees."""
+    relative degrees.
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run.
+
+    Returns
+    -------
+    numpy.ndarray
+        (m,) the bound per row.
+    """
     return penetration_bound(traj.h, traj.hdot, traj.z, traj.gamma, traj.dt, traj.b, traj.relative_degree)
 
 
@@ -361,6 +632,20 @@ def violation_episodes(traj, tolerance: float = VIOLATION_TOLERANCE, lookback: f
 
     With a plant that tracks exactly unless it saturates (:class:`~safetyfilter.harness.ComputedTorquePlant`), an
     episode without saturation in its window is a violation the desired trajectory made itself.
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run.
+    tolerance : float
+        ``h_actual`` above it counts as a violation.
+    lookback : float
+        Seconds before an episode searched for saturation.
+
+    Returns
+    -------
+    list of dict
+        One dict per episode, in time order (empty when the actual robot never left the set).
     """
     h = np.asarray(traj.h_actual, dtype=float)
     bad = (h > tolerance).any(axis=1)

@@ -111,7 +111,9 @@ def _pseudo(traj, q) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
 
 
 BOUND_STYLE = {"color": "tab:red", "lw": 0.8, "ls": ":"}
+"""Line style of the bounds (matplotlib keyword arguments)."""
 ACTUAL_STYLE = {"color": "0.15", "lw": 0.7, "ls": "--", "alpha": 0.8}
+"""Line style of the actual (tracking) robot's curves."""
 
 
 def _draw_value(ax, traj, q) -> None:
@@ -181,7 +183,29 @@ def _title(traj) -> str:
 
 def plot_run(traj, path: str | Path | None = None, title: str | None = None):
     """One run: a row per constrained quantity, its value (desired, actual, bounds) beside its pseudo input
-    (nominal and applied). Saves to ``path`` if given; returns the figure."""
+    (nominal and applied). Saves to ``path`` if given; returns the figure.
+
+    The rows drawn: every box axis with a finite bound, every orientation cone, every other task row (its
+    ``h``), and on a manipulator the actuators' load beside the joint rows.
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run.
+    path : str or pathlib.Path, optional
+        Where to save the figure (its extension picks the file type).
+    title : str, optional
+        The figure's title; default ``"<scenario>: law <law>, backend <backend>"`` from ``traj.meta``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ValueError
+        The run has nothing to draw (no constraints recorded, or none of the kinds above).
+    """
     from matplotlib.figure import Figure
 
     qs = _quantities(traj)
@@ -205,7 +229,29 @@ def plot_run(traj, path: str | Path | None = None, title: str | None = None):
 def plot_comparison(runs: Mapping[str, object], path: str | Path | None = None, title: str | None = None,
                     only: tuple[str, ...] | None = None):
     """Runs side by side (a column per run, e.g. per law): each quantity and its pseudo input in rows.
-    ``only`` restricts to quantities by name (``"box.x"``, ``"cone.angle"``)."""
+    ``only`` restricts to quantities by name (``"box.x"``, ``"cone.angle"``).
+
+    Parameters
+    ----------
+    runs : dict
+        Column title to :class:`~safetyfilter.harness.Trajectory`, in column order; the quantities are those of
+        the first run (the runs should share their constraints).
+    path : str or pathlib.Path, optional
+        Where to save the figure.
+    title : str, optional
+        The figure's title (none by default).
+    only : tuple of str, optional
+        Names of the quantities to draw (``"box.x"``, ``"cone.angle"``, a row label, ``"actuators"``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    ValueError
+        No run; no quantity to draw (also when ``only`` names none of the first run's).
+    """
     from matplotlib.figure import Figure
 
     runs = dict(runs)

@@ -26,6 +26,7 @@ from pathlib import PurePath
 import numpy as np
 
 FORMATS = ("table", "markdown", "csv", "json")
+"""The formats :func:`render` writes."""
 
 TABLE_WIDTH = 120
 """Characters of the terminal table (``table`` format): wider content wraps inside its cells."""
@@ -35,7 +36,13 @@ PACKAGES = ("safetyfilter", "numpy", "pin", "daqp", "proxsuite", "osqp", "qpsolv
 
 
 def cpu_model() -> str:
-    """The CPU's model name (from /proc/cpuinfo where there is one)."""
+    """The CPU's model name (from /proc/cpuinfo where there is one).
+
+    Returns
+    -------
+    str
+        The model name, else ``platform.processor()`` or ``platform.machine()``.
+    """
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as fh:
             for line in fh:
@@ -47,7 +54,18 @@ def cpu_model() -> str:
 
 
 def package_versions(names: Iterable[str] = PACKAGES) -> dict[str, str]:
-    """Installed versions of ``names``; packages that are not installed are left out."""
+    """Installed versions of ``names``; packages that are not installed are left out.
+
+    Parameters
+    ----------
+    names : iterable of str
+        Distribution names; default :data:`PACKAGES`.
+
+    Returns
+    -------
+    dict
+        Name to version string.
+    """
     out = {}
     for name in names:
         try:
@@ -58,7 +76,13 @@ def package_versions(names: Iterable[str] = PACKAGES) -> dict[str, str]:
 
 
 def environment() -> dict:
-    """Date, machine and versions: the part of a header every report shares."""
+    """Date, machine and versions: the part of a header every report shares.
+
+    Returns
+    -------
+    dict
+        ``date`` (UTC), ``machine`` (CPU, cores, OS), ``python`` and ``packages`` (:func:`package_versions`).
+    """
     return {
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
         "machine": f"{cpu_model()}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}",
@@ -68,7 +92,18 @@ def environment() -> dict:
 
 
 def header_lines(header: dict) -> list[str]:
-    """``key: value`` lines; nested dicts become ``key: a=1, b=2``."""
+    """``key: value`` lines; nested dicts become ``key: a=1, b=2``.
+
+    Parameters
+    ----------
+    header : dict
+        The header.
+
+    Returns
+    -------
+    list of str
+        One line per key.
+    """
     lines = []
     for key, value in header.items():
         if isinstance(value, dict):
@@ -86,7 +121,19 @@ def _plain(value) -> str:
 
 
 def format_value(value) -> str:
-    """Numbers for humans: integers as such, floats to 4 significant digits, NaN as '-'."""
+    """Numbers for humans: integers as such, floats to 4 significant digits, NaN as '-'.
+
+    Parameters
+    ----------
+    value : Any
+        A table cell.
+
+    Returns
+    -------
+    str
+        ``-`` for ``None`` and NaN, ``yes``/``no`` for booleans, floats below 1e-3 or from 1e4 in magnitude in
+        exponent notation (4 digits), ``str(value)`` for anything else.
+    """
     if value is None:
         return "-"
     if isinstance(value, bool):
@@ -109,7 +156,7 @@ def jsonable(value):
 
     Parameters
     ----------
-    value
+    value : Any
         Any nesting of dicts, lists, tuples, sets, numpy arrays and scalars, enums, paths and plain values.
 
     Returns
@@ -147,9 +194,9 @@ def to_json(value, indent: int | None = 2) -> str:
 
     Parameters
     ----------
-    value
+    value : Any
         What to write (see :func:`jsonable`).
-    indent
+    indent : int, optional
         Indentation of the text (``None``: one line).
 
     Returns
@@ -165,7 +212,24 @@ def to_json(value, indent: int | None = 2) -> str:
 
 
 def legend_lines(columns: Sequence[str], schema: Mapping[str, Mapping[str, str]]) -> list[str]:
-    """One line per column of ``columns`` that ``schema`` describes: ``name [unit]: meaning``."""
+    """One line per column of ``columns`` that ``schema`` describes: ``name [unit]: meaning``.
+
+    Parameters
+    ----------
+    columns : sequence of str
+        Column names, in order.
+    schema : dict
+        Per column ``{"unit": ..., "meaning": ...}``; columns without an entry are left out.
+
+    Returns
+    -------
+    list of str
+
+    Raises
+    ------
+    KeyError
+        A schema entry without ``meaning``.
+    """
     out = []
     for c in columns:
         entry = schema.get(c)
@@ -181,21 +245,21 @@ def render(rows: Sequence[dict], columns: Sequence[str] | Mapping[str, Sequence[
 
     Parameters
     ----------
-    rows
+    rows : sequence of dict
         One dict per row.
-    columns
+    columns : sequence of str or dict
         What the human formats (``table``, ``markdown``) show, in order: a sequence of keys (one table), or
         named sections ``{name: keys}``, a table each (so that a wide report fits the width). The keys every
         section shows name a row; a row that has none of a section's other keys is left out of that section
         (e.g. a table of joint rows lists only the runs that have joints). ``csv`` and ``json`` carry every
         key of each row, the shown ones first.
-    fmt
+    fmt : str
         One of :data:`FORMATS`.
-    header
+    header : dict, optional
         ``key: value`` lines above the human tables; the ``json`` object's ``header``.
-    title
+    title : str
         First line of the human formats; the ``json`` object's ``title``.
-    schema
+    schema : dict, optional
         Per column ``{"unit": ..., "meaning": ...}`` (``unit`` empty for counts and names): a legend under
         each human table (the columns it shows), ``columns`` in the ``json`` object (every key that has an
         entry). ``csv`` carries the rows only (its first line names the keys); its schema is the ``json``'s.
@@ -210,6 +274,10 @@ def render(rows: Sequence[dict], columns: Sequence[str] | Mapping[str, Sequence[
     ------
     ValueError
         For an unknown ``fmt``, naming the choices.
+    TypeError
+        ``json``: a value :func:`jsonable` cannot convert.
+    KeyError
+        A schema entry of a shown column without ``meaning`` (human formats).
     """
     if fmt not in FORMATS:
         raise ValueError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")

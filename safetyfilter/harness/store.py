@@ -38,7 +38,27 @@ _TABLE = """CREATE TABLE IF NOT EXISTS runs (
 
 
 def run_key(scenario: str, law: str, backend: str, params: Mapping[str, Any], seed: int | None) -> str:
-    """The key of a run: canonical JSON of its identity (parameters sorted by name)."""
+    """The key of a run: canonical JSON of its identity (parameters sorted by name).
+
+    Parameters
+    ----------
+    scenario, law, backend : str
+        The run's scenario, law and backend names.
+    params : dict
+        Its parameters (``law.n``, ``scenario.duration``, ...) to JSON-serializable values.
+    seed : int or None
+        Its seed.
+
+    Returns
+    -------
+    str
+        The same string for the same identity, whatever the order of ``params``.
+
+    Raises
+    ------
+    TypeError
+        A parameter value that JSON cannot serialize.
+    """
     return json.dumps({"scenario": scenario, "law": law, "backend": backend, "params": dict(sorted(params.items())),
                        "seed": seed}, sort_keys=True, separators=(",", ":"))
 
@@ -54,8 +74,13 @@ class ResultStore:
 
     Parameters
     ----------
-    path
+    path : str or pathlib.Path
         The SQLite file; created with its parent directories if missing.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        The SQLite file.
 
     Raises
     ------
@@ -103,7 +128,13 @@ class ResultStore:
         return self._db.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
 
     def statuses(self) -> dict[str, str]:
-        """``{key: status}`` of every stored run."""
+        """``{key: status}`` of every stored run.
+
+        Returns
+        -------
+        dict
+            :func:`run_key` to one of :data:`STATUSES`.
+        """
         return dict(self._db.execute("SELECT key, status FROM runs"))
 
     def put(self, key: str, identity: Mapping[str, Any], status: str, error: str = "",
@@ -112,23 +143,27 @@ class ResultStore:
 
         Parameters
         ----------
-        key
+        key : str
             :func:`run_key` of the run.
-        identity
+        identity : dict
             ``scenario``, ``law``, ``backend``, ``params`` (a mapping) and ``seed``.
-        status
+        status : str
             One of :data:`STATUSES`.
-        error
+        error : str
             Why the run failed or was lost (empty for ``ok``).
-        metrics
-            The run's measurements (JSON-serializable; NaN allowed).
-        wall_s
+        metrics : dict, optional
+            The run's measurements (JSON-serializable, numpy scalars and arrays included; NaN allowed).
+        wall_s : float, optional
             Wall time of the run in seconds.
 
         Raises
         ------
         ValueError
             An unknown ``status``.
+        KeyError
+            ``identity`` lacks one of its five entries.
+        TypeError
+            A parameter or metric that JSON cannot serialize.
         """
         if status not in STATUSES:
             raise ValueError(f"status must be one of {', '.join(STATUSES)}, got {status!r}")
@@ -142,7 +177,18 @@ class ResultStore:
     def rows(self, keys: Iterable[str] | None = None) -> list[dict]:
         """The stored runs as flat dicts (insertion order), optionally only those of ``keys``: the identity
         columns, one column per parameter (``law.n``, ``scenario.duration``, ...), ``status``, ``error``, every
-        metric, ``wall_s``, ``version``, ``schema_version``, ``finished_at``."""
+        metric, ``wall_s``, ``version``, ``schema_version``, ``finished_at``.
+
+        Parameters
+        ----------
+        keys : iterable of str, optional
+            Only the runs with these keys (:func:`run_key`); all runs when ``None``.
+
+        Returns
+        -------
+        list of dict
+            One dict per run, also carrying its ``key``.
+        """
         wanted = None if keys is None else set(keys)
         out = []
         for (key, scen, law, back, params, seed, status, error, metrics, wall, version, schema,
@@ -168,7 +214,7 @@ def load_results(path: str | Path):
 
     Parameters
     ----------
-    path
+    path : str or pathlib.Path
         A store written by ``safetyfilter sweep`` (``--store``).
 
     Returns
@@ -198,6 +244,18 @@ def load_results(path: str | Path):
 def export(rows: Sequence[dict], path: str | Path) -> Path:
     """Write ``rows`` (:meth:`ResultStore.rows`) to ``path``: CSV (``.csv``; nested values as JSON, NaN
     empty) or JSON (``.json``: ``{"schema_version", "rows"}``, NaN as ``null``).
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        The runs, e.g. :meth:`ResultStore.rows`.
+    path : str or pathlib.Path
+        The output file; its parent directories are created if missing.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
 
     Raises
     ------

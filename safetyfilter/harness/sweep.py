@@ -43,7 +43,17 @@ RESERVED = {"seed": "--seed and --episodes"}
 
 @dataclass(frozen=True)
 class Param:
-    """One swept parameter: its kind (``law``, ``backend`` or ``scenario``), name and values."""
+    """One swept parameter: its kind (``law``, ``backend`` or ``scenario``), name and values.
+
+    Attributes
+    ----------
+    target : str
+        One of :data:`TARGETS`.
+    name : str
+        The option's name (unqualified: ``n``).
+    values : tuple
+        The values swept.
+    """
 
     target: str
     name: str
@@ -57,7 +67,21 @@ class Param:
 
 @dataclass(frozen=True)
 class Run:
-    """One run of a sweep: its identity (what the store keys it by)."""
+    """One run of a sweep: its identity (what the store keys it by).
+
+    Attributes
+    ----------
+    scenario : str
+        The scenario's registry name.
+    law : str
+        The law's name (``safetyfilter.laws.LAW_NAMES``).
+    backend : str
+        The backend's name (``analytic``, ``qp:<solver>``, ...).
+    params : tuple
+        ``(qualified name, value)`` pairs, sorted by name (``("law.n", 2)``).
+    seed : int or None
+        The scenario's seed; ``None`` for a scenario without random parts.
+    """
 
     scenario: str
     law: str
@@ -93,13 +117,30 @@ class Run:
         return run_key(self.scenario, self.law, self.backend, dict(self.params), self.seed)
 
     def identity(self) -> dict:
-        """``scenario``, ``law``, ``backend``, ``params``, ``seed``."""
+        """``scenario``, ``law``, ``backend``, ``params``, ``seed``.
+
+        Returns
+        -------
+        dict
+            What :meth:`~safetyfilter.harness.store.ResultStore.put` takes as ``identity``.
+        """
         return {"scenario": self.scenario, "law": self.law, "backend": self.backend, "params": dict(self.params),
                 "seed": self.seed}
 
 
 def parse_value(text: str) -> Any:
-    """A ``--param`` value: JSON if it parses (``2``, ``0.5``, ``true``, ``null``, ``[1, 2]``), else the string."""
+    """A ``--param`` value: JSON if it parses (``2``, ``0.5``, ``true``, ``null``, ``[1, 2]``), else the string.
+
+    Parameters
+    ----------
+    text : str
+        One value as typed.
+
+    Returns
+    -------
+    object
+        The parsed JSON value, or ``text``.
+    """
     try:
         return json.loads(text)
     except json.JSONDecodeError:
@@ -108,6 +149,16 @@ def parse_value(text: str) -> Any:
 
 def parse_param(text: str) -> tuple[str, tuple]:
     """``NAME=V1,V2,...`` as ``(NAME, values)``.
+
+    Parameters
+    ----------
+    text : str
+        The ``--param`` argument; commas inside ``[...]`` belong to a JSON list value.
+
+    Returns
+    -------
+    tuple
+        ``(name, values)``: a str and a tuple of values (:func:`parse_value` each).
 
     Raises
     ------
@@ -143,17 +194,57 @@ def _split(text: str) -> list[str]:
 
 
 def law_options(law: str) -> tuple[str, ...]:
-    """The options the law ``law`` takes."""
+    """The options the law ``law`` takes.
+
+    Parameters
+    ----------
+    law : str
+        A law name (``safetyfilter.laws.LAW_NAMES``).
+
+    Returns
+    -------
+    tuple of str
+
+    Raises
+    ------
+    KeyError
+        An unknown law.
+    """
     return tuple(LAW_OPTIONS[law])
 
 
 def backend_options(backend: str) -> tuple[str, ...]:
-    """The options the backend ``backend`` takes."""
+    """The options the backend ``backend`` takes.
+
+    Parameters
+    ----------
+    backend : str
+        ``analytic`` or a QP backend name (any other name gets the QP options).
+
+    Returns
+    -------
+    tuple of str
+    """
     return tuple(ANALYTIC_OPTIONS) if backend == "analytic" else tuple(QP_OPTIONS)
 
 
 def scenario_options(scenario: str) -> tuple[str, ...] | None:
-    """The options the scenario's factory takes (``None``: any, it takes ``**options``)."""
+    """The options the scenario's factory takes (``None``: any, it takes ``**options``).
+
+    Parameters
+    ----------
+    scenario : str
+        A registered scenario name.
+
+    Returns
+    -------
+    tuple of str or None
+
+    Raises
+    ------
+    ValueError
+        An unknown scenario (the message lists the registered ones).
+    """
     params = inspect.signature(scenarios.registry._factory(scenario)).parameters
     if any(p.kind is p.VAR_KEYWORD for p in params.values()):
         return None
@@ -162,7 +253,25 @@ def scenario_options(scenario: str) -> tuple[str, ...] | None:
 
 def known_parameters(scenario_names: Sequence[str], laws: Sequence[str],
                      backends: Sequence[str]) -> dict[str, dict[str, tuple[str, ...] | None]]:
-    """Per kind, per selected member, the parameter names it takes (``None``: any)."""
+    """Per kind, per selected member, the parameter names it takes (``None``: any).
+
+    Parameters
+    ----------
+    scenario_names, laws, backends : sequence of str
+        The sweep's selection.
+
+    Returns
+    -------
+    dict
+        ``{"law": {law: names}, "backend": {...}, "scenario": {...}}``.
+
+    Raises
+    ------
+    KeyError
+        An unknown law.
+    ValueError
+        An unknown scenario.
+    """
     return {"law": {law: law_options(law) for law in laws},
             "backend": {b: backend_options(b) for b in backends},
             "scenario": {s: scenario_options(s) for s in scenario_names}}
@@ -184,6 +293,17 @@ def _listing(known: Mapping[str, Mapping[str, tuple[str, ...] | None]]) -> str:
 def resolve_params(specs: Sequence[tuple[str, tuple]], scenario_names: Sequence[str], laws: Sequence[str],
                    backends: Sequence[str]) -> list[Param]:
     """Resolve each ``(name, values)`` to the kind of parameter it is (see the module docstring).
+
+    Parameters
+    ----------
+    specs : sequence of tuple
+        ``(name, values)`` pairs from :func:`parse_param`; a name may be qualified (``law.n``).
+    scenario_names, laws, backends : sequence of str
+        The sweep's selection.
+
+    Returns
+    -------
+    list of safetyfilter.harness.sweep.Param
 
     Raises
     ------
@@ -223,7 +343,22 @@ def resolve_params(specs: Sequence[tuple[str, tuple]], scenario_names: Sequence[
 
 
 def takes_seed(scenario: str) -> bool:
-    """Whether the scenario has random parts (a ``seed`` option)."""
+    """Whether the scenario has random parts (a ``seed`` option).
+
+    Parameters
+    ----------
+    scenario : str
+        A registered scenario name.
+
+    Returns
+    -------
+    bool
+
+    Raises
+    ------
+    ValueError
+        An unknown scenario.
+    """
     names = scenario_options(scenario)
     return names is None or "seed" in names
 
@@ -231,7 +366,28 @@ def takes_seed(scenario: str) -> bool:
 def expand(scenario_names: Sequence[str], laws: Sequence[str], backends: Sequence[str], params: Sequence[Param],
            seed: int = 0, episodes: int = 1) -> list[Run]:
     """The grid: scenarios x laws x backends x the parameters' values x the episodes' seeds (scenario-major;
-    one run without a seed for a scenario without random parts)."""
+    one run without a seed for a scenario without random parts).
+
+    Parameters
+    ----------
+    scenario_names, laws, backends : sequence of str
+        The selection.
+    params : sequence of safetyfilter.harness.sweep.Param
+        The swept parameters (:func:`resolve_params`).
+    seed : int
+        The first episode's seed.
+    episodes : int
+        Seeds per configuration of a scenario with random parts.
+
+    Returns
+    -------
+    list of safetyfilter.harness.sweep.Run
+
+    Raises
+    ------
+    ValueError
+        An unknown scenario.
+    """
     combos = list(itertools.product(*(p.values for p in params))) if params else [()]
     runs = []
     for s in scenario_names:
@@ -246,10 +402,16 @@ def validate(runs: Sequence[Run]) -> None:
     """Build every distinct scenario, law and backend of ``runs`` once, before the first run: a bad value
     (``n=-1``, ``plant_kind=x``) fails here, naming the parameter, not in every run.
 
+    Parameters
+    ----------
+    runs : sequence of safetyfilter.harness.sweep.Run
+        The grid (not empty).
+
     Raises
     ------
     ValueError
-        A value a factory refuses (the message names the run's part and the values).
+        A value a factory refuses, or a scenario or backend that cannot be built here (the message names the
+        run's part and the values); an empty ``runs``.
     """
     from ..backends.registry import backend as make_backend
     from ..laws import make_law
@@ -288,7 +450,19 @@ TIMING_KEYS = ("step_us_median", "step_us_p99", "step_us_max", "wall_s")
 
 def run_one(run: Run) -> dict:
     """Execute one run (what a worker does): ``{"key", "status", "error", "metrics", "wall_s"}``, status
-    ``ok`` or ``failed`` (the run raised: ``error`` says what; a failed run is a result, not a crash)."""
+    ``ok`` or ``failed`` (the run raised: ``error`` says what; a failed run is a result, not a crash).
+
+    Parameters
+    ----------
+    run : safetyfilter.harness.sweep.Run
+        The run.
+
+    Returns
+    -------
+    dict
+        ``key`` (str), ``status`` (``"ok"`` or ``"failed"``), ``error`` (str), ``metrics`` (dict of the bench's
+        row, empty on failure), ``wall_s`` (float).
+    """
     from .bench import run_cell
 
     t0 = time.perf_counter()
@@ -305,7 +479,25 @@ def run_one(run: Run) -> dict:
 @dataclass
 class Summary:
     """What a sweep did: runs in the grid, skipped (already stored), done now (ok, failed, lost), and whether it
-    was interrupted."""
+    was interrupted.
+
+    Attributes
+    ----------
+    total : int
+        Runs in the grid.
+    skipped : int
+        Runs already in the store.
+    ok : int
+        Runs done now with status ``ok``.
+    failed : int
+        Runs done now that failed (the run raised).
+    lost : int
+        Runs the executor lost.
+    interrupted : bool
+        Whether a ``KeyboardInterrupt`` stopped the sweep.
+    keys : list of str
+        Not filled by :func:`run_sweep` (empty).
+    """
 
     total: int
     skipped: int = 0
@@ -321,7 +513,12 @@ class Summary:
         return self.ok + self.failed + self.lost
 
     def line(self) -> str:
-        """One line for the terminal."""
+        """One line for the terminal.
+
+        Returns
+        -------
+        str
+        """
         text = (f"{self.done} runs done ({self.ok} ok, {self.failed} failed, {self.lost} lost), {self.skipped} "
                 f"already in the store, of {self.total}")
         if self.interrupted:
@@ -331,7 +528,22 @@ class Summary:
 
 def pending(runs: Sequence[Run], store: ResultStore, retry_failed: bool = False) -> list[Run]:
     """The runs of ``runs`` still to do: not in the store, ``lost`` ones, and ``failed`` ones if
-    ``retry_failed``."""
+    ``retry_failed``.
+
+    Parameters
+    ----------
+    runs : sequence of safetyfilter.harness.sweep.Run
+        The grid.
+    store : safetyfilter.harness.store.ResultStore
+        The open store.
+    retry_failed : bool
+        Run the ``failed`` runs again.
+
+    Returns
+    -------
+    list of safetyfilter.harness.sweep.Run
+        In the order of ``runs``.
+    """
     have = store.statuses()
     redo = {"lost", "failed"} if retry_failed else {"lost"}
     return [r for r in runs if r.key not in have or have[r.key] in redo]
@@ -343,9 +555,28 @@ def run_sweep(runs: Sequence[Run], store: ResultStore, executor, retry_failed: b
     finishes; ``progress(summary)`` after each. On ``KeyboardInterrupt`` the summary is marked interrupted and
     returned (what finished is stored); any other exception propagates after the finished runs are stored.
 
+    Parameters
+    ----------
+    runs : sequence of safetyfilter.harness.sweep.Run
+        The grid.
+    store : safetyfilter.harness.store.ResultStore
+        The open store.
+    executor : safetyfilter.harness.executor.Executor
+        An entered executor.
+    retry_failed : bool
+        Run the ``failed`` runs again.
+    progress : callable, optional
+        ``progress(summary)``, called after each stored run.
+
     Returns
     -------
-    Summary
+    safetyfilter.harness.sweep.Summary
+
+    Raises
+    ------
+    safetyfilter.harness.executor.NoWorkersError
+        From the executor (the runs finished before it are stored); so does any exception of the executor or
+        the store other than ``KeyboardInterrupt``.
     """
     todo = pending(runs, store, retry_failed)
     summary = Summary(total=len(runs), skipped=len(runs) - len(todo))
@@ -371,7 +602,21 @@ SUMMARY_COLUMNS = ("switches", "tv_u", "hfc", "intervention", "violation_time", 
 
 
 def table_rows(store: ResultStore, runs: Sequence[Run]) -> list[dict]:
-    """The stored rows of ``runs`` (in grid order), without the store's bookkeeping columns."""
+    """The stored rows of ``runs`` (in grid order), without the store's bookkeeping columns.
+
+    Parameters
+    ----------
+    store : safetyfilter.harness.store.ResultStore
+        The open store.
+    runs : sequence of safetyfilter.harness.sweep.Run
+        The grid; runs not in the store are left out.
+
+    Returns
+    -------
+    list of dict
+        :meth:`~safetyfilter.harness.store.ResultStore.rows` without ``key``, ``schema_version`` and
+        ``finished_at``.
+    """
     by_key = {r["key"]: r for r in store.rows(r.key for r in runs)}
     out = []
     for run in runs:
@@ -383,7 +628,19 @@ def table_rows(store: ResultStore, runs: Sequence[Run]) -> list[dict]:
 
 def progress_bar(total: int):
     """A rich progress bar on stderr (runs done and failed, rate, time left) and its update function, or
-    ``(None, None)`` when stderr is not a terminal."""
+    ``(None, None)`` when stderr is not a terminal.
+
+    Parameters
+    ----------
+    total : int
+        Runs the bar counts to.
+
+    Returns
+    -------
+    tuple
+        ``(bar, update)``: a ``rich.progress.Progress`` (a context manager that shows the bar) and
+        ``update(summary)`` taking a :class:`Summary`; or ``(None, None)``.
+    """
     if not sys.stderr.isatty():
         return None, None
     from rich.console import Console

@@ -16,9 +16,25 @@ from .nominal.references import smoothstep
 
 
 class WrenchProfile:
-    """A wrench as a function of time; :meth:`~WrenchProfile.sample` gives (N, 6) on a time grid."""
+    """A wrench as a function of time; :meth:`~WrenchProfile.sample` gives (N, 6) on a time grid.
+
+    A subclass overrides :meth:`sample` (vectorized) or ``__call__`` (one time); each default is written in
+    terms of the other.
+    """
 
     def sample(self, times) -> np.ndarray:
+        """The wrench at every time of ``times`` (this default calls the profile once per time).
+
+        Parameters
+        ----------
+        times : numpy.ndarray
+            (N,) times in seconds.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N, 6) ``[f, tau]`` per time (N, N m).
+        """
         times = np.asarray(times, dtype=float)
         return np.array([self(t) for t in times.tolist()], dtype=float).reshape(times.shape[0], 6)
 
@@ -30,13 +46,41 @@ class ZeroWrench(WrenchProfile):
     """Nobody touches the robot."""
 
     def sample(self, times):
+        """Zeros, (N, 6).
+
+        Parameters
+        ----------
+        times : numpy.ndarray
+            (N,) times in seconds.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N, 6) zeros.
+        """
         return np.zeros((np.asarray(times).shape[0], 6))
 
 
 @dataclass(frozen=True)
 class Push:
     """One push: ramps up (minimum jerk) over ``rise`` s from ``start``, holds ``hold`` s, ramps down over
-    ``fall`` s. ``wrench`` (6,) is its peak ``[f, tau]``."""
+    ``fall`` s. ``wrench`` (6,) is its peak ``[f, tau]``.
+
+    A plain record: :class:`Pushes` validates it.
+
+    Attributes
+    ----------
+    start : float
+        Onset time (s).
+    rise : float
+        Ramp-up duration (s), > 0.
+    hold : float
+        Duration at the peak (s), >= 0.
+    fall : float
+        Ramp-down duration (s), > 0.
+    wrench : tuple of float
+        (6,) the peak ``[f, tau]`` (N, N m).
+    """
 
     start: float
     rise: float
@@ -46,16 +90,48 @@ class Push:
 
     @property
     def end(self) -> float:
+        """The time the push is over, ``start + rise + hold + fall`` (s)."""
         return self.start + self.rise + self.hold + self.fall
 
     def envelope(self, times) -> np.ndarray:
+        """The push's profile in [0, 1] (its fraction of the peak) at ``times``.
+
+        Parameters
+        ----------
+        times : numpy.ndarray
+            (N,) times in seconds.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N,) values in [0, 1].
+
+        Raises
+        ------
+        ValueError
+            ``rise`` or ``fall`` <= 0 (see :func:`~safetyfilter.harness.smoothstep`).
+        """
         up = smoothstep(times, self.start, self.start + self.rise)
         down = smoothstep(times, self.end - self.fall, self.end)
         return up * (1.0 - down)
 
 
 class Pushes(WrenchProfile):
-    """The sum of :class:`Push` es: smooth (twice differentiable) onsets and releases, as a hand's."""
+    """The sum of :class:`Push` es: smooth (twice differentiable) onsets and releases, as a hand's.
+
+    Parameters
+    ----------
+    pushes : sequence of safetyfilter.harness.Push
+        The pushes (they may overlap: their wrenches add).
+
+    Raises
+    ------
+    TypeError
+        An element that is not a :class:`Push`, or a push's ``wrench`` that is not numeric.
+    ValueError
+        A push with ``rise`` or ``fall`` not finite and > 0, ``hold < 0``, or a ``wrench`` that is not 6 finite
+        numbers.
+    """
 
     def __init__(self, pushes: Sequence[Push]):
         self.pushes = tuple(pushes)
@@ -69,6 +145,18 @@ class Pushes(WrenchProfile):
             as_vector(p.wrench, "wrench", 6)
 
     def sample(self, times):
+        """The summed wrench at ``times``.
+
+        Parameters
+        ----------
+        times : numpy.ndarray
+            (N,) times in seconds.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N, 6) ``[f, tau]`` (N, N m).
+        """
         times = np.asarray(times, dtype=float)
         out = np.zeros((times.shape[0], 6))
         for p in self.pushes:
@@ -89,6 +177,38 @@ class RandomPushes(Pushes):
     ``[0.25, 1] * max_force`` (``max_torque``), rise and fall uniform in ``ramp`` s, hold uniform in ``hold``
     s, and the next push after a gap uniform in ``gap`` s (a negative gap overlaps two pushes). The same seed
     gives the same profile.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the random generator (``numpy.random.default_rng``).
+    duration : float
+        No push starts at or after this time (s), > 0.
+    max_force : float
+        Largest force magnitude (N), >= 0 (0: no pushes).
+    max_torque : float
+        Largest torque magnitude (N m), >= 0 (0: no twists).
+    start : float
+        Earliest onset (s); the first push of each stream comes after a gap uniform in
+        ``[0, max(gap[1], 0)]``.
+    ramp, hold, gap : tuple of float
+        ``(low, high)`` ranges (s) of the rise and fall, the hold and the gap between pushes; ``ramp`` must
+        be > 0 and ``hold`` >= 0.
+
+    Attributes
+    ----------
+    seed : int
+        As given.
+    max_force : float
+        As given.
+    max_torque : float
+        As given.
+
+    Raises
+    ------
+    ValueError
+        ``duration`` not finite and > 0; ``max_force`` or ``max_torque`` < 0; ``ramp`` or ``hold`` ranges
+        that draw a rise or fall <= 0 or a hold < 0.
     """
 
     def __init__(self, seed: int, duration: float, max_force: float, max_torque: float, *, start: float = 0.1,
@@ -112,7 +232,22 @@ class RandomPushes(Pushes):
 
 class SampledWrench(WrenchProfile):
     """A recorded wrench: ``values`` (K, 6) at increasing ``times`` (K,), linearly interpolated, held at the
-    ends."""
+    ends.
+
+    Parameters
+    ----------
+    times : array_like
+        (K,) strictly increasing sample times (s).
+    values : array_like
+        (K, 6) the wrench ``[f, tau]`` at those times (N, N m).
+
+    Raises
+    ------
+    TypeError
+        ``times`` is not numeric.
+    ValueError
+        ``times`` not a finite 1-D array or not strictly increasing; ``values`` not finite or not (K, 6).
+    """
 
     def __init__(self, times, values):
         self.times = as_vector(times, "times")
@@ -124,5 +259,17 @@ class SampledWrench(WrenchProfile):
         self.values = v
 
     def sample(self, times):
+        """The interpolated wrench at ``times``.
+
+        Parameters
+        ----------
+        times : numpy.ndarray
+            (N,) times in seconds.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N, 6) ``[f, tau]`` (N, N m).
+        """
         times = np.asarray(times, dtype=float)
         return np.stack([np.interp(times, self.times, self.values[:, j]) for j in range(6)], axis=1)

@@ -24,6 +24,45 @@ class FrameKinematics:
     ``jacobian`` (6 x nu) maps the input to the frame acceleration, ``drift`` is the acceleration at zero
     input (``Jdot v``); ``None`` means identity and zero. ``q``/``qd`` are the joint position and velocity for
     joint-space rows (``None`` on systems without joints).
+
+    Parameters
+    ----------
+    position : numpy.ndarray, optional
+        (3,) frame position; zeros by default.
+    rotation : numpy.ndarray, optional
+        (3, 3) rotation matrix; the identity when neither it nor ``quaternion`` is given.
+    twist : numpy.ndarray, optional
+        (6,) ``[v, w]`` in the world frame; zeros by default.
+    quaternion : numpy.ndarray, optional
+        (4,) unit quaternion ``(w, x, y, z)``; ``rotation`` is computed from it when not given.
+    jacobian : numpy.ndarray, optional
+        (6, nu): input to frame acceleration; ``None``: the identity.
+    drift : numpy.ndarray, optional
+        (6,): the frame acceleration at zero input; ``None``: zero.
+    q, qd : numpy.ndarray, optional
+        (nv,) joint position and velocity; ``None`` on systems without joints.
+
+    Attributes
+    ----------
+    position : numpy.ndarray
+        (3,) frame position.
+    twist : numpy.ndarray
+        (6,) ``[v, w]``.
+    quaternion : numpy.ndarray or None
+        (4,) orientation, or ``None`` when the pose was given as a matrix.
+    jacobian : numpy.ndarray or None
+        (6, nu), or ``None``: the identity.
+    drift : numpy.ndarray or None
+        (6,), or ``None``: zero.
+    q : numpy.ndarray or None
+        (nv,) joint position.
+    qd : numpy.ndarray or None
+        (nv,) joint velocity.
+
+    Notes
+    -----
+    The arrays are stored as given (not copied or validated): a system builds one per step on its own
+    buffers, on the control loop.
     """
 
     __slots__ = ("_rotation", "drift", "jacobian", "position", "q", "qd", "quaternion", "twist")
@@ -37,17 +76,39 @@ class FrameKinematics:
         self.jacobian, self.drift, self.q, self.qd = jacobian, drift, q, qd
 
     def set_pose(self, position, quaternion=None, rotation=None) -> None:
-        """Set the pose for this step (the rotation matrix is recomputed lazily from a quaternion)."""
+        """Set the pose for this step (the rotation matrix is recomputed lazily from a quaternion).
+
+        Parameters
+        ----------
+        position : numpy.ndarray
+            (3,) frame position.
+        quaternion : numpy.ndarray, optional
+            (4,) unit quaternion ``(w, x, y, z)``.
+        rotation : numpy.ndarray, optional
+            (3, 3) rotation matrix; give it or ``quaternion``.
+        """
         self.position, self.quaternion, self._rotation = position, quaternion, rotation
 
     @property
     def rotation(self) -> np.ndarray:
+        """(3, 3) rotation matrix of the frame (from the quaternion on first use in a step)."""
         if self._rotation is None:
             self._rotation = quat_to_matrix(self.quaternion)
         return self._rotation
 
     def rotate(self, e: tuple[float, float, float]) -> tuple[float, float, float]:
-        """``R e`` as floats, from the quaternion when there is one (cheaper than forming ``R``)."""
+        """``R e`` as floats, from the quaternion when there is one (cheaper than forming ``R``).
+
+        Parameters
+        ----------
+        e : tuple of float
+            A body-frame vector ``(x, y, z)``.
+
+        Returns
+        -------
+        tuple of float
+            ``R e`` in the world frame.
+        """
         ex, ey, ez = e
         if self.quaternion is not None and self._rotation is None:
             w, x, y, z = self.quaternion.tolist()
@@ -59,10 +120,12 @@ class FrameKinematics:
 
     @property
     def velocity(self) -> np.ndarray:
+        """(3,) linear velocity ``v``, a view of ``twist[:3]``."""
         return self.twist[:3]
 
     @property
     def angular_velocity(self) -> np.ndarray:
+        """(3,) angular velocity ``w`` (world frame), a view of ``twist[3:]``."""
         return self.twist[3:]
 
 
@@ -73,14 +136,63 @@ class System(Protocol):
     else writes. A :class:`~safetyfilter.SafetyFilter` takes one at construction when the system has it (the
     library's systems do), so filters sharing a system can run in different threads; a system without
     ``bind`` is called as is, and must then be safe to share itself.
+
+    Attributes
+    ----------
+    input_dim : int
+        Number of inputs ``nu``.
+    dt : float or None
+        The Euler step in seconds (``None``: the system has no step of its own).
+    identity_jacobian : bool
+        Whether the frame acceleration is the input itself (``J = I``, ``drift = 0``).
     """
 
     input_dim: int
     dt: float | None
     identity_jacobian: bool
 
-    def kinematics(self, state) -> FrameKinematics: ...
+    def kinematics(self, state) -> FrameKinematics:
+        """The frame kinematics at ``state`` (on the system's buffers: valid until the next call).
 
-    def validate_state(self, state) -> None: ...
+        Parameters
+        ----------
+        state
+            A state of the system.
 
-    def brake(self, state, out: np.ndarray) -> np.ndarray: ...
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
+        """
+        ...
+
+    def validate_state(self, state) -> None:
+        """Check that ``state`` is a state of this system (off the hot path).
+
+        Parameters
+        ----------
+        state
+            The state to check.
+
+        Raises
+        ------
+        TypeError, ValueError
+            If it is not one (the wrong type, or arrays of the wrong shape or values, as the system defines).
+        """
+        ...
+
+    def brake(self, state, out: np.ndarray) -> np.ndarray:
+        """A braking input at ``state``, written into ``out`` (the filter's last-resort command).
+
+        Parameters
+        ----------
+        state
+            A state of the system.
+        out : numpy.ndarray
+            (nu,) buffer.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``out``.
+        """
+        ...

@@ -36,6 +36,32 @@ class CartesianAdmittance(Nominal):
     The damper acts on the absolute velocity, as in (15)-(16): the person feels viscous damping with respect
     to the world; a moving reference enters through the springs only. Gains are scalars or three diagonal
     entries (the seed uses multiples of ``I_3``): stiffness and damping ``>= 0``, inertia ``> 0``.
+
+    Parameters
+    ----------
+    reference : safetyfilter.harness.Reference, optional
+        The pose the springs pull towards; default a :class:`~safetyfilter.harness.FixedPose` at the origin
+        with the identity orientation.
+    stiffness : float or array_like
+        ``K_p`` (N/m), a scalar or 3 diagonal entries, >= 0.
+    damping : float or array_like
+        ``D_p`` (Ns/m), >= 0.
+    inertia : float or array_like
+        ``M_p`` (kg), > 0.
+    rotational_stiffness : float or array_like
+        ``K_o`` (Nm/rad), >= 0.
+    rotational_damping : float or array_like
+        ``D_o`` (Nms/rad), >= 0.
+    rotational_inertia : float or array_like
+        ``M_o`` (kg m^2), > 0.
+
+    Raises
+    ------
+    TypeError
+        ``reference`` is not a :class:`~safetyfilter.harness.Reference`, or a gain given as 3 entries that are
+        not numbers.
+    ValueError
+        A gain that is not a scalar or 3 entries, not a number, not finite, or out of its range.
     """
 
     def __init__(self, reference: Reference | None = None, *, stiffness=600.0, damping=80.0, inertia=10.0,
@@ -60,6 +86,19 @@ class CartesianAdmittance(Nominal):
                 "K_o": self.rotational_stiffness, "D_o": self.rotational_damping, "M_o": self.rotational_inertia}
 
     def reset(self, times) -> None:
+        """Sample the reference on the run's time grid once (a step at one of these times reads it from there).
+
+        Parameters
+        ----------
+        times : numpy.ndarray
+            (N,) the run's sample times in seconds.
+
+        Raises
+        ------
+        ValueError
+            The reference's functions return arrays of the wrong shape or not finite
+            (:meth:`~safetyfilter.harness.PoseTrajectory.sample`).
+        """
         times = np.asarray(times, dtype=float)
         P, Q = self.reference.sample(times)
         self._times = times.tolist()
@@ -75,6 +114,24 @@ class CartesianAdmittance(Nominal):
         return (*p.tolist(), *q.tolist())
 
     def command(self, t, state, wrench, out):
+        """The admittance's acceleration ``[p_dd, w_d]`` at time ``t``, written into ``out``.
+
+        Parameters
+        ----------
+        t : float
+            Time in seconds (the reference is read there).
+        state : safetyfilter.CartesianState
+            The desired state.
+        wrench : numpy.ndarray
+            (6,) the human wrench ``[f, tau]`` (N, N m).
+        out : numpy.ndarray
+            (6,) buffer.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``out``.
+        """
         # scalar arithmetic: for 3-vectors and quaternions floats are several times faster than numpy calls
         rpx, rpy, rpz, rw, rx, ry, rz = self._reference_at(t)
         px, py, pz = state.position.tolist()

@@ -69,6 +69,39 @@ class JointSpaceNominal(Nominal):
     ``damping`` (the last ``lambda^2``) are kept for logging. The robot's kinematics buffers are reused.
     :meth:`reset` passes the run's time grid on to ``task`` when it has a ``reset`` (a
     :class:`~safetyfilter.harness.CartesianAdmittance` precomputes its reference there).
+
+    Parameters
+    ----------
+    robot : safetyfilter.Manipulator
+        The robot (its kinematics and controlled frame).
+    task : safetyfilter.harness.Nominal or callable
+        What gives the desired frame acceleration (see above).
+    q_posture : array_like, optional
+        (nq,) the posture the null-space term pulls towards; default ``robot.q_home``.
+    kp_posture : float
+        Posture stiffness (1/s^2), >= 0.
+    kd_posture : float, optional
+        Posture damping (1/s), >= 0; default ``2 sqrt(kp_posture)``.
+    singular_region : float
+        ``s_min`` below which the damping switches on (units of ``J``), >= 0.
+    max_damping : float
+        ``lambda`` at the singularity, >= 0.
+
+    Attributes
+    ----------
+    task_acceleration : numpy.ndarray
+        (6,) the last ``xdd``.
+    damping : float
+        The last ``lambda^2``.
+
+    Raises
+    ------
+    TypeError
+        ``robot`` is not a :class:`~safetyfilter.Manipulator`; ``task`` has no callable ``command`` and is not
+        callable; ``q_posture`` is not numeric.
+    ValueError
+        ``q_posture`` not (nq,) finite numbers; a gain, ``singular_region`` or ``max_damping`` not finite or
+        < 0.
     """
 
     def __init__(self, robot: Manipulator, task, *, q_posture=None, kp_posture: float = 25.0,
@@ -94,6 +127,13 @@ class JointSpaceNominal(Nominal):
         self._r, self._c, self._y = np.zeros(6), np.zeros(self._k), np.zeros(robot.nv)
 
     def reset(self, times) -> None:
+        """Pass the run's time grid on to ``task`` when it has a ``reset``.
+
+        Parameters
+        ----------
+        times : numpy.ndarray
+            (N,) the run's sample times in seconds.
+        """
         reset = getattr(self.task, "reset", None)
         if callable(reset):
             reset(times)
@@ -106,7 +146,29 @@ class JointSpaceNominal(Nominal):
                 "max_damping": self.max_damping}
 
     def command(self, t: float, state: JointState, wrench=None, out: np.ndarray | None = None) -> np.ndarray:
-        """Joint accelerations for the frame acceleration ``task`` asks for at ``t`` (see the class docstring)."""
+        """Joint accelerations for the frame acceleration ``task`` asks for at ``t`` (see the class docstring).
+
+        Parameters
+        ----------
+        t : float
+            Time in seconds.
+        state : safetyfilter.JointState
+            The (desired) joint state.
+        wrench : numpy.ndarray, optional
+            (6,) the human wrench, passed on to ``task``.
+        out : numpy.ndarray, optional
+            (nv,) buffer; a new array when ``None``.
+
+        Returns
+        -------
+        numpy.ndarray
+            (nv,) ``q_dd``: ``out`` when given.
+
+        Raises
+        ------
+        TypeError, ValueError
+            ``state`` is not a valid state of the robot (``Manipulator.validate_state``).
+        """
         robot = self.robot
         robot.validate_state(state)
         kin = robot.kinematics(state)

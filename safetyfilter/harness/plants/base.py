@@ -15,6 +15,21 @@ def state_fields(state) -> dict[str, np.ndarray]:
     A state may say so itself with a ``fields()`` method; otherwise every ndarray attribute in its
     ``__slots__`` or ``__dict__`` counts (``position``, ``quaternion``, ``twist`` for a
     :class:`~safetyfilter.CartesianState`).
+
+    Parameters
+    ----------
+    state
+        A state object (e.g. :class:`~safetyfilter.CartesianState` or :class:`~safetyfilter.JointState`).
+
+    Returns
+    -------
+    dict
+        Field name to the state's own :class:`numpy.ndarray`.
+
+    Raises
+    ------
+    TypeError
+        The state has no ``fields()`` method and no ndarray attribute.
     """
     fields = getattr(state, "fields", None)
     if callable(fields):
@@ -43,6 +58,22 @@ class Plant:
     - ``saturated``: whether the actuators saturated during the last step;
     - ``exact``: True if the actual state always equals the desired one (then the simulation skips
       evaluating the rows on it).
+
+    Parameters
+    ----------
+    dt : float, optional
+        The step in seconds (``None``: the simulation's).
+
+    Attributes
+    ----------
+    dt : float or None
+        The step in seconds.
+    state
+        The actual state (``None`` before :meth:`reset`).
+    saturated : bool
+        Whether the actuators saturated during the last step.
+    exact : bool
+        Whether the actual state always equals the desired one.
     """
 
     exact = False
@@ -53,14 +84,43 @@ class Plant:
         self.saturated = False
 
     def reset(self, desired_state) -> None:
+        """Start the actual robot at (a copy of) the desired state.
+
+        Parameters
+        ----------
+        desired_state
+            The desired state at the start of the run; it must have a ``copy()`` method.
+        """
         self.state = desired_state.copy()
         self.saturated = False
 
     def step(self, desired_state, desired_accel: np.ndarray, wrench: np.ndarray) -> None:
+        """Advance ``state`` by one ``dt`` towards ``desired_state``, in place.
+
+        Parameters
+        ----------
+        desired_state
+            The desired state at the end of the step.
+        desired_accel : numpy.ndarray
+            The desired acceleration during the step (the filtered command).
+        wrench : numpy.ndarray
+            (6,) the human wrench ``[f, tau]`` on the robot (N, N m).
+
+        Raises
+        ------
+        NotImplementedError
+            On the base class: every plant implements it.
+        """
         raise NotImplementedError
 
     def describe(self) -> dict:
-        """Parameters, for report headers."""
+        """Parameters, for report headers.
+
+        Returns
+        -------
+        dict
+            Names to JSON-serializable values (at least ``"plant"``).
+        """
         return {"plant": type(self).__name__}
 
 
@@ -74,6 +134,24 @@ class PerfectTracking(Plant):
         self._source = None
 
     def step(self, desired_state, desired_accel, wrench) -> None:
+        """Copy ``desired_state`` into ``state`` (``desired_accel`` and ``wrench`` have no effect).
+
+        Parameters
+        ----------
+        desired_state
+            The desired state at the end of the step.
+        desired_accel : numpy.ndarray
+            Unused.
+        wrench : numpy.ndarray
+            Unused: a perfect tracker does not yield.
+
+        Raises
+        ------
+        TypeError
+            The state's arrays cannot be found (see :func:`state_fields`).
+        ValueError
+            ``desired_state`` has a different number of arrays than the state it started from.
+        """
         if desired_state is not self._source:  # pair the arrays once per desired-state object
             self._source = desired_state
             self._pairs = list(zip(state_fields(self.state).values(), state_fields(desired_state).values(),

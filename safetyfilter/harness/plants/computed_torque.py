@@ -51,6 +51,32 @@ class ComputedTorquePlant(Plant):
     tracks: the last ``x_{k+1}``), ``saturated`` (any joint at its limit this step), ``last_torque``
     (``tau_cmd``), ``applied_torque`` (``tau``), ``external_torque`` (``tau_ext``), ``torque_ratio``
     (``|tau_cmd| / tau_max`` per joint: above 1 means saturated) and its maximum ``max_torque_ratio``.
+
+    Parameters
+    ----------
+    robot : safetyfilter.Manipulator
+        The robot model (its dynamics, frame and default effort limits and ``dt``).
+    kp : float or array_like
+        Position gain (1/s^2), a scalar or (nv,), >= 0.
+    kd : float or array_like
+        Velocity gain (1/s), a scalar or (nv,), >= 0.
+    torque_limit : float or array_like, optional
+        ``tau_max`` (N m), a scalar or (nv,), > 0 (``inf`` allowed: no limit); default the robot's.
+    dt : float, optional
+        The step in seconds, > 0; default ``robot.dt``.
+    compensate_wrench : bool
+        Feed the measured wrench forward (``tau_cmd -= tau_ext``).
+    integrator : str
+        ``"explicit"`` or ``"semi-implicit"``.
+
+    Raises
+    ------
+    TypeError
+        ``robot`` is not a :class:`~safetyfilter.Manipulator`, or a gain or limit given per joint that is not
+        numbers (a scalar that is not a number raises ValueError).
+    ValueError
+        An unknown ``integrator``; gains of the wrong shape, NaN or < 0; a ``torque_limit`` of the wrong shape
+        or <= 0 on some joint; no ``dt`` here or on the robot, or ``dt`` <= 0.
     """
 
     def __init__(self, robot: Manipulator, *, kp=900.0, kd=60.0, torque_limit=None, dt: float | None = None,
@@ -91,7 +117,23 @@ class ComputedTorquePlant(Plant):
                 "integrator": self.integrator}
 
     def reset(self, desired_state: JointState) -> JointState:
-        """Start the actual robot on the desired state (also the first step's setpoint), at rest torques."""
+        """Start the actual robot on the desired state (also the first step's setpoint), at rest torques.
+
+        Parameters
+        ----------
+        desired_state : safetyfilter.JointState
+            The desired state at the start of the run.
+
+        Returns
+        -------
+        safetyfilter.JointState
+            ``state``: a copy of ``desired_state``.
+
+        Raises
+        ------
+        TypeError, ValueError
+            ``desired_state`` is not a valid state of the robot (``Manipulator.validate_state``).
+        """
         self.robot.validate_state(desired_state)
         self.state = desired_state.copy()
         self.setpoint = desired_state.copy()
@@ -103,7 +145,30 @@ class ComputedTorquePlant(Plant):
 
     def step(self, desired_state: JointState, desired_accel, wrench=None) -> JointState:
         """Advance the actual robot by one ``dt``: ``desired_state`` is the desired state at the *end* of the step
-        (see the class docstring); returns ``state``."""
+        (see the class docstring); returns ``state``.
+
+        Parameters
+        ----------
+        desired_state : safetyfilter.JointState
+            The desired state at the end of the step (the next step's setpoint).
+        desired_accel : numpy.ndarray
+            (nv,) the step's desired joint acceleration ``qdd_d`` (the filtered command).
+        wrench : numpy.ndarray, optional
+            (6,) the human wrench ``[force; torque]`` (N, N m; world axes, at the frame's origin); ``None``:
+            no wrench.
+
+        Returns
+        -------
+        safetyfilter.JointState
+            ``state``, advanced in place.
+
+        Raises
+        ------
+        TypeError, ValueError
+            ``desired_state`` is not a valid state of the robot.
+        ValueError
+            ``desired_accel`` not of shape (nv,); ``wrench`` not 6 finite numbers.
+        """
         model, data, robot, st, sp = self.model, self.data, self.robot, self.state, self.setpoint
         robot.validate_state(desired_state)
         q, v = st.q, st.v
@@ -163,7 +228,17 @@ class ComputedTorquePlant(Plant):
         return st
 
     def frame_state(self, out=None):
-        """The actual controlled frame as a :class:`~safetyfilter.CartesianState` (see ``Manipulator.frame_state``)."""
+        """The actual controlled frame as a :class:`~safetyfilter.CartesianState` (see ``Manipulator.frame_state``).
+
+        Parameters
+        ----------
+        out : safetyfilter.CartesianState, optional
+            Written in place and returned.
+
+        Returns
+        -------
+        safetyfilter.CartesianState
+        """
         return self.robot.frame_state(self.state, out=out)
 
 

@@ -33,6 +33,38 @@ class PDDoubleIntegrator(Plant):
     Integration: semi-implicit Euler at ``dt`` (velocity first, then the pose on the new velocity; the
     quaternion to first order, renormalized), stable for these gains at 1 kHz. It is the simulated physics,
     not the filter's model.
+
+    Parameters
+    ----------
+    dt : float
+        The step in seconds, > 0.
+    mass : float
+        ``m`` (kg), > 0.
+    inertia : float
+        ``I`` (kg m^2), > 0.
+    stiffness : float
+        ``K`` (N/m), > 0.
+    damping : float
+        ``D`` (Ns/m), >= 0.
+    viscous : float
+        The plant's viscous friction ``d`` (Ns/m), >= 0.
+    rotational_stiffness : float
+        ``K_r`` (Nm/rad), > 0.
+    rotational_damping : float
+        ``D_r`` (Nms/rad), >= 0.
+    rotational_viscous : float
+        ``d_r`` (Nms/rad), >= 0.
+    force_limit : float
+        Saturation of each force component (N), > 0.
+    torque_limit : float
+        Saturation of each torque component (N m), > 0.
+
+    Raises
+    ------
+    ValueError
+        A parameter that is not finite or out of its range (named in the message), or gains for which
+        ``omega_n * dt > 0.5`` (translation ``sqrt(K / m)``, rotation ``sqrt(K_r / I)``): the Euler step would
+        not represent the closed loop.
     """
 
     def __init__(self, dt: float, *, mass=5.0, inertia=0.1, stiffness=12500.0, damping=340.0, viscous=10.0,
@@ -59,6 +91,17 @@ class PDDoubleIntegrator(Plant):
                 "d_r": self.rotational_viscous, "force_limit": self.force_limit, "torque_limit": self.torque_limit}
 
     def step(self, desired_state, desired_accel, wrench) -> None:
+        """Advance the actual pose and twist by one ``dt`` under the PD law and the wrench (in place).
+
+        Parameters
+        ----------
+        desired_state : safetyfilter.CartesianState
+            The desired state at the end of the step (the PD setpoint).
+        desired_accel : numpy.ndarray
+            Unused: the PD law has no acceleration feedforward.
+        wrench : numpy.ndarray
+            (6,) the human wrench ``[f, tau]`` on the robot (N, N m).
+        """
         s, T = self.state, self.dt
         px, py, pz = s.position.tolist()
         qw, qx, qy, qz = s.quaternion.tolist()

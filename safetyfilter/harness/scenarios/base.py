@@ -50,6 +50,58 @@ class Scenario:
     except by resetting its nominal and plant. A scenario survives ``copy.deepcopy`` and ``pickle`` (the
     library's systems, constraints, nominals, plants and wrench profiles with it; a user's lambda does not
     pickle): the copy simulates the same trajectory, as every registered scenario does.
+
+    Attributes
+    ----------
+    name : str
+        The registry name.
+    description : str
+        One line.
+    dt : float
+        Control period (s), > 0.
+    duration : float
+        Simulated time (s), at least ``dt``.
+    system : safetyfilter.CartesianSystem or safetyfilter.Manipulator
+        The controlled system.
+    constraints : safetyfilter.ConstraintSet
+        The rows.
+    initial_state : safetyfilter.CartesianState or safetyfilter.JointState
+        The desired state at ``t = 0``.
+    nominal : safetyfilter.harness.Nominal
+        The nominal controller.
+    wrench : safetyfilter.harness.WrenchProfile or callable or numpy.ndarray
+        The human wrench.
+    plant : safetyfilter.harness.Plant
+        The tracking robot.
+    reference : safetyfilter.harness.Reference or None
+        The nominal's reference pose, for plots.
+    law_params : dict
+        ``n``, ``g``, ``gamma_min`` (a subset) for laws built by name.
+    input_bounds : tuple of numpy.ndarray or None
+        ``(u_min, u_max)``, each (nu,).
+    backend_options : dict
+        Options for QP backends built by name.
+    check_braking : bool
+        Passed to :class:`~safetyfilter.SafetyFilter`.
+    seed : int or None
+        The seed of its random parts.
+    doc : str
+        Its source and open parameters.
+    params : dict
+        The values of its open parameters.
+
+    Raises
+    ------
+    TypeError
+        ``nominal`` not a :class:`~safetyfilter.harness.Nominal`; ``plant`` without callable ``reset`` and
+        ``step``; ``check_braking`` not a bool; an element of ``constraints`` that is not a
+        :class:`~safetyfilter.Constraint`.
+    ValueError
+        ``dt`` or ``duration`` not finite and > 0, or ``duration < dt``; ``system.dt`` different from ``dt``;
+        no constraint, or two with one name; unknown ``law_params`` (the message lists the allowed ones);
+        ``input_bounds`` not a pair of (nu,) bounds (or scalars) with ``u_min <= u_max``.
+    safetyfilter.ConfigurationError
+        Unknown ``backend_options`` (a ValueError; the message lists the valid ones).
     """
 
     name: str
@@ -108,11 +160,36 @@ class Scenario:
         return max(1, round(self.duration / self.dt))
 
     def replace(self, **changes) -> Scenario:
-        """A copy with some fields changed (``dataclasses.replace``)."""
+        """A copy with some fields changed (``dataclasses.replace``), validated as a new scenario.
+
+        Parameters
+        ----------
+        **changes
+            Field names to new values.
+
+        Returns
+        -------
+        safetyfilter.harness.scenarios.Scenario
+
+        Raises
+        ------
+        TypeError
+            An unknown field name, or a value the class refuses (see the class's Raises).
+        ValueError
+            A value the class refuses.
+        """
         return replace(self, **changes)
 
     def describe(self) -> dict:
-        """The scenario's part of a report header."""
+        """The scenario's part of a report header.
+
+        Returns
+        -------
+        dict
+            ``scenario``, ``dt``, ``duration``, ``seed``, ``law_params`` and the open ``params``; also
+            ``input_bounds`` (as a ``"[min, max]"`` string), ``backend_options`` and ``check_braking`` where
+            they are set.
+        """
         out = {"scenario": self.name, "dt": self.dt, "duration": self.duration, "seed": self.seed,
                "law_params": dict(self.law_params), **dict(self.params)}
         if self.input_bounds is not None:

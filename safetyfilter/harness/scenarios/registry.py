@@ -20,6 +20,30 @@ def register(name: str, factory: Callable[..., Scenario] | None = None, *, repla
     existing name. ``requires``: a check of what the scenario needs beyond the base install (e.g. robot
     models from an extra), called by :func:`get` and :func:`available`; it raises ``ImportError`` whose
     message says what is missing and how to install it. The name is listed by :func:`names` either way.
+
+    Parameters
+    ----------
+    name : str
+        The scenario's name: non-empty, no whitespace.
+    factory : callable, optional
+        ``factory(**options) -> Scenario``; without it, ``register`` returns a decorator.
+    replace : bool
+        Override a name that is already registered.
+    requires : callable, optional
+        ``requires()`` raises ``ImportError`` when the scenario cannot run on this install.
+
+    Returns
+    -------
+    callable
+        ``factory`` when given, else a decorator that registers and returns the function it decorates.
+
+    Raises
+    ------
+    TypeError
+        ``requires`` or the factory is not callable.
+    ValueError
+        An invalid ``name``, or a registered one without ``replace=True`` (when the factory is registered:
+        at once, or when the decorator is applied).
     """
     if requires is not None and not callable(requires):
         raise TypeError(f"requires of scenario {name!r} must be callable")
@@ -42,13 +66,34 @@ def register(name: str, factory: Callable[..., Scenario] | None = None, *, repla
 
 def names() -> list[str]:
     """The registered scenario names, in registration order (also those that cannot run here: see
-    :func:`available`)."""
+    :func:`available`).
+
+    Returns
+    -------
+    list of str
+    """
     return list(_FACTORIES)
 
 
 def available(name: str) -> tuple[bool, str]:
     """Whether the scenario ``name`` can run on this install: ``(True, "")``, or ``(False, reason)`` with a
-    one-line reason naming what to install (e.g. ``pip install 'safetyfilter[robots]'``)."""
+    one-line reason naming what to install (e.g. ``pip install 'safetyfilter[robots]'``).
+
+    Parameters
+    ----------
+    name : str
+        A registered scenario name.
+
+    Returns
+    -------
+    tuple
+        ``(ok, reason)``: a bool and a str (empty when ``ok``).
+
+    Raises
+    ------
+    ValueError
+        An unknown name (the message lists the registered ones).
+    """
     _factory(name)
     check = _REQUIRES.get(name)
     if check is None:
@@ -68,7 +113,29 @@ def _factory(name: str) -> Callable[..., Scenario]:
 
 
 def get(name: str, **options) -> Scenario:
-    """A fresh instance of the scenario ``name``; ``options`` go to its factory (e.g. ``duration``, ``seed``)."""
+    """A fresh instance of the scenario ``name``; ``options`` go to its factory (e.g. ``duration``, ``seed``).
+
+    Parameters
+    ----------
+    name : str
+        A registered scenario name (:func:`names`).
+    **options
+        Keyword arguments of the scenario's factory.
+
+    Returns
+    -------
+    safetyfilter.harness.scenarios.Scenario
+
+    Raises
+    ------
+    ValueError
+        An unknown name, or an option the factory does not take (the messages list the valid choices); an
+        option value the factory refuses.
+    ImportError
+        The scenario needs what this install lacks (the message says what to install).
+    TypeError
+        The factory returned something other than a :class:`Scenario`.
+    """
     factory = _factory(name)
     ok, reason = available(name)
     if not ok:
@@ -85,5 +152,21 @@ def get(name: str, **options) -> Scenario:
 
 
 def describe(name: str) -> str:
-    """The factory's docstring: the scenario's source and parameters."""
+    """The factory's docstring: the scenario's source and parameters.
+
+    Parameters
+    ----------
+    name : str
+        A registered scenario name.
+
+    Returns
+    -------
+    str
+        The cleaned docstring (empty if the factory has none).
+
+    Raises
+    ------
+    ValueError
+        An unknown name.
+    """
     return inspect.cleandoc(_factory(name).__doc__ or "")
