@@ -160,16 +160,19 @@ def test_the_shortcut_never_hides_an_active_row_in_a_mixed_set(rng):
     law = sf.DiscreteInvarianceLaw(T, gamma_min=-200.0)
     rd = np.array([2] * 7 + [1] * 7)
     kernel = law.bind(np.full(14, -7.5), rd)
-    full = law.bind(np.full(14, -7.5), rd)
-    full._may_bind = lambda *args: True  # always the full computation
     idle = 0
     for _ in range(2000):
         h = -np.abs(rng.normal(0, 0.05, 14)) * rng.uniform(0.02, 1, 14)
         h[rng.uniform(size=14) < 0.005] *= -1.0  # now and then a row past its boundary
         hdot = np.where(rd == 2, rng.normal(0, 0.1, 14), 0.0)
         z_nom = rng.normal(0, 2, 14)
-        a, b = kernel.evaluate(h, hdot, z_nom).copy(), full.evaluate(h, hdot, z_nom)
-        np.testing.assert_array_equal(a.active, b.active)
-        np.testing.assert_array_equal(a.z, b.z)
+        a = kernel.evaluate(h, hdot, z_nom).copy()
+        # the full computation, from the law's definition through the public D^-1
+        d = -(h + T * hdot)
+        zhat = np.where(rd == 2, (sf.stopping_distance_inverse(d, T, -7.5) - hdot) / T, -h / T)
+        zhat = np.maximum(zhat, -200.0)
+        active = (zhat <= z_nom) | (h >= 0)
+        np.testing.assert_array_equal(a.active, active)
+        np.testing.assert_allclose(a.z, np.where(active, np.minimum(z_nom, zhat), z_nom), rtol=1e-12, atol=1e-12)
         idle += not a.active.any()
     assert 200 < idle < 1800  # both kinds of step were exercised
