@@ -9,6 +9,7 @@ The data flow: state -> system kinematics -> constraint rows (h, hdot, A, b) -> 
 from . import control, metrics, scenarios
 from .backends import AnalyticBackend, Backend, CvxpyBackend, Problem, QPBackend, Status, backend, backend_names
 from .braking import BrakingCapacity, braking_capacity
+from .cbf import DiscreteCBF, ExponentialCBF
 from .constraints import (
     CartesianBox,
     Constraint,
@@ -65,7 +66,9 @@ __all__ = [
     "Constraint",
     "ConstraintSet",
     "CvxpyBackend",
+    "DiscreteCBF",
     "DiscreteInvarianceLaw",
+    "ExponentialCBF",
     "FilterResult",
     "FrameKinematics",
     "FunctionConstraint",

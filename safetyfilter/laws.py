@@ -710,7 +710,7 @@ class _DiscreteKernel(_Kernel):
         return self._finish_bound(z_nom)
 
 
-LAW_NAMES = ("conventional", "reduced-paper", "reduced", "discrete")
+LAW_NAMES = ("conventional", "reduced-paper", "reduced", "discrete", "ecbf", "dcbf")
 """Names used on the command line and by :func:`make_law`."""
 
 LAW_DESCRIPTIONS = {
@@ -718,6 +718,8 @@ LAW_DESCRIPTIONS = {
     "reduced-paper": "seed eqs. (19)-(24) as printed (root taken with +), for comparison",
     "reduced": "chattering reduction, derivation redone: lands on Phi = 0 one Euler step ahead",
     "discrete": "exact for the sampled system: the next state stays in the discrete viability kernel",
+    "ecbf": "exponential CBF: z <= -k1 hdot - k0 h on every row, every step (-alpha h on rate rows)",
+    "dcbf": "discrete-time CBF on the Euler model: h_(k+1) <= (1 - gamma) h_k, high-order form",
 }
 """One line per law, for ``safetyfilter list`` and reports."""
 
@@ -727,6 +729,8 @@ LAW_OPTIONS: dict[str, tuple[str, ...]] = {
     "reduced-paper": ("n", "g", "gamma_min"),
     "reduced": ("n", "g", "gamma_min"),
     "discrete": ("gamma_min",),
+    "ecbf": ("k0", "k1", "alpha", "poles"),
+    "dcbf": ("gamma1", "gamma2"),
 }
 """The options each law name takes in :func:`make_law` (besides ``dt``)."""
 
@@ -736,10 +740,13 @@ def make_law(name: str, dt: float | None = None, **params) -> Law:
 
     Parameters
     ----------
-    name : ``conventional``, ``reduced`` (corrected), ``reduced-paper`` or ``discrete`` (``LAW_NAMES``).
-    dt : the integrator step; required by all but ``conventional`` (which has none and ignores it).
+    name : ``conventional``, ``reduced`` (corrected), ``reduced-paper``, ``discrete``, ``ecbf`` or ``dcbf``
+        (``LAW_NAMES``; the last two are the control barrier functions of ``safetyfilter.cbf``).
+    dt : the integrator step; required by all but ``conventional`` and ``ecbf`` (continuous time: they ignore
+        it here, and the filter passes its own step when it binds them).
     params : the law's options, ``LAW_OPTIONS`` (``n``, ``g``, ``gamma_min`` for the reductions,
-        ``gamma_min`` for ``discrete``, none for ``conventional``).
+        ``gamma_min`` for ``discrete``, ``k0``, ``k1``, ``alpha`` or ``poles`` for ``ecbf``, ``gamma1``,
+        ``gamma2`` for ``dcbf``, none for ``conventional``).
 
     Returns
     -------
@@ -755,8 +762,16 @@ def make_law(name: str, dt: float | None = None, **params) -> Law:
     check_options(params, LAW_OPTIONS[name], f"the {name!r} law")
     if name == "conventional":
         return InvarianceLaw()
+    if name == "ecbf":
+        from .cbf import ExponentialCBF  # here: cbf.py builds on this module
+
+        return ExponentialCBF(**params)
     if dt is None:
         raise ConfigurationError(f"the {name!r} law needs dt (the integrator step)")
     if name == "discrete":
         return DiscreteInvarianceLaw(dt, **params)
+    if name == "dcbf":
+        from .cbf import DiscreteCBF
+
+        return DiscreteCBF(dt, **params)
     return ChatteringReduction(dt, variant="paper" if name == "reduced-paper" else "corrected", **params)
