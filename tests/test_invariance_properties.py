@@ -56,18 +56,25 @@ def closed_loop(filt, state, pushes, damping=2.0):
         yield res, state
 
 
+EXACT_LAWS = ["discrete", "ecbf", "dcbf"]
+"""The laws whose set is invariant for the sampled system on linear rows (the discrete kernel, the CBF sets)."""
+
+
+@pytest.mark.parametrize("law", EXACT_LAWS)
 @PROPERTY
 @given(polytopes(), vectors, st.floats(0, 1.0), st.floats(10, 100), st.integers(0, 2**32 - 1))
-def test_discrete_law_with_a_qp_never_leaves_a_convex_polytope(poly, vdir, speed, magnitude, seed):
-    """Coupled rows: with the discrete law and qp:daqp, linear rows never penetrate while the QP is feasible."""
+def test_discrete_law_with_a_qp_never_leaves_a_convex_polytope(law, poly, vdir, speed, magnitude, seed):
+    """Coupled rows: with the discrete law (and the CBF laws) and qp:daqp, linear rows never penetrate while
+    the QP is feasible."""
     normals, offsets, gammas = poly
     v0 = unit(vdir) * speed
-    # start at the origin, inside every row's discrete kernel h + D(hdot) <= 0
+    # start at the origin, inside every row's set phi <= 0 (the discrete kernel h + D(hdot) <= 0, the CBF set)
     hdot0 = normals @ v0
-    assume(np.all(-offsets + sf.stopping_distance(hdot0, T, gammas) <= 0))
+    law_obj = sf.make_law(law, dt=T)
+    assume(np.all(law_obj.evaluate(-offsets, hdot0, np.zeros_like(offsets), gammas).phi <= 0))
     cons = [sf.HalfSpace(n, d, g, name=f"p{i}") for i, (n, d, g) in enumerate(zip(normals, offsets, gammas,
                                                                                   strict=True))]
-    filt = sf.SafetyFilter(cons, law=sf.DiscreteInvarianceLaw(T), backend=sf.backend("qp:daqp"),
+    filt = sf.SafetyFilter(cons, law=law_obj, backend=sf.backend("qp:daqp"),
                            system=sf.CartesianSystem(dt=T))
     state = sf.CartesianState(np.zeros(3), velocity=v0)
     for res, after in closed_loop(filt, state, push_sequence(seed, 800, magnitude)):
@@ -77,15 +84,17 @@ def test_discrete_law_with_a_qp_never_leaves_a_convex_polytope(poly, vdir, speed
         assert h.max() <= 1e-9, (h.max(), res.status)
 
 
+@pytest.mark.parametrize("law", EXACT_LAWS)
 @PROPERTY
 @given(polytopes(), vectors, st.floats(0, 1.0), st.floats(10, 100), st.integers(0, 2**32 - 1))
-def test_analytic_backend_penetrates_only_after_saying_overconstrained(poly, vdir, speed, magnitude, seed):
+def test_analytic_backend_penetrates_only_after_saying_overconstrained(law, poly, vdir, speed, magnitude, seed):
     """The closed form with the active-set loop: a penetration follows a step that said it could not hold."""
     normals, offsets, gammas = poly
     v0 = unit(vdir) * speed
-    assume(np.all(-offsets + sf.stopping_distance(normals @ v0, T, gammas) <= 0))
+    law_obj = sf.make_law(law, dt=T)
+    assume(np.all(law_obj.evaluate(-offsets, normals @ v0, np.zeros_like(offsets), gammas).phi <= 0))
     cons = [sf.HalfSpace(normals, offsets, gammas, name="poly")]
-    filt = sf.SafetyFilter(cons, law=sf.DiscreteInvarianceLaw(T), backend=sf.AnalyticBackend(),
+    filt = sf.SafetyFilter(cons, law=law_obj, backend=sf.AnalyticBackend(),
                            system=sf.CartesianSystem(dt=T))
     state = sf.CartesianState(np.zeros(3), velocity=v0)
     for res, after in closed_loop(filt, state, push_sequence(seed, 800, magnitude)):
@@ -106,7 +115,7 @@ def box_rows(p):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("law", ["conventional", "reduced", "discrete"])
+@pytest.mark.parametrize("law", ["conventional", "reduced", *EXACT_LAWS])
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(vectors, st.floats(0.01, 1.0), vectors, st.floats(0, 5.0), vectors, st.floats(0, 20.0))
 def test_recovery_from_outside_a_box_holds_the_held_rows_and_comes_back(law, pdir, depth, vdir, speed, fdir, push):
@@ -144,7 +153,7 @@ def test_recovery_from_outside_a_box_holds_the_held_rows_and_comes_back(law, pdi
     H, Hd, Z = np.array(hs), np.array(hdots), np.array(zs)
     bound = sf.metrics.penetration_bound(H, Hd, Z, cset.gamma, T)
     worst = H.max(axis=0)
-    if law == "discrete":
+    if law in EXACT_LAWS:
         bound = np.full(6, 1e-9)  # exact for linear rows
     assert np.all(worst[held] <= bound[held] + 1e-12), (worst[held], bound[held])
 
@@ -153,7 +162,7 @@ def test_the_issues_recovery_example_before_and_after():
     """1 m past x_max of the seed's box, moving outward at 5 m/s, pushed outward: every law is back inside
     and the opposite face (13 cm away) holds within the law's band."""
     box = sf.CartesianBox(lower=[0.57, -np.inf, -np.inf], upper=[0.70, np.inf, np.inf], gamma=-18.0)
-    for law in ("conventional", "reduced", "discrete"):
+    for law in ("conventional", "reduced", *EXACT_LAWS):
         filt = sf.SafetyFilter([box], law=sf.make_law(law, dt=T), backend=sf.backend("qp:daqp"),
                                system=sf.CartesianSystem(dt=T))
         state = sf.CartesianState([1.70, 0, 0], velocity=[5.0, 0, 0])
@@ -163,7 +172,7 @@ def test_the_issues_recovery_example_before_and_after():
             if first_in is None and 0.57 <= after.position[0] <= 0.70 + 1e-9:
                 first_in = (k + 1) * T
         assert first_in is not None and first_in < 1.0, law
-        assert opposite < {"conventional": 5e-3, "reduced": 1e-4, "discrete": 1e-12}[law], (law, opposite)
+        assert opposite < {"conventional": 5e-3, "reduced": 1e-4}.get(law, 1e-12), (law, opposite)
 
 
 def test_conventional_law_outside_within_its_band_is_eq_13_unless_stalled():
