@@ -1,8 +1,8 @@
 """Benchmark suites: which scenarios, laws and backends ``safetyfilter bench`` runs.
 
-The CLI's default is :data:`SUITES["default"]`: every registered scenario, the four laws, and the analytic
-backend beside every installed ``qp:*`` solver (``cvxpy:*`` only when asked: it is slow). ``None`` in a field
-means "all available here". ``benchmarks/README.md`` points here.
+The CLI's default is :data:`SUITES["default"]`: every registered scenario, every law (``LAW_NAMES``), and the
+analytic backend beside every installed ``qp:*`` solver (``cvxpy:*`` only when asked: it is slow). ``None`` in a
+field means "all available here". ``benchmarks/README.md`` points here.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ class Suite:
 
 
 SUITES: dict[str, Suite] = {
-    "default": Suite("every registered scenario x the four laws x analytic and every installed qp:* solver"),
-    "laws": Suite("the seed's scenarios x the four laws, analytic backend", ("paper-sim", "paper-exp", "corner"),
+    "default": Suite("every registered scenario x every law x analytic and every installed qp:* solver"),
+    "laws": Suite("the seed's scenarios x every law, analytic backend", ("paper-sim", "paper-exp", "corner"),
                   backends=("analytic",)),
     "quick": Suite("a one-second smoke run: paper-sim and corner, conventional and reduced, analytic and daqp",
                    ("paper-sim", "corner"), ("conventional", "reduced"), ("analytic", "qp:daqp"), duration=1.0),

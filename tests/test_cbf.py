@@ -187,7 +187,7 @@ def test_ecbf_refuses_a_step_its_euler_model_would_overshoot():
     """T p1 <= 1 and T alpha <= 1 (module docstring); with the filter's dt the check is at construction."""
     wall = sf.HalfSpace([1, 0, 0], 0.7, gamma=-18.0)
     sf.SafetyFilter([wall], law=sf.ExponentialCBF(poles=(-1000.0, -1000.0)), system=sf.CartesianSystem(dt=T))
-    with pytest.raises(sf.ConfigurationError, match="p1 = 1001 1/s is too fast for the step dt = 0.001"):
+    with pytest.raises(sf.ConfigurationError, match=r"p1 = 1001 1/s is too fast for the step dt = 0\.001"):
         sf.SafetyFilter([wall], law=sf.ExponentialCBF(poles=(-1001.0, -10.0)), system=sf.CartesianSystem(dt=T))
     with pytest.raises(sf.ConfigurationError, match="alpha"):
         sf.ExponentialCBF(alpha=2000.0).bind([-1.0], [1], dt=T)

@@ -36,6 +36,8 @@ LAWS = {
     "reduced-paper": lambda: sf.ChatteringReduction(T, variant="paper"),
     "reduced": lambda: sf.ChatteringReduction(T),
     "discrete": lambda: sf.DiscreteInvarianceLaw(T),
+    "ecbf": lambda: sf.ExponentialCBF(),
+    "dcbf": lambda: sf.DiscreteCBF(T),
 }
 
 @pytest.fixture(scope="module")
