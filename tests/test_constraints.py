@@ -61,9 +61,11 @@ def test_cone_near_and_far_from_its_boundary(angle_deg, rng):
         state = random_state(rng, quaternion=q, speed=0.5)
         # near alpha = pi the curvature grows like 1/sin(alpha): a shorter difference step
         rows = assert_rows_match_fd(cone, state, rng.normal(size=6), rtol=1e-5, atol=1e-5, delta=1e-5)
-        f = cone.regularized(np.deg2rad(angle_deg))  # alpha outside the zone around the axis (2.25 deg)
-        assert (f == np.deg2rad(angle_deg)) == (angle_deg >= 2.25)
-        np.testing.assert_allclose(rows.h, [f - np.deg2rad(9.0), -f - np.deg2rad(9.0) + np.deg2rad(4.5)], atol=1e-12)
+        f = cone.regularized(np.deg2rad(angle_deg))  # alpha outside the zone around the axis (4.5 deg)
+        z = cone.axis_zone
+        assert z == pytest.approx(np.deg2rad(4.5))
+        assert (f == np.deg2rad(angle_deg)) == (angle_deg >= 4.5)
+        np.testing.assert_allclose(rows.h, [f - np.deg2rad(9.0), -f - np.deg2rad(9.0) + 2 * z], atol=1e-12)
         np.testing.assert_allclose(rows.A[:, :3], 0.0)  # the cone never sees the linear input
 
 
@@ -211,3 +213,21 @@ def test_constant_rows_survive_repeated_evaluation(rng):
         fresh = cs.evaluate_state(system, state)
         np.testing.assert_array_equal(rows.A, fresh.A)
         np.testing.assert_array_equal(rows.b, fresh.b)
+
+
+@pytest.mark.parametrize("through_axis", [True, False])
+def test_cone_at_pi_has_a_direction_back(through_axis):
+    """At alpha = pi (the axis pointing away from the reference) every rotation across r turns it back in: the
+    row takes a fixed one, and braking along it lowers the angle (recovery from pi has a direction)."""
+    cone = sf.OrientationCone([0, 1, 0], [0, 1, 0], np.deg2rad(9.0), gamma=-12.0, through_axis=through_axis)
+    state = sf.CartesianState([0, 0, 0], rotation_about([1, 0, 0], np.pi), [0, 0, 0], [0, 0, 0])
+    rows = sf.ConstraintSet([cone]).evaluate_state(sf.CartesianSystem(), state)
+    assert rows.h[0] == pytest.approx(np.pi - np.deg2rad(9.0))
+    n = rows.A[0, 3:]
+    assert np.linalg.norm(n) == pytest.approx(1.0) and abs(n @ cone.reference) < 1e-12
+    filt = sf.SafetyFilter([cone], law=sf.make_law("reduced", dt=1e-3))
+    res = filt.step(state, np.zeros(6))
+    assert res.status == sf.Status.RECOVERING and np.linalg.norm(res.u[3:]) > 0
+    after = filt.system.step(state, res.u)
+    after = filt.system.step(after, np.zeros(6))
+    assert cone.angle(after.rotation) < np.pi - 1e-9
