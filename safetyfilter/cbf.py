@@ -134,7 +134,14 @@ class ExponentialCBF(Law):
     ``h + max(hdot, 0) / p1`` with ``p1`` the larger rate: ``phi <= 0`` is the set ``{h <= 0, hdot + p1 h <= 0}``,
     which the condition keeps invariant (the larger of the two invariant sets the two factorizations give).
     On the Euler model it is invariant in sampled time too when ``T p1 <= 1`` and ``T alpha <= 1`` (module
-    docstring); :meth:`bind` refuses a ``dt`` that breaks this.
+    docstring); binding it with a ``dt`` that breaks this is refused.
+
+    Defaults, chosen on the seed's experiment (``paper-exp``: box rows ``gamma`` = -18 m/s^2, cone rows -12
+    rad/s^2, ``T`` = 1 ms). On a row coasting (``z_nom = 0``) towards its boundary, the law binds at
+    ``h = -2 hdot / p`` and its braking peaks at ``p hdot / e``: measured on the Euler row at ``T`` = 1 ms with
+    ``p = 100``, 11.6, 15.5 and 19.4 m/s^2 for contacts at 0.3, 0.4 and 0.5 m/s (the invariance laws brake at
+    18), binding 6, 8 and 10 mm before the boundary (the invariance laws at the stopping distance, 2.5-6.9 mm).
+    ``T p = 0.1``: well inside the sampled-time condition.
 
     Parameters
     ----------
@@ -147,13 +154,6 @@ class ExponentialCBF(Law):
     poles : (float, float), optional
         The roots of ``s^2 + k1 s + k0`` instead of ``k0``, ``k1``: real and negative, e.g. ``(-100, -100)``
         (``k1 = -(s1 + s2)``, ``k0 = s1 s2``). Not together with ``k0`` or ``k1``.
-
-    Defaults, chosen on the seed's experiment (``paper-exp``: box rows ``gamma`` = -18 m/s^2, cone rows -12
-    rad/s^2, ``T`` = 1 ms). On a row coasting (``z_nom = 0``) towards its boundary, the law binds at
-    ``h = -2 hdot / p`` and its braking peaks at ``p hdot / e``: measured on the Euler row at ``T`` = 1 ms with
-    ``p = 100``, 11.6, 15.5 and 19.4 m/s^2 for contacts at 0.3, 0.4 and 0.5 m/s (the invariance laws brake at
-    18), binding 6, 8 and 10 mm before the boundary (the invariance laws at the stopping distance, 2.5-6.9 mm).
-    ``T p = 0.1``: well inside the sampled-time condition.
 
     Raises
     ------
@@ -219,6 +219,10 @@ class DiscreteCBF(Law):
     (:class:`ExponentialCBF`) with poles ``-gamma1 / T``, ``-gamma2 / T`` and ``alpha = gamma1 / T``; what it adds
     is the parametrization per step, which stays valid (``gamma <= 1``) at any ``T``.
 
+    Defaults: at ``T`` = 1 ms, 0.1 each is the :class:`ExponentialCBF` default (a double pole at -100/s: the
+    braking figures there), the same law to rounding on ``paper-exp``; at another ``T`` they differ (the
+    per-step rates scale with ``1/T``: at 2 ms, poles at -50/s).
+
     Parameters
     ----------
     dt : float
@@ -227,10 +231,6 @@ class DiscreteCBF(Law):
         Per-step decay of the first stage, in ``(0, 1]``; default 0.1.
     gamma2 : float, optional
         Per-step decay of the second stage, in ``(0, 1]``; default 0.1.
-
-    Defaults: at ``T`` = 1 ms, 0.1 each is the :class:`ExponentialCBF` default (a double pole at -100/s: the
-    braking figures there), the same law to rounding on ``paper-exp``; at another ``T`` they differ (the
-    per-step rates scale with ``1/T``: at 2 ms, poles at -50/s).
 
     Raises
     ------
