@@ -43,7 +43,7 @@ from .constraints import (
 )
 from .errors import ConfigurationError, SafetyFilterError, SolverNotInstalledError, StateError
 from .filter import FilterResult, SafetyFilter
-from .laws import ChatteringReduction, DiscreteInvarianceLaw, InvarianceLaw, make_law
+from .laws import ChatteringReduction, DiscreteCBF, DiscreteInvarianceLaw, ExponentialCBF, InvarianceLaw, make_law
 from .problem import Status
 from .systems import CartesianState, CartesianSystem, JointState
 
@@ -102,7 +102,9 @@ __all__ = [
     "ConfigurationError",
     "Constraint",
     "ConstraintSet",
+    "DiscreteCBF",
     "DiscreteInvarianceLaw",
+    "ExponentialCBF",
     "FilterResult",
     "FunctionConstraint",
     "HalfSpace",

@@ -20,8 +20,10 @@ Modules: ``safetyfilter.laws.base`` (:class:`Law`, :func:`invariance_function`, 
 ``safetyfilter.laws.conventional`` (:class:`~safetyfilter.InvarianceLaw`), ``safetyfilter.laws.reduction``
 (:class:`~safetyfilter.ChatteringReduction`), ``safetyfilter.laws.discrete``
 (:class:`~safetyfilter.DiscreteInvarianceLaw`) and
-``safetyfilter.laws.registry`` (the names: :func:`~safetyfilter.make_law`). :class:`LawResult` lives in
-``safetyfilter.problem`` (backends read it without importing the laws).
+``safetyfilter.laws.cbf`` (the control barrier functions :class:`~safetyfilter.ExponentialCBF` and
+:class:`~safetyfilter.DiscreteCBF`) and ``safetyfilter.laws.registry`` (the names:
+:func:`~safetyfilter.make_law`). :class:`LawResult` lives in ``safetyfilter.problem`` (backends read it without
+importing the laws).
 """
 
 from .._validation import positive  # noqa: F401  (the old single module had these names)
@@ -39,6 +41,7 @@ from .base import (  # noqa: F401
     _Kernel,
     invariance_function,
 )
+from .cbf import DiscreteCBF, ExponentialCBF
 from .conventional import InvarianceLaw, _ConventionalKernel  # noqa: F401
 from .discrete import DiscreteInvarianceLaw, _DiscreteKernel, stopping_distance, stopping_distance_inverse  # noqa: F401
 from .reduction import ChatteringReduction, _ReductionKernel  # noqa: F401
@@ -52,7 +55,9 @@ __all__ = [
     "RECOVERY_STEPS",
     "VIOLATION_TOL",
     "ChatteringReduction",
+    "DiscreteCBF",
     "DiscreteInvarianceLaw",
+    "ExponentialCBF",
     "InvarianceLaw",
     "Law",
     "LawResult",
