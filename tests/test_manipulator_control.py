@@ -160,7 +160,15 @@ def test_nominal_is_a_nominal_and_resets_its_task(robot):
     assert isinstance(nominal, sf.control.Nominal) and nominal.input_dim == 7
     times = np.arange(5) * 1e-3
     nominal.reset(times)
-    assert adm._times == times.tolist()  # the reference was sampled on the run's grid
+    calls = []
+    pose = ref.pose
+    ref.pose = lambda t: (calls.append(t), pose(t))[1]  # a reference read outside the precomputed grid
+    state = robot.state()
+    for t in times:
+        nominal.command(float(t), state, np.zeros(6))
+    assert calls == []  # the reference was sampled on the run's grid at reset: no per-step read
+    nominal.command(0.5e-3, state, np.zeros(6))
+    assert calls == [0.5e-3]  # off the grid it is read where asked
     described = nominal.describe()
     assert described["nominal"] == "joint-space" and described["task"]["nominal"] == "admittance"
     assert sf.JointSpaceNominal(robot, lambda t, s, f, out: out).describe()["task"] == {"task": "<lambda>"}
