@@ -9,6 +9,10 @@ One control step ``k`` (time ``t_k = k T_A``), in this order:
    decisions and the realized pseudo input ``z = A u + b``;
 4. explicit Euler: ``x_{k+1} = x_k + T_A f(x_k, u)`` (``system.step(x, u, out=x)``, in place);
 5. the robot advances towards ``x_{k+1}`` under ``w_k`` (``plant.step``).
+
+A perturbed scenario (:mod:`safetyfilter.perturbations`) changes two signals of this loop: with ``noise`` the
+nominal (1) and the filter (2) get the desired state plus noise, and with ``delay`` steps 4 and 5 use the
+command of step ``k - delay`` (zero before the first arrives); everything else is the same code.
 """
 
 from __future__ import annotations
@@ -60,7 +64,11 @@ class Trajectory:
       ``max_i |tau_cmd_i| / tau_max_i`` (above 1: saturated; NaN for plants without a ``max_torque_ratio``),
       both of the plant step that led to the actual state of row ``k``; ``wrench`` (N, 6) the human wrench;
     - ``gamma``, ``relative_degree`` of the rows, the ``constraints`` themselves, and ``meta``: scenario, law,
-      backend, nominal, plant and their parameters, for report headers.
+      backend, nominal, plant and their parameters, for report headers;
+    - in a perturbed run (:mod:`safetyfilter.perturbations`; ``meta["perturbation"]``): ``u_applied`` (N, nu)
+      the command that reached the integrator and the robot (``u`` delayed; ``u_applied is u`` without delay)
+      and ``z = A u_applied + b``; with noise ``h`` holds the rows on the true desired state and ``h_seen``
+      (N, m) those the filter evaluated on the state it measured (``None`` without noise).
     """
 
     t: np.ndarray
@@ -92,6 +100,8 @@ class Trajectory:
     constraints: ConstraintSet | None = None
     meta: dict[str, Any] = field(default_factory=dict)
     torque_ratio: np.ndarray | None = None
+    u_applied: np.ndarray | None = None
+    h_seen: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -274,6 +284,17 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
     m, nu = cons.size, filt.input_dim
     res = filt.new_result()  # filled in place every step (step(..., out=res)): the recorder reads its arrays
     filt.step(x, np.zeros(nu), out=res)  # a first step, discarded, warms up
+    pert = scenario.perturbation
+    delay = 0 if pert is None else pert.delay
+    noisy = pert is not None and pert.noise > 0
+    if noisy:
+        from .perturbations import NoisyMeasurement
+
+        measurement = NoisyMeasurement(x, n, pert.noise, pert.noise_seed)
+        measure = measurement.measure
+        # the rows on the true desired state, beside the filter's (on the measured one)
+        rows_true = None if isinstance(system, CartesianSystem) and not cons.joint else cons.allocate(
+            filt.input_dim, system.identity_jacobian)
     rows = filt._rows  # A and b of the current step, for the realized pseudo input z = A u + b
     # rows on the actual state: after the run, vectorized, where the library knows how (Cartesian poses)
     batch = not exact and isinstance(system, CartesianSystem) and not cons.joint
@@ -281,12 +302,19 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
     bounds = scenario.input_bounds
     u_apply, z_real, u_nom = np.zeros(nu), np.zeros(m), np.zeros(nu)
     u = u_apply if bounds is not None else res.u
+    # with a delay, u_cmd (what the integrator and the robot get) is read from a ring of the last commands
+    u_cmd = np.zeros(nu) if delay else u
+    ring = list(np.zeros((delay, nu)))
 
     # the filter's fields (fields.STEP_FIELDS), the applied command and the realized pseudo input
     fixed = {name: getattr(res, name) for name in STEP_FIELDS}
     fixed.update(u_nom=u_nom, u=u, z=z_real, b=rows.b)
     if rows_actual is not None:
         fixed["h_actual"] = rows_actual.h
+    if delay:
+        fixed["u_applied"] = u_cmd
+    if noisy and rows_true is not None:
+        fixed["h_true"] = rows_true.h
     desired, actual = state_fields(x), state_fields(plant.state)
     rec = _Recorder(n, fixed, desired, None if exact else actual)
     sources, refresh = rec.sources(x, plant.state), False
@@ -300,17 +328,24 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
     lo, hi = bounds if bounds is not None else (None, None)
     for k in range(n):
         w = wrench_rows[k]
-        command(tlist[k], x, w, u_nom)
+        seen = measure(k, x) if noisy else x
+        command(tlist[k], seen, w, u_nom)
         t0 = clock()
-        fstep(x, u_nom, out=res)
+        fstep(seen, u_nom, out=res)
         t1 = clock()
         if lo is not None:  # two ufuncs: np.clip's wrapper costs more than both on short arrays
             np.minimum(res.u, hi, out=u_apply)
             np.maximum(u_apply, lo, out=u_apply)
-        A.dot(u, out=z_real)
+        if delay:  # u_cmd = the command of step k - delay (zero before), then this step's takes its slot
+            slot = ring[k % delay]  # a preallocated row
+            u_cmd[:] = slot
+            slot[:] = u
+        A.dot(u_cmd, out=z_real)
         z_real += b
         if rows_actual is not None:
             evaluate(kinematics(plant.state), rows_actual)
+        if noisy and rows_true is not None:
+            evaluate(kinematics(x), rows_true)
         if refresh:
             sources = rec.sources(x, plant.state)
         concatenate(sources, out=record_rows[k])
@@ -319,13 +354,13 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
         saturated.append(plant.saturated)
         if has_ratio:
             ratios.append(plant.max_torque_ratio)
-        x = sstep(x, u, out=x)
-        pstep(x, u, w)
+        x = sstep(x, u_cmd, out=x)
+        pstep(x, u_cmd, w)
         if k == 0:  # did the system and the plant write into the arrays found at the start?
             refresh = not (_in_place(x, desired) and (exact or _in_place(plant.state, actual)))
 
     return _trajectory(scenario, filt, plant, rec, times, W, step_ns, statuses, saturated, exact, batch,
-                       ratios if has_ratio else None)
+                       ratios if has_ratio else None, delay, noisy)
 
 
 def _in_place(state, fields: dict[str, np.ndarray]) -> bool:
@@ -335,12 +370,16 @@ def _in_place(state, fields: dict[str, np.ndarray]) -> bool:
 
 
 def _trajectory(scenario, filt, plant, rec: _Recorder, times, W, step_ns, statuses, saturated, exact: bool,
-                batch: bool, ratios: list | None) -> Trajectory:
+                batch: bool, ratios: list | None, delay: int = 0, noisy: bool = False) -> Trajectory:
     col = rec.columns()
     des = rec.states(col, "desired")
     act = des if exact else rec.states(col, "actual")
     status, legend = _status_array(statuses)
     cons = scenario.constraints
+    h_seen = None
+    if noisy:  # the metrics measure the true desired state; the filter's view stays as h_seen
+        h_seen = col["h"]
+        col["h"] = col["h_true"] if "h_true" in col else h_along(cons, des["position"], des["quaternion"])
     if exact:
         h_actual = col["h"]
     elif batch:
@@ -352,12 +391,15 @@ def _trajectory(scenario, filt, plant, rec: _Recorder, times, W, step_ns, status
             "plant_params": plant.describe() if hasattr(plant, "describe") else {"plant": type(plant).__name__},
             "input_bounds": None if scenario.input_bounds is None else [b.tolist() for b in scenario.input_bounds],
             "steps": len(times)}
+    if scenario.perturbation is not None:
+        meta["perturbation"] = scenario.perturbation.describe()
     records = {name: col[name] for name in (*INPUT_FIELDS, *ROW_FIELDS, "z", "b")}
+    u_applied = col["u_applied"] if delay else records["u"]
     records.update({name: col[name] != 0 for name in ROW_FLAGS})
     return Trajectory(
         t=times, dt=scenario.dt, desired=des, actual=act, **records, h_actual=h_actual, status=status,
         status_legend=legend,
         step_ns=np.asarray(step_ns, dtype=np.int64), saturated=np.asarray(saturated, dtype=bool), wrench=W,
         labels=tuple(cons.labels), gamma=cons.gamma.copy(), relative_degree=cons.relative_degree.copy(),
-        constraints=cons, meta=meta,
+        constraints=cons, meta=meta, u_applied=u_applied, h_seen=h_seen,
         torque_ratio=np.full(len(times), np.nan) if ratios is None else np.asarray(ratios, dtype=float))

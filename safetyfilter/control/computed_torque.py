@@ -46,6 +46,10 @@ class ComputedTorquePlant(Plant):
     joint; default ``omega = 30 rad/s`` critically damped, ``kp = 900``, ``kd = 60`` (explicit Euler at 1 kHz:
     error eigenvalues of modulus 0.97). Not modelled: friction, joint stops, motor dynamics.
 
+    ``physics_model``: a Pinocchio model of the same joints for the forward dynamics only (default: the
+    robot's): the robot's true inertias when they differ from the controller's (a model error, see
+    :mod:`safetyfilter.perturbations`); the computed torque keeps ``robot.model``.
+
     After a step: ``state`` (the actual :class:`JointState`), ``setpoint`` (the desired state the next step
     tracks: the last ``x_{k+1}``), ``saturated`` (any joint at its limit this step), ``last_torque``
     (``tau_cmd``), ``applied_torque`` (``tau``), ``external_torque`` (``tau_ext``), ``torque_ratio``
@@ -53,13 +57,19 @@ class ComputedTorquePlant(Plant):
     """
 
     def __init__(self, robot: Manipulator, *, kp=900.0, kd=60.0, torque_limit=None, dt: float | None = None,
-                 compensate_wrench: bool = True, integrator: str = "explicit"):
+                 compensate_wrench: bool = True, integrator: str = "explicit", physics_model=None):
         if not isinstance(robot, Manipulator):
             raise TypeError(f"robot must be a Manipulator, got {type(robot).__name__}")
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
         nv = robot.nv
         self.robot, self.model, self.data = robot, robot.model, robot.model.createData()
+        # the robot's physics (forward dynamics): the controller's model unless a model error is simulated
+        if physics_model is not None and (physics_model.nq, physics_model.nv) != (robot.nq, robot.nv):
+            raise ValueError(f"physics_model must have nq = {robot.nq}, nv = {robot.nv}, got "
+                             f"{physics_model.nq}, {physics_model.nv}")
+        self.physics_model = robot.model if physics_model is None else physics_model
+        self.physics_data = self.data if physics_model is None else physics_model.createData()
         self.kp, self.kd = _gain(kp, "kp", nv), _gain(kd, "kd", nv)
         limit = robot.torque_limit if torque_limit is None else torque_limit
         self.torque_limit = as_vector(np.broadcast_to(limit, (nv,)), "torque_limit", nv, allow_inf=True)
@@ -143,7 +153,7 @@ class ComputedTorquePlant(Plant):
         else:
             applied[:] = tau
         np.add(applied, ext, out=e)
-        qdd = pin.aba(model, data, q, v, e)
+        qdd = pin.aba(self.physics_model, self.physics_data, q, v, e)
         T = self.dt
         if self.integrator == "explicit":  # q on the old v: the desired trajectory's own Euler step
             np.multiply(v, T, out=e)

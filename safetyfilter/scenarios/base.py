@@ -44,7 +44,10 @@ class Scenario:
     - ``check_braking``: passed to :class:`~safetyfilter.SafetyFilter` (default True: a constant row whose
       ``gamma`` the input bounds cannot deliver is refused); False only in a scenario made to show it;
     - ``seed``: the seed of its random parts (``None`` if it has none); ``params``: the values of its open
-      parameters, for report headers.
+      parameters, for report headers;
+    - ``perturbation``: a :class:`~safetyfilter.perturbations.Perturbation` (command delay, measurement noise;
+      set by :func:`~safetyfilter.perturbations.perturb`, which also puts the model error into the plant), or
+      ``None`` for a plain run.
 
     Scenarios from :func:`safetyfilter.scenarios.get` are fresh objects; a run never changes a scenario
     except by resetting its nominal and plant. A scenario survives ``copy.deepcopy`` and ``pickle`` (the
@@ -70,6 +73,7 @@ class Scenario:
     seed: int | None = None
     doc: str = ""
     params: Mapping[str, Any] = field(default_factory=dict)
+    perturbation: Any = None
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -101,6 +105,10 @@ class Scenario:
             set_(self, "input_bounds", _bounds(self.input_bounds, self.system.input_dim))
         if not isinstance(self.check_braking, bool):
             raise TypeError(f"check_braking must be True or False, got {self.check_braking!r}")
+        from ..perturbations import Perturbation
+
+        if self.perturbation is not None and not isinstance(self.perturbation, Perturbation):
+            raise TypeError(f"perturbation must be a Perturbation or None, got {type(self.perturbation).__name__}")
 
     @property
     def steps(self) -> int:

@@ -38,7 +38,7 @@ radius of gyration of 0.18 m); with ``D_o`` = 7 the rotation is overdamped (damp
 EXPERIMENT_BOX = {"lower": (0.57, 0.13, -0.50), "upper": (0.70, 0.40, -0.35)}
 """The experiment's box (section VI-A)."""
 
-PLANTS = ("pd", "perfect")
+PLANTS = ("pd", "perfect", "stiff")
 
 
 def admittance(reference: Reference) -> CartesianAdmittance:
@@ -61,11 +61,17 @@ def experiment_constraints() -> ConstraintSet:
 
 
 def plant(kind: str, dt: float):
-    """The tracking robot: ``"pd"`` (the seed's PD-controlled damped double integrator) or ``"perfect"``."""
+    """The tracking robot: ``"pd"`` (the seed's PD-controlled damped double integrator), ``"perfect"``, or
+    ``"stiff"`` (:class:`~safetyfilter.tracking.StiffCartesianPlant`: position-controlled, it leaves the desired
+    pose only while its actuators saturate, as the seed's robot in section VI)."""
     if kind == "pd":
         return PDDoubleIntegrator(dt)
     if kind == "perfect":
         return PerfectTracking()
+    if kind == "stiff":
+        from ..tracking import StiffCartesianPlant
+
+        return StiffCartesianPlant(dt)
     raise ValueError(f"plant must be one of {PLANTS}, got {kind!r}")
 
 

@@ -67,21 +67,35 @@ def _factory(name: str) -> Callable[..., Scenario]:
         raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(_FACTORIES)}") from None
 
 
+def option_names(name: str) -> list[str]:
+    """Every option :func:`get` takes for scenario ``name``: its factory's parameters, then the perturbations
+    every scenario takes (:data:`~safetyfilter.perturbations.PERTURBATION_OPTIONS`: ``delay``, ``noise``,
+    ``model_error``, ``noise_seed``)."""
+    from ..perturbations import PERTURBATION_OPTIONS
+
+    return [*inspect.signature(_factory(name)).parameters, *PERTURBATION_OPTIONS]
+
+
 def get(name: str, **options) -> Scenario:
-    """A fresh instance of the scenario ``name``; ``options`` go to its factory (e.g. ``duration``, ``seed``)."""
+    """A fresh instance of the scenario ``name``; ``options`` go to its factory (e.g. ``duration``, ``seed``),
+    except the perturbations (``delay``, ``noise``, ``model_error``, ``noise_seed``), which every scenario
+    takes and :func:`~safetyfilter.perturbations.perturb` applies to the factory's scenario."""
+    from ..perturbations import PERTURBATION_OPTIONS, perturb
+
     factory = _factory(name)
     ok, reason = available(name)
     if not ok:
         raise ImportError(reason)
+    perturbations = {k: options.pop(k) for k in PERTURBATION_OPTIONS if k in options}
     accepted = inspect.signature(factory).parameters
     takes_any = any(p.kind is p.VAR_KEYWORD for p in accepted.values())
     bad = [k for k in options if k not in accepted and not takes_any]
     if bad:
-        raise ValueError(f"scenario {name!r} takes no option {bad}; it takes {list(accepted)}")
+        raise ValueError(f"scenario {name!r} takes no option {bad}; it takes {option_names(name)}")
     scenario = factory(**options)
     if not isinstance(scenario, Scenario):
         raise TypeError(f"the factory of scenario {name!r} returned {type(scenario).__name__}, not a Scenario")
-    return scenario
+    return perturb(scenario, **perturbations) if perturbations else scenario
 
 
 def describe(name: str) -> str:
