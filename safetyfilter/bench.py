@@ -12,6 +12,12 @@ key; the CSV's first line names the keys and ``bench --out`` writes the schema b
 ``max(0, max_k max_i h_i)``) is reported per group of rows of one unit (:data:`~safetyfilter.metrics.ROW_GROUPS`:
 position rows in mm, orientation and joint position rows in mrad, joint velocity rows in mrad/s), each with the
 row that gives it.
+
+Perturbations and episodes. A case may carry scenario options (:attr:`Case.options`: the perturbations
+``delay``, ``noise``, ``model_error`` of :mod:`safetyfilter.perturbations`, a per-scenario ``duration``); its row
+then names them in ``perturbation``. With ``episodes`` (:func:`run_grid`) each case runs that many seeded
+episodes and its row is their summary (:func:`safetyfilter.episodes.summarize`: ``<metric>_mean``,
+``<metric>_ci95`` and the per-episode rows in ``episodes``); the human tables show ``mean ± ci95``.
 """
 
 from __future__ import annotations
@@ -60,6 +66,8 @@ SCHEMA: dict[str, dict[str, str]] = {
     "failures": {"unit": "steps", "meaning": "steps whose status says a row was not met (overconstrained, "
                                              "inaccurate, fallback, failed, error)"},
     "relaxed": {"unit": "steps", "meaning": "steps solved only with slack on the rows (status relaxed)"},
+    "recovering": {"unit": "steps", "meaning": "steps that started outside the set (status recovering: some row "
+                                               "had h > 1e-9)"},
     "unmet": {"unit": "steps", "meaning": "steps whose applied command misses an active row's bound by more than "
                                           "1e-6 max(1, |zhat|)"},
     "max_unmet": {"unit": "SI", "meaning": "largest such miss, in the row's unit of h_dd (m/s^2, rad/s^2)"},
@@ -69,12 +77,21 @@ SCHEMA: dict[str, dict[str, str]] = {
     "statuses": {"unit": "steps", "meaning": "steps per filter status"},
     "wall_s": {"unit": "s", "meaning": "wall time of the whole run (simulation and metrics)"},
     "error": {"unit": "", "meaning": "empty, or why the run failed (its metrics are then empty)"},
+    "perturbation": {"unit": "", "meaning": "the run's perturbations (delay in steps, noise sigma in m, model error "
+                                            "fraction; safetyfilter.perturbations), or none"},
+    "n_episodes": {"unit": "", "meaning": "episodes summarized in this row (episode i uses seed base + i)"},
+    "seeds": {"unit": "", "meaning": "the seed of each episode"},
+    "episodes": {"unit": "", "meaning": "the per-episode rows (JSON)"},
+    "episode": {"unit": "", "meaning": "the episode's index (0-based)"},
+    "seed": {"unit": "", "meaning": "the episode's seed (base seed + episode)"},
 }
 """Unit and meaning of the fixed columns of a bench row (the overshoot columns: :func:`overshoot_schema`)."""
 
 _KEYS = ("scenario", "law", "backend")
 _COMMAND = ("switches", "tv_u", "hfc", "intervention", "violation_time")
 _SOLVER = ("step_us_median", "step_us_p99", "failures", "relaxed", "unmet", "error")
+_STATISTICS = ("switches", "tv_u", "hfc", "violation_time", "intervention", "step_us_median", "step_us_p99",
+               "step_us_max", "failures", "relaxed", "recovering", "unmet", "max_unmet", "steps")
 
 
 def overshoot_columns(group: str) -> tuple[str, str, str, str]:
@@ -99,10 +116,17 @@ def overshoot_schema(group: str) -> dict[str, dict[str, str]]:
 
 
 def schema() -> dict[str, dict[str, str]]:
-    """Unit and meaning of every key a bench row can have (:data:`SCHEMA` and every group's overshoot)."""
+    """Unit and meaning of every key a bench row can have (:data:`SCHEMA`, every group's overshoot, and for
+    each metric ``m`` of a summary of episodes ``m_mean`` and ``m_ci95``)."""
     out = dict(SCHEMA)
     for g in ROW_GROUPS:
         out.update(overshoot_schema(g))
+    for name, entry in list(out.items()):
+        if name in _STATISTICS or (name.startswith("overshoot_") and not name.endswith("_row")):
+            unit = entry["unit"]
+            out[f"{name}_mean"] = {"unit": unit, "meaning": f"mean over the episodes of: {entry['meaning']}"}
+            out[f"{name}_ci95"] = {"unit": unit, "meaning": "half-width of the 95 % Student-t confidence interval "
+                                                            f"of {name}_mean (NaN for 1 episode)"}
     return out
 
 
@@ -111,20 +135,35 @@ def columns(rows: Sequence[dict]) -> dict[str, list[str]]:
     (chattering and intervention), ``solver`` (step times and statuses) and, per group of rows present in
     ``rows`` (:data:`ROW_GROUPS`), its overshoot (the deepest penetration of the desired and of the actual
     trajectory, each with its row), all keyed by scenario, law and backend."""
-    out = {"command": [*_KEYS, *_COMMAND], "solver": [*_KEYS, *_SOLVER]}
+    keys = [*_KEYS, *(("perturbation",) if any("perturbation" in r for r in rows) else ())]
+    episodes = ("n_episodes",) if any("n_episodes" in r for r in rows) else ()
+    out = {"command": [*keys, *episodes, *_COMMAND], "solver": [*keys, *_SOLVER]}
     for g, (_, unit, _, what) in ROW_GROUPS.items():
-        if any(overshoot_columns(g)[0] in r for r in rows):
-            out[f"overshoot: {what}" + (f" [{unit}]" if unit else "")] = [*_KEYS, *overshoot_columns(g)]
+        col = overshoot_columns(g)[0]
+        if any(col in r or f"{col}_mean" in r for r in rows):
+            out[f"overshoot: {what}" + (f" [{unit}]" if unit else "")] = [*keys, *overshoot_columns(g)]
     return out
 
 
 @dataclass(frozen=True)
 class Case:
-    """One run of the grid."""
+    """One cell of the grid: names, and ``options``, scenario options as sorted ``(name, value)`` pairs (the
+    perturbations, a per-scenario ``duration``; they win over the grid's ``duration``)."""
 
     scenario: str
     law: str
     backend: str
+    options: tuple = ()
+
+    @property
+    def perturbation(self) -> str | None:
+        """The label of its perturbations (``none``, ``delay=2``, ...), or None if it sets none of them."""
+        from .perturbations import Perturbation
+
+        opts = dict(self.options)
+        if not any(k in opts for k in ("delay", "noise", "model_error")):
+            return None
+        return Perturbation(opts.get("delay", 0), opts.get("noise", 0.0), opts.get("model_error", 0.0)).label()
 
 
 def default_backends(include_cvxpy: bool = False) -> list[str]:
@@ -145,10 +184,21 @@ def available(name: str) -> tuple[bool, str]:
     return True, ""
 
 
-def expand(scenario_names: Iterable[str], laws: Iterable[str], backends: Iterable[str]) -> list[Case]:
-    """The grid, scenario-major (rows of one scenario together)."""
+def expand(scenario_names: Iterable[str], laws: Iterable[str], backends: Iterable[str],
+           perturbations: Sequence[dict] | None = None, durations: dict | None = None) -> list[Case]:
+    """The grid, scenario-major (rows of one scenario together), then per law and backend each of
+    ``perturbations`` (dicts of ``delay``, ``noise``, ``model_error``; ``{}`` is the plain run; each case of
+    such a grid names its perturbation). ``durations``: a duration per scenario (s), as case options."""
     laws, backends = list(laws), list(backends)
-    return [Case(s, law, b) for s in scenario_names for law in laws for b in backends]
+    perts = [None] if perturbations is None else [
+        {"delay": 0, "noise": 0.0, "model_error": 0.0, **dict(p)} for p in perturbations]
+    cases = []
+    for s in scenario_names:
+        base = {"duration": durations[s]} if durations and s in durations else {}
+        for law in laws:
+            for b in backends:
+                cases += [Case(s, law, b, tuple(sorted({**base, **(p or {})}.items()))) for p in perts]
+    return cases
 
 
 def scenario_options(name: str, seed: int | None, duration: float | None) -> dict:
@@ -206,17 +256,33 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None)
     return traj, row
 
 
-def run_case(case: Case, seed: int | None = None, duration: float | None = None) -> dict:
-    """:func:`run_cell`'s row for one case of the grid, plus ``wall_s``; ``error`` is empty, or what went wrong
-    (the metrics are then NaN: a failed run is a row of the report, not a crash of the grid)."""
+def run_case(case: Case, seed: int | None = None, duration: float | None = None,
+             episode: int | None = None) -> dict:
+    """:func:`run_cell`'s row for one case of the grid, plus ``wall_s`` (and ``perturbation`` if the case sets
+    one); ``error`` is empty, or what went wrong (the metrics are then NaN: a failed run is a row of the
+    report, not a crash of the grid). ``episode`` (0-based): run episode ``episode`` of the case with the seed
+    ``base + episode`` (``base``: ``seed``, or the scenario's default; see :mod:`safetyfilter.episodes`), and
+    say so in the row's ``episode`` and ``seed``."""
+    from .episodes import default_seed, episode_seed
+
     t0 = time.perf_counter()
+    extra = dict(case.options)
+    if episode is not None:
+        seed = episode_seed(default_seed(case.scenario) if seed is None else seed, episode)
+        if extra.get("noise"):
+            extra["noise_seed"] = seed
     try:
-        _, row = run_cell(case.scenario, case.law, case.backend, scenario_options(case.scenario, seed, duration))
+        options = {**scenario_options(case.scenario, seed, duration), **extra}
+        _, row = run_cell(case.scenario, case.law, case.backend, options)
     except Exception as exc:
         row = {"scenario": case.scenario, "law": case.law, "backend": case.backend}
         row.update({name: math.nan for name in METRIC_NAMES if name not in MIXED_UNITS})
         row["overshoot_rows"] = {}
         row["error"] = f"{type(exc).__name__}: {exc}"
+    if case.perturbation is not None:
+        row = {**{k: row.pop(k) for k in ("scenario", "law", "backend")}, "perturbation": case.perturbation, **row}
+    if episode is not None:
+        row["episode"], row["seed"] = episode, seed
     row["wall_s"] = time.perf_counter() - t0
     return row
 
@@ -252,29 +318,38 @@ def _pool(jobs: int) -> ProcessPoolExecutor:
 
 
 def run_grid(cases: Sequence[Case], jobs: int = 1, seed: int | None = None, duration: float | None = None,
-             progress: Callable[[int, int], None] | None = None) -> list[dict]:
-    """Every case, in order; ``jobs`` worker processes (1: in this process). ``progress(done, total)``."""
+             progress: Callable[[int, int], None] | None = None, episodes: int | None = None) -> list[dict]:
+    """Every case, in order; ``jobs`` worker processes (1: in this process). ``progress(done, total)`` counts
+    runs. ``episodes``: run each case that many times (episode ``i`` with seed ``base + i``) and return per
+    case the summary of :func:`safetyfilter.episodes.summarize` (``None``: one plain run per case)."""
+    from .episodes import summarize
+
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
-    rows: list[dict | None] = [None] * len(cases)
+    if episodes is not None and (isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1):
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+    tasks = [(c, e) for c in range(len(cases)) for e in ([None] if episodes is None else range(episodes))]
+    runs: list[dict | None] = [None] * len(tasks)
     if jobs == 1:
         with quiet_stdout():
-            for i, case in enumerate(cases):
-                rows[i] = run_case(case, seed, duration)
+            for i, (c, e) in enumerate(tasks):
+                runs[i] = run_case(cases[c], seed, duration, e)
                 if progress:
-                    progress(i + 1, len(cases))
-        return rows
-    with _pool(jobs) as pool:
-        futures = {pool.submit(run_case, case, seed, duration): i for i, case in enumerate(cases)}
-        for done, fut in enumerate(as_completed(futures), start=1):
-            rows[futures[fut]] = fut.result()
-            if progress:
-                progress(done, len(cases))
-    return rows
+                    progress(i + 1, len(tasks))
+    else:
+        with _pool(jobs) as pool:
+            futures = {pool.submit(run_case, cases[c], seed, duration, e): i for i, (c, e) in enumerate(tasks)}
+            for done, fut in enumerate(as_completed(futures), start=1):
+                runs[futures[fut]] = fut.result()
+                if progress:
+                    progress(done, len(tasks))
+    if episodes is None:
+        return runs
+    return [summarize(runs[c * episodes:(c + 1) * episodes]) for c in range(len(cases))]
 
 
 def header(cases: Sequence[Case], jobs: int, seed: int | None, duration: float | None, wall: float,
-           skipped: Sequence[str] = ()) -> dict:
+           skipped: Sequence[str] = (), episodes: int | None = None) -> dict:
     """What a report must say so that two can be compared: machine, versions, settings, jobs."""
     env = report.environment()
     scen_names = list(dict.fromkeys(c.scenario for c in cases))
@@ -288,6 +363,16 @@ def header(cases: Sequence[Case], jobs: int, seed: int | None, duration: float |
         out["seed"] = seed
     if duration is not None:
         out["duration override"] = f"{duration:g} s"
+    perts = list(dict.fromkeys(c.perturbation for c in cases if c.perturbation is not None))
+    if perts:
+        out["perturbations"] = ", ".join(perts) + " (safetyfilter.perturbations)"
+    durations = {c.scenario: dict(c.options)["duration"] for c in cases if "duration" in dict(c.options)}
+    if durations and duration is None:
+        out["durations"] = ", ".join(f"{k} {v:g} s" for k, v in durations.items())
+    if episodes is not None:
+        out["episodes"] = (f"{episodes} per cell, episode i with seed base + i (base: "
+                           f"{seed if seed is not None else 'each scenario default'}); tables: mean ± 95 % "
+                           "Student-t half-width")
     for name in scen_names:
         try:
             d = scenarios.get(name, **scenario_options(name, seed, duration)).describe()
@@ -307,9 +392,21 @@ def header(cases: Sequence[Case], jobs: int, seed: int | None, duration: float |
     return out
 
 
-def render(rows: Sequence[dict], head: dict, fmt: str, title: str = "safetyfilter bench") -> str:
+def render(rows: Sequence[dict], head: dict, fmt: str, title: str = "safetyfilter bench",
+           per_episode: bool = False) -> str:
     """The report of ``rows`` in ``fmt`` (see :func:`~safetyfilter.report.render`): the human tables show
-    :func:`columns` with their legend, the JSON carries :func:`schema` as ``columns``."""
+    :func:`columns` with their legend, the JSON carries :func:`schema` as ``columns``. Rows that summarize
+    episodes show ``mean ± ci95`` in the human tables; the CSV has their ``_mean`` and ``_ci95`` columns, or
+    with ``per_episode`` one line per episode (the JSON always carries the episodes' rows)."""
+    from .episodes import display
+
+    summaries = any("n_episodes" in r for r in rows)
+    if summaries and fmt in ("table", "markdown"):
+        shown = [display(r) for r in rows]
+        return report.render(shown, columns(shown), fmt, header=head, title=title, schema=schema())
+    if summaries and fmt == "csv":
+        rows = [e for r in rows for e in r["episodes"]] if per_episode else \
+            [{k: v for k, v in r.items() if k != "episodes"} for r in rows]
     return report.render(rows, columns(rows), fmt, header=head, title=title, schema=schema())
 
 

@@ -39,6 +39,12 @@ def _parser() -> argparse.ArgumentParser:
                        help="worker processes (default: the cores); quote timings from --jobs 1")
     bench.add_argument("--seed", type=int, help="seed of the scenarios' random parts")
     bench.add_argument("--duration", type=float, help="simulated seconds per run (default: each scenario's)")
+    _perturbation_flags(bench, " of every cell (replaces the suite's perturbations)")
+    bench.add_argument("--episodes", type=int, metavar="N",
+                       help="N seeded episodes per cell (episode i: seed base + i); tables show mean ± 95%% CI, "
+                            "json/csv <metric>_mean and <metric>_ci95 (default: the suite's, else one plain run)")
+    bench.add_argument("--per-episode", action="store_true",
+                       help="with --episodes: the csv has one line per episode (json always lists them)")
     sub.add_parser("list", help="scenarios, laws, backends and the solvers installed here")
     run = sub.add_parser("run", help="run one scenario with one law and backend; print its metrics")
     run.add_argument("scenario", help="a registered scenario (paper-sim, paper-exp, corner, ...)")
@@ -49,9 +55,25 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--format", default="table", help="table or json (default: table)")
     run.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     run.add_argument("--seed", type=int, help="seed of the scenario's random parts (scenarios that have them)")
-    run.add_argument("--plant", help="tracking robot: pd or perfect (Cartesian scenarios), computed-torque or perfect "
-                                     "(panda-box); default: the scenario's")
+    run.add_argument("--plant", help="tracking robot: pd, stiff or perfect (Cartesian scenarios), computed-torque or "
+                                     "perfect (panda-box); default: the scenario's")
+    _perturbation_flags(run, "")
     return p
+
+
+def _perturbation_flags(parser: argparse.ArgumentParser, scope: str) -> None:
+    parser.add_argument("--delay", type=int, metavar="STEPS",
+                        help=f"the command reaches the integrator and the robot STEPS control periods late{scope}")
+    parser.add_argument("--noise", type=float, metavar="SIGMA",
+                        help=f"measurement noise{scope}: SIGMA m on positions, SIGMA rad on orientation and joint "
+                             "positions, 10 SIGMA on velocities (seeded)")
+    parser.add_argument("--model-error", type=float, metavar="FRACTION",
+                        help=f"the robot's masses, inertias and damping times 1 + FRACTION{scope}")
+
+
+def _perturbations(args) -> dict:
+    return {k: v for k, v in (("delay", args.delay), ("noise", args.noise), ("model_error", args.model_error))
+            if v is not None}
 
 
 def _fail(message: str) -> int:
@@ -77,6 +99,8 @@ def _table(report: dict) -> str:
              f"law       {report['law']}  {law_params}".rstrip(),
              f"backend   {report['backend']}",
              f"run       {meta.get('steps')} steps of {meta.get('dt')} s, plant {plant}",
+             *([f"perturbed {' '.join(f'{k}={v}' for k, v in meta['perturbation'].items())}"]
+               if "perturbation" in meta else []),
              "", "metric".ljust(width) + "  " + "value".rjust(10) + "  " + "unit".ljust(uw) + "  meaning"]
     indent = width + 10 + uw + 6
     for k, v in report["metrics"].items():  # meanings wrap within 120 columns
@@ -107,6 +131,7 @@ def _run(args) -> int:
     for key, value in (("duration", args.duration), ("seed", args.seed), ("plant_kind", args.plant)):
         if value is not None:
             options[key] = value
+    options.update(_perturbations(args))
     try:
         sf.scenarios.get(args.scenario, **options)  # validate the options before the run
     except (ValueError, ImportError) as exc:
@@ -149,6 +174,18 @@ def _bench(args) -> int:
         return _fail(f"--jobs must be >= 1, got {args.jobs}")
     if args.plots and not args.out:
         return _fail("--plots needs --out DIR (the figures are written there)")
+    if args.episodes is not None and args.episodes < 1:
+        return _fail(f"--episodes must be >= 1, got {args.episodes}")
+    if args.per_episode and args.episodes is None:
+        return _fail("--per-episode needs --episodes N")
+    perturbation = _perturbations(args)
+    if perturbation:
+        from .perturbations import Perturbation
+
+        try:
+            Perturbation(**perturbation)
+        except ValueError as exc:
+            return _fail(str(exc))
     try:
         suite = bench.suite(args.suite)
         scen, laws, backends = bench.resolve(suite, args.scenario, args.law, args.backend)
@@ -163,17 +200,21 @@ def _bench(args) -> int:
             skipped.append(f"{name} ({why})")
             print(f"safetyfilter bench: skipping {name}: {why}", file=sys.stderr)
     duration = args.duration if args.duration is not None else suite.duration
-    cases = bench.expand(runnable, laws, backends)
-    jobs = min(args.jobs, max(1, len(cases)))
-    bar, progress = bench.progress_bar(len(cases))
+    perturbations = [perturbation] if perturbation else suite.perturbations
+    episodes = args.episodes if args.episodes is not None else suite.episodes
+    cases = bench.expand(runnable, laws, backends, perturbations, None if args.duration is not None
+                         else suite.durations)
+    runs = len(cases) * (episodes or 1)
+    jobs = min(args.jobs, max(1, runs))
+    bar, progress = bench.progress_bar(runs)
     t0 = time.perf_counter()
     if bar is not None:
         with bar:
-            rows = bench.run_grid(cases, jobs, args.seed, duration, progress)
+            rows = bench.run_grid(cases, jobs, args.seed, duration, progress, episodes)
     else:
-        rows = bench.run_grid(cases, jobs, args.seed, duration)
-    head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped)
-    print(bench.render(rows, head, args.format), end="")
+        rows = bench.run_grid(cases, jobs, args.seed, duration, episodes=episodes)
+    head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped, episodes)
+    print(bench.render(rows, head, args.format, per_episode=args.per_episode), end="")
     if args.out:
         name = args.name or (args.suite if not (args.scenario or args.law or args.backend) else "bench")
         paths = bench.write_outputs(rows, head, args.out, name)

@@ -14,13 +14,23 @@ from .laws import LAW_NAMES
 
 @dataclass(frozen=True)
 class Suite:
-    """A named selection for the benchmark grid (``None``: everything available on this install)."""
+    """A named selection for the benchmark grid (``None``: everything available on this install).
+
+    ``perturbations``: per law and backend, the runs' perturbations (dicts of ``delay``, ``noise``,
+    ``model_error``; ``{}`` the plain run; :mod:`safetyfilter.perturbations`), or ``None`` for plain runs only;
+    ``episodes``: seeded episodes per cell (:mod:`safetyfilter.episodes`), or ``None`` for one plain run;
+    ``durations``: simulated seconds per scenario (``duration`` applies to the others; ``--duration`` wins
+    over both).
+    """
 
     description: str
     scenarios: tuple[str, ...] | None = None
     laws: tuple[str, ...] = LAW_NAMES
     backends: tuple[str, ...] | None = None
     duration: float | None = None
+    perturbations: tuple[dict, ...] | None = None
+    episodes: int | None = None
+    durations: dict[str, float] | None = None
 
 
 SUITES: dict[str, Suite] = {
