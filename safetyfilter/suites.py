@@ -1,5 +1,6 @@
 """Benchmark suites: which scenarios, laws and backends ``safetyfilter bench`` runs.
 
+``families`` (docs/families.md) compares the laws under perturbations over seeded episodes.
 The CLI's default is :data:`SUITES["default"]`: every registered scenario, the four laws, and the analytic
 backend beside every installed ``qp:*`` solver (``cvxpy:*`` only when asked: it is slow). ``None`` in a field
 means "all available here". ``benchmarks/README.md`` points here.
@@ -33,10 +34,31 @@ class Suite:
     durations: dict[str, float] | None = None
 
 
+FAMILY_LAWS = ("conventional", "reduced", "discrete", "ecbf", "dcbf")
+"""The laws the ``families`` suite compares: invariance control (the seed's conventional (13), the chattering
+reduction, its discrete variant) and the control barrier functions (exponential and discrete-time)."""
+
+FAMILY_NOISE = 1e-3
+"""The ``families`` suite's measurement noise: 1 mm on positions, 1 mrad on orientation (and on the Panda's joint
+angles), 10 mm/s and 10 mrad/s on velocities (:data:`~safetyfilter.perturbations.NOISE_SCALE`)."""
+
+FAMILY_PERTURBATIONS = ({}, {"delay": 2}, {"noise": FAMILY_NOISE}, {"model_error": 0.2})
+"""The ``families`` suite's perturbations: none, the command 2 steps (2 ms) late, 1 mm noise, the robot's masses,
+inertias and damping 20 % above the controller's."""
+
+FAMILY_EPISODES = 10
+"""Episodes per cell of the ``families`` suite: the 95 % intervals of the laws' chattering and overshoot separate
+where the laws differ, and the 400 runs take about 5 minutes with ``--jobs 2``."""
+
 SUITES: dict[str, Suite] = {
     "default": Suite("every registered scenario x the four laws x analytic and every installed qp:* solver"),
     "laws": Suite("the seed's scenarios x the four laws, analytic backend", ("paper-sim", "paper-exp", "corner"),
                   backends=("analytic",)),
     "quick": Suite("a one-second smoke run: paper-sim and corner, conventional and reduced, analytic and daqp",
                    ("paper-sim", "corner"), ("conventional", "reduced"), ("analytic", "qp:daqp"), duration=1.0),
+    "families": Suite("which law under which perturbation: paper-exp and panda-box x conventional, reduced, "
+                      "discrete, ecbf, dcbf x none, delay 2, noise 1 mm, model error 20 %, qp:daqp, "
+                      f"{FAMILY_EPISODES} episodes per cell", ("paper-exp", "panda-box"), FAMILY_LAWS,
+                      ("qp:daqp",), perturbations=FAMILY_PERTURBATIONS, episodes=FAMILY_EPISODES,
+                      durations={"paper-exp": 6.0, "panda-box": 5.0}),
 }

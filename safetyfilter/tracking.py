@@ -139,9 +139,12 @@ class StiffCartesianPlant(Plant):
         np.subtract(sp.position, s.position, out=e[:3])
         dw, dx, dy, dz = sp.quaternion.tolist()
         qw, qx, qy, qz = s.quaternion.tolist()
-        k = 2.0 if dw * qw + dx * qx + dy * qy + dz * qz >= 0.0 else -2.0  # the shortest way round
-        e[3:] = (k * (-dw * qx + dx * qw - dy * qz + dz * qy), k * (-dw * qy + dx * qz + dy * qw - dz * qx),
-                 k * (-dw * qz - dx * qy + dy * qx + dz * qw))
+        if (dw, dx, dy, dz) == (qw, qx, qy, qz):  # exactly zero: the products below would leave round-off
+            e[3:] = 0.0
+        else:
+            k = 2.0 if dw * qw + dx * qx + dy * qy + dz * qz >= 0.0 else -2.0  # the shortest way round
+            e[3:] = (k * (-dw * qx + dx * qw - dy * qz + dz * qy), k * (-dw * qy + dx * qz + dy * qw - dz * qx),
+                     k * (-dw * qz - dx * qy + dy * qx + dz * qw))
         e *= self.kp
         np.subtract(sp.twist, s.twist, out=a)
         a *= self.kd

@@ -98,7 +98,8 @@ def test_noise_reaches_the_filter_and_the_nominal_only(law, sigma, seed):
         if k % 50 == 0:
             assert np.allclose(res.u, traj.u[k], rtol=1e-9, atol=1e-9), k  # so did the filter
             assert np.allclose(res.h, traj.h_seen[k], rtol=0, atol=1e-12)
-            assert np.allclose(sc.constraints.evaluate_state(sc.system, true).h, traj.h[k], rtol=0, atol=1e-12)  # h: the true rows
+            true_h = sc.constraints.evaluate_state(sc.system, true).h
+            assert np.allclose(true_h, traj.h[k], rtol=0, atol=1e-12)  # h: the rows on the true state
             if k + 1 < traj.steps:  # the truth integrates the filter's command without noise
                 nxt = system.step(true, traj.u[k])
                 assert np.array_equal(nxt.position, traj.desired["position"][k + 1])
@@ -113,7 +114,8 @@ def test_noise_scaling_per_field():
     assert np.allclose(noise.samples["quaternion"].std(axis=0), pt.ORIENTATION_SCALE * sigma, rtol=0.03)
     assert np.allclose(np.linalg.norm(noise.rotations, axis=1), 1.0, atol=1e-15)
     # the measured orientation is rotated by the drawn rotation vector: angle |r| from the truth
-    x = sf.CartesianState([0.5, 0.2, 0.1], quaternion=np.array([0.9, 0.1, -0.3, 0.2]) / np.linalg.norm([0.9, 0.1, -0.3, 0.2]))
+    q = np.array([0.9, 0.1, -0.3, 0.2])
+    x = sf.CartesianState([0.5, 0.2, 0.1], quaternion=q / np.linalg.norm(q))
     seen = noise.measure(5, x)
     angle = 2 * np.arccos(min(1.0, abs(float(seen.quaternion @ x.quaternion))))
     assert np.isclose(angle, np.linalg.norm(noise.samples["quaternion"][5]), rtol=1e-6)
