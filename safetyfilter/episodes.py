@@ -81,7 +81,7 @@ def _numeric(v) -> bool:
 
 
 def summarize(rows: Sequence[dict]) -> dict:
-    """One cell's summary of its episodes' rows (as :func:`~safetyfilter.bench.run_cell` makes them).
+    """One cell's summary of its episodes' rows (as ``safetyfilter.bench.run_cell`` makes them).
 
     Parameters
     ----------
@@ -163,7 +163,7 @@ def run_episodes(scenario: str, law: str, backend: str, episodes: int, seed: int
 
     Returns
     -------
-    One row per episode (:func:`~safetyfilter.bench.run_cell`'s, with ``episode``, ``seed`` and ``wall_s``).
+    One row per episode (``safetyfilter.bench.run_cell``'s, with ``episode``, ``seed`` and ``wall_s``).
 
     Raises
     ------

@@ -23,7 +23,7 @@ class StiffCartesianPlant(Plant):
     human wrench, saturated actuators, and the desired trajectory's own integrator.
 
     Per step, with the desired state ``x_k`` at the start of the step as setpoint (kept from the previous call,
-    from :meth:`reset` on the first), the step's desired acceleration ``u_k``, the actual state ``(p, q, v, w)``
+    from ``reset`` on the first), the step's desired acceleration ``u_k``, the actual state ``(p, q, v, w)``
     and the human wrench ``f_h = [f; tau]``::
 
         a_cmd = u_k + K e + D (twist_d - twist)           e = [p_d - p; 2 sign(eta) eps of q_d * conj(q)]
