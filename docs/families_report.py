@@ -23,8 +23,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import safetyfilter as sf  # noqa: E402
-from safetyfilter import bench  # noqa: E402
-from safetyfilter.report import format_value  # noqa: E402
+from safetyfilter.harness import bench  # noqa: E402
+from safetyfilter.harness.report import format_value  # noqa: E402
 
 FIGURES = ROOT / "docs" / "figures"
 PAGE = ROOT / "docs" / "families.md"
@@ -66,6 +66,35 @@ def tables(rows: list[dict]) -> str:
         out += [f"| {r['law']} | {r['perturbation']} | " + " | ".join(cell(r, k) for k in keys) + " |" for r in mine]
         errors = [f"{r['law']} {r['perturbation']}: {r['error']}" for r in mine if r["error"]]
         out += [""] + ([f"Errors: {'; '.join(errors)}", ""] if errors else [])
+    return "\n".join(out)
+
+
+def paired(rows: list[dict], reference: str = "reduced", keys=("switches", "overshoot_pos_mm",
+                                                                 "overshoot_actual_pos_mm")) -> str:
+    """Per scenario and perturbation, each law minus ``reference`` on the same episodes (same seeds, so the
+    person's pushes cancel): mean difference ± 95 % Student-t half-width of the paired differences."""
+    from safetyfilter.harness.episodes import confidence95
+
+    out = []
+    for scenario in dict.fromkeys(r["scenario"] for r in rows):
+        mine = [r for r in rows if r["scenario"] == scenario]
+        ref = {r["perturbation"]: r for r in mine if r["law"] == reference}
+        if not ref:
+            continue
+        out += [f"### {scenario}: law minus {reference}, paired by episode", "",
+                "| law | perturbation | " + " | ".join(keys) + " |", "| --- | --- |" + " ---: |" * len(keys)]
+        for r in mine:
+            base = ref.get(r["perturbation"])
+            if r["law"] == reference or base is None:
+                continue
+            cells = []
+            for k in keys:
+                a = [e.get(k, np.nan) for e in r["episodes"]]
+                b = [e.get(k, np.nan) for e in base["episodes"]]
+                mean, ci = confidence95(np.subtract(a, b, dtype=float))
+                cells.append(format_value(mean) + ("" if np.isnan(ci) else f" ± {format_value(ci)}"))
+            out.append(f"| {r['law']} | {r['perturbation']} | " + " | ".join(cells) + " |")
+        out.append("")
     return "\n".join(out)
 
 
@@ -160,7 +189,8 @@ def main() -> int:
     text = PAGE.read_text()
     runs = len(rows) * rows[0]["n_episodes"]
     text = replace_block(text, "tables", f"Measured {head['date']} on {head['machine']}: {runs} runs in "
-                                         f"{wall:.0f} s with --jobs {args.jobs}.\n\n" + tables(rows))
+                                         f"{wall:.0f} s with --jobs {args.jobs}.\n\n" + tables(rows)
+                         + "\n" + paired(rows))
     text = replace_block(text, "stiff", f"{args.stiff_seeds} episodes (seeds 0-{args.stiff_seeds - 1}) per law, "
                                         f"6 s each, qp:daqp ({stiff_wall:.0f} s):\n\n" + stiff)
     PAGE.write_text(text)

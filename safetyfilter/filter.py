@@ -9,14 +9,15 @@ from collections.abc import Iterable
 import numpy as np
 
 from .backends.analytic import AnalyticBackend, _BoundAnalytic
-from .backends.base import Backend, Problem, Status
+from .backends.base import Backend, BoundBackend
 from .backends.qp import _BoundQP
 from .braking import check_constant_rows, out_of_reach_detail
 from .constraints.base import Constraint
 from .constraints.set import ConstraintSet
 from .errors import ConfigurationError, StateError
 from .fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS
-from .laws import InvarianceLaw, Law, LawResult
+from .laws import InvarianceLaw, Law
+from .problem import LawResult, Problem, Status
 from .systems.cartesian import CartesianSystem
 
 _DT_RTOL = 1e-9
@@ -72,7 +73,19 @@ class FilterResult:
 
     @classmethod
     def empty(cls, m: int, nu: int) -> FilterResult:
-        """``FilterResult(m, nu)``: an empty result to pass as ``step(..., out=)``."""
+        """``FilterResult(m, nu)``: an empty result to pass as ``step(..., out=)``.
+
+        Parameters
+        ----------
+        m : int
+            Number of rows.
+        nu : int
+            Number of inputs.
+
+        Returns
+        -------
+        safetyfilter.FilterResult
+        """
         return cls(m, nu)
 
     @classmethod
@@ -88,7 +101,12 @@ class FilterResult:
         return (self._buf.shape[0] - 8 * self._sl[-1].stop) // len(ROW_FLAGS), self._sl[0].stop
 
     def copy(self) -> FilterResult:
-        """An independent copy (arrays and scalars)."""
+        """An independent copy (arrays and scalars).
+
+        Returns
+        -------
+        safetyfilter.FilterResult
+        """
         return FilterResult._wrap(self._buf.copy(), self._sl, self.status, self.solve_time, self.detail,
                                   self.violation)
 
@@ -192,6 +210,29 @@ class SafetyFilter:
     on a system built without ``dt``), the closed-form correction (14) over the active rows (what
     :class:`AnalyticBackend` computes; finite for the finite rows the filter has checked), or ``u = 0`` if
     even that is not finite.
+
+    Parameters
+    ----------
+    constraints : safetyfilter.ConstraintSet, safetyfilter.Constraint or iterable of safetyfilter.Constraint
+        The rows to keep.
+    law : safetyfilter.laws.Law, optional
+        Default :class:`~safetyfilter.InvarianceLaw`.
+    backend : safetyfilter.backends.Backend, optional
+        Default :class:`~safetyfilter.AnalyticBackend`.
+    system : optional
+        A :class:`~safetyfilter.CartesianSystem` (default, with the law's ``dt``) or a
+        :class:`~safetyfilter.Manipulator`.
+    check_braking : bool
+        Refuse constant rows the input bounds cannot brake (see above).
+
+    Raises
+    ------
+    TypeError
+        ``law`` not a :class:`~safetyfilter.laws.Law`, ``backend`` not a :class:`~safetyfilter.backends.Backend`,
+        ``check_braking`` not a bool, or bad constraints (see :class:`~safetyfilter.ConstraintSet`).
+    safetyfilter.ConfigurationError
+        Joint-space rows on a system without joints, a law ``dt`` that differs from the system's, or (with
+        ``check_braking``) a constant row whose ``gamma`` the input bounds cannot deliver.
     """
 
     def __init__(self, constraints: ConstraintSet | Iterable[Constraint] | Constraint, law: Law | None = None,
@@ -261,12 +302,30 @@ class SafetyFilter:
         return getattr(self.system, "dt", None)
 
     @property
+    def bound_backend(self) -> BoundBackend:
+        """The backend compiled for this filter (``backend.bind(m, nu)``), for inspection.
+
+        After a step it holds what the backend reported (``detail``, ``violation``, ``slack``) and, for a QP
+        backend, its solver adapter (``solver``). The filter owns it: do not step or modify it.
+
+        Returns
+        -------
+        safetyfilter.backends.BoundBackend
+        """
+        return self._solver
+
+    @property
     def input_bounds(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         """``(u_min, u_max)`` (nu,) the backend enforces, or ``(None, None)`` (e.g. the analytic backend)."""
         return self._solver.u_min, self._solver.u_max
 
     def new_result(self) -> FilterResult:
-        """An empty result of this filter's size, to fill with ``step(state, u_nom, out=result)``."""
+        """An empty result of this filter's size, to fill with ``step(state, u_nom, out=result)``.
+
+        Returns
+        -------
+        safetyfilter.FilterResult
+        """
         return FilterResult(self.constraints.size, self.input_dim)
 
     def step(self, state, u_nom, out: FilterResult | None = None) -> FilterResult:
@@ -395,7 +454,8 @@ class SafetyFilter:
 
     def _refuse_nonfinite(self, rows, where: str) -> None:
         """Name the culprit: u_nom, the rows whose own values are not finite, or the rows whose products
-        overflow (recomputed here, in the error path only)."""
+        overflow (recomputed here, in the error path only). Returns if every value is finite after all (the
+        check's dot product of large values overflowed)."""
         if not np.isfinite(self._u_nom).all():
             raise StateError(f"u_nom contains NaN or inf: {self._u_nom.tolist()}")
         labels = self.constraints.labels
@@ -412,10 +472,14 @@ class SafetyFilter:
             phi = self._work.phi
         if where == "z_nom":
             bad = ~np.isfinite(z)
+            if not bad.any():
+                return  # only the dot product of the finiteness check overflowed: large, finite values
             raise StateError(f"z_nom = A u_nom + b overflows on the rows {names(bad)} (largest |u_nom| "
                              f"{float(np.abs(self._u_nom).max()):.3g}, largest |A| on them "
                              f"{float(np.abs(rows.A[bad]).max()):.3g}): u_nom or the state is out of range")
         bad = ~np.isfinite(phi)
+        if not bad.any():
+            return  # large, finite values (the check's dot product overflowed)
         raise StateError(f"the law's Phi overflows on the rows {names(bad)} (h {rows.h[bad].tolist()}, hdot "
                          f"{rows.hdot[bad].tolist()}): the state is out of range")
 
@@ -482,7 +546,21 @@ _TRUSTED = (_BoundAnalytic, _BoundQP)
 
 
 def check_dt(law: Law, dt: float | None, what: str) -> None:
-    """Refuse a law whose ``dt`` differs from the integrator's step ``dt``."""
+    """Refuse a law whose ``dt`` differs from the integrator's step ``dt``.
+
+    Parameters
+    ----------
+    law : safetyfilter.laws.Law
+    dt : float or None
+        The integrator's step (``None``: nothing to compare).
+    what : str
+        What ``dt`` is, for the message (e.g. ``"the system's dt"``).
+
+    Raises
+    ------
+    safetyfilter.ConfigurationError
+        Both steps given and not equal (to a relative 1e-9).
+    """
     if law.dt is None or dt is None:
         return
     if not math.isclose(law.dt, dt, rel_tol=_DT_RTOL, abs_tol=0.0):

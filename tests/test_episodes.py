@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy import stats
 
-from safetyfilter import bench, cli, episodes
+from safetyfilter.harness import bench, cli, episodes
 
 FINITE = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 

@@ -2,7 +2,7 @@
 
 import json
 
-from safetyfilter import bench, cli, suites
+from safetyfilter.harness import bench, cli, suites
 
 
 def test_the_suite_is_the_issue_grid():

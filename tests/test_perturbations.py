@@ -9,8 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import safetyfilter as sf
-from safetyfilter import perturbations as pt
 from safetyfilter.errors import ConfigurationError
+from safetyfilter.harness import perturbations as pt
 
 ARRAYS = [f.name for f in dataclasses.fields(sf.Trajectory)
           if f.name not in ("step_ns", "meta", "constraints", "status_legend", "labels", "dt")]

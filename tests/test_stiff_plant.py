@@ -7,7 +7,7 @@ from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 
 import safetyfilter as sf
-from safetyfilter.tracking import StiffCartesianPlant
+from safetyfilter.harness.tracking import StiffCartesianPlant
 
 SAME = ("position", "quaternion", "twist")
 

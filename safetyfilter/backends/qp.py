@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 
+from .._validation import broadcast_to_inputs, input_bound, weight_matrix
 from ..errors import ConfigurationError
-from ..laws import LawResult
+from ..problem import LawResult
 from .adapter import QPSolver, make_solver
 from .analytic import MAX_ROUNDS, AnalyticBackend
 from .base import Backend, BoundBackend, Problem, Status
@@ -54,7 +55,7 @@ class QPBackend(Backend):
     ProxQP sometimes do not converge on it, and the step falls back. ``slack_penalty`` 1e4..1e6 is sensible.
 
     **Coupled rows**: every row with a bound is a row of the QP, not only the active ones: on inactive rows the
-    law's guard (see :class:`~safetyfilter.LawResult`), so that correcting one row never pushes another out of
+    law's guard (see :class:`~safetyfilter.laws.LawResult`), so that correcting one row never pushes another out of
     its kernel. With the discrete law, linear rows then never penetrate while the QP is feasible.
 
     **Outside the set** (some row has ``h > 1e-9``, status ``recovering``): when the hard problem is infeasible
@@ -87,6 +88,34 @@ class QPBackend(Backend):
     or a symmetric positive-definite (nu, nu) matrix. ``settings``: overrides of the solver's settings (see
     the solver table; loosening them is how to *see* ``inaccurate``); a name the solver does not have is refused
     (ConfigurationError listing the valid ones, read from the solver's own settings object).
+
+    Parameters
+    ----------
+    solver : str
+        The solver (``safetyfilter.backends.SOLVERS``: ``daqp``, ``proxqp``, ``osqp``, ...).
+    mode : str
+        ``"inequality"`` (default) or ``"equality"`` (see above).
+    u_min, u_max : float or array_like, optional
+        Input bounds, scalar or (nu,); ``-inf`` / ``+inf`` leave an input open on that side.
+    weight : float or array_like, optional
+        ``W``: a positive scalar or vector (diagonal) or a symmetric positive definite matrix; default ``I``.
+    slack_penalty : float, optional
+        ``rho`` (> 0) of the slack; ``None``: no slack (inequality mode only).
+    settings : dict, optional
+        Solver settings on top of the table's (unknown names are refused).
+    check_tol : float
+        The tolerance (> 0) of the check of every solution against its rows and bounds.
+
+    Raises
+    ------
+    safetyfilter.ConfigurationError
+        An unknown ``solver``, ``mode`` or setting; bounds with NaN, of different shapes, with ``u_min > u_max``
+        or an infinity on the wrong side; a bad ``weight``; ``slack_penalty`` or ``check_tol`` not > 0; slack in
+        equality mode.
+    safetyfilter.SolverNotInstalledError
+        A known solver whose package is not installed.
+    TypeError
+        ``settings`` not a dict; bounds or weight that are not numbers.
     """
 
     family = "qp"
@@ -99,8 +128,8 @@ class QPBackend(Backend):
         if mode not in MODES:
             raise ConfigurationError(f"mode must be one of {MODES}, got {mode!r}")
         self.mode = mode
-        self.u_min = _bound(u_min, "u_min", -1.0)
-        self.u_max = _bound(u_max, "u_max", 1.0)
+        self.u_min = input_bound(u_min, "u_min", -1.0)
+        self.u_max = input_bound(u_max, "u_max", 1.0)
         if self.u_min is not None and self.u_max is not None:
             try:
                 bad = np.broadcast_arrays(self.u_min, self.u_max)
@@ -110,7 +139,7 @@ class QPBackend(Backend):
             if (bad[0] > bad[1]).any():
                 raise ConfigurationError(f"u_min must be <= u_max, got u_min={self.u_min.tolist()}, "
                                  f"u_max={self.u_max.tolist()}")
-        self.weight = _weight(weight)
+        self.weight = weight_matrix(weight)
         if slack_penalty is not None:
             slack_penalty = float(slack_penalty)
             if not math.isfinite(slack_penalty) or slack_penalty <= 0:
@@ -152,8 +181,8 @@ class QPBackend(Backend):
         """Bounds broadcast to (nu,) (``None`` if every entry is infinite) and the Hessian ``W`` (nu, nu)."""
         lo = hi = None
         if self.u_min is not None or self.u_max is not None:
-            lo = _broadcast(self.u_min, nu, "u_min", -np.inf)
-            hi = _broadcast(self.u_max, nu, "u_max", np.inf)
+            lo = broadcast_to_inputs(self.u_min, nu, "u_min", -np.inf)
+            hi = broadcast_to_inputs(self.u_max, nu, "u_max", np.inf)
             if not (np.isfinite(lo).any() or np.isfinite(hi).any()):
                 lo = hi = None
         W = self.weight
@@ -162,7 +191,7 @@ class QPBackend(Backend):
         elif W.ndim == 0:
             H = float(W) * np.eye(nu)
         elif W.ndim == 1:
-            H = np.diag(_broadcast(W, nu, "weight", 1.0))
+            H = np.diag(broadcast_to_inputs(W, nu, "weight", 1.0))
         else:
             if W.shape != (nu, nu):
                 raise ConfigurationError(f"weight must be a scalar, shape ({nu},) or ({nu}, {nu}), got {W.shape}")
@@ -547,54 +576,3 @@ def _not_a_solution(x, nu: int) -> str:
     what = type(x).__name__ + ("" if shape is None else f" of shape {shape}, dtype {dtype}")
     return f"the solver returned a {what}, not a float64 array of shape ({nu},)"
 
-
-def _bound(value, name: str, sign: float) -> np.ndarray | None:
-    """``u_min``/``u_max``: None, a scalar or a 1-D array; NaN refused, and the infinity on the wrong side."""
-    if value is None:
-        return None
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be a number or an array of numbers, got {value!r}") from exc
-    if arr.ndim > 1:
-        raise ConfigurationError(f"{name} must be a scalar or 1-D, got shape {arr.shape}")
-    if np.isnan(arr).any():
-        raise ConfigurationError(f"{name} contains NaN")
-    if (arr == -sign * np.inf).any():
-        raise ConfigurationError(f"{name} may not be {'+' if sign < 0 else '-'}inf (that would leave no admissible "
-                                 "input)")
-    return arr
-
-
-def _weight(value) -> np.ndarray | None:
-    if value is None:
-        return None
-    try:
-        W = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"weight must be a number or an array of numbers, got {value!r}") from exc
-    if not np.isfinite(W).all():
-        raise ConfigurationError("weight contains NaN or inf")
-    if W.ndim <= 1:
-        if (W <= 0).any():
-            raise ConfigurationError(f"weight must be > 0 (a diagonal W), got {W.tolist()}")
-        return W
-    if W.ndim != 2 or W.shape[0] != W.shape[1]:
-        raise ConfigurationError(f"weight must be a scalar, a vector or a square matrix, got shape {W.shape}")
-    if not np.allclose(W, W.T, rtol=1e-12, atol=1e-12 * np.abs(W).max()):
-        raise ConfigurationError("weight must be symmetric")
-    try:
-        np.linalg.cholesky(W)
-    except np.linalg.LinAlgError:
-        raise ConfigurationError("weight must be positive definite") from None
-    return W
-
-
-def _broadcast(value: np.ndarray | None, nu: int, name: str, default: float) -> np.ndarray:
-    if value is None:
-        return np.full(nu, default)
-    if value.ndim == 0:
-        return np.full(nu, float(value))
-    if value.shape != (nu,):
-        raise ConfigurationError(f"{name} must be a scalar or have shape ({nu},) (the input size), got {value.shape}")
-    return value.astype(float, copy=True)

@@ -7,8 +7,9 @@ import math
 
 import numpy as np
 
-from .._validation import as_gamma, unit_vector
+from .._validation import as_gamma, as_poses, unit_vector
 from .base import Constraint
+from .batch import rotate_batch
 
 _DEGENERATE = 1e-9
 
@@ -59,7 +60,7 @@ class OrientationCone(Constraint):
     *What holds* (tested): from a state with ``Phi <= 0`` on both rows (each law's own ``Phi``), spins
     through the axis or past it at up to about 0.4 times the start's angle, up to 15 rad/s with one step
     sweeping at most half the zone (``T |w| <= z / 2``), stay within the largest Euler penetration bound of the
-    two rows (:func:`safetyfilter.metrics.penetration_bound`, whose curvature term takes the recorded ``b``),
+    two rows (:func:`safetyfilter.harness.metrics.penetration_bound`, whose curvature term takes the recorded ``b``),
     for the laws ``conventional``, ``reduced`` and ``discrete`` with the analytic backend and ``qp:daqp``.
 
     *What does not.* (i) Faster spins (``T |w|`` near ``z`` or more): the body crosses the zone in a step or
@@ -74,8 +75,10 @@ class OrientationCone(Constraint):
     correction (the curvature over the gradient) is large; they mostly stop the spin within the zone, but with
     ``T |w|`` above about ``z / 5`` the corrections can overshoot, reverse the spin and grow from step to step
     (with unbounded inputs the run diverges). Give the actuators' bounds to the backend. (iv) ``alpha = pi``
-    (deep violation): no corrective direction exists; gradient and curvature are set to zero there
-    (``s < 1e-9``). At the axis (inside the zone) they are exact.
+    (deep violation, ``s < 1e-9``): every rotation across ``r`` turns the axis back in, and the rows take a
+    fixed one, ``n = r x e_k / |r x e_k|`` with ``e_k`` the world axis least aligned with ``r`` (one-sided: at
+    ``pi`` the angle is at its maximum), so recovery from ``pi`` has a direction. At the axis (inside the zone)
+    gradient and curvature are exact.
 
     Parameters
     ----------
@@ -92,7 +95,7 @@ class OrientationCone(Constraint):
         ``True`` (default): the two regularized rows, safe through the axis. ``False``: the seed's single row,
         to reproduce the seed's figures.
     axis_zone:
-        ``z``, the radius of the zone around the axis, in (0, max_angle / 2] rad; default ``max_angle / 4``.
+        ``z``, the radius of the zone around the axis, in (0, max_angle / 2] rad; default ``max_angle / 2``.
         Only with ``through_axis=True``.
 
     Raises
@@ -118,7 +121,7 @@ class OrientationCone(Constraint):
         if axis_zone is not None and not self.through_axis:
             raise ValueError(f"{name}: axis_zone applies to through_axis=True only (the seed's row has no zone)")
         if self.through_axis:
-            zone = 0.25 * max_angle if axis_zone is None else float(axis_zone)
+            zone = 0.5 * max_angle if axis_zone is None else float(axis_zone)
             if not (0.0 < zone <= 0.5 * max_angle):
                 raise ValueError(f"{name}: axis_zone must be in (0, max_angle / 2] = (0, {0.5 * max_angle:g}] rad, "
                                  f"got {axis_zone!r}")
@@ -126,6 +129,9 @@ class OrientationCone(Constraint):
         else:
             self.axis_zone = 0.0
         self._axis, self._reference = tuple(self.axis.tolist()), tuple(self.reference.tolist())
+        e_k = np.eye(3)[int(np.argmin(np.abs(self.reference)))]
+        across = np.cross(self.reference, e_k)
+        self._across = tuple((across / np.linalg.norm(across)).tolist())  # a direction at alpha = pi
         g = as_gamma(gamma, f"{name}: gamma", 1)
         if self.through_axis:
             super().__init__(2, np.repeat(g, 2), 2, ["angle", "far"], name)
@@ -133,17 +139,70 @@ class OrientationCone(Constraint):
             super().__init__(1, g, 2, ["angle"], name)
 
     def angle(self, rotation: np.ndarray) -> float:
-        """``alpha`` for a rotation matrix (not on the hot path)."""
+        """``alpha`` for a rotation matrix (not on the hot path).
+
+        Parameters
+        ----------
+        rotation : numpy.ndarray
+            The frame rotation (3, 3).
+
+        Returns
+        -------
+        float
+            The angle (rad) between the rotated axis and the reference.
+        """
         y = rotation @ self.axis
         return math.atan2(float(np.linalg.norm(np.cross(self.reference, y))), float(self.reference @ y))
 
     def regularized(self, alpha):
-        """``f(alpha)`` of the rows (``alpha`` itself for the seed form): ``h = f(alpha) - max_angle``."""
+        """``f(alpha)`` of the rows (``alpha`` itself for the seed form): ``h = f(alpha) - max_angle``.
+
+        Parameters
+        ----------
+        alpha : float or array_like
+            Angles (rad).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``f(alpha)``, the shape of ``alpha``.
+        """
         alpha = np.asarray(alpha, dtype=float)
         z = self.axis_zone
         if z == 0.0:
             return alpha
         return np.where(alpha < z, (alpha * alpha + z * z) / (2.0 * z), alpha)
+
+    def values_along(self, positions, quaternions) -> np.ndarray:
+        """``h`` of both forms at every pose, vectorized over poses (see
+        :meth:`~safetyfilter.Constraint.values_along`).
+
+        Parameters
+        ----------
+        positions : numpy.ndarray
+            Frame positions (N, 3).
+        quaternions : numpy.ndarray
+            Frame orientations ``(w, x, y, z)`` (N, 4).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``h`` (N, size).
+
+        Raises
+        ------
+        ValueError
+            Poses of the wrong shape, of different lengths, or not finite.
+        """
+        _, Q = as_poses(positions, quaternions)
+        y = rotate_batch(Q, self.axis)
+        s = np.linalg.norm(np.cross(self.reference, y), axis=1)
+        f = self.regularized(np.arctan2(s, y @ self.reference))
+        out = np.empty((Q.shape[0], self.size))
+        out[:, 0] = f - self.max_angle
+        if self.through_axis:  # the far row
+            out[:, 1] = -f - self.max_angle + 2.0 * self.axis_zone
+        return out
 
     def evaluate(self, kin, h, hdot, G, c) -> None:
         # Scalar arithmetic: one row of 3-vectors is faster in floats than in numpy calls.
@@ -167,6 +226,12 @@ class OrientationCone(Constraint):
         ux, uy, uz = wy * yz - wz * yy, wz * yx - wx * yz, wx * yy - wy * yx
         dx, dy, dz = ry * uz - rz * uy, rz * ux - rx * uz, rx * uy - ry * ux
         wd = wx * dx + wy * dy + wz * dz
+        if s < _DEGENERATE and not inside and alpha > 1.0:
+            # alpha = pi: every rotation about an axis across r turns y back in; take a fixed one (the law asks
+            # for z < 0, i.e. an angular acceleration about -n, which lowers alpha whatever n is): recovery has a
+            # direction. (At pi itself alpha is at its maximum: a one-sided choice, not a derivative.)
+            cx, cy, cz = self._across
+            s = 1.0
         if s < _DEGENERATE:
             hdot[:] = 0.0
             G[:, 3:] = 0.0

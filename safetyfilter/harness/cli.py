@@ -1,0 +1,317 @@
+"""The ``safetyfilter`` command."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import textwrap
+import time
+
+FORMATS = ("table", "json")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="safetyfilter", description="Safety filters for robots: benchmark and runs.")
+    p.add_argument("--version", action="store_true", help="print the version and exit")
+    sub = p.add_subparsers(dest="command")
+    bench = sub.add_parser(
+        "bench", help="run the benchmark grid: scenarios x laws x backends, one table",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="columns: the table and markdown formats print each column's unit and meaning under the table; "
+               "json is an\nobject {title, header, columns, rows} whose 'columns' holds the unit and meaning of "
+               "every key; csv\nnames the keys on its first line, and --out writes their units and meanings "
+               "beside it as\n<name>.columns.csv. The overshoot is reported per group of rows of one unit "
+               "(position rows in mm,\norientation and joint position rows in mrad, joint velocity rows in "
+               "mrad/s), each with its row.")
+    bench.add_argument("--suite", default="default", help="a named suite (default: default; see `list`)")
+    bench.add_argument("--scenario", action="append", help="a scenario to run (repeatable; default: the suite's)")
+    bench.add_argument("--law", action="append", help="a law to run (repeatable; default: the suite's)")
+    bench.add_argument("--backend", action="append",
+                       help="a backend to run (repeatable; default: analytic and every installed qp:* solver)")
+    bench.add_argument("--format", default="table", help="table, markdown, csv or json (default: table)")
+    bench.add_argument("--out", metavar="DIR", help="also write <name>.md, .csv, .columns.csv and .json into DIR")
+    bench.add_argument("--name", help="file name stem for --out (default: the suite's name)")
+    bench.add_argument("--plots", action="store_true",
+                       help="with --out: a figure per scenario comparing laws, with the first backend selected "
+                            "(overconstrained and saturation: a QP one)")
+    bench.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                       help="worker processes of a local Dask cluster (1: in this process; default: the cores); "
+                            "quote timings from --jobs 1")
+    bench.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                       help="run the grid on this existing Dask cluster instead")
+    bench.add_argument("--seed", type=int, help="seed of the scenarios' random parts")
+    bench.add_argument("--duration", type=float, help="simulated seconds per run (default: each scenario's)")
+    _perturbation_flags(bench, " of every cell (replaces the suite's perturbations)")
+    bench.add_argument("--episodes", type=int, metavar="N",
+                       help="N seeded episodes per cell (episode i: seed base + i); tables show mean ± 95%% CI, "
+                            "json/csv <metric>_mean and <metric>_ci95 (default: the suite's, else one plain run)")
+    bench.add_argument("--per-episode", action="store_true",
+                       help="with --episodes: the csv has one line per episode (json always lists them)")
+    from .sweep_command import add_parser as add_sweep
+
+    add_sweep(sub)
+    sub.add_parser("list", help="scenarios, laws, backends and the solvers installed here")
+    run = sub.add_parser("run", help="run one scenario with one law and backend; print its metrics")
+    run.add_argument("scenario", help="a registered scenario (paper-sim, paper-exp, corner, ...)")
+    run.add_argument("--law", default="reduced",
+                     help="conventional, reduced, reduced-paper or discrete (default: reduced)")
+    run.add_argument("--backend", default="analytic", help="analytic, qp:<solver>, ... (default: analytic)")
+    run.add_argument("--plot", metavar="FILE", help="save the run's figure (the seed's Figs. 4-9) to FILE")
+    run.add_argument("--format", default="table", help="table or json (default: table)")
+    run.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    run.add_argument("--seed", type=int, help="seed of the scenario's random parts (scenarios that have them)")
+    run.add_argument("--plant", help="tracking robot: pd, stiff or perfect (Cartesian scenarios), computed-torque or "
+                                     "perfect (panda-box); default: the scenario's")
+    _perturbation_flags(run, "")
+    return p
+
+
+def _perturbation_flags(parser: argparse.ArgumentParser, scope: str) -> None:
+    parser.add_argument("--delay", type=int, metavar="STEPS",
+                        help=f"the command reaches the integrator and the robot STEPS control periods late{scope}")
+    parser.add_argument("--noise", type=float, metavar="SIGMA",
+                        help=f"measurement noise{scope}: SIGMA m on positions, SIGMA rad on orientation and joint "
+                             "positions, 10 SIGMA on velocities (seeded)")
+    parser.add_argument("--model-error", type=float, metavar="FRACTION",
+                        help=f"the robot's masses, inertias and damping times 1 + FRACTION{scope}")
+
+
+def _perturbations(args) -> dict:
+    return {k: v for k, v in (("delay", args.delay), ("noise", args.noise), ("model_error", args.model_error))
+            if v is not None}
+
+
+def _fail(message: str) -> int:
+    print(f"safetyfilter: {message}", file=sys.stderr)
+    return 2
+
+
+def _format_value(v) -> str:
+    from .report import format_value
+
+    return format_value(v)
+
+
+def _table(report: dict) -> str:
+    meta = report["params"]
+    law_params = " ".join(f"{k}={v}" for k, v in meta.get("law_params_used", {}).items())
+    plant = meta.get("plant_params", {}).get("plant")
+    schema = report["schema"]
+    width = max(len(k) for k in report["metrics"])
+    units = {k: schema.get(k, {}).get("unit", "") for k in report["metrics"]}
+    uw = max(len(u) for u in units.values())
+    lines = [f"scenario  {report['scenario']}: {meta.get('description', '')}",
+             f"law       {report['law']}  {law_params}".rstrip(),
+             f"backend   {report['backend']}",
+             f"run       {meta.get('steps')} steps of {meta.get('dt')} s, plant {plant}",
+             *([f"perturbed {' '.join(f'{k}={v}' for k, v in meta['perturbation'].items())}"]
+               if "perturbation" in meta else []),
+             "", "metric".ljust(width) + "  " + "value".rjust(10) + "  " + "unit".ljust(uw) + "  meaning"]
+    indent = width + 10 + uw + 6
+    for k, v in report["metrics"].items():  # meanings wrap within 120 columns
+        meaning = textwrap.wrap(schema.get(k, {}).get("meaning", ""), 120 - indent) or [""]
+        lines.append(f"{k.ljust(width)}  {_format_value(v).rjust(10)}  {units[k].ljust(uw)}  {meaning[0]}".rstrip())
+        lines += [" " * indent + more for more in meaning[1:]]
+    lines += ["", f"{'row':14s} {'unit':>6s} {'overshoot':>11s} {'actual':>11s} {'bound':>11s} {'switches':>8s}"]
+    for label, r in report["rows"].items():
+        lines.append(f"{label:14s} {r['unit']:>6s} {r['overshoot']:11.3e} {r['overshoot_actual']:11.3e} "
+                     f"{r['bound']:11.3e} {r['switches']:8d}")
+    lines += ["", "per row, in the row's SI unit: overshoot = max(0, max h) of the desired (filtered) trajectory, "
+                  "actual = of the", "tracking robot's, bound = the Euler bound B on the desired one "
+                  "(metrics.penetration_bound), switches = flips of", "its 'correction binds' flag"]
+    return "\n".join(lines)
+
+
+def _run(args) -> int:
+    import safetyfilter as sf
+    from safetyfilter.harness import bench, metrics, report
+
+    if args.scenario not in sf.scenarios.names():
+        return _fail(f"unknown scenario {args.scenario!r}; choose one of {', '.join(sf.scenarios.names())}")
+    if args.law not in sf.LAW_NAMES:
+        return _fail(f"unknown law {args.law!r}; choose one of {', '.join(sf.LAW_NAMES)}")
+    if args.format not in FORMATS:
+        return _fail(f"unknown format {args.format!r}; choose one of {', '.join(FORMATS)}")
+    from . import preflight
+
+    try:  # before the run: a bad --plot path must not cost a simulation
+        preflight.duration(args.duration)
+        preflight.seed(args.seed)
+        if args.plot:
+            preflight.figure_file(args.plot)
+    except ValueError as exc:
+        return _fail(str(exc))
+    options = {}
+    for key, value in (("duration", args.duration), ("seed", args.seed), ("plant_kind", args.plant)):
+        if value is not None:
+            options[key] = value
+    options.update(_perturbations(args))
+    try:
+        sf.scenarios.get(args.scenario, **options)  # validate the options before the run
+    except (ValueError, ImportError) as exc:
+        return _fail(str(exc))
+    try:
+        sf.backend(args.backend)  # validate the name before the run
+    except (ValueError, TypeError, ImportError) as exc:
+        return _fail(f"backend {args.backend!r}: {exc}")
+    traj, cell = bench.run_cell(args.scenario, args.law, args.backend, options)
+    row_bound = metrics.trajectory_penetration_bound(traj)
+    per_row_switches = (traj.binding[1:] != traj.binding[:-1]).sum(axis=0)
+    units = [metrics.ROW_GROUPS[g][0] for g in metrics.row_groups(traj)]
+    rows = {lab: {"unit": unit, "overshoot": d, "overshoot_actual": a, "bound": float(bnd), "switches": int(s)}
+            for (lab, (d, a)), unit, bnd, s in zip(metrics.overshoot_by_row(traj).items(), units, row_bound,
+                                                   per_row_switches, strict=True)}
+    meta = dict(traj.meta)
+    meta["law_params_used"] = {k: meta[k] for k in ("n", "g", "gamma_min") if k in meta}
+    names = ("scenario", "law", "backend", "error", "overshoot_rows")
+    measured = {k: v for k, v in cell.items() if k not in names}
+    if args.plot:
+        from safetyfilter.harness.plotting import plot_run
+
+        plot_run(traj, args.plot)
+    if args.format == "json":
+        schema = bench.schema()
+        print(report.to_json({**{k: cell[k] for k in ("scenario", "law", "backend")}, **measured, "rows": rows,
+                              "params": meta, "columns": {k: schema[k] for k in measured if k in schema}}), end="")
+    else:
+        print(_table({"scenario": cell["scenario"], "law": args.law, "backend": args.backend, "metrics": measured,
+                      "rows": rows, "params": meta, "schema": bench.schema()}))
+    return 0
+
+
+def _bench(args) -> int:
+    from . import bench, report
+
+    if args.format not in report.FORMATS:
+        return _fail(f"unknown format {args.format!r}; choose one of {', '.join(report.FORMATS)}")
+    if args.jobs < 1:
+        return _fail(f"--jobs must be >= 1, got {args.jobs}")
+    if args.plots and not args.out:
+        return _fail("--plots needs --out DIR (the figures are written there)")
+    from . import preflight
+
+    stem = args.name or (args.suite if not (args.scenario or args.law or args.backend) else "bench")
+    try:  # everything the grid needs, before its first run
+        preflight.duration(args.duration)
+        preflight.seed(args.seed)
+        preflight.name(stem)
+        if args.out:
+            preflight.writable_dir(args.out, "--out")
+    except ValueError as exc:
+        return _fail(str(exc))
+    if args.episodes is not None and args.episodes < 1:
+        return _fail(f"--episodes must be >= 1, got {args.episodes}")
+    if args.per_episode and args.episodes is None:
+        return _fail("--per-episode needs --episodes N")
+    perturbation = _perturbations(args)
+    if perturbation:
+        from .perturbations import Perturbation
+
+        try:
+            Perturbation(**perturbation)
+        except ValueError as exc:
+            return _fail(str(exc))
+    try:
+        suite = bench.suite(args.suite)
+        scen, laws, backends = bench.resolve(suite, args.scenario, args.law, args.backend)
+    except (ValueError, TypeError, ImportError) as exc:
+        return _fail(str(exc))
+    skipped, runnable = [], []
+    for name in scen:
+        ok, why = bench.available(name)
+        if ok:
+            runnable.append(name)
+        else:
+            skipped.append(f"{name} ({why})")
+            print(f"safetyfilter bench: skipping {name}: {why}", file=sys.stderr)
+    duration = args.duration if args.duration is not None else suite.duration
+    perturbations = [perturbation] if perturbation else suite.perturbations
+    episodes = args.episodes if args.episodes is not None else suite.episodes
+    cases = bench.expand(runnable, laws, backends, perturbations, None if args.duration is not None
+                         else suite.durations)
+    runs = len(cases) * (episodes or 1)
+    jobs = min(args.jobs, max(1, runs))
+    bar, progress = bench.progress_bar(runs)
+    t0 = time.perf_counter()
+    try:
+        if bar is not None:
+            with bar:
+                rows = bench.run_grid(cases, jobs, args.seed, duration, progress, args.scheduler, episodes)
+        else:
+            rows = bench.run_grid(cases, jobs, args.seed, duration, scheduler=args.scheduler, episodes=episodes)
+    except bench.GridInterrupted as stop:  # Ctrl-C: the workers are stopped; print what finished
+        head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped)
+        head["interrupted"] = f"Ctrl-C: {len(stop.rows)} of {stop.total} runs finished (shown), nothing written"
+        if stop.rows:
+            print(bench.render(stop.rows, head, args.format), end="")
+        print(f"safetyfilter bench: interrupted, {len(stop.rows)} of {stop.total} runs finished", file=sys.stderr)
+        return 130
+    except (ValueError, ImportError, OSError) as exc:
+        return _fail(str(exc))
+    head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped, episodes)
+    if args.scheduler:
+        head["jobs"] = f"the Dask cluster at {args.scheduler}"
+    print(bench.render(rows, head, args.format, per_episode=args.per_episode), end="")
+    if args.out:
+        paths = bench.write_outputs(rows, head, args.out, stem)
+        if args.plots:
+            paths += bench.plot_scenarios(runnable, laws, backends, args.out, jobs, args.seed, duration)
+        print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr)
+    return 0
+
+
+def _list() -> int:
+    import safetyfilter as sf
+    from safetyfilter.backends import registry
+    from safetyfilter.harness import bench
+
+    print("scenarios:")
+    for name in sf.scenarios.names():
+        ok, why = bench.available(name)
+        desc = sf.scenarios.get(name).description if ok else f"unavailable here: {why}"
+        print(f"  {name:16s} {desc}")
+    print("laws:")
+    for law in sf.LAW_NAMES:
+        print(f"  {law:16s} {sf.laws.LAW_DESCRIPTIONS[law]}")
+    print("backends (solvers installed here, and how to get the others):")
+    print(f"  {'analytic':16s} installed (the closed form (14), no solver)")
+    for name, installed, hint in registry.solver_table():
+        print(f"  {name:16s} {'installed' if installed else 'not installed: ' + hint}")
+    print("suites:")
+    for name, suite in bench.SUITES.items():
+        print(f"  {name:16s} {suite.description}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C outside the runs (bench and sweep handle it around them): no traceback
+        print("safetyfilter: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: list[str] | None) -> int:
+    args = _parser().parse_args(argv)
+    if args.version:
+        from .. import __version__
+
+        print(__version__)
+        return 0
+    if args.command == "bench":
+        return _bench(args)
+    if args.command == "sweep":
+        from .sweep_command import main as sweep_main
+
+        return sweep_main(args)
+    if args.command == "list":
+        return _list()
+    if args.command == "run":
+        return _run(args)
+    _parser().print_help()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

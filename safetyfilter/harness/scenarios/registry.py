@@ -1,0 +1,103 @@
+"""Scenarios by name: ``get``, ``names``, ``register``, ``describe``, ``available``."""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+
+from .base import Scenario
+
+_FACTORIES: dict[str, Callable[..., Scenario]] = {}
+_REQUIRES: dict[str, Callable[[], object]] = {}
+
+
+def register(name: str, factory: Callable[..., Scenario] | None = None, *, replace: bool = False,
+             requires: Callable[[], object] | None = None):
+    """Register ``factory(**options) -> Scenario`` under ``name``; usable as a decorator.
+
+    The factory builds fresh objects on every call (so runs never share a nominal or a plant) and its
+    docstring states the scenario's source and every parameter it chooses. ``replace=True`` overrides an
+    existing name. ``requires``: a check of what the scenario needs beyond the base install (e.g. robot
+    models from an extra), called by :func:`get` and :func:`available`; it raises ``ImportError`` whose
+    message says what is missing and how to install it. The name is listed by :func:`names` either way.
+    """
+    if requires is not None and not callable(requires):
+        raise TypeError(f"requires of scenario {name!r} must be callable")
+    if not isinstance(name, str) or not name or any(c.isspace() for c in name):
+        raise ValueError(f"a scenario name must be a non-empty string without spaces, got {name!r}")
+
+    def deco(f: Callable[..., Scenario]) -> Callable[..., Scenario]:
+        if not callable(f):
+            raise TypeError(f"the factory of scenario {name!r} must be callable")
+        if name in _FACTORIES and not replace:
+            raise ValueError(f"scenario {name!r} is already registered (pass replace=True to override it)")
+        _FACTORIES[name] = f
+        _REQUIRES.pop(name, None)
+        if requires is not None:
+            _REQUIRES[name] = requires
+        return f
+
+    return deco if factory is None else deco(factory)
+
+
+def names() -> list[str]:
+    """The registered scenario names, in registration order (also those that cannot run here: see
+    :func:`available`)."""
+    return list(_FACTORIES)
+
+
+def available(name: str) -> tuple[bool, str]:
+    """Whether the scenario ``name`` can run on this install: ``(True, "")``, or ``(False, reason)`` with a
+    one-line reason naming what to install (e.g. ``pip install 'safetyfilter[robots]'``)."""
+    _factory(name)
+    check = _REQUIRES.get(name)
+    if check is None:
+        return True, ""
+    try:
+        check()
+    except ImportError as exc:
+        return False, f"scenario {name!r} is not available here: {exc}"
+    return True, ""
+
+
+def _factory(name: str) -> Callable[..., Scenario]:
+    try:
+        return _FACTORIES[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(_FACTORIES)}") from None
+
+
+def option_names(name: str) -> list[str]:
+    """Every option :func:`get` takes for scenario ``name``: its factory's parameters, then the perturbations
+    every scenario takes (:data:`~safetyfilter.harness.perturbations.PERTURBATION_OPTIONS`: ``delay``, ``noise``,
+    ``model_error``, ``noise_seed``)."""
+    from ..perturbations import PERTURBATION_OPTIONS
+
+    return [*inspect.signature(_factory(name)).parameters, *PERTURBATION_OPTIONS]
+
+
+def get(name: str, **options) -> Scenario:
+    """A fresh instance of the scenario ``name``; ``options`` go to its factory (e.g. ``duration``, ``seed``),
+    except the perturbations (``delay``, ``noise``, ``model_error``, ``noise_seed``), which every scenario
+    takes and :func:`~safetyfilter.harness.perturbations.perturb` applies to the factory's scenario."""
+    from ..perturbations import PERTURBATION_OPTIONS, perturb
+
+    factory = _factory(name)
+    ok, reason = available(name)
+    if not ok:
+        raise ImportError(reason)
+    perturbations = {k: options.pop(k) for k in PERTURBATION_OPTIONS if k in options}
+    accepted = inspect.signature(factory).parameters
+    takes_any = any(p.kind is p.VAR_KEYWORD for p in accepted.values())
+    bad = [k for k in options if k not in accepted and not takes_any]
+    if bad:
+        raise ValueError(f"scenario {name!r} takes no option {bad}; it takes {option_names(name)}")
+    scenario = factory(**options)
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"the factory of scenario {name!r} returned {type(scenario).__name__}, not a Scenario")
+    return perturb(scenario, **perturbations) if perturbations else scenario
+
+
+def describe(name: str) -> str:
+    """The factory's docstring: the scenario's source and parameters."""
+    return inspect.cleandoc(_factory(name).__doc__ or "")

@@ -1,0 +1,406 @@
+"""Running a scenario: nominal control, safety filter, explicit Euler, tracking robot, recorded in arrays.
+
+One control step ``k`` (time ``t_k = k T_A``), in this order:
+
+1. the nominal controller computes ``u_nom`` at the desired state ``x_k`` under the human wrench ``w_k``;
+2. the safety filter returns ``u`` (timed with ``perf_counter_ns`` around ``SafetyFilter.step`` only);
+   with ``input_bounds`` the applied command is ``u`` clipped to them (actuator limits);
+3. everything of step ``k`` is recorded: ``x_k``, the actual robot's ``y_k``, the rows on both, the law's
+   decisions and the realized pseudo input ``z = A u + b``;
+4. explicit Euler: ``x_{k+1} = x_k + T_A f(x_k, u)`` (``system.step(x, u, out=x)``, in place);
+5. the robot advances towards ``x_{k+1}`` under ``w_k`` (``plant.step``).
+
+A perturbed scenario (:mod:`safetyfilter.harness.perturbations`) changes two signals of this loop: with ``noise`` the
+nominal (1) and the filter (2) get the desired state plus noise, and with ``delay`` steps 4 and 5 use the
+command of step ``k - delay`` (zero before the first arrives); everything else is the same code.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..backends import Backend, Status
+from ..backends import backend as make_backend
+from ..backends.registry import ANALYTIC_OPTIONS, QP_OPTIONS
+from ..constraints import ConstraintSet
+from ..constraints.batch import h_along
+from ..errors import ConfigurationError
+from ..fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS, STEP_FIELDS
+from ..filter import SafetyFilter, check_dt
+from ..laws import LAW_NAMES, LAW_OPTIONS, Law, make_law
+from ..systems import CartesianSystem
+from .plants.base import Plant, state_fields
+from .scenarios.base import Scenario
+
+STATUS_LEGEND = tuple(str(s) for s in Status)
+"""Every status name, in :class:`~safetyfilter.Status` order (``Trajectory.status_legend``)."""
+STATUS_DTYPE = "<U15"
+"""The dtype of ``Trajectory.status``: the status names as strings (``Status`` is a ``str`` enum, so
+``traj.status == sf.Status.RELAXED`` compares element-wise)."""
+
+
+@dataclass(eq=False)
+class Trajectory:
+    """One recorded run: arrays over the ``steps`` control steps (row ``k`` is time ``t[k] = k dt``).
+
+    - ``desired``, ``actual``: the desired (filtered) and the tracking robot's state, arrays keyed by field
+      name (for the Cartesian system ``position`` (N, 3), ``quaternion`` (N, 4), ``twist`` (N, 6) and its views
+      ``velocity``, ``angular_velocity``);
+    - ``u_nom``, ``u`` (N, nu): nominal and applied command (``u`` is the filter's, clipped to the input bounds
+      if the scenario has them);
+    - per row (N, m), in the order of ``labels``: ``h``, ``hdot``, ``phi``, ``active``, ``binding`` (the law's
+      "correction binds" flag, ``z_law != z_nom``), ``z_nom = A u_nom + b``, ``zhat`` (bound, ``inf`` on
+      inactive rows), ``z_law`` (the law's target), ``z = A u + b`` (the pseudo input realized by the applied
+      command), ``b`` (its drift and curvature part), ``slack``; ``h_actual``: the rows evaluated on the actual state;
+    - ``status`` (N,) the status of every step as a string array (compare it with :class:`~safetyfilter.Status`
+      members or
+      their names: ``(traj.status == sf.Status.RELAXED).sum()``); ``status_legend`` every status name;
+      ``step_ns`` (N,) wall time of ``SafetyFilter.step``;
+      ``saturated`` (N,) the plant's actuator saturation and ``torque_ratio`` (N,) its largest actuator load
+      ``max_i |tau_cmd_i| / tau_max_i`` (above 1: saturated; NaN for plants without a ``max_torque_ratio``),
+      both of the plant step that led to the actual state of row ``k``; ``wrench`` (N, 6) the human wrench;
+    - ``gamma``, ``relative_degree`` of the rows, the ``constraints`` themselves, and ``meta``: scenario, law,
+      backend, nominal, plant and their parameters, for report headers;
+    - in a perturbed run (:mod:`safetyfilter.harness.perturbations`; ``meta["perturbation"]``): ``u_applied`` (N, nu)
+      the command that reached the integrator and the robot (``u`` delayed; ``u_applied is u`` without delay)
+      and ``z = A u_applied + b``; with noise ``h`` holds the rows on the true desired state and ``h_seen``
+      (N, m) those the filter evaluated on the state it measured (``None`` without noise).
+    """
+
+    t: np.ndarray
+    dt: float
+    desired: dict[str, np.ndarray]
+    actual: dict[str, np.ndarray]
+    u_nom: np.ndarray
+    u: np.ndarray
+    h: np.ndarray
+    hdot: np.ndarray
+    phi: np.ndarray
+    active: np.ndarray
+    binding: np.ndarray
+    z_nom: np.ndarray
+    zhat: np.ndarray
+    z_law: np.ndarray
+    z: np.ndarray
+    b: np.ndarray
+    slack: np.ndarray
+    h_actual: np.ndarray
+    status: np.ndarray
+    status_legend: tuple[str, ...]
+    step_ns: np.ndarray
+    saturated: np.ndarray
+    wrench: np.ndarray
+    labels: tuple[str, ...]
+    gamma: np.ndarray
+    relative_degree: np.ndarray
+    constraints: ConstraintSet | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+    torque_ratio: np.ndarray | None = None
+    u_applied: np.ndarray | None = None
+    h_seen: np.ndarray | None = None
+
+    @property
+    def steps(self) -> int:
+        return self.t.shape[0]
+
+    @property
+    def duration(self) -> float:
+        """Simulated time, ``steps * dt``."""
+        return self.steps * self.dt
+
+    def row(self, label: str) -> int:
+        """Index of the row ``label`` (e.g. ``"box.x_max"``, ``"cone.angle"``)."""
+        try:
+            return self.labels.index(label)
+        except ValueError:
+            raise KeyError(f"no row {label!r}; rows: {list(self.labels)}") from None
+
+    def status_names(self) -> np.ndarray:
+        """The status of every step as strings (an object array, a copy of ``status``)."""
+        return self.status.astype(object)
+
+    def status_counts(self) -> dict[str, int]:
+        """How many steps had each status (statuses that never occurred are left out), in legend order."""
+        names, counts = np.unique(self.status, return_counts=True)
+        found = dict(zip(names.tolist(), counts.tolist(), strict=True))
+        order = [*self.status_legend, *sorted(set(found) - set(self.status_legend))]
+        return {name: int(found[name]) for name in order if name in found}
+
+
+def _with_views(fields: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    if "twist" in fields and fields["twist"].shape[1:] == (6,):
+        fields.setdefault("velocity", fields["twist"][:, :3])
+        fields.setdefault("angular_velocity", fields["twist"][:, 3:])
+    return fields
+
+
+def _resolve_law(law, scenario: Scenario, law_params: Mapping | None, skipped: list[str]) -> Law:
+    if isinstance(law, str):
+        if law not in LAW_NAMES:
+            raise ConfigurationError(f"unknown law {law!r}; choose one of {', '.join(LAW_NAMES)}")
+        takes = LAW_OPTIONS[law]
+        # the scenario's law_params are defaults for any law: only those this law takes; the caller's are strict
+        params = {k: v for k, v in scenario.law_params.items() if k in takes}
+        skipped += [f"law_params.{k}" for k in scenario.law_params if k not in takes]
+        return make_law(law, dt=scenario.dt, **{**params, **dict(law_params or {})})
+    if not isinstance(law, Law):
+        raise TypeError(f"law must be a name ({', '.join(LAW_NAMES)}) or a Law, got {type(law).__name__}")
+    if law_params:
+        raise ConfigurationError("law_params apply to a law given by name; set them on the Law object instead")
+    skipped += [f"law_params.{k}" for k in scenario.law_params]
+    check_dt(law, scenario.dt, f"the T_A of scenario {scenario.name!r}")
+    return law
+
+
+def _resolve_backend(backend, scenario: Scenario, options: Mapping | None, skipped: list[str]) -> Backend:
+    defaults = dict(scenario.backend_options)
+    if scenario.input_bounds is not None:
+        defaults.update(u_min=scenario.input_bounds[0], u_max=scenario.input_bounds[1])
+    if isinstance(backend, str):
+        # the scenario's options are defaults for any backend: only those this one takes; the caller's are strict
+        takes = ANALYTIC_OPTIONS if backend == "analytic" else QP_OPTIONS
+        skipped += [f"backend_options.{k}" for k in defaults if k not in takes]
+        opts = {k: v for k, v in defaults.items() if k in takes}
+        return make_backend(backend, **{**opts, **dict(options or {})})
+    if not isinstance(backend, Backend):
+        raise TypeError(f"backend must be a name (e.g. 'analytic') or a Backend, got {type(backend).__name__}")
+    if options:
+        raise ConfigurationError("backend_options apply to a backend given by name")
+    skipped += [f"backend_options.{k}" for k in defaults]
+    return backend
+
+
+def _wrench_array(wrench, times: np.ndarray) -> np.ndarray:
+    n = times.shape[0]
+    if isinstance(wrench, np.ndarray):
+        W = np.asarray(wrench, dtype=float)
+        if W.shape != (n, 6):
+            raise ValueError(f"a wrench array must have shape (steps, 6) = ({n}, 6), got {W.shape}")
+    elif hasattr(wrench, "sample"):
+        W = np.asarray(wrench.sample(times), dtype=float)
+    elif callable(wrench):
+        W = np.array([np.asarray(wrench(t), dtype=float).reshape(6) for t in times.tolist()]).reshape(n, 6)
+    else:
+        raise TypeError(f"wrench must be a profile, a callable wrench(t) or an array, got {type(wrench).__name__}")
+    if W.shape != (n, 6) or not np.isfinite(W).all():
+        raise ValueError(f"the wrench must be finite with shape ({n}, 6), got {W.shape}")
+    return np.ascontiguousarray(W)
+
+
+class _Recorder:
+    """The per-step record: one ``np.concatenate`` writes every recorded array of a step into a row of one
+    float buffer (bools included); :meth:`columns` splits it by name afterwards.
+
+    ``fixed`` are arrays that live as long as the filter (its reused result, our buffers); the states' arrays
+    are looked up again each step only if the system or the plant replaces them (``refresh``).
+    """
+
+    def __init__(self, steps: int, fixed: dict[str, np.ndarray], desired: dict, actual: dict | None):
+        self.slices: dict[str, slice] = {}
+        width = 0
+        names = [*fixed, *(f"desired.{k}" for k in desired), *(f"actual.{k}" for k in (actual or {}))]
+        sizes = [a.size for a in (*fixed.values(), *desired.values(), *(actual or {}).values())]
+        for name, size in zip(names, sizes, strict=True):
+            self.slices[name] = slice(width, width + size)
+            width += size
+        self.fixed = tuple(fixed.values())
+        self.buffer = np.zeros((steps, width))
+        self.rows = list(self.buffer)
+        self.desired_shapes = {k: a.shape for k, a in desired.items()}
+        self.actual_shapes = None if actual is None else {k: a.shape for k, a in actual.items()}
+
+    def sources(self, desired_state, actual_state) -> tuple:
+        out = self.fixed + tuple(state_fields(desired_state).values())
+        return out if self.actual_shapes is None else out + tuple(state_fields(actual_state).values())
+
+    def columns(self) -> dict[str, np.ndarray]:
+        return {name: self.buffer[:, sl] for name, sl in self.slices.items()}
+
+    def states(self, col: dict, prefix: str) -> dict[str, np.ndarray]:
+        shapes = self.desired_shapes if prefix == "desired" else self.actual_shapes
+        return _with_views({k: col[f"{prefix}.{k}"].reshape((-1, *shape)) for k, shape in shapes.items()})
+
+
+def _status_array(statuses: list) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Statuses as a string array and the legend: :data:`STATUS_LEGEND`, then any status a backend adds."""
+    legend = list(STATUS_LEGEND)
+    names = {st: str(st) for st in set(statuses)}
+    legend += sorted(set(names.values()) - set(legend))
+    return np.array([names[st] for st in statuses], dtype=STATUS_DTYPE), tuple(legend)
+
+
+def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str | Backend = "analytic", *,
+             law_params: Mapping | None = None, backend_options: Mapping | None = None,
+             plant: Plant | None = None, duration: float | None = None) -> Trajectory:
+    """Run ``scenario`` (an object or a registered name) with a law and a backend (names or objects).
+
+    ``law_params`` override the scenario's for a law given by name; ``backend_options`` go to a backend
+    given by name (with the scenario's ``input_bounds`` as ``u_min``, ``u_max``). The scenario's own
+    ``law_params``, ``backend_options`` and ``input_bounds`` are defaults: each goes only to a law or backend
+    that takes it, and ``meta["not_applied"]`` lists those that did not (e.g. ``backend_options.u_min`` for
+    ``analytic``, which has no bounds: the applied command is still clipped to them); the caller's
+    ``law_params`` and ``backend_options`` are strict (an option the law or backend does not take is a
+    ConfigurationError). ``plant`` replaces the
+    scenario's tracking robot, ``duration`` its length. A law whose ``dt`` differs from the scenario's
+    ``T_A`` is refused: the laws look one Euler step of exactly that length ahead. The filter gets the
+    scenario's ``check_braking`` (a row whose ``gamma`` the backend's input bounds cannot deliver is refused
+    unless the scenario opts out).
+    """
+    if isinstance(scenario, str):
+        from . import scenarios
+
+        scenario = scenarios.get(scenario)
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"scenario must be a Scenario or a registered name, got {type(scenario).__name__}")
+    if duration is not None:
+        scenario = scenario.replace(duration=duration)
+    skipped: list[str] = []
+    law_obj = _resolve_law(law, scenario, law_params, skipped)
+    backend_obj = _resolve_backend(backend, scenario, backend_options, skipped)
+    plant = scenario.plant if plant is None else plant
+    filt = SafetyFilter(scenario.constraints, law=law_obj, backend=backend_obj, system=scenario.system,
+                        check_braking=scenario.check_braking)
+    traj = _run(scenario, filt, plant)
+    # the scenario's defaults this law or backend does not take (u_min/u_max: the input bounds, which the run
+    # still applies by clipping the command)
+    traj.meta["not_applied"] = sorted(set(skipped))
+    return traj
+
+
+def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
+    system, cons, nominal = scenario.system, scenario.constraints, scenario.nominal
+    n, dt = scenario.steps, scenario.dt
+    times = np.arange(n) * dt
+    W = _wrench_array(scenario.wrench, times)
+    x = scenario.initial_state.copy()
+    system.validate_state(x)
+    nominal.reset(times)
+    plant.reset(x)
+    exact = bool(getattr(plant, "exact", False))
+    m, nu = cons.size, filt.input_dim
+    res = filt.new_result()  # filled in place every step (step(..., out=res)): the recorder reads its arrays
+    filt.step(x, np.zeros(nu), out=res)  # a first step, discarded, warms up
+    pert = scenario.perturbation
+    delay = 0 if pert is None else pert.delay
+    noisy = pert is not None and pert.noise > 0
+    if noisy:
+        from .perturbations import NoisyMeasurement
+
+        measurement = NoisyMeasurement(x, n, pert.noise, pert.noise_seed)
+        measure = measurement.measure
+        # the rows on the true desired state, beside the filter's (on the measured one)
+        rows_true = None if isinstance(system, CartesianSystem) and not cons.joint else cons.allocate(
+            filt.input_dim, system.identity_jacobian)
+    rows = filt._rows  # A and b of the current step, for the realized pseudo input z = A u + b
+    # rows on the actual state: after the run, vectorized, where the library knows how (Cartesian poses)
+    batch = not exact and isinstance(system, CartesianSystem) and not cons.joint
+    rows_actual = None if exact or batch else cons.allocate(nu, system.identity_jacobian)
+    bounds = scenario.input_bounds
+    u_apply, z_real, u_nom = np.zeros(nu), np.zeros(m), np.zeros(nu)
+    u = u_apply if bounds is not None else res.u
+    # with a delay, u_cmd (what the integrator and the robot get) is read from a ring of the last commands
+    u_cmd = np.zeros(nu) if delay else u
+    ring = list(np.zeros((delay, nu)))
+
+    # the filter's fields (fields.STEP_FIELDS), the applied command and the realized pseudo input
+    fixed = {name: getattr(res, name) for name in STEP_FIELDS}
+    fixed.update(u_nom=u_nom, u=u, z=z_real, b=rows.b)
+    if rows_actual is not None:
+        fixed["h_actual"] = rows_actual.h
+    if delay:
+        fixed["u_applied"] = u_cmd
+    if noisy and rows_true is not None:
+        fixed["h_true"] = rows_true.h
+    desired, actual = state_fields(x), state_fields(plant.state)
+    rec = _Recorder(n, fixed, desired, None if exact else actual)
+    sources, refresh = rec.sources(x, plant.state), False
+    record_rows, wrench_rows, tlist = rec.rows, list(W), times.tolist()
+    step_ns, statuses, saturated, ratios = [], [], [], []
+    has_ratio = hasattr(plant, "max_torque_ratio")
+
+    fstep, sstep, pstep, command = filt.step, system.step, plant.step, nominal.command
+    concatenate, clock, A, b = np.concatenate, time.perf_counter_ns, rows.A, rows.b
+    kinematics, evaluate = system.kinematics, cons.evaluate
+    lo, hi = bounds if bounds is not None else (None, None)
+    for k in range(n):
+        w = wrench_rows[k]
+        seen = measure(k, x) if noisy else x
+        command(tlist[k], seen, w, u_nom)
+        t0 = clock()
+        fstep(seen, u_nom, out=res)
+        t1 = clock()
+        if lo is not None:  # two ufuncs: np.clip's wrapper costs more than both on short arrays
+            np.minimum(res.u, hi, out=u_apply)
+            np.maximum(u_apply, lo, out=u_apply)
+        if delay:  # u_cmd = the command of step k - delay (zero before), then this step's takes its slot
+            slot = ring[k % delay]  # a preallocated row
+            u_cmd[:] = slot
+            slot[:] = u
+        A.dot(u_cmd, out=z_real)
+        z_real += b
+        if rows_actual is not None:
+            evaluate(kinematics(plant.state), rows_actual)
+        if noisy and rows_true is not None:
+            evaluate(kinematics(x), rows_true)
+        if refresh:
+            sources = rec.sources(x, plant.state)
+        concatenate(sources, out=record_rows[k])
+        step_ns.append(t1 - t0)
+        statuses.append(res.status)
+        saturated.append(plant.saturated)
+        if has_ratio:
+            ratios.append(plant.max_torque_ratio)
+        x = sstep(x, u_cmd, out=x)
+        pstep(x, u_cmd, w)
+        if k == 0:  # did the system and the plant write into the arrays found at the start?
+            refresh = not (_in_place(x, desired) and (exact or _in_place(plant.state, actual)))
+
+    return _trajectory(scenario, filt, plant, rec, times, W, step_ns, statuses, saturated, exact, batch,
+                       ratios if has_ratio else None, delay, noisy)
+
+
+def _in_place(state, fields: dict[str, np.ndarray]) -> bool:
+    """Whether ``state`` still holds the very arrays ``fields`` (then the record needs no new look-up)."""
+    now = state_fields(state)
+    return len(now) == len(fields) and all(now.get(name) is arr for name, arr in fields.items())
+
+
+def _trajectory(scenario, filt, plant, rec: _Recorder, times, W, step_ns, statuses, saturated, exact: bool,
+                batch: bool, ratios: list | None, delay: int = 0, noisy: bool = False) -> Trajectory:
+    col = rec.columns()
+    des = rec.states(col, "desired")
+    act = des if exact else rec.states(col, "actual")
+    status, legend = _status_array(statuses)
+    cons = scenario.constraints
+    h_seen = None
+    if noisy:  # the metrics measure the true desired state; the filter's view stays as h_seen
+        h_seen = col["h"]
+        col["h"] = col["h_true"] if "h_true" in col else h_along(cons, des["position"], des["quaternion"])
+    if exact:
+        h_actual = col["h"]
+    elif batch:
+        h_actual = h_along(cons, act["position"], act["quaternion"])
+    else:
+        h_actual = col["h_actual"]
+    meta = {**scenario.describe(), "description": scenario.description, **filt.law.describe(),
+            **filt.backend.describe(), "nominal_params": scenario.nominal.describe(),
+            "plant_params": plant.describe() if hasattr(plant, "describe") else {"plant": type(plant).__name__},
+            "input_bounds": None if scenario.input_bounds is None else [b.tolist() for b in scenario.input_bounds],
+            "steps": len(times)}
+    if scenario.perturbation is not None:
+        meta["perturbation"] = scenario.perturbation.describe()
+    records = {name: col[name] for name in (*INPUT_FIELDS, *ROW_FIELDS, "z", "b")}
+    u_applied = col["u_applied"] if delay else records["u"]
+    records.update({name: col[name] != 0 for name in ROW_FLAGS})
+    return Trajectory(
+        t=times, dt=scenario.dt, desired=des, actual=act, **records, h_actual=h_actual, status=status,
+        status_legend=legend,
+        step_ns=np.asarray(step_ns, dtype=np.int64), saturated=np.asarray(saturated, dtype=bool), wrench=W,
+        labels=tuple(cons.labels), gamma=cons.gamma.copy(), relative_degree=cons.relative_degree.copy(),
+        constraints=cons, meta=meta, u_applied=u_applied, h_seen=h_seen,
+        torque_ratio=np.full(len(times), np.nan) if ratios is None else np.asarray(ratios, dtype=float))
