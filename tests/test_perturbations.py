@@ -177,8 +177,11 @@ def test_bad_perturbations_are_refused_by_name(options, word):
 
 
 def test_every_scenario_takes_the_perturbation_options():
+    from safetyfilter.harness import sweep
+
     for name in sf.scenarios.names():
         assert {"delay", "noise", "model_error", "noise_seed"} <= set(sf.scenarios.registry.option_names(name))
+        assert {"delay", "noise", "model_error"} <= set(sweep.scenario_options(name))  # --param delay=0,2 works
     with pytest.raises(ValueError, match="model_error"):  # the message lists them
         sf.scenarios.get("paper-sim", typo=1)
 

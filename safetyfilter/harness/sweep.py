@@ -153,11 +153,12 @@ def backend_options(backend: str) -> tuple[str, ...]:
 
 
 def scenario_options(scenario: str) -> tuple[str, ...] | None:
-    """The options the scenario's factory takes (``None``: any, it takes ``**options``)."""
+    """The options the scenario takes (``None``: any, its factory takes ``**options``): its factory's and the
+    perturbations every scenario takes (``delay``, ``noise``, ``model_error``, ``noise_seed``)."""
     params = inspect.signature(scenarios.registry._factory(scenario)).parameters
     if any(p.kind is p.VAR_KEYWORD for p in params.values()):
         return None
-    return tuple(params)
+    return tuple(scenarios.registry.option_names(scenario))
 
 
 def known_parameters(scenario_names: Sequence[str], laws: Sequence[str],
