@@ -2,10 +2,10 @@
 
 Every registered scenario takes them as options (``safetyfilter.scenarios.get(name, delay=2)``, the CLI's
 ``--delay``, ``--noise``, ``--model-error`` on ``run`` and ``bench``); :func:`perturb` applies them to a
-:class:`~safetyfilter.scenarios.Scenario` object. With all three zero the scenario is returned unchanged and the
+:class:`~safetyfilter.harness.scenarios.Scenario` object. With all three zero the scenario is returned unchanged and the
 run is bit-identical to the plain one.
 
-Where each acts, in the structure of :func:`~safetyfilter.simulate` (the filter's command ``u`` drives the
+Where each acts, in the structure of :func:`~safetyfilter.harness.simulate` (the filter's command ``u`` drives the
 *desired* state by explicit Euler, and the tracking robot follows the desired state):
 
 - ``delay`` (control steps, an integer >= 0): the command that reaches the integrator and the robot at step
@@ -26,7 +26,7 @@ Where each acts, in the structure of :func:`~safetyfilter.simulate` (the filter'
 - ``model_error`` (a fraction > -1): the tracking robot's physical masses, inertias and viscous damping are
   ``(1 + model_error)`` times their nominal values while its controller keeps the nominal ones. For the PD
   and stiff Cartesian robots: ``mass``, ``inertia``, ``viscous`` and ``rotational_viscous``; for the Panda
-  (:class:`~safetyfilter.ComputedTorquePlant`): every link's mass and rotational inertia (lever unchanged)
+  (:class:`~safetyfilter.harness.ComputedTorquePlant`): every link's mass and rotational inertia (lever unchanged)
   and the joint damping in a copy of the Pinocchio model that only the forward dynamics use (the computed
   torque keeps the nominal model). The filter's state is the desired one, so the model error reaches only
   the robot's actual pose (``overshoot_actual``), never the filter. A plant without a physical model
@@ -136,7 +136,7 @@ def perturb(scenario, delay: int = 0, noise: float = 0.0, model_error: float = 0
     Parameters
     ----------
     scenario
-        A :class:`~safetyfilter.scenarios.Scenario`.
+        A :class:`~safetyfilter.harness.scenarios.Scenario`.
     delay, noise, model_error, noise_seed
         As :class:`Perturbation`; ``noise_seed`` defaults to the scenario's ``seed`` (0 if it has none).
 

@@ -1,7 +1,7 @@
 """A stiff position-controlled Cartesian robot: it leaves the desired pose only while its actuators saturate.
 
 The seed's experiment (section VI) ran on a stiff, position-controlled arm with a wrist force/torque sensor; its
-actual pose left the desired one only when the drives saturated. :class:`~safetyfilter.control.PDDoubleIntegrator`
+actual pose left the desired one only when the drives saturated. :class:`~safetyfilter.harness.PDDoubleIntegrator`
 instead yields to the person's push (its violations come from compliance). :class:`StiffCartesianPlant` is the
 seed's kind of robot in Cartesian space, ``paper-exp`` (and the other Cartesian scenarios) with
 ``plant_kind="stiff"``.
