@@ -133,13 +133,16 @@ def figures(rows: list[dict]) -> list[Path]:
 
 
 def stiff_check(laws: list[str], seeds: int = 20) -> str:
-    """The seed's section VI claims on paper-exp with the stiff robot, over ``seeds`` episodes per law."""
+    """The seed's section VI claims on paper-exp with the stiff robot, over ``seeds`` episodes per law: where the
+    actual pose leaves the desired one, and whether its box violations beyond the desired trajectory's own come
+    only after a saturation; the cone on the desired and the actual trajectory."""
     lines = ["| law | runs that saturate | runs whose actual pose left the desired one | ... first in a saturated "
-             "step | actual box overshoot, max (mm) | actual box violations after a saturation | desired cone "
-             "overshoot, max (mrad) | actual cone overshoot, max (mrad) |", "| --- |" + " ---: |" * 7]
+             "step | box overshoot, desired, max (mm) | box overshoot, actual, max (mm) | steps the actual pose is "
+             "past a face beyond the desired one | ... of them after a saturation | cone overshoot, desired / "
+             "actual, max (mrad) |", "| --- |" + " ---: |" * 8]
     for law in laws:
-        sat = left = first_sat = after = violating = 0
-        box_max = cone_des = cone_act = 0.0
+        sat = left = first_sat = after = beyond_n = 0
+        box_des = box_act = cone_des = cone_act = 0.0
         for seed in range(seeds):
             tr = sf.simulate(sf.scenarios.get("paper-exp", seed=seed, plant_kind="stiff"), law, "qp:daqp")
             box = [i for i, lab in enumerate(tr.labels) if lab.startswith("box")]
@@ -150,16 +153,16 @@ def stiff_check(laws: list[str], seeds: int = 20) -> str:
             if not same.all():
                 left += 1
                 first_sat += bool(tr.saturated[int(np.argmin(same))])
-            viol = (tr.h_actual[:, box] > 1e-9).any(axis=1)
-            violating += int(viol.sum())
-            after += int((viol & (np.cumsum(tr.saturated) > 0)).sum())
-            box_max = max(box_max, float(tr.h_actual[:, box].max()))
+            # past a face (h > 1e-9) and deeper than the desired pose at that step
+            beyond = ((tr.h_actual[:, box] > 1e-9) & (tr.h_actual[:, box] > tr.h[:, box] + 1e-9)).any(axis=1)
+            beyond_n += int(beyond.sum())
+            after += int((beyond & (np.cumsum(tr.saturated) > 0)).sum())
+            box_des, box_act = max(box_des, float(tr.h[:, box].max())), max(box_act, float(tr.h_actual[:, box].max()))
             cone_des = max(cone_des, float(tr.h[:, cone].max()))
             cone_act = max(cone_act, float(tr.h_actual[:, cone].max()))
-        share = f"{after} of {violating} steps" if violating else "none violate"
         lines.append(f"| {law} | {sat} / {seeds} | {left} / {seeds} | {first_sat} / {left} | "
-                     f"{max(box_max, 0) * 1e3:.3g} | {share} | {max(cone_des, 0) * 1e3:.3g} | "
-                     f"{max(cone_act, 0) * 1e3:.3g} |")
+                     f"{max(box_des, 0) * 1e3:.3g} | {max(box_act, 0) * 1e3:.3g} | {beyond_n} | {after} | "
+                     f"{max(cone_des, 0) * 1e3:.3g} / {max(cone_act, 0) * 1e3:.3g} |")
     return "\n".join(lines)
 
 

@@ -46,9 +46,10 @@ FAMILY_PERTURBATIONS = ({}, {"delay": 2}, {"noise": FAMILY_NOISE}, {"model_error
 """The ``families`` suite's perturbations: none, the command 2 steps (2 ms) late, 1 mm noise, the robot's masses,
 inertias and damping 20 % above the controller's."""
 
-FAMILY_EPISODES = 10
+FAMILY_EPISODES = 20
 """Episodes per cell of the ``families`` suite: the 95 % intervals of the laws' chattering and overshoot separate
-where the laws differ, and the 400 runs take about 5 minutes with ``--jobs 2``."""
+where the laws differ (most clearly paired by episode: every law runs the same seeds), and the 800 runs take
+about 3 minutes with ``--jobs 2`` on a 2-core machine."""
 
 SUITES: dict[str, Suite] = {
     "default": Suite("every registered scenario x the four laws x analytic and every installed qp:* solver"),
