@@ -29,6 +29,7 @@ import importlib
 from . import _compat
 from .backends import AnalyticBackend, QPBackend, backend
 from .braking import braking_capacity
+from .cbf import DiscreteCBF, ExponentialCBF
 from .constraints import (
     CartesianBox,
     Constraint,
@@ -102,7 +103,9 @@ __all__ = [
     "ConfigurationError",
     "Constraint",
     "ConstraintSet",
+    "DiscreteCBF",
     "DiscreteInvarianceLaw",
+    "ExponentialCBF",
     "FilterResult",
     "FunctionConstraint",
     "HalfSpace",
