@@ -26,3 +26,10 @@ def test_a_short_families_run_through_the_cli(capsys):
     assert all(r["n_episodes"] == 2 and r["error"] == "" for r in rows)
     assert all(e["steps"] == 300 for r in rows for e in r["episodes"])  # --duration wins over the suite's
     assert "perturbations" in doc["header"] and "episodes" in doc["header"]
+
+
+def test_every_law_of_the_suite_is_registered():
+    import safetyfilter as sf
+
+    assert set(suites.FAMILY_LAWS) <= set(sf.LAW_NAMES)
+    bench.resolve(bench.suite("families"), None, None, None)  # names checked: no error
