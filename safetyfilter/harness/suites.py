@@ -48,8 +48,9 @@ inertias and damping 20 % above the controller's."""
 
 FAMILY_EPISODES = 20
 """Episodes per cell of the ``families`` suite: the 95 % intervals of the laws' chattering and overshoot separate
-where the laws differ (most clearly paired by episode: every law runs the same seeds), and the 800 runs take
-about 3 minutes with ``--jobs 2`` on a 2-core machine."""
+where the laws differ (most clearly paired by episode: every law runs the same seeds). The 800 runs took 476 s
+with ``--jobs 2`` on a shared, busy 2-core machine (9 CPU minutes: about 4.5 minutes on two free cores); pass
+``--episodes`` for fewer."""
 
 SUITES: dict[str, Suite] = {
     "default": Suite("every registered scenario x every law x analytic and every installed qp:* solver"),
