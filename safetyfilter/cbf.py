@@ -22,7 +22,7 @@ analogue of the invariance function's ``h + hdot^2 / (2|gamma|)``). Relative-deg
 sphere) and manipulator rows follow the Euler model to first order only: their penetration is measured, not
 promised.
 
-Outputs per step (:class:`~safetyfilter.LawResult`): ``active`` = rows whose bound binds (``zhat <= z_nom``)
+Outputs per step (:class:`~safetyfilter.laws.LawResult`): ``active`` = rows whose bound binds (``zhat <= z_nom``)
 and rows on or past their boundary (``h >= 0``, held whether binding or not, so that a correction of other
 rows cannot push them further out); ``zhat`` the CBF bound on active rows (``+inf`` elsewhere); ``bound`` the
 CBF bound on every row (``max(., z_nom)`` on inactive rows, where it is above ``z_nom`` anyway): the QP
