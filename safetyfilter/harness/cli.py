@@ -42,6 +42,12 @@ def _parser() -> argparse.ArgumentParser:
                        help="run the grid on this existing Dask cluster instead")
     bench.add_argument("--seed", type=int, help="seed of the scenarios' random parts")
     bench.add_argument("--duration", type=float, help="simulated seconds per run (default: each scenario's)")
+    _perturbation_flags(bench, " of every cell (replaces the suite's perturbations)")
+    bench.add_argument("--episodes", type=int, metavar="N",
+                       help="N seeded episodes per cell (episode i: seed base + i); tables show mean ± 95%% CI, "
+                            "json/csv <metric>_mean and <metric>_ci95 (default: the suite's, else one plain run)")
+    bench.add_argument("--per-episode", action="store_true",
+                       help="with --episodes: the csv has one line per episode (json always lists them)")
     from .sweep_command import add_parser as add_sweep
 
     add_sweep(sub)
@@ -55,9 +61,25 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--format", default="table", help="table or json (default: table)")
     run.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     run.add_argument("--seed", type=int, help="seed of the scenario's random parts (scenarios that have them)")
-    run.add_argument("--plant", help="tracking robot: pd or perfect (Cartesian scenarios), computed-torque or perfect "
-                                     "(panda-box); default: the scenario's")
+    run.add_argument("--plant", help="tracking robot: pd, stiff or perfect (Cartesian scenarios), computed-torque or "
+                                     "perfect (panda-box); default: the scenario's")
+    _perturbation_flags(run, "")
     return p
+
+
+def _perturbation_flags(parser: argparse.ArgumentParser, scope: str) -> None:
+    parser.add_argument("--delay", type=int, metavar="STEPS",
+                        help=f"the command reaches the integrator and the robot STEPS control periods late{scope}")
+    parser.add_argument("--noise", type=float, metavar="SIGMA",
+                        help=f"measurement noise{scope}: SIGMA m on positions, SIGMA rad on orientation and joint "
+                             "positions, 10 SIGMA on velocities (seeded)")
+    parser.add_argument("--model-error", type=float, metavar="FRACTION",
+                        help=f"the robot's masses, inertias and damping times 1 + FRACTION{scope}")
+
+
+def _perturbations(args) -> dict:
+    return {k: v for k, v in (("delay", args.delay), ("noise", args.noise), ("model_error", args.model_error))
+            if v is not None}
 
 
 def _fail(message: str) -> int:
@@ -83,6 +105,8 @@ def _table(report: dict) -> str:
              f"law       {report['law']}  {law_params}".rstrip(),
              f"backend   {report['backend']}",
              f"run       {meta.get('steps')} steps of {meta.get('dt')} s, plant {plant}",
+             *([f"perturbed {' '.join(f'{k}={v}' for k, v in meta['perturbation'].items())}"]
+               if "perturbation" in meta else []),
              "", "metric".ljust(width) + "  " + "value".rjust(10) + "  " + "unit".ljust(uw) + "  meaning"]
     indent = width + 10 + uw + 6
     for k, v in report["metrics"].items():  # meanings wrap within 120 columns
@@ -122,6 +146,7 @@ def _run(args) -> int:
     for key, value in (("duration", args.duration), ("seed", args.seed), ("plant_kind", args.plant)):
         if value is not None:
             options[key] = value
+    options.update(_perturbations(args))
     try:
         sf.scenarios.get(args.scenario, **options)  # validate the options before the run
     except (ValueError, ImportError) as exc:
@@ -175,6 +200,18 @@ def _bench(args) -> int:
             preflight.writable_dir(args.out, "--out")
     except ValueError as exc:
         return _fail(str(exc))
+    if args.episodes is not None and args.episodes < 1:
+        return _fail(f"--episodes must be >= 1, got {args.episodes}")
+    if args.per_episode and args.episodes is None:
+        return _fail("--per-episode needs --episodes N")
+    perturbation = _perturbations(args)
+    if perturbation:
+        from .perturbations import Perturbation
+
+        try:
+            Perturbation(**perturbation)
+        except ValueError as exc:
+            return _fail(str(exc))
     try:
         suite = bench.suite(args.suite)
         scen, laws, backends = bench.resolve(suite, args.scenario, args.law, args.backend)
@@ -189,16 +226,20 @@ def _bench(args) -> int:
             skipped.append(f"{name} ({why})")
             print(f"safetyfilter bench: skipping {name}: {why}", file=sys.stderr)
     duration = args.duration if args.duration is not None else suite.duration
-    cases = bench.expand(runnable, laws, backends)
-    jobs = min(args.jobs, max(1, len(cases)))
-    bar, progress = bench.progress_bar(len(cases))
+    perturbations = [perturbation] if perturbation else suite.perturbations
+    episodes = args.episodes if args.episodes is not None else suite.episodes
+    cases = bench.expand(runnable, laws, backends, perturbations, None if args.duration is not None
+                         else suite.durations)
+    runs = len(cases) * (episodes or 1)
+    jobs = min(args.jobs, max(1, runs))
+    bar, progress = bench.progress_bar(runs)
     t0 = time.perf_counter()
     try:
         if bar is not None:
             with bar:
-                rows = bench.run_grid(cases, jobs, args.seed, duration, progress, args.scheduler)
+                rows = bench.run_grid(cases, jobs, args.seed, duration, progress, args.scheduler, episodes)
         else:
-            rows = bench.run_grid(cases, jobs, args.seed, duration, scheduler=args.scheduler)
+            rows = bench.run_grid(cases, jobs, args.seed, duration, scheduler=args.scheduler, episodes=episodes)
     except bench.GridInterrupted as stop:  # Ctrl-C: the workers are stopped; print what finished
         head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped)
         head["interrupted"] = f"Ctrl-C: {len(stop.rows)} of {stop.total} runs finished (shown), nothing written"
@@ -208,10 +249,10 @@ def _bench(args) -> int:
         return 130
     except (ValueError, ImportError, OSError) as exc:
         return _fail(str(exc))
-    head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped)
+    head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped, episodes)
     if args.scheduler:
         head["jobs"] = f"the Dask cluster at {args.scheduler}"
-    print(bench.render(rows, head, args.format), end="")
+    print(bench.render(rows, head, args.format, per_episode=args.per_episode), end="")
     if args.out:
         paths = bench.write_outputs(rows, head, args.out, stem)
         if args.plots:

@@ -38,7 +38,7 @@ radius of gyration of 0.18 m); with ``D_o`` = 7 the rotation is overdamped (damp
 EXPERIMENT_BOX = {"lower": (0.57, 0.13, -0.50), "upper": (0.70, 0.40, -0.35)}
 """The experiment's box (section VI-A)."""
 
-PLANTS = ("pd", "perfect")
+PLANTS = ("pd", "perfect", "stiff")
 
 
 def admittance(reference: Reference) -> CartesianAdmittance:
@@ -61,11 +61,17 @@ def experiment_constraints() -> ConstraintSet:
 
 
 def plant(kind: str, dt: float):
-    """The tracking robot: ``"pd"`` (the seed's PD-controlled damped double integrator) or ``"perfect"``."""
+    """The tracking robot: ``"pd"`` (the seed's PD-controlled damped double integrator), ``"perfect"``, or
+    ``"stiff"`` (:class:`~safetyfilter.harness.tracking.StiffCartesianPlant`: position-controlled, it leaves the desired
+    pose only while its actuators saturate, as the seed's robot in section VI)."""
     if kind == "pd":
         return PDDoubleIntegrator(dt)
     if kind == "perfect":
         return PerfectTracking()
+    if kind == "stiff":
+        from ..tracking import StiffCartesianPlant
+
+        return StiffCartesianPlant(dt)
     raise ValueError(f"plant must be one of {PLANTS}, got {kind!r}")
 
 
@@ -146,8 +152,9 @@ def paper_exp(duration: float = 6.0, seed: int = 0, max_force: float = 80.0, max
       the y axis at 9 deg), directions uniform on the sphere, magnitudes uniform in [0.25, 1] of the maximum,
       ramps 0.15-0.4 s, holds 0.1-0.8 s, gaps -0.2-0.5 s: smooth and irregular like a hand. With ``seed`` = 0 the
       pose meets ``x_min``, ``z_min`` and the cone in 6 s;
-    - inertias ``M_p`` = 10 kg, ``M_o`` = 1/3 kg m^2, the PD tracking robot (or ``plant_kind="perfect"``) and the
-      law parameters (library defaults), as ``paper-sim``.
+    - inertias ``M_p`` = 10 kg, ``M_o`` = 1/3 kg m^2, the PD tracking robot (or ``plant_kind="perfect"``, or
+      ``"stiff"``: the seed's kind of robot, leaving the desired pose only under saturation, see docs/families.md)
+      and the law parameters (library defaults), as ``paper-sim``.
     """
     dt = TABLE_I["T_A"]
     ref = FixedPose(EXP_CENTER)
