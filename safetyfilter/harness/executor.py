@@ -272,14 +272,24 @@ class Executor:
                 except Exception:  # the cluster may be gone already; closing follows either way
                     pass
             self._futures = []
-            if self._client is not None:
-                self._client.close(timeout=2)
-            if self._cluster is not None:
-                self._cluster.close(timeout=2)
+            # closing is best effort: the runs are done (and stored); a cluster slow to shut down on a busy
+            # machine must not turn a finished command into a failure. Its processes end with this one.
+            for part in (self._client, self._cluster):
+                if part is None:
+                    continue
+                try:
+                    part.close(timeout=CLOSE_TIMEOUT)
+                except Exception as exc:
+                    print(f"safetyfilter: the Dask {type(part).__name__} did not close cleanly "
+                          f"({type(exc).__name__}: {exc}); its processes end with this one", file=sys.stderr)
         finally:
             if main:
                 signal.signal(signal.SIGINT, old)
             sys.stderr.flush()
+
+
+CLOSE_TIMEOUT = 5.0
+"""Seconds the client and the local cluster get to close (then this process leaves them)."""
 
 
 try:  # the plugin class must be importable by name in the workers
