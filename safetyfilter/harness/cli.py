@@ -285,6 +285,27 @@ def _list() -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the ``safetyfilter`` command (``run``, ``bench``, ``sweep``, ``list``; docs/cli.md).
+
+    Errors in a run (a bad option, a missing extra) are printed as one line on stderr with exit status 2, not
+    raised; Ctrl-C outside the runs prints ``safetyfilter: interrupted`` and returns 130.
+
+    Parameters
+    ----------
+    argv
+        The arguments after the program name (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status: 0 on success, 130 when interrupted, otherwise the subcommand's (non-zero on
+        failure).
+
+    Raises
+    ------
+    SystemExit
+        From argument parsing: for ``--help`` (status 0) or an invalid command line (status 2).
+    """
     try:
         return _main(argv)
     except KeyboardInterrupt:  # Ctrl-C outside the runs (bench and sweep handle it around them): no traceback

@@ -39,8 +39,9 @@ def confidence95(values: Sequence[float]) -> tuple[float, float]:
 
     Returns
     -------
-    The sample mean and ``scipy.stats.t.ppf(0.975, N - 1) * std(values, ddof=1) / sqrt(N)``; the half-width is
-    NaN for a single sample.
+    tuple of float
+        The sample mean and ``scipy.stats.t.ppf(0.975, N - 1) * std(values, ddof=1) / sqrt(N)``; the
+        half-width is NaN for a single sample.
 
     Raises
     ------
@@ -60,12 +61,41 @@ def confidence95(values: Sequence[float]) -> tuple[float, float]:
 
 
 def episode_seed(base_seed: int, episode: int) -> int:
-    """The seed of episode ``episode`` (0-based): ``base_seed + episode``."""
+    """The seed of episode ``episode`` (0-based): ``base_seed + episode``.
+
+    Parameters
+    ----------
+    base_seed
+        The grid's seed, or the scenario's default (:func:`default_seed`).
+    episode
+        The episode's index (0-based).
+
+    Returns
+    -------
+    int
+        ``base_seed + episode``.
+    """
     return int(base_seed) + int(episode)
 
 
 def default_seed(scenario: str) -> int:
-    """The seed the scenario runs with when none is given (its factory's default; 0 if it has none)."""
+    """The seed the scenario runs with when none is given (its factory's default; 0 if it has none).
+
+    Parameters
+    ----------
+    scenario
+        A registered scenario name.
+
+    Returns
+    -------
+    int
+        The default of its factory's ``seed`` option, or 0 for a scenario without one (or a default of ``None``).
+
+    Raises
+    ------
+    ValueError
+        For an unknown scenario name.
+    """
     import inspect
 
     from . import scenarios
@@ -90,10 +120,11 @@ def summarize(rows: Sequence[dict]) -> dict:
 
     Returns
     -------
-    The cell's keys (:data:`KEYS` present in the rows), ``n_episodes``, ``seeds``; per numeric metric ``m``
-    ``m_mean`` and ``m_ci95`` (:func:`confidence95`); a text column (e.g. an overshoot's row) as its most
-    frequent value; ``wall_s`` summed; ``error`` empty or ``"k of N episodes failed: <first error>"``; and
-    ``episodes``, the rows themselves.
+    dict
+        The cell's keys (:data:`KEYS` present in the rows), ``n_episodes``, ``seeds``; per numeric metric ``m``
+        ``m_mean`` and ``m_ci95`` (:func:`confidence95`); a text column (e.g. an overshoot's row) as its most
+        frequent value; ``wall_s`` summed; ``error`` empty or ``"k of N episodes failed: <first error>"``; and
+        ``episodes``, the rows themselves.
 
     Raises
     ------
@@ -132,7 +163,18 @@ def summarize(rows: Sequence[dict]) -> dict:
 
 def display(row: dict) -> dict:
     """A summary row for the human tables: each metric ``m`` as the text ``mean ± ci95`` (``mean`` alone for
-    a single episode), under the metric's own name."""
+    a single episode), under the metric's own name.
+
+    Parameters
+    ----------
+    row
+        A cell's summary, as :func:`summarize` returns it.
+
+    Returns
+    -------
+    dict
+        The row without its ``*_mean``, ``*_ci95`` and ``episodes`` entries, each metric as formatted text.
+    """
     out = {k: v for k, v in row.items() if not k.endswith(("_mean", "_ci95")) and k != "episodes"}
     from .report import format_value
 
@@ -163,7 +205,8 @@ def run_episodes(scenario: str, law: str, backend: str, episodes: int, seed: int
 
     Returns
     -------
-    One row per episode (``safetyfilter.bench.run_cell``'s, with ``episode``, ``seed`` and ``wall_s``).
+    list of dict
+        One row per episode (``safetyfilter.bench.run_cell``'s, with ``episode``, ``seed`` and ``wall_s``).
 
     Raises
     ------

@@ -76,10 +76,22 @@ class Perturbation:
     noise_seed
         Seed of the noise (integer >= 0).
 
+    Attributes
+    ----------
+    delay : int
+        As the parameter.
+    noise : float
+        As the parameter.
+    model_error : float
+        As the parameter.
+    noise_seed : int
+        As the parameter.
+
     Raises
     ------
     ConfigurationError
-        For a value out of its range, naming the parameter.
+        For a value out of its range or of the wrong type (a bool, a non-integer delay or seed, a non-finite
+        number), naming the parameter.
     """
 
     delay: int = 0
@@ -105,12 +117,24 @@ class Perturbation:
         return self.delay == 0 and self.noise == 0 and self.model_error == 0
 
     def label(self) -> str:
-        """A short name: ``none``, or e.g. ``delay=2``, ``noise=0.001 model_error=0.2``."""
+        """A short name: ``none``, or e.g. ``delay=2``, ``noise=0.001 model_error=0.2``.
+
+        Returns
+        -------
+        str
+            The non-zero perturbations as ``name=value``, space-separated, or ``"none"``.
+        """
         parts = [f"{k}={getattr(self, k):g}" for k in ("delay", "noise", "model_error") if getattr(self, k)]
         return " ".join(parts) or "none"
 
     def describe(self) -> dict:
-        """For report headers."""
+        """For report headers.
+
+        Returns
+        -------
+        dict
+            ``delay_steps``, ``noise_sigma``, ``model_error``, and ``noise_seed`` if there is noise.
+        """
         out = {"delay_steps": self.delay, "noise_sigma": self.noise, "model_error": self.model_error}
         if self.noise:
             out["noise_seed"] = self.noise_seed
@@ -142,8 +166,9 @@ def perturb(scenario, delay: int = 0, noise: float = 0.0, model_error: float = 0
 
     Returns
     -------
-    A new scenario whose ``perturbation`` is set, whose plant carries the model error, and whose ``params``
-    say both (for report headers).
+    safetyfilter.harness.scenarios.Scenario
+        A new scenario whose ``perturbation`` is set, whose plant carries the model error, and whose ``params``
+        say both (for report headers); ``scenario`` itself if all three are zero.
 
     Raises
     ------
@@ -163,6 +188,19 @@ def perturb(scenario, delay: int = 0, noise: float = 0.0, model_error: float = 0
 def model_error_plant(plant, fraction: float):
     """A copy of ``plant`` whose physical masses, inertias and damping are ``1 + fraction`` times the nominal
     ones, its controller unchanged (see the module docstring).
+
+    Parameters
+    ----------
+    plant
+        A :class:`~safetyfilter.harness.PDDoubleIntegrator`, :class:`~safetyfilter.harness.ComputedTorquePlant`
+        or :class:`~safetyfilter.harness.tracking.StiffCartesianPlant`.
+    fraction
+        The model error (> -1): the physics are ``1 + fraction`` times the nominal.
+
+    Returns
+    -------
+    safetyfilter.harness.Plant
+        A new plant of the same kind; ``plant`` is unchanged.
 
     Raises
     ------
@@ -193,7 +231,20 @@ def model_error_plant(plant, fraction: float):
 
 def scaled_model(model, factor: float):
     """A copy of a Pinocchio model with every body's mass and rotational inertia, and the joint damping, times
-    ``factor`` (centres of mass unchanged)."""
+    ``factor`` (centres of mass unchanged).
+
+    Parameters
+    ----------
+    model
+        A ``pinocchio.Model``; it is not changed.
+    factor
+        The scale of the masses, rotational inertias and joint damping.
+
+    Returns
+    -------
+    pinocchio.Model
+        The scaled copy.
+    """
     import pinocchio as pin
 
     out = model.copy()
@@ -219,6 +270,15 @@ class NoisyMeasurement:
         Steps of the run.
     sigma, seed
         The noise's ``sigma`` and the generator's seed.
+
+    Attributes
+    ----------
+    samples : dict
+        Field name -> (steps, size) noise array (for ``quaternion``: the rotation vectors ``r``, (steps, 3)).
+    rotations : numpy.ndarray or None
+        (steps, 4) the unit quaternions ``exp(r / 2)``; ``None`` for a state without a quaternion.
+    state
+        The measured state that :meth:`measure` fills and returns.
 
     Raises
     ------
@@ -249,7 +309,20 @@ class NoisyMeasurement:
         self._source = None
 
     def measure(self, k: int, x):
-        """The measured state of step ``k`` for the true state ``x`` (the same object every call)."""
+        """The measured state of step ``k`` for the true state ``x`` (the same object every call).
+
+        Parameters
+        ----------
+        k
+            The step, ``0 <= k < steps``.
+        x
+            The true state (not changed).
+
+        Returns
+        -------
+        object
+            ``state``, overwritten with ``x`` plus step ``k``'s noise.
+        """
         if x is not self._source:  # pair the arrays once per true-state object
             self._source = x
             mine = state_fields(self.state)

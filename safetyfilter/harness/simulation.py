@@ -48,28 +48,81 @@ STATUS_DTYPE = "<U15"
 class Trajectory:
     """One recorded run: arrays over the ``steps`` control steps (row ``k`` is time ``t[k] = k dt``).
 
-    - ``desired``, ``actual``: the desired (filtered) and the tracking robot's state, arrays keyed by field
-      name (for the Cartesian system ``position`` (N, 3), ``quaternion`` (N, 4), ``twist`` (N, 6) and its views
-      ``velocity``, ``angular_velocity``);
-    - ``u_nom``, ``u`` (N, nu): nominal and applied command (``u`` is the filter's, clipped to the input bounds
-      if the scenario has them);
-    - per row (N, m), in the order of ``labels``: ``h``, ``hdot``, ``phi``, ``active``, ``binding`` (the law's
-      "correction binds" flag, ``z_law != z_nom``), ``z_nom = A u_nom + b``, ``zhat`` (bound, ``inf`` on
-      inactive rows), ``z_law`` (the law's target), ``z = A u + b`` (the pseudo input realized by the applied
-      command), ``b`` (its drift and curvature part), ``slack``; ``h_actual``: the rows evaluated on the actual state;
-    - ``status`` (N,) the status of every step as a string array (compare it with :class:`~safetyfilter.Status`
-      members or
-      their names: ``(traj.status == sf.Status.RELAXED).sum()``); ``status_legend`` every status name;
-      ``step_ns`` (N,) wall time of ``SafetyFilter.step``;
-      ``saturated`` (N,) the plant's actuator saturation and ``torque_ratio`` (N,) its largest actuator load
-      ``max_i |tau_cmd_i| / tau_max_i`` (above 1: saturated; NaN for plants without a ``max_torque_ratio``),
-      both of the plant step that led to the actual state of row ``k``; ``wrench`` (N, 6) the human wrench;
-    - ``gamma``, ``relative_degree`` of the rows, the ``constraints`` themselves, and ``meta``: scenario, law,
-      backend, nominal, plant and their parameters, for report headers;
-    - in a perturbed run (:mod:`safetyfilter.harness.perturbations`; ``meta["perturbation"]``): ``u_applied`` (N, nu)
-      the command that reached the integrator and the robot (``u`` delayed; ``u_applied is u`` without delay)
-      and ``z = A u_applied + b``; with noise ``h`` holds the rows on the true desired state and ``h_seen``
-      (N, m) those the filter evaluated on the state it measured (``None`` without noise).
+    Made by :func:`~safetyfilter.harness.simulate`; ``N`` is the number of steps, ``m`` of constraint rows,
+    ``nu`` of inputs. Compare ``status`` with :class:`~safetyfilter.Status` members or their names:
+    ``(traj.status == sf.Status.RELAXED).sum()``.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        (N,) times ``k dt`` (s).
+    dt : float
+        The control period ``T_A`` (s).
+    desired : dict
+        The desired (filtered) state, field name -> array (N, ...): for the Cartesian system ``position``
+        (N, 3), ``quaternion`` (N, 4), ``twist`` (N, 6) and its views ``velocity``, ``angular_velocity``; for
+        a manipulator ``q``, ``v``.
+    actual : dict
+        The tracking robot's state, keyed as ``desired`` (the very same dict for a perfectly tracking plant).
+    u_nom : numpy.ndarray
+        (N, nu) the nominal command.
+    u : numpy.ndarray
+        (N, nu) the filter's command, clipped to the scenario's input bounds if it has them.
+    h : numpy.ndarray
+        (N, m) the rows' values, in the order of ``labels`` (with noise: on the true desired state).
+    hdot : numpy.ndarray
+        (N, m) their time derivatives.
+    phi : numpy.ndarray
+        (N, m) the law's ``phi``.
+    active : numpy.ndarray
+        (N, m) bool: the row is active.
+    binding : numpy.ndarray
+        (N, m) bool: the law's correction binds (``z_law != z_nom``).
+    z_nom : numpy.ndarray
+        (N, m) the nominal pseudo input ``A u_nom + b``.
+    zhat : numpy.ndarray
+        (N, m) the bound (``inf`` on inactive rows).
+    z_law : numpy.ndarray
+        (N, m) the law's target.
+    z : numpy.ndarray
+        (N, m) the pseudo input ``A u + b`` the applied command realizes (``A u_applied + b`` in a delayed
+        run).
+    b : numpy.ndarray
+        (N, m) its drift and curvature part.
+    slack : numpy.ndarray
+        (N, m) the backend's slack per row (zero where none was needed).
+    h_actual : numpy.ndarray
+        (N, m) the rows evaluated on the actual state.
+    status : numpy.ndarray
+        (N,) the status of every step, as strings (dtype ``"<U15"``).
+    status_legend : tuple
+        Every status name, in :class:`~safetyfilter.Status` order, then any a backend added.
+    step_ns : numpy.ndarray
+        (N,) int64 wall time of ``SafetyFilter.step`` (ns).
+    saturated : numpy.ndarray
+        (N,) bool: the plant's actuators saturated in the plant step that led to row ``k``'s actual state.
+    wrench : numpy.ndarray
+        (N, 6) the human wrench ``[force; torque]``.
+    labels : tuple
+        The rows' labels (e.g. ``"box.x_max"``, ``"cone.angle"``).
+    gamma : numpy.ndarray
+        (m,) the rows' ``gamma``.
+    relative_degree : numpy.ndarray
+        (m,) the rows' relative degree.
+    constraints : safetyfilter.ConstraintSet or None
+        The rows themselves.
+    meta : dict
+        Scenario, law, backend, nominal, plant and their parameters, for report headers; ``not_applied`` lists
+        the scenario defaults the law or backend does not take; ``perturbation`` in a perturbed run.
+    torque_ratio : numpy.ndarray or None
+        (N,) the plant's largest actuator load ``max_i |tau_cmd_i| / tau_max_i`` (above 1: saturated) in the
+        same plant step as ``saturated``; NaN for plants without a ``max_torque_ratio``.
+    u_applied : numpy.ndarray or None
+        (N, nu) the command that reached the integrator and the robot (``u`` delayed by
+        ``meta["perturbation"]``; the very array ``u`` without delay).
+    h_seen : numpy.ndarray or None
+        (N, m) with measurement noise, the rows the filter evaluated on the state it measured; ``None``
+        without noise.
     """
 
     t: np.ndarray
@@ -106,6 +159,7 @@ class Trajectory:
 
     @property
     def steps(self) -> int:
+        """Number of recorded control steps, ``len(t)``."""
         return self.t.shape[0]
 
     @property
@@ -114,18 +168,46 @@ class Trajectory:
         return self.steps * self.dt
 
     def row(self, label: str) -> int:
-        """Index of the row ``label`` (e.g. ``"box.x_max"``, ``"cone.angle"``)."""
+        """Index of the row ``label`` (e.g. ``"box.x_max"``, ``"cone.angle"``).
+
+        Parameters
+        ----------
+        label
+            A row's label, one of ``labels``.
+
+        Returns
+        -------
+        int
+            Its column in the (N, m) row arrays.
+
+        Raises
+        ------
+        KeyError
+            For a label not in ``labels``, listing them.
+        """
         try:
             return self.labels.index(label)
         except ValueError:
             raise KeyError(f"no row {label!r}; rows: {list(self.labels)}") from None
 
     def status_names(self) -> np.ndarray:
-        """The status of every step as strings (an object array, a copy of ``status``)."""
+        """The status of every step as strings (an object array, a copy of ``status``).
+
+        Returns
+        -------
+        numpy.ndarray
+            (N,) object array of the status names.
+        """
         return self.status.astype(object)
 
     def status_counts(self) -> dict[str, int]:
-        """How many steps had each status (statuses that never occurred are left out), in legend order."""
+        """How many steps had each status (statuses that never occurred are left out), in legend order.
+
+        Returns
+        -------
+        dict
+            Status name -> number of steps, in ``status_legend`` order (then any other name, sorted).
+        """
         names, counts = np.unique(self.status, return_counts=True)
         found = dict(zip(names.tolist(), counts.tolist(), strict=True))
         order = [*self.status_legend, *sorted(set(found) - set(self.status_legend))]
@@ -250,6 +332,43 @@ def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str 
     ``T_A`` is refused: the laws look one Euler step of exactly that length ahead. The filter gets the
     scenario's ``check_braking`` (a row whose ``gamma`` the backend's input bounds cannot deliver is refused
     unless the scenario opts out).
+
+    Parameters
+    ----------
+    scenario
+        A :class:`~safetyfilter.harness.scenarios.Scenario`, or a registered name
+        (:func:`safetyfilter.harness.scenarios.names`).
+    law
+        A law name (``safetyfilter.laws.LAW_NAMES``) or a :class:`~safetyfilter.laws.Law` whose ``dt`` is the
+        scenario's ``T_A``.
+    backend
+        A backend name (e.g. ``"analytic"``, ``"qp:daqp"``) or a :class:`~safetyfilter.backends.Backend`.
+    law_params
+        Options of a law given by name, over the scenario's (strict: each must be one the law takes).
+    backend_options
+        Options of a backend given by name, over the scenario's (strict).
+    plant
+        The tracking robot, instead of the scenario's.
+    duration
+        Simulated seconds, instead of the scenario's.
+
+    Returns
+    -------
+    safetyfilter.harness.Trajectory
+        The recorded run; ``meta["not_applied"]`` lists the scenario defaults that were not applied.
+
+    Raises
+    ------
+    TypeError
+        For a ``scenario``, ``law`` or ``backend`` that is neither a name nor an object of its kind.
+    ImportError
+        For a registered scenario whose optional dependencies are not installed (e.g. ``panda-box``).
+    ConfigurationError
+        For an unknown law, an option the law or backend does not take, ``law_params`` or ``backend_options``
+        with an object instead of a name, a law whose ``dt`` is not the scenario's, or rows the backend's
+        input bounds cannot brake (``check_braking``).
+    ValueError
+        For an unknown scenario name, a wrench of the wrong shape or not finite, or an invalid initial state.
     """
     if isinstance(scenario, str):
         from . import scenarios

@@ -22,6 +22,26 @@ class Suite:
     ``episodes``: seeded episodes per cell (:mod:`safetyfilter.harness.episodes`), or ``None`` for one plain run;
     ``durations``: simulated seconds per scenario (``duration`` applies to the others; ``--duration`` wins
     over both).
+
+    Attributes
+    ----------
+    description : str
+        One line for ``safetyfilter list`` and the report header.
+    scenarios : tuple or None
+        Registered scenario names (``None``: every registered one whose dependencies are installed).
+    laws : tuple
+        Law names (default: every law, ``safetyfilter.laws.LAW_NAMES``).
+    backends : tuple or None
+        Backend names (``None``: ``analytic`` and every installed ``qp:*`` solver).
+    duration : float or None
+        Simulated seconds per run (``None``: each scenario's own).
+    perturbations : tuple or None
+        Per law and backend, the runs' perturbations (dicts of ``delay``, ``noise``, ``model_error``; ``{}`` the
+        plain run), or ``None`` for plain runs only.
+    episodes : int or None
+        Seeded episodes per cell, or ``None`` for one plain run.
+    durations : dict or None
+        Simulated seconds per scenario name, over ``duration``.
     """
 
     description: str

@@ -101,6 +101,18 @@ class StiffCartesianPlant(Plant):
         """A copy whose physical mass, inertia and friction are these while its controller keeps the present
         model (a model error: :func:`~safetyfilter.harness.perturbations.model_error_plant`).
 
+        Parameters
+        ----------
+        mass, inertia
+            The robot's physical Cartesian mass (kg) and rotational inertia (kg m^2), > 0.
+        viscous, rotational_viscous
+            Its physical viscous friction (N s/m, N m s/rad), >= 0.
+
+        Returns
+        -------
+        safetyfilter.harness.tracking.StiffCartesianPlant
+            The copy (this plant is unchanged).
+
         Raises
         ------
         ValueError
@@ -120,6 +132,14 @@ class StiffCartesianPlant(Plant):
         return self._max_ratio
 
     def describe(self) -> dict:
+        """The plant's parameters, for report headers.
+
+        Returns
+        -------
+        dict
+            ``plant`` (``"stiff"``), the controller's model and gains, the limits, and ``physics`` when the
+            physical model differs from the controller's.
+        """
         m, i, d, dr = self._model
         out = {"plant": "stiff", "mass": m, "inertia": i, "omega": self.omega, "damping_ratio": self.damping_ratio,
                "viscous": d, "rotational_viscous": dr, "force_limit": self.force_limit,
@@ -130,11 +150,29 @@ class StiffCartesianPlant(Plant):
         return out
 
     def reset(self, desired_state) -> None:
+        """Start the actual robot at (a copy of) ``desired_state``, unsaturated.
+
+        Parameters
+        ----------
+        desired_state
+            The run's initial :class:`~safetyfilter.CartesianState`; it is also the first step's setpoint.
+        """
         super().reset(desired_state)
         self.setpoint = desired_state.copy()
         self._max_ratio = 0.0
 
     def step(self, desired_state, desired_accel, wrench) -> None:
+        """Advance the actual state one step (see the class docstring), in place.
+
+        Parameters
+        ----------
+        desired_state
+            The desired state *after* this step: it becomes the next step's setpoint.
+        desired_accel
+            (6,) this step's desired acceleration ``u_k``.
+        wrench
+            (6,) the human wrench ``[f; tau]`` of this step.
+        """
         s, sp, a, F, e = self.state, self.setpoint, self._a, self._F, self._e
         np.subtract(sp.position, s.position, out=e[:3])
         dw, dx, dy, dz = sp.quaternion.tolist()

@@ -29,6 +29,25 @@ def corner(duration: float = 3.0, force: float = 60.0, plant_kind: str = "pd") -
       0.2-0.6 s, hold 1.6 s, ramp down 0.4 s), so the faces are reached at different times (x, then z, then y)
       and all three hold the pose in the corner for about 1.5 s; against the spring alone the pose would settle
       2.6, 0.9 and 1.7 cm beyond them.
+
+    Parameters
+    ----------
+    duration
+        Simulated seconds.
+    force
+        The push's magnitude (N).
+    plant_kind
+        The tracking robot: ``"pd"``, ``"perfect"`` or ``"stiff"``.
+
+    Returns
+    -------
+    safetyfilter.harness.scenarios.Scenario
+        The scenario, ready for :func:`~safetyfilter.harness.simulate`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``plant_kind`` or a ``duration`` shorter than a step.
     """
     dt = TABLE_I["T_A"]
     d = np.array([4.0, 3.0, 3.5])

@@ -20,7 +20,22 @@ HALF_ANGLE_DEG = 30.0
 
 def pyramid(apex=APEX, half_angle_deg: float = HALF_ANGLE_DEG, gamma: float = TABLE_I["gamma_cart"]) -> HalfSpace:
     """Four planes through ``apex`` with normals ``(cos a, +-sin a, 0)`` and ``(cos a, 0, +-sin a)``: the region
-    inside is a square pyramid opening towards ``-x``; near its apex all four rows are active at once."""
+    inside is a square pyramid opening towards ``-x``; near its apex all four rows are active at once.
+
+    Parameters
+    ----------
+    apex
+        (3,) the apex (m), default :data:`APEX`.
+    half_angle_deg
+        The angle of each face to the x axis (deg), default :data:`HALF_ANGLE_DEG`.
+    gamma
+        The rows' braking (< 0), default Table I's Cartesian -18.
+
+    Returns
+    -------
+    safetyfilter.constraints.HalfSpace
+        The four rows ``pyramid``.
+    """
     a = np.deg2rad(half_angle_deg)
     c, s = np.cos(a), np.sin(a)
     normals = np.array([[c, s, 0.0], [c, -s, 0.0], [c, 0.0, s], [c, 0.0, -s]])
@@ -44,6 +59,25 @@ def overconstrained(duration: float = 3.0, force: float = 100.0, plant_kind: str
       faces activate within a few steps of each other on the way in; slightly off it, so that their targets
       are inconsistent), ramp 0.2 s from t = 0.2 s, hold 1.8 s, release 0.4 s. The spring alone would let it
       settle 9 cm beyond the apex; the pose rests in the apex with four rows active for about 1.7 s.
+
+    Parameters
+    ----------
+    duration
+        Simulated seconds.
+    force
+        The push (N).
+    plant_kind
+        The tracking robot: ``"pd"``, ``"perfect"`` or ``"stiff"``.
+
+    Returns
+    -------
+    safetyfilter.harness.scenarios.Scenario
+        The scenario, ready for :func:`~safetyfilter.harness.simulate`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``plant_kind`` or a ``duration`` shorter than a step.
     """
     dt = TABLE_I["T_A"]
     start = (APEX[0] - 0.08, APEX[1], APEX[2])
@@ -90,6 +124,27 @@ def saturation(duration: float = 1.5, force: float = 80.0, limit: float = SATURA
     - human wrench: ``force`` = 80 N along +x, ramp 0.1 s from t = 0.1 s, hold 0.6 s, release 0.3 s: the pose
       reaches x_max at about 0.54 m/s (and, once braked, can be held at the face: against the spring the push
       leaves 2 m/s^2 to cancel); 1.5 s.
+
+    Parameters
+    ----------
+    duration
+        Simulated seconds.
+    force
+        The push along +x (N).
+    limit
+        The input bound per axis (m/s^2 and rad/s^2), default :data:`SATURATION_LIMIT`.
+    plant_kind
+        The tracking robot: ``"pd"``, ``"perfect"`` or ``"stiff"``.
+
+    Returns
+    -------
+    safetyfilter.harness.scenarios.Scenario
+        The scenario, ready for :func:`~safetyfilter.harness.simulate`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``plant_kind`` or a ``duration`` shorter than a step.
     """
     dt = TABLE_I["T_A"]
     start = (0.60, 0.265, -0.425)

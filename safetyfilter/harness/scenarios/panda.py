@@ -32,7 +32,18 @@ def _ready_tcp() -> tuple[tuple[float, ...], tuple[float, ...]]:
 
 def ready_pose() -> tuple[np.ndarray, np.ndarray]:
     """``(p_home, R_home)``: the Panda's TCP at the ready pose, base at the origin (about (0.307, 0, 0.487) m,
-    ``R = diag(1, -1, -1)``: pointing down)."""
+    ``R = diag(1, -1, -1)``: pointing down).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``p_home`` (3,) in metres and ``R_home`` (3, 3).
+
+    Raises
+    ------
+    ImportError
+        Without the ``robots`` extra (example-robot-data) or Pinocchio.
+    """
     p, R = _ready_tcp()
     return np.array(p), np.array(R).reshape(3, 3)
 
@@ -94,6 +105,32 @@ def panda_box(duration: float = 5.0, seed: int = 36, max_force: float = 50.0, ma
       torque limits 87 / 12 N m, the measured wrench fed forward, explicit Euler): the actual state equals the
       desired one until a torque saturates; or ``plant_kind="perfect"``;
     - ``duration`` 5 s, the law parameters: library defaults.
+
+    Parameters
+    ----------
+    duration
+        Simulated seconds.
+    seed
+        Seed of the random pushes.
+    max_force, max_torque
+        The largest push (N) and twist (N m) at the TCP.
+    gamma_cart
+        Braking of the box rows (m/s^2, < 0).
+    plant_kind
+        The tracking robot: ``"computed-torque"`` or ``"perfect"``.
+
+    Returns
+    -------
+    safetyfilter.harness.scenarios.Scenario
+        The scenario, ready for :func:`~safetyfilter.harness.simulate`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``plant_kind``, ``gamma_cart >= 0``, a ``duration`` shorter than a step, or a negative
+        ``max_force`` or ``max_torque``.
+    ImportError
+        Without the ``robots`` extra (example-robot-data) or Pinocchio.
     """
     if plant_kind not in PLANTS:
         raise ValueError(f"plant must be one of {PLANTS}, got {plant_kind!r}")
@@ -133,6 +170,23 @@ def panda_box_tight_joints(duration: float = 1.5) -> Scenario:
     Joint 0 within +-0.097 rad of the ready pose (``margin`` 2.8 rad off both URDF limits), velocity limits lowered
     by 1.9 rad/s (0.275 rad/s on joints 0-3, 0.71 rad/s on 4-6); a push of 40 N along +y (joint 0 turns), then
     one of 45 N into x_min with a twist of 4 N m about z; 1.5 s.
+
+    Parameters
+    ----------
+    duration
+        Simulated seconds.
+
+    Returns
+    -------
+    safetyfilter.harness.scenarios.Scenario
+        The scenario, ready for :func:`~safetyfilter.harness.simulate`.
+
+    Raises
+    ------
+    ImportError
+        Without the ``robots`` extra (example-robot-data) or Pinocchio.
+    ValueError
+        For a ``duration`` shorter than a step.
     """
     _needs_the_panda()
     sc = panda_box(duration=duration)

@@ -42,20 +42,43 @@ PLANTS = ("pd", "perfect", "stiff")
 
 
 def admittance(reference: Reference) -> CartesianAdmittance:
-    """The nominal of every seed scenario: (15)-(16) with Table I and the chosen inertias."""
+    """The nominal of every seed scenario: (15)-(16) with Table I and the chosen inertias.
+
+    Parameters
+    ----------
+    reference
+        The pose the admittance's spring pulls towards.
+
+    Returns
+    -------
+    safetyfilter.harness.CartesianAdmittance
+        ``K_p``, ``D_p``, ``K_o``, ``D_o`` of Table I, inertias :data:`M_P` and :data:`M_O`.
+    """
     return CartesianAdmittance(reference, stiffness=TABLE_I["K_p"], damping=TABLE_I["D_p"], inertia=M_P,
                                rotational_stiffness=TABLE_I["K_o"], rotational_damping=TABLE_I["D_o"],
                                rotational_inertia=M_O)
 
 
 def cone() -> OrientationCone:
-    """Seed (18), (25): the end effector's y axis within 9 deg of the robot's y axis."""
+    """Seed (18), (25): the end effector's y axis within 9 deg of the robot's y axis.
+
+    Returns
+    -------
+    safetyfilter.constraints.OrientationCone
+        The row ``cone`` with Table I's ``alpha_max`` and ``gamma`` (-12).
+    """
     return OrientationCone(axis=[0, 1, 0], reference=[0, 1, 0], max_angle=np.deg2rad(TABLE_I["alpha_max_deg"]),
                            gamma=TABLE_I["gamma_rot"], name="cone")
 
 
 def experiment_constraints() -> ConstraintSet:
-    """The experiment's box (Table I's x bounds plus y and z) and the 9 deg cone."""
+    """The experiment's box (Table I's x bounds plus y and z) and the 9 deg cone.
+
+    Returns
+    -------
+    safetyfilter.ConstraintSet
+        The box ``box`` (``gamma`` -18, bounds :data:`EXPERIMENT_BOX`) and :func:`cone`.
+    """
     box = CartesianBox(EXPERIMENT_BOX["lower"], EXPERIMENT_BOX["upper"], gamma=TABLE_I["gamma_cart"], name="box")
     return ConstraintSet([box, cone()])
 
@@ -63,7 +86,25 @@ def experiment_constraints() -> ConstraintSet:
 def plant(kind: str, dt: float):
     """The tracking robot: ``"pd"`` (the seed's PD-controlled damped double integrator), ``"perfect"``, or
     ``"stiff"`` (:class:`~safetyfilter.harness.tracking.StiffCartesianPlant`: position-controlled, it leaves the desired
-    pose only while its actuators saturate, as the seed's robot in section VI)."""
+    pose only while its actuators saturate, as the seed's robot in section VI).
+
+    Parameters
+    ----------
+    kind
+        ``"pd"``, ``"perfect"`` or ``"stiff"``.
+    dt
+        The control period (s).
+
+    Returns
+    -------
+    safetyfilter.harness.Plant
+        A new tracking robot with its defaults.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``kind``, listing the choices.
+    """
     if kind == "pd":
         return PDDoubleIntegrator(dt)
     if kind == "perfect":
@@ -115,6 +156,24 @@ def paper_sim(duration: float = 6.0, plant_kind: str = "pd") -> Scenario:
       (defaults), or ``plant_kind="perfect"``;
     - law parameters: the library defaults (``n`` = 10, ``g`` = 0.5, ``gamma_min`` = -200; see docs/scenarios.md
       for their sensitivity).
+
+    Parameters
+    ----------
+    duration
+        Simulated seconds.
+    plant_kind
+        The tracking robot: ``"pd"``, ``"perfect"`` or ``"stiff"`` (:func:`plant`).
+
+    Returns
+    -------
+    safetyfilter.harness.scenarios.Scenario
+        The scenario, ready for :func:`~safetyfilter.harness.simulate`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``plant_kind`` (choices ``"pd"``, ``"perfect"``, ``"stiff"``) or a ``duration`` shorter
+        than one step.
     """
     dt = TABLE_I["T_A"]
     box = CartesianBox([TABLE_I["x_min"], -np.inf, -np.inf], [TABLE_I["x_max"], np.inf, np.inf],
@@ -155,6 +214,28 @@ def paper_exp(duration: float = 6.0, seed: int = 0, max_force: float = 80.0, max
     - inertias ``M_p`` = 10 kg, ``M_o`` = 1/3 kg m^2, the PD tracking robot (or ``plant_kind="perfect"``, or
       ``"stiff"``: the seed's kind of robot, leaving the desired pose only under saturation, see docs/families.md)
       and the law parameters (library defaults), as ``paper-sim``.
+
+    Parameters
+    ----------
+    duration
+        Simulated seconds.
+    seed
+        Seed of the random pushes.
+    max_force, max_torque
+        The largest push (N) and twist (N m).
+    plant_kind
+        The tracking robot: ``"pd"``, ``"perfect"`` or ``"stiff"`` (:func:`plant`).
+
+    Returns
+    -------
+    safetyfilter.harness.scenarios.Scenario
+        The scenario, ready for :func:`~safetyfilter.harness.simulate`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``plant_kind``, a non-positive ``duration`` or one shorter than a step, or a negative
+        ``max_force`` or ``max_torque``.
     """
     dt = TABLE_I["T_A"]
     ref = FixedPose(EXP_CENTER)
