@@ -364,9 +364,9 @@ def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str 
     ImportError
         For a registered scenario whose optional dependencies are not installed (e.g. ``panda-box``).
     ConfigurationError
-        For an unknown law or backend name, an option the law or backend does not take, ``law_params`` or ``backend_options``
-        with an object instead of a name, a law whose ``dt`` is not the scenario's, or rows the backend's
-        input bounds cannot brake (``check_braking``).
+        For an unknown law or backend name, an option the law or backend does not take, ``law_params`` or
+        ``backend_options`` with an object instead of a name, a law whose ``dt`` is not the scenario's, or rows
+        the backend's input bounds cannot brake (``check_braking``).
     ValueError
         For an unknown scenario name, a wrench of the wrong shape or not finite, or an invalid initial state.
     """
