@@ -1,7 +1,7 @@
 """The notebooks in ``notebooks/`` run top to bottom, headless, and are committed with their outputs.
 
 Each notebook is executed by nbclient in a temporary copy (the committed file is never rewritten by the tests),
-with a per-cell timeout against a hung kernel (no wall-time assertion: a cold run on a busy machine may take
+with a per-cell timeout against a hung kernel, retried once on a fresh kernel (no wall-time assertion: a cold run on a busy machine may take
 minutes); any cell error fails the test. The execution tests are marked ``slow``. The kernel is
 ipykernel's own ``python3`` (``sys.executable``, whatever kernelspecs the machine has registered) and imports the
 same ``safetyfilter`` as the tests.
@@ -32,8 +32,9 @@ NOTEBOOKS = [
 ]
 """Executed by the tests and listed in ``notebooks/README.md``, in order."""
 
-CELL_TIMEOUT_S = 600
-"""A cell that runs this long is hung (nbclient's timeout), not slow: the tests make no wall-time assertion."""
+CELL_TIMEOUT_S = 120
+"""A cell that runs this long is hung (nbclient's timeout), not slow: the slowest cell takes about 12 s on a busy
+machine; the tests make no wall-time assertion."""
 
 
 def _kernel_env() -> dict[str, str]:
@@ -80,7 +81,16 @@ def test_notebook_runs_headless(name, tmp_path):
     copy = tmp_path / name
     shutil.copy(src, copy)
     before = src.read_bytes()
-    execute(copy, tmp_path)
+    from nbclient.exceptions import CellTimeoutError
+
+    try:
+        execute(copy, tmp_path)
+    except CellTimeoutError:
+        # now and then a freshly started kernel never receives the first request (client and kernel both sit
+        # idle, seen with ipykernel 7 on a busy machine): a lost message, not a slow cell. Once more, on a fresh
+        # kernel; a cell that really hangs times out again and fails.
+        shutil.copy(src, copy)
+        execute(copy, tmp_path)
     assert src.read_bytes() == before, "executing a copy must leave the committed notebook unchanged"
 
 
