@@ -1,8 +1,8 @@
 """The notebooks in ``notebooks/`` run top to bottom, headless, and are committed with their outputs.
 
 Each notebook is executed by nbclient in a temporary copy (the committed file is never rewritten by the tests),
-with a per-cell timeout against a hung kernel, retried once on a fresh kernel (no wall-time assertion: a cold run on a busy machine may take
-minutes); any cell error fails the test. The execution tests are marked ``slow``. The kernel is
+with a per-cell timeout against a hung kernel, retried once on a fresh kernel (no wall-time assertion: a cold
+run on a busy machine may take minutes); any cell error fails the test. The execution tests are marked ``slow``. The kernel is
 ipykernel's own ``python3`` (``sys.executable``, whatever kernelspecs the machine has registered) and imports the
 same ``safetyfilter`` as the tests.
 
