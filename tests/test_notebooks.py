@@ -2,9 +2,9 @@
 
 Each notebook is executed by nbclient in a temporary copy (the committed file is never rewritten by the tests),
 with a per-cell timeout against a hung kernel, retried once on a fresh kernel (no wall-time assertion: a cold
-run on a busy machine may take minutes); any cell error fails the test. The execution tests are marked ``slow``. The kernel is
-ipykernel's own ``python3`` (``sys.executable``, whatever kernelspecs the machine has registered) and imports the
-same ``safetyfilter`` as the tests.
+run on a busy machine may take minutes); any cell error fails the test. The execution tests are marked
+``slow``. The kernel is ipykernel's own ``python3`` (``sys.executable``, whatever kernelspecs the machine has
+registered) and imports the same ``safetyfilter`` as the tests.
 
 Adding a notebook is one line in :data:`NOTEBOOKS`. To execute the notebooks in place and save their outputs
 (after editing one): ``python -m tests.test_notebooks --write [NAME ...]``.
