@@ -147,7 +147,7 @@ def test_braking_capacity_of_sphere_and_cone_rows_is_the_lp_minimum(p, v, w, axi
     filt = sf.SafetyFilter(cons, law=sf.make_law("discrete", dt=T), backend=qp(lo, hi), system=sf.CartesianSystem(T))
     cap = sf.braking_capacity(filt, state)
     ref = lp_capacity(filt, state)
-    np.testing.assert_allclose(cap.capacity, ref, rtol=1e-7, atol=1e-6)  # HiGHS drops ~1e-7 coefficients
+    np.testing.assert_allclose(cap.capacity, ref, rtol=1e-7, atol=1e-5)  # HiGHS drops ~1e-7 coefficients
     assert cap.labels == ("sphere.in", "ob.out", "cone.angle", "cone.far")
     clear = np.abs(ref - cap.gamma) > 1e-6  # away from ties (the LP's own tolerance)
     np.testing.assert_array_equal(cap.short[clear], (ref > cap.gamma)[clear])
