@@ -23,6 +23,9 @@ from .systems.cartesian import CartesianSystem
 _DT_RTOL = 1e-9
 _F64 = np.dtype(np.float64)
 _clock = time.perf_counter_ns
+# the members as module constants: an Enum member lookup costs several times a plain name's
+_OK, _CORRECTED, _RELAXED, _FALLBACK, _RECOVERING = (
+    Status.OK, Status.CORRECTED, Status.RELAXED, Status.FALLBACK, Status.RECOVERING)
 
 
 class FilterResult:
@@ -69,7 +72,7 @@ class FilterResult:
         self._buf = np.zeros(8 * nf + len(ROW_FLAGS) * int(m), np.uint8)
         self._f, self._b = self._buf[: 8 * nf].view(np.float64), self._buf[8 * nf:].view(np.bool_)
         self._f[sl[len(INPUT_FIELDS) + _ZHAT]] = np.inf
-        self.status, self.solve_time, self.detail, self.violation = Status.OK, 0.0, None, 0.0
+        self.status, self.solve_time, self.detail, self.violation = _OK, 0.0, None, 0.0
 
     @classmethod
     def empty(cls, m: int, nu: int) -> FilterResult:
@@ -113,7 +116,7 @@ class FilterResult:
     @property
     def ok(self) -> bool:
         """True when the command meets every row the backend was asked to enforce."""
-        return self.status in (Status.OK, Status.CORRECTED)
+        return self.status in (_OK, _CORRECTED)
 
     def __repr__(self) -> str:
         m, nu = self.size
@@ -379,7 +382,7 @@ class SafetyFilter:
                 pass
             elif status.__class__ is not Status:
                 why = self._check_status(status)
-            elif (status is not Status.OK or not self._trusted) and not math.isfinite(u.dot(u)):
+            elif (status is not _OK or not self._trusted) and not math.isfinite(u.dot(u)):
                 # (this library's backends return u = u_nom on ok, which the z_nom check found finite)
                 why = f"the backend returned a command with NaN or inf (status {status.value})"
             elif solver.slack is not self._slack:
@@ -389,14 +392,14 @@ class SafetyFilter:
             t1 = _clock()
             why = f"the backend raised {type(exc).__name__}: {exc}"
         if why is not None:
-            status, detail, violation = Status.FALLBACK, self._last_resort(state, why), None
+            status, detail, violation = _FALLBACK, self._last_resort(state, why), None
         if violation is None:
             violation = self._row_violation()
         elif violation < 0.0:
             violation = 0.0  # every row met with room to spare: no violation (the residuals are negative)
-        if law.any_violated and (status is Status.OK or status is Status.CORRECTED):
-            status = Status.RECOVERING
-        if status is not Status.OK and status is not Status.CORRECTED:
+        if law.any_violated and (status is _OK or status is _CORRECTED):
+            status = _RECOVERING
+        if status is not _OK and status is not _CORRECTED:
             detail = self._detail(status, detail)
         if out is None:
             return FilterResult._wrap(self._buf.copy(), self._sl, status, (t1 - t0) * 1e-9, detail, violation)
@@ -419,7 +422,7 @@ class SafetyFilter:
         """Why a step is not ok (computed only on such steps: nothing on the normal path): the backend's reason;
         on a recovering step the rows the state violates; with input bounds, the rows whose bound is beyond
         their reach (a recovering step that met its rows names only rows out of reach, if any)."""
-        if status is Status.RECOVERING:
+        if status is _RECOVERING:
             law = self._kernel.out
             names = [self.constraints.labels[i] for i in np.flatnonzero(law.violated).tolist()]
             worst = float(self._rows.h.max())
@@ -430,7 +433,7 @@ class SafetyFilter:
             return detail
         rows = self._rows
         reach = out_of_reach_detail(self.constraints.labels, rows.A, rows.b, self._kernel.out.zhat, lo, hi,
-                                    report_none=status is not Status.RECOVERING)
+                                    report_none=status is not _RECOVERING)
         if reach is None:
             return detail
         return reach if not detail else f"{detail}; {reach}"
@@ -501,7 +504,7 @@ class SafetyFilter:
                 f"{'' if shape is None else f' of shape {shape}'}, not a float array of shape {self._u_shape}")
 
     def _take_slack(self, slack, status: Status) -> str | None:
-        if status is not Status.RELAXED:
+        if status is not _RELAXED:
             self._slack.fill(0.0)  # slack is zero unless relaxed (Status)
             return None
         if type(slack) is not np.ndarray or slack.shape != self._slack.shape:

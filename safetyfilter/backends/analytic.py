@@ -15,6 +15,8 @@ def _lapack_posv():
     return dposv
 
 _PARALLEL_TOL = 1e-9
+# the members as module constants: an Enum member lookup costs several times a plain name's
+_OK, _CORRECTED, _OVERCONSTRAINED = Status.OK, Status.CORRECTED, Status.OVERCONSTRAINED
 _BOUND_TOL = 1e-9
 MAX_ROUNDS = 4
 """Rounds of the active-set loop: rows pushed past their bound by a correction are added and (14) solved again."""
@@ -90,20 +92,22 @@ class _BoundAnalytic(BoundBackend):
         self._zc = np.zeros(m)
         self._z_rec = np.zeros(m)
         self._held = np.zeros(m, bool)
+        self._mask = np.zeros(m, bool)
         self._zeros = np.zeros(nu)
         self._posv = _lapack_posv()
 
     def solve(self, problem: Problem) -> Status:
-        law, u = problem.law, self.u
-        u[:] = problem.u_nom
+        law = problem.law
         self.detail = None
         self.violation = 0.0
         if not law.any_binding:
-            return Status.OK  # z_K = z_nom_K: the nominal command already meets every row
+            self.u[:] = problem.u_nom
+            return _OK  # z_K = z_nom_K: the nominal command already meets every row
         if law.any_violated:
+            self.u[:] = problem.u_nom
             return self._recover(problem)
         du, status = self.correct(problem.A, problem.z_nom, law.active, law.z, law.fill_bound())
-        u += du
+        np.add(problem.u_nom, du, out=self.u)
         return status
 
     def correct(self, A: np.ndarray, z0: np.ndarray, K0: np.ndarray, target: np.ndarray, bound: np.ndarray
@@ -113,38 +117,53 @@ class _BoundAnalytic(BoundBackend):
 
         Returns the correction ``du`` and ``corrected`` (every row of ``K`` met and none past its bound) or
         ``overconstrained`` (``detail`` says why); sets ``violation``."""
+        du, status = self._eq14(A, z0, K0, target)
+        crossed = self._crossed(A, z0, du, K0, bound)
+        if crossed is None:
+            return du, status  # the usual step: no other row pushed out (K0 and target are not copied)
         K, tgt = self._K, self._target
         np.copyto(K, K0)
         np.copyto(tgt, target)
-        du, status = self._eq14(A, z0, K, tgt)
         for _ in range(MAX_ROUNDS):
-            crossed = self._crossed(A, z0, du, K, bound)
-            if crossed is None:
-                return du, status
             K |= crossed
             np.copyto(tgt, bound, where=crossed)
             du, status = self._eq14(A, z0, K, tgt)
-        excess = self._crossed(A, z0, du, K, bound, excess=True)
+            crossed = self._crossed(A, z0, du, K, bound)
+            if crossed is None:
+                return du, status
+        excess = self._excess(A, z0, du, K, bound)
         if excess > 0.0:
             self.violation = max(self.violation, excess)
-            if status is Status.CORRECTED:
+            if status is _CORRECTED:
                 self.detail = (f"rows still pushed past their bound (by up to {excess:.3g}) after {MAX_ROUNDS} "
                                "rounds of the active-set loop")
-                status = Status.OVERCONSTRAINED
+                status = _OVERCONSTRAINED
         return du, status
 
-    def _crossed(self, A, z0, du, K, bound, excess: bool = False):
-        """Rows outside ``K`` that ``du`` pushes past their bound (``None`` if none); or their largest excess."""
+    def _crossed(self, A, z0, du, K, bound):
+        """Rows outside ``K`` that ``du`` pushes past their bound by more than the tolerance, or ``None``.
+
+        The usual step has none: a first test without the tolerance (four numpy calls) decides it."""
+        zc, mask = self._zc, self._mask
+        A.dot(du, out=zc)
+        zc += z0
+        np.greater(zc, bound, out=mask)
+        np.greater(mask, K, out=mask)  # and not in K (for bools, a > b is a and not b)
+        if True not in mask.tolist():
+            return None
+        zc -= bound
+        crossed = zc > _BOUND_TOL * (1.0 + np.abs(bound))
+        crossed &= mask
+        return crossed if crossed.any() else None
+
+    def _excess(self, A, z0, du, K, bound) -> float:
+        """The largest excess of a row outside ``K`` over its bound under ``du`` (0 if none)."""
         zc = self._zc
         A.dot(du, out=zc)
         zc += z0
         zc -= bound
-        if excess:
-            zc[K] = 0.0
-            return max(0.0, float(zc.max()))
-        crossed = zc > _BOUND_TOL * (1.0 + np.abs(bound))
-        crossed &= ~K
-        return crossed if crossed.any() else None
+        zc[K] = 0.0
+        return max(0.0, float(zc.max()))
 
     def _eq14(self, A, z0, K, target) -> tuple[np.ndarray, Status]:
         """(14) over the rows ``K``: ``du`` and its status; sets ``violation`` (and ``detail`` if overconstrained)."""
@@ -153,32 +172,32 @@ class _BoundAnalytic(BoundBackend):
         k = r.shape[0]
         if k == 0:
             self.violation = 0.0
-            return self._zeros, Status.CORRECTED
+            return self._zeros, _CORRECTED
         if k == 1:
             a = A_K[0]
             aa = float(a @ a)
             if aa > 1e-300:
                 step = r[0] / aa
                 self.violation = abs(step * aa - float(r[0]))
-                return step * a, Status.CORRECTED
+                return step * a, _CORRECTED
             self.detail = "the active row does not depend on the input (a zero row of A): u = u_nom"
             self.violation = abs(float(r[0]))
-            return self._zeros, Status.OVERCONSTRAINED
+            return self._zeros, _OVERCONSTRAINED
         if k <= self.nu:
             du = self._min_norm(A_K, r)
             if du is not None:
                 self.violation = _residual(A_K, du, r, equality=True)
-                return du, Status.CORRECTED
+                return du, _CORRECTED
         du = self._without_parallel_rows(A_K, r)
         if du is not None:
             self.violation = _residual(A_K, du, r, equality=False)
-            return du, Status.CORRECTED
+            return du, _CORRECTED
         du = np.linalg.pinv(A_K, rcond=self.backend.rcond) @ r
         self.violation = _residual(A_K, du, r, equality=True)
         why = f"{k} rows to meet with {self.nu} inputs" if k > self.nu else f"the {k} rows to meet are rank deficient"
         self.detail = (f"{why}: least-squares correction, the rows' targets missed by up to "
                        f"{self.violation:.3g}")
-        return du, Status.OVERCONSTRAINED
+        return du, _OVERCONSTRAINED
 
     def _recover(self, problem: Problem) -> Status:
         """Outside the set: every row at once if (14) can; else, where its least squares pushes a held row past
@@ -190,7 +209,7 @@ class _BoundAnalytic(BoundBackend):
         violated = law.violated
         held = self._held
         np.logical_not(violated, out=held)
-        if status is Status.CORRECTED or not self._breaks(A, problem.z_nom, du, held, bound):
+        if status is _CORRECTED or not self._breaks(A, problem.z_nom, du, held, bound):
             u += du  # every row met, or a least-squares command that still holds every held row
             return status
         du_v, _ = self._eq14(A, problem.z_nom, violated, law.z)
@@ -206,7 +225,7 @@ class _BoundAnalytic(BoundBackend):
         u += du_h
         note = ("strict priority: the held rows met, the violated rows corrected as far as they allow "
                 "(violation: the held rows')")
-        self.detail = note if status is Status.CORRECTED else f"{note}; {self.detail}"
+        self.detail = note if status is _CORRECTED else f"{note}; {self.detail}"
         return status
 
     def _breaks(self, A, z0, du, rows, bound) -> bool:

@@ -14,6 +14,10 @@ from .analytic import MAX_ROUNDS, AnalyticBackend
 from .base import Backend, BoundBackend, Problem, Status
 from .solvers import SolverSpec, solver_spec
 
+# the members as module constants: an Enum member lookup costs several times a plain name's
+_OK, _CORRECTED, _RELAXED, _INACCURATE, _FALLBACK = (
+    Status.OK, Status.CORRECTED, Status.RELAXED, Status.INACCURATE, Status.FALLBACK)
+
 MODES = ("inequality", "equality")
 COMPACT_ABOVE = 32
 """Constraint sets with more rows than this give the solver only the rows that have a bound (see _BoundQP)."""
@@ -281,7 +285,7 @@ class _BoundQP(BoundBackend):
         if not law.any_binding and self._nominal_within_bounds(u_nom):
             u[:] = u_nom  # du = 0 meets every row and bound: it is the optimum
             self.violation = 0.0
-            return Status.OK
+            return _OK
         try:
             A, x = self._solve_hard(problem)
             if x is None and law.any_violated:
@@ -304,7 +308,7 @@ class _BoundQP(BoundBackend):
         if v <= self.tol:
             if v > 0.0 and self.has_bounds:  # within tolerance, but input bounds are hard: never a command outside
                 np.clip(u, self.u_min, self.u_max, out=u)
-            return Status.CORRECTED
+            return _CORRECTED
         if math.isfinite(v):
             return self._inaccurate(problem, v, A)
         return self._fallback(problem, "the solver returned NaN or inf")
@@ -332,17 +336,17 @@ class _BoundQP(BoundBackend):
                 self.violation = v
             if v <= self.tol:
                 self.detail = detail
-                return Status.INACCURATE
+                return _INACCURATE
         if v > INACCURATE_LIMIT:
             self._keep[:] = self.u
             self._fallback(problem, "")
             if self.violation < v:
                 self.detail = f"{detail}; the fallback by {self.violation:.3g}"
-                return Status.FALLBACK
+                return _FALLBACK
             self.u[:] = self._keep
             self.violation = v
         self.detail = detail
-        return Status.INACCURATE
+        return _INACCURATE
 
     def _nominal_within_bounds(self, u_nom: np.ndarray) -> bool:
         if not self.has_bounds:
@@ -403,7 +407,7 @@ class _BoundQP(BoundBackend):
             np.copyto(lows, -np.inf, where=~law.active)
         A = problem.A
         if self.compact:
-            np.copyto(self._select, law.active)
+            self._select[:] = law.active
             A = self._gather(A)  # may rebuild the arrays: the input bounds go in after it
         if self.has_bounds:
             np.subtract(self.u_max, problem.u_nom, out=self.ub)
@@ -474,9 +478,9 @@ class _BoundQP(BoundBackend):
         self._slack_set = True
         self.detail = "strict priority: the held rows met, the violated rows corrected as far as they allow"
         if v <= self.tol:
-            return Status.CORRECTED
+            return _CORRECTED
         self.detail += f"; the solution violates its own constraints by {v:.3g}"
-        return Status.INACCURATE
+        return _INACCURATE
 
     def _check(self, A: np.ndarray, x: np.ndarray) -> float:
         """Max violation of ``du = x`` against ``lower <= [du; A du] <= upper``; NaN if ``x`` has NaN."""
@@ -516,7 +520,7 @@ class _BoundQP(BoundBackend):
             return self._fallback(problem, "the slack problem returned NaN or inf")
         self.violation = v
         if v <= self.tol:
-            return Status.CORRECTED  # the hard problem was feasible after all (to the check's tolerance)
+            return _CORRECTED  # the hard problem was feasible after all (to the check's tolerance)
         clipped = ""
         if self.has_bounds:  # the bounds stay hard in the slack problem: a solution outside them is clipped
             outside, v_clipped = self._clip_to_bounds(problem, A)
@@ -532,7 +536,7 @@ class _BoundQP(BoundBackend):
         if fallback_cost < cost * (1.0 - SLACK_COST_RTOL):
             self.detail = (f"infeasible as posed; the slack solution (rows violated by up to {v:.3g}{clipped}) costs "
                            f"{cost:.6g} in the slack problem, more than the fallback ({fallback_cost:.6g})")
-            return Status.FALLBACK
+            return _FALLBACK
         u[:] = self._keep
         self.violation = v
         np.subtract(u, problem.u_nom, out=self._x)
@@ -544,9 +548,9 @@ class _BoundQP(BoundBackend):
         self._slack_set = True
         if clipped:
             self.detail = f"infeasible as posed; rows violated by up to {v:.3g}{clipped}"
-            return Status.INACCURATE
+            return _INACCURATE
         self.detail = f"infeasible as posed; rows relaxed by up to {float(self.slack.max()):.3g}"
-        return Status.RELAXED
+        return _RELAXED
 
     def _soft_cost(self, problem: Problem, A: np.ndarray) -> float:
         """The slack problem's cost ``1/2 du^T W du + rho/2 |s|^2`` of ``u`` (``s``: its excess over the rows)."""
@@ -567,7 +571,7 @@ class _BoundQP(BoundBackend):
         # upper/lower hold this step's bounds (filled before the solver ran): report how far the fallback is off
         np.subtract(u, problem.u_nom, out=self._x)
         self.violation = self._check(self._Ac if self.compact else problem.A, self._x)
-        return Status.FALLBACK
+        return _FALLBACK
 
 
 def _not_a_solution(x, nu: int) -> str:

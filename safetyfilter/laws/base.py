@@ -164,6 +164,14 @@ def _any_large(mask: np.ndarray) -> bool:
     return np.count_nonzero(mask) > 0
 
 
+def _max_small(x: np.ndarray) -> float:
+    return max(x.tolist())  # as _any_small
+
+
+def _max_large(x: np.ndarray) -> float:
+    return float(x.max())
+
+
 class _Kernel:
     """A law bound to rows: constants precomputed, outputs preallocated.
 
@@ -181,9 +189,13 @@ class _Kernel:
         # Phi = h + k max(hdot, 0)^2 with k = -1/(2 gamma) on rd-2 rows, 0 on rd-1 rows
         self.k_stop = np.where(self.rd2, -0.5 / gamma, 0.0)
         self.two_a = -2.0 * gamma
+        # arrays, not Python scalars: the guard's operands (see the class docstring)
+        self._guard_constants = (None, None, None) if dt is None else (np.full(m, dt), np.full(m, 1.0 / dt),
+                                                                        2.0 * gamma)
         self.out = LawResult.empty(m)
         self.out._filler = self._fill_bound
         self.any = _any_small if m <= 96 else _any_large
+        self.max = _max_small if m <= 96 else _max_large
         self._zeros = np.zeros(m)
         self._inf = np.full(m, _INF)
         self._tol = np.full(m, VIOLATION_TOL)
@@ -192,6 +204,7 @@ class _Kernel:
         self._mask = np.zeros(m, bool)
         self._inactive = np.zeros(m, bool)
         self._idle_last = False
+        self._violated_clear = True  # out.violated holds False on every row
         self._last = (self._zeros, self._zeros, self._zeros)
 
     def adopt(self, out: LawResult) -> None:
@@ -200,6 +213,7 @@ class _Kernel:
         out._bound_ready = False
         self.out = out
         self._idle_last = False  # out's arrays hold whatever they held: write them all on the next step
+        self._violated_clear = False
 
     def _start(self, h, hdot, z_nom) -> None:
         """Every evaluate begins here: the step's inputs for the lazy bound."""
@@ -214,10 +228,21 @@ class _Kernel:
         np.add(h, t, out=phi)
         return phi
 
-    def _flag_violated(self, h) -> None:
+    def _flag_violated(self, h) -> float:
+        """``violated`` and ``any_violated``; returns ``max h`` (the laws skip their recovery terms where it is
+        ``<= 0``). Inside the set (the usual step) one reduction, and ``violated`` is written only if it held
+        a row."""
         out = self.out
-        np.greater(h, self._tol, out=out.violated)
-        out.any_violated = self.any(out.violated)
+        h_max = self.max(h)
+        if h_max > VIOLATION_TOL:
+            np.greater(h, self._tol, out=out.violated)
+            out.any_violated = True
+            self._violated_clear = False
+        elif not self._violated_clear:
+            out.violated.fill(False)
+            out.any_violated = False
+            self._violated_clear = True
+        return h_max
 
     def _finish_bound(self, z_nom) -> LawResult:
         """Given ``zhat`` on active rows: ``+inf`` elsewhere, ``z = min(z_nom, zhat)``, binding."""
@@ -237,7 +262,7 @@ class _Kernel:
             out.binding.fill(False)
             out.violated.fill(False)  # idle: Phi < 0 (or h < 0) on every row
             out.any_binding = out.any_violated = False
-            self._idle_last = True
+            self._idle_last = self._violated_clear = True
         out.z[:] = z_nom
         return out
 
@@ -248,16 +273,15 @@ class _Kernel:
         ``h1 = h + T hdot``, ``Phi_{k+1} = h1 + max(hdot + T z, 0)^2 / (2a) <= 0`` gives
         ``z <= (sqrt(2a max(-h1, 0)) - hdot) / T`` (where ``h1 > 0`` no ``z`` keeps it: stop, ``-hdot / T``);
         relative degree 1, ``h + T z <= 0``: ``z <= -h / T``."""
-        T = self.dt
+        T, (dt, inv_dt, minus_two_a) = self.dt, self._guard_constants
         t = self._t
-        np.multiply(hdot, T, out=t)
+        np.multiply(hdot, dt, out=t)
         t += h
-        np.negative(t, out=t)
+        t *= minus_two_a
         np.maximum(t, self._zeros, out=t)
-        t *= self.two_a
         np.sqrt(t, out=t)
-        np.subtract(t, hdot, out=g)
-        g *= 1.0 / T
+        t -= hdot
+        np.multiply(t, inv_dt, out=g)
         if self.has_rd1:
             np.copyto(g, h * (-1.0 / T), where=self.rd1)
 
@@ -266,7 +290,7 @@ class _Kernel:
         out, bound = self.out, self.out.bound
         h, hdot, z_nom = self._last
         if self.dt is None:
-            np.copyto(bound, out.zhat)  # no step model: no guard (zhat is +inf on inactive rows)
+            bound[:] = out.zhat  # no step model: no guard (zhat is +inf on inactive rows)
             return
         self._guard(h, hdot, bound)
         np.maximum(bound, z_nom, out=bound)

@@ -69,24 +69,25 @@ class _ConventionalKernel(_Kernel):
         np.greater_equal(out.phi, self._zeros, out=out.active)
         if not self.any(out.active):
             return self._idle(z_nom)
-        self._flag_violated(h)
+        h_max = self._flag_violated(h)
         out.zhat[:] = self.gamma
         # "moving away" (zhat = 0) is hdot < -sqrt(2a h) deeper than the depth (else brake back at gamma: a row
         # that turned would coast home at the rate it had, for minutes under an outward push), hdot < -h / 2 s
         # within it (so a row cannot stall outside at hdot = -1e-17), and hdot < 0 inside the set: (13)
-        t = self._t
-        if self.law.recovery:
-            g = self._g
+        mask = self._mask
+        if self.law.recovery and h_max > 0.0:
+            t, g = self._t, self._g
             np.maximum(h, self._zeros, out=t)
             np.multiply(t, self.inv_stall, out=g)  # within the depth: h / RECOVERY_STALL_TIME
             t *= self.two_a
             np.sqrt(t, out=t)  # deeper: sqrt(2a h)
-            np.less_equal(h, self.recovery_depth, out=self._mask)
-            np.copyto(t, g, where=self._mask)
+            np.less_equal(h, self.recovery_depth, out=mask)
+            np.copyto(t, g, where=mask)
             np.negative(t, out=t)
+            np.less(hdot, t, out=mask)
         else:
-            t.fill(0.0)
-        np.less(hdot, t, out=self._mask)
-        self._mask &= self.rd2
-        np.copyto(out.zhat, self._zeros, where=self._mask)
+            np.less(hdot, self._zeros, out=mask)  # every h <= 0: the threshold above is 0 on every row
+        if self.has_rd1:
+            mask &= self.rd2
+        np.copyto(out.zhat, self._zeros, where=mask)
         return self._finish_bound(z_nom)
