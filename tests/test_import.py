@@ -1,6 +1,6 @@
 """``import safetyfilter`` is light (no Pinocchio, matplotlib, QP solver, scipy or harness), Pinocchio loads
-when a Manipulator is used, and every 0.1 import path and top-level name still resolves to the object that
-now lives in its subpackage."""
+when a Manipulator is used (the harness and its Cartesian scenarios never load it), and every 0.1 import path
+and top-level name still resolves to the object that now lives in its subpackage."""
 
 import importlib
 import subprocess
@@ -15,10 +15,12 @@ HEAVY = ("pinocchio", "matplotlib", "proxsuite", "osqp", "qpsolvers", "cvxpy", "
 
 
 def loaded_after(code: str) -> set[str]:
-    """The heavy modules in ``sys.modules`` of a fresh interpreter after running ``code``."""
-    probe = f"{code}\nimport sys\nprint(' '.join(m for m in {HEAVY!r} if m in sys.modules))"
+    """The heavy modules in ``sys.modules`` of a fresh interpreter after running ``code`` (which may print)."""
+    probe = f"{code}\nimport sys\nprint('loaded:', *(m for m in {HEAVY!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
-    return set(out.stdout.split())
+    last = out.stdout.splitlines()[-1].split()
+    assert last[0] == "loaded:", out.stdout
+    return set(last[1:])
 
 
 def test_import_loads_no_robot_model_plotting_solver_or_harness():
@@ -37,6 +39,68 @@ def test_a_filter_on_the_cartesian_system_needs_no_solver_but_the_default():
 def test_pinocchio_loads_when_a_manipulator_is_used():
     assert "pinocchio" in loaded_after("import safetyfilter as sf\nsf.Manipulator")
     assert "pinocchio" not in loaded_after("import safetyfilter as sf\nsf.JointState([0.0, 1.0])")
+
+
+# --- the harness: Pinocchio only for a manipulator scenario (issue 13) --------------------------------------
+
+ROBOT_OR_PLOTS = {"pinocchio", "matplotlib"}
+
+
+def test_the_harness_and_its_scenario_registry_load_no_pinocchio():
+    code = ("import safetyfilter as sf, safetyfilter.harness, safetyfilter.harness.scenarios\n"
+            "import safetyfilter.harness.control, safetyfilter.harness.nominal, safetyfilter.harness.plants\n"
+            "import safetyfilter.control, safetyfilter.scenarios.panda\n"  # the 0.1 paths too
+            "for name in sf.scenarios.names():\n"
+            "    sf.scenarios.available(name), sf.scenarios.describe(name)\n"
+            "    sf.scenarios.registry.option_names(name)\n"
+            "assert 'panda-box' in sf.scenarios.names()")
+    assert loaded_after(code).isdisjoint(ROBOT_OR_PLOTS)
+
+
+def test_building_simulating_and_evaluating_a_cartesian_scenario_load_no_pinocchio():
+    code = ("import safetyfilter as sf\n"
+            "for name in ('paper-sim', 'paper-exp', 'corner', 'overconstrained', 'saturation'):\n"
+            "    sf.evaluate(sf.simulate(sf.scenarios.get(name, duration=0.01), 'reduced'))\n"
+            "sc = sf.scenarios.get('paper-exp', duration=0.01, delay=1, noise=1e-3, model_error=0.2)\n"
+            "sf.evaluate(sf.simulate(sc, 'discrete', 'qp:daqp'))")
+    assert loaded_after(code).isdisjoint(ROBOT_OR_PLOTS)
+
+
+@pytest.mark.slow
+def test_the_cli_on_cartesian_scenarios_loads_no_pinocchio():
+    code = ("from safetyfilter.harness import bench\n"
+            "from safetyfilter.harness.cli import main\n"
+            "bench.run_cell('paper-exp', 'reduced', 'analytic', {'duration': 0.01, 'model_error': 0.1})\n"
+            "assert main(['run', 'paper-sim', '--duration', '0.01', '--format', 'json']) == 0\n"
+            "assert main(['bench', '--scenario', 'paper-sim', '--scenario', 'corner', '--law', 'reduced', "
+            "'--backend', 'analytic', '--duration', '0.01', '--episodes', '2', '--model-error', '0.1']) == 0")
+    assert loaded_after(code).isdisjoint(ROBOT_OR_PLOTS)
+
+
+@pytest.mark.skipif(not sf.scenarios.available("panda-box")[0], reason="needs the robots extra")
+def test_building_a_panda_scenario_loads_pinocchio():
+    assert "pinocchio" in loaded_after("import safetyfilter as sf\nsf.scenarios.get('panda-box', duration=0.01)")
+    assert "pinocchio" in loaded_after("import safetyfilter.harness as h\nh.JointSpaceNominal")
+    assert "pinocchio" in loaded_after("from safetyfilter.harness.plants import ComputedTorquePlant")
+
+
+def test_the_joint_space_classes_are_the_same_object_wherever_they_are_imported_from():
+    import safetyfilter.harness as harness
+    from safetyfilter.harness import control, nominal, plants
+    from safetyfilter.harness.nominal.joint_space import JointSpaceNominal
+    from safetyfilter.harness.plants.computed_torque import ComputedTorquePlant
+
+    for namespace in (sf, harness, control, nominal):
+        assert namespace.JointSpaceNominal is JointSpaceNominal
+        assert "JointSpaceNominal" in dir(namespace)
+    for namespace in (sf, harness, control, plants):
+        assert namespace.ComputedTorquePlant is ComputedTorquePlant
+        assert "ComputedTorquePlant" in dir(namespace)
+    for namespace in (harness, control, nominal, plants):
+        for name in namespace.__all__:
+            assert getattr(namespace, name) is not None, (namespace.__name__, name)
+        with pytest.raises(AttributeError, match="no attribute 'nope'"):
+            namespace.nope  # noqa: B018
 
 
 def test_the_top_level_is_what_a_user_of_the_filter_needs():

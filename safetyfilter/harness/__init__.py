@@ -12,6 +12,10 @@
   the benchmark grid, its named suites and its output formats;
 - :mod:`safetyfilter.harness.plotting` (matplotlib, imported on first use) and ``safetyfilter.harness.cli``.
 
+Importing the harness loads neither matplotlib nor Pinocchio: :class:`JointSpaceNominal` and
+:class:`ComputedTorquePlant` (built on a :class:`~safetyfilter.Manipulator`) are imported on first access, and
+the ``panda-*`` scenarios import them when they are built.
+
 ``safetyfilter.harness.control`` gathers the controllers, plants, references and wrenches in one namespace
 (the old ``safetyfilter.control``).
 """
@@ -19,13 +23,12 @@
 from __future__ import annotations
 
 import importlib
+from typing import TYPE_CHECKING
 
 from . import control, metrics, scenarios
 from .control import (
     CartesianAdmittance,
-    ComputedTorquePlant,
     FixedPose,
-    JointSpaceNominal,
     Nominal,
     PDDoubleIntegrator,
     PerfectTracking,
@@ -45,14 +48,25 @@ from .control import (
 from .metrics import evaluate
 from .simulation import Trajectory, simulate
 
+if TYPE_CHECKING:  # for type checkers: at run time on first access (__getattr__)
+    from .control import ComputedTorquePlant, JointSpaceNominal
+
 _LAZY = ("bench", "cli", "plotting", "report", "suites")
+_PINOCCHIO = ("ComputedTorquePlant", "JointSpaceNominal")
 
 
 def __getattr__(name: str):
-    # matplotlib (plotting) and rich (bench, report) load only when they are used
+    # matplotlib (plotting) and rich (bench, report) load only when they are used, Pinocchio when a class
+    # built on a Manipulator is
     if name in _LAZY:
         return importlib.import_module(f".{name}", __name__)
+    if name in _PINOCCHIO:
+        return getattr(control, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY) | set(_PINOCCHIO))
 
 
 __all__ = [

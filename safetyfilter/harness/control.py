@@ -1,13 +1,38 @@
-"""Control around the safety filter: the nominal admittance, references, human wrenches, tracking robots."""
+"""Control around the safety filter: the nominal admittance, references, human wrenches, tracking robots.
+
+:class:`~safetyfilter.harness.JointSpaceNominal` and :class:`~safetyfilter.harness.ComputedTorquePlant` need
+Pinocchio: they are imported on first access, so this module does not load it.
+"""
+
+import importlib
+from typing import TYPE_CHECKING
 
 from .nominal.admittance import CartesianAdmittance
 from .nominal.base import Nominal
-from .nominal.joint_space import JointSpaceNominal
 from .nominal.references import FixedPose, PoseTrajectory, Reference, quat_from_rotvec, smoothstep
 from .plants.base import PerfectTracking, Plant, state_fields
-from .plants.computed_torque import ComputedTorquePlant
 from .plants.double_integrator import PDDoubleIntegrator
 from .wrenches import Push, Pushes, RandomPushes, SampledWrench, WrenchProfile, ZeroWrench
+
+if TYPE_CHECKING:  # for type checkers: at run time on first access (__getattr__)
+    from .nominal.joint_space import JointSpaceNominal
+    from .plants.computed_torque import ComputedTorquePlant
+
+_PINOCCHIO = {  # name -> the module that holds it (imports Pinocchio)
+    "JointSpaceNominal": "safetyfilter.harness.nominal.joint_space",
+    "ComputedTorquePlant": "safetyfilter.harness.plants.computed_torque",
+}
+
+
+def __getattr__(name: str):
+    if name in _PINOCCHIO:
+        return getattr(importlib.import_module(_PINOCCHIO[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_PINOCCHIO))
+
 
 __all__ = [
     "CartesianAdmittance",

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -207,7 +208,7 @@ def model_error_plant(plant, fraction: float):
     ConfigurationError
         For a plant without a physical model (``perfect``) or one this function does not know.
     """
-    from .control import ComputedTorquePlant, PDDoubleIntegrator
+    from .plants.double_integrator import PDDoubleIntegrator
     from .tracking import StiffCartesianPlant
 
     s = 1.0 + fraction
@@ -220,10 +221,13 @@ def model_error_plant(plant, fraction: float):
             damping=plant.damping, viscous=plant.viscous * s, rotational_stiffness=plant.rotational_stiffness,
             rotational_damping=plant.rotational_damping, rotational_viscous=plant.rotational_viscous * s,
             force_limit=plant.force_limit, torque_limit=plant.torque_limit)
-    if isinstance(plant, ComputedTorquePlant):
-        return ComputedTorquePlant(plant.robot, kp=plant.kp, kd=plant.kd, torque_limit=plant.torque_limit,
-                                   dt=plant.dt, compensate_wrench=plant.compensate_wrench,
-                                   integrator=plant.integrator, physics_model=scaled_model(plant.model, s))
+    # a ComputedTorquePlant exists only once its module (and Pinocchio) is imported: a Cartesian run's plant is
+    # told apart without loading them
+    ct = sys.modules.get("safetyfilter.harness.plants.computed_torque")
+    if ct is not None and isinstance(plant, ct.ComputedTorquePlant):
+        return ct.ComputedTorquePlant(plant.robot, kp=plant.kp, kd=plant.kd, torque_limit=plant.torque_limit,
+                                      dt=plant.dt, compensate_wrench=plant.compensate_wrench,
+                                      integrator=plant.integrator, physics_model=scaled_model(plant.model, s))
     name = (plant.describe().get("plant") if hasattr(plant, "describe") else None) or type(plant).__name__
     raise ConfigurationError(f"model_error needs a tracking robot with a physical model (pd, stiff or "
                              f"computed-torque), got {name!r}")

@@ -1,4 +1,8 @@
-"""The seed's experiment on a 7-DoF arm: the Franka Panda with the box, the cone and its own joint limits."""
+"""The seed's experiment on a 7-DoF arm: the Franka Panda with the box, the cone and its own joint limits.
+
+Importing this module (which registers ``panda-box``) does not load Pinocchio: the factories import the
+:class:`~safetyfilter.Manipulator` and the joint-space classes when they build a scenario.
+"""
 
 from __future__ import annotations
 
@@ -8,9 +12,8 @@ import numpy as np
 
 from ...constraints import CartesianBox, ConstraintSet, OrientationCone, joint_limits
 from ...rotations import from_matrix
-from ...systems import Manipulator
 from ...systems import panda as _panda
-from ..control import ComputedTorquePlant, FixedPose, JointSpaceNominal, PerfectTracking, Push, Pushes, RandomPushes
+from ..control import FixedPose, PerfectTracking, Push, Pushes, RandomPushes
 from .base import Scenario
 from .limits import SLACK_PENALTY
 from .paper import EXPERIMENT_BOX, TABLE_I, _common_params, admittance
@@ -26,6 +29,8 @@ limits deliver at every state of the default run (-6.6 m/s^2 at worst; see :func
 @functools.cache
 def _ready_tcp() -> tuple[tuple[float, ...], tuple[float, ...]]:
     """The TCP's position and rotation (row-major) at the ready pose, with the robot's base at the origin."""
+    from ...systems.manipulator import Manipulator
+
     p, R = Manipulator.panda().frame_pose(_panda.Q_HOME)
     return tuple(p.tolist()), tuple(R.ravel().tolist())
 
@@ -137,6 +142,10 @@ def panda_box(duration: float = 5.0, seed: int = 36, max_force: float = 50.0, ma
     gamma_cart = float(gamma_cart)
     if not gamma_cart < 0:
         raise ValueError(f"gamma_cart must be < 0, got {gamma_cart!r}")
+    from ...systems.manipulator import Manipulator  # Pinocchio: only when a Panda scenario is built
+    from ..nominal.joint_space import JointSpaceNominal
+    from ..plants.computed_torque import ComputedTorquePlant
+
     dt = TABLE_I["T_A"]
     lower, upper = np.array(EXPERIMENT_BOX["lower"]), np.array(EXPERIMENT_BOX["upper"])
     centre = 0.5 * (lower + upper)
