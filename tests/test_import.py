@@ -51,7 +51,7 @@ def test_the_harness_and_its_scenario_registry_load_no_pinocchio():
             "import safetyfilter.harness.control, safetyfilter.harness.nominal, safetyfilter.harness.plants\n"
             "import safetyfilter.control, safetyfilter.scenarios.panda\n"  # the 0.1 paths too
             "for name in sf.scenarios.names():\n"
-            "    sf.scenarios.available(name), sf.scenarios.describe(name)\n"
+            "    sf.scenarios.available(name), sf.scenarios.describe(name), sf.scenarios.summary(name)\n"
             "    sf.scenarios.registry.option_names(name)\n"
             "assert 'panda-box' in sf.scenarios.names()")
     assert loaded_after(code).isdisjoint(ROBOT_OR_PLOTS)
@@ -71,6 +71,7 @@ def test_the_cli_on_cartesian_scenarios_loads_no_pinocchio():
     code = ("from safetyfilter.harness import bench\n"
             "from safetyfilter.harness.cli import main\n"
             "bench.run_cell('paper-exp', 'reduced', 'analytic', {'duration': 0.01, 'model_error': 0.1})\n"
+            "assert main(['list']) == 0\n"
             "assert main(['run', 'paper-sim', '--duration', '0.01', '--format', 'json']) == 0\n"
             "assert main(['bench', '--scenario', 'paper-sim', '--scenario', 'corner', '--law', 'reduced', "
             "'--backend', 'analytic', '--duration', '0.01', '--episodes', '2', '--model-error', '0.1']) == 0")

@@ -67,6 +67,7 @@ def test_panda_box_is_the_seed_experiment_on_the_panda():
     np.testing.assert_array_equal(sc.plant.torque_limit, [87.0] * 4 + [12.0] * 3)
     doc = sf.scenarios.describe("panda-box")
     assert "section VI" in doc and "robots" in doc and "gamma_cart" in doc
+    assert sf.scenarios.summary("panda-box") == sc.description and "Panda" in sc.description  # for a listing
     assert sf.scenarios.get("panda-box", plant_kind="perfect").plant.exact
     with pytest.raises(ValueError, match="plant"):
         sf.scenarios.get("panda-box", plant_kind="pd")
@@ -79,6 +80,7 @@ def test_without_the_robots_extra_it_is_listed_but_names_the_extra(no_robot_mode
     ok, reason = sf.scenarios.available("panda-box")
     assert not ok and "panda-box" in reason and "pip install 'safetyfilter[robots]'" in reason
     assert "\n" not in reason  # one line, for the bench
+    assert "Panda" in sf.scenarios.summary("panda-box")  # registered with it: no robot model needed
     with pytest.raises(ImportError, match=r"pip install 'safetyfilter\[robots\]'"):
         sf.scenarios.get("panda-box")
     assert sf.scenarios.available("paper-exp") == (True, "")  # the rest still runs

@@ -169,6 +169,32 @@ def test_registry_names_get_describe_register():
         sf.scenarios.registry._FACTORIES.pop(name)
 
 
+def test_a_scenario_summary_is_its_description_and_can_be_registered_up_front():
+    for name in ("paper-sim", "paper-exp", "corner", "overconstrained", "saturation"):
+        assert sf.scenarios.summary(name) == sf.scenarios.get(name).description
+    with pytest.raises(ValueError, match="unknown scenario"):
+        sf.scenarios.summary("nope")
+    built = []
+
+    def costly(duration: float = 0.1):
+        """A test scenario that counts its builds."""
+        built.append(duration)
+        return sf.scenarios.get("corner", duration=duration).replace(name="test-costly")
+
+    with pytest.raises(ValueError, match="one line"):
+        sf.scenarios.register("test-costly", costly, summary="two\nlines")
+    with pytest.raises(TypeError, match="summary"):
+        sf.scenarios.register("test-costly", costly, summary=3)
+    assert "test-costly" not in sf.scenarios.names()  # a refused registration registers nothing
+    sf.scenarios.register("test-costly", costly, summary="  a corner, costly to build ")
+    try:
+        assert sf.scenarios.summary("test-costly") == "a corner, costly to build" and built == []
+        sf.scenarios.register("test-costly", costly, replace=True)  # without a summary: the built description
+        assert sf.scenarios.summary("test-costly") == sf.scenarios.get("corner").description and built == [0.1]
+    finally:
+        sf.scenarios.registry._FACTORIES.pop("test-costly")
+
+
 def test_scenario_validation():
     sc = sf.scenarios.get("corner")
     with pytest.raises(ValueError, match="dt"):

@@ -269,7 +269,7 @@ def _list() -> int:
     print("scenarios:")
     for name in sf.scenarios.names():
         ok, why = bench.available(name)
-        desc = sf.scenarios.get(name).description if ok else f"unavailable here: {why}"
+        desc = sf.scenarios.summary(name) if ok else f"unavailable here: {why}"
         print(f"  {name:16s} {desc}")
     print("laws:")
     for law in sf.LAW_NAMES:

@@ -11,6 +11,6 @@ from . import limits as _limits  # noqa: F401  (registers)
 from . import panda as _panda  # noqa: F401  (registers)
 from . import paper as _paper  # noqa: F401  (registers)
 from .base import LAW_PARAMETERS, Scenario
-from .registry import available, describe, get, names, register
+from .registry import available, describe, get, names, register, summary
 
-__all__ = ["LAW_PARAMETERS", "Scenario", "available", "describe", "get", "names", "register"]
+__all__ = ["LAW_PARAMETERS", "Scenario", "available", "describe", "get", "names", "register", "summary"]

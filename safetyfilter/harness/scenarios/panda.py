@@ -57,7 +57,12 @@ def _needs_the_panda() -> None:
     _panda.urdf_path()  # ImportError naming the robots extra if example-robot-data is missing
 
 
-@register("panda-box", requires=_needs_the_panda)
+SUMMARY = "seed sec. VI on a Franka Panda: box, cone and joint limits, random pushes"
+"""``panda-box``'s one-line description (its ``Scenario.description``): registered with it, so that a listing
+does not build the robot."""
+
+
+@register("panda-box", requires=_needs_the_panda, summary=SUMMARY)
 def panda_box(duration: float = 5.0, seed: int = 36, max_force: float = 50.0, max_torque: float = 5.0,
               gamma_cart: float = GAMMA_CART, plant_kind: str = "computed-torque") -> Scenario:
     """The seed's experiment (section VI, Fig. 11) on a 7-DoF Franka Panda (Pinocchio): task rows (box, cone) and
@@ -160,8 +165,8 @@ def panda_box(duration: float = 5.0, seed: int = 36, max_force: float = 50.0, ma
     nominal = JointSpaceNominal(robot, admittance(ref))
     plant = ComputedTorquePlant(robot) if plant_kind == "computed-torque" else PerfectTracking()
     return Scenario(
-        name="panda-box", description="seed sec. VI on a Franka Panda: box, cone and joint limits, random pushes",
-        dt=dt, duration=duration, system=robot, constraints=constraints, initial_state=robot.state(),
+        name="panda-box", description=SUMMARY, dt=dt, duration=duration, system=robot, constraints=constraints,
+        initial_state=robot.state(),
         nominal=nominal, reference=ref, wrench=RandomPushes(seed, duration, max_force, max_torque), plant=plant,
         input_bounds=(robot.u_min, robot.u_max), backend_options={"slack_penalty": SLACK_PENALTY}, seed=seed,
         doc=panda_box.__doc__,

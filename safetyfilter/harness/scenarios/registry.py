@@ -1,4 +1,4 @@
-"""Scenarios by name: ``get``, ``names``, ``register``, ``describe``, ``available``."""
+"""Scenarios by name: ``get``, ``names``, ``register``, ``describe``, ``summary``, ``available``."""
 
 from __future__ import annotations
 
@@ -9,10 +9,11 @@ from .base import Scenario
 
 _FACTORIES: dict[str, Callable[..., Scenario]] = {}
 _REQUIRES: dict[str, Callable[[], object]] = {}
+_SUMMARIES: dict[str, str] = {}
 
 
 def register(name: str, factory: Callable[..., Scenario] | None = None, *, replace: bool = False,
-             requires: Callable[[], object] | None = None):
+             requires: Callable[[], object] | None = None, summary: str | None = None):
     """Register ``factory(**options) -> Scenario`` under ``name``; usable as a decorator.
 
     The factory builds fresh objects on every call (so runs never share a nominal or a plant) and its
@@ -20,6 +21,8 @@ def register(name: str, factory: Callable[..., Scenario] | None = None, *, repla
     existing name. ``requires``: a check of what the scenario needs beyond the base install (e.g. robot
     models from an extra), called by :func:`get` and :func:`available`; it raises ``ImportError`` whose
     message says what is missing and how to install it. The name is listed by :func:`names` either way.
+    ``summary``: the one-line description :func:`summary` returns (``safetyfilter list`` prints it) without
+    building the scenario; give it when building is costly (e.g. it loads a robot model).
 
     Parameters
     ----------
@@ -31,6 +34,8 @@ def register(name: str, factory: Callable[..., Scenario] | None = None, *, repla
         Override a name that is already registered.
     requires : callable, optional
         ``requires()`` raises ``ImportError`` when the scenario cannot run on this install.
+    summary : str, optional
+        One line describing the scenario; default: the ``description`` of the scenario the factory builds.
 
     Returns
     -------
@@ -40,15 +45,20 @@ def register(name: str, factory: Callable[..., Scenario] | None = None, *, repla
     Raises
     ------
     TypeError
-        ``requires`` or the factory is not callable.
+        ``requires`` or the factory is not callable, ``summary`` not a string.
     ValueError
         An invalid ``name``, or a registered one without ``replace=True`` (when the factory is registered:
-        at once, or when the decorator is applied).
+        at once, or when the decorator is applied); a ``summary`` of more than one line.
     """
     if requires is not None and not callable(requires):
         raise TypeError(f"requires of scenario {name!r} must be callable")
     if not isinstance(name, str) or not name or any(c.isspace() for c in name):
         raise ValueError(f"a scenario name must be a non-empty string without spaces, got {name!r}")
+    if summary is not None:
+        if not isinstance(summary, str):
+            raise TypeError(f"summary of scenario {name!r} must be a str, got {type(summary).__name__}")
+        if "\n" in summary.strip():
+            raise ValueError(f"summary of scenario {name!r} must be one line, got {summary!r}")
 
     def deco(f: Callable[..., Scenario]) -> Callable[..., Scenario]:
         if not callable(f):
@@ -57,8 +67,11 @@ def register(name: str, factory: Callable[..., Scenario] | None = None, *, repla
             raise ValueError(f"scenario {name!r} is already registered (pass replace=True to override it)")
         _FACTORIES[name] = f
         _REQUIRES.pop(name, None)
+        _SUMMARIES.pop(name, None)
         if requires is not None:
             _REQUIRES[name] = requires
+        if summary is not None:
+            _SUMMARIES[name] = summary.strip()
         return f
 
     return deco if factory is None else deco(factory)
@@ -162,6 +175,32 @@ def get(name: str, **options) -> Scenario:
     if not isinstance(scenario, Scenario):
         raise TypeError(f"the factory of scenario {name!r} returned {type(scenario).__name__}, not a Scenario")
     return perturb(scenario, **perturbations) if perturbations else scenario
+
+
+def summary(name: str) -> str:
+    """The scenario's one-line description (what ``safetyfilter list`` prints): the ``summary`` given to
+    :func:`register`, else the ``description`` of a fresh instance (:func:`get` with the defaults).
+
+    Parameters
+    ----------
+    name : str
+        A registered scenario name.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    ValueError
+        An unknown name.
+    ImportError
+        The scenario has no registered summary and cannot be built on this install (see :func:`available`).
+    """
+    _factory(name)
+    if name in _SUMMARIES:
+        return _SUMMARIES[name]
+    return get(name).description
 
 
 def describe(name: str) -> str:
