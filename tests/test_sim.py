@@ -166,7 +166,35 @@ def test_registry_names_get_describe_register():
             sf.scenarios.register(name, tiny)
         sf.scenarios.register(name, tiny, replace=True)
     finally:
-        sf.scenarios.registry._FACTORIES.pop(name)
+        assert sf.scenarios.unregister(name) is tiny
+    assert name not in sf.scenarios.names()
+    with pytest.raises(ValueError, match="unknown scenario"):
+        sf.scenarios.get(name)
+    with pytest.raises(ValueError, match="unknown scenario"):
+        sf.scenarios.unregister(name)
+    sf.scenarios.register(name, tiny)  # the name is free again: no "already registered"
+    assert sf.scenarios.unregister(name) is tiny
+
+
+def test_a_name_registered_anew_after_unregister_keeps_nothing_of_the_old_one():
+    def unavailable():
+        raise ImportError("needs the moon: pip install moon")
+
+    def moon():
+        """A scenario that cannot run here."""
+        return sf.scenarios.get("corner")
+
+    sf.scenarios.register("test-moon", moon, requires=unavailable, summary="on the moon")
+    try:
+        assert not sf.scenarios.available("test-moon")[0]
+    finally:
+        sf.scenarios.unregister("test-moon")
+    sf.scenarios.register("test-moon", moon)  # the same name, registered anew: nothing of the old one remains
+    try:
+        assert sf.scenarios.available("test-moon") == (True, "")
+        assert sf.scenarios.summary("test-moon") == sf.scenarios.get("corner").description
+    finally:
+        sf.scenarios.unregister("test-moon")
 
 
 def test_a_scenario_summary_is_its_description_and_can_be_registered_up_front():
@@ -192,7 +220,7 @@ def test_a_scenario_summary_is_its_description_and_can_be_registered_up_front():
         sf.scenarios.register("test-costly", costly, replace=True)  # without a summary: the built description
         assert sf.scenarios.summary("test-costly") == sf.scenarios.get("corner").description and built == [0.1]
     finally:
-        sf.scenarios.registry._FACTORIES.pop("test-costly")
+        sf.scenarios.unregister("test-costly")
 
 
 def test_scenario_validation():

@@ -1,4 +1,5 @@
-"""Scenarios by name: ``sf.scenarios.get("paper-sim")``, ``sf.scenarios.names()``, ``sf.scenarios.register``.
+"""Scenarios by name: ``sf.scenarios.get("paper-sim")``, ``sf.scenarios.names()``, ``sf.scenarios.register``
+(and ``unregister``).
 
 Registered here: ``paper-sim`` and ``paper-exp`` (the seed's simulation and experiment), ``corner``, and
 ``overconstrained`` and ``saturation`` (the limits of the closed form (14)), and ``panda-box`` (the experiment on
@@ -11,6 +12,7 @@ from . import limits as _limits  # noqa: F401  (registers)
 from . import panda as _panda  # noqa: F401  (registers)
 from . import paper as _paper  # noqa: F401  (registers)
 from .base import LAW_PARAMETERS, Scenario
-from .registry import available, describe, get, names, register, summary
+from .registry import available, describe, get, names, register, summary, unregister
 
-__all__ = ["LAW_PARAMETERS", "Scenario", "available", "describe", "get", "names", "register", "summary"]
+__all__ = ["LAW_PARAMETERS", "Scenario", "available", "describe", "get", "names", "register", "summary",
+           "unregister"]

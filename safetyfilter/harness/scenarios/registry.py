@@ -1,4 +1,4 @@
-"""Scenarios by name: ``get``, ``names``, ``register``, ``describe``, ``summary``, ``available``."""
+"""Scenarios by name: ``get``, ``names``, ``register``, ``unregister``, ``describe``, ``summary``, ``available``."""
 
 from __future__ import annotations
 
@@ -75,6 +75,32 @@ def register(name: str, factory: Callable[..., Scenario] | None = None, *, repla
         return f
 
     return deco if factory is None else deco(factory)
+
+
+def unregister(name: str) -> Callable[..., Scenario]:
+    """Remove the scenario ``name`` (its factory, its ``requires`` check and its summary): the inverse of
+    :func:`register`, e.g. for a scenario registered only for the duration of a test.
+
+    Parameters
+    ----------
+    name : str
+        A registered scenario name.
+
+    Returns
+    -------
+    callable
+        The factory that was registered under ``name``.
+
+    Raises
+    ------
+    ValueError
+        An unknown name (the message lists the registered ones).
+    """
+    factory = _factory(name)
+    del _FACTORIES[name]
+    _REQUIRES.pop(name, None)
+    _SUMMARIES.pop(name, None)
+    return factory
 
 
 def names() -> list[str]:
