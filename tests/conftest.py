@@ -27,9 +27,9 @@ def no_robot_models(monkeypatch):
 
     monkeypatch.setattr(panda_module.importlib.metadata, "files", missing)
     monkeypatch.setitem(sys.modules, "example_robot_data", None)  # import fails too
-    panda_module._locate.cache_clear()  # forget the path found earlier in this process
+    with pytest.raises(ImportError, match=r"safetyfilter\[robots\]"):  # forget the path found earlier
+        panda_module.urdf_path(refresh=True)
     yield
-    panda_module._locate.cache_clear()
 
 
 def random_quaternion(rng) -> np.ndarray:

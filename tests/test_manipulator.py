@@ -215,6 +215,25 @@ def test_the_urdf_is_found_again_after_a_failure(no_robot_models, monkeypatch):
     assert panda_module.urdf_path().is_file()
 
 
+def test_the_urdf_path_is_kept_until_refresh(monkeypatch, tmp_path):
+    found = panda_module.urdf_path()
+    copy = tmp_path / "cmeel.prefix" / "share" / "example-robot-data" / "robots" / panda_module.URDF_SUBPATH
+    copy.parent.mkdir(parents=True)
+    copy.write_text(found.read_text())
+
+    class Listed(str):  # an entry of the installed-file list of example-robot-data, now at tmp_path
+        def locate(self):
+            return copy
+
+    monkeypatch.setattr(panda_module.importlib.metadata, "files", lambda name: [Listed(copy.as_posix())])
+    assert panda_module.urdf_path() == found  # found once per process: the file list is not read again
+    assert panda_module.urdf_path(refresh=True) == copy
+    copy.unlink()  # removed since: looked up again, without refresh
+    monkeypatch.undo()
+    assert panda_module.urdf_path() == found
+    assert panda_module.urdf_path(refresh=True) == found
+
+
 @pytest.mark.parametrize(("kwargs", "match"), [
     ({"frame": "panda_gripper"}, "panda_hand_tcp"),
     ({"frame": "panda_hand", "dt": 0.0}, "dt"),

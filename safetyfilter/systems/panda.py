@@ -28,11 +28,15 @@ ACCELERATION_LIMIT = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
 Q_HOME = np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4])
 
 
-def urdf_path() -> Path:
+def urdf_path(*, refresh: bool = False) -> Path:
     """Path of ``panda.urdf`` in the installed example-robot-data; ``ImportError`` naming the extra if absent.
 
-    Found once per process (the package's file list is long); a failure is not remembered.
+    Found once per process (the package's file list is long) and looked up again when that file is gone; a
+    failure is not remembered. ``refresh=True`` forgets the path found earlier and looks again, e.g. after
+    example-robot-data was installed elsewhere or removed in a running session.
     """
+    if refresh:
+        _locate.cache_clear()
     path = _locate()
     if not path.is_file():  # removed since: look again
         _locate.cache_clear()
