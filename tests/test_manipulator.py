@@ -89,16 +89,36 @@ def test_kinematics_views_follow_the_state(robot, rng):
         np.testing.assert_array_equal(kin.q, q)
 
 
+class _CopyingData(pin.Data):
+    """Pinocchio data as older bindings give it: ``oMf[i]`` a copy of the placement, not a view into the data."""
+
+    @property
+    def oMf(self):
+        return [pin.SE3(M) for M in pin.Data.oMf.__get__(self)]
+
+
+class _CopyingModel(pin.Model):
+    def createData(self):
+        return _CopyingData(self)
+
+
 def test_kinematics_read_the_pose_anew_where_views_would_be_stale(robot, rng):
     """Bindings that return copies of data.oMf[i] are detected at construction; then every call reads it."""
-    other = sf.Manipulator(robot.model, robot.frame).bind()  # a kinematics workspace
-    other._live_views = False
-    other._kin.set_pose(np.zeros(3), rotation=np.eye(3))  # what a stale view would hold
+    model = _CopyingModel(robot.model)
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, robot.random_configuration(rng))
+    assert not np.shares_memory(data.oMf[robot.frame_id].translation, data.oMf[robot.frame_id].translation)
+    old = sf.Manipulator(model, robot.frame)
+    for workspace in (old, old.bind()):  # the robot's own kinematics and a filter's
+        for _ in range(5):
+            q = robot.random_configuration(rng)
+            kin = workspace.kinematics(robot.state(q))
+            p, R = robot.frame_pose(q)
+            np.testing.assert_allclose(kin.position, p, atol=1e-14)
+            np.testing.assert_allclose(kin.rotation, R, atol=1e-14)
+            np.testing.assert_allclose(kin.jacobian, robot.frame_jacobian(q), atol=1e-14)
     q = robot.random_configuration(rng)
-    kin = other.kinematics(robot.state(q))
-    p, R = robot.frame_pose(q)
-    np.testing.assert_allclose(kin.position, p, atol=1e-14)
-    np.testing.assert_allclose(kin.rotation, R, atol=1e-14)
+    np.testing.assert_allclose(old.frame_state(old.state(q)).position, robot.frame_pose(q)[0], atol=1e-14)
 
 
 @pytest.mark.parametrize("name", sorted(CONSTRAINTS))
