@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -48,22 +53,53 @@ def test_nominal_reproduces_the_requested_frame_acceleration(robot, rng):
         checked += 1
 
 
-@pytest.mark.parametrize("eigen", [True, False])
-def test_the_svd_is_a_full_decomposition_with_or_without_eigenpy(robot, rng, monkeypatch, eigen):
-    from safetyfilter.control import joint_nominal
+def check_nominal_against_numpy(robot, rng, n: int = 40) -> None:
+    """``JointSpaceNominal.command`` equals the damped pseudo-inverse and the null-space projector built from
+    numpy's full SVD, with the damping switched on (``s_min < singular_region``) at some of the states and off
+    at others. This needs a full decomposition (the null space is ``V``'s last column) with the singular
+    values in descending order (the damping reads the smallest)."""
+    kp, region, max_damping = 40.0, 0.2, 0.1
+    damped = 0
+    for _ in range(n):
+        q = robot.random_configuration(rng, margin=0.05)
+        state = robot.state(q, rng.normal(size=7))
+        xdd, posture = rng.normal(size=6) * 3.0, robot.random_configuration(rng)
+        nominal = sf.JointSpaceNominal(robot, Constant(xdd), q_posture=posture, kp_posture=kp,
+                                       singular_region=region, max_damping=max_damping)
+        qdd = nominal.command(0.0, state)
+        kin = robot.kinematics(state)
+        U, s, Vt = np.linalg.svd(kin.jacobian)
+        lam2 = 0.0 if s[5] >= region else (1.0 - (s[5] / region) ** 2) * max_damping**2
+        damped += lam2 > 0.0
+        task = Vt[:6].T @ (s / (s * s + lam2) * (U.T @ (xdd - kin.drift)))
+        null = Vt[6:]
+        expected = task + null.T @ (null @ (kp * (posture - q) - 2.0 * np.sqrt(kp) * state.v))
+        assert nominal.damping == pytest.approx(lam2, rel=1e-9, abs=1e-15)
+        np.testing.assert_allclose(qdd, expected, rtol=1e-9, atol=1e-9)
+    assert 0 < damped < n
 
-    if not eigen:
-        monkeypatch.setattr(joint_nominal, "eigenpy", None)  # numpy's svd
-    svd = joint_nominal._SVD(6, 7)
-    for _ in range(20):
-        J = robot.frame_jacobian(robot.random_configuration(rng))
-        U, s, Vt = svd(J)
-        assert U.shape == (6, 6) and s.shape == (6,) and Vt.shape == (7, 7)
-        np.testing.assert_allclose((U * s) @ Vt[:6], J, atol=1e-12)
-        np.testing.assert_allclose(U.T @ U, np.eye(6), atol=1e-12)
-        np.testing.assert_allclose(Vt @ Vt.T, np.eye(7), atol=1e-12)
-        np.testing.assert_allclose(s, np.linalg.svd(J, compute_uv=False), atol=1e-12)  # descending
-        np.testing.assert_allclose(J @ Vt[6], 0.0, atol=1e-12)  # the null direction
+
+def test_the_nominal_is_the_damped_pseudo_inverse_with_eigenpys_svd(robot, rng):
+    check_nominal_against_numpy(robot, rng)
+
+
+@pytest.mark.slow
+def test_the_nominal_is_the_damped_pseudo_inverse_without_eigenpys_svd():
+    # an eigenpy without its decompositions (older versions): the nominal falls back to numpy's SVD. A fresh
+    # interpreter, where they are gone before the nominal's module is imported (and an SVD from them would fail)
+    script = """
+import numpy as np, pinocchio, eigenpy
+del eigenpy.DecompositionOptions, eigenpy.BDCSVD
+import safetyfilter as sf
+from tests.test_manipulator_control import check_nominal_against_numpy
+check_nominal_against_numpy(sf.Manipulator.panda(dt=1e-3), np.random.default_rng(12345))
+print("checked")
+"""
+    root = Path(__file__).resolve().parent.parent
+    env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, cwd=root,
+                          timeout=300)
+    assert proc.returncode == 0 and proc.stdout.strip() == "checked", proc.stderr
 
 
 def test_posture_term_lives_in_the_null_space(robot, rng):
