@@ -189,16 +189,69 @@ for solver in {solvers!r}:
     assert proc.stdout == ""
 
 
+OSQP_CASES = ({"u_min": -30, "u_max": 30}, {"mode": "equality", "u_min": -40, "u_max": 40})
+
+
 @pytest.mark.skipif("osqp" not in QP_SOLVERS, reason="osqp not installed")
-def test_osqp_public_api_path_agrees_too(rng):
-    # the adapter calls the compiled solver object when it is there; without it (another osqp), the public
-    # update/solve, which must give the same answers
-    for options in ({"u_min": -30, "u_max": 30}, {"mode": "equality", "u_min": -40, "u_max": 40}):
+def test_osqp_calls_the_compiled_solver_not_the_public_wrappers(rng, monkeypatch):
+    # osqp's public update/solve cost more than the solve itself (module docstring of the adapter): with this
+    # osqp the adapter goes around them, and agrees with daqp
+    import osqp
+
+    calls = []
+
+    def spy(name):
+        public = getattr(osqp.OSQP, name)
+
+        def method(self, *args, **kwargs):
+            calls.append(name)
+            return public(self, *args, **kwargs)
+
+        return method
+
+    for name in ("update", "solve"):
+        monkeypatch.setattr(osqp.OSQP, name, spy(name))
+    for options in OSQP_CASES:
         bound = sf.QPBackend("osqp", **options).bind(6, 6)
-        assert bound.solver._ext is not None
-        bound.solver._ext = None
+        for prob in sequence(rng, 30, 6, equality=options.get("mode") == "equality"):
+            agrees_with_daqp(bound, prob, **options)
+    assert calls == []
+
+
+@pytest.mark.skipif("osqp" not in QP_SOLVERS, reason="osqp not installed")
+def test_osqp_public_api_path_agrees_too(rng, monkeypatch):
+    # without the compiled solver object (another osqp version) the adapter calls the public update/solve,
+    # which must give the same answers: an osqp.OSQP that has only its public methods
+    import osqp
+
+    calls = []
+
+    class PublicOnly:
+        def __init__(self):
+            self.osqp = real()
+
+        def setup(self, *args, **kwargs):
+            return self.osqp.setup(*args, **kwargs)
+
+        def update(self, **kwargs):
+            calls.append("update")
+            return self.osqp.update(**kwargs)
+
+        def solve(self, **kwargs):
+            calls.append("solve")
+            return self.osqp.solve(**kwargs)
+
+        def warm_start(self, **kwargs):
+            return self.osqp.warm_start(**kwargs)
+
+    real = osqp.OSQP
+    monkeypatch.setattr(osqp, "OSQP", PublicOnly)
+    for options in OSQP_CASES:
+        bound = sf.QPBackend("osqp", **options).bind(6, 6)
+        n = len(calls)
         for prob in sequence(rng, 60, 6, equality=options.get("mode") == "equality"):
             agrees_with_daqp(bound, prob, **options)
+        assert "update" in calls[n:] and "solve" in calls[n:]  # the path taken: the public API
 
 
 @pytest.mark.parametrize("name, module, hint", [
