@@ -89,16 +89,36 @@ def test_kinematics_views_follow_the_state(robot, rng):
         np.testing.assert_array_equal(kin.q, q)
 
 
+class _CopyingData(pin.Data):
+    """Pinocchio data as older bindings give it: ``oMf[i]`` a copy of the placement, not a view into the data."""
+
+    @property
+    def oMf(self):
+        return [pin.SE3(M) for M in pin.Data.oMf.__get__(self)]
+
+
+class _CopyingModel(pin.Model):
+    def createData(self):
+        return _CopyingData(self)
+
+
 def test_kinematics_read_the_pose_anew_where_views_would_be_stale(robot, rng):
     """Bindings that return copies of data.oMf[i] are detected at construction; then every call reads it."""
-    other = sf.Manipulator(robot.model, robot.frame).bind()  # a kinematics workspace
-    other._live_views = False
-    other._kin.set_pose(np.zeros(3), rotation=np.eye(3))  # what a stale view would hold
+    model = _CopyingModel(robot.model)
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, robot.random_configuration(rng))
+    assert not np.shares_memory(data.oMf[robot.frame_id].translation, data.oMf[robot.frame_id].translation)
+    old = sf.Manipulator(model, robot.frame)
+    for workspace in (old, old.bind()):  # the robot's own kinematics and a filter's
+        for _ in range(5):
+            q = robot.random_configuration(rng)
+            kin = workspace.kinematics(robot.state(q))
+            p, R = robot.frame_pose(q)
+            np.testing.assert_allclose(kin.position, p, atol=1e-14)
+            np.testing.assert_allclose(kin.rotation, R, atol=1e-14)
+            np.testing.assert_allclose(kin.jacobian, robot.frame_jacobian(q), atol=1e-14)
     q = robot.random_configuration(rng)
-    kin = other.kinematics(robot.state(q))
-    p, R = robot.frame_pose(q)
-    np.testing.assert_allclose(kin.position, p, atol=1e-14)
-    np.testing.assert_allclose(kin.rotation, R, atol=1e-14)
+    np.testing.assert_allclose(old.frame_state(old.state(q)).position, robot.frame_pose(q)[0], atol=1e-14)
 
 
 @pytest.mark.parametrize("name", sorted(CONSTRAINTS))
@@ -213,6 +233,25 @@ def test_the_urdf_is_found_again_after_a_failure(no_robot_models, monkeypatch):
         panda_module.urdf_path()
     monkeypatch.undo()  # the extra is "installed" again: the failure was not remembered
     assert panda_module.urdf_path().is_file()
+
+
+def test_the_urdf_path_is_kept_until_refresh(monkeypatch, tmp_path):
+    found = panda_module.urdf_path()
+    copy = tmp_path / "cmeel.prefix" / "share" / "example-robot-data" / "robots" / panda_module.URDF_SUBPATH
+    copy.parent.mkdir(parents=True)
+    copy.write_text(found.read_text())
+
+    class Listed(str):  # an entry of the installed-file list of example-robot-data, now at tmp_path
+        def locate(self):
+            return copy
+
+    monkeypatch.setattr(panda_module.importlib.metadata, "files", lambda name: [Listed(copy.as_posix())])
+    assert panda_module.urdf_path() == found  # found once per process: the file list is not read again
+    assert panda_module.urdf_path(refresh=True) == copy
+    copy.unlink()  # removed since: looked up again, without refresh
+    monkeypatch.undo()
+    assert panda_module.urdf_path() == found
+    assert panda_module.urdf_path(refresh=True) == found
 
 
 @pytest.mark.parametrize(("kwargs", "match"), [

@@ -1,4 +1,8 @@
-"""The seed's experiment on a 7-DoF arm: the Franka Panda with the box, the cone and its own joint limits."""
+"""The seed's experiment on a 7-DoF arm: the Franka Panda with the box, the cone and its own joint limits.
+
+Importing this module (which registers ``panda-box``) does not load Pinocchio: the factories import the
+:class:`~safetyfilter.Manipulator` and the joint-space classes when they build a scenario.
+"""
 
 from __future__ import annotations
 
@@ -8,9 +12,8 @@ import numpy as np
 
 from ...constraints import CartesianBox, ConstraintSet, OrientationCone, joint_limits
 from ...rotations import from_matrix
-from ...systems import Manipulator
 from ...systems import panda as _panda
-from ..control import ComputedTorquePlant, FixedPose, JointSpaceNominal, PerfectTracking, Push, Pushes, RandomPushes
+from ..control import FixedPose, PerfectTracking, Push, Pushes, RandomPushes
 from .base import Scenario
 from .limits import SLACK_PENALTY
 from .paper import EXPERIMENT_BOX, TABLE_I, _common_params, admittance
@@ -26,6 +29,8 @@ limits deliver at every state of the default run (-6.6 m/s^2 at worst; see :func
 @functools.cache
 def _ready_tcp() -> tuple[tuple[float, ...], tuple[float, ...]]:
     """The TCP's position and rotation (row-major) at the ready pose, with the robot's base at the origin."""
+    from ...systems.manipulator import Manipulator
+
     p, R = Manipulator.panda().frame_pose(_panda.Q_HOME)
     return tuple(p.tolist()), tuple(R.ravel().tolist())
 
@@ -52,7 +57,12 @@ def _needs_the_panda() -> None:
     _panda.urdf_path()  # ImportError naming the robots extra if example-robot-data is missing
 
 
-@register("panda-box", requires=_needs_the_panda)
+SUMMARY = "seed sec. VI on a Franka Panda: box, cone and joint limits, random pushes"
+"""``panda-box``'s one-line description (its ``Scenario.description``): registered with it, so that a listing
+does not build the robot."""
+
+
+@register("panda-box", requires=_needs_the_panda, summary=SUMMARY)
 def panda_box(duration: float = 5.0, seed: int = 36, max_force: float = 50.0, max_torque: float = 5.0,
               gamma_cart: float = GAMMA_CART, plant_kind: str = "computed-torque") -> Scenario:
     """The seed's experiment (section VI, Fig. 11) on a 7-DoF Franka Panda (Pinocchio): task rows (box, cone) and
@@ -137,6 +147,10 @@ def panda_box(duration: float = 5.0, seed: int = 36, max_force: float = 50.0, ma
     gamma_cart = float(gamma_cart)
     if not gamma_cart < 0:
         raise ValueError(f"gamma_cart must be < 0, got {gamma_cart!r}")
+    from ...systems.manipulator import Manipulator  # Pinocchio: only when a Panda scenario is built
+    from ..nominal.joint_space import JointSpaceNominal
+    from ..plants.computed_torque import ComputedTorquePlant
+
     dt = TABLE_I["T_A"]
     lower, upper = np.array(EXPERIMENT_BOX["lower"]), np.array(EXPERIMENT_BOX["upper"])
     centre = 0.5 * (lower + upper)
@@ -151,8 +165,8 @@ def panda_box(duration: float = 5.0, seed: int = 36, max_force: float = 50.0, ma
     nominal = JointSpaceNominal(robot, admittance(ref))
     plant = ComputedTorquePlant(robot) if plant_kind == "computed-torque" else PerfectTracking()
     return Scenario(
-        name="panda-box", description="seed sec. VI on a Franka Panda: box, cone and joint limits, random pushes",
-        dt=dt, duration=duration, system=robot, constraints=constraints, initial_state=robot.state(),
+        name="panda-box", description=SUMMARY, dt=dt, duration=duration, system=robot, constraints=constraints,
+        initial_state=robot.state(),
         nominal=nominal, reference=ref, wrench=RandomPushes(seed, duration, max_force, max_torque), plant=plant,
         input_bounds=(robot.u_min, robot.u_max), backend_options={"slack_penalty": SLACK_PENALTY}, seed=seed,
         doc=panda_box.__doc__,
