@@ -164,8 +164,8 @@ def test_from_old_package_import_submodule():
 
 OLD_LAWS = ("LawResult invariance_function Law InvarianceLaw ChatteringReduction DiscreteInvarianceLaw "
             "stopping_distance stopping_distance_inverse LAW_NAMES LAW_DESCRIPTIONS LAW_OPTIONS make_law "
-            "VARIANTS RECOVERY_STEPS RECOVERY_STALL_TIME VIOLATION_TOL _Kernel _ConventionalKernel "
-            "_ReductionKernel _DiscreteKernel _any_small _any_large").split()
+            "RECOVERY_STEPS RECOVERY_STALL_TIME VIOLATION_TOL").split()
+"""The public names of the 0.1 ``laws`` module (its private kernels are not a promise)."""
 
 
 @pytest.mark.parametrize("name", OLD_LAWS)

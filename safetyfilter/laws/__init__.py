@@ -29,22 +29,11 @@ importing the laws).
 from .._validation import positive  # noqa: F401  (the old single module had these names)
 from ..errors import ConfigurationError, check_options  # noqa: F401
 from ..problem import LawResult
-from .base import (  # noqa: F401
-    _INF,
-    RECOVERY_STALL_TIME,
-    RECOVERY_STEPS,
-    VARIANTS,
-    VIOLATION_TOL,
-    Law,
-    _any_large,
-    _any_small,
-    _Kernel,
-    invariance_function,
-)
+from .base import RECOVERY_STALL_TIME, RECOVERY_STEPS, VARIANTS, VIOLATION_TOL, Law, invariance_function  # noqa: F401
 from .cbf import DiscreteCBF, ExponentialCBF
-from .conventional import InvarianceLaw, _ConventionalKernel  # noqa: F401
-from .discrete import DiscreteInvarianceLaw, _DiscreteKernel, stopping_distance, stopping_distance_inverse  # noqa: F401
-from .reduction import ChatteringReduction, _ReductionKernel  # noqa: F401
+from .conventional import InvarianceLaw
+from .discrete import DiscreteInvarianceLaw, stopping_distance, stopping_distance_inverse
+from .reduction import ChatteringReduction
 from .registry import LAW_DESCRIPTIONS, LAW_NAMES, LAW_OPTIONS, make_law
 
 __all__ = [
