@@ -256,7 +256,10 @@ class SafetyFilter:
         self.constraints, self.law, self.backend, self.system = constraints, law, backend, system
         # a private kinematics workspace: filters sharing a system (and threads) never share per-step buffers
         bind = getattr(system, "bind", None)
-        self._kinematics = bind().kinematics if callable(bind) else system.kinematics
+        workspace = bind() if callable(bind) else system
+        self._kinematics = workspace.kinematics
+        # a workspace that validates the state in its kinematics (the Cartesian one) saves a second call
+        self._validate = None if getattr(workspace, "validates", False) is True else system.validate_state
         m, nu = constraints.size, system.input_dim
         self.input_dim = nu
         if not isinstance(check_braking, bool):
@@ -265,6 +268,7 @@ class SafetyFilter:
         # the workspace is a result's blocks: rows, law and the filter write into their views in place
         self._work = work = FilterResult(m, nu)
         self._buf, self._sl, self._checked_out = work._buf, work._sl, None
+        self._bytes = memoryview(work._buf)
         self._u_nom, self._u, self._z_nom = work.u_nom, work.u, work.z_nom
         self._rows = constraints.allocate(nu, system.identity_jacobian, h=work.h, hdot=work.hdot)
         self._kernel = law.bind(constraints.gamma, constraints.relative_degree, getattr(system, "dt", None),
@@ -356,10 +360,11 @@ class SafetyFilter:
         if out is not None and out is not self._checked_out:
             self._check_out(out)
         if type(u_nom) is np.ndarray and u_nom.dtype is _F64 and u_nom.shape == self._u_shape:  # else: checked
-            self._u_nom[:] = u_nom  # the fast path: no conversion
+            self._u_nom[...] = u_nom  # the fast path: no conversion
         else:
             self._set_u_nom(u_nom)
-        self.system.validate_state(state)
+        if self._validate is not None:
+            self._validate(state)
         rows = self.constraints.evaluate(self._kinematics(state), self._rows)
         z_nom = self._z_nom
         rows.A.dot(self._u_nom, out=z_nom)
@@ -403,7 +408,7 @@ class SafetyFilter:
             detail = self._detail(status, detail)
         if out is None:
             return FilterResult._wrap(self._buf.copy(), self._sl, status, (t1 - t0) * 1e-9, detail, violation)
-        out._buf[:] = self._buf
+        self._out_bytes[:] = self._bytes  # a memoryview copy: a quarter of an ndarray slice assignment's cost
         out.status, out.solve_time, out.detail, out.violation = status, (t1 - t0) * 1e-9, detail, violation
         return out
 
@@ -416,7 +421,7 @@ class SafetyFilter:
         if out.size != (m, nu) or out._buf.shape != self._buf.shape:
             raise ConfigurationError(f"out is a result for {out.size[0]} rows and {out.size[1]} inputs; this filter "
                                      f"has {m} rows and {nu} inputs: use filter.new_result()")
-        self._checked_out = out
+        self._checked_out, self._out_bytes = out, memoryview(out._buf)
 
     def _detail(self, status: Status, detail: str | None) -> str | None:
         """Why a step is not ok (computed only on such steps: nothing on the normal path): the backend's reason;

@@ -101,10 +101,10 @@ class _BoundAnalytic(BoundBackend):
         self.detail = None
         self.violation = 0.0
         if not law.any_binding:
-            self.u[:] = problem.u_nom
+            self.u[...] = problem.u_nom
             return _OK  # z_K = z_nom_K: the nominal command already meets every row
         if law.any_violated:
-            self.u[:] = problem.u_nom
+            self.u[...] = problem.u_nom
             return self._recover(problem)
         du, status = self.correct(problem.A, problem.z_nom, law.active, law.z, law.fill_bound())
         np.add(problem.u_nom, du, out=self.u)

@@ -283,7 +283,7 @@ class _BoundQP(BoundBackend):
             self.slack.fill(0.0)
             self._slack_set = False
         if not law.any_binding and self._nominal_within_bounds(u_nom):
-            u[:] = u_nom  # du = 0 meets every row and bound: it is the optimum
+            u[...] = u_nom  # du = 0 meets every row and bound: it is the optimum
             self.violation = 0.0
             return _OK
         try:
@@ -407,7 +407,7 @@ class _BoundQP(BoundBackend):
             np.copyto(lows, -np.inf, where=~law.active)
         A = problem.A
         if self.compact:
-            self._select[:] = law.active
+            self._select[...] = law.active
             A = self._gather(A)  # may rebuild the arrays: the input bounds go in after it
         if self.has_bounds:
             np.subtract(self.u_max, problem.u_nom, out=self.ub)

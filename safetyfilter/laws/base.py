@@ -263,7 +263,7 @@ class _Kernel:
             out.violated.fill(False)  # idle: Phi < 0 (or h < 0) on every row
             out.any_binding = out.any_violated = False
             self._idle_last = self._violated_clear = True
-        out.z[:] = z_nom
+        out.z[...] = z_nom
         return out
 
     def _guard(self, h, hdot, g) -> None:
@@ -290,7 +290,7 @@ class _Kernel:
         out, bound = self.out, self.out.bound
         h, hdot, z_nom = self._last
         if self.dt is None:
-            bound[:] = out.zhat  # no step model: no guard (zhat is +inf on inactive rows)
+            bound[...] = out.zhat  # no step model: no guard (zhat is +inf on inactive rows)
             return
         self._guard(h, hdot, bound)
         np.maximum(bound, z_nom, out=bound)

@@ -97,13 +97,13 @@ class _CBFKernel(_Kernel):
         if not self.any(out.active):
             return self._idle(z_nom)
         self._flag_violated(h)
-        out.zhat[:] = full
+        out.zhat[...] = full
         return self._finish_bound(z_nom)
 
     def _fill_bound(self) -> None:
         """The CBF condition on every row; ``max(., z_nom)`` on inactive rows (a no-op: there it is above)."""
         out, bound = self.out, self.out.bound
-        bound[:] = self._full
+        bound[...] = self._full
         np.maximum(bound, self._last[2], out=bound)
         np.copyto(bound, out.zhat, where=out.active)
 

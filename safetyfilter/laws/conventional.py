@@ -70,7 +70,7 @@ class _ConventionalKernel(_Kernel):
         if not self.any(out.active):
             return self._idle(z_nom)
         h_max = self._flag_violated(h)
-        out.zhat[:] = self.gamma
+        out.zhat[...] = self.gamma
         # "moving away" (zhat = 0) is hdot < -sqrt(2a h) deeper than the depth (else brake back at gamma: a row
         # that turned would coast home at the rate it had, for minutes under an outward push), hdot < -h / 2 s
         # within it (so a row cannot stall outside at hdot = -1e-17), and hdot < 0 inside the set: (13)

@@ -190,7 +190,7 @@ class _DiscreteKernel(_Kernel):
         inactive (there it is above ``z_nom`` already, unless ``gamma_min`` clamps it)."""
         out, bound = self.out, self.out.bound
         if self._full_valid:
-            bound[:] = self._full
+            bound[...] = self._full
         else:  # an idle step: the bound was not needed by the law itself
             h, hdot, _ = self._last
             d = self._d
@@ -224,7 +224,7 @@ class _DiscreteKernel(_Kernel):
             return self._idle(z_nom)
         zhat = out.zhat
         self._kernel_bound(h, hdot, d, zhat)
-        self._full[:] = zhat
+        self._full[...] = zhat
         self._full_valid = True
         np.less_equal(zhat, z_nom, out=out.active)
         np.greater_equal(h, self._zeros, out=self._mask)  # on or past the boundary: held, binding or not

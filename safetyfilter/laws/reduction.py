@@ -193,7 +193,7 @@ class _ReductionKernel(_Kernel):
             m2 |= out.active & self.rd1
         np.copyto(zhat, _INF, where=~m2)  # "z_nom otherwise": unconstrained
         z = out.z
-        z[:] = z_nom
+        z[...] = z_nom
         np.copyto(z, zhat, where=m2 & self.rd2)  # (23) replaces z, even above z_nom
         if self.has_rd1:
             np.minimum(z, zhat, out=z, where=self.rd1)

@@ -50,6 +50,9 @@ class FrameKinematics:
         (6,) ``[v, w]``.
     quaternion : numpy.ndarray or None
         (4,) orientation, or ``None`` when the pose was given as a matrix.
+    quaternion_floats : list of float or None
+        The quaternion's entries as floats, when the system has read them this step (``None``: read from
+        ``quaternion``); :meth:`set_pose` clears it.
     jacobian : numpy.ndarray or None
         (6, nu), or ``None``: the identity.
     drift : numpy.ndarray or None
@@ -65,13 +68,14 @@ class FrameKinematics:
     buffers, on the control loop.
     """
 
-    __slots__ = ("_rotation", "drift", "jacobian", "position", "q", "qd", "quaternion", "twist")
+    __slots__ = ("_rotation", "drift", "jacobian", "position", "q", "qd", "quaternion", "quaternion_floats", "twist")
 
     def __init__(self, position=None, rotation=None, twist=None, quaternion=None, jacobian=None, drift=None,
                  q=None, qd=None):
         self.position = np.zeros(3) if position is None else position
         self.twist = np.zeros(6) if twist is None else twist
         self.quaternion = quaternion
+        self.quaternion_floats = None
         self._rotation = rotation if rotation is not None or quaternion is not None else np.eye(3)
         self.jacobian, self.drift, self.q, self.qd = jacobian, drift, q, qd
 
@@ -88,6 +92,7 @@ class FrameKinematics:
             (3, 3) rotation matrix; give it or ``quaternion``.
         """
         self.position, self.quaternion, self._rotation = position, quaternion, rotation
+        self.quaternion_floats = None
 
     @property
     def rotation(self) -> np.ndarray:
@@ -111,7 +116,8 @@ class FrameKinematics:
         """
         ex, ey, ez = e
         if self.quaternion is not None and self._rotation is None:
-            w, x, y, z = self.quaternion.tolist()
+            q = self.quaternion_floats
+            w, x, y, z = self.quaternion.tolist() if q is None else q
             # v' = v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
             tx, ty, tz = 2 * (y * ez - z * ey), 2 * (z * ex - x * ez), 2 * (x * ey - y * ex)
             return (ex + w * tx + y * tz - z * ty, ey + w * ty + z * tx - x * tz, ez + w * tz + x * ty - y * tx)

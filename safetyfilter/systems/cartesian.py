@@ -83,22 +83,55 @@ _QUAT_TOL2 = (1.0 + QUATERNION_TOLERANCE) ** 2 - 1.0
 """Tolerance on ``|q|^2 - 1`` of a state's quaternion: ``|q|`` within QUATERNION_TOLERANCE of 1, as at construction."""
 
 
+def _unit_quaternion(state) -> list[float]:
+    """``state``'s quaternion as floats, after the checks of :meth:`CartesianSystem.validate_state`."""
+    if not isinstance(state, CartesianState):
+        raise TypeError(f"state must be a CartesianState, got {type(state).__name__}")
+    q = state.quaternion
+    if not isinstance(q, np.ndarray):  # replaced by something else
+        raise ValueError(f"state.quaternion must be a float array of 4 entries (w, x, y, z), got "
+                         f"{type(q).__name__}")
+    q = q.tolist()
+    try:
+        w, x, y, z = q
+        n2 = w * w + x * x + y * y + z * z
+    except (TypeError, ValueError):  # replaced by an array of another shape
+        raise ValueError(f"state.quaternion must be 4 floats (w, x, y, z), got {q!r}") from None
+    # |q| within 1e-6 of 1, as CartesianState accepts; NaN fails the test too
+    if not abs(n2 - 1.0) <= _QUAT_TOL2:
+        raise ValueError(f"state.quaternion must be a unit quaternion (w, x, y, z), got {q} with norm "
+                         f"{math.sqrt(n2) if n2 >= 0 else n2!r}: it was changed in place; normalize it "
+                         "(or build a new CartesianState)")
+    return q
+
+
 class CartesianKinematics:
     """One kinematics workspace of a :class:`~safetyfilter.CartesianSystem`.
 
-    Made by :meth:`~safetyfilter.CartesianSystem.bind`: each filter has its own.
+    Made by :meth:`~safetyfilter.CartesianSystem.bind`: each filter has its own. Its :meth:`kinematics`
+    validates the state as :meth:`CartesianSystem.validate_state` does (``validates``: the filter then does
+    not call that too), and keeps the quaternion's floats for the rows that rotate a vector.
     """
 
     __slots__ = ("_kin",)
+    validates = True
 
     def __init__(self):
         self._kin = FrameKinematics()
 
     def kinematics(self, state: CartesianState) -> FrameKinematics:
         """The pose and twist of ``state`` (views of its arrays), in this workspace's
-        :class:`~safetyfilter.systems.FrameKinematics`."""
+        :class:`~safetyfilter.systems.FrameKinematics`.
+
+        Raises
+        ------
+        TypeError, ValueError
+            As :meth:`CartesianSystem.validate_state`.
+        """
+        q = _unit_quaternion(state)
         kin = self._kin
         kin.set_pose(state.position, quaternion=state.quaternion)
+        kin.quaternion_floats = q
         kin.twist = state.twist
         return kin
 
@@ -165,19 +198,7 @@ class CartesianSystem:
         ----------
         state : safetyfilter.CartesianState
         """
-        if not isinstance(state, CartesianState):
-            raise TypeError(f"state must be a CartesianState, got {type(state).__name__}")
-        q = state.quaternion.tolist()
-        try:
-            w, x, y, z = q
-            n2 = w * w + x * x + y * y + z * z
-        except (TypeError, ValueError):  # replaced by an array of another shape
-            raise ValueError(f"state.quaternion must be 4 floats (w, x, y, z), got {q!r}") from None
-        # |q| within 1e-6 of 1, as CartesianState accepts; NaN fails the test too
-        if not abs(n2 - 1.0) <= _QUAT_TOL2:
-            raise ValueError(f"state.quaternion must be a unit quaternion (w, x, y, z), got {q} with norm "
-                             f"{math.sqrt(n2) if n2 >= 0 else n2!r}: it was changed in place; normalize it "
-                             "(or build a new CartesianState)")
+        _unit_quaternion(state)
 
     def kinematics(self, state: CartesianState) -> FrameKinematics:
         """The frame kinematics of ``state`` (the system's own workspace, reused by the next call).
