@@ -24,8 +24,10 @@ _DT_RTOL = 1e-9
 _F64 = np.dtype(np.float64)
 _clock = time.perf_counter_ns
 # the members as module constants: an Enum member lookup costs several times a plain name's
-_OK, _CORRECTED, _RELAXED, _FALLBACK, _RECOVERING = (
-    Status.OK, Status.CORRECTED, Status.RELAXED, Status.FALLBACK, Status.RECOVERING)
+_OK, _CORRECTED, _RELAXED, _INACCURATE, _FALLBACK, _RECOVERING = (
+    Status.OK, Status.CORRECTED, Status.RELAXED, Status.INACCURATE, Status.FALLBACK, Status.RECOVERING)
+INACCURATE_TOL = 1e-6
+"""A command that misses the law's bounds by more than this (and the backend's ``check_tol``) is ``inaccurate``."""
 
 
 class FilterResult:
@@ -38,8 +40,10 @@ class FilterResult:
     (bool). Scalars: ``status`` (:class:`Status`), ``detail`` (``None`` on ``ok``/``corrected`` steps, or why
     the step is not plainly ``ok``/``corrected``: the solver's verdict or the failed check, in words; with
     input bounds, also the rows whose bound no bounded command reaches, "cannot brake rows [...]"; on
-    ``recovering`` steps the rows the state violates), ``violation`` (the largest violation of the backend's own
-    rows and bounds by ``u``; for the analytic backend its rows are the active rows' targets) and
+    ``recovering`` steps the rows the state violates), ``violation`` (the largest violation by ``u`` of the
+    backend's own rows and bounds (for the analytic backend its rows are the active rows' targets) or of the
+    law's bounds on the active rows and the input bounds as the filter measures them on the returned ``u``,
+    whichever is larger; on ``relaxed`` steps the backend's own, whose rows include the slack) and
     ``solve_time`` (seconds in the backend).
 
     A result belongs to whoever holds it: :meth:`SafetyFilter.step` returns a new one each call, or fills the
@@ -288,6 +292,9 @@ class SafetyFilter:
         self._problem = Problem(self._u_nom, self._rows.A, self._rows.b, self._z_nom, self._kernel.out)
         self._fallback: AnalyticBackend | None = None
         self._trusted = type(solver) in _TRUSTED
+        self._zu = np.zeros(m)
+        # the backend's own tolerance where it has one (QPBackend's check_tol), else the statuses' 1e-6
+        self._check_tol = max(INACCURATE_TOL, float(getattr(solver, "tol", 0.0) or 0.0))
 
     def __getstate__(self) -> dict:
         # Only the configuration: the per-step buffers are views into one another (rows, law and backend
@@ -392,16 +399,18 @@ class SafetyFilter:
                 why = f"the backend returned a command with NaN or inf (status {status.value})"
             elif solver.slack is not self._slack:
                 why = self._take_slack(solver.slack, status)
+            elif status is _RELAXED and not math.isfinite(self._slack.dot(self._slack)):
+                why = "the backend's slack has NaN or inf"
             detail, violation = solver.detail, solver.violation
         except Exception as exc:  # a user backend's error must not leave the robot without a command
             t1 = _clock()
             why = f"the backend raised {type(exc).__name__}: {exc}"
         if why is not None:
             status, detail, violation = _FALLBACK, self._last_resort(state, why), None
-        if violation is None:
-            violation = self._row_violation()
-        elif violation < 0.0:
-            violation = 0.0  # every row met with room to spare: no violation (the residuals are negative)
+        if status is _OK and self._trusted:
+            violation = 0.0  # u = u_nom, and nothing binds: every active row is met
+        else:
+            status, detail, violation = self._measure(status, detail, violation)
         if law.any_violated and (status is _OK or status is _CORRECTED):
             status = _RECOVERING
         if status is not _OK and status is not _CORRECTED:
@@ -433,6 +442,8 @@ class SafetyFilter:
             worst = float(self._rows.h.max())
             outside = f"recovering: outside the set on rows {names} (by up to {worst:.3g})"
             detail = outside if not detail else f"{outside}; {detail}"
+        if detail is None and status is not _RECOVERING:
+            detail = f"the backend reported {status.value} without saying why"
         lo, hi = self.input_bounds
         if lo is None and hi is None:
             return detail
@@ -539,14 +550,68 @@ class SafetyFilter:
         return f"{why}; the closed form (14) is not finite either: u = 0"
 
 
-    def _row_violation(self) -> float:
-        """Largest violation of the law's bounds ``A u + b <= zhat`` on the active rows by the command."""
+    def _measure(self, status: Status, detail, violation) -> tuple[Status, str | None, float]:
+        """The step's ``violation``, measured on the returned ``u`` (the backend's own figure is not taken on
+        trust: a backend computes it on its correction, and ``u_nom + du`` can round away what it met): the
+        largest excess of ``A u + b`` over the law's bound on the active rows, and of ``u`` over the input
+        bounds, with the backend's figure if that is larger. A step reported ``ok`` or ``corrected`` whose
+        command misses by more than the check tolerance becomes ``inaccurate``, with ``detail`` saying so."""
+        measured = self._row_violation()
+        lo, hi = self.input_bounds
+        if lo is not None or hi is not None:
+            u = self._u
+            if hi is not None:
+                measured = max(measured, float((u - hi).max()))
+            if lo is not None:
+                measured = max(measured, float((lo - u).max()))
+        if violation is not None and type(violation) is not float:
+            try:
+                violation = float(violation)
+            except (TypeError, ValueError):
+                detail = self._join(detail, f"the backend's violation {violation!r} is not a number")
+                violation = None
+        if violation is None or not violation >= 0.0:  # None, NaN or negative (rows met with room to spare)
+            violation = measured if violation is None or violation != violation else max(measured, 0.0)
+        elif status is not _RELAXED:  # (relaxed: the slack explains the excess over the law's bounds)
+            violation = max(violation, measured)
+        if measured > self._check_tol and (status is _OK or status is _CORRECTED):
+            names = self._rows_missed()
+            detail = self._join(detail, f"the command misses the law's bounds by up to {measured:.3g} (rows "
+                                        f"{names}; the backend said {status.value}): largest |u_nom| "
+                                        f"{float(np.abs(self._u_nom).max()):.3g}")
+            status = _INACCURATE
+        if detail is not None and type(detail) is not str:
+            detail = str(detail)
+        return status, detail, violation
+
+    @staticmethod
+    def _join(detail, more: str) -> str:
+        return more if not detail else f"{detail}; {more}"
+
+    def _rows_missed(self) -> list[str]:
+        """The active rows whose bound the command misses by more than the check tolerance."""
         rows, work = self._rows, self._work
-        if not work.active.any():
-            return 0.0
         with np.errstate(all="ignore"):
-            r = (rows.A @ work.u + rows.b - work.zhat)[work.active]
-        return max(0.0, float(r.max()))
+            r = rows.A @ work.u + rows.b - work.zhat
+        missed = work.active & (r > self._check_tol) & ~self._kernel.out.violated
+        return [self.constraints.labels[i] for i in np.flatnonzero(missed).tolist()]
+
+    def _row_violation(self) -> float:
+        """Largest violation of the law's bounds ``A u + b <= zhat`` on the active rows by the command (0 if
+        none; ``zhat`` is ``+inf`` on the other rows). Outside the set, on the held rows only: a violated row
+        is brought back as far as the held rows and the input bounds allow (``recovering``), not met."""
+        rows, zu, law = self._rows, self._zu, self._kernel.out
+        rows.A.dot(self._u, out=zu)
+        zu += rows.b
+        zu -= self._work.zhat
+        if law.any_violated:
+            np.copyto(zu, -np.inf, where=law.violated)
+        v = max(zu.tolist(), default=0.0)
+        if v != v:  # NaN: an inf in A u (a huge u) met the +inf of an inactive row: redo it on the active rows
+            with np.errstate(all="ignore"):
+                held = self._work.active & ~law.violated
+                v = float(zu[held].max()) if held.any() else 0.0
+        return v if v > 0.0 else 0.0
 
 
 _TRUSTED = (_BoundAnalytic, _BoundQP)

@@ -165,6 +165,90 @@ def test_any_backend_fault_gives_a_finite_fallback_with_detail(sample, fault, la
     filt.step(state, u_nom)  # and the filter goes on
 
 
+class Claims(sf.Backend):
+    """A user-written backend that returns ``u = u_nom`` and claims ``status``, with one more fault."""
+
+    name = "claims"
+
+    def __init__(self, status, fault: str = ""):
+        self.status, self.fault = status, fault
+
+    def bind(self, m, nu):
+        return _BoundClaims(self, m, nu)
+
+
+class _BoundClaims(BoundBackend):
+    def solve(self, problem):
+        self.u[:] = problem.u_nom
+        fault = self.backend.fault
+        if fault == "nan-slack":
+            self.slack[:] = np.nan
+        elif fault == "nan-violation":
+            self.violation = float("nan")
+        elif fault == "text-violation":
+            self.violation = "small"
+        elif fault == "int-detail":
+            self.detail = 12
+        return self.backend.status
+
+
+def binding_state():
+    """0.01 m below x_max at 0.8 m/s: the conventional law brakes at gamma (-18) and u_nom pushes outward."""
+    return sf.CartesianState([0.69, 0.2, -0.4], velocity=[0.8, 0, 0]), np.array([5.0, 0, 0, 0, 0, 0])
+
+
+def measured_violation(filt, state, res) -> float:
+    """Largest excess of A u + b over zhat on the active rows, recomputed from the rows."""
+    rows = rows_at(filt, state)
+    if not res.active.any():
+        return 0.0
+    return max(0.0, float((rows.A @ res.u + rows.b - res.zhat)[res.active].max()))
+
+
+@pytest.mark.parametrize("claim", [sf.Status.OK, sf.Status.CORRECTED])
+@pytest.mark.parametrize("fault", ["", "nan-violation", "text-violation", "int-detail"])
+def test_a_command_that_misses_its_rows_is_never_ok_or_corrected(claim, fault):
+    state, u_nom = binding_state()
+    filt = sf.SafetyFilter(paper_exp(), backend=Claims(claim, fault))
+    res = filt.step(state, u_nom)
+    miss = measured_violation(filt, state, res)
+    assert miss > 1.0  # u = u_nom misses the braking row
+    assert res.status is sf.Status.INACCURATE
+    assert res.violation == pytest.approx(miss)
+    assert isinstance(res.detail, str) and "misses the law's bounds" in res.detail and "box.x_max" in res.detail
+
+
+def test_a_relaxed_step_with_a_nan_slack_falls_back():
+    state, u_nom = binding_state()
+    res = sf.SafetyFilter(paper_exp(), backend=Claims(sf.Status.RELAXED, "nan-slack")).step(state, u_nom)
+    assert res.status is sf.Status.FALLBACK and "slack has NaN" in res.detail
+    assert np.isfinite(res.u).all() and np.isfinite(res.slack).all()
+
+
+@pytest.mark.parametrize("claim", [sf.Status.INACCURATE, sf.Status.OVERCONSTRAINED])
+def test_a_status_without_a_reason_gets_one(claim):
+    state, u_nom = binding_state()
+    res = sf.SafetyFilter(paper_exp(), backend=Claims(claim)).step(state, u_nom)
+    assert res.status is claim and "without saying why" in res.detail
+
+
+@settings(max_examples=60, deadline=None)
+@given(near_faces(), st.floats(0.0, 20.0), st.sampled_from(["analytic", "qp:daqp"]),
+       st.sampled_from(["conventional", "reduced", "discrete"]))
+def test_ok_or_corrected_means_the_returned_command_meets_its_rows(sample, exponent, backend, law):
+    # a huge u_nom: u = u_nom + du rounds away the correction (|u_nom| 1e20 gives u = 0), which a backend
+    # checking its du cannot see; the filter measures on u
+    state, u_nom = sample
+    u_nom = u_nom * 10.0 ** exponent
+    filt = sf.SafetyFilter(paper_exp(), law=sf.make_law(law, dt=1e-3), backend=sf.backend(backend))
+    res = filt.step(state, u_nom)
+    assert np.isfinite(res.u).all() and res.violation >= 0.0
+    if res.status in (sf.Status.OK, sf.Status.CORRECTED):
+        assert measured_violation(filt, state, res) <= 1e-6
+    else:
+        assert res.detail
+
+
 def test_a_slow_backend_is_only_slow():
     state = sf.CartesianState([0.69, 0.2, -0.4], velocity=[0.8, 0, 0])
     res = sf.SafetyFilter(paper_exp(), backend=Faulty("slow")).step(state, np.zeros(6))
