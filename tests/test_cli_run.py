@@ -69,3 +69,17 @@ def test_the_command_line_entry_point_exits_non_zero_on_a_bad_scenario():
     proc = subprocess.run([sys.executable, "-m", "safetyfilter", "run", "nope"], capture_output=True, text=True,
                           env=env, cwd=ROOT, timeout=120)
     assert proc.returncode == 2 and "nope" in proc.stderr and "corner" in proc.stderr
+
+
+@pytest.mark.slow
+def test_a_closed_output_pipe_ends_quietly():
+    # `safetyfilter list | head -1`: the reader leaves; no BrokenPipeError traceback on stderr
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "safetyfilter.harness.cli", "list"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()  # before the command writes: every write meets a closed pipe
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 1
+    assert "Traceback" not in err and "BrokenPipeError" not in err

@@ -288,7 +288,8 @@ def main(argv: list[str] | None = None) -> int:
     """Run the ``safetyfilter`` command (``run``, ``bench``, ``sweep``, ``list``; docs/cli.md).
 
     Errors in a run (a bad option, a missing extra) are printed as one line on stderr with exit status 2, not
-    raised; Ctrl-C outside the runs prints ``safetyfilter: interrupted`` and returns 130.
+    raised; Ctrl-C outside the runs prints ``safetyfilter: interrupted`` and returns 130; a closed output pipe
+    (``safetyfilter list | head -1``) ends it quietly with status 1.
 
     Parameters
     ----------
@@ -298,8 +299,8 @@ def main(argv: list[str] | None = None) -> int:
     Returns
     -------
     int
-        The exit status: 0 on success, 130 when interrupted, otherwise the subcommand's (non-zero on
-        failure).
+        The exit status: 0 on success, 130 when interrupted, 1 when the output pipe was closed, otherwise the
+        subcommand's (non-zero on failure).
 
     Raises
     ------
@@ -311,6 +312,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:  # Ctrl-C outside the runs (bench and sweep handle it around them): no traceback
         print("safetyfilter: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader left (``safetyfilter list | head -1``): no traceback, and none at exit
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
 
 
 def _main(argv: list[str] | None) -> int:
