@@ -12,6 +12,8 @@ FORMATS = ("table", "json")
 
 
 def _parser() -> argparse.ArgumentParser:
+    from ..laws import LAW_NAMES
+
     p = argparse.ArgumentParser(prog="safetyfilter", description="Safety filters for robots: benchmark and runs.")
     p.add_argument("--version", action="store_true", help="print the version and exit")
     sub = p.add_subparsers(dest="command")
@@ -55,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run one scenario with one law and backend; print its metrics")
     run.add_argument("scenario", help="a registered scenario (paper-sim, paper-exp, corner, ...)")
     run.add_argument("--law", default="reduced",
-                     help="conventional, reduced, reduced-paper or discrete (default: reduced)")
+                     help=f"{', '.join(LAW_NAMES)} (default: reduced)")
     run.add_argument("--backend", default="analytic", help="analytic, qp:<solver>, ... (default: analytic)")
     run.add_argument("--plot", metavar="FILE", help="save the run's figure (the seed's Figs. 4-9) to FILE")
     run.add_argument("--format", default="table", help="table or json (default: table)")

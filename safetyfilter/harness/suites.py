@@ -76,7 +76,7 @@ SUITES: dict[str, Suite] = {
     "default": Suite("every registered scenario x every law x analytic and every installed qp:* solver"),
     "laws": Suite("the seed's scenarios x every law, analytic backend", ("paper-sim", "paper-exp", "corner"),
                   backends=("analytic",)),
-    "quick": Suite("a one-second smoke run: paper-sim and corner, conventional and reduced, analytic and daqp",
+    "quick": Suite("a smoke run, 1 s simulated: paper-sim and corner, conventional and reduced, analytic and daqp",
                    ("paper-sim", "corner"), ("conventional", "reduced"), ("analytic", "qp:daqp"), duration=1.0),
     "families": Suite("which law under which perturbation: paper-exp and panda-box x conventional, reduced, "
                       "discrete, ecbf, dcbf x none, delay 2, noise 1 mm, model error 20 %, qp:daqp, "
