@@ -123,6 +123,11 @@ class Trajectory:
     h_seen : numpy.ndarray or None
         (N, m) with measurement noise, the rows the filter evaluated on the state it measured; ``None``
         without noise.
+    input_groups : tuple of str or None
+        (nu,) the group of each input, a key of :data:`~safetyfilter.systems.INPUT_GROUPS` (``lin`` and ``rot``
+        for the Cartesian system's linear and angular accelerations, ``joint`` for a revolute joint's), from
+        the system's ``input_groups``; ``None`` when the system has none (every input is then ``other``).
+        :func:`~safetyfilter.harness.metrics.command_by_group` measures the command per group with it.
     """
 
     t: np.ndarray
@@ -156,6 +161,7 @@ class Trajectory:
     torque_ratio: np.ndarray | None = None
     u_applied: np.ndarray | None = None
     h_seen: np.ndarray | None = None
+    input_groups: tuple[str, ...] | None = None
 
     @property
     def steps(self) -> int:
@@ -521,5 +527,10 @@ def _trajectory(scenario, filt, plant, rec: _Recorder, times, W, step_ns, status
         status_legend=legend,
         step_ns=np.asarray(step_ns, dtype=np.int64), saturated=np.asarray(saturated, dtype=bool), wrench=W,
         labels=tuple(cons.labels), gamma=cons.gamma.copy(), relative_degree=cons.relative_degree.copy(),
-        constraints=cons, meta=meta, u_applied=u_applied, h_seen=h_seen,
+        constraints=cons, meta=meta, u_applied=u_applied, h_seen=h_seen, input_groups=_input_groups(scenario.system),
         torque_ratio=np.full(len(times), np.nan) if ratios is None else np.asarray(ratios, dtype=float))
+
+
+def _input_groups(system) -> tuple[str, ...] | None:
+    groups = getattr(system, "input_groups", None)
+    return None if groups is None else tuple(str(g) for g in groups)

@@ -6,7 +6,7 @@
 
 import importlib
 
-from .base import FrameKinematics, System
+from .base import INPUT_GROUPS, FrameKinematics, System
 from .cartesian import CartesianKinematics, CartesianState, CartesianSystem
 from .joint_state import JointState
 
@@ -19,5 +19,5 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["CartesianKinematics", "CartesianState", "CartesianSystem", "FrameKinematics", "JointState", "Manipulator",
-           "ManipulatorKinematics", "System"]
+__all__ = ["INPUT_GROUPS", "CartesianKinematics", "CartesianState", "CartesianSystem", "FrameKinematics", "JointState",
+           "Manipulator", "ManipulatorKinematics", "System"]

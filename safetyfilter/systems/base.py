@@ -129,6 +129,19 @@ class FrameKinematics:
         return self.twist[3:]
 
 
+INPUT_GROUPS: dict[str, tuple[str, str]] = {
+    "lin": ("m/s^2", "linear accelerations of the controlled frame"),
+    "rot": ("rad/s^2", "angular accelerations of the controlled frame"),
+    "joint": ("rad/s^2", "accelerations of revolute joints"),
+    "prismatic": ("m/s^2", "accelerations of prismatic joints"),
+    "other": ("", "inputs of a kind the system does not name, each in its own unit"),
+}
+"""Inputs grouped by their unit, so that no measure of the command adds metres and radians. Per group the SI
+unit of its inputs and which inputs it holds. A system names the group of each of its inputs in its
+``input_groups`` (:class:`System`): the Cartesian system ``lin`` for ``u[:3]`` and ``rot`` for ``u[3:]``, a
+:class:`~safetyfilter.Manipulator` ``joint`` for a revolute joint and ``prismatic`` for a prismatic one."""
+
+
 class System(Protocol):
     """A controlled system: its input size, its Euler step, and the kinematics its constraints read.
 
@@ -145,6 +158,10 @@ class System(Protocol):
         The Euler step in seconds (``None``: the system has no step of its own).
     identity_jacobian : bool
         Whether the frame acceleration is the input itself (``J = I``, ``drift = 0``).
+    input_groups : tuple of str, optional
+        The group of each input, a key of :data:`INPUT_GROUPS` (its unit), ``input_dim`` of them. The filter
+        does not read it; the evaluation harness measures the command per group with it, so that no figure adds
+        inputs of different units. A system without it has every input in ``other``.
     """
 
     input_dim: int

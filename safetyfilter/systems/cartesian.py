@@ -115,6 +115,16 @@ class CartesianSystem:
     dt : float, optional
         The integrator step ``T_A`` (> 0, s); :meth:`step` needs it, here or per call.
 
+    Attributes
+    ----------
+    input_dim : int
+        6.
+    identity_jacobian : bool
+        True.
+    input_groups : tuple of str
+        ``("lin",) * 3 + ("rot",) * 3`` (:data:`~safetyfilter.systems.INPUT_GROUPS`): ``u[:3]`` in m/s^2,
+        ``u[3:]`` in rad/s^2.
+
     Raises
     ------
     ValueError
@@ -123,6 +133,7 @@ class CartesianSystem:
 
     input_dim = 6
     identity_jacobian = True
+    input_groups = ("lin",) * 3 + ("rot",) * 3
 
     def __init__(self, dt: float | None = None):
         self.dt = None if dt is None else positive(dt, "dt")

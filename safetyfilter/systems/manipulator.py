@@ -16,6 +16,10 @@ from .cartesian import CartesianState
 from .joint_state import JointState
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+# Pinocchio's joint models by the unit of their velocity (rad/s or m/s); any other joint's inputs are "other"
+_REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned", "JointModelRUBX",
+             "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned")
+_PRISMATIC = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
 _UNBOUNDED = 1e30  # Pinocchio marks a missing limit with the largest double: read anything beyond as inf
 
 
@@ -430,6 +434,20 @@ class Manipulator:
     def u_max(self) -> np.ndarray | None:
         """Upper input bound ``acceleration_limit`` (``None`` without acceleration limits)."""
         return self.acceleration_limit
+
+    @property
+    def input_groups(self) -> tuple[str, ...]:
+        """The group of each input ``q_dd[i]`` (:data:`~safetyfilter.systems.INPUT_GROUPS`), in velocity
+        order: ``joint`` (rad/s^2) for a revolute joint, ``prismatic`` (m/s^2) for a prismatic one, ``other`` for
+        each component of any other joint (a free flyer, a spherical joint). The Panda's: seven ``joint``."""
+        out = ["other"] * self.nv
+        for j, jm in enumerate(self.model.joints):
+            if j == 0 or jm.nv == 0:
+                continue
+            kind = jm.shortname()
+            group = "joint" if kind in _REVOLUTE else "prismatic" if kind in _PRISMATIC else "other"
+            out[jm.idx_v:jm.idx_v + jm.nv] = [group] * jm.nv
+        return tuple(out)
 
     @property
     def joint_names(self) -> tuple[str, ...]:
