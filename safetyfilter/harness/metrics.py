@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..systems.base import INPUT_GROUPS
+
 METRIC_NAMES = ("switches", "tv_u", "hfc", "overshoot", "overshoot_actual", "violation_time", "intervention",
                 "step_us_median", "step_us_p99", "step_us_max", "failures", "relaxed", "recovering", "unmet",
                 "max_unmet")
@@ -52,8 +54,8 @@ def switches(binding) -> int:
 def total_variation(u, duration: float) -> float:
     """``tv_u``: total variation of the command per second, ``sum_k |u_{k+1} - u_k|_1 / duration``.
 
-    ``u`` (N, nu); ``duration`` the run's length (``N dt``). Units: those of ``u`` per second, summed over inputs
-    (m/s^3 and rad/s^3 for the Cartesian system).
+    ``u`` (N, nu); ``duration`` the run's length (``N dt``). Units: those of ``u`` per second, summed over the
+    inputs given: pass inputs of one unit (:func:`command_by_group` does, per group of inputs).
 
     Parameters
     ----------
@@ -85,7 +87,8 @@ def hfc(u, dt: float) -> float:
     One-sided spectrum of the ``N`` samples at spacing ``dt``, frequencies ``f_k = k / (N dt)``, ``k = 1 .. N//2``;
     ``(2/N) |U_k|`` is the amplitude of the component at ``f_k``. So a sinusoid of amplitude ``A`` at ``f``
     (an integer number of periods) scores ``A f``: fast oscillations weigh more than slow ones of the same size.
-    After Pizarro Bejarano et al., CDC 2023. Units: those of ``u`` per second.
+    After Pizarro Bejarano et al., CDC 2023. Units: those of ``u`` per second (inputs of one unit:
+    :func:`command_by_group`).
 
     Parameters
     ----------
@@ -151,7 +154,8 @@ def violation_time(h, dt: float, tolerance: float = VIOLATION_TOLERANCE) -> floa
 
 
 def intervention(u, u_nom) -> float:
-    """Mean over steps of ``|u - u_nom|_2``: how much the filter changed the command (0 if never).
+    """Mean over steps of ``|u - u_nom|_2``: how much the filter changed the command (0 if never), in the unit
+    of ``u`` (inputs of one unit: :func:`command_by_group`).
 
     Parameters
     ----------
@@ -328,11 +332,13 @@ def evaluate(traj) -> dict[str, float | int]:
     """All metrics of a run, keyed by :data:`.METRIC_NAMES` (the definitions are the functions of this module).
 
     ``overshoot`` is taken on the desired (filtered) trajectory, ``overshoot_actual`` on the tracking robot's;
-    both are maxima over *all* rows, whatever their unit (m or rad):
-    :func:`~safetyfilter.harness.metrics.overshoot_by_group` splits them by unit and names the row (the bench reports
-    those). ``tv_u``, ``hfc`` and ``intervention`` sum or combine
-    the command's components in their SI units (m/s^2 and rad/s^2 for the Cartesian system, rad/s^2 for a
-    manipulator's joints).
+    both are maxima over *all* rows, whatever their unit (m or rad), and so is ``max_unmet``:
+    :func:`~safetyfilter.harness.metrics.overshoot_by_group` and
+    :func:`~safetyfilter.harness.metrics.max_unmet_by_group` split them by unit (the bench reports those).
+    ``tv_u``, ``hfc`` and ``intervention`` sum or combine *all* the command's components in their SI units:
+    on a manipulator with revolute joints only, one unit (rad/s^2), but on the Cartesian system they add
+    m/s^2 and rad/s^2; :func:`~safetyfilter.harness.metrics.command_by_group` takes them per group of inputs
+    of one unit (the bench reports those).
 
     Parameters
     ----------
@@ -431,6 +437,113 @@ def row_groups(traj) -> tuple[str, ...]:
     if len(out) != len(traj.labels):  # a set whose sizes do not add up would mislabel every unit: refuse
         raise ValueError(f"the run's constraints give {len(out)} rows, its labels {len(traj.labels)}")
     return tuple(out)
+
+
+PSEUDO_INPUT_UNITS = {"pos": "m/s^2", "rot": "rad/s^2", "joint": "rad/s^2", "jvel": "rad/s^2", "other": ""}
+"""Per group of rows (:data:`ROW_GROUPS`), the unit of the rows' pseudo input ``z`` (``h_dd``; ``h_dot`` for the
+joint velocity rows, of relative degree 1) and so of :func:`max_unmet` on them."""
+
+
+def max_unmet_by_group(traj) -> dict[str, float]:
+    """Per group of rows present in the run (:data:`ROW_GROUPS`), :func:`max_unmet` over the group's rows, in
+    the group's unit of ``z`` (:data:`PSEUDO_INPUT_UNITS`).
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run.
+
+    Returns
+    -------
+    dict
+        Group to the largest excess (0 if none), only the groups the run has.
+
+    Raises
+    ------
+    ValueError
+        See :func:`row_groups`.
+    """
+    groups = np.asarray(row_groups(traj))
+    z, zhat, active = (np.asarray(a) for a in (traj.z, traj.zhat, traj.active))
+    out = {}
+    for g in ROW_GROUPS:
+        idx = np.flatnonzero(groups == g)
+        if idx.size:
+            out[g] = max_unmet(z[:, idx], zhat[:, idx], active[:, idx])
+    return out
+
+
+def input_groups(traj) -> tuple[str, ...]:
+    """The :data:`~safetyfilter.systems.INPUT_GROUPS` key of each input of a run (``traj.input_groups``, from
+    its system): ``lin`` (m/s^2) and ``rot`` (rad/s^2) for the Cartesian system, ``joint`` (rad/s^2) for a
+    revolute joint, ``prismatic`` (m/s^2), ``other`` (inputs whose unit the system does not name).
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run (``traj.input_groups`` ``None``: every input is ``other``).
+
+    Returns
+    -------
+    tuple of str
+        One group per input (``nu``).
+
+    Raises
+    ------
+    ValueError
+        The run's input groups do not match its number of inputs, or name an unknown group.
+    """
+    nu = np.asarray(traj.u).reshape(len(traj.u), -1).shape[1]
+    groups = getattr(traj, "input_groups", None)
+    if groups is None:
+        return ("other",) * nu
+    groups = tuple(groups)
+    if len(groups) != nu:  # a mislabelled input would put its unit in another group's figure: refuse
+        raise ValueError(f"the run's input groups name {len(groups)} inputs, its command has {nu}")
+    unknown = sorted(set(groups) - set(INPUT_GROUPS))
+    if unknown:
+        raise ValueError(f"unknown input groups {unknown}; the groups are {', '.join(INPUT_GROUPS)}")
+    return groups
+
+
+COMMAND_METRICS = ("tv_u", "hfc", "intervention")
+"""The metrics of the command that :func:`command_by_group` takes per group of inputs."""
+
+
+def command_by_group(traj) -> dict[str, dict[str, float]]:
+    """Per group of inputs present in the run (:data:`~safetyfilter.systems.INPUT_GROUPS`), the metrics of the
+    command on that group's inputs only: ``{group: {"tv_u": ..., "hfc": ..., "intervention": ...}}``.
+
+    ``tv_u`` (:func:`total_variation`) and ``hfc`` (:func:`hfc`) are in the group's unit per second (m/s^3 for
+    ``lin``, rad/s^3 for ``rot`` and ``joint``), ``intervention`` (:func:`intervention`, the norm over the
+    group's inputs) in the group's unit (m/s^2, rad/s^2). ``tv_u`` and ``hfc`` of the groups add up to
+    :func:`evaluate`'s; ``intervention`` does not (a norm of the parts, not of the whole).
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run.
+
+    Returns
+    -------
+    dict
+        Only the groups the run has, in :data:`~safetyfilter.systems.INPUT_GROUPS` order.
+
+    Raises
+    ------
+    ValueError
+        See :func:`input_groups`; a run of zero duration.
+    """
+    groups = np.asarray(input_groups(traj))
+    u = np.asarray(traj.u, dtype=float).reshape(len(traj.u), -1)
+    u_nom = np.asarray(traj.u_nom, dtype=float).reshape(u.shape)
+    out = {}
+    for g in INPUT_GROUPS:
+        idx = np.flatnonzero(groups == g)
+        if idx.size:
+            out[g] = {"tv_u": total_variation(u[:, idx], traj.duration), "hfc": hfc(u[:, idx], traj.dt),
+                      "intervention": intervention(u[:, idx], u_nom[:, idx])}
+    return out
 
 
 def overshoot_by_group(traj) -> dict[str, dict[str, tuple[float, str]]]:
