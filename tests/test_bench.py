@@ -16,8 +16,9 @@ from safetyfilter.metrics import METRIC_NAMES
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = ["--scenario", "corner", "--law", "conventional", "--law", "reduced", "--backend", "analytic",
          "--duration", "1.0", "--jobs", "1"]
-KEYS = {"scenario", "law", "backend", "switches", "tv_u", "hfc", "overshoot_pos_mm", "overshoot_actual_pos_mm",
-        "overshoot_rot_mrad", "violation_time", "intervention", "step_us_median", "step_us_p99", "failures"}
+KEYS = {"scenario", "law", "backend", "switches", "tv_u_lin", "tv_u_rot", "hfc_lin", "hfc_rot", "overshoot_pos_mm",
+        "overshoot_actual_pos_mm", "overshoot_rot_mrad", "violation_time", "intervention_lin", "intervention_rot",
+        "step_us_median", "step_us_p99", "failures", "max_unmet_pos", "max_unmet_rot"}
 
 
 def cli(*args, check=True):

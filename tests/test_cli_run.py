@@ -26,7 +26,8 @@ def test_run_prints_every_metric_as_json(capsys):
     assert {r["unit"] for lab, r in out["rows"].items() if lab.startswith("box.")} == {"m"}
     assert out["rows"]["cone.angle"]["unit"] == "rad"
     assert out["params"]["M_p"] == 10.0
-    assert out["columns"]["overshoot_pos_mm"]["unit"] == "mm" and out["columns"]["tv_u"]["meaning"]
+    assert out["columns"]["overshoot_pos_mm"]["unit"] == "mm" and out["columns"]["tv_u_lin"]["meaning"]
+    assert out["columns"]["tv_u_lin"]["unit"] == "m/s^3" and out["columns"]["intervention_rot"]["unit"] == "rad/s^2"
 
 
 def test_run_measures_its_cell_as_the_bench_does(capsys):
@@ -37,8 +38,8 @@ def test_run_measures_its_cell_as_the_bench_does(capsys):
     row = bench.run_case(bench.Case("corner", "reduced", "qp:daqp"), duration=1.0)
     timing = {"step_us_median", "step_us_p99", "step_us_max", "wall_s"}
     shared = (set(row) & set(out)) - timing
-    assert {"switches", "tv_u", "overshoot_pos_mm", "overshoot_pos_row", "overshoot_actual_pos_mm",
-            "statuses", "unmet"} <= shared
+    assert {"switches", "tv_u_lin", "tv_u_rot", "intervention_lin", "overshoot_pos_mm", "overshoot_pos_row",
+            "overshoot_actual_pos_mm", "statuses", "unmet"} <= shared
     assert {k: out[k] for k in shared} == {k: row[k] for k in shared}
 
 

@@ -61,10 +61,10 @@ def test_episodes_are_seeded_base_plus_i_and_summarized():
     assert row["seeds"] == [5, 6, 7] and [e["episode"] for e in row["episodes"]] == [0, 1, 2]
     for e in row["episodes"]:  # each episode is the plain cell with its seed
         _, alone = bench.run_cell("paper-exp", "reduced", "qp:daqp", {"seed": e["seed"], "duration": 1.0})
-        assert alone["tv_u"] == e["tv_u"] and alone["switches"] == e["switches"]
-    values = [e["tv_u"] for e in row["episodes"]]
+        assert alone["tv_u_lin"] == e["tv_u_lin"] and alone["switches"] == e["switches"]
+    values = [e["tv_u_lin"] for e in row["episodes"]]
     assert len(set(values)) == 3  # the pushes are drawn anew per episode
-    assert (row["tv_u_mean"], row["tv_u_ci95"]) == episodes.confidence95(values)
+    assert (row["tv_u_lin_mean"], row["tv_u_lin_ci95"]) == episodes.confidence95(values)
     # without --seed: from the scenario's default seed (paper-exp: 0)
     assert episodes.run_episodes("paper-exp", "reduced", "qp:daqp", 2, options={"duration": 0.3})[1]["seed"] == 1
     with pytest.raises(ValueError, match="episodes"):
@@ -74,10 +74,10 @@ def test_episodes_are_seeded_base_plus_i_and_summarized():
 def test_noise_is_drawn_anew_per_episode_on_a_scenario_without_seed():
     rows = episodes.run_episodes("paper-sim", "reduced", "analytic", 2, seed=3,
                                  options={"duration": 0.5, "noise": 1e-3})
-    assert [r["seed"] for r in rows] == [3, 4] and rows[0]["tv_u"] != rows[1]["tv_u"]
+    assert [r["seed"] for r in rows] == [3, 4] and rows[0]["tv_u_lin"] != rows[1]["tv_u_lin"]
     plain = episodes.run_episodes("paper-sim", "reduced", "analytic", 2, options={"duration": 0.5})
-    assert plain[0]["tv_u"] == plain[1]["tv_u"]  # nothing random: the same run, a zero interval
-    assert episodes.summarize(plain)["tv_u_ci95"] == 0.0
+    assert plain[0]["tv_u_lin"] == plain[1]["tv_u_lin"]  # nothing random: the same run, a zero interval
+    assert episodes.summarize(plain)["tv_u_lin_ci95"] == 0.0
 
 
 def _bench(capsys, *args):
@@ -90,13 +90,13 @@ def test_cli_episodes_json_csv_and_tables(capsys):
     doc = json.loads(_bench(capsys, "--episodes", "2", "--noise", "0.001", "--format", "json"))
     (row,) = doc["rows"]
     assert row["perturbation"] == "noise=0.001" and row["n_episodes"] == 2 and len(row["episodes"]) == 2
-    assert {"switches_mean", "switches_ci95", "tv_u_mean", "tv_u_ci95"} <= set(row)
-    assert "tv_u_ci95" in doc["columns"] and "tv_u" not in row
+    assert {"switches_mean", "switches_ci95", "tv_u_lin_mean", "tv_u_lin_ci95"} <= set(row)
+    assert "tv_u_lin_ci95" in doc["columns"] and "tv_u_lin" not in row
     lines = list(csv.DictReader(io.StringIO(_bench(capsys, "--episodes", "2", "--format", "csv", "--per-episode"))))
     assert [r["episode"] for r in lines] == ["0", "1"] and [r["seed"] for r in lines] == ["0", "1"]
     (line,) = csv.DictReader(io.StringIO(_bench(capsys, "--episodes", "1", "--format", "csv")))
-    assert line["tv_u_mean"] != "" and line["tv_u_ci95"] == ""  # N = 1: no interval
-    assert json.loads(_bench(capsys, "--episodes", "1", "--format", "json"))["rows"][0]["tv_u_ci95"] is None
+    assert line["tv_u_lin_mean"] != "" and line["tv_u_lin_ci95"] == ""  # N = 1: no interval
+    assert json.loads(_bench(capsys, "--episodes", "1", "--format", "json"))["rows"][0]["tv_u_lin_ci95"] is None
     assert " ± " in _bench(capsys, "--episodes", "2", "--format", "markdown")
 
 

@@ -104,7 +104,8 @@ metric_values = st.one_of(st.floats(allow_nan=True, allow_infinity=False), st.in
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(entries=st.lists(st.tuples(st.integers(0, 50), st.sampled_from(["ok", "failed", "lost"]),
-                                  st.dictionaries(st.sampled_from(["tv_u", "switches", "statuses"]), metric_values)),
+                                  st.dictionaries(st.sampled_from(["tv_u_lin", "switches", "statuses"]),
+                                                  metric_values)),
                         min_size=1, max_size=8, unique_by=lambda e: e[0]))
 def test_store_round_trips_every_run_through_csv_and_json(tmp_path_factory, entries):
     path = tmp_path_factory.mktemp("store") / "s.sqlite"

@@ -6,15 +6,22 @@ fails is a row with its error, not a crash of the grid. Parallel runs contend fo
 from ``jobs > 1`` are for comparison within one report only; timings meant to be quoted come from
 ``jobs = 1`` (the header says how many ran).
 
-Columns. Every key of a row has its unit and meaning in :func:`schema` (:data:`SCHEMA` and, per group of rows,
-the overshoot columns of :func:`overshoot_schema`). The terminal and markdown tables print a legend of the
-columns they show under the table; the JSON output is an object whose ``columns`` holds the schema of every
-key; the CSV's first line names the keys and ``bench --out`` writes the schema beside it as
-``<name>.columns.csv`` (column, unit, meaning). No column mixes units: the overshoot (the deepest penetration
-``max(0, max_k max_i h_i)``) is reported per group of rows of one unit
-(:data:`~safetyfilter.harness.metrics.ROW_GROUPS`:
-position rows in mm, orientation and joint position rows in mrad, joint velocity rows in mrad/s), each with the
-row that gives it.
+Columns. Every key of a row has its unit and meaning in :func:`schema` (:data:`SCHEMA`; per group of rows the
+overshoot columns of :func:`overshoot_schema` and ``max_unmet_<group>``; per group of inputs the command columns
+of :func:`command_schema`). The terminal and markdown tables print a legend of the columns they show under the
+table; the JSON output is an object whose ``columns`` holds the schema of every key; the CSV's first line names
+the keys and ``bench --out`` writes the schema beside it as ``<name>.columns.csv`` (column, unit, meaning).
+
+No column mixes units. The overshoot (the deepest penetration ``max(0, max_k max_i h_i)``) is reported per
+group of rows of one unit (:data:`~safetyfilter.harness.metrics.ROW_GROUPS`: position rows in mm, orientation
+and joint position rows in mrad, joint velocity rows in mrad/s), each with the row that gives it, and so is the
+largest miss of a row's bound (``max_unmet_pos`` in m/s^2, ...). The command's total variation, high-frequency
+content and intervention are reported per group of inputs of one unit
+(:data:`~safetyfilter.systems.INPUT_GROUPS`): ``tv_u_lin``, ``hfc_lin`` (m/s^3) and ``intervention_lin``
+(m/s^2) on the Cartesian system's linear accelerations, ``tv_u_rot``, ``hfc_rot`` (rad/s^3) and
+``intervention_rot`` (rad/s^2) on its angular ones, ``*_joint`` (rad/s^3, rad/s^2) on a manipulator's revolute
+joints. :func:`~safetyfilter.harness.metrics.evaluate`'s keys that combine units (:data:`MIXED_UNITS`) are left
+out.
 
 Perturbations and episodes. A case may carry scenario options (:attr:`Case.options`: the perturbations
 ``delay``, ``noise``, ``model_error`` of :mod:`safetyfilter.harness.perturbations`, a per-scenario
@@ -40,13 +47,25 @@ from pathlib import Path
 from ..backends.registry import backend as make_backend
 from ..backends.registry import backend_names
 from ..laws import LAW_NAMES, make_law
+from ..systems.base import INPUT_GROUPS
 from . import report, scenarios
-from .metrics import METRIC_NAMES, ROW_GROUPS, evaluate, overshoot_by_group, overshoot_by_row
+from .metrics import (
+    COMMAND_METRICS,
+    METRIC_NAMES,
+    PSEUDO_INPUT_UNITS,
+    ROW_GROUPS,
+    command_by_group,
+    evaluate,
+    max_unmet_by_group,
+    overshoot_by_group,
+    overshoot_by_row,
+)
 from .suites import SUITES, Suite
 
-MIXED_UNITS = ("overshoot", "overshoot_actual")
-"""Keys of :func:`~safetyfilter.harness.metrics.evaluate` that are maxima over rows of different units: a bench row
-carries their split by group of rows instead (:func:`overshoot_columns`)."""
+MIXED_UNITS = ("tv_u", "hfc", "overshoot", "overshoot_actual", "intervention", "max_unmet")
+"""Keys of :func:`~safetyfilter.harness.metrics.evaluate` that combine rows or inputs of different units (m and
+rad): a bench row carries their split instead, by group of rows (:func:`overshoot_columns`,
+:func:`max_unmet_column`) and by group of inputs (:func:`command_columns`)."""
 
 SCHEMA: dict[str, dict[str, str]] = {
     "scenario": {"unit": "", "meaning": "registered scenario (`safetyfilter list`)"},
@@ -54,14 +73,8 @@ SCHEMA: dict[str, dict[str, str]] = {
                                    "discrete"},
     "backend": {"unit": "", "meaning": "analytic (closed form (14)) or qp:<solver> / cvxpy:<solver>"},
     "switches": {"unit": "", "meaning": "flips of any row's 'correction binds' flag between steps (chattering)"},
-    "tv_u": {"unit": "SI/s", "meaning": "total variation of the command per second, summed over inputs (m/s^3 and "
-                                        "rad/s^3 added for the Cartesian system)"},
-    "hfc": {"unit": "SI/s", "meaning": "high-frequency content of the command: sum over frequencies of f times "
-                                       "amplitude, summed over inputs"},
     "violation_time": {"unit": "s", "meaning": "time with any row of the desired trajectory past its bound "
                                                "(h > 1e-9)"},
-    "intervention": {"unit": "SI", "meaning": "mean over steps of |u - u_nom|_2, the command's change (m/s^2 and "
-                                              "rad/s^2 combined for the Cartesian system)"},
     "step_us_median": {"unit": "us", "meaning": "median wall time of SafetyFilter.step (first 100 steps left out)"},
     "step_us_p99": {"unit": "us", "meaning": "99th percentile of the step time"},
     "step_us_max": {"unit": "us", "meaning": "largest step time"},
@@ -72,7 +85,6 @@ SCHEMA: dict[str, dict[str, str]] = {
                                                "had h > 1e-9)"},
     "unmet": {"unit": "steps", "meaning": "steps whose applied command misses an active row's bound by more than "
                                           "1e-6 max(1, |zhat|)"},
-    "max_unmet": {"unit": "SI", "meaning": "largest such miss, in the row's unit of h_dd (m/s^2, rad/s^2)"},
     "overshoot_rows": {"unit": "", "meaning": "per violated row: its overshoot on the desired trajectory, in the "
                                               "row's SI unit (m, rad, rad/s)"},
     "steps": {"unit": "steps", "meaning": "control steps simulated"},
@@ -87,13 +99,71 @@ SCHEMA: dict[str, dict[str, str]] = {
     "episode": {"unit": "", "meaning": "the episode's index (0-based)"},
     "seed": {"unit": "", "meaning": "the episode's seed (base seed + episode)"},
 }
-"""Unit and meaning of the fixed columns of a bench row (the overshoot columns: :func:`overshoot_schema`)."""
+"""Unit and meaning of the fixed columns of a bench row (the columns per group of rows: :func:`overshoot_schema`,
+:func:`max_unmet_schema`; per group of inputs: :func:`command_schema`)."""
 
 _KEYS = ("scenario", "law", "backend")
-_COMMAND = ("switches", "tv_u", "hfc", "intervention", "violation_time")
+_COMMAND = ("switches", "violation_time")
 _SOLVER = ("step_us_median", "step_us_p99", "failures", "relaxed", "unmet", "error")
-_STATISTICS = ("switches", "tv_u", "hfc", "violation_time", "intervention", "step_us_median", "step_us_p99",
-               "step_us_max", "failures", "relaxed", "recovering", "unmet", "max_unmet", "steps")
+_STATISTICS = ("switches", "violation_time", "step_us_median", "step_us_p99", "step_us_max", "failures", "relaxed",
+               "recovering", "unmet", "steps")
+
+
+def per_second(unit: str) -> str:
+    """``unit`` per second: ``m/s^2`` -> ``m/s^3``, ``rad/s`` -> ``rad/s^2``, ``m`` -> ``m/s`` (empty stays
+    empty: a group whose inputs each have their own unit)."""
+    if not unit:
+        return ""
+    if unit.endswith("/s"):
+        return unit + "^2"
+    head, sep, power = unit.rpartition("/s^")
+    if sep and power.isdigit():
+        return f"{head}/s^{int(power) + 1}"
+    return unit + "/s"
+
+
+def command_columns(group: str) -> tuple[str, str, str]:
+    """The keys of the command's metrics on a group of inputs (:data:`~safetyfilter.systems.INPUT_GROUPS`):
+    ``tv_u_<group>``, ``hfc_<group>``, ``intervention_<group>`` (e.g. ``tv_u_lin``, ``hfc_lin``,
+    ``intervention_lin``)."""
+    if group not in INPUT_GROUPS:
+        raise KeyError(f"unknown input group {group!r}; the groups are {', '.join(INPUT_GROUPS)}")
+    return tuple(f"{name}_{group}" for name in COMMAND_METRICS)
+
+
+def command_schema(group: str) -> dict[str, dict[str, str]]:
+    """Unit and meaning of a group of inputs' three command columns (:func:`command_columns`)."""
+    unit, what = INPUT_GROUPS[group]
+    own = "" if unit else " (each input in its own unit)"
+    tv, hf, iv = command_columns(group)
+    return {tv: {"unit": per_second(unit), "meaning": f"total variation of the command per second on the {what}, "
+                                                      f"sum_k |u_(k+1) - u_k|_1 / duration{own}"},
+            hf: {"unit": per_second(unit), "meaning": f"high-frequency content of the command on the {what}: sum "
+                                                      f"over frequencies f of f times amplitude{own}"},
+            iv: {"unit": unit, "meaning": f"mean over steps of |u - u_nom|_2 on the {what}: the filter's change of "
+                                          f"the command{own}"}}
+
+
+def max_unmet_column(group: str) -> str:
+    """The key of the largest miss of a bound on a group of rows (:data:`~safetyfilter.harness.metrics.ROW_GROUPS`),
+    ``max_unmet_<group>`` (e.g. ``max_unmet_pos``)."""
+    if group not in ROW_GROUPS:
+        raise KeyError(f"unknown row group {group!r}; the groups are {', '.join(ROW_GROUPS)}")
+    return f"max_unmet_{group}"
+
+
+def max_unmet_schema(group: str) -> dict[str, dict[str, str]]:
+    """Unit and meaning of a group of rows' ``max_unmet_<group>`` column."""
+    unit, rows = PSEUDO_INPUT_UNITS[group], ROW_GROUPS[group][3]
+    return {max_unmet_column(group): {"unit": unit, "meaning": "largest miss of an active row's bound by the "
+                                                               f"applied command (z - zhat > 0) over the {rows}"
+                                                               + ("" if unit else " (each row in its own unit)")}}
+
+
+def _statistic(name: str) -> bool:
+    """Whether a column is a number that a summary of episodes gives as ``_mean`` and ``_ci95``."""
+    per_group = {c for g in INPUT_GROUPS for c in command_columns(g)} | {max_unmet_column(g) for g in ROW_GROUPS}
+    return name in _STATISTICS or name in per_group or (name.startswith("overshoot_") and not name.endswith("_row"))
 
 
 def overshoot_columns(group: str) -> tuple[str, str, str, str]:
@@ -118,13 +188,17 @@ def overshoot_schema(group: str) -> dict[str, dict[str, str]]:
 
 
 def schema() -> dict[str, dict[str, str]]:
-    """Unit and meaning of every key a bench row can have (:data:`SCHEMA`, every group's overshoot, and for
-    each metric ``m`` of a summary of episodes ``m_mean`` and ``m_ci95``)."""
+    """Unit and meaning of every key a bench row can have (:data:`SCHEMA`; every group of rows' overshoot and
+    ``max_unmet``; every group of inputs' command columns; and for each metric ``m`` of a summary of episodes
+    ``m_mean`` and ``m_ci95``)."""
     out = dict(SCHEMA)
     for g in ROW_GROUPS:
         out.update(overshoot_schema(g))
+        out.update(max_unmet_schema(g))
+    for g in INPUT_GROUPS:
+        out.update(command_schema(g))
     for name, entry in list(out.items()):
-        if name in _STATISTICS or (name.startswith("overshoot_") and not name.endswith("_row")):
+        if _statistic(name):
             unit = entry["unit"]
             out[f"{name}_mean"] = {"unit": unit, "meaning": f"mean over the episodes of: {entry['meaning']}"}
             out[f"{name}_ci95"] = {"unit": unit, "meaning": "half-width of the 95 % Student-t confidence interval "
@@ -134,12 +208,19 @@ def schema() -> dict[str, dict[str, str]]:
 
 def columns(rows: Sequence[dict]) -> dict[str, list[str]]:
     """The human tables for ``rows``, as :func:`~safetyfilter.report.render`'s sections: ``command``
-    (chattering and intervention), ``solver`` (step times and statuses) and, per group of rows present in
-    ``rows`` (:data:`ROW_GROUPS`), its overshoot (the deepest penetration of the desired and of the actual
-    trajectory, each with its row), all keyed by scenario, law and backend."""
+    (chattering and violation time); per group of inputs present in ``rows``
+    (:data:`~safetyfilter.systems.INPUT_GROUPS`) the command's total variation, high-frequency content and
+    intervention on those inputs; ``solver`` (step times and statuses); and per group of rows present
+    (:data:`ROW_GROUPS`) its overshoot (the deepest penetration of the desired and of the actual trajectory,
+    each with its row); all keyed by scenario, law and backend."""
     keys = [*_KEYS, *(("perturbation",) if any("perturbation" in r for r in rows) else ())]
     episodes = ("n_episodes",) if any("n_episodes" in r for r in rows) else ()
-    out = {"command": [*keys, *episodes, *_COMMAND], "solver": [*keys, *_SOLVER]}
+    out = {"command": [*keys, *episodes, *_COMMAND]}
+    for g, (unit, what) in INPUT_GROUPS.items():
+        cols = command_columns(g)
+        if any(c in r or f"{c}_mean" in r for c in cols for r in rows):
+            out[f"command: {what}" + (f" [{unit}]" if unit else "")] = [*keys, *cols]
+    out["solver"] = [*keys, *_SOLVER]
     for g, (_, unit, _, what) in ROW_GROUPS.items():
         col = overshoot_columns(g)[0]
         if any(col in r or f"{col}_mean" in r for r in rows):
@@ -234,8 +315,10 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None,
     Returns
     -------
     ``(trajectory, row)``: the :class:`~safetyfilter.harness.Trajectory` and its row, with the names, every metric of
-    :func:`~safetyfilter.harness.metrics.evaluate` but the unit-mixing :data:`MIXED_UNITS`, the overshoot per group of
-    rows (:func:`overshoot_columns`), ``overshoot_rows``, ``steps`` and ``statuses``; units in :func:`schema`.
+    :func:`~safetyfilter.harness.metrics.evaluate` but the unit-mixing :data:`MIXED_UNITS`, the overshoot and the
+    largest miss of a bound per group of rows (:func:`overshoot_columns`, :func:`max_unmet_column`), the command's
+    metrics per group of inputs (:func:`command_columns`), ``overshoot_rows``, ``steps`` and ``statuses``; units
+    in :func:`schema`.
 
     Raises
     ------
@@ -250,11 +333,15 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None,
         warnings.filterwarnings("ignore", category=UserWarning, module=r"qpsolvers\.")
         traj = simulate(scen, law=law, backend=backend, law_params=law_params, backend_options=backend_options)
     row.update({k: v for k, v in evaluate(traj).items() if k not in MIXED_UNITS})
+    for g, values in command_by_group(traj).items():
+        row.update(zip(command_columns(g), (values[name] for name in COMMAND_METRICS), strict=True))
     for g, entry in overshoot_by_group(traj).items():
         des, des_row, act, act_row = overshoot_columns(g)
         scale = ROW_GROUPS[g][2]
         row[des], row[des_row] = entry["desired"][0] * scale, entry["desired"][1]
         row[act], row[act_row] = entry["actual"][0] * scale, entry["actual"][1]
+    for g, value in max_unmet_by_group(traj).items():
+        row[max_unmet_column(g)] = value
     row["overshoot_rows"] = {label: d for label, (d, _) in overshoot_by_row(traj).items() if d > 0}
     row["steps"] = traj.steps
     row["statuses"] = ", ".join(f"{k} {v}" for k, v in sorted(traj.status_counts().items()))

@@ -21,9 +21,13 @@ def _parser() -> argparse.ArgumentParser:
         epilog="columns: the table and markdown formats print each column's unit and meaning under the table; "
                "json is an\nobject {title, header, columns, rows} whose 'columns' holds the unit and meaning of "
                "every key; csv\nnames the keys on its first line, and --out writes their units and meanings "
-               "beside it as\n<name>.columns.csv. The overshoot is reported per group of rows of one unit "
-               "(position rows in mm,\norientation and joint position rows in mrad, joint velocity rows in "
-               "mrad/s), each with its row.")
+               "beside it as\n<name>.columns.csv. No column mixes units. The overshoot is reported per group "
+               "of rows of one unit\n(position rows in mm, orientation and joint position rows in mrad, joint "
+               "velocity rows in mrad/s), each\nwith its row. The command's total variation, high-frequency "
+               "content and intervention are reported\nper group of inputs of one unit: tv_u_lin, hfc_lin "
+               "(m/s^3), intervention_lin (m/s^2) on the Cartesian\nsystem's linear accelerations, tv_u_rot, "
+               "hfc_rot (rad/s^3), intervention_rot (rad/s^2) on its angular ones,\n*_joint (rad/s^3, rad/s^2) "
+               "on a manipulator's joint accelerations.")
     bench.add_argument("--suite", default="default", help="a named suite (default: default; see `list`)")
     bench.add_argument("--scenario", action="append", help="a scenario to run (repeatable; default: the suite's)")
     bench.add_argument("--law", action="append", help="a law to run (repeatable; default: the suite's)")

@@ -20,8 +20,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-SCHEMA_VERSION = 1
-"""Version of the store's tables; a store of another version is refused (not silently reinterpreted)."""
+SCHEMA_VERSION = 2
+"""Version of the store's tables and of the metrics a run's row carries; a store of another version is refused
+(not silently reinterpreted). 2: the command's metrics per group of inputs of one unit (``tv_u_lin``,
+``tv_u_rot``, ``tv_u_joint``, ...) and ``max_unmet`` per group of rows, instead of sums over units."""
 
 STATUSES = ("ok", "failed", "lost")
 """The ``status`` of a stored run (see the module docstring)."""

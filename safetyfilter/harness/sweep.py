@@ -599,7 +599,30 @@ def run_sweep(runs: Sequence[Run], store: ResultStore, executor, retry_failed: b
     return summary
 
 
-SUMMARY_COLUMNS = ("switches", "tv_u", "hfc", "intervention", "violation_time", "step_us_median", "failures")
+SUMMARY_COLUMNS = ("switches", "violation_time", "step_us_median", "failures")
+"""The metrics the sweep's table shows besides the command's per group of inputs (:func:`summary_columns`)."""
+
+
+def summary_columns(rows: Sequence[dict]) -> list[str]:
+    """The metrics of the sweep's table for ``rows``: ``switches``, then per group of inputs present in the rows
+    (:data:`~safetyfilter.systems.INPUT_GROUPS`) ``tv_u_<group>``, ``hfc_<group>`` and ``intervention_<group>``
+    (one unit each), then ``violation_time``, ``step_us_median`` and ``failures``.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        Stored runs (:func:`table_rows`).
+
+    Returns
+    -------
+    list of str
+        Column names (their units: :func:`safetyfilter.harness.bench.schema`).
+    """
+    from ..systems.base import INPUT_GROUPS
+    from .bench import command_columns
+
+    present = [c for g in INPUT_GROUPS for c in command_columns(g) if any(c in r for r in rows)]
+    return [SUMMARY_COLUMNS[0], *present, *SUMMARY_COLUMNS[1:]]
 
 
 def table_rows(store: ResultStore, runs: Sequence[Run]) -> list[dict]:

@@ -64,7 +64,7 @@ def main(args) -> int:
     from ..laws import LAW_NAMES
     from . import preflight, report, scenarios
     from .store import ResultStore, export
-    from .sweep import SUMMARY_COLUMNS, expand, progress_bar, resolve_params, run_sweep, table_rows, validate
+    from .sweep import expand, progress_bar, resolve_params, run_sweep, summary_columns, table_rows, validate
 
     # everything the sweep needs is checked before the first run
     try:
@@ -169,7 +169,7 @@ def main(args) -> int:
         rows = table_rows(store, runs)
         if rows:
             pcols = list(dict.fromkeys(k for r in rows for k in r if "." in k))
-            cols = ["scenario", "law", "backend", *pcols, "seed", "status", *SUMMARY_COLUMNS, "error"]
+            cols = ["scenario", "law", "backend", *pcols, "seed", "status", *summary_columns(rows), "error"]
             from .bench import schema
 
             print(report.render(rows, cols, args.format, header={"store": str(store_path), "runs": summary.line()},
