@@ -17,7 +17,7 @@ group of rows of one unit (:data:`~safetyfilter.harness.metrics.ROW_GROUPS`: pos
 and joint position rows in mrad, joint velocity rows in mrad/s), each with the row that gives it, and so is the
 largest miss of a row's bound (``max_unmet_pos`` in m/s^2, ...). The command's total variation, high-frequency
 content and intervention are reported per group of inputs of one unit
-(:data:`~safetyfilter.systems.INPUT_GROUPS`): ``tv_u_lin``, ``hfc_lin`` (m/s^3) and ``intervention_lin``
+(:data:`~safetyfilter.systems.base.INPUT_GROUPS`): ``tv_u_lin``, ``hfc_lin`` (m/s^3) and ``intervention_lin``
 (m/s^2) on the Cartesian system's linear accelerations, ``tv_u_rot``, ``hfc_rot`` (rad/s^3) and
 ``intervention_rot`` (rad/s^2) on its angular ones, ``*_joint`` (rad/s^3, rad/s^2) on a manipulator's revolute
 joints. :func:`~safetyfilter.harness.metrics.evaluate`'s keys that combine units (:data:`MIXED_UNITS`) are left
@@ -123,7 +123,7 @@ def per_second(unit: str) -> str:
 
 
 def command_columns(group: str) -> tuple[str, str, str]:
-    """The keys of the command's metrics on a group of inputs (:data:`~safetyfilter.systems.INPUT_GROUPS`):
+    """The keys of the command's metrics on a group of inputs (:data:`~safetyfilter.systems.base.INPUT_GROUPS`):
     ``tv_u_<group>``, ``hfc_<group>``, ``intervention_<group>`` (e.g. ``tv_u_lin``, ``hfc_lin``,
     ``intervention_lin``)."""
     if group not in INPUT_GROUPS:
@@ -209,7 +209,7 @@ def schema() -> dict[str, dict[str, str]]:
 def columns(rows: Sequence[dict]) -> dict[str, list[str]]:
     """The human tables for ``rows``, as :func:`~safetyfilter.report.render`'s sections: ``command``
     (chattering and violation time); per group of inputs present in ``rows``
-    (:data:`~safetyfilter.systems.INPUT_GROUPS`) the command's total variation, high-frequency content and
+    (:data:`~safetyfilter.systems.base.INPUT_GROUPS`) the command's total variation, high-frequency content and
     intervention on those inputs; ``solver`` (step times and statuses); and per group of rows present
     (:data:`ROW_GROUPS`) its overshoot (the deepest penetration of the desired and of the actual trajectory,
     each with its row); all keyed by scenario, law and backend."""

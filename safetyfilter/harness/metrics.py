@@ -474,7 +474,7 @@ def max_unmet_by_group(traj) -> dict[str, float]:
 
 
 def input_groups(traj) -> tuple[str, ...]:
-    """The :data:`~safetyfilter.systems.INPUT_GROUPS` key of each input of a run (``traj.input_groups``, from
+    """The :data:`~safetyfilter.systems.base.INPUT_GROUPS` key of each input of a run (``traj.input_groups``, from
     its system): ``lin`` (m/s^2) and ``rot`` (rad/s^2) for the Cartesian system, ``joint`` (rad/s^2) for a
     revolute joint, ``prismatic`` (m/s^2), ``other`` (inputs whose unit the system does not name).
 
@@ -511,13 +511,13 @@ COMMAND_METRICS = ("tv_u", "hfc", "intervention")
 
 
 def command_by_group(traj) -> dict[str, dict[str, float]]:
-    """Per group of inputs present in the run (:data:`~safetyfilter.systems.INPUT_GROUPS`), the metrics of the
+    """Per group of inputs present in the run (:data:`~safetyfilter.systems.base.INPUT_GROUPS`), the metrics of the
     command on that group's inputs only: ``{group: {"tv_u": ..., "hfc": ..., "intervention": ...}}``.
 
     ``tv_u`` (:func:`total_variation`) and ``hfc`` (:func:`hfc`) are in the group's unit per second (m/s^3 for
     ``lin``, rad/s^3 for ``rot`` and ``joint``), ``intervention`` (:func:`intervention`, the norm over the
     group's inputs) in the group's unit (m/s^2, rad/s^2). ``tv_u`` and ``hfc`` of the groups add up to
-    :func:`evaluate`'s; ``intervention`` does not (a norm of the parts, not of the whole).
+    :func:`~safetyfilter.harness.evaluate`'s; ``intervention`` does not (a norm of the parts, not of the whole).
 
     Parameters
     ----------
@@ -527,7 +527,7 @@ def command_by_group(traj) -> dict[str, dict[str, float]]:
     Returns
     -------
     dict
-        Only the groups the run has, in :data:`~safetyfilter.systems.INPUT_GROUPS` order.
+        Only the groups the run has, in :data:`~safetyfilter.systems.base.INPUT_GROUPS` order.
 
     Raises
     ------

@@ -124,7 +124,7 @@ class Trajectory:
         (N, m) with measurement noise, the rows the filter evaluated on the state it measured; ``None``
         without noise.
     input_groups : tuple of str or None
-        (nu,) the group of each input, a key of :data:`~safetyfilter.systems.INPUT_GROUPS` (``lin`` and ``rot``
+        (nu,) the group of each input, a key of :data:`~safetyfilter.systems.base.INPUT_GROUPS` (``lin`` and ``rot``
         for the Cartesian system's linear and angular accelerations, ``joint`` for a revolute joint's), from
         the system's ``input_groups``; ``None`` when the system has none (every input is then ``other``).
         :func:`~safetyfilter.harness.metrics.command_by_group` measures the command per group with it.

@@ -605,7 +605,7 @@ SUMMARY_COLUMNS = ("switches", "violation_time", "step_us_median", "failures")
 
 def summary_columns(rows: Sequence[dict]) -> list[str]:
     """The metrics of the sweep's table for ``rows``: ``switches``, then per group of inputs present in the rows
-    (:data:`~safetyfilter.systems.INPUT_GROUPS`) ``tv_u_<group>``, ``hfc_<group>`` and ``intervention_<group>``
+    (:data:`~safetyfilter.systems.base.INPUT_GROUPS`) ``tv_u_<group>``, ``hfc_<group>`` and ``intervention_<group>``
     (one unit each), then ``violation_time``, ``step_us_median`` and ``failures``.
 
     Parameters
@@ -616,7 +616,7 @@ def summary_columns(rows: Sequence[dict]) -> list[str]:
     Returns
     -------
     list of str
-        Column names (their units: :func:`safetyfilter.harness.bench.schema`).
+        Column names (their units: ``safetyfilter.harness.bench.schema()``).
     """
     from ..systems.base import INPUT_GROUPS
     from .bench import command_columns

@@ -138,8 +138,9 @@ INPUT_GROUPS: dict[str, tuple[str, str]] = {
 }
 """Inputs grouped by their unit, so that no measure of the command adds metres and radians. Per group the SI
 unit of its inputs and which inputs it holds. A system names the group of each of its inputs in its
-``input_groups`` (:class:`System`): the Cartesian system ``lin`` for ``u[:3]`` and ``rot`` for ``u[3:]``, a
-:class:`~safetyfilter.Manipulator` ``joint`` for a revolute joint and ``prismatic`` for a prismatic one."""
+``input_groups`` (:class:`~safetyfilter.systems.System`): the Cartesian system ``lin`` for ``u[:3]`` and
+``rot`` for ``u[3:]``, a :class:`~safetyfilter.Manipulator` ``joint`` for a revolute joint and ``prismatic`` for
+a prismatic one."""
 
 
 class System(Protocol):
@@ -159,9 +160,10 @@ class System(Protocol):
     identity_jacobian : bool
         Whether the frame acceleration is the input itself (``J = I``, ``drift = 0``).
     input_groups : tuple of str, optional
-        The group of each input, a key of :data:`INPUT_GROUPS` (its unit), ``input_dim`` of them. The filter
-        does not read it; the evaluation harness measures the command per group with it, so that no figure adds
-        inputs of different units. A system without it has every input in ``other``.
+        The group of each input, a key of :data:`~safetyfilter.systems.base.INPUT_GROUPS` (its unit),
+        ``input_dim`` of them. The filter does not read it; the evaluation harness measures the command per group
+        with it, so that no figure adds inputs of different units. A system without it has every input in
+        ``other``.
     """
 
     input_dim: int

@@ -122,7 +122,7 @@ class CartesianSystem:
     identity_jacobian : bool
         True.
     input_groups : tuple of str
-        ``("lin",) * 3 + ("rot",) * 3`` (:data:`~safetyfilter.systems.INPUT_GROUPS`): ``u[:3]`` in m/s^2,
+        ``("lin",) * 3 + ("rot",) * 3`` (:data:`~safetyfilter.systems.base.INPUT_GROUPS`): ``u[:3]`` in m/s^2,
         ``u[3:]`` in rad/s^2.
 
     Raises

@@ -437,7 +437,7 @@ class Manipulator:
 
     @property
     def input_groups(self) -> tuple[str, ...]:
-        """The group of each input ``q_dd[i]`` (:data:`~safetyfilter.systems.INPUT_GROUPS`), in velocity
+        """The group of each input ``q_dd[i]`` (:data:`~safetyfilter.systems.base.INPUT_GROUPS`), in velocity
         order: ``joint`` (rad/s^2) for a revolute joint, ``prismatic`` (m/s^2) for a prismatic one, ``other`` for
         each component of any other joint (a free flyer, a spherical joint). The Panda's: seven ``joint``."""
         out = ["other"] * self.nv
