@@ -3,10 +3,11 @@
     python docs/families_report.py                 # the suite (--jobs 2), then the stiff-robot check
     python docs/families_report.py --jobs 1 --episodes 4 --laws conventional,reduced   # a smaller run
 
-Writes docs/figures/families-<scenario>.png (chattering, overshoot and intervention against each perturbation,
-per law, with 95 % intervals), benchmarks/results/families.json (the suite's report: header, schema, every cell
-with its episodes) and the tables between the ``<!-- families:... -->`` markers of docs/families.md. The same
-suite from the command line: ``safetyfilter bench --suite families --jobs 2``.
+Writes docs/figures/families-<scenario>.png (chattering, overshoot and intervention, per group of inputs of one
+unit, against each perturbation, per law, with 95 % intervals), benchmarks/results/families.json (the suite's
+report: header, schema, every cell with its episodes) and the tables between the ``<!-- families:... -->``
+markers of docs/families.md. The same suite from the command line: ``safetyfilter bench --suite families
+--jobs 2``.
 """
 
 from __future__ import annotations
@@ -29,12 +30,17 @@ from safetyfilter.harness.report import format_value  # noqa: E402
 FIGURES = ROOT / "docs" / "figures"
 PAGE = ROOT / "docs" / "families.md"
 RESULTS = ROOT / "benchmarks" / "results" / "families.json"
+# a panel or a column per metric the scenario's rows have: the intervention per group of inputs of one unit
+# (paper-exp: the Cartesian system's linear and angular accelerations; panda-box: the joints')
 PANELS = (("switches", "chattering: switches", ""), ("overshoot_pos_mm", "overshoot, desired", "mm"),
           ("overshoot_actual_pos_mm", "overshoot, actual robot", "mm"),
           ("overshoot_actual_rot_mrad", "cone overshoot, actual robot", "mrad"),
-          ("intervention", "intervention |u - u_nom|", "SI"), ("unmet", "steps missing their bound", "steps"))
-TABLE = ("switches", "overshoot_pos_mm", "overshoot_actual_pos_mm", "overshoot_actual_rot_mrad", "intervention",
-         "unmet", "relaxed")
+          ("intervention_lin", "intervention |u - u_nom|, linear accelerations", "m/s^2"),
+          ("intervention_rot", "intervention |u - u_nom|, angular accelerations", "rad/s^2"),
+          ("intervention_joint", "intervention |u - u_nom|, joint accelerations", "rad/s^2"),
+          ("unmet", "steps missing their bound", "steps"))
+TABLE = ("switches", "overshoot_pos_mm", "overshoot_actual_pos_mm", "overshoot_actual_rot_mrad", "intervention_lin",
+         "intervention_rot", "intervention_joint", "unmet", "relaxed")
 
 
 def run_suite(jobs: int, episodes: int | None, laws: list[str] | None) -> tuple[list[dict], dict, float]:
