@@ -3,7 +3,9 @@
     python docs/scenarios_report.py            # prints the markdown tables, writes docs/figures/*.png
 
 Every number comes from ``sf.simulate`` + ``sf.evaluate`` with the analytic backend (14); the same runs one by
-one: ``safetyfilter run SCENARIO --law LAW``.
+one: ``safetyfilter run SCENARIO --law LAW``. The command's metrics are taken per group of inputs of one unit
+(``sf.metrics.command_by_group``): ``lin``, the linear accelerations (tv_u, hfc in m/s^3, intervention in m/s^2),
+and ``rot``, the angular ones (rad/s^3, rad/s^2).
 """
 
 from __future__ import annotations
@@ -18,7 +20,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import safetyfilter as sf  # noqa: E402
-from safetyfilter.metrics import contact_speed, overshoot_by_row, trajectory_penetration_bound  # noqa: E402
+from safetyfilter.metrics import (  # noqa: E402
+    command_by_group,
+    contact_speed,
+    overshoot_by_row,
+    trajectory_penetration_bound,
+)
 from safetyfilter.plotting import plot_comparison, plot_run  # noqa: E402
 
 FIGURES = ROOT / "docs" / "figures"
@@ -31,6 +38,12 @@ def table(header: list[str], rows: list[list]) -> str:
     return "\n".join(out)
 
 
+def lin_rot(traj, name: str, fmt: str) -> str:
+    """``lin / rot`` of one of the command's metrics (each group of inputs in its own unit)."""
+    c = command_by_group(traj)
+    return f"{c['lin'][name]:{fmt}} / {c['rot'][name]:{fmt}}"
+
+
 def paper_sim_table(runs) -> str:
     rows = []
     for law, tr in runs.items():
@@ -39,11 +52,11 @@ def paper_sim_table(runs) -> str:
         x = max(ov["box.x_min"][0], ov["box.x_max"][0])
         xa = max(ov["box.x_min"][1], ov["box.x_max"][1])
         ang, anga = ov["cone.angle"]
-        rows.append([law, m["switches"], f"{m['tv_u']:.0f}", f"{m['hfc']:.0f}", f"{1e3 * x:.3f}",
-                     f"{np.rad2deg(ang) * 1e3:.1f}", f"{m['overshoot']:.2e}", f"{1e3 * xa:.2f}",
-                     f"{np.rad2deg(anga):.2f}", f"{m['violation_time']:.3f}", f"{m['intervention']:.2f}"])
-    return table(["law", "switches", "tv_u", "hfc", "overshoot x (mm)", "overshoot angle (mdeg)", "overshoot",
-                  "actual x (mm)", "actual angle (deg)", "violation_time (s)", "intervention"], rows)
+        rows.append([law, m["switches"], lin_rot(tr, "tv_u", ".0f"), lin_rot(tr, "hfc", ".0f"), f"{1e3 * x:.3f}",
+                     f"{np.rad2deg(ang) * 1e3:.1f}", f"{1e3 * xa:.2f}", f"{np.rad2deg(anga):.2f}",
+                     f"{m['violation_time']:.3f}", lin_rot(tr, "intervention", ".2f")])
+    return table(["law", "switches", "tv_u lin / rot", "hfc lin / rot", "overshoot x (mm)", "overshoot angle (mdeg)",
+                  "actual x (mm)", "actual angle (deg)", "violation_time (s)", "intervention lin / rot"], rows)
 
 
 def penetration_table(scenario: str, runs) -> str:
@@ -67,24 +80,28 @@ def penetration_table(scenario: str, runs) -> str:
 
 def sensitivity_table() -> str:
     sc = sf.scenarios.get("paper-sim", plant_kind="perfect")
-    conv = sf.evaluate(sf.simulate(sc, "conventional"))
-    rows = [["conventional", "-", conv["switches"], f"{conv['tv_u']:.0f}", f"{conv['overshoot']:.2e}"]]
+    tr = sf.simulate(sc, "conventional")
+    conv = sf.evaluate(tr)
+    rows = [["conventional", "-", conv["switches"], lin_rot(tr, "tv_u", ".0f"), f"{conv['overshoot']:.2e}"]]
     for key, values in (("n", (2, 3, 5, 10, 20, 50)), ("g", (0.0, 0.25, 0.5, 0.75, 1.0)),
                         ("gamma_min", (-30.0, -50.0, -100.0, -200.0, -1000.0))):
         for v in values:
-            m = sf.evaluate(sf.simulate(sc, "reduced", law_params={key: v}))
-            rows.append(["reduced", f"{key} = {v:g}", m["switches"], f"{m['tv_u']:.0f}", f"{m['overshoot']:.2e}"])
-    return table(["law", "parameter (others default)", "switches", "tv_u", "overshoot"], rows)
+            tr = sf.simulate(sc, "reduced", law_params={key: v})
+            m = sf.evaluate(tr)
+            rows.append(["reduced", f"{key} = {v:g}", m["switches"], lin_rot(tr, "tv_u", ".0f"),
+                         f"{m['overshoot']:.2e}"])
+    return table(["law", "parameter (others default)", "switches", "tv_u lin / rot", "overshoot"], rows)
 
 
 def seeds_table(seeds=range(5)) -> str:
     rows = []
     for seed in seeds:
         sc = sf.scenarios.get("paper-exp", seed=seed, plant_kind="perfect")
-        ms = {law: sf.evaluate(sf.simulate(sc, law)) for law in LAWS}
-        rows.append([seed] + [f"{ms[law]['switches']} / {ms[law]['tv_u']:.0f} / {1e3 * ms[law]['overshoot']:.3f}"
-                              for law in LAWS])
-    return table(["seed"] + [f"{law}: switches / tv_u / overshoot (mm or mrad)" for law in LAWS], rows)
+        trs = {law: sf.simulate(sc, law) for law in LAWS}
+        ms = {law: sf.evaluate(tr) for law, tr in trs.items()}
+        rows.append([seed] + [f"{ms[law]['switches']} / {lin_rot(trs[law], 'tv_u', '.0f')} / "
+                              f"{1e3 * ms[law]['overshoot']:.3f}" for law in LAWS])
+    return table(["seed"] + [f"{law}: switches / tv_u lin / rot / overshoot (mm or mrad)" for law in LAWS], rows)
 
 
 def overhead() -> str:
