@@ -134,6 +134,11 @@ def test_store_round_trips_every_run_through_csv_and_json(tmp_path_factory, entr
     for r, (_, _, metrics) in zip(table, entries, strict=True):
         for k, v in metrics.items():
             assert r[k] == ("" if isinstance(v, float) and math.isnan(v) else str(v))
+    # the database holds strict JSON (no NaN token), which SQLite's own JSON functions read
+    with sqlite3.connect(path) as db:
+        for (metrics_text,) in db.execute("SELECT metrics FROM runs"):
+            json.loads(metrics_text, parse_constant=lambda name: pytest.fail(f"{name} in the stored JSON"))
+        assert db.execute("SELECT count(*) FROM runs WHERE json_valid(metrics)").fetchone()[0] == len(entries)
 
 
 def test_load_results_without_pandas_is_a_list_of_dicts(tmp_path, monkeypatch):

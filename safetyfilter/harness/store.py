@@ -15,10 +15,13 @@ from __future__ import annotations
 import csv
 import datetime as _dt
 import json
+import math
 import sqlite3
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+from .report import to_json
 
 SCHEMA_VERSION = 2
 """Version of the store's tables and of the metrics a run's row carries; a store of another version is refused
@@ -173,8 +176,8 @@ class ResultStore:
         self._db.execute(
             "INSERT OR REPLACE INTO runs VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (key, identity["scenario"], identity["law"], identity["backend"],
-             json.dumps(dict(sorted(identity["params"].items()))), identity["seed"], status, error,
-             json.dumps(dict(metrics or {}), default=_plain), wall_s, _version(), SCHEMA_VERSION, now))
+             _json(dict(sorted(identity["params"].items()))), identity["seed"], status, error,
+             _json(dict(metrics or {})), wall_s, _version(), SCHEMA_VERSION, now))
 
     def rows(self, keys: Iterable[str] | None = None) -> list[dict]:
         """The stored runs as flat dicts (insertion order), optionally only those of ``keys``: the identity
@@ -198,17 +201,21 @@ class ResultStore:
             if wanted is not None and key not in wanted:
                 continue
             row = {"scenario": scen, "law": law, "backend": back, **json.loads(params), "seed": seed,
-                   "status": status, "error": error, **json.loads(metrics), "wall_s": wall, "version": version,
+                   "status": status, "error": error, **_metrics(metrics), "wall_s": wall, "version": version,
                    "schema_version": schema, "finished_at": finished, "key": key}
             out.append(row)
         return out
 
 
-def _plain(value):
-    # numpy scalars and arrays in a run's metrics
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    raise TypeError(f"{type(value).__name__} is not JSON serializable")
+def _json(value) -> str:
+    """The package's one JSON writer (strict JSON: NaN and inf as ``null``, which SQLite's own JSON functions
+    read), on one line."""
+    return to_json(value, indent=None).rstrip("\n")
+
+
+def _metrics(text: str) -> dict:
+    """A run's metrics as written: a ``null`` metric is a NaN one (the writer's only ``null``)."""
+    return {k: math.nan if v is None else v for k, v in json.loads(text).items()}
 
 
 def load_results(path: str | Path):
@@ -287,5 +294,5 @@ def _csv(value) -> Any:
     if value is None or (isinstance(value, float) and value != value):
         return ""
     if isinstance(value, (dict, list)):
-        return json.dumps(value)
+        return _json(value)
     return value
