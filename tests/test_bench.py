@@ -93,6 +93,7 @@ def test_a_failing_run_is_a_row_not_a_crash(monkeypatch):
     assert not set(bench.MIXED_UNITS) & set(row)
 
 
+@pytest.mark.slow
 def test_grid_order_and_parallel_rows_match_serial():
     cases = bench.expand(["corner"], ["conventional", "discrete"], ["analytic"])
     serial = bench.run_grid(cases, jobs=1, duration=0.2)

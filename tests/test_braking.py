@@ -84,6 +84,7 @@ def test_a_manipulators_task_rows_are_not_checked_its_joint_rows_are():
 bound_value = st.one_of(st.floats(0.1, 30.0), st.just(np.inf))
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(normals=st.lists(st.tuples(*[st.floats(-1, 1)] * 3).filter(lambda v: np.linalg.norm(v) > 0.05),
                         min_size=1, max_size=6),
@@ -155,6 +156,7 @@ def test_braking_capacity_of_sphere_and_cone_rows_is_the_lp_minimum(p, v, w, axi
     assert not cap.constant.any()
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), speed=st.floats(0.0, 1.0))
 def test_braking_capacity_of_panda_rows_is_the_lp_minimum(seed, speed):

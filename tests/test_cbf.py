@@ -47,6 +47,7 @@ def check_outputs(res, h, hdot, z_nom, full, p1):
     np.testing.assert_allclose(res.phi, h + np.maximum(hdot, 0) / p1, rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(rows(), ecbf_gains(), st.booleans())
 def test_ecbf_bound_is_minus_k1_hdot_minus_k0_h_on_every_row(r, gains, by_poles):
@@ -65,6 +66,7 @@ def test_ecbf_bound_is_minus_k1_hdot_minus_k0_h_on_every_row(r, gains, by_poles)
     check_outputs(res, h, hdot, z_nom, full, np.where(rd == 2, p1, np.inf))
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(rows(), st.floats(1e-4, 1e-2), st.floats(1e-3, 1.0), st.floats(1e-3, 1.0))
 def test_dcbf_bound_meets_its_discrete_condition_with_equality_after_one_euler_step(r, dt, g1, g2):
@@ -86,6 +88,7 @@ def test_dcbf_bound_meets_its_discrete_condition_with_equality_after_one_euler_s
     check_outputs(res, h, hdot, z_nom, full, np.where(rd2, max(g1, g2) / dt, np.inf))
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(
     law_name=st.sampled_from(["ecbf", "dcbf"]),

@@ -43,6 +43,7 @@ def test_run_measures_its_cell_as_the_bench_does(capsys):
     assert {k: out[k] for k in shared} == {k: row[k] for k in shared}
 
 
+@pytest.mark.slow
 def test_run_table_and_plot(tmp_path, capsys):
     fig = tmp_path / "run.png"
     assert main(["run", "paper-sim", "--law", "reduced", "--duration", "0.5", "--plot", str(fig)]) == 0

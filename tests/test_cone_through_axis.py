@@ -58,6 +58,7 @@ LAWS = ("conventional", "reduced", "discrete")
 BACKENDS = ("analytic", "qp:daqp")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("law_name", LAWS)
 @settings(max_examples=20, deadline=None)

@@ -72,6 +72,7 @@ def _assert_same_run(a, b) -> None:
 
 # --- filters on the Cartesian system: every law and every installed backend -------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", list(COPIES))
 @pytest.mark.parametrize("backend", sf.backend_names())
 @settings(max_examples=4, **SLOW)

@@ -140,6 +140,7 @@ def test_active_rows_match_the_closed_form_whatever_the_shortcut(rng):
         np.testing.assert_allclose(res.z, np.minimum(z_nom, zhat), rtol=1e-12, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_paper_sim_box_rows_never_penetrate_and_chatter_no_more_than_the_reduction():
     """Issue 8 on paper-sim: linear rows at round-off, switches and tv_u no worse than the corrected reduction."""
     runs = {law: sf.simulate(sf.scenarios.get("paper-sim"), law=law, backend="analytic")

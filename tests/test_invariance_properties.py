@@ -60,6 +60,7 @@ EXACT_LAWS = ["discrete", "ecbf", "dcbf"]
 """The laws whose set is invariant for the sampled system on linear rows (the discrete kernel, the CBF sets)."""
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law", EXACT_LAWS)
 @PROPERTY
 @given(polytopes(), vectors, st.floats(0, 1.0), st.floats(10, 100), st.integers(0, 2**32 - 1))
@@ -84,6 +85,7 @@ def test_discrete_law_with_a_qp_never_leaves_a_convex_polytope(law, poly, vdir, 
         assert h.max() <= 1e-9, (h.max(), res.status)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law", EXACT_LAWS)
 @PROPERTY
 @given(polytopes(), vectors, st.floats(0, 1.0), st.floats(10, 100), st.integers(0, 2**32 - 1))
@@ -158,6 +160,7 @@ def test_recovery_from_outside_a_box_holds_the_held_rows_and_comes_back(law, pdi
     assert np.all(worst[held] <= bound[held] + 1e-12), (worst[held], bound[held])
 
 
+@pytest.mark.slow
 def test_the_issues_recovery_example_before_and_after():
     """1 m past x_max of the seed's box, moving outward at 5 m/s, pushed outward: every law is back inside
     and the opposite face (13 cm away) holds within the law's band."""

@@ -143,6 +143,7 @@ def test_the_actual_robot_leaves_only_where_the_desired_does_or_its_torques_satu
         assert any(ep["max_violation"] > 2 * max(ep["desired_max"], 0.0) + 1e-7 for ep in caused), (law, episodes)
 
 
+@pytest.mark.slow
 def test_joint_rows_stay_within_the_bound_when_the_pushes_reach_them(tight):
     for law in BOUNDED_LAWS:
         tr = sf.simulate(tight, law)
@@ -171,6 +172,7 @@ def test_plot_of_a_manipulator_run(tmp_path):
     assert (tmp_path / "panda.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_the_box_gamma_is_within_the_braking_the_joint_limits_deliver_over_the_default_run(default_runs):
     # the docstring's justification of gamma_cart = -2.5: at every (25th) state of the run the box rows can brake
     # harder than -2.5 within the acceleration limits, and never as hard as the seed's -18

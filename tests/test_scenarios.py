@@ -27,6 +27,7 @@ def corner():
     return {law: sf.simulate(sc, law) for law in sf.LAW_NAMES}
 
 
+@pytest.mark.slow
 def test_conventional_angle_row_takes_only_the_values_of_13(paper_sim):
     tr = paper_sim["conventional"]
     r = tr.row("cone.angle")

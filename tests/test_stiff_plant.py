@@ -16,6 +16,7 @@ def _rows(traj, prefix):
     return [i for i, label in enumerate(traj.labels) if label.startswith(prefix)]
 
 
+@pytest.mark.slow
 @settings(max_examples=8, deadline=None, phases=(Phase.explicit, Phase.reuse, Phase.generate))
 @given(seed=st.integers(0, 400), law=st.sampled_from(["conventional", "reduced", "discrete"]))
 def test_the_stiff_robot_leaves_the_desired_pose_only_under_saturation(seed, law):
