@@ -46,6 +46,18 @@ class FilterResult:
     one given as ``out=`` (make it with :meth:`SafetyFilter.new_result` or ``FilterResult(m, nu)``); nothing
     else writes it. The arrays are views of one buffer (a float block, then a bool block), so a new result
     costs one array copy.
+
+    Parameters
+    ----------
+    m : int
+        Number of constraint rows (``SafetyFilter.constraints.size``), >= 0.
+    nu : int
+        Number of inputs (``SafetyFilter.input_dim``), >= 1.
+
+    Raises
+    ------
+    safetyfilter.ConfigurationError
+        ``m`` or ``nu`` is not an integer (a ``bool`` is refused), or ``m < 0`` or ``nu < 1``.
     """
 
     __slots__ = ("_b", "_buf", "_f", "_sl", "detail", "solve_time", "status", "violation")
@@ -302,10 +314,12 @@ class SafetyFilter:
 
     @property
     def labels(self) -> tuple[str, ...]:
+        """The row labels of ``constraints``, one per row of a result, in row order (``constraints.labels``)."""
         return self.constraints.labels
 
     @property
     def dt(self) -> float | None:
+        """The system's integration step in seconds (``system.dt``), or ``None`` if the system has none."""
         return getattr(self.system, "dt", None)
 
     @property

@@ -27,7 +27,7 @@ class LawResult:
       at the next Euler step (``+inf`` for a law that has no step model): a correction may push an inactive
       row no further than the nominal command would, and never out of its kernel.
 
-    Attributes
+    Parameters
     ----------
     phi : numpy.ndarray
         (m,): the rows' invariance function (the law's activation measure).
@@ -173,7 +173,7 @@ class Problem:
     ``A`` (m, nu), ``b`` (m,) of ``z = A u + b`` over all rows; ``law`` holds ``active``, ``zhat``, ``z`` (the
     law's target, ``FilterResult.z_law``), ``binding``. Backends must not modify these arrays.
 
-    Attributes
+    Parameters
     ----------
     u_nom : numpy.ndarray
         (nu,): the nominal command.

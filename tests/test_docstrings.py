@@ -5,7 +5,8 @@ The public names are the ``__all__`` of the top level and of each public subpack
 ``safetyfilter`` (not inherited from the standard library or a third party; no dunder or private names):
 
 - a docstring exists;
-- a ``Parameters`` section lists every parameter of the signature (``self``/``cls`` excepted; ``*args`` and
+- a ``Parameters`` section lists every parameter of the signature (``self``/``cls`` and private ``_name``
+  parameters excepted, a private dataclass field is one; no constructor for an enum or a protocol; ``*args`` and
   ``**kwargs`` as ``*args``/``**kwargs`` or ``args``/``kwargs``) and no parameter the signature does not have,
   each entry ``name`` or ``name : type`` (numpydoc; ``name:`` is malformed);
 - a function or method that returns something (an annotation other than ``None``, or without an annotation a
@@ -152,7 +153,7 @@ def _raises_names(section: list[str]) -> set[str]:
 def check_signature(doc: str, sig: inspect.Signature) -> list[str]:
     problems = []
     secs = sections(doc)
-    params = [p for p in sig.parameters.values() if p.name not in ("self", "cls")]
+    params = [p for p in sig.parameters.values() if p.name not in ("self", "cls") and not p.name.startswith("_")]
     documented, bad = entries(secs.get("Parameters", []) + secs.get("Other Parameters", []))
     problems += [f"malformed Parameters entry {line.strip()!r} (numpydoc: 'name : type')" for line in bad]
     if params and "Parameters" not in secs:
@@ -205,8 +206,8 @@ def check_class(cls: type) -> list[str]:
     doc = inspect.getdoc(cls) if cls.__doc__ else None
     if not doc:
         return ["no docstring"]
-    if issubclass(cls, enum.Enum) or not _constructor_is_ours(cls):
-        return []
+    if issubclass(cls, enum.Enum) or getattr(cls, "_is_protocol", False) or not _constructor_is_ours(cls):
+        return []  # an enum's members, a protocol's implementations are made elsewhere
     try:
         sig = inspect.signature(cls)
     except (TypeError, ValueError):

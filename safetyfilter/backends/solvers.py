@@ -36,7 +36,7 @@ class SolverSpec:
     multipliers are ``slack_penalty`` times the slack (1e6..1e8): absolute tolerances of 1e-9 are below
     round-off there, so the solvers that stop on them get relative ones; ``note``: why these settings.
 
-    Attributes
+    Parameters
     ----------
     name : str
         The solver's name within its family (``"daqp"``, ``"osqp"``, ...).

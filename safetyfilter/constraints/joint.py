@@ -33,6 +33,32 @@ class JointBounds(Constraint):
     pseudo-input row is ``a = s e_idx``, ``b = 0``, constant, so :meth:`prepare` writes it once. Evaluation is
     a few array operations whatever the number of joints (the gather is a product with a constant signed
     selection matrix, built on first use).
+
+    Parameters
+    ----------
+    lower, upper : array_like
+        The bounds (n,) on ``x`` of the selected joints (rad, m, rad/s or m/s), ``lower <= upper``;
+        ``-inf`` / ``+inf`` produce no row.
+    gamma : float or array_like
+        The braking each joint's rows may count on (< 0), scalar or (n,).
+    indices : array_like of int or None
+        The joints' velocity (input) indices (n,), distinct and >= 0; ``None``: ``0 .. n-1``.
+    relative_degree : int
+        2 for position rows (``x = q``), 1 for velocity rows (``x = v``).
+    name : str
+        The prefix of the rows' labels.
+    label_indices : array_like of int, optional
+        Where each joint's ``x`` sits (n,) and the index in its labels (position rows: the ``q`` index when
+        ``nq != nv``); default ``indices``.
+
+    Raises
+    ------
+    ValueError
+        ``lower`` and ``upper`` of different shapes or containing NaN, ``lower > upper`` anywhere, a
+        ``lower`` of ``+inf`` or an ``upper`` of ``-inf``, every bound infinite, indices that are not distinct
+        non-negative integers (n,), or a ``gamma`` that is not a scalar or (n,) or not finite and < 0.
+    TypeError
+        Bounds that are not arrays of numbers.
     """
 
     space = "joint"
@@ -74,6 +100,20 @@ class JointBounds(Constraint):
         super().__init__(sel.size, g[sel], relative_degree, labels, name)
 
     def prepare(self, A: np.ndarray, b: np.ndarray) -> None:
+        """Write the constant rows once: ``A`` gets ``-1`` / ``+1`` in each row's joint column, ``b`` zeros.
+
+        Parameters
+        ----------
+        A : numpy.ndarray
+            The constraint's view (size, nu) of the input-space gradient buffer; ``nu`` is the system's ``nv``.
+        b : numpy.ndarray
+            Its view (size,) of the drift buffer.
+
+        Raises
+        ------
+        ValueError
+            ``indices`` defaulted (``0 .. n-1``) and ``n != nu``, or an index ``>= nu``.
+        """
         nu = A.shape[1]
         if self._default_indices and self.indices.size != nu:
             raise ValueError(f"{self.name}: lower and upper have {self.indices.size} entries but the system has "
@@ -86,6 +126,27 @@ class JointBounds(Constraint):
         b[:] = 0.0
 
     def value(self, position, rotation) -> np.ndarray:
+        """Not defined: joint rows are functions of the joint state, not of a frame pose.
+
+        Evaluate them with :meth:`~safetyfilter.ConstraintSet.evaluate_state` at a robot state instead.
+
+        Parameters
+        ----------
+        position : array_like
+            A frame position (3,) (unused).
+        rotation : array_like
+            A frame rotation matrix (3, 3) (unused).
+
+        Returns
+        -------
+        numpy.ndarray
+            Never returns.
+
+        Raises
+        ------
+        TypeError
+            Always.
+        """
         raise TypeError(f"{self.name}: joint rows have no value at a frame pose; evaluate them with a "
                         "ConstraintSet at a robot state (ConstraintSet.evaluate_state(robot, state))")
 
@@ -139,6 +200,20 @@ class JointPositionLimits(JointBounds):
                          label_indices=q_indices if q_indices is not None else indices)
 
     def evaluate(self, kin, h, hdot, A, b) -> None:
+        """Write ``h = s q[idx] - d`` and ``hdot = s v[idx]`` of this step (``A``, ``b`` are constant).
+
+        Parameters
+        ----------
+        kin
+            The robot's kinematics of this step (a ``safetyfilter.systems.ManipulatorKinematics``; reads
+            ``kin.q`` (nq,) and ``kin.qd`` (nv,)).
+        h, hdot : numpy.ndarray
+            Views (size,) to write the rows' values (rad or m) and rates (rad/s or m/s) into.
+        A : numpy.ndarray
+            View (size, nv) of the input-space gradient, written once by :meth:`prepare`; not touched.
+        b : numpy.ndarray
+            View (size,) of the drift, zero (written by :meth:`prepare`); not touched.
+        """
         self._rows(kin.q, h)
         Sv = self._Sv
         if Sv is None or Sv.shape[1] != kin.qd.shape[0]:
@@ -179,6 +254,20 @@ class JointVelocityLimits(JointBounds):
         super().__init__(lower, upper, gamma, indices, 1, name)
 
     def evaluate(self, kin, h, hdot, A, b) -> None:
+        """Write ``h = s v[idx] - d`` of this step and ``hdot = 0`` (relative degree 1: the rate is ``z``).
+
+        Parameters
+        ----------
+        kin
+            The robot's kinematics of this step (a ``safetyfilter.systems.ManipulatorKinematics``; reads
+            ``kin.qd`` (nv,)).
+        h, hdot : numpy.ndarray
+            Views (size,): the rows' values (rad/s or m/s) are written into ``h``, zeros into ``hdot``.
+        A : numpy.ndarray
+            View (size, nv) of the input-space gradient, written once by :meth:`prepare`; not touched.
+        b : numpy.ndarray
+            View (size,) of the drift, zero (written by :meth:`prepare`); not touched.
+        """
         self._rows(kin.qd, h)
         hdot.fill(0.0)
 

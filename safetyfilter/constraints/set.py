@@ -19,7 +19,7 @@ class Rows:
     gradient and curvature of the task rows (views of ``A`` and ``b`` when the Jacobian is the identity).
     Built by :meth:`~safetyfilter.ConstraintSet.allocate`, not by hand.
 
-    Attributes
+    Parameters
     ----------
     h : numpy.ndarray
         (m,): the rows' values.

@@ -52,7 +52,7 @@ class Trajectory:
     ``nu`` of inputs. Compare ``status`` with :class:`~safetyfilter.Status` members or their names:
     ``(traj.status == sf.Status.RELAXED).sum()``.
 
-    Attributes
+    Parameters
     ----------
     t : numpy.ndarray
         (N,) times ``k dt`` (s).

@@ -68,7 +68,7 @@ class Push:
 
     A plain record: :class:`Pushes` validates it.
 
-    Attributes
+    Parameters
     ----------
     start : float
         Onset time (s).

@@ -44,6 +44,7 @@ class CartesianState:
 
     @property
     def velocity(self) -> np.ndarray:
+        """The linear velocity (3,), m/s, world frame: a view of ``twist[:3]`` (assigning copies into it)."""
         return self.twist[:3]
 
     @velocity.setter
@@ -52,6 +53,7 @@ class CartesianState:
 
     @property
     def angular_velocity(self) -> np.ndarray:
+        """The angular velocity (3,), rad/s, world frame: a view of ``twist[3:]`` (assigning copies into it)."""
         return self.twist[3:]
 
     @angular_velocity.setter
@@ -71,6 +73,7 @@ class CartesianState:
 
     @property
     def rotation(self) -> np.ndarray:
+        """The rotation matrix (3, 3) of ``quaternion`` (body to world), a new array each access."""
         return quat_to_matrix(self.quaternion)
 
     def __repr__(self) -> str:

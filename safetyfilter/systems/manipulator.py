@@ -433,6 +433,7 @@ class Manipulator:
 
     @property
     def joint_names(self) -> tuple[str, ...]:
+        """The names of the model's joints in model order, without Pinocchio's root ``"universe"``."""
         return tuple(self.model.names[j] for j in range(1, self.model.njoints))
 
     def joint_dofs(self) -> list[tuple[str, int, int, int, int]]:
