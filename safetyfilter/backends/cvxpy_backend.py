@@ -27,6 +27,35 @@ class CvxpyBackend(QPBackend):
     the row bounds (m,), plus the finite input bounds; rows without a bound this step are zeroed (``0 <= 1``)
     so the problem keeps its shape and stays DPP (built once, canonicalized once). ``W = L L^T`` enters as
     ``1/2 |L^T du|^2``. Slack as an extra variable ``s >= 0`` with ``rho/2 |s|^2``.
+
+    Parameters
+    ----------
+    solver : str
+        The solver cvxpy calls: a name of the ``cvxpy`` family of ``safetyfilter.backends.SOLVERS``
+        (``daqp`` default, ``clarabel``, ``osqp``, ``piqp``, ``highs``, ``scs``).
+    mode : str
+        ``"inequality"`` (default) or ``"equality"``, as for :class:`~safetyfilter.QPBackend`.
+    u_min, u_max : float or array_like, optional
+        Input bounds, scalar or (nu,); ``-inf`` / ``+inf`` leave an input open on that side.
+    weight : float or array_like, optional
+        ``W``: a positive scalar or vector (diagonal) or a symmetric positive definite matrix; default ``I``.
+    slack_penalty : float, optional
+        ``rho`` (> 0) of the slack; ``None``: no slack (inequality mode only).
+    settings : dict, optional
+        Solver settings on top of the table's (unknown names are refused).
+    check_tol : float
+        The tolerance (> 0) of the check of every solution against its rows and bounds.
+
+    Raises
+    ------
+    safetyfilter.ConfigurationError
+        An unknown ``solver``, ``mode`` or setting; bounds with NaN, of different shapes, with ``u_min > u_max``
+        or an infinity on the wrong side; a bad ``weight``; ``slack_penalty`` or ``check_tol`` not > 0; slack in
+        equality mode.
+    safetyfilter.SolverNotInstalledError
+        cvxpy or the solver's package is not installed.
+    TypeError
+        ``settings`` not a dict; bounds or weight that are not numbers.
     """
 
     family = "cvxpy"

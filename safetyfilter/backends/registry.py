@@ -40,6 +40,8 @@ def backend(name: str, **options) -> Backend:
         An unknown backend, solver or option.
     safetyfilter.SolverNotInstalledError
         A known solver that is not installed.
+    TypeError
+        ``name`` is not a string.
     """
     if not isinstance(name, str):
         raise TypeError(f"backend name must be a string, got {type(name).__name__}")

@@ -16,6 +16,27 @@ class LinearPositionConstraint(Constraint):
 
     ``hdot = S v``; the gradient ``G = [S, 0]`` is constant and the curvature ``c = 0``, so the pseudo input is
     ``z = S a`` on the Cartesian system (and ``S (J_lin u + drift_lin)`` on a manipulator).
+
+    The base of :class:`~safetyfilter.CartesianBox` and :class:`~safetyfilter.HalfSpace`, which build ``S`` and
+    ``d`` from their bounds; its arguments are not validated beyond the :class:`~safetyfilter.Constraint` ones.
+
+    Parameters
+    ----------
+    S : numpy.ndarray
+        (k, 3): one row per constraint row, in world coordinates (a unit normal gives ``h`` in metres).
+    d : numpy.ndarray
+        (k,): the offsets, metres along each row of ``S``.
+    gamma : float or array_like
+        The braking each row may count on (< 0, m/s^2 along the row), scalar or (k,).
+    labels : iterable of str
+        One label per row (k).
+    name : str
+        The prefix of the rows' labels.
+
+    Raises
+    ------
+    ValueError
+        A bad ``gamma`` or a number of labels other than ``k`` (see :class:`~safetyfilter.Constraint`).
     """
 
     constant_gradient = True

@@ -99,6 +99,26 @@ class FunctionConstraint(Constraint):
         return np.stack(cols, axis=1)
 
     def evaluate(self, kin, h, hdot, G, c) -> None:
+        """Write this step's ``h`` (from ``function``), ``G`` (``gradient`` or central differences),
+        ``hdot = G [v; w]`` and ``c`` (``curvature`` or a second difference along the twist; 0 at rest).
+
+        Parameters
+        ----------
+        kin : safetyfilter.systems.FrameKinematics
+            The frame kinematics of this step (``position``, ``rotation``, ``twist``).
+        h, hdot : numpy.ndarray
+            Views (size,) to write the rows' values and rates into.
+        G : numpy.ndarray
+            View (size, 6) for the frame-space gradient.
+        c : numpy.ndarray
+            View (size,) for the curvature.
+
+        Raises
+        ------
+        ValueError
+            ``function``, ``gradient`` or ``curvature`` returned another shape than (size,), (size, 6) and
+            (size,) (a one-row constraint: also a scalar, (6,), a scalar); arrays are never reshaped.
+        """
         p, R, xi = kin.position, kin.rotation, kin.twist
         h[:] = self._h(p, R)
         G[:] = self._G(p, R)

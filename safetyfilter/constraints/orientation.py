@@ -82,19 +82,19 @@ class OrientationCone(Constraint):
 
     Parameters
     ----------
-    axis, reference:
+    axis, reference : array_like
         The body axis ``e`` and the world axis ``r`` (3-vectors, normalized).
-    max_angle:
+    max_angle : float
         The bound on ``alpha``, in (0, pi) rad.
-    gamma:
+    gamma : float or array_like
         The braking of the rows (< 0, rad/s^2 of ``alpha`` at the boundary): a scalar or one value; both
         rows share it (the far row hands its braking on to the near one).
-    name:
+    name : str
         Prefix of the row labels (``name.angle``, ``name.far``).
-    through_axis:
+    through_axis : bool
         ``True`` (default): the two regularized rows, safe through the axis. ``False``: the seed's single row,
         to reproduce the seed's figures.
-    axis_zone:
+    axis_zone : float, optional
         ``z``, the radius of the zone around the axis, in (0, max_angle / 2] rad; default ``max_angle / 2``.
         Only with ``through_axis=True``.
 

@@ -112,7 +112,7 @@ class CartesianKinematics:
     """One kinematics workspace of a :class:`~safetyfilter.CartesianSystem`.
 
     Made by :meth:`~safetyfilter.CartesianSystem.bind`: each filter has its own. Its :meth:`kinematics`
-    validates the state as :meth:`CartesianSystem.validate_state` does (``validates``: the filter then does
+    validates the state as :meth:`~safetyfilter.CartesianSystem.validate_state` does (``validates``: the filter then does
     not call that too), and keeps the quaternion's floats for the rows that rotate a vector.
     """
 
@@ -126,10 +126,21 @@ class CartesianKinematics:
         """The pose and twist of ``state`` (views of its arrays), in this workspace's
         :class:`~safetyfilter.systems.FrameKinematics`.
 
+        Parameters
+        ----------
+        state : safetyfilter.CartesianState
+            The state of this step; its quaternion's norm is checked again (it may have been changed in place).
+
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
+            This workspace's kinematics (the same object every call, valid until the next): ``position`` and
+            ``twist`` are views of the state's arrays, ``rotation`` its quaternion's matrix (3, 3).
+
         Raises
         ------
         TypeError, ValueError
-            As :meth:`CartesianSystem.validate_state`.
+            As :meth:`~safetyfilter.CartesianSystem.validate_state`.
         """
         q = _unit_quaternion(state)
         kin = self._kin

@@ -488,6 +488,12 @@ class ManipulatorKinematics:
     ``rotation`` of the
     latter are views into that data, refreshed in place by every :meth:`kinematics`. Not picklable on
     purpose (views do not survive a pickle): pickle the robot, and bind again.
+
+    Parameters
+    ----------
+    robot : safetyfilter.Manipulator
+        The robot whose model and controlled frame the workspace computes (it shares the robot's Pinocchio
+        ``Model``, and has its own ``Data``).
     """
 
     __slots__ = ("_drift", "_kin", "_live_views", "_twist", "data", "frame_id", "model")
@@ -508,7 +514,20 @@ class ManipulatorKinematics:
                         "copied or pickled: copy the Manipulator and call bind() on the copy")
 
     def kinematics(self, state: JointState) -> FrameKinematics:
-        """:meth:`~safetyfilter.Manipulator.kinematics` on this workspace (the result is reused by the next call)."""
+        """:meth:`~safetyfilter.Manipulator.kinematics` on this workspace (the result is reused by the next call).
+
+        Parameters
+        ----------
+        state : safetyfilter.JointState
+            The joint state of this step: ``q`` (nq,) and ``v`` (nv,).
+
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
+            This workspace's kinematics (the same object every call): the frame's ``position`` (3,) and
+            ``rotation`` (3, 3), its world-frame ``twist = J v`` (6,), ``jacobian`` ``J`` (6, nv) and
+            ``drift = Jdot v`` (6,), with ``q`` and ``qd`` the state's arrays.
+        """
         model, data, fid = self.model, self.data, self.frame_id
         q, v = state.q, state.v
         pin.computeJointJacobiansTimeVariation(model, data, q, v)

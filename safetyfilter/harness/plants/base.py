@@ -125,7 +125,13 @@ class Plant:
 
 
 class PerfectTracking(Plant):
-    """A robot that is exactly where it is told to be, whatever the person does (``actual == desired``)."""
+    """A robot that is exactly where it is told to be, whatever the person does (``actual == desired``).
+
+    Parameters
+    ----------
+    dt : float, optional
+        The step in seconds (``None``: the simulation's); a perfect tracker's state does not depend on it.
+    """
 
     exact = True
 

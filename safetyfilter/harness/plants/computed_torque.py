@@ -72,6 +72,9 @@ class ComputedTorquePlant(Plant):
         Feed the measured wrench forward (``tau_cmd -= tau_ext``).
     integrator : str
         ``"explicit"`` or ``"semi-implicit"``.
+    physics_model : pinocchio.Model, optional
+        The model of the robot's forward dynamics, with the robot's ``nq`` and ``nv`` (see above); default
+        ``robot.model``.
 
     Raises
     ------
@@ -80,7 +83,8 @@ class ComputedTorquePlant(Plant):
         numbers (a scalar that is not a number raises ValueError).
     ValueError
         An unknown ``integrator``; gains of the wrong shape, NaN or < 0; a ``torque_limit`` of the wrong shape
-        or <= 0 on some joint; no ``dt`` here or on the robot, or ``dt`` <= 0.
+        or <= 0 on some joint; no ``dt`` here or on the robot, or ``dt`` <= 0; a ``physics_model`` whose
+        ``nq`` or ``nv`` differs from the robot's.
     """
 
     def __init__(self, robot: Manipulator, *, kp=900.0, kd=60.0, torque_limit=None, dt: float | None = None,

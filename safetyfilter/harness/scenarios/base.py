@@ -54,7 +54,7 @@ class Scenario:
     library's systems, constraints, nominals, plants and wrench profiles with it; a user's lambda does not
     pickle): the copy simulates the same trajectory, as every registered scenario does.
 
-    Attributes
+    Parameters
     ----------
     name : str
         The registry name.
@@ -92,6 +92,9 @@ class Scenario:
         Its source and open parameters.
     params : dict
         The values of its open parameters.
+    perturbation : safetyfilter.harness.perturbations.Perturbation or None
+        Command delay and measurement noise applied by the run (set by
+        :func:`~safetyfilter.harness.perturbations.perturb`); ``None`` for a plain run.
 
     Raises
     ------
