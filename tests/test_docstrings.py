@@ -177,18 +177,26 @@ def check_function(func, owner: type | None = None) -> list[str]:
     body = _own_body(func)
     if returns_value(func, body) and "Returns" not in secs and "Yields" not in secs:
         problems.append("returns a value, no Returns section")
+    for title in ("Returns", "Yields", "Raises"):
+        if title in secs and not any(line.strip() for line in secs[title]):
+            problems.append(f"empty {title} section")
     if body is not None:
         exc = raised(func, body)
         if getattr(func, "__isabstractmethod__", False):
             exc = [e for e in exc if e not in (NotImplementedError, "NotImplementedError")]
-        if exc and "Raises" not in secs:
-            problems.append(f"raises {sorted({getattr(e, '__name__', e) for e in exc})}, no Raises section")
-        elif exc:
-            names = _raises_names(secs["Raises"])
-            for e in exc:
-                if inspect.isclass(e) and not any(c.__name__ in names for c in e.__mro__):
-                    problems.append(f"raises {e.__name__}, not in its Raises section ({sorted(names)})")
+        problems += check_raises(exc, secs)
     return problems
+
+
+def check_raises(exc: list, secs: dict[str, list[str]], where: str = "") -> list[str]:
+    """A Raises section if anything is raised; each resolved class, or a base of it, named in it."""
+    if not exc:
+        return []
+    if "Raises" not in secs:
+        return [f"{where}raises {sorted({getattr(e, '__name__', e) for e in exc})}, no Raises section"]
+    names = _raises_names(secs["Raises"])
+    return [f"{where}raises {e.__name__}, not in the Raises section ({sorted(names)})" for e in dict.fromkeys(exc)
+            if inspect.isclass(e) and not any(c.__name__ in names for c in e.__mro__)]
 
 
 def _defined_here(obj) -> bool:
@@ -216,10 +224,7 @@ def check_class(cls: type) -> list[str]:
     init = vars(cls).get("__init__")
     if inspect.isfunction(init) and _defined_here(init):
         body = _own_body(init)
-        exc = raised(init, body) if body is not None else []
-        if exc and "Raises" not in sections(doc):
-            problems.append(f"__init__ raises {sorted({getattr(e, '__name__', e) for e in exc})}, "
-                            "the class docstring has no Raises section")
+        problems += check_raises(raised(init, body) if body is not None else [], sections(doc), "__init__ ")
     return problems
 
 
@@ -317,7 +322,26 @@ def test_parser_catches_what_it_should():
     assert "parameter 'args' not documented" in problems
     assert "documents 'c', not in the signature" in problems
     assert "returns a value, no Returns section" in problems
-    assert any(p.startswith("raises ['ValueError'], no Raises section") for p in problems)
+    assert "raises ['ValueError'], no Raises section" in problems
+
+    def k(a):
+        """Doc.
+
+        Parameters
+        ----------
+        a : int
+
+        Raises
+        ------
+        ValueError
+            ``a`` is negative.
+        """
+        if a < 0:
+            raise safetyfilter.ConfigurationError("a")  # a ValueError: covered
+        if a > 1:
+            raise KeyError(a)
+
+    assert check_function(k) == ["raises KeyError, not in the Raises section (['ValueError'])"]
 
     class Base(abc.ABC):
         @abc.abstractmethod

@@ -112,8 +112,8 @@ class CartesianKinematics:
     """One kinematics workspace of a :class:`~safetyfilter.CartesianSystem`.
 
     Made by :meth:`~safetyfilter.CartesianSystem.bind`: each filter has its own. Its :meth:`kinematics`
-    validates the state as :meth:`~safetyfilter.CartesianSystem.validate_state` does (``validates``: the filter then does
-    not call that too), and keeps the quaternion's floats for the rows that rotate a vector.
+    validates the state as :meth:`~safetyfilter.CartesianSystem.validate_state` does (``validates``: the
+    filter then does not call that too), and keeps the quaternion's floats for the rows that rotate a vector.
     """
 
     __slots__ = ("_kin",)
