@@ -112,7 +112,7 @@ class FilterResult:
 
     @property
     def size(self) -> tuple[int, int]:
-        """``(m, nu)``: rows and inputs."""
+        """The pair ``(m, nu)``, the number of constraint rows and of inputs."""
         return (self._buf.shape[0] - 8 * self._sl[-1].stop) // len(ROW_FLAGS), self._sl[0].stop
 
     def copy(self) -> FilterResult:

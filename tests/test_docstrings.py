@@ -11,7 +11,8 @@ The public names are the ``__all__`` of the top level and of each public subpack
   each entry ``name`` or ``name : type`` (numpydoc; ``name:`` is malformed);
 - a function or method that returns something (an annotation other than ``None``, or without an annotation a
   ``return <value>`` in its body) has a ``Returns`` (or ``Yields``) section; a property's docstring says what it
-  is (numpydoc: no sections needed);
+  is (numpydoc: no sections needed), with no ``type: description`` colon in its first line (napoleon would
+  read a type there, and the nitpicky build fail on it);
 - one whose own body raises (``raise X(...)``, not a bare re-raise, not in a nested function) has a ``Raises``
   section, and each raised class it can resolve is named there, or a base class of it (a ``ValueError``
   entry covers ``ConfigurationError``). ``raise NotImplementedError`` in an ``abc.abstractmethod`` is the
@@ -286,9 +287,22 @@ def test_allow_list_is_current():
     assert all(reason.strip() for reason in ALLOWED.values())
 
 
+def check_property(prop: property) -> list[str]:
+    """A docstring whose first line says what the property is, not ``type: description`` (napoleon reads a
+    colon there, outside literals and roles, as an inline type, which the nitpicky build cannot resolve)."""
+    doc = inspect.getdoc(prop)
+    if not doc:
+        return ["property without a docstring"]
+    first = re.sub(r"``.+?``|:\w+(:\w+)?:`.+?`|`.+?`", "", doc.splitlines()[0])
+    if re.search(r"(?<!:):(?!:)", first):
+        return [f"a colon in the first line of a property's docstring ({doc.splitlines()[0]!r}): napoleon reads "
+                "'type: description'"]
+    return []
+
+
 def problems_of(qual: str, obj) -> list[str]:
     if isinstance(obj, property):
-        return [] if inspect.getdoc(obj) else ["property without a docstring"]
+        return check_property(obj)
     if inspect.isclass(obj):
         return check_class(obj)
     return check_function(obj)

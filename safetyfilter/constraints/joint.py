@@ -210,9 +210,9 @@ class JointPositionLimits(JointBounds):
         h, hdot : numpy.ndarray
             Views (size,) to write the rows' values (rad or m) and rates (rad/s or m/s) into.
         A : numpy.ndarray
-            View (size, nv) of the input-space gradient, written once by :meth:`prepare`; not touched.
+            View (size, nv) of the input-space gradient, written once by ``prepare``; not touched.
         b : numpy.ndarray
-            View (size,) of the drift, zero (written by :meth:`prepare`); not touched.
+            View (size,) of the drift, zero (written by ``prepare``); not touched.
         """
         self._rows(kin.q, h)
         Sv = self._Sv
@@ -264,9 +264,9 @@ class JointVelocityLimits(JointBounds):
         h, hdot : numpy.ndarray
             Views (size,): the rows' values (rad/s or m/s) are written into ``h``, zeros into ``hdot``.
         A : numpy.ndarray
-            View (size, nv) of the input-space gradient, written once by :meth:`prepare`; not touched.
+            View (size, nv) of the input-space gradient, written once by ``prepare``; not touched.
         b : numpy.ndarray
-            View (size,) of the drift, zero (written by :meth:`prepare`); not touched.
+            View (size,) of the drift, zero (written by ``prepare``); not touched.
         """
         self._rows(kin.qd, h)
         hdot.fill(0.0)

@@ -44,7 +44,7 @@ class CartesianState:
 
     @property
     def velocity(self) -> np.ndarray:
-        """The linear velocity (3,), m/s, world frame: a view of ``twist[:3]`` (assigning copies into it)."""
+        """The linear velocity (3,) in m/s, world frame; a view of ``twist[:3]`` (assigning to it copies in)."""
         return self.twist[:3]
 
     @velocity.setter
@@ -53,7 +53,7 @@ class CartesianState:
 
     @property
     def angular_velocity(self) -> np.ndarray:
-        """The angular velocity (3,), rad/s, world frame: a view of ``twist[3:]`` (assigning copies into it)."""
+        """The angular velocity (3,) in rad/s, world frame; a view of ``twist[3:]`` (assigning to it copies in)."""
         return self.twist[3:]
 
     @angular_velocity.setter

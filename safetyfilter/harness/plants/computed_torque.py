@@ -122,7 +122,7 @@ class ComputedTorquePlant(Plant):
 
     @property
     def max_torque_ratio(self) -> float:
-        """``max_i |tau_cmd_i| / tau_max_i`` of the last step (> 1: saturated)."""
+        """``max_i |tau_cmd_i| / tau_max_i`` of the last step; above 1 means some joint saturated."""
         return self._max_ratio
 
     def describe(self) -> dict:
