@@ -44,6 +44,7 @@ class CartesianState:
 
     @property
     def velocity(self) -> np.ndarray:
+        """The linear velocity (3,) in m/s, world frame; a view of ``twist[:3]`` (assigning to it copies in)."""
         return self.twist[:3]
 
     @velocity.setter
@@ -52,6 +53,7 @@ class CartesianState:
 
     @property
     def angular_velocity(self) -> np.ndarray:
+        """The angular velocity (3,) in rad/s, world frame; a view of ``twist[3:]`` (assigning to it copies in)."""
         return self.twist[3:]
 
     @angular_velocity.setter
@@ -71,6 +73,7 @@ class CartesianState:
 
     @property
     def rotation(self) -> np.ndarray:
+        """The rotation matrix (3, 3) of ``quaternion`` (body to world), a new array each access."""
         return quat_to_matrix(self.quaternion)
 
     def __repr__(self) -> str:
@@ -109,8 +112,8 @@ class CartesianKinematics:
     """One kinematics workspace of a :class:`~safetyfilter.CartesianSystem`.
 
     Made by :meth:`~safetyfilter.CartesianSystem.bind`: each filter has its own. Its :meth:`kinematics`
-    validates the state as :meth:`CartesianSystem.validate_state` does (``validates``: the filter then does
-    not call that too), and keeps the quaternion's floats for the rows that rotate a vector.
+    validates the state as :meth:`~safetyfilter.CartesianSystem.validate_state` does (``validates``: the
+    filter then does not call that too), and keeps the quaternion's floats for the rows that rotate a vector.
     """
 
     __slots__ = ("_kin",)
@@ -123,10 +126,21 @@ class CartesianKinematics:
         """The pose and twist of ``state`` (views of its arrays), in this workspace's
         :class:`~safetyfilter.systems.FrameKinematics`.
 
+        Parameters
+        ----------
+        state : safetyfilter.CartesianState
+            The state of this step; its quaternion's norm is checked again (it may have been changed in place).
+
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
+            This workspace's kinematics (the same object every call, valid until the next): ``position`` and
+            ``twist`` are views of the state's arrays, ``rotation`` its quaternion's matrix (3, 3).
+
         Raises
         ------
         TypeError, ValueError
-            As :meth:`CartesianSystem.validate_state`.
+            As :meth:`~safetyfilter.CartesianSystem.validate_state`.
         """
         q = _unit_quaternion(state)
         kin = self._kin

@@ -451,6 +451,7 @@ class Manipulator:
 
     @property
     def joint_names(self) -> tuple[str, ...]:
+        """The names of the model's joints in model order, without Pinocchio's root ``"universe"``."""
         return tuple(self.model.names[j] for j in range(1, self.model.njoints))
 
     def joint_dofs(self) -> list[tuple[str, int, int, int, int]]:
@@ -505,6 +506,12 @@ class ManipulatorKinematics:
     ``rotation`` of the
     latter are views into that data, refreshed in place by every :meth:`kinematics`. Not picklable on
     purpose (views do not survive a pickle): pickle the robot, and bind again.
+
+    Parameters
+    ----------
+    robot : safetyfilter.Manipulator
+        The robot whose model and controlled frame the workspace computes (it shares the robot's Pinocchio
+        ``Model``, and has its own ``Data``).
     """
 
     __slots__ = ("_drift", "_kin", "_live_views", "_twist", "data", "frame_id", "model")
@@ -525,7 +532,20 @@ class ManipulatorKinematics:
                         "copied or pickled: copy the Manipulator and call bind() on the copy")
 
     def kinematics(self, state: JointState) -> FrameKinematics:
-        """:meth:`~safetyfilter.Manipulator.kinematics` on this workspace (the result is reused by the next call)."""
+        """:meth:`~safetyfilter.Manipulator.kinematics` on this workspace (the result is reused by the next call).
+
+        Parameters
+        ----------
+        state : safetyfilter.JointState
+            The joint state of this step: ``q`` (nq,) and ``v`` (nv,).
+
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
+            This workspace's kinematics (the same object every call): the frame's ``position`` (3,) and
+            ``rotation`` (3, 3), its world-frame ``twist = J v`` (6,), ``jacobian`` ``J`` (6, nv) and
+            ``drift = Jdot v`` (6,), with ``q`` and ``qd`` the state's arrays.
+        """
         model, data, fid = self.model, self.data, self.frame_id
         q, v = state.q, state.v
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
