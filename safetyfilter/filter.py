@@ -585,7 +585,7 @@ class SafetyFilter:
                 detail = self._join(detail, f"the backend's violation {violation!r} is not a number")
                 violation = None
         if violation is None or not violation >= 0.0:  # None, NaN or negative (rows met with room to spare)
-            violation = measured if violation is None or violation != violation else max(measured, 0.0)
+            violation = measured
         elif status is not _RELAXED:  # (relaxed: the slack explains the excess over the law's bounds)
             violation = max(violation, measured)
         if measured > self._check_tol and (status is _OK or status is _CORRECTED):
