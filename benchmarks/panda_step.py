@@ -42,7 +42,7 @@ def tight_loop(fn, steps: int) -> np.ndarray:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--law", action="append", help="law names (default: all four)")
+    parser.add_argument("--law", action="append", help="law names (default: every law)")
     parser.add_argument("--backend", action="append", help="backend names (default: every one installed)")
     parser.add_argument("--steps", type=int, default=5000, help="tight-loop steps (default 5000)")
     args = parser.parse_args()
@@ -62,8 +62,9 @@ def main() -> None:
             traj = sf.simulate(sc, law, backend)
             us = traj.step_ns[WARMUP_STEPS:] * 1e-3
             binding = traj.binding[WARMUP_STEPS:].any(axis=1)
+            bounds = {} if backend == "analytic" else {"u_min": robot.u_min, "u_max": robot.u_max}  # (14): none
             filt = sf.SafetyFilter(rows, law=sf.make_law(law, dt=sc.dt), system=robot,
-                                   backend=sf.backend(backend, u_min=robot.u_min, u_max=robot.u_max))
+                                   backend=sf.backend(backend, **bounds))
             u_nom = np.zeros(robot.nv)
             floor = tight_loop(lambda f=filt, u=u_nom: f.step(state, u), args.steps)
             print(f"{law + ', ' + backend:<32}{percentiles(us[~binding])}{percentiles(us[binding])}"

@@ -50,3 +50,16 @@ def test_script_prints_the_table_from_sampled_and_from_recorded_states(bench, tm
     bench.save_states(path, bench.sample_states(30, seed=3))
     assert bench.main([*args, "--states", str(path)]) == 0
     assert f"recorded states from {path}" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_the_panda_benchmark_runs_with_both_kinds_of_backend():
+    # the analytic backend takes no input bounds (refused as an unknown option), the QP ones do
+    import subprocess
+
+    pytest.importorskip("pinocchio")
+    script = SCRIPT.parent / "panda_step.py"
+    proc = subprocess.run([sys.executable, str(script), "--law", "reduced", "--backend", "analytic", "--backend",
+                           "qp:daqp", "--steps", "50"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "reduced, analytic" in proc.stdout and "reduced, qp:daqp" in proc.stdout
