@@ -1,7 +1,9 @@
 """Argument checks shared by every public constructor.
 
-Each check raises ``ValueError`` (or ``TypeError``) with a message that names the parameter and says what is
-wrong, so bad input never turns into a silent wrong answer further down the pipeline.
+Each check raises :class:`~safetyfilter.ConfigurationError` (a ``ValueError``; ``error=StateError`` where the
+value is a state given at run time) or ``TypeError``, with a message that names the parameter and says what is
+wrong, so bad input never turns into a silent wrong answer further down the pipeline. Booleans and complex
+numbers are refused where a real number is meant (``True`` is not a 1 s step; an imaginary part is not dropped).
 """
 
 from __future__ import annotations
@@ -17,47 +19,70 @@ QUATERNION_TOLERANCE = 1e-6
 """A quaternion whose norm differs from 1 by more than this is refused; within it, it is renormalized."""
 
 
-def as_vector(value, name: str, size: int | None = None, *, allow_inf: bool = False) -> np.ndarray:
-    """Return ``value`` as a float64 1-D array, refusing wrong shapes and NaN (and inf unless allowed)."""
+def _real_array(value, name: str, error: type[ValueError] = ConfigurationError) -> np.ndarray:
+    """``value`` as a float64 array; not numbers: ``TypeError``; complex: ``error`` (naming ``name``)."""
     try:
-        arr = np.array(value, dtype=float)
+        if np.iscomplexobj(value):
+            raise error(f"{name} must be real numbers, got complex {value!r} (the imaginary part is not dropped)")
+        return np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
+        if isinstance(exc, error):
+            raise
         raise TypeError(f"{name} must be an array of numbers, got {value!r}") from exc
+
+
+def real_array(value, name: str, what: str = "real numbers") -> np.ndarray:
+    """``value`` as a float64 array of any shape; not numbers, complex or bool: :class:`ConfigurationError`
+    naming ``name`` and saying it must be ``what``."""
+    if isinstance(value, (bool, np.bool_)) or (isinstance(value, np.ndarray) and value.dtype.kind == "b"):
+        raise ConfigurationError(f"{name} must be {what}, got {value!r}")
+    try:
+        return _real_array(value, name)
+    except TypeError as exc:
+        raise ConfigurationError(f"{name} must be {what}, got {value!r}") from exc
+
+
+def as_vector(value, name: str, size: int | None = None, *, allow_inf: bool = False,
+              error: type[ValueError] = ConfigurationError) -> np.ndarray:
+    """Return ``value`` as a float64 1-D array, refusing wrong shapes, complex numbers and NaN (and inf unless
+    allowed); ``error``: the class raised for a wrong shape or value (``StateError`` for a state)."""
+    arr = _real_array(value, name, error)
     if arr.ndim == 0 and size is None:
         arr = arr.reshape(1)
     if arr.ndim != 1 or (size is not None and arr.shape[0] != size):
         want = f"shape ({size},)" if size is not None else "a 1-D array"
-        raise ValueError(f"{name} must have {want}, got shape {arr.shape}")
-    check_finite(arr, name, allow_inf=allow_inf)
+        raise error(f"{name} must have {want}, got shape {arr.shape}")
+    check_finite(arr, name, allow_inf=allow_inf, error=error)
     return arr
 
 
 def as_matrix(value, name: str, cols: int) -> np.ndarray:
     """Return ``value`` as a float64 (m, cols) array; a single row of length ``cols`` becomes (1, cols)."""
-    arr = np.array(value, dtype=float)
+    arr = _real_array(value, name)
     if arr.ndim == 1 and arr.shape[0] == cols:
         arr = arr.reshape(1, cols)
     if arr.ndim != 2 or arr.shape[1] != cols:
-        raise ValueError(f"{name} must have shape (m, {cols}), got shape {arr.shape}")
+        raise ConfigurationError(f"{name} must have shape (m, {cols}), got shape {arr.shape}")
     check_finite(arr, name)
     return arr
 
 
-def check_finite(arr: np.ndarray, name: str, *, allow_inf: bool = False) -> None:
-    """Refuse NaN (and inf unless allowed) in ``arr``."""
+def check_finite(arr: np.ndarray, name: str, *, allow_inf: bool = False,
+                 error: type[ValueError] = ConfigurationError) -> None:
+    """Refuse NaN (and inf unless allowed) in ``arr`` with ``error``."""
     if allow_inf:
         if np.isnan(arr).any():
-            raise ValueError(f"{name} contains NaN")
+            raise error(f"{name} contains NaN")
     elif not np.isfinite(arr).all():
-        raise ValueError(f"{name} contains NaN or inf")
+        raise error(f"{name} contains NaN or inf")
 
 
-def as_unit_quaternion(value, name: str = "quaternion") -> np.ndarray:
-    """A (w, x, y, z) quaternion; renormalized if its norm is within 1e-6 of 1, refused otherwise."""
-    q = as_vector(value, name, 4)
+def as_unit_quaternion(value, name: str = "quaternion", *, error: type[ValueError] = ConfigurationError) -> np.ndarray:
+    """A (w, x, y, z) quaternion; renormalized if its norm is within 1e-6 of 1, refused (``error``) otherwise."""
+    q = as_vector(value, name, 4, error=error)
     norm = math.sqrt(float(q @ q))
     if abs(norm - 1.0) > QUATERNION_TOLERANCE:
-        raise ValueError(
+        raise error(
             f"{name} must be a unit quaternion (w, x, y, z); its norm is {norm:.9g} "
             f"(tolerance {QUATERNION_TOLERANCE:g})"
         )
@@ -66,23 +91,34 @@ def as_unit_quaternion(value, name: str = "quaternion") -> np.ndarray:
 
 def as_gamma(value, name: str, rows: int) -> np.ndarray:
     """Per-row braking parameter: a scalar or one value per row, every one finite and < 0."""
-    g = np.array(value, dtype=float)
+    g = real_array(value, name, "a number < 0 (or one per row)")
     if g.ndim == 0:
         g = np.full(rows, float(g))
     if g.shape != (rows,):
-        raise ValueError(f"{name} must be a scalar or have shape ({rows},), got shape {g.shape}")
+        raise ConfigurationError(f"{name} must be a scalar or have shape ({rows},), got shape {g.shape}")
     if not np.isfinite(g).all():
-        raise ValueError(f"{name} contains NaN or inf")
+        raise ConfigurationError(f"{name} contains NaN or inf")
     if (g >= 0).any():
-        raise ValueError(f"{name} must be < 0 (the braking a row may count on), got {g.tolist()}")
+        raise ConfigurationError(f"{name} must be < 0 (the braking a row may count on), got {g.tolist()}")
     return g
 
 
+def real_number(value, name: str, what: str = "a real number") -> float:
+    """``value`` as a float; a bool, a complex number or anything ``float()`` refuses raises
+    :class:`ConfigurationError` naming ``name`` and ``what`` is valid (nothing else is checked)."""
+    if isinstance(value, (bool, np.bool_)) or np.iscomplexobj(value):
+        raise ConfigurationError(f"{name} must be {what}, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError) as exc:
+        raise ConfigurationError(f"{name} must be {what}, got {value!r}") from exc
+
+
 def positive(value, name: str) -> float:
-    """A finite number > 0."""
-    v = float(value)
+    """A finite number > 0 (not a bool)."""
+    v = real_number(value, name, "a finite number > 0")
     if not math.isfinite(v) or v <= 0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        raise ConfigurationError(f"{name} must be a finite number > 0, got {value!r}")
     return v
 
 
@@ -91,7 +127,7 @@ def unit_vector(value, name: str) -> np.ndarray:
     v = as_vector(value, name, 3)
     norm = float(np.linalg.norm(v))
     if norm < 1e-12:
-        raise ValueError(f"{name} must be a non-zero 3-vector, got {v.tolist()}")
+        raise ConfigurationError(f"{name} must be a non-zero 3-vector, got {v.tolist()}")
     return v / norm
 
 
@@ -102,21 +138,21 @@ def as_poses(positions, quaternions) -> tuple[np.ndarray, np.ndarray]:
     P = np.asarray(positions, dtype=float)
     Q = np.asarray(quaternions, dtype=float)
     if P.ndim != 2 or P.shape[1] != 3:
-        raise ValueError(f"positions must have shape (N, 3), got shape {P.shape}")
+        raise ConfigurationError(f"positions must have shape (N, 3), got shape {P.shape}")
     if Q.ndim != 2 or Q.shape[1] != 4:
-        raise ValueError(f"quaternions must have shape (N, 4) (w, x, y, z), got shape {Q.shape}")
+        raise ConfigurationError(f"quaternions must have shape (N, 4) (w, x, y, z), got shape {Q.shape}")
     if P.shape[0] != Q.shape[0]:
-        raise ValueError(f"positions and quaternions must have one length, got {P.shape[0]} and {Q.shape[0]}")
+        raise ConfigurationError(f"positions and quaternions must have one length, got {P.shape[0]} and {Q.shape[0]}")
     check_finite(P, "positions")
     check_finite(Q, "quaternions")
     return P, Q
 
 
 def nonnegative(value, name: str) -> float:
-    """A finite number >= 0."""
-    v = float(value)
+    """A finite number >= 0 (not a bool)."""
+    v = real_number(value, name, "a finite number >= 0")
     if not math.isfinite(v) or v < 0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        raise ConfigurationError(f"{name} must be a finite number >= 0, got {value!r}")
     return v
 
 
@@ -124,8 +160,8 @@ def as_diagonal(value, name: str, *, strict: bool) -> tuple[float, float, float]
     """A scalar or three diagonal entries; > 0 if ``strict``, else >= 0."""
     v = np.broadcast_to(np.asarray(value, dtype=float), (3,)) if np.ndim(value) == 0 else as_vector(value, name, 3)
     if not np.isfinite(v).all() or (v <= 0 if strict else v < 0).any():
-        raise ValueError(f"{name} must be finite and {'> 0' if strict else '>= 0'} (a scalar or 3 diagonal "
-                         f"entries), got {np.asarray(value).tolist()}")
+        raise ConfigurationError(f"{name} must be finite and {'> 0' if strict else '>= 0'} (a scalar or 3 diagonal "
+                                 f"entries), got {np.asarray(value).tolist()}")
     return tuple(float(x) for x in v)
 
 
@@ -134,7 +170,7 @@ def nonnegative_vector(value, name: str, n: int) -> np.ndarray:
     m = np.broadcast_to(np.asarray(value, dtype=float), (n,)) if np.ndim(value) == 0 else \
         as_vector(value, name, n)
     if not np.isfinite(m).all() or (m < 0).any():
-        raise ValueError(f"{name} must be finite and >= 0, got {np.asarray(value).tolist()}")
+        raise ConfigurationError(f"{name} must be finite and >= 0, got {np.asarray(value).tolist()}")
     return m
 
 
@@ -142,10 +178,10 @@ def as_indices(value, name: str, n: int) -> np.ndarray:
     """``n`` distinct non-negative integer indices."""
     arr = np.asarray(value)
     if arr.shape != (n,) or (arr.size and not np.issubdtype(arr.dtype, np.integer)):
-        raise ValueError(f"{name} must be {n} integers, got {value!r}")
+        raise ConfigurationError(f"{name} must be {n} integers, got {value!r}")
     arr = arr.astype(np.intp)
     if (arr < 0).any() or np.unique(arr).size != n:
-        raise ValueError(f"{name} must be distinct and >= 0, got {arr.tolist()}")
+        raise ConfigurationError(f"{name} must be distinct and >= 0, got {arr.tolist()}")
     return arr
 
 
@@ -154,13 +190,13 @@ def as_input_bounds(bounds: Iterable, nu: int) -> tuple[np.ndarray, np.ndarray]:
     try:
         lo, hi = bounds
     except (TypeError, ValueError) as exc:
-        raise ValueError("input_bounds must be a pair (u_min, u_max)") from exc
+        raise ConfigurationError("input_bounds must be a pair (u_min, u_max)") from exc
     lo = np.broadcast_to(as_vector(np.atleast_1d(lo), "u_min", allow_inf=True), (nu,)).copy() if np.ndim(lo) == 0 \
         else as_vector(lo, "u_min", nu, allow_inf=True)
     hi = np.broadcast_to(as_vector(np.atleast_1d(hi), "u_max", allow_inf=True), (nu,)).copy() if np.ndim(hi) == 0 \
         else as_vector(hi, "u_max", nu, allow_inf=True)
     if (lo > hi).any():
-        raise ValueError(f"input_bounds: u_min > u_max at inputs {np.flatnonzero(lo > hi).tolist()}")
+        raise ConfigurationError(f"input_bounds: u_min > u_max at inputs {np.flatnonzero(lo > hi).tolist()}")
     return lo, hi
 
 

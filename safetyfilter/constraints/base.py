@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import as_gamma, as_poses
+from ..errors import ConfigurationError
 from ..rotations import quat_to_matrix
 from ..systems.base import FrameKinematics
 
@@ -70,11 +71,11 @@ class Constraint:
         self.gamma = as_gamma(gamma, f"{name}: gamma", self.size)
         rd = np.broadcast_to(np.asarray(relative_degree, dtype=int), (self.size,)).copy()
         if not np.isin(rd, (1, 2)).all():
-            raise ValueError(f"{name}: relative_degree must be 1 or 2, got {rd.tolist()}")
+            raise ConfigurationError(f"{name}: relative_degree must be 1 or 2, got {rd.tolist()}")
         self.relative_degree = rd
         self.labels = tuple(f"{self.name}.{lab}" for lab in labels)
         if len(self.labels) != self.size:
-            raise ValueError(f"{name}: {len(self.labels)} labels for {self.size} rows")
+            raise ConfigurationError(f"{name}: {len(self.labels)} labels for {self.size} rows")
 
     def evaluate(self, kin: FrameKinematics, h: np.ndarray, hdot: np.ndarray, G: np.ndarray,
                  c: np.ndarray) -> None:
@@ -161,8 +162,8 @@ class Constraint:
         """
         P, Q = as_poses(positions, quaternions)
         if self.space != "task":
-            raise ValueError(f"{self.name}: joint-space rows need the joint state; evaluate them with the "
-                             "system's kinematics")
+            raise ConfigurationError(f"{self.name}: joint-space rows need the joint state; evaluate them with the "
+                                     "system's kinematics")
         out = np.empty((P.shape[0], self.size))
         for k in range(P.shape[0]):
             out[k] = self.value(P[k], quat_to_matrix(Q[k]))

@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..errors import ConfigurationError
+
 if TYPE_CHECKING:
     from .set import ConstraintSet
 
@@ -26,7 +28,7 @@ def rotate_batch(quaternions: np.ndarray, e: np.ndarray) -> np.ndarray:
 def h_along(constraints: ConstraintSet, positions: np.ndarray, quaternions: np.ndarray) -> np.ndarray:
     """``h`` (N, m) of every row of a task-space set at the poses ``positions`` (N, 3), ``quaternions`` (N, 4)."""
     if constraints.joint:
-        raise ValueError("joint-space rows need the joint state; evaluate them with the system's kinematics")
+        raise ConfigurationError("joint-space rows need the joint state; evaluate them with the system's kinematics")
     out = np.empty((np.shape(positions)[0], constraints.size))
     for con in constraints:
         out[:, constraints.rows_of(con)] = con.values_along(positions, quaternions)

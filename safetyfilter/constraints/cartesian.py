@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import as_matrix, as_poses, as_vector
+from ..errors import ConfigurationError
 from .base import Constraint
 
 _MIN_NORMAL = 1e-12
@@ -87,10 +88,10 @@ class CartesianBox(LinearPositionConstraint):
         upper = as_vector(upper, f"{name}: upper", 3, allow_inf=True)
         if (lower > upper).any():
             bad = [ax for ax, lo, up in zip("xyz", lower, upper, strict=True) if lo > up]
-            raise ValueError(f"{name}: lower > upper on axis {', '.join(bad)} "
-                             f"(lower={lower.tolist()}, upper={upper.tolist()})")
+            raise ConfigurationError(f"{name}: lower > upper on axis {', '.join(bad)} "
+                                     f"(lower={lower.tolist()}, upper={upper.tolist()})")
         if (lower == np.inf).any() or (upper == -np.inf).any():
-            raise ValueError(f"{name}: lower may not be +inf and upper may not be -inf")
+            raise ConfigurationError(f"{name}: lower may not be +inf and upper may not be -inf")
         rows, offsets, labels = [], [], []
         for i, ax in enumerate("xyz"):
             if np.isfinite(lower[i]):
@@ -103,7 +104,7 @@ class CartesianBox(LinearPositionConstraint):
                 offsets.append(upper[i])
                 labels.append(f"{ax}_max")
         if not rows:
-            raise ValueError(f"{name}: every bound is infinite; the box has no rows")
+            raise ConfigurationError(f"{name}: every bound is infinite; the box has no rows")
         self.lower, self.upper = lower, upper
         super().__init__(np.array(rows), np.array(offsets), gamma, labels, name)
 
@@ -139,7 +140,7 @@ class HalfSpace(LinearPositionConstraint):
         N = as_matrix(normal, f"{name}: normal", 3)
         d = as_vector(offset, f"{name}: offset")
         if d.shape[0] not in (1, N.shape[0]):
-            raise ValueError(f"{name}: offset must be a scalar or have shape ({N.shape[0]},), got {d.shape}")
+            raise ConfigurationError(f"{name}: offset must be a scalar or have shape ({N.shape[0]},), got {d.shape}")
         d = np.broadcast_to(d, (N.shape[0],))
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             norms = np.linalg.norm(N, axis=1)
@@ -152,9 +153,10 @@ class HalfSpace(LinearPositionConstraint):
             why = ("its norm overflows" if overflow[bad].all() else
                    f"it is zero or too small (norm below {_MIN_NORMAL:g})" if small[bad].all() else
                    "it is zero, too small or overflows, or offset / norm overflows")
-            raise ValueError(f"{name}: normal rows {rows} cannot be normalized: {why}: normal={N[bad].tolist()}, "
-                             f"offset={d[bad].tolist()}; give each normal with a norm between {_MIN_NORMAL:g} and "
-                             "about 1e154")
+            raise ConfigurationError(
+                f"{name}: normal rows {rows} cannot be normalized: {why}: normal={N[bad].tolist()}, "
+                f"offset={d[bad].tolist()}; give each normal with a norm between {_MIN_NORMAL:g} and "
+                "about 1e154")
         labels = [str(i) for i in range(N.shape[0])] if N.shape[0] > 1 else ["plane"]
         super().__init__(unit, off, gamma, labels, name)
 
@@ -189,14 +191,14 @@ class Sphere(Constraint):
 
     def __init__(self, center, radius, gamma, keep: str = "in", name: str = "sphere"):
         if keep not in ("in", "out"):
-            raise ValueError(f"{name}: keep must be 'in' or 'out', got {keep!r}")
+            raise ConfigurationError(f"{name}: keep must be 'in' or 'out', got {keep!r}")
         C = as_matrix(center, f"{name}: center", 3)
         r = as_vector(radius, f"{name}: radius")
         if r.shape[0] not in (1, C.shape[0]):
-            raise ValueError(f"{name}: radius must be a scalar or have shape ({C.shape[0]},)")
+            raise ConfigurationError(f"{name}: radius must be a scalar or have shape ({C.shape[0]},)")
         r = np.broadcast_to(r, (C.shape[0],)).copy()
         if (r <= 0).any():
-            raise ValueError(f"{name}: radius must be > 0, got {r.tolist()}")
+            raise ConfigurationError(f"{name}: radius must be > 0, got {r.tolist()}")
         self.center, self.radius, self.keep = C, r, keep
         self._sign = 1.0 if keep == "in" else -1.0
         labels = [keep] if C.shape[0] == 1 else [f"{keep}{i}" for i in range(C.shape[0])]

@@ -6,7 +6,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .._validation import positive
+from .._validation import positive, real_array
+from ..errors import ConfigurationError
 from ..rotations import rotvec_to_matrix
 from .base import Constraint
 
@@ -67,14 +68,16 @@ class FunctionConstraint(Constraint):
         self.eps = positive(eps, f"{name}: eps")
         self.curvature_eps = positive(curvature_eps, f"{name}: curvature_eps")
         if size is None:
-            size = np.atleast_1d(np.asarray(function(np.zeros(3), np.eye(3)), dtype=float)).shape[0]
+            size = np.atleast_1d(real_array(function(np.zeros(3), np.eye(3)), f"{name}: function's value",
+                                            "a real number or an array of them")).shape[0]
         labels = labels or ([str(i) for i in range(size)] if size > 1 else ["h"])
         super().__init__(size, gamma, 2, labels, name)
 
     def _h(self, p, R) -> np.ndarray:
-        out = np.atleast_1d(np.asarray(self.function(p, R), dtype=float))
+        out = np.atleast_1d(real_array(self.function(p, R), f"{self.name}: function's value",
+                                       "a real number or an array of them"))
         if out.shape != (self.size,):
-            raise ValueError(f"{self.name}: function returned shape {out.shape}, expected ({self.size},)")
+            raise ConfigurationError(f"{self.name}: function returned shape {out.shape}, expected ({self.size},)")
         return out
 
     def _F(self, p, R, x) -> np.ndarray:
@@ -82,13 +85,13 @@ class FunctionConstraint(Constraint):
 
     def _gradient(self, p, R) -> np.ndarray:
         """The user's ``gradient(p, R)``, of shape (rows, 6) exactly (one row: also (6,))."""
-        G = np.asarray(self.gradient(p, R), dtype=float)
+        G = real_array(self.gradient(p, R), f"{self.name}: gradient", f"real numbers of shape ({self.size}, 6)")
         if G.shape != (self.size, 6):
             if self.size == 1 and G.shape == (6,):  # one row, as a scalar function value is one row
                 return G[None, :]
             # never reshaped: a transposed (6, rows) gradient reshaped to (rows, 6) scrambles the rows
-            raise ValueError(f"{self.name}: gradient returned shape {G.shape}, expected ({self.size}, 6): one "
-                             "row per constraint row, columns d/d[position (3), rotation vector (3)]")
+            raise ConfigurationError(f"{self.name}: gradient returned shape {G.shape}, expected ({self.size}, 6): one "
+                                     "row per constraint row, columns d/d[position (3), rotation vector (3)]")
         return G
 
     def _G(self, p, R) -> np.ndarray:
@@ -104,9 +107,10 @@ class FunctionConstraint(Constraint):
         G[:] = self._G(p, R)
         hdot[:] = G @ xi
         if self.curvature is not None:
-            curv = np.atleast_1d(np.asarray(self.curvature(p, R, xi[:3], xi[3:]), dtype=float))
+            curv = np.atleast_1d(real_array(self.curvature(p, R, xi[:3], xi[3:]), f"{self.name}: curvature",
+                                            f"real numbers of shape ({self.size},)"))
             if curv.shape != (self.size,):  # a scalar for many rows would be broadcast to all of them
-                raise ValueError(f"{self.name}: curvature returned shape {curv.shape}, expected ({self.size},)")
+                raise ConfigurationError(f"{self.name}: curvature returned shape {curv.shape}, expected ({self.size},)")
             c[:] = curv
             return
         speed = float(np.linalg.norm(xi))

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_indices, as_vector, nonnegative_vector
+from .._validation import as_indices, as_vector, nonnegative_vector, real_array
+from ..errors import ConfigurationError
 from .base import Constraint
 
 DEFAULT_GAMMA = -5.0
@@ -44,25 +45,26 @@ class JointBounds(Constraint):
         upper = as_vector(upper, f"{name}: upper", allow_inf=True)
         n = lower.shape[0]
         if upper.shape != (n,):
-            raise ValueError(f"{name}: lower and upper must have one shape, got {lower.shape} and {upper.shape}")
+            raise ConfigurationError(
+                f"{name}: lower and upper must have one shape, got {lower.shape} and {upper.shape}")
         if (lower > upper).any():
             bad = np.flatnonzero(lower > upper).tolist()
-            raise ValueError(f"{name}: lower > upper at entries {bad} (lower={lower.tolist()}, "
-                             f"upper={upper.tolist()})")
+            raise ConfigurationError(f"{name}: lower > upper at entries {bad} (lower={lower.tolist()}, "
+                                     f"upper={upper.tolist()})")
         if (lower == np.inf).any() or (upper == -np.inf).any():
-            raise ValueError(f"{name}: lower may not be +inf and upper may not be -inf")
+            raise ConfigurationError(f"{name}: lower may not be +inf and upper may not be -inf")
         self._default_indices = indices is None
         idx = as_indices(np.arange(n) if indices is None else indices, f"{name}: indices", n)
         label_idx = idx if label_indices is None else as_indices(label_indices, f"{name}: q_indices", n)
-        g = np.array(gamma, dtype=float)
+        g = real_array(gamma, f"{name}: gamma", "a number < 0 (or one per joint)")
         if g.ndim == 0:
             g = np.full(n, float(g))
         if g.shape != (n,):
-            raise ValueError(f"{name}: gamma must be a scalar or have one value per joint, shape ({n},), "
-                             f"got shape {g.shape}")
+            raise ConfigurationError(f"{name}: gamma must be a scalar or have one value per joint, shape ({n},), "
+                                     f"got shape {g.shape}")
         lo, up = np.flatnonzero(np.isfinite(lower)), np.flatnonzero(np.isfinite(upper))
         if lo.size + up.size == 0:
-            raise ValueError(f"{name}: every bound is infinite; there are no rows")
+            raise ConfigurationError(f"{name}: every bound is infinite; there are no rows")
         sel = np.concatenate([lo, up])
         self.lower, self.upper, self.indices, self.label_indices = lower, upper, idx, label_idx
         self._sign = np.concatenate([-np.ones(lo.size), np.ones(up.size)])
@@ -76,11 +78,12 @@ class JointBounds(Constraint):
     def prepare(self, A: np.ndarray, b: np.ndarray) -> None:
         nu = A.shape[1]
         if self._default_indices and self.indices.size != nu:
-            raise ValueError(f"{self.name}: lower and upper have {self.indices.size} entries but the system has "
-                             f"nv = {nu} joints: give one bound per joint, or indices=...")
+            raise ConfigurationError(
+                f"{self.name}: lower and upper have {self.indices.size} entries but the system has "
+                f"nv = {nu} joints: give one bound per joint, or indices=...")
         if self.indices.max() >= nu:
-            raise ValueError(f"{self.name}: indices {self.indices.tolist()} out of range for a system with "
-                             f"nv = {nu} joints")
+            raise ConfigurationError(f"{self.name}: indices {self.indices.tolist()} out of range for a system with "
+                                     f"nv = {nu} joints")
         A[:] = 0.0
         A[np.arange(self.size), self._col] = self._sign
         b[:] = 0.0
@@ -222,6 +225,9 @@ def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_p
         Unknown joint names, indices that are not 1-DoF joints, negative or non-finite margins, a margin
         larger than half a joint's range (or than its velocity limit), or a bad ``gamma``.
     """
+    if not callable(getattr(robot, "joint_dofs", None)):
+        raise TypeError(f"robot must be a safetyfilter.Manipulator (joint_limits reads its joints' limits), got "
+                        f"{type(robot).__name__}; a CartesianSystem has no joints")
     dofs = [(name, iq, iv) for name, iq, iv, nq, nv in robot.joint_dofs() if nq == 1 and nv == 1]
     by_name = {name: iv for name, _, iv in dofs}
     if indices is None:
@@ -231,14 +237,15 @@ def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_p
         for i in np.atleast_1d(np.asarray(indices, dtype=object)):
             if isinstance(i, str):
                 if i not in by_name:
-                    raise ValueError(f"indices: {i!r} is not a 1-DoF joint of the robot; joints: {sorted(by_name)}")
+                    raise ConfigurationError(
+                        f"indices: {i!r} is not a 1-DoF joint of the robot; joints: {sorted(by_name)}")
                 sel.append(by_name[i])
             else:
                 sel.append(int(i))
         bad = [i for i in sel if i not in by_name.values()]
         if bad:
-            raise ValueError(f"indices: {bad} are not velocity indices of 1-DoF joints (valid: "
-                             f"{sorted(by_name.values())})")
+            raise ConfigurationError(f"indices: {bad} are not velocity indices of 1-DoF joints (valid: "
+                                     f"{sorted(by_name.values())})")
     sel = np.array(sel, dtype=int)
     q_of_v = {iv: iq for _, iq, iv in dofs}
     qsel = np.array([q_of_v[i] for i in sel], dtype=int)
@@ -247,8 +254,8 @@ def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_p
         m = nonnegative_vector(margin, "margin", sel.size)
         lower, upper = robot.position_lower[qsel] + m, robot.position_upper[qsel] - m
         if (lower > upper).any():
-            raise ValueError(f"margin {margin!r} is larger than half the position range of joints "
-                             f"{sel[lower > upper].tolist()}")
+            raise ConfigurationError(f"margin {margin!r} is larger than half the position range of joints "
+                                     f"{sel[lower > upper].tolist()}")
         keep = np.isfinite(lower) | np.isfinite(upper)
         if keep.any():
             g = _gamma(robot, gamma_position, sel, "gamma_position")
@@ -258,8 +265,8 @@ def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_p
         m = nonnegative_vector(velocity_margin, "velocity_margin", sel.size)
         vmax = robot.velocity_limit[sel] - m
         if (vmax < 0).any():
-            raise ValueError(f"velocity_margin {velocity_margin!r} is larger than the velocity limit of joints "
-                             f"{sel[vmax < 0].tolist()}")
+            raise ConfigurationError(f"velocity_margin {velocity_margin!r} is larger than the velocity limit of joints "
+                                     f"{sel[vmax < 0].tolist()}")
         keep = np.isfinite(vmax)
         if keep.any():
             g = _gamma(robot, gamma_velocity, sel, "gamma_velocity")
@@ -273,10 +280,10 @@ def _gamma(robot, gamma, sel: np.ndarray, name: str) -> np.ndarray:
         if acc is None or not np.isfinite(acc[sel]).all():
             return np.full(sel.size, DEFAULT_GAMMA)
         return -DEFAULT_GAMMA_FRACTION * acc[sel]
-    g = np.array(gamma, dtype=float)
+    g = real_array(gamma, name, "a number < 0 (or one per selected joint)")
     if g.ndim == 0:
         return np.full(sel.size, float(g))
     if g.shape != (sel.size,):
-        raise ValueError(f"{name} must be a scalar or have one value per selected joint ({sel.size}), "
-                         f"got shape {g.shape}")
+        raise ConfigurationError(f"{name} must be a scalar or have one value per selected joint ({sel.size}), "
+                                 f"got shape {g.shape}")
     return g

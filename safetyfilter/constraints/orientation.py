@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 from .._validation import as_gamma, as_poses, unit_vector
+from ..errors import ConfigurationError
 from .base import Constraint
 from .batch import rotate_batch
 
@@ -112,19 +113,21 @@ class OrientationCone(Constraint):
         self.reference = unit_vector(reference, f"{name}: reference")
         max_angle = float(max_angle)
         if not (0.0 < max_angle < math.pi):
-            raise ValueError(f"{name}: max_angle must be in (0, pi) rad, got {max_angle!r}")
+            raise ConfigurationError(f"{name}: max_angle must be in (0, pi) rad, got {max_angle!r}")
         if not isinstance(through_axis, (bool, np.bool_)):
-            raise ValueError(f"{name}: through_axis must be True (two rows, safe through the axis) or False "
-                             f"(the seed's single row), got {through_axis!r}")
+            raise ConfigurationError(f"{name}: through_axis must be True (two rows, safe through the axis) or False "
+                                     f"(the seed's single row), got {through_axis!r}")
         self.max_angle = max_angle
         self.through_axis = bool(through_axis)
         if axis_zone is not None and not self.through_axis:
-            raise ValueError(f"{name}: axis_zone applies to through_axis=True only (the seed's row has no zone)")
+            raise ConfigurationError(
+                f"{name}: axis_zone applies to through_axis=True only (the seed's row has no zone)")
         if self.through_axis:
             zone = 0.5 * max_angle if axis_zone is None else float(axis_zone)
             if not (0.0 < zone <= 0.5 * max_angle):
-                raise ValueError(f"{name}: axis_zone must be in (0, max_angle / 2] = (0, {0.5 * max_angle:g}] rad, "
-                                 f"got {axis_zone!r}")
+                raise ConfigurationError(
+                    f"{name}: axis_zone must be in (0, max_angle / 2] = (0, {0.5 * max_angle:g}] rad, "
+                    f"got {axis_zone!r}")
             self.axis_zone = zone
         else:
             self.axis_zone = 0.0

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import ConfigurationError
 from ..systems.base import FrameKinematics
 from .base import Constraint
 
@@ -101,15 +102,15 @@ class ConstraintSet:
             constraints = [constraints]
         constraints = list(constraints)
         if not constraints:
-            raise ValueError("ConstraintSet needs at least one constraint")
+            raise ConfigurationError("ConstraintSet needs at least one constraint")
         for con in constraints:
             if not isinstance(con, Constraint):
                 raise TypeError(f"ConstraintSet takes Constraint objects, got {type(con).__name__}")
         names = [con.name for con in constraints]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
-            raise ValueError(f"constraint names must be unique (they label the rows); repeated: {dup}; "
-                             "pass name=... to tell them apart")
+            raise ConfigurationError(f"constraint names must be unique (they label the rows); repeated: {dup}; "
+                                     "pass name=... to tell them apart")
         self.task = [con for con in constraints if con.space == "task"]
         self.joint = [con for con in constraints if con.space == "joint"]
         self.constraints = self.task + self.joint
@@ -197,7 +198,7 @@ class ConstraintSet:
         hdot = np.zeros(m) if hdot is None else hdot
         for arr, name in ((h, "h"), (hdot, "hdot")):
             if not isinstance(arr, np.ndarray) or arr.shape != (m,) or arr.dtype != np.float64:
-                raise ValueError(f"{name} must be a float64 array of shape ({m},)")
+                raise ConfigurationError(f"{name} must be a float64 array of shape ({m},)")
         share = identity_jacobian and input_dim == 6
         G = A[:mt] if share else np.zeros((mt, 6))
         c = b[:mt] if share else np.zeros(mt)

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from .._validation import QUATERNION_TOLERANCE, as_unit_quaternion, as_vector, positive
+from ..errors import ConfigurationError, StateError
 from ..rotations import quat_to_matrix
 from .base import FrameKinematics
 
@@ -37,10 +38,10 @@ class CartesianState:
 
     def __init__(self, position, quaternion=(1.0, 0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0),
                  angular_velocity=(0.0, 0.0, 0.0)):
-        self.position = as_vector(position, "position", 3)
-        self.quaternion = as_unit_quaternion(quaternion, "quaternion")
-        self.twist = np.concatenate([as_vector(velocity, "velocity", 3),
-                                     as_vector(angular_velocity, "angular_velocity", 3)])
+        self.position = as_vector(position, "position", 3, error=StateError)
+        self.quaternion = as_unit_quaternion(quaternion, "quaternion", error=StateError)
+        self.twist = np.concatenate([as_vector(velocity, "velocity", 3, error=StateError),
+                                     as_vector(angular_velocity, "angular_velocity", 3, error=StateError)])
 
     @property
     def velocity(self) -> np.ndarray:
@@ -89,17 +90,17 @@ def _unit_quaternion(state) -> list[float]:
         raise TypeError(f"state must be a CartesianState, got {type(state).__name__}")
     q = state.quaternion
     if not isinstance(q, np.ndarray):  # replaced by something else
-        raise ValueError(f"state.quaternion must be a float array of 4 entries (w, x, y, z), got "
+        raise StateError(f"state.quaternion must be a float array of 4 entries (w, x, y, z), got "
                          f"{type(q).__name__}")
     q = q.tolist()
     try:
         w, x, y, z = q
         n2 = w * w + x * x + y * y + z * z
     except (TypeError, ValueError):  # replaced by an array of another shape
-        raise ValueError(f"state.quaternion must be 4 floats (w, x, y, z), got {q!r}") from None
+        raise StateError(f"state.quaternion must be 4 floats (w, x, y, z), got {q!r}") from None
     # |q| within 1e-6 of 1, as CartesianState accepts; NaN fails the test too
     if not abs(n2 - 1.0) <= _QUAT_TOL2:
-        raise ValueError(f"state.quaternion must be a unit quaternion (w, x, y, z), got {q} with norm "
+        raise StateError(f"state.quaternion must be a unit quaternion (w, x, y, z), got {q} with norm "
                          f"{math.sqrt(n2) if n2 >= 0 else n2!r}: it was changed in place; normalize it "
                          "(or build a new CartesianState)")
     return q
@@ -244,7 +245,7 @@ class CartesianSystem:
         if type(u) is not np.ndarray or u.dtype != np.float64:
             u = np.asarray(u, dtype=float)
         if u.shape != (6,):
-            raise ValueError(f"u must have shape (6,), got {u.shape}")
+            raise StateError(f"u must have shape (6,), got {u.shape}")
         qw, qx, qy, qz = state.quaternion.tolist()
         vx, vy, vz, wx, wy, wz = state.twist.tolist()
         px, py, pz = state.position.tolist()
@@ -285,7 +286,7 @@ class CartesianSystem:
         return out
 
     def _step_size(self, dt: float | None) -> float:
-        T = self.dt if dt is None else dt
-        if T is None or not math.isfinite(T) or T <= 0:
-            raise ValueError("dt must be given (here or to CartesianSystem(dt=...)) and be > 0")
+        T = self.dt if dt is None else positive(dt, "dt")
+        if T is None:
+            raise ConfigurationError("dt must be given (here or to CartesianSystem(dt=...)) and be > 0")
         return T

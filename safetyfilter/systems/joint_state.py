@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import as_vector
+from ..errors import StateError
 
 
 class JointState:
@@ -32,8 +33,8 @@ class JointState:
     __slots__ = ("q", "v")
 
     def __init__(self, q, v=None):
-        self.q = as_vector(q, "q")
-        self.v = np.zeros_like(self.q) if v is None else as_vector(v, "v")
+        self.q = as_vector(q, "q", error=StateError)
+        self.v = np.zeros_like(self.q) if v is None else as_vector(v, "v", error=StateError)
 
     def copy(self) -> JointState:
         """An independent copy.

@@ -10,6 +10,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._validation import as_vector, positive
+from ..errors import ConfigurationError, StateError
 from ..rotations import from_xyzw
 from .base import FrameKinematics
 from .cartesian import CartesianState
@@ -82,8 +83,9 @@ class Manipulator:
         if not isinstance(frame, str) or not model.existFrame(frame):
             names = [f.name for f in model.frames if f.type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME)]
             shown = ", ".join(names[-12:])
-            raise ValueError(f"frame {frame!r} is not a frame of the model {model.name!r}; some valid names: "
-                             f"{shown}" + (f" ({len(names)} body/fixed frames in all)" if len(names) > 12 else ""))
+            more = f" ({len(names)} body/fixed frames in all)" if len(names) > 12 else ""
+            raise ConfigurationError(f"frame {frame!r} is not a frame of the model {model.name!r}; some valid names: "
+                                     f"{shown}{more}")
         self.model = model
         self.name = name or model.name
         self.frame, self.frame_id = frame, model.getFrameId(frame)
@@ -102,7 +104,7 @@ class Manipulator:
         else:
             acc = as_vector(acceleration_limit, "acceleration_limit", self.nv, allow_inf=True)
             if (acc <= 0).any():
-                raise ValueError(f"acceleration_limit must be > 0 on every joint, got {acc.tolist()}")
+                raise ConfigurationError(f"acceleration_limit must be > 0 on every joint, got {acc.tolist()}")
             self.acceleration_limit = acc
         self.q_home = pin.neutral(model) if q_home is None else self._q(q_home, "q_home")
         self._workspaces()
@@ -180,7 +182,7 @@ class Manipulator:
         try:
             model = pin.buildModelFromUrdf(str(path))
         except (RuntimeError, ValueError) as exc:
-            raise ValueError(f"could not read the URDF {path}: {exc}") from exc
+            raise ConfigurationError(f"could not read the URDF {path}: {exc}") from exc
         if locked_joints:
             model = _lock_joints(model, locked_joints)
         if base_position is not None or base_rotation is not None:
@@ -243,12 +245,12 @@ class Manipulator:
             raise TypeError(f"state must be a JointState, got {type(state).__name__}")
         q, v = state.q, state.v
         if q.shape != (self.nq,) or v.shape != (self.nv,):
-            raise ValueError(f"state must have q of shape ({self.nq},) and v of shape ({self.nv},) for "
+            raise StateError(f"state must have q of shape ({self.nq},) and v of shape ({self.nv},) for "
                              f"{self.name!r}, got {q.shape} and {v.shape}")
         # JointState validates at construction, but its arrays can be changed in place: one float sum is
         # NaN or inf if any entry is (or if the entries overflow, which no joint state does)
         if not math.isfinite(sum(q.tolist()) + sum(v.tolist())):
-            raise ValueError(f"state must be finite (no NaN or inf), got q={q.tolist()}, v={v.tolist()}")
+            raise StateError(f"state must be finite (no NaN or inf), got q={q.tolist()}, v={v.tolist()}")
 
     def kinematics(self, state: JointState) -> FrameKinematics:
         """Frame pose, twist, ``J`` and ``drift = Jdot v`` at ``state`` (see the class docstring).
@@ -315,7 +317,7 @@ class Manipulator:
         T = self._step_size(dt)
         u = np.asarray(u, dtype=float)
         if u.shape != (self.nv,):
-            raise ValueError(f"u must have shape ({self.nv},), got {u.shape}")
+            raise StateError(f"u must have shape ({self.nv},), got {u.shape}")
         if out is None:
             out = state.copy()
         dq = T * state.v
@@ -345,8 +347,8 @@ class Manipulator:
         ValueError
             Sizes that do not match the robot, NaN or inf.
         """
-        q = self.q_home if q is None else self._q(q, "q")
-        v = np.zeros(self.nv) if v is None else as_vector(v, "v", self.nv)
+        q = self.q_home if q is None else self._q(q, "q", StateError)
+        v = np.zeros(self.nv) if v is None else as_vector(v, "v", self.nv, error=StateError)
         return JointState(q, v)
 
     def frame_pose(self, q) -> tuple[np.ndarray, np.ndarray]:
@@ -470,13 +472,13 @@ class Manipulator:
     def __repr__(self) -> str:
         return f"Manipulator({self.name!r}, frame={self.frame!r}, nq={self.nq}, nv={self.nv}, dt={self.dt})"
 
-    def _q(self, q, name: str) -> np.ndarray:
-        return as_vector(q, name, self.nq)
+    def _q(self, q, name: str, error: type[ValueError] = ConfigurationError) -> np.ndarray:
+        return as_vector(q, name, self.nq, error=error)
 
     def _step_size(self, dt: float | None) -> float:
-        T = self.dt if dt is None else dt
-        if T is None or not math.isfinite(T) or T <= 0:
-            raise ValueError("dt must be given (here or to Manipulator(dt=...)) and be > 0")
+        T = self.dt if dt is None else positive(dt, "dt")
+        if T is None:
+            raise ConfigurationError("dt must be given (here or to Manipulator(dt=...)) and be > 0")
         return T
 
 
@@ -573,7 +575,7 @@ def _lock_joints(model: pin.Model, locked: Iterable[str] | Mapping[str, float]) 
     for jname in names:
         if not model.existJointName(jname):
             valid = ", ".join(model.names[j] for j in range(1, model.njoints))
-            raise ValueError(f"locked_joints: {jname!r} is not a joint of the model; joints: {valid}")
+            raise ConfigurationError(f"locked_joints: {jname!r} is not a joint of the model; joints: {valid}")
         jid = model.getJointId(jname)
         ids.append(jid)
         if isinstance(locked, Mapping):
@@ -587,7 +589,7 @@ def _place_base(model: pin.Model, position, rotation) -> None:
     R = np.eye(3) if rotation is None else np.array(rotation, dtype=float)
     if R.shape != (3, 3) or not np.isfinite(R).all() or not np.allclose(R.T @ R, np.eye(3), atol=1e-9) \
             or np.linalg.det(R) < 0:
-        raise ValueError(f"base_rotation must be a 3 x 3 rotation matrix, got {R.tolist()}")
+        raise ConfigurationError(f"base_rotation must be a 3 x 3 rotation matrix, got {R.tolist()}")
     base = pin.SE3(R, p)
     for j in range(1, model.njoints):
         if model.parents[j] == 0:
