@@ -11,6 +11,7 @@ import numpy as np
 
 from ..._validation import as_input_bounds, positive
 from ...constraints import Constraint, ConstraintSet
+from ...errors import ConfigurationError
 from ..nominal.base import Nominal
 from ..nominal.references import Reference
 from ..plants.base import Plant
@@ -132,10 +133,10 @@ class Scenario:
         set_(self, "dt", positive(self.dt, "dt"))
         set_(self, "duration", positive(self.duration, "duration"))
         if self.duration < self.dt:
-            raise ValueError(f"duration ({self.duration:g} s) must be at least one step dt ({self.dt:g} s)")
+            raise ConfigurationError(f"duration ({self.duration:g} s) must be at least one step dt ({self.dt:g} s)")
         sys_dt = getattr(self.system, "dt", None)
         if sys_dt is not None and not math.isclose(sys_dt, self.dt, rel_tol=1e-9):
-            raise ValueError(f"the system's dt ({sys_dt:g} s) differs from the scenario's dt ({self.dt:g} s)")
+            raise ConfigurationError(f"the system's dt ({sys_dt:g} s) differs from the scenario's dt ({self.dt:g} s)")
         if not isinstance(self.constraints, ConstraintSet):
             cons = self.constraints
             set_(self, "constraints", ConstraintSet([cons] if isinstance(cons, Constraint) else list(cons)))
@@ -146,7 +147,7 @@ class Scenario:
                 raise TypeError(f"plant must have reset() and step() (a Plant), got {type(self.plant).__name__}")
         unknown = sorted(set(self.law_params) - set(LAW_PARAMETERS))
         if unknown:
-            raise ValueError(f"law_params: unknown {unknown}; allowed: {list(LAW_PARAMETERS)}")
+            raise ConfigurationError(f"law_params: unknown {unknown}; allowed: {list(LAW_PARAMETERS)}")
         set_(self, "law_params", dict(self.law_params))
         from ...backends.registry import QP_OPTIONS
         from ...errors import check_options

@@ -11,6 +11,7 @@ import functools
 import numpy as np
 
 from ...constraints import CartesianBox, ConstraintSet, OrientationCone, joint_limits
+from ...errors import ConfigurationError
 from ...rotations import from_matrix
 from ...systems import panda as _panda
 from ..control import FixedPose, PerfectTracking, Push, Pushes, RandomPushes
@@ -143,10 +144,10 @@ def panda_box(duration: float = 5.0, seed: int = 36, max_force: float = 50.0, ma
         Without the ``robots`` extra (example-robot-data) or Pinocchio.
     """
     if plant_kind not in PLANTS:
-        raise ValueError(f"plant must be one of {PLANTS}, got {plant_kind!r}")
+        raise ConfigurationError(f"plant must be one of {PLANTS}, got {plant_kind!r}")
     gamma_cart = float(gamma_cart)
     if not gamma_cart < 0:
-        raise ValueError(f"gamma_cart must be < 0, got {gamma_cart!r}")
+        raise ConfigurationError(f"gamma_cart must be < 0, got {gamma_cart!r}")
     from ...systems.manipulator import Manipulator  # Pinocchio: only when a Panda scenario is built
     from ..nominal.joint_space import JointSpaceNominal
     from ..plants.computed_torque import ComputedTorquePlant

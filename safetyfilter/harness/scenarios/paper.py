@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...constraints import CartesianBox, ConstraintSet, OrientationCone
+from ...errors import ConfigurationError
 from ...systems import CartesianState, CartesianSystem
 from ..control import (
     CartesianAdmittance,
@@ -113,7 +114,7 @@ def plant(kind: str, dt: float):
         from ..tracking import StiffCartesianPlant
 
         return StiffCartesianPlant(dt)
-    raise ValueError(f"plant must be one of {PLANTS}, got {kind!r}")
+    raise ConfigurationError(f"plant must be one of {PLANTS}, got {kind!r}")
 
 
 def _common_params() -> dict:

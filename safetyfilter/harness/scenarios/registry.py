@@ -5,6 +5,7 @@ from __future__ import annotations
 import inspect
 from collections.abc import Callable
 
+from ...errors import ConfigurationError
 from .base import Scenario
 
 _FACTORIES: dict[str, Callable[..., Scenario]] = {}
@@ -53,18 +54,18 @@ def register(name: str, factory: Callable[..., Scenario] | None = None, *, repla
     if requires is not None and not callable(requires):
         raise TypeError(f"requires of scenario {name!r} must be callable")
     if not isinstance(name, str) or not name or any(c.isspace() for c in name):
-        raise ValueError(f"a scenario name must be a non-empty string without spaces, got {name!r}")
+        raise ConfigurationError(f"a scenario name must be a non-empty string without spaces, got {name!r}")
     if summary is not None:
         if not isinstance(summary, str):
             raise TypeError(f"summary of scenario {name!r} must be a str, got {type(summary).__name__}")
         if "\n" in summary.strip():
-            raise ValueError(f"summary of scenario {name!r} must be one line, got {summary!r}")
+            raise ConfigurationError(f"summary of scenario {name!r} must be one line, got {summary!r}")
 
     def deco(f: Callable[..., Scenario]) -> Callable[..., Scenario]:
         if not callable(f):
             raise TypeError(f"the factory of scenario {name!r} must be callable")
         if name in _FACTORIES and not replace:
-            raise ValueError(f"scenario {name!r} is already registered (pass replace=True to override it)")
+            raise ConfigurationError(f"scenario {name!r} is already registered (pass replace=True to override it)")
         _FACTORIES[name] = f
         _REQUIRES.pop(name, None)
         _SUMMARIES.pop(name, None)
@@ -148,7 +149,7 @@ def _factory(name: str) -> Callable[..., Scenario]:
     try:
         return _FACTORIES[name]
     except (KeyError, TypeError):
-        raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(_FACTORIES)}") from None
+        raise ConfigurationError(f"unknown scenario {name!r}; choose one of {', '.join(_FACTORIES)}") from None
 
 
 def option_names(name: str) -> list[str]:
@@ -196,7 +197,7 @@ def get(name: str, **options) -> Scenario:
     takes_any = any(p.kind is p.VAR_KEYWORD for p in accepted.values())
     bad = [k for k in options if k not in accepted and not takes_any]
     if bad:
-        raise ValueError(f"scenario {name!r} takes no option {bad}; it takes {option_names(name)}")
+        raise ConfigurationError(f"scenario {name!r} takes no option {bad}; it takes {option_names(name)}")
     scenario = factory(**options)
     if not isinstance(scenario, Scenario):
         raise TypeError(f"the factory of scenario {name!r} returned {type(scenario).__name__}, not a Scenario")
