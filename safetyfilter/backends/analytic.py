@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._validation import real_number
 from ..errors import ConfigurationError
 from .base import Backend, BoundBackend, Problem, Status
 
@@ -68,9 +69,10 @@ class AnalyticBackend(Backend):
     name = "analytic"
 
     def __init__(self, rcond: float = 1e-10):
-        if not 0 < rcond < 1:
+        value = real_number(rcond, "rcond", "a number in (0, 1)")
+        if not 0 < value < 1:
             raise ConfigurationError(f"rcond must be in (0, 1), got {rcond!r}")
-        self.rcond = float(rcond)
+        self.rcond = value
 
     def bind(self, m: int, nu: int) -> BoundBackend:
         return _BoundAnalytic(self, m, nu)

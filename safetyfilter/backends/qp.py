@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .._validation import broadcast_to_inputs, input_bound, weight_matrix
+from .._validation import broadcast_to_inputs, input_bound, real_number, weight_matrix
 from ..errors import ConfigurationError
 from ..problem import LawResult
 from .adapter import QPSolver, make_solver
@@ -145,7 +145,7 @@ class QPBackend(Backend):
                                  f"u_max={self.u_max.tolist()}")
         self.weight = weight_matrix(weight)
         if slack_penalty is not None:
-            slack_penalty = float(slack_penalty)
+            slack_penalty = real_number(slack_penalty, "slack_penalty", "a finite number > 0 (or None: no slack)")
             if not math.isfinite(slack_penalty) or slack_penalty <= 0:
                 raise ConfigurationError(f"slack_penalty must be a finite number > 0 (or None: no slack), got "
                                  f"{slack_penalty!r}")
@@ -158,7 +158,7 @@ class QPBackend(Backend):
         self.spec.check_settings(settings or {})
         self.user_settings = dict(settings or {})
         self.settings = {**self.spec.settings, **self.user_settings}
-        check_tol = float(check_tol)
+        check_tol = real_number(check_tol, "check_tol", "a finite number > 0")
         if not math.isfinite(check_tol) or check_tol <= 0:
             raise ConfigurationError(f"check_tol must be a finite number > 0, got {check_tol!r}")
         self.check_tol = check_tol

@@ -15,7 +15,10 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import numbers
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from ..errors import ConfigurationError, SolverNotInstalledError
 
@@ -136,6 +139,12 @@ class SolverSpec:
             listed = ", ".join(sorted(valid)) if valid is not None else "see the solver's documentation"
             raise ConfigurationError(f"settings: solver {self.label!r} has no setting "
                                      f"{', '.join(map(repr, unknown))}; valid settings: {listed or 'none'}")
+        defaults = _setting_defaults(self.name)
+        for key, value in settings.items():
+            want = _setting_kind(defaults.get(key)) if defaults else None
+            if want is not None and not _is_kind(value, want):
+                raise ConfigurationError(f"settings: {key!r} of solver {self.label!r} must be {want} (as its "
+                                         f"default {defaults[key]!r}), got {value!r}")
 
 
 # SCS has no settings object to read them from: its documented settings (scs 3.x)
@@ -173,6 +182,58 @@ def known_settings(solver: str) -> frozenset[str] | None:
     if solver == "quadprog":
         return frozenset()  # quadprog has no settings
     return None
+
+
+def _setting_defaults(solver: str) -> dict | None:
+    """The default value of each setting of ``solver``, read from its own settings object (None where there is
+    none to read: HiGHS, SCS)."""
+    if solver == "daqp":
+        import daqp
+
+        return dict(daqp.Model().settings)
+    if solver == "proxqp":
+        from proxsuite import proxqp
+
+        obj = proxqp.Settings()
+    elif solver == "osqp":
+        from osqp import ext_builtin
+
+        obj = ext_builtin.OSQPSettings()
+    elif solver == "clarabel":
+        import clarabel
+
+        obj = clarabel.DefaultSettings()
+    elif solver == "piqp":
+        import piqp
+
+        obj = piqp.DenseSolver().settings
+    else:
+        return None
+    return {a: getattr(obj, a) for a in _attributes(obj)}
+
+
+def _setting_kind(default) -> str | None:
+    """What a setting with this default takes: "True or False", "an integer", "a real number", "a string", or
+    None (another type, e.g. an enum: left to the solver)."""
+    if isinstance(default, bool):
+        return "True or False"
+    if isinstance(default, numbers.Integral):
+        return "an integer"
+    if isinstance(default, numbers.Real):
+        return "a real number"
+    if isinstance(default, str):
+        return "a string"
+    return None
+
+
+def _is_kind(value, kind: str) -> bool:
+    if kind == "True or False":  # a bool setting also takes 0 / 1 (as the C solvers' int flags do)
+        return isinstance(value, (bool, np.bool_)) or (isinstance(value, numbers.Integral) and value in (0, 1))
+    if kind == "an integer":  # an int flag (OSQP's polishing) takes True / False
+        return isinstance(value, (numbers.Integral, np.bool_))
+    if kind == "a real number":
+        return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+    return isinstance(value, str)
 
 
 def _attributes(obj) -> frozenset[str]:

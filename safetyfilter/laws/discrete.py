@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .._validation import positive
+from .._validation import positive, real_number
 from ..errors import ConfigurationError
 from .base import Law, _Kernel
 
@@ -62,7 +62,7 @@ class DiscreteInvarianceLaw(Law):
 
     def __init__(self, dt: float, gamma_min: float = -200.0):
         self.dt = positive(dt, "dt")
-        gamma_min = float(gamma_min)
+        gamma_min = real_number(gamma_min, "gamma_min", "a finite number < 0")
         if not math.isfinite(gamma_min) or gamma_min >= 0:
             raise ConfigurationError(f"gamma_min must be finite and < 0, got {gamma_min!r}")
         self.gamma_min = gamma_min

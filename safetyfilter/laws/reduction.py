@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .._validation import positive
+from .._validation import positive, real_number
 from ..errors import ConfigurationError
 from .base import _INF, VARIANTS, Law, _Kernel
 
@@ -69,14 +69,14 @@ class ChatteringReduction(Law):
     def __init__(self, dt: float, n: int = 10, g: float = 0.5, gamma_min: float = -200.0,
                  variant: str = "corrected"):
         self.dt = positive(dt, "dt")
-        if isinstance(n, bool) or not float(n).is_integer() or n < 2:
+        if isinstance(n, bool) or not real_number(n, "n", "an integer >= 2").is_integer() or n < 2:
             raise ConfigurationError(f"n must be an integer >= 2 (steps to return to the boundary), got {n!r}")
         self.n = int(n)
-        g = float(g)
+        g = real_number(g, "g", "a number in [0, 1]")
         if not 0.0 <= g <= 1.0:
             raise ConfigurationError(f"g must be in [0, 1] (weight of gamma_vel in (22)), got {g!r}")
         self.g = g
-        gamma_min = float(gamma_min)
+        gamma_min = real_number(gamma_min, "gamma_min", "a finite number < 0")
         if not math.isfinite(gamma_min) or gamma_min >= 0:
             raise ConfigurationError(f"gamma_min must be finite and < 0, got {gamma_min!r}")
         self.gamma_min = gamma_min
