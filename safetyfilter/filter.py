@@ -452,7 +452,7 @@ class SafetyFilter:
             arr = np.asarray(u_nom)
         except Exception as exc:
             raise StateError(f"u_nom must be an array of {self.input_dim} numbers, got {type(u_nom).__name__}") from exc
-        if arr.dtype.kind not in "fiub":
+        if arr.dtype.kind not in "fiu":
             raise StateError(f"u_nom must be an array of numbers (shape ({self.input_dim},)), got an array of "
                              f"dtype {arr.dtype} holding {arr.ravel()[:3].tolist()}...")
         if arr.shape != self._u_shape:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from .._validation import positive
 from ..errors import ConfigurationError, check_options
 from .base import Law
 from .cbf import DiscreteCBF, ExponentialCBF
@@ -33,6 +34,9 @@ LAW_OPTIONS: dict[str, tuple[str, ...]] = {
 }
 """The options each law name takes in :func:`make_law` (besides ``dt``)."""
 
+_CONTINUOUS_LAWS = ("conventional", "ecbf")
+"""The laws without a ``dt`` of their own (continuous time: the filter gives them the system's step)."""
+
 
 def make_law(name: str, dt: float | None = None, **params) -> Law:
     """Build a law from its command-line name.
@@ -41,8 +45,10 @@ def make_law(name: str, dt: float | None = None, **params) -> Law:
     ----------
     name : ``conventional``, ``reduced`` (corrected), ``reduced-paper``, ``discrete``, ``ecbf`` or ``dcbf``
         (``LAW_NAMES``; the last two are the control barrier functions of ``safetyfilter.laws.cbf``).
-    dt : the integrator step; required by all but ``conventional`` and ``ecbf`` (continuous time: they ignore
-        it here, and the filter passes its own step when it binds them).
+    dt : the integrator step; required by all but ``conventional`` and ``ecbf``, which are continuous-time
+        laws that take their step from the system when the filter binds them: for those two a ``dt`` given
+        here must still be a finite number > 0 (so that a loop over ``LAW_NAMES`` may pass one to every law),
+        and is not kept.
     params : the law's options, ``LAW_OPTIONS`` (``n``, ``g``, ``gamma_min`` for the reductions,
         ``gamma_min`` for ``discrete``, ``k0``, ``k1``, ``alpha`` or ``poles`` for ``ecbf``, ``gamma1``,
         ``gamma2`` for ``dcbf``, none for ``conventional``).
@@ -54,11 +60,19 @@ def make_law(name: str, dt: float | None = None, **params) -> Law:
     Raises
     ------
     ConfigurationError
-        an unknown name, a missing ``dt``, or an option the law does not take (named, with the valid ones).
+        an unknown name, a missing ``dt``, a ``dt`` that is not a finite number > 0 (also for the
+        continuous-time laws), or an option the law does not take (named, with the valid ones).
     """
     if name not in LAW_NAMES:
         raise ConfigurationError(f"unknown law {name!r}; choose one of {', '.join(LAW_NAMES)}")
     check_options(params, LAW_OPTIONS[name], f"the {name!r} law")
+    if dt is not None and name in _CONTINUOUS_LAWS:
+        try:
+            positive(dt, "dt")
+        except ConfigurationError:
+            raise ConfigurationError(
+                f"the {name!r} law takes no dt of its own: it takes its step from the system when the filter "
+                f"binds it; leave dt out (None), or give a finite number > 0, got dt={dt!r}") from None
     if name == "conventional":
         return InvarianceLaw()
     if name == "ecbf":
