@@ -135,8 +135,8 @@ def as_poses(positions, quaternions) -> tuple[np.ndarray, np.ndarray]:
     """Poses along a trajectory: ``positions`` (N, 3) and unit ``quaternions`` (w, x, y, z) (N, 4), one N, finite.
 
     Quaternions are taken as given (a recorded trajectory is normalized by the system that produced it)."""
-    P = np.asarray(positions, dtype=float)
-    Q = np.asarray(quaternions, dtype=float)
+    P = _real_array(positions, "positions")
+    Q = _real_array(quaternions, "quaternions")
     if P.ndim != 2 or P.shape[1] != 3:
         raise ConfigurationError(f"positions must have shape (N, 3), got shape {P.shape}")
     if Q.ndim != 2 or Q.shape[1] != 4:
@@ -158,7 +158,7 @@ def nonnegative(value, name: str) -> float:
 
 def as_diagonal(value, name: str, *, strict: bool) -> tuple[float, float, float]:
     """A scalar or three diagonal entries; > 0 if ``strict``, else >= 0."""
-    v = np.broadcast_to(np.asarray(value, dtype=float), (3,)) if np.ndim(value) == 0 else as_vector(value, name, 3)
+    v = np.broadcast_to(real_array(value, name), (3,)) if np.ndim(value) == 0 else as_vector(value, name, 3)
     if not np.isfinite(v).all() or (v <= 0 if strict else v < 0).any():
         raise ConfigurationError(f"{name} must be finite and {'> 0' if strict else '>= 0'} (a scalar or 3 diagonal "
                                  f"entries), got {np.asarray(value).tolist()}")
@@ -167,7 +167,7 @@ def as_diagonal(value, name: str, *, strict: bool) -> tuple[float, float, float]
 
 def nonnegative_vector(value, name: str, n: int) -> np.ndarray:
     """A scalar or ``n`` values, every one finite and >= 0, as an (n,) array."""
-    m = np.broadcast_to(np.asarray(value, dtype=float), (n,)) if np.ndim(value) == 0 else \
+    m = np.broadcast_to(real_array(value, name), (n,)) if np.ndim(value) == 0 else \
         as_vector(value, name, n)
     if not np.isfinite(m).all() or (m < 0).any():
         raise ConfigurationError(f"{name} must be finite and >= 0, got {np.asarray(value).tolist()}")

@@ -106,6 +106,8 @@ PARAMETERS = {
     "gamma_min": [lambda v: sf.ChatteringReduction(1e-3, gamma_min=v), lambda v: sf.DiscreteInvarianceLaw(1e-3,
                                                                                                        gamma_min=v)],
     "g": [lambda v: sf.ChatteringReduction(1e-3, g=v)],
+    "max_angle": [lambda v: sf.OrientationCone([0, 0, 1], [0, 0, 1], v, GAMMA)],
+    "axis_zone": [lambda v: sf.OrientationCone([0, 0, 1], [0, 0, 1], 1.0, GAMMA, axis_zone=v)],
 }
 CASES = [(name, make) for name, makes in PARAMETERS.items() for make in makes]
 

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from .._validation import as_gamma, as_poses, unit_vector
+from .._validation import as_gamma, as_poses, real_number, unit_vector
 from ..errors import ConfigurationError
 from .base import Constraint
 from .batch import rotate_batch
@@ -111,7 +111,7 @@ class OrientationCone(Constraint):
                  through_axis: bool = True, axis_zone: float | None = None):
         self.axis = unit_vector(axis, f"{name}: axis")
         self.reference = unit_vector(reference, f"{name}: reference")
-        max_angle = float(max_angle)
+        max_angle = real_number(max_angle, f"{name}: max_angle", "a number in (0, pi) rad")
         if not (0.0 < max_angle < math.pi):
             raise ConfigurationError(f"{name}: max_angle must be in (0, pi) rad, got {max_angle!r}")
         if not isinstance(through_axis, (bool, np.bool_)):
@@ -123,7 +123,8 @@ class OrientationCone(Constraint):
             raise ConfigurationError(
                 f"{name}: axis_zone applies to through_axis=True only (the seed's row has no zone)")
         if self.through_axis:
-            zone = 0.5 * max_angle if axis_zone is None else float(axis_zone)
+            zone = 0.5 * max_angle if axis_zone is None else real_number(axis_zone, f"{name}: axis_zone",
+                                                                         "a number in (0, max_angle / 2] rad")
             if not (0.0 < zone <= 0.5 * max_angle):
                 raise ConfigurationError(
                     f"{name}: axis_zone must be in (0, max_angle / 2] = (0, {0.5 * max_angle:g}] rad, "
