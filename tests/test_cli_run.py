@@ -26,7 +26,8 @@ def test_run_prints_every_metric_as_json(capsys):
     assert {r["unit"] for lab, r in out["rows"].items() if lab.startswith("box.")} == {"m"}
     assert out["rows"]["cone.angle"]["unit"] == "rad"
     assert out["params"]["M_p"] == 10.0
-    assert out["columns"]["overshoot_pos_mm"]["unit"] == "mm" and out["columns"]["tv_u"]["meaning"]
+    assert out["columns"]["overshoot_pos_mm"]["unit"] == "mm" and out["columns"]["tv_u_lin"]["meaning"]
+    assert out["columns"]["tv_u_lin"]["unit"] == "m/s^3" and out["columns"]["intervention_rot"]["unit"] == "rad/s^2"
 
 
 def test_run_measures_its_cell_as_the_bench_does(capsys):
@@ -37,11 +38,12 @@ def test_run_measures_its_cell_as_the_bench_does(capsys):
     row = bench.run_case(bench.Case("corner", "reduced", "qp:daqp"), duration=1.0)
     timing = {"step_us_median", "step_us_p99", "step_us_max", "wall_s"}
     shared = (set(row) & set(out)) - timing
-    assert {"switches", "tv_u", "overshoot_pos_mm", "overshoot_pos_row", "overshoot_actual_pos_mm",
-            "statuses", "unmet"} <= shared
+    assert {"switches", "tv_u_lin", "tv_u_rot", "intervention_lin", "overshoot_pos_mm", "overshoot_pos_row",
+            "overshoot_actual_pos_mm", "statuses", "unmet"} <= shared
     assert {k: out[k] for k in shared} == {k: row[k] for k in shared}
 
 
+@pytest.mark.slow
 def test_run_table_and_plot(tmp_path, capsys):
     fig = tmp_path / "run.png"
     assert main(["run", "paper-sim", "--law", "reduced", "--duration", "0.5", "--plot", str(fig)]) == 0
@@ -69,3 +71,17 @@ def test_the_command_line_entry_point_exits_non_zero_on_a_bad_scenario():
     proc = subprocess.run([sys.executable, "-m", "safetyfilter", "run", "nope"], capture_output=True, text=True,
                           env=env, cwd=ROOT, timeout=120)
     assert proc.returncode == 2 and "nope" in proc.stderr and "corner" in proc.stderr
+
+
+@pytest.mark.slow
+def test_a_closed_output_pipe_ends_quietly():
+    # `safetyfilter list | head -1`: the reader leaves; no BrokenPipeError traceback on stderr
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "safetyfilter.harness.cli", "list"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    proc.stdout.close()  # before the command writes: every write meets a closed pipe
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 1
+    assert "Traceback" not in err and "BrokenPipeError" not in err

@@ -12,6 +12,8 @@ FORMATS = ("table", "json")
 
 
 def _parser() -> argparse.ArgumentParser:
+    from ..laws import LAW_NAMES
+
     p = argparse.ArgumentParser(prog="safetyfilter", description="Safety filters for robots: benchmark and runs.")
     p.add_argument("--version", action="store_true", help="print the version and exit")
     sub = p.add_subparsers(dest="command")
@@ -21,9 +23,13 @@ def _parser() -> argparse.ArgumentParser:
         epilog="columns: the table and markdown formats print each column's unit and meaning under the table; "
                "json is an\nobject {title, header, columns, rows} whose 'columns' holds the unit and meaning of "
                "every key; csv\nnames the keys on its first line, and --out writes their units and meanings "
-               "beside it as\n<name>.columns.csv. The overshoot is reported per group of rows of one unit "
-               "(position rows in mm,\norientation and joint position rows in mrad, joint velocity rows in "
-               "mrad/s), each with its row.")
+               "beside it as\n<name>.columns.csv. No column mixes units. The overshoot is reported per group "
+               "of rows of one unit\n(position rows in mm, orientation and joint position rows in mrad, joint "
+               "velocity rows in mrad/s), each\nwith its row. The command's total variation, high-frequency "
+               "content and intervention are reported\nper group of inputs of one unit: tv_u_lin, hfc_lin "
+               "(m/s^3), intervention_lin (m/s^2) on the Cartesian\nsystem's linear accelerations, tv_u_rot, "
+               "hfc_rot (rad/s^3), intervention_rot (rad/s^2) on its angular ones,\n*_joint (rad/s^3, rad/s^2) "
+               "on a manipulator's joint accelerations.")
     bench.add_argument("--suite", default="default", help="a named suite (default: default; see `list`)")
     bench.add_argument("--scenario", action="append", help="a scenario to run (repeatable; default: the suite's)")
     bench.add_argument("--law", action="append", help="a law to run (repeatable; default: the suite's)")
@@ -55,7 +61,7 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run one scenario with one law and backend; print its metrics")
     run.add_argument("scenario", help="a registered scenario (paper-sim, paper-exp, corner, ...)")
     run.add_argument("--law", default="reduced",
-                     help="conventional, reduced, reduced-paper or discrete (default: reduced)")
+                     help=f"{', '.join(LAW_NAMES)} (default: reduced)")
     run.add_argument("--backend", default="analytic", help="analytic, qp:<solver>, ... (default: analytic)")
     run.add_argument("--plot", metavar="FILE", help="save the run's figure (the seed's Figs. 4-9) to FILE")
     run.add_argument("--format", default="table", help="table or json (default: table)")
@@ -288,7 +294,8 @@ def main(argv: list[str] | None = None) -> int:
     """Run the ``safetyfilter`` command (``run``, ``bench``, ``sweep``, ``list``; docs/cli.md).
 
     Errors in a run (a bad option, a missing extra) are printed as one line on stderr with exit status 2, not
-    raised; Ctrl-C outside the runs prints ``safetyfilter: interrupted`` and returns 130.
+    raised; Ctrl-C outside the runs prints ``safetyfilter: interrupted`` and returns 130; a closed output pipe
+    (``safetyfilter list | head -1``) ends it quietly with status 1.
 
     Parameters
     ----------
@@ -298,8 +305,8 @@ def main(argv: list[str] | None = None) -> int:
     Returns
     -------
     int
-        The exit status: 0 on success, 130 when interrupted, otherwise the subcommand's (non-zero on
-        failure).
+        The exit status: 0 on success, 130 when interrupted, 1 when the output pipe was closed, otherwise the
+        subcommand's (non-zero on failure).
 
     Raises
     ------
@@ -311,6 +318,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:  # Ctrl-C outside the runs (bench and sweep handle it around them): no traceback
         print("safetyfilter: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader left (``safetyfilter list | head -1``): no traceback, and none at exit
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
 
 
 def _main(argv: list[str] | None) -> int:

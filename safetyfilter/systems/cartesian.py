@@ -45,6 +45,7 @@ class CartesianState:
 
     @property
     def velocity(self) -> np.ndarray:
+        """The linear velocity (3,) in m/s, world frame; a view of ``twist[:3]`` (assigning to it copies in)."""
         return self.twist[:3]
 
     @velocity.setter
@@ -53,6 +54,7 @@ class CartesianState:
 
     @property
     def angular_velocity(self) -> np.ndarray:
+        """The angular velocity (3,) in rad/s, world frame; a view of ``twist[3:]`` (assigning to it copies in)."""
         return self.twist[3:]
 
     @angular_velocity.setter
@@ -72,6 +74,7 @@ class CartesianState:
 
     @property
     def rotation(self) -> np.ndarray:
+        """The rotation matrix (3, 3) of ``quaternion`` (body to world), a new array each access."""
         return quat_to_matrix(self.quaternion)
 
     def __repr__(self) -> str:
@@ -110,8 +113,8 @@ class CartesianKinematics:
     """One kinematics workspace of a :class:`~safetyfilter.CartesianSystem`.
 
     Made by :meth:`~safetyfilter.CartesianSystem.bind`: each filter has its own. Its :meth:`kinematics`
-    validates the state as :meth:`CartesianSystem.validate_state` does (``validates``: the filter then does
-    not call that too), and keeps the quaternion's floats for the rows that rotate a vector.
+    validates the state as :meth:`~safetyfilter.CartesianSystem.validate_state` does (``validates``: the
+    filter then does not call that too), and keeps the quaternion's floats for the rows that rotate a vector.
     """
 
     __slots__ = ("_kin",)
@@ -124,10 +127,21 @@ class CartesianKinematics:
         """The pose and twist of ``state`` (views of its arrays), in this workspace's
         :class:`~safetyfilter.systems.FrameKinematics`.
 
+        Parameters
+        ----------
+        state : safetyfilter.CartesianState
+            The state of this step; its quaternion's norm is checked again (it may have been changed in place).
+
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
+            This workspace's kinematics (the same object every call, valid until the next): ``position`` and
+            ``twist`` are views of the state's arrays, ``rotation`` its quaternion's matrix (3, 3).
+
         Raises
         ------
         TypeError, ValueError
-            As :meth:`CartesianSystem.validate_state`.
+            As :meth:`~safetyfilter.CartesianSystem.validate_state`.
         """
         q = _unit_quaternion(state)
         kin = self._kin
@@ -149,6 +163,16 @@ class CartesianSystem:
     dt : float, optional
         The integrator step ``T_A`` (> 0, s); :meth:`step` needs it, here or per call.
 
+    Attributes
+    ----------
+    input_dim : int
+        6.
+    identity_jacobian : bool
+        True.
+    input_groups : tuple of str
+        ``("lin",) * 3 + ("rot",) * 3`` (:data:`~safetyfilter.systems.base.INPUT_GROUPS`): ``u[:3]`` in m/s^2,
+        ``u[3:]`` in rad/s^2.
+
     Raises
     ------
     ValueError
@@ -157,6 +181,7 @@ class CartesianSystem:
 
     input_dim = 6
     identity_jacobian = True
+    input_groups = ("lin",) * 3 + ("rot",) * 3
 
     def __init__(self, dt: float | None = None):
         self.dt = None if dt is None else positive(dt, "dt")

@@ -17,6 +17,10 @@ from .cartesian import CartesianState
 from .joint_state import JointState
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+# Pinocchio's joint models by the unit of their velocity (rad/s or m/s); any other joint's inputs are "other"
+_REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned", "JointModelRUBX",
+             "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned")
+_PRISMATIC = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
 _UNBOUNDED = 1e30  # Pinocchio marks a missing limit with the largest double: read anything beyond as inf
 
 
@@ -434,7 +438,22 @@ class Manipulator:
         return self.acceleration_limit
 
     @property
+    def input_groups(self) -> tuple[str, ...]:
+        """The group of each input ``q_dd[i]`` (:data:`~safetyfilter.systems.base.INPUT_GROUPS`), in velocity
+        order: ``joint`` (rad/s^2) for a revolute joint, ``prismatic`` (m/s^2) for a prismatic one, ``other`` for
+        each component of any other joint (a free flyer, a spherical joint). The Panda's: seven ``joint``."""
+        out = ["other"] * self.nv
+        for j, jm in enumerate(self.model.joints):
+            if j == 0 or jm.nv == 0:
+                continue
+            kind = jm.shortname()
+            group = "joint" if kind in _REVOLUTE else "prismatic" if kind in _PRISMATIC else "other"
+            out[jm.idx_v:jm.idx_v + jm.nv] = [group] * jm.nv
+        return tuple(out)
+
+    @property
     def joint_names(self) -> tuple[str, ...]:
+        """The names of the model's joints in model order, without Pinocchio's root ``"universe"``."""
         return tuple(self.model.names[j] for j in range(1, self.model.njoints))
 
     def joint_dofs(self) -> list[tuple[str, int, int, int, int]]:
@@ -489,6 +508,12 @@ class ManipulatorKinematics:
     ``rotation`` of the
     latter are views into that data, refreshed in place by every :meth:`kinematics`. Not picklable on
     purpose (views do not survive a pickle): pickle the robot, and bind again.
+
+    Parameters
+    ----------
+    robot : safetyfilter.Manipulator
+        The robot whose model and controlled frame the workspace computes (it shares the robot's Pinocchio
+        ``Model``, and has its own ``Data``).
     """
 
     __slots__ = ("_drift", "_kin", "_live_views", "_twist", "data", "frame_id", "model")
@@ -509,7 +534,20 @@ class ManipulatorKinematics:
                         "copied or pickled: copy the Manipulator and call bind() on the copy")
 
     def kinematics(self, state: JointState) -> FrameKinematics:
-        """:meth:`~safetyfilter.Manipulator.kinematics` on this workspace (the result is reused by the next call)."""
+        """:meth:`~safetyfilter.Manipulator.kinematics` on this workspace (the result is reused by the next call).
+
+        Parameters
+        ----------
+        state : safetyfilter.JointState
+            The joint state of this step: ``q`` (nq,) and ``v`` (nv,).
+
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
+            This workspace's kinematics (the same object every call): the frame's ``position`` (3,) and
+            ``rotation`` (3, 3), its world-frame ``twist = J v`` (6,), ``jacobian`` ``J`` (6, nv) and
+            ``drift = Jdot v`` (6,), with ``q`` and ``qd`` the state's arrays.
+        """
         model, data, fid = self.model, self.data, self.frame_id
         q, v = state.q, state.v
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
