@@ -310,6 +310,8 @@ def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_p
 
     Raises
     ------
+    TypeError
+        ``robot`` not a :class:`~safetyfilter.Manipulator` (e.g. a ``CartesianSystem``, which has no joints).
     ValueError
         Unknown joint names, indices that are not 1-DoF joints, negative or non-finite margins, a margin
         larger than half a joint's range (or than its velocity limit), or a bad ``gamma``.
