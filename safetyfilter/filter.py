@@ -306,7 +306,8 @@ class SafetyFilter:
         self._trusted = type(solver) in _TRUSTED
         self._zu = np.zeros(m)
         # the backend's own tolerance where it has one (QPBackend's check_tol), else the statuses' 1e-6
-        self._check_tol = max(INACCURATE_TOL, float(getattr(solver, "tol", 0.0) or 0.0))
+        tol = getattr(solver, "tol", None) if self._trusted else None  # (a user backend's attribute may be anything)
+        self._check_tol = max(INACCURATE_TOL, float(tol)) if isinstance(tol, float | int) else INACCURATE_TOL
 
     def __getstate__(self) -> dict:
         # Only the configuration: the per-step buffers are views into one another (rows, law and backend
