@@ -411,7 +411,8 @@ class SafetyFilter:
                 why = self._check_status(status)
             elif (status is not _OK or not self._trusted) and not math.isfinite(u.dot(u)):
                 # (this library's backends return u = u_nom on ok, which the z_nom check found finite)
-                why = f"the backend returned a command with NaN or inf (status {status.value})"
+                why = (f"the backend returned a command with NaN or inf (status {status.value}; largest |u_nom| "
+                       f"{float(np.abs(self._u_nom).max()):.3g})")
             elif solver.slack is not self._slack:
                 why = self._take_slack(solver.slack, status)
             elif status is _RELAXED and not math.isfinite(self._slack.dot(self._slack)):
