@@ -104,9 +104,9 @@ def as_gamma(value, name: str, rows: int) -> np.ndarray:
 
 
 def real_number(value, name: str, what: str = "a real number") -> float:
-    """``value`` as a float; a bool, a complex number or anything ``float()`` refuses raises
+    """``value`` as a float; a bool, a string, a complex number or anything ``float()`` refuses raises
     :class:`ConfigurationError` naming ``name`` and ``what`` is valid (nothing else is checked)."""
-    if isinstance(value, (bool, np.bool_)) or np.iscomplexobj(value):
+    if isinstance(value, (bool, np.bool_, str, bytes)) or np.iscomplexobj(value):  # float("1e-3") would parse
         raise ConfigurationError(f"{name} must be {what}, got {value!r}")
     try:
         return float(value)

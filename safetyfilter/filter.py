@@ -409,7 +409,8 @@ class SafetyFilter:
                 pass
             elif status.__class__ is not Status:
                 why = self._check_status(status)
-            elif (status is not _OK or not self._trusted) and not math.isfinite(u.dot(u)):
+            elif (status is not _OK or not self._trusted) and not math.isfinite(u.dot(u)) \
+                    and not np.isfinite(u).all():  # (the dot product of a large, finite u overflows)
                 # (this library's backends return u = u_nom on ok, which the z_nom check found finite)
                 why = (f"the backend returned a command with NaN or inf (status {status.value}; largest |u_nom| "
                        f"{float(np.abs(self._u_nom).max()):.3g})")
@@ -572,7 +573,7 @@ class SafetyFilter:
         largest excess of ``A u + b`` over the law's bound on the active rows, and of ``u`` over the input
         bounds, with the backend's figure if that is larger. A step reported ``ok`` or ``corrected`` whose
         command misses by more than the check tolerance becomes ``inaccurate``, with ``detail`` saying so."""
-        measured = self._row_violation()
+        measured = self._row_violation(status is _RELAXED)
         lo, hi = self.input_bounds
         if lo is not None or hi is not None:
             u = self._u
@@ -588,12 +589,16 @@ class SafetyFilter:
                 violation = None
         if violation is None or not violation >= 0.0:  # None, NaN or negative (rows met with room to spare)
             violation = measured
-        elif status is not _RELAXED:  # (relaxed: the slack explains the excess over the law's bounds)
+        else:
             violation = max(violation, measured)
-        if measured > self._check_tol and (status is _OK or status is _CORRECTED):
-            names = self._rows_missed()
-            detail = self._join(detail, f"the command misses the law's bounds by up to {measured:.3g} (rows "
-                                        f"{names}; the backend said {status.value}): largest |u_nom| "
+        law = self._kernel.out
+        # a backend's "recovering" inside the set is a claim to have met every row, as "corrected" is
+        claims_met = status is _OK or status is _CORRECTED or (status is _RECOVERING and not law.any_violated)
+        if measured > self._check_tol and (claims_met or status is _RELAXED):
+            names = self._rows_missed(status is _RELAXED)
+            beyond = " beyond its slack" if status is _RELAXED else ""
+            detail = self._join(detail, f"the command misses the law's bounds{beyond} by up to {measured:.3g} "
+                                        f"(rows {names}; the backend said {status.value}): largest |u_nom| "
                                         f"{float(np.abs(self._u_nom).max()):.3g}")
             status = _INACCURATE
         if detail is not None and type(detail) is not str:
@@ -604,22 +609,26 @@ class SafetyFilter:
     def _join(detail, more: str) -> str:
         return more if not detail else f"{detail}; {more}"
 
-    def _rows_missed(self) -> list[str]:
-        """The active rows whose bound the command misses by more than the check tolerance."""
+    def _rows_missed(self, relaxed: bool = False) -> list[str]:
+        """The active rows whose bound (plus the slack, on a relaxed step) the command misses by more than the
+        check tolerance."""
         rows, work = self._rows, self._work
         with np.errstate(all="ignore"):
-            r = rows.A @ work.u + rows.b - work.zhat
+            r = rows.A @ work.u + rows.b - work.zhat - (work.slack if relaxed else 0.0)
         missed = work.active & (r > self._check_tol) & ~self._kernel.out.violated
         return [self.constraints.labels[i] for i in np.flatnonzero(missed).tolist()]
 
-    def _row_violation(self) -> float:
+    def _row_violation(self, relaxed: bool = False) -> float:
         """Largest violation of the law's bounds ``A u + b <= zhat`` on the active rows by the command (0 if
-        none; ``zhat`` is ``+inf`` on the other rows). Outside the set, on the held rows only: a violated row
-        is brought back as far as the held rows and the input bounds allow (``recovering``), not met."""
+        none; ``zhat`` is ``+inf`` on the other rows); on a relaxed step, of ``A u + b <= zhat + slack``.
+        Outside the set, on the held rows only: a violated row is brought back as far as the held rows and the
+        input bounds allow (``recovering``), not met."""
         rows, zu, law = self._rows, self._zu, self._kernel.out
         rows.A.dot(self._u, out=zu)
         zu += rows.b
         zu -= self._work.zhat
+        if relaxed:
+            zu -= self._slack
         if law.any_violated:
             np.copyto(zu, -np.inf, where=law.violated)
         v = max(zu.tolist(), default=0.0)

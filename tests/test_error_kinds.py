@@ -232,3 +232,17 @@ def test_manipulator_construction(panda):
     _config_error(lambda: sf.Manipulator(panda.model, panda.frame, dt=True), "dt")
     _config_error(lambda: sf.Manipulator(panda.model, panda.frame, acceleration_limit=np.zeros(panda.nv)),
                   "acceleration_limit")
+
+
+@pytest.mark.parametrize("make", [lambda: sf.ChatteringReduction(dt="1e-3"), lambda: sf.CartesianSystem(dt="1e-3"),
+                                  lambda: sf.DiscreteInvarianceLaw(dt=b"0.001")])
+def test_a_number_given_as_text_is_refused(make):
+    with pytest.raises(sf.ConfigurationError, match="dt"):
+        make()
+
+
+def test_a_file_that_is_not_a_results_store_is_a_configuration_error(tmp_path):
+    bad = tmp_path / "garbage.db"
+    bad.write_bytes(b"not sqlite at all, " * 100)
+    with pytest.raises(sf.ConfigurationError, match=r"garbage\.db"):
+        sf.load_results(bad)

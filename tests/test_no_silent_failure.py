@@ -218,6 +218,32 @@ def test_a_command_that_misses_its_rows_is_never_ok_or_corrected(claim, fault):
     assert isinstance(res.detail, str) and "misses the law's bounds" in res.detail and "box.x_max" in res.detail
 
 
+@pytest.mark.parametrize("claim", [sf.Status.RELAXED, sf.Status.RECOVERING])
+def test_relaxed_without_slack_or_recovering_inside_the_set_is_no_excuse(claim):
+    # relaxed with a zero slack, or recovering while no row is violated: the command must still meet the rows
+    state, u_nom = binding_state()
+    filt = sf.SafetyFilter(paper_exp(), backend=Claims(claim))
+    res = filt.step(state, u_nom)
+    assert res.status is sf.Status.INACCURATE
+    assert res.violation == pytest.approx(measured_violation(filt, state, res))
+    assert "misses the law's bounds" in res.detail and "box.x_max" in res.detail
+
+
+@pytest.mark.parametrize("backend", ["analytic", "qp:daqp"])
+def test_a_large_finite_command_is_not_called_nan(backend):
+    # |u|^2 overflows above ~1.3e154 although u is finite: not a "NaN or inf" fallback
+    state, _ = binding_state()
+    filt = sf.SafetyFilter(paper_exp(), backend=sf.backend(backend))
+    with np.errstate(over="ignore"):
+        res = filt.step(state, np.array([1e200, 1e200, 0, 0, 0, 0]))
+    assert np.isfinite(res.u).all()
+    assert "NaN or inf" not in (res.detail or "")
+    if res.status is sf.Status.CORRECTED:
+        assert measured_violation(filt, state, res) <= 1e-6
+    else:  # the QP's own check may judge the solution (in du) unusable and fall back: with a reason
+        assert res.status in (sf.Status.INACCURATE, sf.Status.FALLBACK) and res.detail
+
+
 def test_a_relaxed_step_with_a_nan_slack_falls_back():
     state, u_nom = binding_state()
     res = sf.SafetyFilter(paper_exp(), backend=Claims(sf.Status.RELAXED, "nan-slack")).step(state, u_nom)

@@ -69,8 +69,8 @@ rad): a bench row carries their split instead, by group of rows (:func:`overshoo
 
 SCHEMA: dict[str, dict[str, str]] = {
     "scenario": {"unit": "", "meaning": "registered scenario (`safetyfilter list`)"},
-    "law": {"unit": "", "meaning": "invariance law: conventional (13), reduced-paper (printed), reduced (corrected), "
-                                   "discrete"},
+    "law": {"unit": "", "meaning": "the law: conventional (13), reduced-paper (printed), reduced (corrected), "
+                                   "discrete, ecbf (exponential CBF), dcbf (discrete-time CBF)"},
     "backend": {"unit": "", "meaning": "analytic (closed form (14)) or qp:<solver> / cvxpy:<solver>"},
     "switches": {"unit": "", "meaning": "flips of any row's 'correction binds' flag between steps (chattering)"},
     "violation_time": {"unit": "s", "meaning": "time with any row of the desired trajectory past its bound "
@@ -88,7 +88,7 @@ SCHEMA: dict[str, dict[str, str]] = {
     "overshoot_rows": {"unit": "", "meaning": "per violated row: its overshoot on the desired trajectory, in the "
                                               "row's SI unit (m, rad, rad/s)"},
     "steps": {"unit": "steps", "meaning": "control steps simulated"},
-    "statuses": {"unit": "steps", "meaning": "steps per filter status"},
+    "statuses": {"unit": "", "meaning": "steps per filter status, as 'status count' pairs separated by commas"},
     "wall_s": {"unit": "s", "meaning": "wall time of the whole run (simulation and metrics)"},
     "error": {"unit": "", "meaning": "empty, or why the run failed (its metrics are then empty)"},
     "perturbation": {"unit": "", "meaning": "the run's perturbations (delay in steps, noise sigma in m, model error "

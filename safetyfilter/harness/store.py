@@ -21,6 +21,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..errors import ConfigurationError
 from .report import to_json
 
 SCHEMA_VERSION = 2
@@ -105,10 +106,10 @@ class ResultStore:
             self._db.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: a committed run survives a crash
             tables = {r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         except sqlite3.DatabaseError as exc:
-            raise ValueError(f"--store {self.path}: not a SQLite results store ({exc})") from exc
+            raise ConfigurationError(f"path {self.path}: not a SQLite results store ({exc})") from exc
         if tables and not {"runs", "meta"} <= tables:
             self._db.close()
-            raise ValueError(f"--store {self.path}: a SQLite file without the tables of a results store "
+            raise ConfigurationError(f"path {self.path}: a SQLite file without the tables of a results store "
                              f"(it has {sorted(tables)}); choose another path")
         self._db.execute(_TABLE)
         self._db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
@@ -116,7 +117,7 @@ class ResultStore:
         found = int(self._db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()[0])
         if found != SCHEMA_VERSION:
             self._db.close()
-            raise ValueError(f"--store {self.path}: schema version {found}, this safetyfilter reads version "
+            raise ConfigurationError(f"path {self.path}: schema version {found}, this safetyfilter reads version "
                              f"{SCHEMA_VERSION}; export it with the version that wrote it, or choose another path")
 
     def __enter__(self) -> ResultStore:
@@ -271,8 +272,6 @@ def export(rows: Sequence[dict], path: str | Path) -> Path:
     ValueError
         ``path`` ends in neither ``.csv`` nor ``.json``.
     """
-    from .report import to_json
-
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".csv", ".json"):
