@@ -124,10 +124,11 @@ class Status(str, Enum):
       the input bounds and violating the rows no more than the fallback would;
     - ``inaccurate``: the solver returned, but its solution violates its own rows or bounds by more than 1e-6
       (a solution outside the input bounds is clipped into them: a command outside them is never returned);
-      also any step a backend called ``ok`` or ``corrected`` whose returned ``u`` the filter measures missing
-      the law's bounds (``A u + b <= zhat`` on the active rows, the held ones outside the set) or the input
-      bounds by more than 1e-6 (or the backend's ``check_tol``): a user backend's mistake, or a ``u_nom`` so
-      large that ``u_nom + du`` rounds the correction away;
+      also any step a backend called ``ok`` or ``corrected`` (or ``recovering`` inside the set, or ``relaxed``
+      counting its slack) whose returned ``u`` the filter measures missing the law's bounds (``A u + b <=
+      zhat`` on the active rows, the held ones outside the set) or the input bounds by more than 1e-6 (or the
+      QP backend's ``check_tol``): a user backend's mistake, or a ``u_nom`` so large that ``u_nom + du``
+      rounds the correction away;
     - ``fallback``: the solver failed (error, NaN or inf, a malformed solution, infeasible without slack, or a
       solution worse than the fallback); ``u`` is the documented fallback of the backend, or the filter's last
       resort when the backend itself fails (:class:`~safetyfilter.SafetyFilter`);
