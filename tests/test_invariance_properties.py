@@ -90,7 +90,9 @@ def test_discrete_law_with_a_qp_never_leaves_a_convex_polytope(law, poly, vdir, 
 @PROPERTY
 @given(polytopes(), vectors, st.floats(0, 1.0), st.floats(10, 100), st.integers(0, 2**32 - 1))
 def test_analytic_backend_penetrates_only_after_saying_overconstrained(law, poly, vdir, speed, magnitude, seed):
-    """The closed form with the active-set loop: a penetration follows a step that said it could not hold."""
+    """The closed form with the active-set loop: a penetration follows a step that said it could not hold
+    (``overconstrained``, or ``inaccurate``: nearly parallel rows, e.g. normals 1e-5 apart, make (14) lose digits,
+    and the filter measures the returned command missing a bound by a few 1e-6)."""
     normals, offsets, gammas = poly
     v0 = unit(vdir) * speed
     law_obj = sf.make_law(law, dt=T)
@@ -101,7 +103,7 @@ def test_analytic_backend_penetrates_only_after_saying_overconstrained(law, poly
     state = sf.CartesianState(np.zeros(3), velocity=v0)
     for res, after in closed_loop(filt, state, push_sequence(seed, 800, magnitude)):
         if res.status not in HELD:
-            assert res.status == sf.Status.OVERCONSTRAINED
+            assert res.status in (sf.Status.OVERCONSTRAINED, sf.Status.INACCURATE) and res.detail
             break
         assert (normals @ after.position - offsets).max() <= 1e-9
 
