@@ -4,9 +4,9 @@
 Pinocchio: they are imported on first access, so this module does not load it.
 """
 
-import importlib
 from typing import TYPE_CHECKING
 
+from .._lazy import lazy_attributes
 from .nominal.admittance import CartesianAdmittance
 from .nominal.base import Nominal
 from .nominal.references import FixedPose, PoseTrajectory, Reference, quat_from_rotvec, smoothstep
@@ -22,16 +22,7 @@ _PINOCCHIO = {  # name -> the module that holds it (imports Pinocchio)
     "JointSpaceNominal": "safetyfilter.harness.nominal.joint_space",
     "ComputedTorquePlant": "safetyfilter.harness.plants.computed_torque",
 }
-
-
-def __getattr__(name: str):
-    if name in _PINOCCHIO:
-        return getattr(importlib.import_module(_PINOCCHIO[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_PINOCCHIO))
+__getattr__, __dir__ = lazy_attributes(__name__, _PINOCCHIO)
 
 
 __all__ = [
