@@ -64,7 +64,7 @@ class FilterResult:
         ``m`` or ``nu`` is not an integer (a ``bool`` is refused), or ``m < 0`` or ``nu < 1``.
     """
 
-    __slots__ = ("_b", "_buf", "_f", "_sl", "detail", "solve_time", "status", "violation")
+    __slots__ = ("_b", "_buf", "_detail", "_f", "_pending", "_sl", "solve_time", "status", "violation")
 
     def __init__(self, m: int, nu: int):
         """An empty result (zeros, ``zhat = +inf``, status ``ok``) for ``m`` rows and ``nu`` inputs.
@@ -88,7 +88,8 @@ class FilterResult:
         self._buf = np.zeros(8 * nf + len(ROW_FLAGS) * int(m), np.uint8)
         self._f, self._b = self._buf[: 8 * nf].view(np.float64), self._buf[8 * nf:].view(np.bool_)
         self._f[sl[len(INPUT_FIELDS) + _ZHAT]] = np.inf
-        self.status, self.solve_time, self.detail, self.violation = _OK, 0.0, None, 0.0
+        self.status, self.solve_time, self.violation = _OK, 0.0, 0.0
+        self._detail = self._pending = None
 
     @classmethod
     def empty(cls, m: int, nu: int) -> FilterResult:
@@ -108,11 +109,33 @@ class FilterResult:
         return cls(m, nu)
 
     @classmethod
-    def _wrap(cls, buf: np.ndarray, sl: tuple, status: Status, solve_time: float, detail, violation):
+    def _wrap(cls, buf: np.ndarray, sl: tuple, status: Status, solve_time: float, detail, violation,
+              pending=None):
         res = object.__new__(cls)  # no checks: a copy of a result's buffer; its views are made when first read
         res._buf, res._sl, res._f, res._b = buf, sl, None, None
-        res.status, res.solve_time, res.detail, res.violation = status, solve_time, detail, violation
+        res.status, res.solve_time, res._detail, res.violation, res._pending = (status, solve_time, detail,
+                                                                                violation, pending)
         return res
+
+    @property
+    def detail(self) -> str | None:
+        """Why the step is not plainly ``ok``/``corrected``, in words (see the class docstring), else ``None``.
+
+        On a ``recovering`` step the text names the rows the state is outside of and the largest ``h``; it is
+        composed when first read (the filter's loop does not pay for a text nobody reads), from what the step
+        recorded."""
+        if self._pending is not None:
+            self._detail, self._pending = _outside_detail(self._float(_H), *self._pending), None
+        return self._detail
+
+    @detail.setter
+    def detail(self, value: str | None) -> None:
+        self._detail, self._pending = value, None
+
+    def _float(self, index: int) -> np.ndarray:
+        if self._f is None:
+            _views(self)
+        return self._f[self._sl[index]]
 
     @property
     def size(self) -> tuple[int, int]:
@@ -126,8 +149,8 @@ class FilterResult:
         -------
         safetyfilter.FilterResult
         """
-        return FilterResult._wrap(self._buf.copy(), self._sl, self.status, self.solve_time, self.detail,
-                                  self.violation)
+        return FilterResult._wrap(self._buf.copy(), self._sl, self.status, self.solve_time, self._detail,
+                                  self.violation, self._pending)
 
     @property
     def ok(self) -> bool:
@@ -142,6 +165,14 @@ class FilterResult:
 
 _LAYOUTS: dict[tuple[int, int], tuple[slice, ...]] = {}
 _ZHAT = ROW_FIELDS.index("zhat")
+_H = len(INPUT_FIELDS) + ROW_FIELDS.index("h")
+
+
+def _outside_detail(h: np.ndarray, labels: tuple[str, ...], violated: bytes, more: str | None) -> str:
+    """A recovering step's detail: the rows outside (``violated``, the law's flags as bytes) and the worst h."""
+    names = [labels[i] for i in np.flatnonzero(np.frombuffer(violated, np.bool_)).tolist()]
+    outside = f"recovering: outside the set on rows {names} (by up to {float(h.max()):.3g})"
+    return outside if not more else f"{outside}; {more}"
 
 
 def _layout(m: int, nu: int) -> tuple[slice, ...]:
@@ -304,6 +335,7 @@ class SafetyFilter:
         self._problem = Problem(self._u_nom, self._rows.A, self._rows.b, self._z_nom, self._kernel.out)
         self._fallback: AnalyticBackend | None = None
         self._trusted = type(solver) in _TRUSTED
+        self._analytic = type(solver) is _BoundAnalytic  # measures its command's miss itself (``miss``)
         self._zu = np.zeros(m)
         # the backend's own tolerance where it has one (QPBackend's check_tol), else the statuses' 1e-6
         tol = getattr(solver, "tol", None) if self._trusted else None  # (a user backend's attribute may be anything)
@@ -426,16 +458,24 @@ class SafetyFilter:
             status, detail, violation = _FALLBACK, self._last_resort(state, why), None
         if status is _OK and self._trusted:
             violation = 0.0  # u = u_nom, and nothing binds: every active row is met
+        elif why is None and self._analytic and (miss := solver.miss) is not None and not miss > self._check_tol:
+            violation = violation if violation > miss else miss  # measured on u by the backend (its docstring)
         else:
             status, detail, violation = self._measure(status, detail, violation)
+        pending = None
         if law.any_violated and (status is _OK or status is _CORRECTED):
             status = _RECOVERING
-        if status is not _OK and status is not _CORRECTED:
+        if status is _RECOVERING and solver.u_min is None and solver.u_max is None:  # composed when read
+            pending = (self.constraints.labels, law.violated.tobytes(), detail)
+            detail = None
+        elif status is not _OK and status is not _CORRECTED:
             detail = self._detail(status, detail)
         if out is None:
-            return FilterResult._wrap(self._buf.copy(), self._sl, status, (t1 - t0) * 1e-9, detail, violation)
+            return FilterResult._wrap(self._buf.copy(), self._sl, status, (t1 - t0) * 1e-9, detail, violation,
+                                      pending)
         self._out_bytes[:] = self._bytes  # a memoryview copy: a quarter of an ndarray slice assignment's cost
-        out.status, out.solve_time, out.detail, out.violation = status, (t1 - t0) * 1e-9, detail, violation
+        out.status, out.solve_time, out._detail, out.violation, out._pending = (status, (t1 - t0) * 1e-9, detail,
+                                                                                violation, pending)
         return out
 
     def _check_out(self, out) -> None:
@@ -454,11 +494,8 @@ class SafetyFilter:
         on a recovering step the rows the state violates; with input bounds, the rows whose bound is beyond
         their reach (a recovering step that met its rows names only rows out of reach, if any)."""
         if status is _RECOVERING:
-            law = self._kernel.out
-            names = [self.constraints.labels[i] for i in np.flatnonzero(law.violated).tolist()]
-            worst = float(self._rows.h.max())
-            outside = f"recovering: outside the set on rows {names} (by up to {worst:.3g})"
-            detail = outside if not detail else f"{outside}; {detail}"
+            detail = _outside_detail(self._rows.h, self.constraints.labels, self._kernel.out.violated.tobytes(),
+                                     detail)
         if detail is None and status is not _RECOVERING:
             detail = f"the backend reported {status.value} without saying why"
         lo, hi = self.input_bounds
@@ -574,7 +611,7 @@ class SafetyFilter:
         bounds, with the backend's figure if that is larger. A step reported ``ok`` or ``corrected`` whose
         command misses by more than the check tolerance becomes ``inaccurate``, with ``detail`` saying so."""
         measured = self._row_violation(status is _RELAXED)
-        lo, hi = self.input_bounds
+        lo, hi = self._solver.u_min, self._solver.u_max
         if lo is not None or hi is not None:
             u = self._u
             if hi is not None:
@@ -626,7 +663,7 @@ class SafetyFilter:
         rows, zu, law = self._rows, self._zu, self._kernel.out
         rows.A.dot(self._u, out=zu)
         zu += rows.b
-        zu -= self._work.zhat
+        zu -= self._kernel.out.zhat
         if relaxed:
             zu -= self._slack
         if law.any_violated:

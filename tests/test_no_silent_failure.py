@@ -4,6 +4,8 @@ wrapping a solver adapter's solve)."""
 
 from __future__ import annotations
 
+import copy
+import pickle
 import time
 
 import numpy as np
@@ -98,6 +100,40 @@ def test_violation_and_detail_are_on_every_result(sample, backend):
     assert (res.detail is None) == (res.status in (sf.Status.OK, sf.Status.CORRECTED))
     np.testing.assert_array_equal(res.z_law[res.active], np.minimum(res.z_nom, res.zhat)[res.active])
     assert not hasattr(res, "z")  # one name: the law's target is z_law (z means A u + b, in a Trajectory)
+
+
+@SETTINGS
+@given(near_faces(), st.sampled_from(["conventional", "reduced", "discrete"]))
+def test_the_analytic_backends_own_miss_is_measured_on_the_returned_command(sample, law):
+    # on its usual correction the analytic backend measures A u + b - zhat on u itself, and the filter takes
+    # that figure instead of measuring again: it must equal an independent measurement
+    state, u_nom = sample
+    filt = sf.SafetyFilter(paper_exp(), law=sf.make_law(law, dt=1e-3))
+    res = filt.step(state, u_nom)
+    miss = filt.bound_backend.miss
+    if miss is not None:
+        assert res.status in (sf.Status.CORRECTED, sf.Status.OVERCONSTRAINED, sf.Status.INACCURATE)
+        assert miss == pytest.approx(measured_violation(filt, state, res), rel=1e-12, abs=1e-15)
+        assert res.violation >= miss
+
+
+def test_a_recovering_detail_is_the_results_own_after_copies_and_later_steps():
+    # the text of a recovering step is composed when first read: from the result's own record, so a copy,
+    # a pickle and a result read after later steps all say what that step saw
+    filt = sf.SafetyFilter(paper_exp())
+    outside = sf.CartesianState([0.705, 0.2, -0.4], velocity=[0.1, 0, 0])
+    res = filt.step(outside, np.zeros(6))
+    assert res.status is sf.Status.RECOVERING
+    copies = [res.copy(), pickle.loads(pickle.dumps(res)), copy.deepcopy(res)]
+    for _ in range(3):
+        filt.step(sf.CartesianState([0.6, 0.39, -0.36]), np.zeros(6))
+    assert res.detail == "recovering: outside the set on rows ['box.x_max'] (by up to 0.005)"
+    assert [c.detail for c in copies] == [res.detail] * 3
+    out = filt.new_result()
+    assert filt.step(outside, np.zeros(6), out=out).detail == res.detail
+    assert filt.step(sf.CartesianState([0.6, 0.2, -0.4]), np.zeros(6), out=out).detail is None
+    res.detail = "set by the caller"
+    assert res.detail == "set by the caller"
 
 
 # ------------------------------------------------------------------------------------------ fault paths

@@ -84,7 +84,11 @@ class AnalyticBackend(Backend):
 class _BoundAnalytic(BoundBackend):
     """``violation``: the largest ``|A_K u + b_K - z_K|`` over the rows (14) pins (the active rows' targets and
     any crossed row's bound), on a dropped parallel row its excess over the target, and any excess of the other
-    rows over their bound; ``detail`` says why a step is ``overconstrained`` or how it recovered."""
+    rows over their bound; ``detail`` says why a step is ``overconstrained`` or how it recovered.
+
+    ``miss``: on the usual correction (inside the set, no row crossed), the largest excess of ``A u + b`` over
+    ``zhat`` on the active rows, measured on the returned ``u`` itself (0 if none), which the filter takes
+    instead of measuring it again; ``None`` on the other paths (the filter measures)."""
 
     def __init__(self, backend: AnalyticBackend, m: int, nu: int):
         super().__init__(backend, m, nu)
@@ -97,29 +101,50 @@ class _BoundAnalytic(BoundBackend):
         self._mask = np.zeros(m, bool)
         self._zeros = np.zeros(nu)
         self._posv = _lapack_posv()
+        self.miss: float | None = None
 
     def solve(self, problem: Problem) -> Status:
         law = problem.law
         self.detail = None
         self.violation = 0.0
+        self.miss = None
         if not law.any_binding:
             self.u[...] = problem.u_nom
             return _OK  # z_K = z_nom_K: the nominal command already meets every row
         if law.any_violated:
             self.u[...] = problem.u_nom
             return self._recover(problem)
-        du, status = self.correct(problem.A, problem.z_nom, law.active, law.z, law.fill_bound())
-        np.add(problem.u_nom, du, out=self.u)
+        A, z_nom, active, u = problem.A, problem.z_nom, law.active, self.u
+        bound = law.fill_bound()
+        du, status = self._eq14(A, z_nom, active, law.z)
+        np.add(problem.u_nom, du, out=u)
+        # the returned command's own pseudo input: the test of the other rows, and the miss the filter reports
+        zc, mask = self._zc, self._mask
+        A.dot(u, out=zc)
+        zc += problem.b
+        np.greater(zc, bound, out=mask)
+        np.greater(mask, active, out=mask)  # and not active (for bools, a > b is a and not b)
+        if True in mask.tolist():  # some other row pushed past its bound: the active-set loop of correct()
+            du, status = self.correct(A, z_nom, active, law.z, bound, first=(du, status))
+            np.add(problem.u_nom, du, out=u)
+            return status
+        zc -= law.zhat  # -inf on the inactive rows
+        miss = max(zc.tolist())
+        if miss != miss:  # NaN: an overflowed A u met the +inf of an inactive row; the active rows only
+            with np.errstate(invalid="ignore"):
+                miss = float(np.max(zc, where=active, initial=0.0))
+        self.miss = miss if miss > 0.0 else 0.0
         return status
 
-    def correct(self, A: np.ndarray, z0: np.ndarray, K0: np.ndarray, target: np.ndarray, bound: np.ndarray
-                ) -> tuple[np.ndarray, Status]:
+    def correct(self, A: np.ndarray, z0: np.ndarray, K0: np.ndarray, target: np.ndarray, bound: np.ndarray,
+                first: tuple[np.ndarray, Status] | None = None) -> tuple[np.ndarray, Status]:
         """(14) from the pseudo input ``z0``: ``A_K du = target_K - z0_K`` over ``K0``, then over the rows it
         pushes past their ``bound`` too, pinned there (an active-set loop, ``MAX_ROUNDS`` rounds at most).
 
+        ``first``: (14) over ``K0`` already solved, ``(du, status)``.
         Returns the correction ``du`` and ``corrected`` (every row of ``K`` met and none past its bound) or
         ``overconstrained`` (``detail`` says why); sets ``violation``."""
-        du, status = self._eq14(A, z0, K0, target)
+        du, status = self._eq14(A, z0, K0, target) if first is None else first
         crossed = self._crossed(A, z0, du, K0, bound)
         if crossed is None:
             return du, status  # the usual step: no other row pushed out (K0 and target are not copied)
