@@ -194,22 +194,24 @@ class _BoundAnalytic(BoundBackend):
 
     def _eq14(self, A, z0, K, target) -> tuple[np.ndarray, Status]:
         """(14) over the rows ``K``: ``du`` and its status; sets ``violation`` (and ``detail`` if overconstrained)."""
-        A_K = A.compress(K, 0)  # half the cost of A[K] on small matrices
-        r = np.subtract(target, z0)[K]
-        k = r.shape[0]
+        flags = K.tolist()  # (lists: a fraction of a numpy reduction's cost on a few rows)
+        k = flags.count(True)
         if k == 0:
             self.violation = 0.0
             return self._zeros, _CORRECTED
-        if k == 1:
-            a = A_K[0]
-            aa = float(a @ a)
+        if k == 1:  # the usual correction: one row, no matrix to build
+            i = flags.index(True)
+            a, r = A[i], float(target[i]) - float(z0[i])
+            aa = float(a.dot(a))
             if aa > 1e-300:
-                step = r[0] / aa
-                self.violation = abs(step * aa - float(r[0]))
-                return step * a, _CORRECTED
+                step = r / aa
+                self.violation = abs(step * aa - r)
+                return a * step, _CORRECTED
             self.detail = "the active row does not depend on the input (a zero row of A): u = u_nom"
-            self.violation = abs(float(r[0]))
+            self.violation = abs(r)
             return self._zeros, _OVERCONSTRAINED
+        A_K = A.compress(K, 0)  # half the cost of A[K] on small matrices
+        r = np.subtract(target, z0)[K]
         if k <= self.nu:
             du = self._min_norm(A_K, r)
             if du is not None:
