@@ -423,12 +423,11 @@ class SafetyFilter:
         z_nom = self._z_nom
         rows.A.dot(self._u_nom, out=z_nom)
         z_nom += rows.b
-        # NaN or inf in u_nom, A or b reaches every z_nom, and in h or hdot reaches phi: two checks cover all
-        if not math.isfinite(z_nom.dot(z_nom)):
-            self._refuse_nonfinite(rows, "z_nom")
         law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
-        if not math.isfinite(law.phi.dot(law.phi)):
-            self._refuse_nonfinite(rows, "phi")
+        # NaN or inf in u_nom, A or b reaches z_nom, and in h or hdot reaches phi; a NaN or inf in either makes
+        # their dot product NaN or inf (also against a 0): one check covers all, before the backend runs
+        if not math.isfinite(z_nom.dot(law.phi)):
+            self._refuse_nonfinite(rows)
         solver, u = self._solver, self._u
         t0 = _clock()
         try:
@@ -525,7 +524,7 @@ class SafetyFilter:
                              f"broadcast), got shape {arr.shape}")
         u[:] = arr
 
-    def _refuse_nonfinite(self, rows, where: str) -> None:
+    def _refuse_nonfinite(self, rows) -> None:
         """Name the culprit: u_nom, the rows whose own values are not finite, or the rows whose products
         overflow (recomputed here, in the error path only). Returns if every value is finite after all (the
         check's dot product of large values overflowed)."""
@@ -543,10 +542,8 @@ class SafetyFilter:
         with np.errstate(all="ignore"):
             z = rows.A @ self._u_nom + rows.b
             phi = self._work.phi
-        if where == "z_nom":
-            bad = ~np.isfinite(z)
-            if not bad.any():
-                return  # only the dot product of the finiteness check overflowed: large, finite values
+        bad = ~np.isfinite(z)
+        if bad.any():
             raise StateError(f"z_nom = A u_nom + b overflows on the rows {names(bad)} (largest |u_nom| "
                              f"{float(np.abs(self._u_nom).max()):.3g}, largest |A| on them "
                              f"{float(np.abs(rows.A[bad]).max()):.3g}): u_nom or the state is out of range")

@@ -221,11 +221,12 @@ class _Kernel:
         self.out._bound_ready = False
 
     def _phi_continuous(self, h, hdot) -> np.ndarray:
+        """``Phi = h + k max(hdot, 0)^2`` into ``out.phi``; leaves ``max(hdot, 0)^2`` in ``self._t``."""
         t, phi = self._t, self.out.phi
         np.maximum(hdot, self._zeros, out=t)
-        t *= t
-        t *= self.k_stop
-        np.add(h, t, out=phi)
+        np.square(t, out=t)
+        np.multiply(t, self.k_stop, out=phi)
+        phi += h
         return phi
 
     def _flag_violated(self, h) -> float:
@@ -248,7 +249,7 @@ class _Kernel:
         """Given ``zhat`` on active rows: ``+inf`` elsewhere, ``z = min(z_nom, zhat)``, binding."""
         out = self.out
         np.logical_not(out.active, out=self._inactive)
-        np.copyto(out.zhat, self._inf, where=self._inactive)
+        np.putmask(out.zhat, self._inactive, _INF)  # (putmask: a fifth cheaper than copyto's where=)
         np.minimum(z_nom, out.zhat, out=out.z)
         np.less(out.zhat, z_nom, out=out.binding)
         out.any_binding = self.any(out.binding)
@@ -294,7 +295,7 @@ class _Kernel:
             return
         self._guard(h, hdot, bound)
         np.maximum(bound, z_nom, out=bound)
-        np.copyto(bound, out.zhat, where=out.active)
+        np.putmask(bound, out.active, out.zhat)
 
     def evaluate(self, h, hdot, z_nom) -> LawResult:
         raise NotImplementedError

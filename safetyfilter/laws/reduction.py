@@ -116,7 +116,7 @@ class _ReductionKernel(_Kernel):
         # one-step prediction for rd-1 rows: active where the nominal reaches the boundary this step, and on
         # or past it (Phi = h >= 0) whatever the nominal: else the correction of other rows could push a
         # violated row further out, step after step (an inactive row is no constraint for (14))
-        t = self._t
+        t = self._g  # (self._t holds max(hdot, 0)^2 for evaluate)
         np.multiply(z_nom, self.T, out=t)
         t += h
         np.maximum(t, h, out=t)
@@ -136,11 +136,15 @@ class _ReductionKernel(_Kernel):
             return self._idle(z_nom)
         self._flag_violated(h)
         disc, root, zhat, t = self._disc, self._root, out.zhat, self._t
-        # discriminant of (19) and its smaller-magnitude root
-        np.multiply(hdot, hdot, out=disc)
-        disc *= self.minus_disc_factor
-        np.multiply(h, h, out=t)
-        disc += t
+        if self.paper:
+            np.multiply(hdot, hdot, out=t)
+        # discriminant of (19) and its smaller-magnitude root; t = max(hdot, 0)^2 (from Phi) in place of hdot^2:
+        # where hdot <= 0 the discriminant is h^2 and the root (h + |h|) / T^2 = 0 for h <= 0, which is the
+        # law's value there (on the boundary or inside, moving along or away: 0, as (13)), so one case covers
+        # both (sqrt(h * h) == |h| in binary floating point, barring underflow below |h| ~ 1e-154)
+        np.multiply(t, self.minus_disc_factor, out=disc)
+        np.square(h, out=root)
+        disc += root
         np.maximum(disc, self._zeros, out=root)
         np.sqrt(root, out=root)
         root += h
@@ -151,18 +155,12 @@ class _ReductionKernel(_Kernel):
         zhat += t
         if self.paper:
             return self._paper(h, hdot, z_nom, disc, root)
-        m2, hneg = self._m2, self._hneg
-        # h <= 0 and hdot > 0 and disc >= 0: the root of (19)
+        # h <= 0 and disc >= 0 (hdot > 0 with a real root, or hdot <= 0): the root of (19)
+        hneg = self._hneg
         np.less_equal(h, self._zeros, out=hneg)
-        np.greater(hdot, self._zeros, out=m2)
-        m2 &= hneg
         np.greater_equal(disc, self._zeros, out=self._mask)
-        m2 &= self._mask
-        np.copyto(zhat, root, where=m2)
-        # h <= 0 and hdot <= 0 (on the boundary, moving along or away): 0, as (13)
-        np.less_equal(hdot, self._zeros, out=m2)
-        m2 &= hneg
-        np.copyto(zhat, self._zeros, where=m2)
+        hneg &= self._mask
+        np.putmask(zhat, hneg, root)
         self._rd1_bound(h, zhat)
         np.maximum(zhat, self.gamma_min, out=zhat)
         return self._finish_bound(z_nom)
