@@ -97,6 +97,31 @@ def corrected(h, hdot, z_nom, gamma=-18.0, **kw):
     return law.evaluate(np.atleast_1d(h), np.atleast_1d(hdot), np.atleast_1d(z_nom), gamma)
 
 
+def reduced_as_documented(h, hdot, z_nom, gamma, n=10, g=0.5, gamma_min=-200.0):
+    """The corrected reduction (docs/laws.md), case by case, for one row of relative degree 2."""
+    if phi6(h, hdot, gamma) < 0:
+        return z_nom
+    disc = h * h - T * T * hdot * hdot
+    if h <= 0 and hdot > 0 and disc >= 0:
+        z = (h + math.sqrt(disc)) / T**2  # (19), the smaller-magnitude root
+    elif h <= 0 and hdot <= 0:
+        z = 0.0  # on the boundary, moving along or away: as (13)
+    else:
+        z = -g * hdot / (n * T) - (1 - g) * (h + n * T * hdot) / ((n - 1) * T * T)  # (22)
+    return min(z_nom, max(z, gamma_min))
+
+
+def test_corrected_reproduces_every_case_as_documented(rng):
+    h, hdot, z_nom = samples(rng)
+    h[::29], hdot[::29] = 0.0, -np.abs(hdot[::29])  # on the boundary, moving along or away
+    res = corrected(h, hdot, z_nom)
+    expected = np.array([reduced_as_documented(*a, -18.0) for a in zip(h, hdot, z_nom, strict=True)])
+    np.testing.assert_allclose(res.z, expected, rtol=1e-12, atol=1e-9)
+    zero_case = (h == 0.0) & (hdot <= 0.0) & (z_nom > 0.0)
+    assert zero_case.sum() > 100 and np.all(res.z[zero_case] == 0.0)  # exactly 0, as (13)
+    np.testing.assert_array_equal(res.active, res.phi >= 0)
+
+
 def test_corrected_case_1_lands_on_phi_zero_after_one_euler_step(rng):
     checked = 0
     for _ in range(2000):

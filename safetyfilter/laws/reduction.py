@@ -139,9 +139,9 @@ class _ReductionKernel(_Kernel):
         if self.paper:
             np.multiply(hdot, hdot, out=t)
         # discriminant of (19) and its smaller-magnitude root; t = max(hdot, 0)^2 (from Phi) in place of hdot^2:
-        # where hdot <= 0 the discriminant is h^2 and the root (h + |h|) / T^2 = 0 for h <= 0, which is the
-        # law's value there (on the boundary or inside, moving along or away: 0, as (13)), so one case covers
-        # both (sqrt(h * h) == |h| in binary floating point, barring underflow below |h| ~ 1e-154)
+        # where hdot <= 0 the discriminant is h^2 and the root (h + |h|) / T^2 is 0 for h <= 0, the law's value
+        # there (moving along or away: 0, as (13)), so one case covers both (an active row of that case has
+        # Phi = h = 0: its root is exactly 0)
         np.multiply(t, self.minus_disc_factor, out=disc)
         np.square(h, out=root)
         disc += root
