@@ -26,6 +26,7 @@ _clock = time.perf_counter_ns
 # the members as module constants: an Enum member lookup costs several times a plain name's
 _OK, _CORRECTED, _RELAXED, _INACCURATE, _FALLBACK, _RECOVERING = (
     Status.OK, Status.CORRECTED, Status.RELAXED, Status.INACCURATE, Status.FALLBACK, Status.RECOVERING)
+# outputs go positionally (A.dot(x, out)): the out= keyword costs a tenth of a small call
 INACCURATE_TOL = 1e-6
 """A command that misses the law's bounds by more than this (and the backend's ``check_tol``) is ``inaccurate``."""
 
@@ -421,7 +422,7 @@ class SafetyFilter:
             self._validate(state)
         rows = self.constraints.evaluate(self._kinematics(state), self._rows)
         z_nom = self._z_nom
-        rows.A.dot(self._u_nom, out=z_nom)
+        rows.A.dot(self._u_nom, z_nom)
         z_nom += rows.b
         law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
         # NaN or inf in u_nom, A or b reaches z_nom, and in h or hdot reaches phi; a NaN or inf in either makes
@@ -658,7 +659,7 @@ class SafetyFilter:
         Outside the set, on the held rows only: a violated row is brought back as far as the held rows and the
         input bounds allow (``recovering``), not met."""
         rows, zu, law = self._rows, self._zu, self._kernel.out
-        rows.A.dot(self._u, out=zu)
+        rows.A.dot(self._u, zu)
         zu += rows.b
         zu -= self._kernel.out.zhat
         if relaxed:

@@ -15,6 +15,7 @@ def _lapack_posv():
 
     return dposv
 
+# outputs go positionally (np.add(a, b, out), A.dot(x, out)): the out= keyword costs a tenth of a small call
 _PARALLEL_TOL = 1e-9
 # the members as module constants: an Enum member lookup costs several times a plain name's
 _OK, _CORRECTED, _OVERCONSTRAINED = Status.OK, Status.CORRECTED, Status.OVERCONSTRAINED
@@ -117,16 +118,16 @@ class _BoundAnalytic(BoundBackend):
         A, z_nom, active, u = problem.A, problem.z_nom, law.active, self.u
         bound = law.fill_bound()
         du, status = self._eq14(A, z_nom, active, law.z)
-        np.add(problem.u_nom, du, out=u)
+        np.add(problem.u_nom, du, u)
         # the returned command's own pseudo input: the test of the other rows, and the miss the filter reports
         zc, mask = self._zc, self._mask
-        A.dot(u, out=zc)
+        A.dot(u, zc)
         zc += problem.b
-        np.greater(zc, bound, out=mask)
-        np.greater(mask, active, out=mask)  # and not active (for bools, a > b is a and not b)
+        np.greater(zc, bound, mask)
+        np.greater(mask, active, mask)  # and not active (for bools, a > b is a and not b)
         if True in mask.tolist():  # some other row pushed past its bound: the active-set loop of correct()
             du, status = self.correct(A, z_nom, active, law.z, bound, first=(du, status))
-            np.add(problem.u_nom, du, out=u)
+            np.add(problem.u_nom, du, u)
             return status
         zc -= law.zhat  # -inf on the inactive rows
         miss = max(zc.tolist())
@@ -172,10 +173,10 @@ class _BoundAnalytic(BoundBackend):
 
         The usual step has none: a first test without the tolerance (four numpy calls) decides it."""
         zc, mask = self._zc, self._mask
-        A.dot(du, out=zc)
+        A.dot(du, zc)
         zc += z0
-        np.greater(zc, bound, out=mask)
-        np.greater(mask, K, out=mask)  # and not in K (for bools, a > b is a and not b)
+        np.greater(zc, bound, mask)
+        np.greater(mask, K, mask)  # and not in K (for bools, a > b is a and not b)
         if True not in mask.tolist():
             return None
         zc -= bound
@@ -186,7 +187,7 @@ class _BoundAnalytic(BoundBackend):
     def _excess(self, A, z0, du, K, bound) -> float:
         """The largest excess of a row outside ``K`` over its bound under ``du`` (0 if none)."""
         zc = self._zc
-        A.dot(du, out=zc)
+        A.dot(du, zc)
         zc += z0
         zc -= bound
         zc[K] = 0.0
@@ -237,13 +238,13 @@ class _BoundAnalytic(BoundBackend):
         du, status = self.correct(A, problem.z_nom, law.active, law.z, bound)
         violated = law.violated
         held = self._held
-        np.logical_not(violated, out=held)
+        np.logical_not(violated, held)
         if status is _CORRECTED or not self._breaks(A, problem.z_nom, du, held, bound):
             u += du  # every row met, or a least-squares command that still holds every held row
             return status
         du_v, _ = self._eq14(A, problem.z_nom, violated, law.z)
         z_rec = self._z_rec
-        A.dot(du_v, out=z_rec)
+        A.dot(du_v, z_rec)
         z_rec += problem.z_nom
         held &= law.active
         np.copyto(self._bound, bound)
@@ -260,7 +261,7 @@ class _BoundAnalytic(BoundBackend):
     def _breaks(self, A, z0, du, rows, bound) -> bool:
         """Does ``du`` push one of ``rows`` past its bound?"""
         zc = self._zc
-        A.dot(du, out=zc)
+        A.dot(du, zc)
         zc += z0
         return bool((rows & (zc > bound + _BOUND_TOL * (1.0 + np.abs(bound)))).any())
 

@@ -176,7 +176,9 @@ class _Kernel:
     """A law bound to rows: constants precomputed, outputs preallocated.
 
     The hot path uses in-place operations with array operands: on small arrays a Python-scalar operand costs
-    as much as the operation itself. ``dt`` is the step the guards of inactive rows look ahead (``None``: no
+    as much as the operation itself. Outputs go positionally (``np.multiply(a, b, t)`` writes ``t``): the
+    ``out=`` keyword costs a tenth of such a call (``np.maximum``/``np.minimum`` keep it: numpy deprecates
+    their positional output). ``dt`` is the step the guards of inactive rows look ahead (``None``: no
     guards).
     """
 
@@ -224,8 +226,8 @@ class _Kernel:
         """``Phi = h + k max(hdot, 0)^2`` into ``out.phi``; leaves ``max(hdot, 0)^2`` in ``self._t``."""
         t, phi = self._t, self.out.phi
         np.maximum(hdot, self._zeros, out=t)
-        np.square(t, out=t)
-        np.multiply(t, self.k_stop, out=phi)
+        np.square(t, t)
+        np.multiply(t, self.k_stop, phi)
         phi += h
         return phi
 
@@ -236,7 +238,7 @@ class _Kernel:
         out = self.out
         h_max = self.max(h)
         if h_max > VIOLATION_TOL:
-            np.greater(h, self._tol, out=out.violated)
+            np.greater(h, self._tol, out.violated)
             out.any_violated = True
             self._violated_clear = False
         elif not self._violated_clear:
@@ -248,10 +250,10 @@ class _Kernel:
     def _finish_bound(self, z_nom) -> LawResult:
         """Given ``zhat`` on active rows: ``+inf`` elsewhere, ``z = min(z_nom, zhat)``, binding."""
         out = self.out
-        np.logical_not(out.active, out=self._inactive)
+        np.logical_not(out.active, self._inactive)
         np.putmask(out.zhat, self._inactive, _INF)  # (putmask: a fifth cheaper than copyto's where=)
         np.minimum(z_nom, out.zhat, out=out.z)
-        np.less(out.zhat, z_nom, out=out.binding)
+        np.less(out.zhat, z_nom, out.binding)
         out.any_binding = self.any(out.binding)
         self._idle_last = False
         return out
@@ -276,13 +278,13 @@ class _Kernel:
         relative degree 1, ``h + T z <= 0``: ``z <= -h / T``."""
         T, (dt, inv_dt, minus_two_a) = self.dt, self._guard_constants
         t = self._t
-        np.multiply(hdot, dt, out=t)
+        np.multiply(hdot, dt, t)
         t += h
         t *= minus_two_a
         np.maximum(t, self._zeros, out=t)
-        np.sqrt(t, out=t)
+        np.sqrt(t, t)
         t -= hdot
-        np.multiply(t, inv_dt, out=g)
+        np.multiply(t, inv_dt, g)
         if self.has_rd1:
             np.copyto(g, h * (-1.0 / T), where=self.rd1)
 

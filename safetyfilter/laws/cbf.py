@@ -87,12 +87,12 @@ class _CBFKernel(_Kernel):
         self._start(h, hdot, z_nom)
         np.maximum(hdot, self._zeros, out=t)
         t *= self.inv_p1
-        np.add(h, t, out=out.phi)
-        np.multiply(h, self.c_h, out=full)
-        np.multiply(hdot, self.c_v, out=t)
+        np.add(h, t, out.phi)
+        np.multiply(h, self.c_h, full)
+        np.multiply(hdot, self.c_v, t)
         full += t
-        np.less_equal(full, z_nom, out=out.active)
-        np.greater_equal(h, self._zeros, out=self._mask)  # on or past the boundary: held, binding or not
+        np.less_equal(full, z_nom, out.active)
+        np.greater_equal(h, self._zeros, self._mask)  # on or past the boundary: held, binding or not
         out.active |= self._mask
         if not self.any(out.active):
             return self._idle(z_nom)

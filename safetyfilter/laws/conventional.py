@@ -66,7 +66,7 @@ class _ConventionalKernel(_Kernel):
         out = self.out
         self._start(h, hdot, z_nom)
         self._phi_continuous(h, hdot)
-        np.greater_equal(out.phi, self._zeros, out=out.active)
+        np.greater_equal(out.phi, self._zeros, out.active)
         if not self.any(out.active):
             return self._idle(z_nom)
         h_max = self._flag_violated(h)
@@ -78,15 +78,15 @@ class _ConventionalKernel(_Kernel):
         if self.law.recovery and h_max > 0.0:
             t, g = self._t, self._g
             np.maximum(h, self._zeros, out=t)
-            np.multiply(t, self.inv_stall, out=g)  # within the depth: h / RECOVERY_STALL_TIME
+            np.multiply(t, self.inv_stall, g)  # within the depth: h / RECOVERY_STALL_TIME
             t *= self.two_a
-            np.sqrt(t, out=t)  # deeper: sqrt(2a h)
-            np.less_equal(h, self.recovery_depth, out=mask)
+            np.sqrt(t, t)  # deeper: sqrt(2a h)
+            np.less_equal(h, self.recovery_depth, mask)
             np.copyto(t, g, where=mask)
-            np.negative(t, out=t)
-            np.less(hdot, t, out=mask)
+            np.negative(t, t)
+            np.less(hdot, t, mask)
         else:
-            np.less(hdot, self._zeros, out=mask)  # every h <= 0: the threshold above is 0 on every row
+            np.less(hdot, self._zeros, mask)  # every h <= 0: the threshold above is 0 on every row
         if self.has_rd1:
             mask &= self.rd2
         np.copyto(out.zhat, self._zeros, where=mask)

@@ -146,20 +146,20 @@ class _DiscreteKernel(_Kernel):
         A relative-degree-1 row is active exactly when ``max(h + T z_nom, h) >= 0`` (``zhat = -h / T <= z_nom``
         or on the boundary), so joint velocity rows keep the shortcut too."""
         t, mv = self._t, self._mv
-        np.multiply(z_nom, self.T, out=t)
+        np.multiply(z_nom, self.T, t)
         t += hdot
         np.maximum(t, self._zeros, out=t)  # v+ (its positive part)
-        np.multiply(t, self.half_inv_a, out=mv)
+        np.multiply(t, self.half_inv_a, mv)
         mv += self.T
         mv *= t
         mv -= d
         np.maximum(mv, h, out=mv)
         if self.has_rd1:
-            np.multiply(z_nom, self.T, out=t)
+            np.multiply(z_nom, self.T, t)
             t += h
             np.maximum(t, h, out=t)
             np.copyto(mv, t, where=self.rd1)
-        np.greater_equal(mv, self._zeros, out=self._mask)
+        np.greater_equal(mv, self._zeros, self._mask)
         return self.any(self._mask)
 
     def _kernel_bound(self, h, hdot, d, zhat) -> None:
@@ -168,18 +168,18 @@ class _DiscreteKernel(_Kernel):
         np.maximum(d, self._zeros, out=t)
         t *= self.eight_inv_T2a
         t += one
-        np.sqrt(t, out=t)
+        np.sqrt(t, t)
         t -= one
         t *= self._half
         np.ceil(t, out=t)
         np.maximum(t, one, out=t)  # the piece m holding d
-        np.subtract(t, one, out=mv)
+        np.subtract(t, one, mv)
         mv *= t
         mv *= self.half_T2a
         mv += d
         t *= self.T
         mv /= t  # D^-1(d)
-        np.subtract(mv, hdot, out=zhat)
+        np.subtract(mv, hdot, zhat)
         zhat *= self.inv_T
         if self.has_rd1:
             np.copyto(zhat, h * self.minus_inv_T, where=self.rd1)
@@ -194,7 +194,7 @@ class _DiscreteKernel(_Kernel):
         else:  # an idle step: the bound was not needed by the law itself
             h, hdot, _ = self._last
             d = self._d
-            np.multiply(hdot, self.minus_T, out=d)
+            np.multiply(hdot, self.minus_T, d)
             d -= h
             self._kernel_bound(h, hdot, d, bound)
         np.maximum(bound, self._last[2], out=bound)
@@ -206,10 +206,10 @@ class _DiscreteKernel(_Kernel):
         self._full_valid = False
         # phi = h + D(hdot) = h + T (m v - T a m (m - 1) / 2), m = ceil(v / (T a)), v = max(hdot, 0)
         np.maximum(hdot, self._zeros, out=t)
-        np.multiply(t, self.inv_Ta, out=mv)
+        np.multiply(t, self.inv_Ta, mv)
         np.ceil(mv, out=mv)
-        np.multiply(mv, t, out=out.phi)  # m v
-        np.subtract(mv, one, out=t)
+        np.multiply(mv, t, out.phi)  # m v
+        np.subtract(mv, one, t)
         mv *= t  # m (m - 1)
         mv *= self.half_Ta
         out.phi -= mv
@@ -217,7 +217,7 @@ class _DiscreteKernel(_Kernel):
         if self.has_rd1:
             np.copyto(out.phi, self._zeros, where=self.rd1)
         out.phi += h
-        np.multiply(hdot, self.minus_T, out=d)
+        np.multiply(hdot, self.minus_T, d)
         d -= h  # d = -(h + T hdot)
         if not self._may_bind(h, hdot, z_nom, d):
             out.active.fill(False)
@@ -226,8 +226,8 @@ class _DiscreteKernel(_Kernel):
         self._kernel_bound(h, hdot, d, zhat)
         self._full[...] = zhat
         self._full_valid = True
-        np.less_equal(zhat, z_nom, out=out.active)
-        np.greater_equal(h, self._zeros, out=self._mask)  # on or past the boundary: held, binding or not
+        np.less_equal(zhat, z_nom, out.active)
+        np.greater_equal(h, self._zeros, self._mask)  # on or past the boundary: held, binding or not
         out.active |= self._mask
         if not self.any(out.active):
             return self._idle(z_nom)

@@ -117,10 +117,10 @@ class _ReductionKernel(_Kernel):
         # or past it (Phi = h >= 0) whatever the nominal: else the correction of other rows could push a
         # violated row further out, step after step (an inactive row is no constraint for (14))
         t = self._g  # (self._t holds max(hdot, 0)^2 for evaluate)
-        np.multiply(z_nom, self.T, out=t)
+        np.multiply(z_nom, self.T, t)
         t += h
         np.maximum(t, h, out=t)
-        np.greater_equal(t, self._zeros, out=self._mask)
+        np.greater_equal(t, self._zeros, self._mask)
         self._mask &= self.rd1
         active &= self.rd2
         active |= self._mask
@@ -129,7 +129,7 @@ class _ReductionKernel(_Kernel):
         out = self.out
         self._start(h, hdot, z_nom)
         self._phi_continuous(h, hdot)
-        np.greater_equal(out.phi, self._zeros, out=out.active)
+        np.greater_equal(out.phi, self._zeros, out.active)
         if self.has_rd1:
             self._rd1_active(h, z_nom, out.active)
         if not self.any(out.active):
@@ -137,28 +137,28 @@ class _ReductionKernel(_Kernel):
         self._flag_violated(h)
         disc, root, zhat, t = self._disc, self._root, out.zhat, self._t
         if self.paper:
-            np.multiply(hdot, hdot, out=t)
+            np.multiply(hdot, hdot, t)
         # discriminant of (19) and its smaller-magnitude root; t = max(hdot, 0)^2 (from Phi) in place of hdot^2:
         # where hdot <= 0 the discriminant is h^2 and the root (h + |h|) / T^2 is 0 for h <= 0, the law's value
         # there (moving along or away: 0, as (13)), so one case covers both (an active row of that case has
         # Phi = h = 0: its root is exactly 0)
-        np.multiply(t, self.minus_disc_factor, out=disc)
-        np.square(h, out=root)
+        np.multiply(t, self.minus_disc_factor, disc)
+        np.square(h, root)
         disc += root
         np.maximum(disc, self._zeros, out=root)
-        np.sqrt(root, out=root)
+        np.sqrt(root, root)
         root += h
         root *= self.inv_T2
         # (22) everywhere, then the cases that use something else
-        np.multiply(h, self.a_h, out=zhat)
-        np.multiply(hdot, self.a_v, out=t)
+        np.multiply(h, self.a_h, zhat)
+        np.multiply(hdot, self.a_v, t)
         zhat += t
         if self.paper:
             return self._paper(h, hdot, z_nom, disc, root)
         # h <= 0 and disc >= 0 (hdot > 0 with a real root, or hdot <= 0): the root of (19)
         hneg = self._hneg
-        np.less_equal(h, self._zeros, out=hneg)
-        np.greater_equal(disc, self._zeros, out=self._mask)
+        np.less_equal(h, self._zeros, hneg)
+        np.greater_equal(disc, self._zeros, self._mask)
         hneg &= self._mask
         np.putmask(zhat, hneg, root)
         self._rd1_bound(h, zhat)
@@ -177,8 +177,8 @@ class _ReductionKernel(_Kernel):
         case2 = case12 & (h > 0.0)
         np.copyto(zhat, root, where=case1)
         np.maximum(zhat, self.gamma_min, out=zhat)  # (24) on the corrective cases
-        np.logical_or(case1, case2, out=m2)
-        np.less(hdot, 0.0, out=mask)
+        np.logical_or(case1, case2, m2)
+        np.less(hdot, 0.0, mask)
         mask &= z_nom > 0.0
         mask &= ~m2
         np.copyto(zhat, 0.0, where=mask)  # case 3
@@ -195,7 +195,7 @@ class _ReductionKernel(_Kernel):
         np.copyto(z, zhat, where=m2 & self.rd2)  # (23) replaces z, even above z_nom
         if self.has_rd1:
             np.minimum(z, zhat, out=z, where=self.rd1)
-        np.not_equal(z, z_nom, out=out.binding)
+        np.not_equal(z, z_nom, out.binding)
         out.any_binding = self.any(out.binding)
         self._idle_last = False
         return out
