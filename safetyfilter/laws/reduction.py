@@ -137,7 +137,16 @@ class _ReductionKernel(_Kernel):
         self._flag_violated(h)
         disc, root, zhat, t = self._disc, self._root, out.zhat, self._t
         if self.paper:
-            np.multiply(hdot, hdot, t)
+            np.multiply(hdot, hdot, disc)  # discriminant of (19) as printed, its root, and (22) everywhere
+            disc *= self.minus_disc_factor
+            np.square(h, t)
+            disc += t
+            np.maximum(disc, self._zeros, out=root)
+            np.sqrt(root, root)
+            root += h
+            root *= self.inv_T2
+            self._eq22(h, hdot, zhat)
+            return self._paper(h, hdot, z_nom, disc, root)
         # discriminant of (19) and its smaller-magnitude root; t = max(hdot, 0)^2 (from Phi) in place of hdot^2:
         # where hdot <= 0 the discriminant is h^2 and the root (h + |h|) / T^2 is 0 for h <= 0, the law's value
         # there (moving along or away: 0, as (13)), so one case covers both (an active row of that case has
@@ -145,25 +154,28 @@ class _ReductionKernel(_Kernel):
         np.multiply(t, self.minus_disc_factor, disc)
         np.square(h, root)
         disc += root
-        np.maximum(disc, self._zeros, out=root)
-        np.sqrt(root, root)
-        root += h
-        root *= self.inv_T2
-        # (22) everywhere, then the cases that use something else
-        np.multiply(h, self.a_h, zhat)
-        np.multiply(hdot, self.a_v, t)
-        zhat += t
-        if self.paper:
-            return self._paper(h, hdot, z_nom, disc, root)
-        # h <= 0 and disc >= 0 (hdot > 0 with a real root, or hdot <= 0): the root of (19)
-        hneg = self._hneg
-        np.less_equal(h, self._zeros, hneg)
-        np.greater_equal(disc, self._zeros, self._mask)
-        hneg &= self._mask
-        np.putmask(zhat, hneg, root)
+        # the rows of (19): h <= 0 and disc >= 0 (hdot > 0 with a real root, or hdot <= 0)
+        rooted, other = self._hneg, self._mask
+        np.less_equal(h, self._zeros, rooted)
+        np.greater_equal(disc, self._zeros, other)
+        rooted &= other
+        np.maximum(disc, self._zeros, out=zhat)  # the root, on every row
+        np.sqrt(zhat, zhat)
+        zhat += h
+        zhat *= self.inv_T2
+        np.greater(out.active, rooted, other)  # active rows outside (19)'s case: (22) there (usually none)
+        if self.any(other):
+            self._eq22(h, hdot, root)
+            np.putmask(zhat, other, root)
         self._rd1_bound(h, zhat)
         np.maximum(zhat, self.gamma_min, out=zhat)
         return self._finish_bound(z_nom)
+
+    def _eq22(self, h, hdot, into):
+        """(22), ``a_h h + a_v hdot``, on every row."""
+        np.multiply(h, self.a_h, into)
+        np.multiply(hdot, self.a_v, self._t)
+        into += self._t
 
     def _rd1_bound(self, h, zhat):
         if self.has_rd1:
