@@ -103,6 +103,7 @@ class _BoundAnalytic(BoundBackend):
         self._zeros = np.zeros(nu)
         self._posv = _lapack_posv()
         self.miss: float | None = None
+        self._row: int | None = None  # the one row of the last (14), if it had one
 
     def solve(self, problem: Problem) -> Status:
         law = problem.law
@@ -129,11 +130,15 @@ class _BoundAnalytic(BoundBackend):
             du, status = self.correct(A, z_nom, active, law.z, bound, first=(du, status))
             np.add(problem.u_nom, du, u)
             return status
-        zc -= law.zhat  # -inf on the inactive rows
-        miss = max(zc.tolist())
-        if miss != miss:  # NaN: an overflowed A u met the +inf of an inactive row; the active rows only
-            with np.errstate(invalid="ignore"):
-                miss = float(np.max(zc, where=active, initial=0.0))
+        i = self._row
+        if i is not None:  # one active row: its excess alone
+            miss = float(zc[i]) - float(law.zhat[i])
+        else:
+            zc -= law.zhat  # -inf on the inactive rows
+            miss = max(zc.tolist())
+            if miss != miss:  # NaN: an overflowed A u met the +inf of an inactive row; the active rows only
+                with np.errstate(invalid="ignore"):
+                    miss = float(np.max(zc, where=active, initial=0.0))
         self.miss = miss if miss > 0.0 else 0.0
         return status
 
@@ -197,11 +202,12 @@ class _BoundAnalytic(BoundBackend):
         """(14) over the rows ``K``: ``du`` and its status; sets ``violation`` (and ``detail`` if overconstrained)."""
         flags = K.tolist()  # (lists: a fraction of a numpy reduction's cost on a few rows)
         k = flags.count(True)
+        self._row = None  # the row, when there is one
         if k == 0:
             self.violation = 0.0
             return self._zeros, _CORRECTED
         if k == 1:  # the usual correction: one row, no matrix to build
-            i = flags.index(True)
+            self._row = i = flags.index(True)
             a, r = A[i], float(target[i]) - float(z0[i])
             aa = float(a.dot(a))
             if aa > 1e-300:
