@@ -103,18 +103,25 @@ def test_violation_and_detail_are_on_every_result(sample, backend):
 
 
 @SETTINGS
-@given(near_faces(), st.sampled_from(["conventional", "reduced", "discrete"]))
-def test_the_analytic_backends_own_miss_is_measured_on_the_returned_command(sample, law):
-    # on its usual correction the analytic backend measures A u + b - zhat on u itself, and the filter takes
-    # that figure instead of measuring again: it must equal an independent measurement
+@given(near_faces(), st.sampled_from(["conventional", "reduced", "discrete"]), st.sampled_from(["analytic", "qp:daqp"]))
+def test_a_backends_own_miss_is_measured_on_the_returned_command(sample, law, backend):
+    # on its usual correction the analytic backend measures A u + b - zhat on u itself, the plain QP
+    # A u + b - bound over every row, and the filter takes that figure instead of measuring again: it must
+    # agree with an independent measurement (the QP's rows include the guards, so its figure may be larger)
     state, u_nom = sample
-    filt = sf.SafetyFilter(paper_exp(), law=sf.make_law(law, dt=1e-3))
+    filt = sf.SafetyFilter(paper_exp(), law=sf.make_law(law, dt=1e-3), backend=sf.backend(backend))
     res = filt.step(state, u_nom)
     miss = filt.bound_backend.miss
-    if miss is not None:
+    if miss is None:
+        return
+    measured = measured_violation(filt, state, res)
+    if backend == "analytic":
         assert res.status in (sf.Status.CORRECTED, sf.Status.OVERCONSTRAINED, sf.Status.INACCURATE)
-        assert miss == pytest.approx(measured_violation(filt, state, res), rel=1e-12, abs=1e-15)
-        assert res.violation >= miss
+        assert miss == pytest.approx(measured, rel=1e-12, abs=1e-15)
+    else:
+        assert res.status in (sf.Status.CORRECTED, sf.Status.RECOVERING) and miss <= 1e-6
+        assert miss >= measured - 1e-12 and res.violation == miss
+    assert res.violation >= miss
 
 
 def test_a_recovering_detail_is_the_results_own_after_copies_and_later_steps():

@@ -212,7 +212,10 @@ class _BoundQP(BoundBackend):
     fixed capacity (32, doubled and the solver rebuilt if ever exceeded), so that a set of 1000 half-spaces
     of which 20 are near costs a 32-row QP, not a 1000-row one.
     ``violation``: max violation of the last ``u`` against the rows and bounds (``slack`` included when
-    relaxed); ``detail``: why the last step was not ``ok``/``corrected`` (``None`` otherwise).
+    relaxed); ``detail``: why the last step was not ``ok``/``corrected`` (``None`` otherwise). ``miss``: on a
+    ``corrected`` step of the plain QP (every row, inequality mode, no input bounds) the violation measured on
+    the returned ``u`` itself, ``A u + b - bound`` (the filter takes it instead of measuring again); ``None``
+    otherwise (the filter measures).
     """
 
     def __init__(self, backend: QPBackend, m: int, nu: int):
@@ -244,6 +247,9 @@ class _BoundQP(BoundBackend):
         self._slack_set = False
         self.violation = 0.0
         self.detail: str | None = None
+        # every row, inequalities, no input bounds: the check is on u itself and the filter takes it (miss)
+        self._plain = not (self.compact or self.equality or self.has_bounds)
+        self.miss: float | None = None
         self._build(COMPACT_ABOVE if self.compact else m)
 
     def _build(self, rows: int) -> None:
@@ -279,6 +285,7 @@ class _BoundQP(BoundBackend):
     def solve(self, problem: Problem) -> Status:
         law, u, u_nom = problem.law, self.u, problem.u_nom
         self.detail = None
+        self.miss = None
         if self._slack_set:
             self.slack.fill(0.0)
             self._slack_set = False
@@ -300,12 +307,17 @@ class _BoundQP(BoundBackend):
                 return self._fallback(problem, self.solver.reason + " and no slack_penalty")
             return self._relaxed(problem)
         try:  # a malformed x (a list, a wrong size, (nu, 1)) fails here, at no cost to a well-formed one
-            v = self._check(A, x)
-            np.add(u_nom, x, out=u)
+            if self._plain:
+                v = self._check_command(problem, x)
+            else:
+                v = self._check(A, x)
+                np.add(u_nom, x, out=u)
         except Exception:
             return self._fallback(problem, _not_a_solution(x, self.nu))
         self.violation = v
         if v <= self.tol:
+            if self._plain:
+                self.miss = v if v > 0.0 else 0.0
             if v > 0.0 and self.has_bounds:  # within tolerance, but input bounds are hard: never a command outside
                 np.clip(u, self.u_min, self.u_max, out=u)
             return _CORRECTED
@@ -481,6 +493,19 @@ class _BoundQP(BoundBackend):
             return _CORRECTED
         self.detail += f"; the solution violates its own constraints by {v:.3g}"
         return _INACCURATE
+
+    def _check_command(self, problem: Problem, x: np.ndarray) -> float:
+        """The plain QP (every row, inequalities, no input bounds): ``u = u_nom + x`` into ``self.u`` and the
+        largest ``A u + b - bound`` over the rows, measured on the command itself; NaN if ``x`` has NaN."""
+        sx = sum(x.tolist())  # (a malformed x fails here; NaN or inf in x shows in the sum)
+        u, t = self.u, self._t
+        np.add(problem.u_nom, x, u)
+        if sx - sx != 0.0:
+            return math.nan
+        problem.A.dot(u, t)
+        t += problem.b
+        t -= problem.law.fill_bound()  # (computed for this step's QP: no cost)
+        return max(t.tolist()) if self._small else float(t.max())
 
     def _check(self, A: np.ndarray, x: np.ndarray) -> float:
         """Max violation of ``du = x`` against ``lower <= [du; A du] <= upper``; NaN if ``x`` has NaN."""
