@@ -249,6 +249,7 @@ class _BoundQP(BoundBackend):
         self.detail: str | None = None
         # every row, inequalities, no input bounds: the check is on u itself and the filter takes it (miss)
         self._plain = not (self.compact or self.equality or self.has_bounds)
+        self._bound: np.ndarray | None = None  # the law's bound of this step (_fill_bounds)
         self.miss: float | None = None
         self._build(COMPACT_ABOVE if self.compact else m)
 
@@ -411,7 +412,8 @@ class _BoundQP(BoundBackend):
         guard as an inequality on the others."""
         law, z_nom = problem.law, problem.z_nom
         rows = self._rows_full if self.compact else self.up
-        np.subtract(law.fill_bound(), z_nom, out=rows)
+        self._bound = bound = law.fill_bound()
+        np.subtract(bound, z_nom, rows)
         if self.equality:
             lows = self._lows_full if self.compact else self.lo
             np.subtract(law.z, z_nom, out=lows)
@@ -504,7 +506,7 @@ class _BoundQP(BoundBackend):
             return math.nan
         problem.A.dot(u, t)
         t += problem.b
-        t -= problem.law.fill_bound()  # (computed for this step's QP: no cost)
+        t -= self._bound  # this step's (from _fill_bounds)
         return max(t.tolist()) if self._small else float(t.max())
 
     def _check(self, A: np.ndarray, x: np.ndarray) -> float:
