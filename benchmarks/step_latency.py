@@ -6,7 +6,7 @@
     python benchmarks/step_latency.py --states recorded.npz   # states recorded from a scenario instead
 
 Part 1, the ``paper-exp`` constraint set (box x in [0.57, 0.7], y in [0.13, 0.4], z in [-0.5, -0.35] with gamma
--18, orientation cone about y with max angle 9 deg and gamma -12: 7 rows), for every backend installed here:
+-18, orientation cone about y with max angle 9 deg and gamma -12, two rows: 8 rows), for every backend installed:
 median, p99 and max of the wall time of one ``SafetyFilter.step`` (``time.perf_counter_ns``, after a warm-up,
 garbage collector off while timing), the ratio of each median to ``qp:daqp``'s measured in the same run, and the
 accuracy of the returned ``u``: the largest violation of the active rows it was asked to meet, recomputed
@@ -340,7 +340,7 @@ def main(argv=None) -> int:
 
     checks = []
     if a:
-        checks.append((f"analytic <= {TARGETS_US['analytic']:g} us (7 rows)",
+        checks.append((f"analytic <= {TARGETS_US['analytic']:g} us ({paper_exp().size} rows)",
                        [a.median(b) <= TARGETS_US["analytic"] for b in (False, True)], both(a)))
     checks.append((f"qp:daqp <= {TARGETS_US['qp:daqp']:g} us", [daqp.median(b) <= TARGETS_US["qp:daqp"]
                                                                 for b in (False, True)], both(daqp)))

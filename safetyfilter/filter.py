@@ -43,8 +43,9 @@ class FilterResult:
     input bounds, also the rows whose bound no bounded command reaches, "cannot brake rows [...]"; on
     ``recovering`` steps the rows the state violates), ``violation`` (the largest violation by ``u`` of the
     backend's own rows and bounds (for the analytic backend its rows are the active rows' targets) or of the
-    law's bounds on the active rows and the input bounds as the filter measures them on the returned ``u``,
-    whichever is larger; on ``relaxed`` steps the backend's own, whose rows include the slack) and
+    law's bounds on the active rows and the input bounds measured on the returned ``u`` (by the filter, or by
+    this library's backends where their own check is on ``u`` itself), whichever is larger; on ``relaxed``
+    steps the backend's own, whose rows include the slack) and
     ``solve_time`` (seconds in the backend).
 
     A result belongs to whoever holds it: :meth:`SafetyFilter.step` returns a new one each call, or fills the
