@@ -2,7 +2,7 @@
 
     python benchmarks/step_latency.py            # full run (~1 min on the 2-core development machine)
     python benchmarks/step_latency.py --quick    # fewer steps, for a smoke test
-    python benchmarks/step_latency.py --out      # time step(..., out=result), the loop that allocates nothing
+    python benchmarks/step_latency.py --out      # time step(..., out=result), no new result per step
     python benchmarks/step_latency.py --states recorded.npz   # states recorded from a scenario instead
 
 Part 1, the ``paper-exp`` constraint set (box x in [0.57, 0.7], y in [0.13, 0.4], z in [-0.5, -0.35] with gamma
@@ -51,7 +51,7 @@ MAX_ANGLE = np.deg2rad(9.0)
 DT = 1e-3
 CVXPY_DEFAULT = ("clarabel", "osqp")
 OUT = False
-"""``--out``: time ``step(state, u_nom, out=result)`` (a loop that allocates nothing) instead of a new result."""
+"""``--out``: time ``step(state, u_nom, out=result)`` (no new result per step) instead of a new result."""
 TARGETS_US = {"analytic": 15.0, "qp:daqp": 25.0, "rows_1000": 100.0}
 
 

@@ -399,7 +399,7 @@ class SafetyFilter:
         ----------
         state : a state of the filter's system (e.g. :class:`CartesianState`).
         u_nom : the nominal command, a float array of shape exactly ``(nu,)``.
-        out : optional result to fill in place (from :meth:`new_result`), for a loop that allocates nothing.
+        out : optional result to fill in place (from :meth:`new_result`), for a loop that makes no new result per step.
 
         Returns
         -------
