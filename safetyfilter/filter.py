@@ -336,9 +336,8 @@ class SafetyFilter:
         self._u_shape = (nu,)
         self._problem = Problem(self._u_nom, self._rows.A, self._rows.b, self._z_nom, self._kernel.out)
         self._fallback: AnalyticBackend | None = None
+        # this library's backends (their ok is u = u_nom; where they can, they measure their command's ``miss``)
         self._trusted = type(solver) in _TRUSTED
-        # this library's backends measure their command's miss themselves where they can (``miss``)
-        self._measures_u = self._trusted
         self._zu = np.zeros(m)
         # the backend's own tolerance where it has one (QPBackend's check_tol), else the statuses' 1e-6
         tol = getattr(solver, "tol", None) if self._trusted else None  # (a user backend's attribute may be anything)
@@ -460,7 +459,7 @@ class SafetyFilter:
             status, detail, violation = _FALLBACK, self._last_resort(state, why), None
         if status is _OK and self._trusted:
             violation = 0.0  # u = u_nom, and nothing binds: every active row is met
-        elif why is None and self._measures_u and (miss := solver.miss) is not None and not miss > self._check_tol:
+        elif why is None and self._trusted and (miss := solver.miss) is not None and not miss > self._check_tol:
             violation = violation if violation > miss else miss  # measured on u by the backend (its docstring)
         else:
             status, detail, violation = self._measure(status, detail, violation)
