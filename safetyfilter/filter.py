@@ -124,20 +124,15 @@ class FilterResult:
         """Why the step is not plainly ``ok``/``corrected``, in words (see the class docstring), else ``None``.
 
         On a ``recovering`` step the text names the rows the state is outside of and the largest ``h``; it is
-        composed when first read (the filter's loop does not pay for a text nobody reads), from what the step
-        recorded."""
+        composed when first read (the filter's loop does not pay for a text nobody reads), from values the step
+        kept (later steps and writes into the result's arrays do not change it)."""
         if self._pending is not None:
-            self._detail, self._pending = _outside_detail(self._float(_H), *self._pending), None
+            self._detail, self._pending = _outside_detail(*self._pending), None
         return self._detail
 
     @detail.setter
     def detail(self, value: str | None) -> None:
         self._detail, self._pending = value, None
-
-    def _float(self, index: int) -> np.ndarray:
-        if self._f is None:
-            _views(self)
-        return self._f[self._sl[index]]
 
     @property
     def size(self) -> tuple[int, int]:
@@ -167,13 +162,12 @@ class FilterResult:
 
 _LAYOUTS: dict[tuple[int, int], tuple[slice, ...]] = {}
 _ZHAT = ROW_FIELDS.index("zhat")
-_H = len(INPUT_FIELDS) + ROW_FIELDS.index("h")
 
 
-def _outside_detail(h: np.ndarray, labels: tuple[str, ...], violated: bytes, more: str | None) -> str:
-    """A recovering step's detail: the rows outside (``violated``, the law's flags as bytes) and the worst h."""
+def _outside_detail(labels: tuple[str, ...], violated: bytes, worst: float, more: str | None) -> str:
+    """A recovering step's detail: the rows outside (``violated``, the law's flags as bytes) and the largest h."""
     names = [labels[i] for i in np.flatnonzero(np.frombuffer(violated, np.bool_)).tolist()]
-    outside = f"recovering: outside the set on rows {names} (by up to {float(h.max()):.3g})"
+    outside = f"recovering: outside the set on rows {names} (by up to {worst:.3g})"
     return outside if not more else f"{outside}; {more}"
 
 
@@ -428,7 +422,11 @@ class SafetyFilter:
         law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
         # NaN or inf in u_nom, A or b reaches z_nom, and in h or hdot reaches phi; a NaN or inf in either makes
         # their dot product NaN or inf (also against a 0): one check covers all, before the backend runs
-        if not math.isfinite(z_nom.dot(law.phi)):
+        try:
+            finite = math.isfinite(z_nom.dot(law.phi))
+        except (ArithmeticError, RuntimeWarning):  # np.seterr(all="raise") or -W error: inf * 0 in the product
+            finite = False
+        if not finite:
             self._refuse_nonfinite(rows)
         solver, u = self._solver, self._u
         t0 = _clock()
@@ -467,10 +465,12 @@ class SafetyFilter:
         if law.any_violated and (status is _OK or status is _CORRECTED):
             status = _RECOVERING
         if status is _RECOVERING and solver.u_min is None and solver.u_max is None:  # composed when read
-            pending = (self.constraints.labels, law.violated.tobytes(), detail)
+            pending = (self.constraints.labels, law.violated.tobytes(), max(rows.h.tolist()), detail)
             detail = None
         elif status is not _OK and status is not _CORRECTED:
             detail = self._detail(status, detail)
+        else:
+            detail = None  # ok and corrected carry none, whatever a backend left there
         if out is None:
             return FilterResult._wrap(self._buf.copy(), self._sl, status, (t1 - t0) * 1e-9, detail, violation,
                                       pending)
@@ -495,8 +495,8 @@ class SafetyFilter:
         on a recovering step the rows the state violates; with input bounds, the rows whose bound is beyond
         their reach (a recovering step that met its rows names only rows out of reach, if any)."""
         if status is _RECOVERING:
-            detail = _outside_detail(self._rows.h, self.constraints.labels, self._kernel.out.violated.tobytes(),
-                                     detail)
+            detail = _outside_detail(self.constraints.labels, self._kernel.out.violated.tobytes(),
+                                     max(self._rows.h.tolist()), detail)
         if detail is None and status is not _RECOVERING:
             detail = f"the backend reported {status.value} without saying why"
         lo, hi = self.input_bounds

@@ -86,3 +86,23 @@ def test_parallel_rows_keep_the_tightest(rng):
     z = np.array([-1.0, -6.0, 0.5, 3.0])
     assert solver.solve(problem(C, np.zeros(4), z, np.ones(4, bool))) == sf.Status.CORRECTED
     assert (C @ solver.u <= z + 1e-12).all()
+
+
+def test_a_corrected_step_of_the_active_set_loop_carries_no_detail():
+    # a first round of (14) over too many nearly parallel rows is a least-squares one (its detail says so);
+    # the round that then meets every row is corrected, and the earlier round's text must not stay behind
+    box = sf.CartesianBox(lower=[-0.1] * 3, upper=[0.1] * 3, gamma=-10.0)
+    rng = np.random.default_rng(5)
+    normals = np.array([np.array([1.0, 0, 0]) + 1e-7 * rng.normal(size=3) for _ in range(3)]
+                       + [[1, 1e-10, 0], [1, 0, 1e-12]])
+    planes = sf.HalfSpace(normals, [0.1, 0.1, 0.1000001, 0.1, 0.1], gamma=-10.0, name="par")
+    filt = sf.SafetyFilter(sf.ConstraintSet([box, planes]), sf.make_law("discrete", dt=1e-3))
+    state = sf.CartesianState([0.0990723869579114, -0.08303774082280141, -0.09929623299708101],
+                              velocity=[0.3600229060787783, 0.3348263938196334, -0.22937275792269757])
+    u_nom = np.array([623.4463619281919, -3670.810733554241, 876.1876323106545, -3111.509279837468,
+                      -3072.118324547273, 1951.5267824071536])
+    res = filt.step(state, u_nom)
+    assert res.status is sf.Status.CORRECTED and res.detail is None
+    rows = filt.constraints.evaluate_state(filt.system, state)
+    assert ((rows.A @ res.u + rows.b - res.zhat)[res.active] <= 1e-6).all()
+

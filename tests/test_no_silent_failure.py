@@ -131,13 +131,18 @@ def test_a_recovering_detail_is_the_results_own_after_copies_and_later_steps():
     outside = sf.CartesianState([0.705, 0.2, -0.4], velocity=[0.1, 0, 0])
     res = filt.step(outside, np.zeros(6))
     assert res.status is sf.Status.RECOVERING
-    copies = [res.copy(), pickle.loads(pickle.dumps(res)), copy.deepcopy(res)]
+    copies = [res.copy(), pickle.loads(pickle.dumps(res)), copy.deepcopy(res), copy.copy(res)]
     for _ in range(3):
         filt.step(sf.CartesianState([0.6, 0.39, -0.36]), np.zeros(6))
+    res.h[:] = -5.0  # the caller's arrays: writing them does not rewrite what the step said
     assert res.detail == "recovering: outside the set on rows ['box.x_max'] (by up to 0.005)"
-    assert [c.detail for c in copies] == [res.detail] * 3
+    assert [c.detail for c in copies] == [res.detail] * 4
     out = filt.new_result()
     assert filt.step(outside, np.zeros(6), out=out).detail == res.detail
+    shallow = copy.copy(out)  # shares out's arrays, which the next step overwrites
+    deeper = sf.CartesianState([0.72, 0.2, -0.4], velocity=[0.1, 0, 0])
+    assert filt.step(deeper, np.zeros(6), out=out).status is sf.Status.RECOVERING
+    assert shallow.detail == res.detail and "0.02" in out.detail
     assert filt.step(sf.CartesianState([0.6, 0.2, -0.4]), np.zeros(6), out=out).detail is None
     res.detail = "set by the caller"
     assert res.detail == "set by the caller"
@@ -318,6 +323,18 @@ def test_ok_or_corrected_means_the_returned_command_meets_its_rows(sample, expon
         assert res.detail
 
 
+@pytest.mark.parametrize("mode", ["raise", "warn"])
+def test_non_finite_rows_are_a_state_error_under_strict_floating_point_too(mode):
+    # an angular velocity of 1e160 makes the cone's curvature overflow; with np.seterr(all="raise") the
+    # finiteness check's product (inf * 0) must not escape as a FloatingPointError
+    box = sf.CartesianBox(lower=[-0.1] * 3, upper=[0.1] * 3, gamma=-10.0)
+    cone = sf.OrientationCone(axis=[0, 1, 0], reference=[0, 1, 0], max_angle=0.15, gamma=-12.0)
+    filt = sf.SafetyFilter([box, cone], law=sf.make_law("conventional", dt=1e-3))
+    state = sf.CartesianState([0.05, 0, 0], velocity=[0.1, 0, 0], angular_velocity=[1e160, 0, 1e160])
+    with np.errstate(all=mode), pytest.raises(sf.StateError, match=r"cone\.angle"):
+        filt.step(state, np.array([1.0, 0, 0, 0, 0, 0]))
+
+
 def test_a_slow_backend_is_only_slow():
     state = sf.CartesianState([0.69, 0.2, -0.4], velocity=[0.8, 0, 0])
     res = sf.SafetyFilter(paper_exp(), backend=Faulty("slow")).step(state, np.zeros(6))
@@ -326,7 +343,7 @@ def test_a_slow_backend_is_only_slow():
     np.testing.assert_array_equal(res.u, ref.u)
 
 
-SOLVER_FAULTS = ("raises", "nan", "inf", "list", "short", "column", "violating", "outside-bounds")
+SOLVER_FAULTS = ("raises", "nan", "inf", "list", "short", "one", "column", "violating", "outside-bounds")
 
 
 def inject(monkeypatch, fault: str, soft: bool = False):
@@ -348,6 +365,8 @@ def inject(monkeypatch, fault: str, soft: bool = False):
             return x.tolist()
         elif fault == "short":
             return x[:-1]
+        elif fault == "one":
+            return x[:1]  # numpy would stretch it over every input
         elif fault == "column":
             return x.reshape(-1, 1)
         elif fault == "violating":
@@ -383,6 +402,19 @@ def test_any_solver_fault_gives_a_finite_command_within_the_bounds(monkeypatch, 
             held = res.active & (res.h <= 1e-9)  # recovering: the violated rows may miss (strict priority)
             checked = held if res.status == sf.Status.RECOVERING else res.active
             assert ((rows.A @ res.u + rows.b - res.zhat)[checked] <= 1e-6).all()
+
+
+@pytest.mark.parametrize("bounded", [False, True])
+@pytest.mark.parametrize("fault", ["list", "short", "one", "column"])
+def test_a_solution_of_the_wrong_shape_falls_back(monkeypatch, fault, bounded):
+    # an x of shape (1,) would be stretched over every input by u = u_nom + x: never a command
+    state, u_nom = binding_state()
+    with monkeypatch.context() as mp:
+        inject(mp, fault)
+        bounds = {"u_min": -30.0, "u_max": 30.0} if bounded else {}
+        res = sf.SafetyFilter(paper_exp(), backend=sf.QPBackend(**bounds)).step(state, u_nom)
+    assert res.status is sf.Status.FALLBACK and "not a" in res.detail
+    assert np.isfinite(res.u).all()
 
 
 def infeasible_case():

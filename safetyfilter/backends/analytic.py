@@ -160,6 +160,7 @@ class _BoundAnalytic(BoundBackend):
         for _ in range(MAX_ROUNDS):
             K |= crossed
             np.copyto(tgt, bound, where=crossed)
+            self.detail = None  # each round's (14) says its own verdict (callers enter with None)
             du, status = self._eq14(A, z0, K, tgt)
             crossed = self._crossed(A, z0, du, K, bound)
             if crossed is None:

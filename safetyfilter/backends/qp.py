@@ -501,6 +501,8 @@ class _BoundQP(BoundBackend):
         largest ``A u + b - bound`` over the rows, measured on the command itself; NaN if ``x`` has NaN."""
         sx = sum(x.tolist())  # (a malformed x fails here; NaN or inf in x shows in the sum)
         u, t = self.u, self._t
+        if x.shape != u.shape:  # (np.add would stretch an x of shape (1,) over every input)
+            raise ValueError("not a solution of this size")
         np.add(problem.u_nom, x, u)
         if sx - sx != 0.0:
             return math.nan
