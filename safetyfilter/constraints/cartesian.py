@@ -183,12 +183,32 @@ class HalfSpace(LinearPositionConstraint):
 
 
 class Sphere(Constraint):
-    """Distance to centres: keep inside (``|p - c| <= r``) or outside (``|p - c| >= r``).
+    """Distance to centres: keep inside (``|p - c| <= r``) or outside (``|p - c| >= r``); ``h`` in metres.
 
     With ``delta = p - c``, ``rho = |delta|``, ``n = delta / rho`` and ``s = +1`` (``keep="in"``) or ``-1``
-    (``keep="out"``): ``h = s (rho - r)``, ``hdot = s n . v``, gradient ``s [n, 0]`` and curvature
-    ``c = s (|v|^2 - (n . v)^2) / rho``. At the centre (``rho -> 0``) the gradient is undefined; the row is then
-    far inside (keep-in) or deep in violation (keep-out) and its gradient and curvature are set to zero.
+    (``keep="out"``), the row is ``h = s (f(rho) - r)`` with ``f(rho) = rho`` (the signed distance to the
+    surface) wherever ``rho >= z``, ``z`` the radius of a zone around the centre:
+
+    - **keep in**: ``z = center_zone`` (default ``r / 2``) and, inside the zone, ``f(rho) = (rho^2 + z^2) / (2 z)``
+      (value and slope continuous at ``rho = z``; at the centre ``h = z / 2 - r``). The distance is not
+      differentiable at the centre: its curvature ``(|v|^2 - (n . v)^2) / rho`` grows without bound on a path
+      that passes near it (a frame 0.1 mm from it at 1 m/s has 1e4 m/s^2), which the laws' one-step model
+      turns into corrections of any size far inside the set. In the zone ``f`` is smooth in ``p`` (``rho^2``
+      is): gradient ``delta / z``, curvature ``|v|^2 / z``, so the curvature is below ``|v|^2 / z``
+      everywhere. Outside the zone (every point within ``r - z`` of the surface) the row is the distance
+      exactly and ``gamma`` is the braking along the normal. A straight pass through the zone at a speed
+      ``V`` with ``V^2 <= 2 |gamma| (r - z)`` is never corrected inside the zone (``Phi`` only grows along it
+      after the closest approach and is at most ``z - r + V^2 / (2 |gamma|) <= 0`` where it leaves it); it
+      brakes where the distance would. Faster passes cannot stop inside the sphere after the centre anyway
+      (a frame moving towards the centre has ``hdot < 0`` and ``Phi = h``: no row sees the far side), and in
+      the zone the small gradient asks for large corrections; give the actuators' bounds to the backend.
+    - **keep out**: ``z = 0``, the distance everywhere. Its curvature ``-(|v|^2 - (n . v)^2) / rho`` is
+      never positive (passing the centre only lowers ``h``) and the centre is deep in violation. At the centre
+      itself (``rho <= 1e-12``) ``n`` is taken along the velocity (the exact one-sided rate ``hdot = -|v|``,
+      curvature 0) or, at rest, along world x: the gradient is never zero, so recovery has a direction.
+
+    Rates: ``hdot = s f'(rho) n . v``, gradient ``s f'(rho) [n, 0]`` (``f' = rho / z`` in the zone, 1
+    outside), curvature ``s (f'' (n . v)^2 + f' (|v|^2 - (n . v)^2) / rho)`` (in the zone ``s |v|^2 / z``).
     ``center`` is (3,) or (m, 3), ``radius`` scalar or (m,).
 
     Parameters
@@ -198,19 +218,23 @@ class Sphere(Constraint):
     radius : float or array_like
         The radii (> 0), scalar or (m,).
     gamma : float or array_like
-        The braking each row may count on (< 0, m/s^2), scalar or (m,).
+        The braking each row may count on (< 0, m/s^2 along the normal), scalar or (m,).
     keep : str
         ``"in"`` (stay inside every sphere) or ``"out"`` (stay outside).
     name : str
         The prefix of the rows' labels.
+    center_zone : float or array_like, optional
+        ``z``, the radius of the zone around each centre where the keep-in row is made smooth, in
+        ``(0, r / 2]`` metres, scalar or (m,); default ``r / 2``. Only with ``keep="in"``.
 
     Raises
     ------
     ValueError
-        ``keep`` not ``"in"``/``"out"``, shapes that do not match, a radius <= 0, NaN or inf, or a bad ``gamma``.
+        ``keep`` not ``"in"``/``"out"``, shapes that do not match, a radius <= 0, NaN or inf, a bad ``gamma``,
+        a ``center_zone`` outside ``(0, r / 2]`` or given with ``keep="out"``.
     """
 
-    def __init__(self, center, radius, gamma, keep: str = "in", name: str = "sphere"):
+    def __init__(self, center, radius, gamma, keep: str = "in", name: str = "sphere", center_zone=None):
         if keep not in ("in", "out"):
             raise ConfigurationError(f"{name}: keep must be 'in' or 'out', got {keep!r}")
         C = as_matrix(center, f"{name}: center", 3)
@@ -220,28 +244,82 @@ class Sphere(Constraint):
         r = np.broadcast_to(r, (C.shape[0],)).copy()
         if (r <= 0).any():
             raise ConfigurationError(f"{name}: radius must be > 0, got {r.tolist()}")
-        self.center, self.radius, self.keep = C, r, keep
+        if keep == "in":
+            if center_zone is None:
+                zone = 0.5 * r
+            else:
+                zone = as_vector(center_zone, f"{name}: center_zone")
+                if zone.shape[0] not in (1, C.shape[0]):
+                    raise ConfigurationError(f"{name}: center_zone must be a scalar or have shape ({C.shape[0]},), "
+                                             f"got {zone.shape}")
+                zone = np.broadcast_to(zone, (C.shape[0],)).copy()
+                if not ((zone > 0) & (zone <= 0.5 * r)).all():
+                    raise ConfigurationError(f"{name}: center_zone must be in (0, radius / 2] = (0, "
+                                             f"{(0.5 * r).tolist()}] m, got {zone.tolist()}")
+        else:
+            if center_zone is not None:
+                raise ConfigurationError(f"{name}: center_zone applies to keep='in' only (a keep-out row is the "
+                                         f"distance everywhere; its centre is deep in violation), got {center_zone!r}")
+            zone = np.zeros(C.shape[0])
+        self.center, self.radius, self.keep, self.center_zone = C, r, keep, zone
         self._sign = 1.0 if keep == "in" else -1.0
+        self._zone_div = np.where(zone > 0, zone, 1.0)  # z where there is a zone (no division by 0 for keep-out)
         labels = [keep] if C.shape[0] == 1 else [f"{keep}{i}" for i in range(C.shape[0])]
         super().__init__(C.shape[0], gamma, 2, labels, name)
+
+    def profile(self, rho):
+        """``f(rho)`` of the rows, ``h = s (f(rho) - r)``: the distance ``rho`` outside the centre zone,
+        ``(rho^2 + z^2) / (2 z)`` inside it (keep-in only; keep-out rows have no zone).
+
+        The one place where ``h`` is computed from the distances (:meth:`evaluate` and :meth:`values_along`
+        both call it).
+
+        Parameters
+        ----------
+        rho : numpy.ndarray
+            Distances to the centres (..., m), metres.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``f(rho)``, the shape of ``rho``, metres.
+        """
+        rho = np.asarray(rho, dtype=float)
+        z = self.center_zone
+        return np.where(rho < z, (rho * rho + z * z) / (2.0 * self._zone_div), rho)
 
     def evaluate(self, kin, h, hdot, G, c) -> None:
         s = self._sign
         delta = kin.position - self.center
         rho = np.sqrt(np.einsum("ij,ij->i", delta, delta))
+        v = kin.twist[:3]
+        vv = float(v @ v)
+        f = self.profile(rho)
+        np.multiply(f - self.radius, s, out=h)
+        G[:, 3:] = 0.0
+        if self.keep == "in":
+            # f' n = delta / max(rho, z): the zone's gradient delta / z, the distance's n outside (rho >= z > 0)
+            inv = 1.0 / np.maximum(rho, self.center_zone)
+            np.multiply(delta, inv[:, None], out=G[:, :3])
+            nv = G[:, :3] @ v  # f' n . v
+            hdot[:] = nv
+            # zone: f'' (n.v)^2 + f' (|v|^2 - (n.v)^2) / rho = |v|^2 / z; outside: (|v|^2 - (n.v)^2) / rho
+            outside = rho >= self.center_zone
+            np.multiply(vv - np.where(outside, nv * nv, 0.0), inv, out=c)
+            return
         safe = rho > 1e-12
         inv = np.divide(1.0, rho, out=np.zeros_like(rho), where=safe)
         n = delta * inv[:, None]
-        v = kin.twist[:3]
+        if not safe.all():  # at a centre: along the velocity (the one-sided rate), at rest along world x
+            speed = np.sqrt(vv)
+            n[~safe] = v / speed if speed > 0.0 else np.array([1.0, 0.0, 0.0])
         nv = n @ v
-        np.multiply(rho - self.radius, s, out=h)
         np.multiply(nv, s, out=hdot)
         np.multiply(n, s, out=G[:, :3])
-        G[:, 3:] = 0.0
-        np.multiply((v @ v - nv * nv) * inv, s, out=c)
+        np.multiply((vv - nv * nv) * inv, s, out=c)
 
     def values_along(self, positions, quaternions) -> np.ndarray:
-        """``h = s (|p - c| - r)`` at every pose, for every centre at once (see
+        """``h = s (f(|p - c|) - r)`` at every pose, for every centre at once (see :meth:`profile` and
         :meth:`~safetyfilter.Constraint.values_along`).
 
         Parameters
@@ -263,4 +341,4 @@ class Sphere(Constraint):
         """
         P, _ = as_poses(positions, quaternions)
         rho = np.linalg.norm(P[:, None, :] - self.center[None], axis=2)
-        return self._sign * (rho - self.radius)
+        return self._sign * (self.profile(rho) - self.radius)
