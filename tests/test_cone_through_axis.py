@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 import safetyfilter as sf
 from safetyfilter.constraints.batch import h_along
 from safetyfilter.control import Nominal, PerfectTracking, ZeroWrench
-from safetyfilter.metrics import trajectory_penetration_bound
+from safetyfilter.metrics import penetration_bound, trajectory_penetration_bound
 from safetyfilter.rotations import quat_exp, quat_multiply, quat_to_matrix
 from safetyfilter.scenarios import Scenario
 
@@ -121,3 +121,51 @@ def test_batch_rows_match_per_pose_rows_on_and_near_the_axis(through_axis, rng):
     np.testing.assert_allclose(h_along(sf.ConstraintSet([cone]), P, Q), expect, atol=1e-12)
     if through_axis:  # the far row is the near one mirrored about -max_angle + z
         np.testing.assert_allclose(expect[:, 1], -expect[:, 0] - 2 * cone.max_angle + 2 * cone.axis_zone, atol=1e-15)
+
+
+class Coast(Nominal):
+    """No nominal acceleration: the start's spin carries the body axis through the cone's axis."""
+
+    def command(self, t, state, wrench, out):
+        out[:] = 0.0
+        return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("law_name", "rate"), [("conventional", 12.0), ("conventional", 15.0), ("reduced", 12.0),
+                                                ("reduced", 15.0), ("discrete", 12.0)])
+@settings(max_examples=12, deadline=None)
+@given(depth=st.one_of(st.just(5.0 / 9.0), st.floats(0.05, 0.999)), tilt_dir=st.floats(0.0, 2 * np.pi),
+       miss=st.one_of(st.just(0.0), st.floats(0.0, 0.25)), backend=st.sampled_from(BACKENDS))
+def test_spins_started_outside_the_kernel_overshoot_by_the_phi_they_leave_the_zone_with(law_name, rate, depth,
+                                                                                       tilt_dir, miss, backend):
+    """Issue 20 item 5: a 9 degree cone (gamma -12) spun through its axis at 12 or 15 rad/s from inside it.
+    Such a start is far outside the far row's kernel (stopping at 12 rad/s^2 takes rate^2 / 24 rad), so the
+    Euler bound from a kernel start does not apply. What holds: in the zone the near row's Phi becomes
+    positive; the conventional law (13) brakes an active row at exactly gamma and never lowers a positive
+    Phi, so the overshoot is at most the near row's Phi where the spin leaves the zone after the axis, plus
+    the Euler bound of the steps from there (the reduction and the discrete law brake harder and stay well
+    below it). Measured: conventional 2.29 deg from 5 deg at 12 rad/s about world z (ratio to the bound
+    about 0.98 in the worst cases), reduced 0.001 deg, discrete 0."""
+    max_angle = np.deg2rad(9.0)
+    cone = sf.OrientationCone([0, 1, 0], REFERENCE, max_angle, gamma=-12.0)
+    alpha0 = depth * max_angle
+    u = np.array([np.cos(tilt_dir), 0.0, np.sin(tilt_dir)])
+    q = quat_exp(u * alpha0)
+    y = quat_to_matrix(q) @ REFERENCE
+    w_dir = np.cos(miss * np.pi / 2) * -u + np.sin(miss * np.pi / 2) * np.cross(y, -u)
+    x0 = sf.CartesianState([0.0, 0.0, 0.0], q, [0.0, 0.0, 0.0], rate * w_dir / np.linalg.norm(w_dir))
+    law = sf.make_law(law_name, dt=T)
+    assert cone_rows_phi(law, cone, x0)[1] > 0  # outside the far row's kernel
+    sc = Scenario(name="cone-spin", description="a fast spin through the cone's axis", dt=T, duration=0.6,
+                  system=sf.CartesianSystem(T), constraints=[cone], initial_state=x0, nominal=Coast(),
+                  wrench=ZeroWrench(), plant=PerfectTracking())
+    tr = sf.simulate(sc, law, backend)
+    alpha = np.array([cone.angle(quat_to_matrix(q)) for q in tr.desired["quaternion"]])
+    closest = int(np.argmin(alpha[: int(3 * alpha0 / (rate * T)) + 5]))
+    leave = np.flatnonzero((np.arange(alpha.size) > closest) & (alpha >= cone.axis_zone))[0]
+    after = slice(leave, None)
+    bound = max(float(tr.phi[leave, 0]), 0.0) + float(
+        penetration_bound(tr.h[after], tr.hdot[after], tr.z[after], tr.gamma, T, tr.b[after])[0])
+    overshoot = float(alpha.max() - max_angle)
+    assert overshoot <= bound + 1e-12, (np.rad2deg(overshoot), np.rad2deg(bound))

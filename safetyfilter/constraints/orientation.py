@@ -75,11 +75,15 @@ class OrientationCone(Constraint):
     zone the gradient ``f'(alpha) = alpha / z`` is small and the curvature about ``|w|^2 / z``, so the laws'
     correction (the curvature over the gradient) is large; they mostly stop the spin within the zone, but with
     ``T |w|`` above about ``z / 5`` the corrections can overshoot, reverse the spin and grow from step to step
-    (with unbounded inputs the run diverges). Give the actuators' bounds to the backend. (iv) ``alpha = pi``
-    (deep violation, ``s < 1e-9``): every rotation across ``r`` turns the axis back in, and the rows take a
-    fixed one, ``n = r x e_k / |r x e_k|`` with ``e_k`` the world axis least aligned with ``r`` (one-sided: at
-    ``pi`` the angle is at its maximum), so recovery from ``pi`` has a direction. At the axis (inside the zone)
-    gradient and curvature are exact.
+    (with unbounded inputs the run diverges). Give the actuators' bounds to the backend. What bounds such a
+    start's overshoot (tested at 12 and 15 rad/s for ``conventional`` and ``reduced``, at 12 for ``discrete``):
+    the near row's ``Phi`` at the step where the spin leaves the zone after the axis, plus the Euler bound of the
+    steps from there; the conventional law (13) brakes at exactly ``gamma`` and keeps that ``Phi`` (2.3 degrees
+    on a 9 degree cone from 5 degrees at 12 rad/s), the other laws brake harder and stay far below it.
+    (iv) ``alpha = pi`` (deep violation, ``s < 1e-9``): every rotation across ``r`` turns the axis back in, and
+    the rows take a fixed one, ``n = r x e_k / |r x e_k|`` with ``e_k`` the world axis least aligned with ``r``
+    (one-sided: at ``pi`` the angle is at its maximum), so recovery from ``pi`` has a direction. At the axis
+    (inside the zone) gradient and curvature are exact.
 
     Parameters
     ----------
