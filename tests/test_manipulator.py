@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import safetyfilter as sf
 from safetyfilter.rotations import quat_to_matrix
@@ -291,3 +293,24 @@ def test_validate_state(robot):
         robot.step(robot.state(), np.zeros(6))
     with pytest.raises(ValueError, match="dt"):
         sf.Manipulator(robot.model, robot.frame).step(robot.state(), np.zeros(7))
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), speed=st.floats(0.1, 2.0))
+def test_task_rows_stay_the_true_derivatives_near_singular_poses(robot, seed, speed):
+    """Issue 20 item 1's audit: near the Panda's singular poses (the arm stretched, q2 = 0 and q4 at its limit,
+    the wrist near q6 = 0: smallest singular value of J below the nominal's 0.05 singular region) every task
+    row's A = G J and drift b = G Jdot v + c are the first and second derivatives of h along the joint motion
+    (central differences): a singular J loses rank but stays bounded, and so does b (at most |v|^2 times the
+    second derivatives of the kinematics and of h), so no curvature term grows there."""
+    rng = np.random.default_rng(seed)
+    q = np.zeros(robot.nq)
+    q[[0, 2, 4, 6]] = rng.uniform(-2.5, 2.5, 4)
+    q[1] = rng.uniform(-0.05, 0.05)
+    q[3] = robot.position_upper[3] - rng.uniform(0.0, 0.05)
+    q[5] = rng.uniform(0.0, 0.1)
+    assert np.linalg.svd(robot.frame_jacobian(q), compute_uv=False).min() < 0.05
+    v = rng.normal(size=robot.nv) * speed
+    a = rng.normal(size=robot.nv) * 2.0
+    for name in sorted(CONSTRAINTS):
+        assert_rows_match_fd(robot, sf.ConstraintSet([CONSTRAINTS[name]()]), q, v, a, delta=1e-5, tol=1e-4)
