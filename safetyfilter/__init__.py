@@ -41,7 +41,7 @@ from .constraints import (
     Sphere,
     joint_limits,
 )
-from .errors import ConfigurationError, SafetyFilterError, SolverNotInstalledError, StateError
+from .errors import ConfigurationError, SafetyFilterError, SolverNotInstalledError, StateError, StoreError
 from .filter import FilterResult, SafetyFilter
 from .laws import ChatteringReduction, DiscreteCBF, DiscreteInvarianceLaw, ExponentialCBF, InvarianceLaw, make_law
 from .problem import Status
@@ -121,6 +121,7 @@ __all__ = [
     "Sphere",
     "StateError",
     "Status",
+    "StoreError",
     "backend",
     "braking_capacity",
     "joint_limits",

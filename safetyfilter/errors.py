@@ -11,7 +11,10 @@ Each one also derives from the built-in type the library raised before (``ValueE
   (wrong shape, not numbers, NaN or inf, or values whose products overflow); the message names the rows or
   the input at fault;
 - :class:`SolverNotInstalledError` (also ``ImportError``): a known solver whose Python package is missing;
-  the message names the pip extra that installs it.
+  the message names the pip extra that installs it;
+- :class:`StoreError` (also ``ValueError``): a results store of ``safetyfilter sweep`` that cannot be used: not
+  a results store, damaged (truncated, fails SQLite's integrity check, a row that does not parse), of another
+  schema version, holding another grid, or a write to it that failed (a full disk); the message names the path.
 """
 
 from __future__ import annotations
@@ -31,6 +34,30 @@ class StateError(SafetyFilterError, ValueError):
 
 class SolverNotInstalledError(SafetyFilterError, ImportError):
     """A known solver whose package is not installed (also an ``ImportError``); the message names the pip extra."""
+
+
+class StoreError(SafetyFilterError, ValueError):
+    """A results store that cannot be read or written (also a ``ValueError``); the message names its path.
+
+    Attributes
+    ----------
+    path : str
+        The store's file.
+    """
+
+    def __init__(self, path, message: str) -> None:
+        super().__init__(f"results store {path}: {message}")
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (_store_error, (self.path, str(self)))
+
+
+def _store_error(path: str, text: str) -> StoreError:
+    err = StoreError.__new__(StoreError)
+    Exception.__init__(err, text)
+    err.path = path
+    return err
 
 
 def check_options(given, valid, what: str) -> None:

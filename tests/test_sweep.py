@@ -157,7 +157,7 @@ def test_load_results_refuses_a_missing_or_foreign_file(tmp_path):
     with pytest.raises(ValueError, match="without the tables of a results store"):
         sf.load_results(other)
     (tmp_path / "text.sqlite").write_text("not a database at all, not at all" * 10)
-    with pytest.raises(ValueError, match="not a SQLite results store"):
+    with pytest.raises(sf.StoreError, match=r"text\.sqlite: not a SQLite file"):
         sf.load_results(tmp_path / "text.sqlite")
 
 
@@ -177,7 +177,7 @@ def test_sweep_is_reproducible_and_resume_runs_only_the_missing(tmp_path, capsys
     capsys.readouterr()
     # a store is added to only with --resume; resume with more episodes runs only the new seeds
     assert sweep(*grid, "--store", a) == 2
-    assert "already holds 4 runs: pass --resume" in capsys.readouterr().err
+    assert "already holds this grid (4 of its 4 runs stored): pass --resume" in capsys.readouterr().err
     grid3 = [*FAST, "--param", "n=2,4", "--episodes", "3", "--seed", "7"]
     assert sweep(*grid3, "--store", a, "--resume") == 0
     assert "2 runs done (2 ok, 0 failed, 0 lost), 4 already in the store, of 6" in capsys.readouterr().err

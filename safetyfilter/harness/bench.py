@@ -537,16 +537,20 @@ def schema_csv(rows: Sequence[dict]) -> str:
 
 def write_outputs(rows: Sequence[dict], head: dict, out_dir: str | Path, name: str) -> list[Path]:
     """``<name>.md`` (with the header and the legend), ``<name>.csv``, ``<name>.columns.csv`` (the CSV's
-    schema: column, unit, meaning) and ``<name>.json`` (header, schema and rows) in ``out_dir``."""
+    schema: column, unit, meaning) and ``<name>.json`` (header, schema and rows) in ``out_dir``; each file is
+    written whole or not at all (``safetyfilter.harness.files.write_atomic``): an ``OSError`` (a full disk)
+    leaves no partial file."""
+    from .files import write_atomic
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for fmt, ext in (("markdown", "md"), ("csv", "csv"), ("json", "json")):
         path = out / f"{name}.{ext}"
-        path.write_text(render(rows, head, fmt, title=f"safetyfilter bench: {name}"))
+        write_atomic(path, render(rows, head, fmt, title=f"safetyfilter bench: {name}"))
         paths.append(path)
     path = out / f"{name}.columns.csv"
-    path.write_text(schema_csv(rows))
+    write_atomic(path, schema_csv(rows))
     paths.insert(2, path)
     return paths
 

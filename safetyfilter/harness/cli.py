@@ -260,7 +260,13 @@ def _bench(args) -> int:
         head["jobs"] = f"the Dask cluster at {args.scheduler}"
     print(bench.render(rows, head, args.format, per_episode=args.per_episode), end="")
     if args.out:
-        paths = bench.write_outputs(rows, head, args.out, stem)
+        try:
+            paths = bench.write_outputs(rows, head, args.out, stem)
+        except OSError as exc:  # each file is whole or absent (written to a temporary file, then renamed)
+            print(f"safetyfilter bench: cannot write the outputs into {args.out} ({exc.strerror or exc}: "
+                  f"{exc.filename or args.out}); no partial file is left, the table above is complete",
+                  file=sys.stderr)
+            return 1
         if args.plots:
             paths += bench.plot_scenarios(runnable, laws, backends, args.out, jobs, args.seed, duration)
         print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr)

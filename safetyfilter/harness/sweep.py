@@ -487,7 +487,8 @@ class Summary:
     total : int
         Runs in the grid.
     skipped : int
-        Runs already in the store.
+        Runs already in the store (also a run whose ``failed`` or ``lost`` result found an ``ok`` row of it,
+        stored meanwhile by another sweep, and kept that).
     ok : int
         Runs done now with status ``ok``.
     failed : int
@@ -578,6 +579,8 @@ def run_sweep(runs: Sequence[Run], store: ResultStore, executor, retry_failed: b
     safetyfilter.harness.executor.NoWorkersError
         From the executor (the runs finished before it are stored); so does any exception of the executor or
         the store other than ``KeyboardInterrupt``.
+    safetyfilter.StoreError
+        A run could not be stored (e.g. a full disk); the runs stored before it are kept.
     """
     todo = pending(runs, store, retry_failed)
     summary = Summary(total=len(runs), skipped=len(runs) - len(todo))
@@ -586,12 +589,15 @@ def run_sweep(runs: Sequence[Run], store: ResultStore, executor, retry_failed: b
             run = todo[outcome.index]
             if outcome.ok:
                 res = outcome.value
-                store.put(run.key, run.identity(), res["status"], res["error"], res["metrics"], res["wall_s"])
-                summary.ok += res["status"] == "ok"
-                summary.failed += res["status"] == "failed"
-            else:
-                store.put(run.key, run.identity(), "lost", outcome.error)
+                if store.put(run.key, run.identity(), res["status"], res["error"], res["metrics"], res["wall_s"]):
+                    summary.ok += res["status"] == "ok"
+                    summary.failed += res["status"] == "failed"
+                else:  # an ok row of this run (another sweep's) is kept
+                    summary.skipped += 1
+            elif store.put(run.key, run.identity(), "lost", outcome.error):
                 summary.lost += 1
+            else:
+                summary.skipped += 1
             if progress:
                 progress(summary)
     except KeyboardInterrupt:

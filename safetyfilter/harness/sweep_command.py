@@ -61,9 +61,10 @@ def main(args) -> int:
     ``ok``, 1 when one failed or was lost (or the cluster lost every worker), 2 on bad arguments, 130 on
     Ctrl-C."""
     from ..backends.registry import backend as make_backend
+    from ..errors import StoreError
     from ..laws import LAW_NAMES
     from . import preflight, report, scenarios
-    from .store import ResultStore, export
+    from .store import ResultStore
     from .sweep import expand, progress_bar, resolve_params, run_sweep, summary_columns, table_rows, validate
 
     # everything the sweep needs is checked before the first run
@@ -90,11 +91,9 @@ def main(args) -> int:
                 raise ValueError("--param, --law, --backend and --resume need --scenario")
             if not store_path.is_file():
                 raise ValueError(f"--store {store_path}: no results store there to export")
-            with ResultStore(store_path) as store:
+            with ResultStore(store_path, readonly=True) as store:
                 rows = store.rows()
-            for path in args.export:
-                print(f"wrote {export(rows, path)}", file=sys.stderr)
-            return 0
+            return _export(rows, args.export)
         known = scenarios.names()
         for s in args.scenario:
             if s not in known:
@@ -123,17 +122,20 @@ def main(args) -> int:
         params = resolve_params(specs, scen, laws, backends)
         runs = expand(scen, laws, backends, params, args.seed, args.episodes)
         validate(runs)
-        if store_path.exists() and not args.resume:
-            with ResultStore(store_path) as store:
-                held = len(store)
-            if held:
-                raise ValueError(f"--store {store_path} already holds {held} runs: pass --resume to add to it, "
-                                 "or choose another --store")
-        preflight.writable_file(store_path, "--store", parents=True)
+        if store_path.is_dir():
+            raise ValueError(f"--store {store_path}: is a directory, give a file name")
+        if not store_path.exists():  # an existing one is checked by opening it
+            preflight.writable_dir(store_path.parent, "--store")
         from .executor import Executor, NoWorkersError
 
         executor = Executor(args.jobs, args.scheduler)  # checks the address (connects only when entered)
+        # a damaged store, another file, another grid without --resume: refused, the file untouched
         store = ResultStore(store_path)
+        try:
+            store.claim([r.key for r in runs], resume=args.resume)  # atomic: one sweep claims a fresh store
+        except StoreError:
+            store.close()  # never removed here: the sweep that claimed it may be writing it
+            raise
     except (ValueError, TypeError, ImportError) as exc:
         return _fail(str(exc))
 
@@ -162,9 +164,19 @@ def main(args) -> int:
         except KeyboardInterrupt:  # during the cluster's start or stop
             summary = summary or _interrupted(runs, store)
             summary.interrupted = True
-        except (OSError, NoWorkersError) as exc:
-            print(f"safetyfilter: {exc}; the finished runs are in {store_path} (--resume runs the rest)",
-                  file=sys.stderr)
+        except (OSError, NoWorkersError, StoreError) as exc:
+            try:
+                stored = len(store)
+            except StoreError:
+                stored = None
+            if stored == 0 and _discard(store):
+                print(f"safetyfilter: {exc}; no run was stored: {store_path}, which this sweep created, is "
+                      "removed", file=sys.stderr)
+            elif isinstance(exc, StoreError):
+                print(f"safetyfilter: {exc} ({stored} runs stored; --resume runs the rest)", file=sys.stderr)
+            else:
+                print(f"safetyfilter: {exc}; the finished runs are in {store_path} ({stored} runs; --resume runs "
+                      "the rest)", file=sys.stderr)
             return 1
         rows = table_rows(store, runs)
         if rows:
@@ -174,20 +186,46 @@ def main(args) -> int:
 
             print(report.render(rows, cols, args.format, header={"store": str(store_path), "runs": summary.line()},
                                 title="safetyfilter sweep", schema=schema()), end="")
-        paths = []
-        if out is not None:
-            everything = store.rows()
-            paths += [export(everything, out / f"{args.name}.csv"), export(everything, out / f"{args.name}.json")]
-        for path in args.export:
-            paths.append(export(store.rows(), path))
-        if paths:
-            print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr)
+        files = ([out / f"{args.name}.csv", out / f"{args.name}.json"] if out is not None else []) + args.export
+        if files and _export(store.rows(), files):
+            print(f"safetyfilter sweep: {summary.line()}; the runs are kept in {store_path}", file=sys.stderr)
+            return 1
         print(f"safetyfilter sweep: {summary.line()}", file=sys.stderr)
         if summary.interrupted:
             return 130
         if any(r["status"] != "ok" for r in rows):  # a failed or lost run of this grid: said, and the status says so
             status = 1
     return status
+
+
+def _export(rows, files) -> int:
+    """Write ``rows`` to each file (each whole or not at all); 0, or 1 after saying which could not be written."""
+    from .store import export
+
+    paths = []
+    for path in files:
+        try:
+            paths.append(export(rows, path))
+        except OSError as exc:
+            if paths:
+                print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr)
+            print(f"safetyfilter: cannot write {path} ({exc.strerror or exc}); nothing of it is left (a file there "
+                  "before is unchanged)", file=sys.stderr)
+            return 1
+    if paths:
+        print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr)
+    return 0
+
+
+def _discard(store) -> bool:
+    """Close ``store``; remove it when this sweep created it and it holds no run (no empty store left behind).
+    Whether it was removed."""
+    remove = store.created and not store.readonly and len(store) == 0
+    store.close()
+    if remove:
+        for part in ("", "-wal", "-shm", "-journal"):
+            Path(f"{store.path}{part}").unlink(missing_ok=True)
+    return remove
 
 
 def _takes_seed(scenario: str) -> bool:
