@@ -37,7 +37,8 @@ def valid_store(tmp_path_factory) -> tuple[bytes, list[dict]]:
     """The bytes of a closed store of 3 runs, and its rows."""
     path = tmp_path_factory.mktemp("valid") / "s.sqlite"
     assert sweep(*GRID, "--param", "n=2,3,4", "--store", str(path)) == 0
-    assert sorted(p.name for p in path.parent.iterdir()) == ["s.sqlite"]  # a single file once closed
+    assert sorted(p.name for p in path.parent.iterdir()) == ["s.sqlite"]  # a single file once closed,
+    assert path.read_bytes()[18:20] == b"\x01\x01"  # in rollback-journal mode (no log needed to read it)
     return path.read_bytes(), sf.load_results(path).to_dict("records")
 
 
@@ -361,3 +362,28 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def test_a_sweep_that_stored_no_run_removes_the_store_it_created(tmp_path, capsys, monkeypatch):
+    def no_room(self, *args, **kwargs):
+        raise sf.StoreError(self.path, "cannot store a run (database or disk is full)")
+
+    monkeypatch.setattr(ResultStore, "put", no_room)
+    assert sweep(*GRID, "--store", str(tmp_path / "s.sqlite")) == 1
+    assert "no run was stored" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_two_writers_on_one_store_keep_it_whole_and_the_last_to_close_leaves_a_single_file(tmp_path, valid_store):
+    path = tmp_path / "s.sqlite"
+    path.write_bytes(valid_store[0])
+    ident = {"scenario": "paper-exp", "law": "reduced", "backend": "analytic", "params": {}, "seed": None}
+    first, second = ResultStore(path), ResultStore(path)
+    second.put("a", ident, "ok", metrics={"switches": 1})
+    second.close()
+    first.put("b", ident, "ok", metrics={"switches": 2})
+    assert len(sf.load_results(path)) == len(valid_store[1]) + 2
+    first.close()
+    rows = sf.load_results(path)
+    assert list(rows["key"])[-2:] == ["a", "b"] and list(rows["switches"])[-2:] == [1, 2]
+    assert path.read_bytes()[18:20] == b"\x01\x01" and sorted(p.name for p in tmp_path.iterdir()) == ["s.sqlite"]

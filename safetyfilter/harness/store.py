@@ -333,8 +333,8 @@ class ResultStore:
         try:
             self._db = sqlite3.connect(_uri(self.path, mode="rw"), uri=True, isolation_level=None,
                                        timeout=BUSY_TIMEOUT, check_same_thread=False)
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: a committed run survives a crash
+            self._db.execute("PRAGMA journal_mode=WAL").fetchall()
+            self._db.execute("PRAGMA synchronous=NORMAL").fetchall()  # WAL + NORMAL: a committed run survives a crash
         except sqlite3.Error as exc:
             if self._db is not None:
                 self._db.close()
@@ -353,15 +353,15 @@ class ResultStore:
 
     def close(self) -> None:
         """Close the file (every run is committed already). A writer first turns the file back into a single
-        file (rollback-journal mode: the write-ahead log checkpointed and removed); when it cannot (another
-        connection has the store open, or no room on the disk), the store stays in WAL mode, still whole."""
+        file (rollback-journal mode: the write-ahead log checkpointed and removed); when it cannot (e.g. no room
+        on the disk, or another connection is reading it), the store stays in WAL mode, still whole."""
         if self._db is None:
             return
         try:
             if not self.readonly:
                 try:
-                    self._db.execute("PRAGMA busy_timeout=200")
-                    self._db.execute("PRAGMA journal_mode=DELETE")
+                    self._db.execute("PRAGMA busy_timeout=200").fetchall()
+                    self._db.execute("PRAGMA journal_mode=DELETE").fetchall()  # applied once the statement ends
                 except sqlite3.Error:
                     pass
         finally:
