@@ -12,9 +12,10 @@ Each one also derives from the built-in type the library raised before (``ValueE
   the input at fault;
 - :class:`SolverNotInstalledError` (also ``ImportError``): a known solver whose Python package is missing;
   the message names the pip extra that installs it;
-- :class:`StoreError` (also ``ValueError``): a results store of ``safetyfilter sweep`` that cannot be used: not
-  a results store, damaged (truncated, fails SQLite's integrity check, a row that does not parse), of another
-  schema version, holding another grid, or a write to it that failed (a full disk); the message names the path.
+- :class:`StoreError` (a :class:`ConfigurationError`, also ``ValueError``): a results store of
+  ``safetyfilter sweep`` that cannot be used: not a results store, damaged (truncated, fails SQLite's
+  integrity check, a row that does not parse), of another schema version, holding another grid, or a write to
+  it that failed (a full disk); the message names the path.
 """
 
 from __future__ import annotations
@@ -36,8 +37,16 @@ class SolverNotInstalledError(SafetyFilterError, ImportError):
     """A known solver whose package is not installed (also an ``ImportError``); the message names the pip extra."""
 
 
-class StoreError(SafetyFilterError, ValueError):
-    """A results store that cannot be read or written (also a ``ValueError``); the message names its path.
+class StoreError(ConfigurationError):
+    """A results store that cannot be read or written (a :class:`ConfigurationError`, so also a ``ValueError``);
+    the message names its path.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The store's file.
+    message : str
+        What is wrong with it; the message is ``"results store <path>: <message>"``.
 
     Attributes
     ----------

@@ -302,10 +302,10 @@ class ResultStore:
     Raises
     ------
     StoreError
-        (``safetyfilter.StoreError``, also a ``ValueError``) the file is not a results store of this
-        :data:`SCHEMA_VERSION` (another SQLite file, another version, an empty file, not SQLite at all), is
-        damaged (truncated, fails ``PRAGMA integrity_check``, a row that does not parse), or cannot be created or
-        opened; the message names the path.
+        (``safetyfilter.StoreError``, a ``safetyfilter.ConfigurationError`` and ``ValueError``) the file is not
+        a results store of this :data:`SCHEMA_VERSION` (another SQLite file, another version, an empty file,
+        not SQLite at all), is damaged (truncated, fails ``PRAGMA integrity_check``, a row that does not parse),
+        or cannot be created or opened; the message names the path.
     FileNotFoundError
         ``readonly`` and the file does not exist.
     """
@@ -558,9 +558,9 @@ def load_results(path: str | Path):
     FileNotFoundError
         ``path`` does not exist (a missing store is not created by reading it).
     StoreError
-        (``safetyfilter.StoreError``, also a ``ValueError``) ``path`` is not a results store of this schema
-        version, or is damaged (empty, truncated, fails ``PRAGMA integrity_check``, a row that does not parse);
-        the message names the path.
+        (``safetyfilter.StoreError``, a ``safetyfilter.ConfigurationError`` and ``ValueError``) ``path`` is not
+        a results store of this schema version, or is damaged (empty, truncated, fails
+        ``PRAGMA integrity_check``, a row that does not parse); the message names the path.
     """
     with ResultStore(path, readonly=True) as store:
         rows = store.rows()
