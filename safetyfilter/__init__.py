@@ -39,6 +39,7 @@ from .constraints import (
     JointVelocityLimits,
     OrientationCone,
     Sphere,
+    check_gradient,
     joint_limits,
 )
 from .errors import ConfigurationError, SafetyFilterError, SolverNotInstalledError, StateError
@@ -123,6 +124,7 @@ __all__ = [
     "Status",
     "backend",
     "braking_capacity",
+    "check_gradient",
     "joint_limits",
     "make_law",
 ]

@@ -42,6 +42,31 @@ def real_array(value, name: str, what: str = "real numbers") -> np.ndarray:
         raise ConfigurationError(f"{name} must be {what}, got {value!r}") from exc
 
 
+def user_array(value, name: str) -> np.ndarray:
+    """What a user's function returned, as a float64 array of any shape: only real numbers are taken.
+
+    Ints and floats of any precision (Python, numpy scalars or arrays, lists of them) are converted; a string or
+    bytes (also one that reads as a number), ``None``, a masked array (its mask would be dropped), and arrays of
+    objects, strings, bools or complex numbers are refused with a :class:`ConfigurationError` naming ``name``
+    (e.g. ``"box: function"``) and what it returned, never converted."""
+    what = None
+    if isinstance(value, (str, bytes, bool, np.bool_)) or value is None:
+        what = f"a {type(value).__name__}"
+    elif isinstance(value, np.ma.MaskedArray):
+        what = "a masked array (its mask would be dropped)"
+    else:
+        try:
+            arr = np.asarray(value)
+        except (TypeError, ValueError) as exc:  # ragged nested sequences
+            raise ConfigurationError(f"{name} returned {value!r}, not real numbers ({exc})") from None
+        if arr.dtype.kind not in "fiu":
+            what = f"an array of dtype {arr.dtype}"
+    if what is not None:
+        raise ConfigurationError(f"{name} returned {what}: {value!r}; it must return real numbers (an int or float "
+                                 "array, or a number)")
+    return np.array(arr, dtype=float)
+
+
 def as_vector(value, name: str, size: int | None = None, *, allow_inf: bool = False,
               error: type[ValueError] = ConfigurationError) -> np.ndarray:
     """Return ``value`` as a float64 1-D array, refusing wrong shapes, complex numbers and NaN (and inf unless

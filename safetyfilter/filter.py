@@ -27,6 +27,7 @@ _clock = time.perf_counter_ns
 _OK, _CORRECTED, _RELAXED, _INACCURATE, _FALLBACK, _RECOVERING = (
     Status.OK, Status.CORRECTED, Status.RELAXED, Status.INACCURATE, Status.FALLBACK, Status.RECOVERING)
 # outputs go positionally (A.dot(x, out)): the out= keyword costs a tenth of a small call
+_PLACEHOLDER_H = -1e6  # a failed row's h for the law: far inside, inactive on every law (see _leave_out)
 INACCURATE_TOL = 1e-6
 """A command that misses the law's bounds by more than this (and the backend's ``check_tol``) is ``inaccurate``."""
 
@@ -415,10 +416,18 @@ class SafetyFilter:
             self._set_u_nom(u_nom)
         if self._validate is not None:
             self._validate(state)
-        rows = self.constraints.evaluate(self._kinematics(state), self._rows)
+        kin, rows, con, failed = self._kinematics(state), self._rows, None, None
+        try:
+            for con, h, hdot, X, y in rows.jobs:
+                con.evaluate(kin, h, hdot, X, y)
+        except Exception as exc:  # a row's error must not leave the robot without a command
+            failed = self._evaluate_rest(kin, con, exc)
+        self.constraints._to_inputs(kin, rows)
         z_nom = self._z_nom
         rows.A.dot(self._u_nom, z_nom)
         z_nom += rows.b
+        if failed is not None:
+            self._leave_out(failed)
         law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
         # NaN or inf in u_nom, A or b reaches z_nom, and in h or hdot reaches phi; a NaN or inf in either makes
         # their dot product NaN or inf (also against a 0): one check covers all, before the backend runs
@@ -428,6 +437,8 @@ class SafetyFilter:
             finite = False
         if not finite:
             self._refuse_nonfinite(rows)
+        if failed is not None:
+            return self._rows_failed(state, failed, out)
         solver, u = self._solver, self._u
         t0 = _clock()
         try:
@@ -477,6 +488,60 @@ class SafetyFilter:
         self._out_bytes[:] = self._bytes  # a memoryview copy: a quarter of an ndarray slice assignment's cost
         out.status, out.solve_time, out._detail, out.violation, out._pending = (status, (t1 - t0) * 1e-9, detail,
                                                                                 violation, pending)
+        return out
+
+    def _evaluate_rest(self, kin, failed_con, exc) -> list:
+        """After ``failed_con`` raised ``exc``: evaluate the constraints after it (each may fail too); returns the
+        failed ones as ``(constraint, job, exception)``."""
+        failed, after = [], False
+        for job in self._rows.jobs:
+            con = job[0]
+            if con is failed_con and not after:
+                failed.append((con, job, exc))
+                after = True
+            elif after:
+                try:
+                    con.evaluate(kin, *job[1:])
+                except Exception as later:
+                    failed.append((con, job, later))
+        return failed
+
+    def _leave_out(self, failed: list) -> None:
+        """Rows of constraints that raised: zero in ``A``, ``b`` (and their own buffers, as at allocation), and a
+        placeholder far inside the set for the law (``h = -1e6``, at rest, ``z_nom = 0``: inactive on every law),
+        so that the command of last resort needs none of them."""
+        rows = self._rows
+        for con, job, _ in failed:
+            sl = self.constraints.rows_of(con)
+            job[3][...] = 0.0
+            job[4][...] = 0.0
+            rows.A[sl] = 0.0
+            rows.b[sl] = 0.0
+            rows.h[sl] = _PLACEHOLDER_H
+            rows.hdot[sl] = 0.0
+            self._z_nom[sl] = 0.0
+
+    def _rows_failed(self, state, failed: list, out) -> FilterResult:
+        """The step of a filter one of whose constraints raised: status ``fallback``, the command of last resort
+        (which needs no row: ``system.brake`` with a ``dt``, else (14) over the other active rows), the failed
+        rows reported as NaN (``h``, ``hdot``, ``phi``, ``z_nom``, ``z_law``) and inactive."""
+        why = "; ".join(f"the constraint {con.name!r} raised {type(exc).__name__}: {exc}" for con, _, exc in failed)
+        why += f" ({'its' if len(failed) == 1 else 'their'} rows are left out of this step)"
+        detail = self._last_resort(state, why)
+        status, detail, violation = self._measure(_FALLBACK, detail, None)
+        work = self._work
+        for con, job, _ in failed:
+            sl = self.constraints.rows_of(con)
+            for arr in (work.h, work.hdot, work.phi, work.z_nom, work.z_law):
+                arr[sl] = np.nan
+            work.active[sl] = work.binding[sl] = False
+            work.zhat[sl] = np.inf
+            con.prepare(job[3], job[4])  # the constant parts again, as at allocation (the buffers are zero)
+        detail = self._detail(status, detail)
+        if out is None:
+            return FilterResult._wrap(self._buf.copy(), self._sl, status, 0.0, detail, violation)
+        self._out_bytes[:] = self._bytes
+        out.status, out.solve_time, out._detail, out.violation, out._pending = status, 0.0, detail, violation, None
         return out
 
     def _check_out(self, out) -> None:

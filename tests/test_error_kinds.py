@@ -65,8 +65,12 @@ def test_other_constraint_arguments():
 @pytest.mark.parametrize("gradient", [np.zeros((6, 1)), np.zeros((2, 6)), np.zeros(5)])
 def test_function_gradient_of_the_wrong_shape(gradient):
     fc = sf.FunctionConstraint(lambda p, R: p[2] - 1.0, GAMMA, gradient=lambda p, R: gradient)
+    rows = sf.ConstraintSet([fc])
+    err = _config_error(lambda: rows.evaluate_state(sf.CartesianSystem(), sf.CartesianState([0, 0, 0])), "gradient")
+    # in a filter, a row that raises gives the command of last resort, with the error in the detail
     filt = sf.SafetyFilter([fc], law=sf.make_law("reduced", dt=1e-3))
-    _config_error(lambda: filt.step(sf.CartesianState([0, 0, 0]), np.zeros(6)), "gradient")
+    res = filt.step(sf.CartesianState([0, 0, 0]), np.zeros(6))
+    assert res.status == sf.Status.FALLBACK and f"ConfigurationError: {err}" in res.detail
 
 
 def test_scenario_registry():
@@ -132,9 +136,11 @@ def test_system_step_dt(value):
                                                 (np.ones(6) + 0j, "complex")])
 def test_function_gradient_not_real_numbers(gradient, what):
     fc = sf.FunctionConstraint(lambda p, R: p[2] - 1.0, GAMMA, gradient=lambda p, R: gradient)
-    filt = sf.SafetyFilter([fc], law=sf.make_law("reduced", dt=1e-3))
-    err = _config_error(lambda: filt.step(sf.CartesianState([0, 0, 0]), np.zeros(6)), "gradient")
+    rows = sf.ConstraintSet([fc])
+    err = _config_error(lambda: rows.evaluate_state(sf.CartesianSystem(), sf.CartesianState([0, 0, 0])), "gradient")
     assert what in str(err)
+    res = sf.SafetyFilter([fc], law=sf.make_law("reduced", dt=1e-3)).step(sf.CartesianState([0, 0, 0]), np.zeros(6))
+    assert res.status == sf.Status.FALLBACK and str(err) in res.detail
 
 
 @pytest.mark.skipif(importlib.util.find_spec("osqp") is None, reason="osqp not installed")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -46,8 +47,11 @@ def test_gradient_of_any_other_shape_is_refused(m, layout):
     con = _function_constraint(m, shape)
     filt = sf.SafetyFilter(con, sf.DiscreteInvarianceLaw(DT), system=sf.CartesianSystem(dt=DT))
     state = sf.CartesianState([0.09, 0.0, 0.0], velocity=[0.5, 0.0, 0.0])
+    res = filt.step(state, np.zeros(6))  # a row that raises: the command of last resort, the error in the detail
+    assert res.status == sf.Status.FALLBACK
+    assert re.search(rf"planes: gradient returned shape \({'.*'}\), expected \({m}, 6\)", res.detail)
     with pytest.raises(ValueError, match=rf"planes: gradient returned shape \({'.*'}\), expected \({m}, 6\)"):
-        filt.step(state, np.zeros(6))
+        sf.ConstraintSet([con]).evaluate_state(sf.CartesianSystem(dt=DT), state)
 
 
 @settings(max_examples=20, deadline=None)

@@ -68,6 +68,7 @@ class AnalyticBackend(Backend):
     """
 
     name = "analytic"
+    _parameters = ("rcond",)
 
     def __init__(self, rcond: float = 1e-10):
         value = real_number(rcond, "rcond", "a number in (0, 1)")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._fixed import FixedParameters
 from ..problem import Problem, Status
 
 
@@ -63,7 +64,7 @@ class BoundBackend:
         raise NotImplementedError
 
 
-class Backend:
+class Backend(FixedParameters):
     """Parameters of a correction backend; :meth:`Backend.bind` compiles it for a problem size."""
 
     name = "backend"

@@ -123,6 +123,8 @@ class QPBackend(Backend):
     """
 
     family = "qp"
+    _parameters = ("spec", "mode", "u_min", "u_max", "weight", "slack_penalty", "user_settings", "settings",
+                   "check_tol")
 
     def __init__(self, solver: str = "daqp", mode: str = "inequality", u_min=None, u_max=None, weight=None,
                  slack_penalty: float | None = None, settings: dict | None = None,

@@ -2,7 +2,7 @@
 
 from .base import Constraint
 from .cartesian import CartesianBox, HalfSpace, LinearPositionConstraint, Sphere
-from .custom import FunctionConstraint
+from .custom import FunctionConstraint, check_gradient
 from .joint import JointBounds, JointPositionLimits, JointVelocityLimits, joint_limits
 from .orientation import OrientationCone
 from .set import ConstraintSet, Rows
@@ -20,5 +20,6 @@ __all__ = [
     "OrientationCone",
     "Rows",
     "Sphere",
+    "check_gradient",
     "joint_limits",
 ]

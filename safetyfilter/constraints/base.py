@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._fixed import FixedParameters
 from .._validation import as_gamma, as_poses
 from ..errors import ConfigurationError
 from ..rotations import quat_to_matrix
 from ..systems.base import FrameKinematics
 
 
-class Constraint:
+class Constraint(FixedParameters):
     """A block of constraint rows ``h(x) <= 0`` (seed eq. (3)).
 
     A *task-space* constraint (``space == "task"``) is a function ``h(p, R)`` of the controlled frame's pose.
@@ -60,6 +61,7 @@ class Constraint:
     """
 
     space = "task"
+    _parameters = ("size", "name", "gamma", "relative_degree", "labels")
     constant_gradient = False
     """True if the rows' ``G`` and ``c`` (``A`` and ``b`` for joint rows) never depend on the state and
     :meth:`prepare` writes them: then the filter checks each row's ``gamma`` against the input bounds once, at

@@ -41,6 +41,7 @@ class LinearPositionConstraint(Constraint):
     """
 
     constant_gradient = True
+    _parameters = ("S", "d")
 
     def __init__(self, S: np.ndarray, d: np.ndarray, gamma, labels, name: str):
         self.S = np.ascontiguousarray(S, dtype=float)
@@ -104,6 +105,8 @@ class CartesianBox(LinearPositionConstraint):
         ``gamma``.
     """
 
+    _parameters = ("lower", "upper")
+
     def __init__(self, lower, upper, gamma, name: str = "box"):
         lower = as_vector(lower, f"{name}: lower", 3, allow_inf=True)
         upper = as_vector(upper, f"{name}: upper", 3, allow_inf=True)
@@ -157,6 +160,8 @@ class HalfSpace(LinearPositionConstraint):
         Shapes that do not match, NaN or inf, a normal that cannot be normalized (see above), or a bad ``gamma``.
     """
 
+    _parameters = ("normal", "offset")
+
     def __init__(self, normal, offset, gamma, name: str = "halfspace"):
         N = as_matrix(normal, f"{name}: normal", 3)
         d = as_vector(offset, f"{name}: offset")
@@ -180,6 +185,7 @@ class HalfSpace(LinearPositionConstraint):
                 "about 1e154")
         labels = [str(i) for i in range(N.shape[0])] if N.shape[0] > 1 else ["plane"]
         super().__init__(unit, off, gamma, labels, name)
+        self.normal, self.offset = self.S, self.d
 
 
 class Sphere(Constraint):
@@ -209,6 +215,8 @@ class Sphere(Constraint):
     ValueError
         ``keep`` not ``"in"``/``"out"``, shapes that do not match, a radius <= 0, NaN or inf, or a bad ``gamma``.
     """
+
+    _parameters = ("center", "radius", "keep")
 
     def __init__(self, center, radius, gamma, keep: str = "in", name: str = "sphere"):
         if keep not in ("in", "out"):

@@ -65,6 +65,7 @@ class JointBounds(Constraint):
     space = "joint"
     symbol = "x"
     constant_gradient = True
+    _parameters = ("lower", "upper", "indices", "label_indices")
 
     def __init__(self, lower, upper, gamma, indices, relative_degree: int, name: str, label_indices=None):
         lower = as_vector(lower, f"{name}: lower", allow_inf=True)

@@ -107,6 +107,8 @@ class OrientationCone(Constraint):
         with ``through_axis=False``.
     """
 
+    _parameters = ("axis", "reference", "max_angle", "through_axis", "axis_zone")
+
     def __init__(self, axis, reference, max_angle: float, gamma: float, name: str = "cone",
                  through_axis: bool = True, axis_zone: float | None = None):
         self.axis = unit_vector(axis, f"{name}: axis")

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._fixed import FixedParameters
 from ..errors import ConfigurationError
 from ..systems.base import FrameKinematics
 from .base import Constraint
@@ -57,7 +58,7 @@ class Rows:
     b_task: np.ndarray | None = None
 
 
-class ConstraintSet:
+class ConstraintSet(FixedParameters):
     """An ordered collection of constraints, evaluated into stacked arrays in one pass.
 
     Task-space constraints come first, then joint-space ones (each group in the order given); ``labels``,
@@ -97,6 +98,8 @@ class ConstraintSet:
         No constraint, or two constraints with one name (names label the rows).
     """
 
+    _parameters = ("constraints", "task", "joint", "size", "task_size", "labels", "gamma", "relative_degree")
+
     def __init__(self, constraints: Iterable[Constraint]):
         if isinstance(constraints, Constraint):
             constraints = [constraints]
@@ -111,8 +114,8 @@ class ConstraintSet:
         if dup:
             raise ConfigurationError(f"constraint names must be unique (they label the rows); repeated: {dup}; "
                                      "pass name=... to tell them apart")
-        self.task = [con for con in constraints if con.space == "task"]
-        self.joint = [con for con in constraints if con.space == "joint"]
+        self.task = tuple(con for con in constraints if con.space == "task")
+        self.joint = tuple(con for con in constraints if con.space == "joint")
         self.constraints = self.task + self.joint
         self.size = sum(con.size for con in self.constraints)
         self.task_size = sum(con.size for con in self.task)
@@ -123,7 +126,7 @@ class ConstraintSet:
 
     def _index_rows(self) -> None:
         # keyed by identity (constraints need not be hashable); ids change in a copy, so __setstate__ re-keys
-        self._slices = {}
+        object.__setattr__(self, "_slices", {})
         start = 0
         for con in self.constraints:
             self._slices[id(con)] = slice(start, start + con.size)
@@ -135,7 +138,7 @@ class ConstraintSet:
         return state
 
     def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
+        super().__setstate__(state)  # the parameter arrays read-only again
         self._index_rows()
 
     def __len__(self) -> int:
@@ -232,6 +235,10 @@ class ConstraintSet:
         """
         for con, h, hdot, X, y in rows.jobs:
             con.evaluate(kin, h, hdot, X, y)
+        return self._to_inputs(kin, rows)
+
+    def _to_inputs(self, kin: FrameKinematics, rows: Rows) -> Rows:
+        """Map the task rows' ``G``, ``c`` to ``A``, ``b`` (after every constraint has written its rows)."""
         if self.task_size and not rows.identity_jacobian:
             # one product maps every task row to the input space: A = G J, b = G drift + c
             np.matmul(rows.G, kin.jacobian, out=rows.A_task)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._fixed import FixedParameters
 from .._validation import positive
 from ..errors import ConfigurationError
 from ..problem import LawResult
@@ -48,10 +49,14 @@ def invariance_function(h, hdot, gamma, relative_degree=2) -> np.ndarray:
     return h + stop
 
 
-class Law:
-    """Base class of the laws: parameters, validation, and binding to a constraint set."""
+class Law(FixedParameters):
+    """Base class of the laws: parameters, validation, and binding to a constraint set.
+
+    A law's parameters (``dt``, ``gamma_min``, its gains) are fixed at construction: rebinding one raises a
+    :class:`~safetyfilter.ConfigurationError` (a filter compiled them when it bound the law); build a new law."""
 
     name = "law"
+    _parameters = ("dt", "gamma_min")
     dt: float | None = None
     gamma_min: float | None = None
 

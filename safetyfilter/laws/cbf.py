@@ -163,6 +163,7 @@ class ExponentialCBF(Law):
     """
 
     name = "ecbf"
+    _parameters = ("k0", "k1", "alpha", "p1", "p2")
 
     def __init__(self, k0: float | None = None, k1: float | None = None, alpha: float = ECBF_POLE, *,
                  poles: tuple[float, float] | None = None):
@@ -239,6 +240,7 @@ class DiscreteCBF(Law):
     """
 
     name = "dcbf"
+    _parameters = ("gamma1", "gamma2")
 
     def __init__(self, dt: float, gamma1: float = DCBF_RATE, gamma2: float = DCBF_RATE):
         self.dt = _positive(dt, "dt")

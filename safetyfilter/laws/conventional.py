@@ -42,6 +42,7 @@ class InvarianceLaw(Law):
     """
 
     name = "conventional"
+    _parameters = ("recovery",)
 
     def __init__(self, recovery: bool = True):
         if not isinstance(recovery, bool):

@@ -65,6 +65,7 @@ class ChatteringReduction(Law):
     """
 
     name = "reduced"
+    _parameters = ("n", "g", "variant")
 
     def __init__(self, dt: float, n: int = 10, g: float = 0.5, gamma_min: float = -200.0,
                  variant: str = "corrected"):
