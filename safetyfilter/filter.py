@@ -224,7 +224,15 @@ class SafetyFilter:
     ``constraints``: a :class:`ConstraintSet` or constraints. ``law``: default :class:`InvarianceLaw` (the
     seed's (13)). ``backend``: default :class:`AnalyticBackend` (14). ``system``: default a
     :class:`CartesianSystem` with the law's ``dt``. A law with a ``dt`` must match the system's step (the
-    laws look one integrator step ahead): a mismatch is refused.
+    laws look one integrator step ahead): a mismatch is refused. An :class:`ExponentialCBF` (a law with
+    ``needs_step``) on a system without ``dt`` is refused: its poles are checked against the system's step.
+
+    **A row that raises.** An exception while a constraint evaluates its rows (a user's
+    :class:`FunctionConstraint` that divides by zero, returns a string or fails its ``check_gradient``) gives
+    status ``fallback``, with ``detail`` naming the constraint and the exception; that constraint's rows are left
+    out of the step (``h``, ``hdot``, ``phi``, ``z_nom`` and ``z_law`` are NaN on them, they are inactive) and
+    ``u`` is the command of last resort below, which needs none of them. The next step evaluates every row
+    again.
 
     The filter evaluates the kinematics on a private workspace of the system (``system.bind()``, when the
     system has it) and owns its row, law and solver buffers, so filters built on the same objects never share
@@ -278,7 +286,8 @@ class SafetyFilter:
         ``law`` not a :class:`~safetyfilter.laws.Law`, ``backend`` not a :class:`~safetyfilter.backends.Backend`,
         ``check_braking`` not a bool, or bad constraints (see :class:`~safetyfilter.ConstraintSet`).
     safetyfilter.ConfigurationError
-        Joint-space rows on a system without joints, a law ``dt`` that differs from the system's, or (with
+        Joint-space rows on a system without joints, a law ``dt`` that differs from the system's, an
+        :class:`~safetyfilter.ExponentialCBF` on a system without ``dt``, or (with
         ``check_braking``) a constant row whose ``gamma`` the input bounds cannot deliver.
     """
 
@@ -295,6 +304,11 @@ class SafetyFilter:
         if system is None:
             system = CartesianSystem(dt=law.dt)
         check_dt(law, getattr(system, "dt", None), "the system's dt")
+        if law.needs_step and getattr(system, "dt", None) is None:
+            raise ConfigurationError(
+                f"the {law.name!r} law needs the integration step to check its poles against it (dt * p1 <= 1, "
+                f"dt * alpha <= 1; else linear rows penetrate on steps reported ok), and the system has no dt: "
+                f"build the system with dt=... (e.g. sf.CartesianSystem(dt=1e-3)) and pass it as system=")
         if constraints.joint and getattr(system, "nq", None) is None:
             raise ConfigurationError("joint-space constraints need a system with joints (e.g. a Manipulator)")
         self.constraints, self.law, self.backend, self.system = constraints, law, backend, system

@@ -57,6 +57,9 @@ class Law(FixedParameters):
 
     name = "law"
     _parameters = ("dt", "gamma_min")
+    needs_step = False
+    """True for a continuous-time law whose sampled-time guarantee depends on the step (the exponential CBF's
+    ``dt * p1 <= 1``): a :class:`~safetyfilter.SafetyFilter` refuses it on a system without ``dt``."""
     dt: float | None = None
     gamma_min: float | None = None
 

@@ -134,7 +134,11 @@ class ExponentialCBF(Law):
     ``h + max(hdot, 0) / p1`` with ``p1`` the larger rate: ``phi <= 0`` is the set ``{h <= 0, hdot + p1 h <= 0}``,
     which the condition keeps invariant (the larger of the two invariant sets the two factorizations give).
     On the Euler model it is invariant in sampled time too when ``T p1 <= 1`` and ``T alpha <= 1`` (module
-    docstring); binding it with a ``dt`` that breaks this is refused.
+    docstring); binding it with a ``dt`` that breaks this is refused. The law has no ``dt`` of its own: it takes
+    the system's when a :class:`~safetyfilter.SafetyFilter` binds it, and a filter on a system without ``dt``
+    refuses it (a :class:`~safetyfilter.ConfigurationError`: the check could not be made, and poles too fast for
+    the step would let linear rows penetrate on steps reported ``ok``). :meth:`~safetyfilter.laws.Law.evaluate`
+    (one evaluation, no step) checks nothing.
 
     Defaults, chosen on the seed's experiment (``paper-exp``: box rows ``gamma`` = -18 m/s^2, cone rows -12
     rad/s^2, ``T`` = 1 ms). On a row coasting (``z_nom = 0``) towards its boundary, the law binds at
@@ -164,6 +168,7 @@ class ExponentialCBF(Law):
 
     name = "ecbf"
     _parameters = ("k0", "k1", "alpha", "p1", "p2")
+    needs_step = True
 
     def __init__(self, k0: float | None = None, k1: float | None = None, alpha: float = ECBF_POLE, *,
                  poles: tuple[float, float] | None = None):

@@ -222,14 +222,14 @@ class _DiscreteKernel(_Kernel):
         if not self._may_bind(h, hdot, z_nom, d):
             out.active.fill(False)
             return self._idle(z_nom)
-        zhat = out.zhat
-        self._kernel_bound(h, hdot, d, zhat)
-        self._full[...] = zhat
+        full = self._full  # the bound on every row; out.zhat gets it only on a step with an active row
+        self._kernel_bound(h, hdot, d, full)
         self._full_valid = True
-        np.less_equal(zhat, z_nom, out.active)
+        np.less_equal(full, z_nom, out.active)
         np.greater_equal(h, self._zeros, self._mask)  # on or past the boundary: held, binding or not
         out.active |= self._mask
         if not self.any(out.active):
-            return self._idle(z_nom)
+            return self._idle(z_nom)  # (zhat stays +inf on every row: never written with the bound)
+        out.zhat[...] = full
         self._flag_violated(h)
         return self._finish_bound(z_nom)
