@@ -93,6 +93,9 @@ class QPBackend(Backend):
     the solver table; loosening them is how to *see* ``inaccurate``); a name the solver does not have is refused
     (ConfigurationError listing the valid ones, read from the solver's own settings object).
 
+    The parameters (``u_min``, ``u_max``, ``weight`` as read-only arrays, ``mode``, ``check_tol``,
+    ``slack_penalty``) are fixed at construction: rebinding one raises a :class:`~safetyfilter.ConfigurationError`.
+
     Parameters
     ----------
     solver : str

@@ -25,6 +25,12 @@ class Constraint(FixedParameters):
     :meth:`prepare` writes, once at allocation, the parts of ``G`` and ``c`` that never change (all of them for
     linear rows), so that :meth:`evaluate` skips them on every step.
 
+    **Parameters are fixed at construction** (every filter built on a constraint compiled them): each parameter
+    array (``gamma``, ``relative_degree`` and a subclass's own, e.g. a box's ``lower``/``upper``) is a read-only
+    copy, so an in-place write such as ``box.upper[0] = 0.6`` raises numpy's ``ValueError`` at once, and
+    rebinding or deleting a parameter attribute (``box.upper = ...``) raises a
+    :class:`~safetyfilter.ConfigurationError`: build a new constraint. Copies and pickles keep them read-only.
+
     Parameters
     ----------
     size : int

@@ -66,6 +66,10 @@ class ConstraintSet(FixedParameters):
     The pass loops over *constraints*, never over rows: each constraint fills its block with array
     operations, and the task rows are mapped to the input space by one product with the Jacobian.
 
+    The attributes are fixed at construction, as a constraint's parameters (:class:`~safetyfilter.Constraint`):
+    ``gamma`` and ``relative_degree`` are read-only arrays, the constraint lists are tuples, and rebinding an
+    attribute raises a :class:`~safetyfilter.ConfigurationError`.
+
     Parameters
     ----------
     constraints : iterable of safetyfilter.Constraint
@@ -73,11 +77,11 @@ class ConstraintSet(FixedParameters):
 
     Attributes
     ----------
-    constraints : list of safetyfilter.Constraint
+    constraints : tuple of safetyfilter.Constraint
         The constraints in row order (task-space first).
-    task : list of safetyfilter.Constraint
+    task : tuple of safetyfilter.Constraint
         The task-space constraints.
-    joint : list of safetyfilter.Constraint
+    joint : tuple of safetyfilter.Constraint
         The joint-space constraints.
     size : int
         Total number of rows ``m``.
