@@ -94,6 +94,8 @@ nitpick_ignore_regex = [
     (r"py:class", r"(pathlib|enum)\..*"),  # the standard library's, in signatures and base classes
     # Law.bind returns the law's private compiled form; users call it through SafetyFilter only
     (r"py:class", r"safetyfilter\.laws\.(base\.)?_Kernel"),
+    # the private mixin that fixes parameters at construction (docs/concepts.md), a base class of the public ones
+    (r"py:class", r"safetyfilter\._fixed\.FixedParameters"),
     (r"py:class", r"(ArrayLike|NDArray|Callable|Iterable|Sequence|Mapping|Any|Path|TextIO|Figure|Axes)"),
     (r"py:class", r"(optional|default.*|array.like|array|float|int|bool|str|dict|list|tuple|None|callable)"),
     (r"py:class", r"(iterable|sequence)"),

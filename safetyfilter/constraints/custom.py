@@ -70,7 +70,7 @@ class FunctionConstraint(Constraint):
         One label per row; default ``0, 1, ...`` (``h`` for one row).
     check_gradient : bool
         Compare ``gradient`` and ``curvature`` with finite differences (needs ``gradient``).
-    check_state : safetyfilter.CartesianState or safetyfilter.FrameKinematics, optional
+    check_state : safetyfilter.CartesianState or safetyfilter.systems.FrameKinematics, optional
         With ``check_gradient``: check at construction, at this state.
 
     Raises
@@ -231,7 +231,7 @@ def check_gradient(constraint: FunctionConstraint, state, *, rtol: float = GRADI
     ----------
     constraint : safetyfilter.FunctionConstraint
         A constraint with an analytic ``gradient`` (and optionally ``curvature``).
-    state : safetyfilter.CartesianState or safetyfilter.FrameKinematics
+    state : safetyfilter.CartesianState or safetyfilter.systems.FrameKinematics
         Where to compare: a Cartesian state, or a frame's kinematics (on a manipulator,
         ``robot.kinematics(joint_state)``); its twist is the motion the curvature is taken along.
     rtol, atol : float
