@@ -39,6 +39,7 @@ from .constraints import (
     JointVelocityLimits,
     OrientationCone,
     Sphere,
+    check_gradient,
     joint_limits,
 )
 from .errors import ConfigurationError, SafetyFilterError, SolverNotInstalledError, StateError, StoreError
@@ -124,6 +125,7 @@ __all__ = [
     "StoreError",
     "backend",
     "braking_capacity",
+    "check_gradient",
     "joint_limits",
     "make_law",
 ]

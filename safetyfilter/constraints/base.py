@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._fixed import FixedParameters
 from .._validation import as_gamma, as_poses
 from ..errors import ConfigurationError
 from ..rotations import quat_to_matrix
 from ..systems.base import FrameKinematics
 
 
-class Constraint:
+class Constraint(FixedParameters):
     """A block of constraint rows ``h(x) <= 0`` (seed eq. (3)).
 
     A *task-space* constraint (``space == "task"``) is a function ``h(p, R)`` of the controlled frame's pose.
@@ -23,6 +24,12 @@ class Constraint:
     input bounds it must be braking the bounds can deliver (see :mod:`safetyfilter.braking`).
     :meth:`prepare` writes, once at allocation, the parts of ``G`` and ``c`` that never change (all of them for
     linear rows), so that :meth:`evaluate` skips them on every step.
+
+    **Parameters are fixed at construction** (every filter built on a constraint compiled them): each parameter
+    array (``gamma``, ``relative_degree`` and a subclass's own, e.g. a box's ``lower``/``upper``) is a read-only
+    copy, so an in-place write such as ``box.upper[0] = 0.6`` raises numpy's ``ValueError`` at once, and
+    rebinding or deleting a parameter attribute (``box.upper = ...``) raises a
+    :class:`~safetyfilter.ConfigurationError`: build a new constraint. Copies and pickles keep them read-only.
 
     Parameters
     ----------
@@ -60,6 +67,7 @@ class Constraint:
     """
 
     space = "task"
+    _parameters = ("size", "name", "gamma", "relative_degree", "labels")
     constant_gradient = False
     """True if the rows' ``G`` and ``c`` (``A`` and ``b`` for joint rows) never depend on the state and
     :meth:`prepare` writes them: then the filter checks each row's ``gamma`` against the input bounds once, at
