@@ -135,6 +135,7 @@ class Cell:
     sizes: np.ndarray = field(repr=False)
     u_min: np.ndarray | None = field(repr=False)
     u_max: np.ndarray | None = field(repr=False)
+    kernel: object = field(default=None, repr=False)  # the law bound apart from the filter's, for the checks
 
     @property
     def name(self) -> str:
@@ -435,9 +436,10 @@ class Tally:
 
 def law_bound(cell: Cell, res) -> tuple:
     """The law evaluated independently on the step's rows: (LawResult, bound on every row)."""
-    cons = cell.filt.constraints
-    kernel = cell.law.bind(cons.gamma, cons.relative_degree, T)
-    out = kernel.evaluate(res.h.copy(), res.hdot.copy(), res.z_nom.copy())
+    if cell.kernel is None:
+        cons = cell.filt.constraints
+        cell.kernel = cell.law.bind(cons.gamma, cons.relative_degree, T)
+    out = cell.kernel.evaluate(res.h.copy(), res.hdot.copy(), res.z_nom.copy())
     return out, out.fill_bound().copy()
 
 

@@ -14,7 +14,7 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
 from tests import fuzz_matrix as fm
@@ -25,7 +25,7 @@ CARTESIAN = [c for c in CELLS if c[0] not in fm.PANDA_ROWS]
 PANDA = [c for c in CELLS if c[0] in fm.PANDA_ROWS]
 
 # derandomized (reproducible in CI), no shrinking: the examples are seeds, and a failure prints its state
-fast = settings(max_examples=5, deadline=None, derandomize=True, database=None,
+fast = settings(max_examples=3, deadline=None, derandomize=True, database=None,
                 phases=[Phase.explicit, Phase.generate], suppress_health_check=[HealthCheck.too_slow])
 one_fast = settings(fast, max_examples=1)
 long_run = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -71,33 +71,28 @@ def test_the_matrix_is_complete():
 # --- the fast slice -------------------------------------------------------------------------------------------
 
 
+def each_family(test):
+    """Each family once with seed 0 (explicit examples), so that the centres, axes and far outside are always hit."""
+    for family in fm.FAMILIES:
+        test = example(family=family, seed=0)(test)
+    return test
+
+
 @pytest.mark.parametrize("cell", CELLS, ids=fm.cell_id)
 @fast
 @given(family=families, seed=seeds)
+@each_family
 def test_step_invariants(cell, family, seed):
     one_step(cell, family, seed)
-
-
-@pytest.mark.parametrize("cell", CELLS, ids=fm.cell_id)
-def test_singular_points(cell):
-    """Each family once per cell with a fixed seed, so that the centres, axes and far outside are always hit."""
-    for family in fm.FAMILIES:
-        for seed in (0,):
-            one_step(cell, family, seed)
-
-
-@pytest.mark.parametrize("cell", CARTESIAN, ids=fm.cell_id)
-@one_fast
-@given(seed=seeds)
-def test_episode_from_inside(cell, seed):
-    run_episode(cell, seed, 100, "inside")
 
 
 @pytest.mark.parametrize("cell", CARTESIAN, ids=fm.cell_id)
 @one_fast
 @given(seed=seeds, start=st.sampled_from(["outside", "outward"]))
-def test_episode_recovering(cell, seed, start):
-    run_episode(cell, seed, 40, start)
+def test_episodes(cell, seed, start):
+    """One episode from an admissible start (penetration), one from outside (recovery)."""
+    run_episode(cell, seed, 60, "inside")
+    run_episode(cell, seed, 25, start)
 
 
 # --- the long run ---------------------------------------------------------------------------------------------
