@@ -17,6 +17,7 @@ from .constraints.set import ConstraintSet
 from .errors import ConfigurationError, StateError
 from .fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS
 from .laws import InvarianceLaw, Law
+from .prediction import NEWTON_SOLVES, PREDICTION_TOL, Prediction, prediction_constraints
 from .problem import LawResult, Problem, Status
 from .systems.cartesian import CartesianSystem
 
@@ -328,7 +329,17 @@ class SafetyFilter:
                 and solver.slack.shape == (m,):
             solver.u, solver.slack = self._u, self._slack
         self._u_shape = (nu,)
-        self._problem = Problem(self._u_nom, self._rows.A, self._rows.b, self._z_nom, self._kernel.out)
+        # the rows the backend enforces and the filter checks: the rows themselves, or (a law that asks for
+        # predictions, on a system that gives them) their copy with the predicted rows' sampled model
+        self._pred: Prediction | None = None
+        self._A, self._b = self._rows.A, self._rows.b
+        if law.needs_prediction and getattr(system, "dt", None) is not None and hasattr(system, "predictor"):
+            cons = prediction_constraints(constraints, system)
+            if cons:
+                self._pred = Prediction(constraints, system, self._rows, cons)
+                self._A, self._b = self._pred.A, self._pred.b
+        self._pred_miss: str | None = None
+        self._problem = Problem(self._u_nom, self._A, self._b, self._z_nom, self._kernel.out)
         self._fallback: AnalyticBackend | None = None
         # this library's backends (their ok is u = u_nom; where they can, they measure their command's ``miss``)
         self._trusted = type(solver) in _TRUSTED
@@ -341,12 +352,18 @@ class SafetyFilter:
         # Only the configuration: the per-step buffers are views into one another (rows, law and backend
         # outputs, the system's kinematics), which a pickle or a deep copy would turn into independent arrays
         # that the evaluation no longer writes. The copy is built anew from the copied parts (__setstate__).
-        return {"constraints": self.constraints, "law": self.law, "backend": self.backend, "system": self.system,
-                "check_braking": self.check_braking}
+        state = {"constraints": self.constraints, "law": self.law, "backend": self.backend, "system": self.system,
+                 "check_braking": self.check_braking}
+        if self._pred is not None:  # the prediction linearizes at the last command: the copy starts from it too
+            state["last_u"] = self._u.copy()
+        return state
 
     def __setstate__(self, state: dict) -> None:
         self.__init__(state["constraints"], state["law"], state["backend"], state["system"],
                       check_braking=state.get("check_braking", True))
+        last = state.get("last_u")
+        if last is not None and self._pred is not None:
+            self._u[...] = last
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -420,6 +437,19 @@ class SafetyFilter:
         rows.A.dot(self._u_nom, z_nom)
         z_nom += rows.b
         law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
+        pred = self._pred
+        predicted = False
+        if pred is not None:
+            self._pred_miss = None
+            if self._kernel.any(law.active) or pred.near(rows, z_nom):
+                predicted = True
+                u_lin = self._u  # the last command (the linearization point), or u_nom if it is not finite
+                pred.start(state, rows, u_lin if math.isfinite(u_lin.dot(u_lin)) else self._u_nom)
+                pred.A.dot(self._u_nom, z_nom)
+                z_nom += pred.b
+                law = self._kernel.evaluate(rows.h, pred.hdot, z_nom)
+            else:
+                pred.plain(rows)
         # NaN or inf in u_nom, A or b reaches z_nom, and in h or hdot reaches phi; a NaN or inf in either makes
         # their dot product NaN or inf (also against a 0): one check covers all, before the backend runs
         try:
@@ -432,6 +462,8 @@ class SafetyFilter:
         t0 = _clock()
         try:
             status = solver.solve(self._problem)
+            if predicted and status.__class__ is Status and status is not _FALLBACK and solver.u is u:
+                status = self._newton(status)
             t1 = _clock()
             why = None
             if solver.u is not u:  # a backend that replaced its array (the contract: write into it)
@@ -461,6 +493,8 @@ class SafetyFilter:
             violation = violation if violation > miss else miss  # measured on u by the backend (its docstring)
         else:
             status, detail, violation = self._measure(status, detail, violation)
+        if self._pred_miss is not None and why is None and status in (_OK, _CORRECTED, _RECOVERING):
+            status, detail = _INACCURATE, self._join(detail, self._pred_miss)
         pending = None
         if law.any_violated and (status is _OK or status is _CORRECTED):
             status = _RECOVERING
@@ -478,6 +512,34 @@ class SafetyFilter:
         out.status, out.solve_time, out._detail, out.violation, out._pending = (status, (t1 - t0) * 1e-9, detail,
                                                                                 violation, pending)
         return out
+
+    def _newton(self, status: Status) -> Status:
+        """The prediction's iteration (:mod:`safetyfilter.prediction`): predict at the command; while the true
+        ``h`` two steps ahead exceeds the model the backend solved by more than ``PREDICTION_TOL``, install the
+        model at the command and solve again (at most ``NEWTON_SOLVES`` solves in all). A miss left after them
+        is kept for the step's ``inaccurate`` verdict."""
+        pred, u, solver = self._pred, self._u, self._solver
+        for solves in range(1, NEWTON_SOLVES + 1):
+            if not math.isfinite(u.dot(u)):
+                return status  # the filter's checks say what happened
+            pred.evaluate_at(u)
+            miss = pred.residual()
+            if not miss > PREDICTION_TOL:
+                return status
+            if solves == NEWTON_SOLVES:
+                break
+            pred.install()
+            z_nom = self._z_nom
+            pred.A.dot(self._u_nom, z_nom)
+            z_nom += pred.b
+            self._kernel.evaluate(self._rows.h, pred.hdot, z_nom)
+            status = solver.solve(self._problem)
+            if status.__class__ is not Status or status is _FALLBACK or solver.u is not u:
+                return status
+        self._pred_miss = (f"the exact prediction did not converge in {NEWTON_SOLVES} solves: two steps ahead the "
+                           f"command leaves rows {pred.labels_missed(self.constraints.labels)} above the model "
+                           f"the backend met by up to {miss:.3g}")
+        return status
 
     def _check_out(self, out) -> None:
         """Accept ``out`` if it is a result of this filter's size (remembered: the next call with it is free)."""
@@ -502,8 +564,7 @@ class SafetyFilter:
         lo, hi = self.input_bounds
         if lo is None and hi is None:
             return detail
-        rows = self._rows
-        reach = out_of_reach_detail(self.constraints.labels, rows.A, rows.b, self._kernel.out.zhat, lo, hi,
+        reach = out_of_reach_detail(self.constraints.labels, self._A, self._b, self._kernel.out.zhat, lo, hi,
                                     report_none=status is not _RECOVERING)
         if reach is None:
             return detail
@@ -542,13 +603,13 @@ class SafetyFilter:
             raise StateError(f"the state gives NaN or inf on the rows {names(own)}: check the state and the "
                              "constraints")
         with np.errstate(all="ignore"):
-            z = rows.A @ self._u_nom + rows.b
+            z = self._A @ self._u_nom + self._b
             phi = self._work.phi
         bad = ~np.isfinite(z)
         if bad.any():
             raise StateError(f"z_nom = A u_nom + b overflows on the rows {names(bad)} (largest |u_nom| "
                              f"{float(np.abs(self._u_nom).max()):.3g}, largest |A| on them "
-                             f"{float(np.abs(rows.A[bad]).max()):.3g}): u_nom or the state is out of range")
+                             f"{float(np.abs(self._A[bad]).max()):.3g}): u_nom or the state is out of range")
         bad = ~np.isfinite(phi)
         if not bad.any():
             return  # large, finite values (the check's dot product overflowed)
@@ -648,9 +709,9 @@ class SafetyFilter:
     def _rows_missed(self, relaxed: bool = False) -> list[str]:
         """The active rows whose bound (plus the slack, on a relaxed step) the command misses by more than the
         check tolerance."""
-        rows, work = self._rows, self._work
+        work = self._work
         with np.errstate(all="ignore"):
-            r = rows.A @ work.u + rows.b - work.zhat - (work.slack if relaxed else 0.0)
+            r = self._A @ work.u + self._b - work.zhat - (work.slack if relaxed else 0.0)
         missed = work.active & (r > self._check_tol) & ~self._kernel.out.violated
         return [self.constraints.labels[i] for i in np.flatnonzero(missed).tolist()]
 
@@ -659,9 +720,9 @@ class SafetyFilter:
         none; ``zhat`` is ``+inf`` on the other rows); on a relaxed step, of ``A u + b <= zhat + slack``.
         Outside the set, on the held rows only: a violated row is brought back as far as the held rows and the
         input bounds allow (``recovering``), not met."""
-        rows, zu, law = self._rows, self._zu, self._kernel.out
-        rows.A.dot(self._u, zu)
-        zu += rows.b
+        zu, law = self._zu, self._kernel.out
+        self._A.dot(self._u, zu)
+        zu += self._b
         zu -= self._kernel.out.zhat
         if relaxed:
             zu -= self._slack

@@ -170,9 +170,11 @@ class ConstraintSet:
             raise KeyError(f"{constraint!r} is not in this set") from None
 
     def allocate(self, input_dim: int, identity_jacobian: bool = False, h: np.ndarray | None = None,
-                 hdot: np.ndarray | None = None) -> Rows:
+                 hdot: np.ndarray | None = None, only: Iterable[Constraint] | None = None) -> Rows:
         """Buffers for :meth:`evaluate`, with each constraint's views taken once; ``h`` and ``hdot`` may be
-        given (float64 arrays of shape (m,), e.g. views of a caller's block) to be written in place.
+        given (float64 arrays of shape (m,), e.g. views of a caller's block) to be written in place. With
+        ``only``, :meth:`evaluate` fills the rows of those constraints (of this set) and leaves the others as
+        allocated (zeros).
 
         Parameters
         ----------
@@ -182,6 +184,8 @@ class ConstraintSet:
             Whether the system's Jacobian is the identity (the Cartesian system: ``A = G``).
         h, hdot : numpy.ndarray, optional
             Float64 arrays (m,) to write ``h`` and ``hdot`` into.
+        only : iterable of safetyfilter.Constraint, optional
+            The constraints to evaluate (default: all).
 
         Returns
         -------
@@ -203,19 +207,24 @@ class ConstraintSet:
         G = A[:mt] if share else np.zeros((mt, 6))
         c = b[:mt] if share else np.zeros(mt)
         rows = Rows(h, hdot, A, b, G, c, share, A_task=A[:mt], b_task=b[:mt])
+        chosen = None if only is None else {id(con) for con in only}
         for con in self.task:
+            if chosen is not None and id(con) not in chosen:
+                continue
             sl = self.rows_of(con)
             job = (con, rows.h[sl], rows.hdot[sl], G[sl], c[sl])
             con.prepare(job[3], job[4])
             rows.jobs.append(job)
         for con in self.joint:
+            if chosen is not None and id(con) not in chosen:
+                continue
             sl = self.rows_of(con)
             job = (con, rows.h[sl], rows.hdot[sl], A[sl], b[sl])
             con.prepare(job[3], job[4])
             rows.jobs.append(job)
         return rows
 
-    def evaluate(self, kin: FrameKinematics, rows: Rows) -> Rows:
+    def evaluate(self, kin: FrameKinematics, rows: Rows, inputs: bool = True) -> Rows:
         """Fill ``rows`` (from :meth:`allocate`) at the kinematics ``kin``.
 
         Parameters
@@ -224,6 +233,9 @@ class ConstraintSet:
             The frame kinematics of this step.
         rows : safetyfilter.constraints.Rows
             The buffers from :meth:`allocate`.
+        inputs : bool
+            Map the task rows to the input space (``A = G J``, ``b = G drift + c``); ``False``: only each
+            constraint's own ``h``, ``hdot``, ``G``, ``c`` (a pose without a Jacobian).
 
         Returns
         -------
@@ -232,7 +244,7 @@ class ConstraintSet:
         """
         for con, h, hdot, X, y in rows.jobs:
             con.evaluate(kin, h, hdot, X, y)
-        if self.task_size and not rows.identity_jacobian:
+        if inputs and self.task_size and not rows.identity_jacobian:
             # one product maps every task row to the input space: A = G J, b = G drift + c
             np.matmul(rows.G, kin.jacobian, out=rows.A_task)
             if kin.drift is None:

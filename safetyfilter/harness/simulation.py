@@ -421,7 +421,9 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
         # the rows on the true desired state, beside the filter's (on the measured one)
         rows_true = None if isinstance(system, CartesianSystem) and not cons.joint else cons.allocate(
             filt.input_dim, system.identity_jacobian)
-    rows = filt._rows  # A and b of the current step, for the realized pseudo input z = A u + b
+    # the rows the backend enforced this step (the discrete law's prediction replaces some), for the realized
+    # pseudo input z = A u + b
+    A, b = filt._A, filt._b
     # rows on the actual state: after the run, vectorized, where the library knows how (Cartesian poses)
     batch = not exact and isinstance(system, CartesianSystem) and not cons.joint
     rows_actual = None if exact or batch else cons.allocate(nu, system.identity_jacobian)
@@ -434,7 +436,7 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
 
     # the filter's fields (fields.STEP_FIELDS), the applied command and the realized pseudo input
     fixed = {name: getattr(res, name) for name in STEP_FIELDS}
-    fixed.update(u_nom=u_nom, u=u, z=z_real, b=rows.b)
+    fixed.update(u_nom=u_nom, u=u, z=z_real, b=b)
     if rows_actual is not None:
         fixed["h_actual"] = rows_actual.h
     if delay:
@@ -449,7 +451,7 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
     has_ratio = hasattr(plant, "max_torque_ratio")
 
     fstep, sstep, pstep, command = filt.step, system.step, plant.step, nominal.command
-    concatenate, clock, A, b = np.concatenate, time.perf_counter_ns, rows.A, rows.b
+    concatenate, clock = np.concatenate, time.perf_counter_ns
     kinematics, evaluate = system.kinematics, cons.evaluate
     lo, hi = bounds if bounds is not None else (None, None)
     for k in range(n):

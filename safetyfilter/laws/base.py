@@ -54,6 +54,11 @@ class Law:
     name = "law"
     dt: float | None = None
     gamma_min: float | None = None
+    needs_prediction = False
+    """True for a law whose kernel is exact in sampled time on rows the Euler double integrator does not model
+    exactly (the discrete law): a :class:`~safetyfilter.SafetyFilter` then hands it those rows' sampled rates
+    and pseudo inputs, predicted through the system's own integrator (``docs/laws.md``); other laws never pay
+    for the prediction."""
 
     def bind(self, gamma, relative_degree, dt: float | None = None, out: LawResult | None = None) -> _Kernel:
         """Compile for rows with these ``gamma`` (< 0) and relative degrees (1 or 2).

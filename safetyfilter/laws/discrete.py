@@ -59,6 +59,7 @@ class DiscreteInvarianceLaw(Law):
     """
 
     name = "discrete"
+    needs_prediction = True
 
     def __init__(self, dt: float, gamma_min: float = -200.0):
         self.dt = positive(dt, "dt")

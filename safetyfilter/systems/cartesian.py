@@ -109,6 +109,138 @@ def _unit_quaternion(state) -> list[float]:
     return q
 
 
+def advance_pose(position, quaternion, twist, T: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The pose update of :meth:`CartesianSystem.step`, in floats: ``p+ = p + T v`` (on the old velocity) and
+    ``q+ = exp(T w / 2) * q`` (world-frame ``w``, as ``rotations.integrate_world``), renormalized.
+
+    The one place of this arithmetic: the step and the discrete law's prediction (:class:`CartesianPredictor`)
+    both call it, so a predicted pose is the integrator's next pose to the last bit.
+
+    Parameters
+    ----------
+    position : sequence of float
+        ``p`` (3).
+    quaternion : sequence of float
+        ``q`` ``(w, x, y, z)`` (4), unit.
+    twist : sequence of float
+        ``[v, w]`` (6), world frame.
+    T : float
+        The step (s).
+
+    Returns
+    -------
+    tuple
+        ``(p+, q+)`` as tuples of floats.
+    """
+    qw, qx, qy, qz = quaternion
+    vx, vy, vz, wx, wy, wz = twist
+    px, py, pz = position
+    rx, ry, rz = T * wx, T * wy, T * wz
+    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
+    k = math.sin(0.5 * angle) / angle if angle > 1e-4 else 0.5 - angle * angle / 48.0
+    ew, ex, ey, ez = math.cos(0.5 * angle), k * rx, k * ry, k * rz
+    nw = ew * qw - ex * qx - ey * qy - ez * qz
+    nx = ew * qx + ex * qw + ey * qz - ez * qy
+    ny = ew * qy - ex * qz + ey * qw + ez * qx
+    nz = ew * qz + ex * qy - ey * qx + ez * qw
+    inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    return (px + T * vx, py + T * vy, pz + T * vz), (nw * inv, nx * inv, ny * inv, nz * inv)
+
+
+def _left_jacobian(phi, out: np.ndarray) -> None:
+    """The left Jacobian of SO(3) at the rotation vector ``phi`` into ``out`` (3, 3): ``Exp(phi + d) =
+    Exp(J_l d) Exp(phi)`` to first order in ``d``, i.e. how :func:`advance_pose`'s orientation moves (as a
+    world-frame rotation) when the angular velocity it integrates changes."""
+    x, y, z = phi
+    t2 = x * x + y * y + z * z
+    if t2 > 1e-8:
+        t = math.sqrt(t2)
+        a, c = (1.0 - math.cos(t)) / t2, (t - math.sin(t)) / (t2 * t)
+    else:  # the series: a = 1/2 - t^2/24, c = 1/6 - t^2/120
+        a, c = 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0
+    # J_l = I + a [phi]x + c [phi]x^2, [phi]x^2 = phi phi^T - t2 I
+    out[...] = ((1.0 + c * (x * x - t2), -a * z + c * x * y, a * y + c * x * z),
+                (a * z + c * x * y, 1.0 + c * (y * y - t2), -a * x + c * y * z),
+                (-a * y + c * x * z, a * x + c * y * z, 1.0 + c * (z * z - t2)))
+
+
+class CartesianPredictor:
+    """The poses one and two steps ahead under explicit Euler, from :func:`advance_pose` (the step's own math).
+
+    Made by :meth:`CartesianSystem.predictor`; a :class:`~safetyfilter.SafetyFilter` with a law that asks for
+    predictions (``needs_prediction``, the discrete law) holds one. :meth:`next_pose` gives the pose after this
+    step (it does not depend on the input); :meth:`pose_after` the pose after the next one under the input
+    ``u`` of this step, with ``jacobian`` the derivative of that pose by ``u`` over ``T^2`` (``[I, 0; 0, J_l(T
+    w+)]`` in world twist coordinates), so that a row's ``G`` there times it is its ``d h / d u`` over ``T^2``.
+    Not picklable state: each filter builds its own.
+
+    Parameters
+    ----------
+    dt : float
+        The step ``T`` (> 0, s).
+    """
+
+    def __init__(self, dt: float):
+        self.dt = dt
+        self._p1, self._q1 = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+        self._p2, self._q2 = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+        self._zero_twist = np.zeros(6)
+        self._jac = np.eye(6)
+        self._state = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0,) * 6)
+        self.kin1 = FrameKinematics(position=self._p1, quaternion=self._q1, twist=self._zero_twist)
+        self.kin2 = FrameKinematics(position=self._p2, quaternion=self._q2, twist=self._zero_twist,
+                                    jacobian=self._jac)
+
+    def next_pose(self, state: CartesianState) -> FrameKinematics:
+        """The pose after this step (``step``'s, whatever the input): a kinematics for the rows' ``h``.
+
+        Parameters
+        ----------
+        state : safetyfilter.CartesianState
+            The state of this step (validated by the filter).
+
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
+            This workspace's (valid until the next call); its twist is zero (only the pose is predicted).
+        """
+        twist = state.twist.tolist()
+        p, q = advance_pose(state.position.tolist(), state.quaternion.tolist(), twist, self.dt)
+        self._state = (p, q, twist)
+        self._p1[...] = p
+        self._q1[...] = q
+        kin = self.kin1
+        kin.set_pose(self._p1, quaternion=self._q1)
+        kin.quaternion_floats = list(q)
+        return kin
+
+    def pose_after(self, u: np.ndarray) -> FrameKinematics:
+        """The pose after the next step when this step's input is ``u`` (after :meth:`next_pose`).
+
+        Parameters
+        ----------
+        u : numpy.ndarray
+            This step's input (6,).
+
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
+            This workspace's, with ``jacobian`` the derivative of the pose by ``u`` over ``T^2``.
+        """
+        T = self.dt
+        p, q, (vx, vy, vz, wx, wy, wz) = self._state
+        ux, uy, uz, ax, ay, az = u.tolist()
+        w = (wx + T * ax, wy + T * ay, wz + T * az)
+        p2, q2 = advance_pose(p, q, (vx + T * ux, vy + T * uy, vz + T * uz, *w), T)
+        self._p2[...] = p2
+        self._q2[...] = q2
+        _left_jacobian((T * w[0], T * w[1], T * w[2]), self._jac[3:, 3:])
+        kin = self.kin2
+        kin.set_pose(self._p2, quaternion=self._q2)
+        kin.quaternion_floats = list(q2)
+        return kin
+
+
 class CartesianKinematics:
     """One kinematics workspace of a :class:`~safetyfilter.CartesianSystem`.
 
@@ -271,26 +403,31 @@ class CartesianSystem:
             u = np.asarray(u, dtype=float)
         if u.shape != (6,):
             raise StateError(f"u must have shape (6,), got {u.shape}")
-        qw, qx, qy, qz = state.quaternion.tolist()
-        vx, vy, vz, wx, wy, wz = state.twist.tolist()
-        px, py, pz = state.position.tolist()
-        # q+ = exp(T w / 2) * q (world-frame w), as rotations.integrate_world, in floats
-        rx, ry, rz = T * wx, T * wy, T * wz
-        angle = math.sqrt(rx * rx + ry * ry + rz * rz)
-        k = math.sin(0.5 * angle) / angle if angle > 1e-4 else 0.5 - angle * angle / 48.0
-        ew, ex, ey, ez = math.cos(0.5 * angle), k * rx, k * ry, k * rz
-        nw = ew * qw - ex * qx - ey * qy - ez * qz
-        nx = ew * qx + ex * qw + ey * qz - ez * qy
-        ny = ew * qy - ex * qz + ey * qw + ez * qx
-        nz = ew * qz + ex * qy - ey * qx + ez * qw
-        inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        twist = state.twist.tolist()
+        position, quaternion = advance_pose(state.position.tolist(), state.quaternion.tolist(), twist, T)
         if out is None:
             out = state.copy()
-        out.position[...] = (px + T * vx, py + T * vy, pz + T * vz)  # on the old velocity
+        out.position[...] = position  # on the old velocity
+        vx, vy, vz, wx, wy, wz = twist
         ux, uy, uz, ax, ay, az = u.tolist()
         out.twist[...] = (vx + T * ux, vy + T * uy, vz + T * uz, wx + T * ax, wy + T * ay, wz + T * az)
-        out.quaternion[...] = (nw * inv, nx * inv, ny * inv, nz * inv)
+        out.quaternion[...] = quaternion
         return out
+
+    def predictor(self) -> CartesianPredictor:
+        """A private workspace that predicts the next poses through :meth:`step`'s own pose update (what
+        :class:`~safetyfilter.DiscreteInvarianceLaw` asks the filter for, see ``docs/laws.md``).
+
+        Returns
+        -------
+        CartesianPredictor
+
+        Raises
+        ------
+        safetyfilter.ConfigurationError
+            The system has no ``dt``.
+        """
+        return CartesianPredictor(self._step_size(None))
 
     def brake(self, state: CartesianState, out: np.ndarray) -> np.ndarray:
         """The input that brings the frame to rest in one step: the fallback of last resort.

@@ -324,13 +324,32 @@ class Manipulator:
             raise StateError(f"u must have shape ({self.nv},), got {u.shape}")
         if out is None:
             out = state.copy()
-        dq = T * state.v
-        if self.euclidean:
-            np.add(state.q, dq, out=out.q)
-        else:
-            out.q[:] = pin.integrate(self.model, state.q, dq)
+        self._integrate(state.q, T * state.v, out.q)
         np.add(state.v, T * u, out=out.v)
         return out
+
+    def _integrate(self, q: np.ndarray, dq: np.ndarray, out: np.ndarray) -> None:
+        """``out = integrate(q, dq)``: the configuration update of :meth:`step` (plain addition on revolute and
+        prismatic joints, Pinocchio's exponential map otherwise); the one place, which the predictor shares."""
+        if self.euclidean:
+            np.add(q, dq, out=out)
+        else:
+            out[:] = pin.integrate(self.model, q, dq)
+
+    def predictor(self) -> ManipulatorPredictor:
+        """A private workspace that predicts the controlled frame's next poses through :meth:`step`'s own
+        configuration update (what :class:`~safetyfilter.DiscreteInvarianceLaw` asks the filter for).
+
+        Returns
+        -------
+        ManipulatorPredictor
+
+        Raises
+        ------
+        safetyfilter.ConfigurationError
+            The robot has no ``dt``.
+        """
+        return ManipulatorPredictor(self)
 
     def state(self, q=None, v=None) -> JointState:
         """A validated :class:`JointState` for this robot (defaults: ``q_home`` and rest).
@@ -571,6 +590,84 @@ class ManipulatorKinematics:
         if not live:
             kin.set_pose(M.translation, rotation=M.rotation)
         return live
+
+
+class ManipulatorPredictor:
+    """The controlled frame's poses one and two steps ahead, through the robot's own configuration update.
+
+    Made by :meth:`~safetyfilter.Manipulator.predictor` (its own Pinocchio ``Data``). :meth:`next_pose`: the
+    frame at ``q+ = integrate(q, T v)`` (independent of this step's input); :meth:`pose_after`: at
+    ``q++ = integrate(q+, T (v + T u))``, with ``jacobian = J(q++)``: on revolute and prismatic joints
+    ``d q++ / d u = T^2 I`` exactly, so a row's ``G`` there times it is its ``d h / d u`` over ``T^2`` (for
+    other joints, to first order). The twist of both kinematics is zero: only poses are predicted.
+
+    Parameters
+    ----------
+    robot : safetyfilter.Manipulator
+        The robot (with a ``dt``).
+    """
+
+    __slots__ = ("_q1", "_q2", "_robot", "_v1", "_zero_twist", "data", "dt", "frame_id", "kin1", "kin2", "model")
+
+    def __init__(self, robot: Manipulator):
+        self._robot, self.model, self.frame_id = robot, robot.model, robot.frame_id
+        self.dt = robot._step_size(None)
+        self.data = robot.model.createData()
+        self._q1, self._q2, self._v1 = np.zeros(robot.nq), np.zeros(robot.nq), np.zeros(robot.nv)
+        self._zero_twist = np.zeros(6)
+        self.kin1 = FrameKinematics(twist=self._zero_twist)
+        self.kin2 = FrameKinematics(twist=self._zero_twist)
+
+    def __reduce__(self):
+        raise TypeError("a ManipulatorPredictor holds Pinocchio data and cannot be copied or pickled: copy the "
+                        "Manipulator and call predictor() on the copy")
+
+    def next_pose(self, state: JointState) -> FrameKinematics:
+        """The frame after this step, at ``integrate(q, T v)``.
+
+        Parameters
+        ----------
+        state : safetyfilter.JointState
+
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
+            This workspace's (valid until the next call).
+        """
+        self._robot._integrate(state.q, self.dt * state.v, self._q1)
+        self._v1[:] = state.v
+        pin.framesForwardKinematics(self.model, self.data, self._q1)
+        M = self.data.oMf[self.frame_id]
+        kin = self.kin1
+        kin.set_pose(M.translation.copy(), rotation=M.rotation.copy())
+        kin.q, kin.qd = self._q1, state.v
+        return kin
+
+    def pose_after(self, u: np.ndarray) -> FrameKinematics:
+        """The frame after the next step when this step's input is ``u`` (after :meth:`next_pose`), with
+        ``jacobian = J(q++)``.
+
+        Parameters
+        ----------
+        u : numpy.ndarray
+            This step's joint accelerations (nv,).
+
+        Returns
+        -------
+        safetyfilter.systems.FrameKinematics
+            This workspace's (valid until the next call).
+        """
+        T = self.dt
+        v2 = self._v1 + T * u
+        self._robot._integrate(self._q1, T * v2, self._q2)
+        model, data, fid = self.model, self.data, self.frame_id
+        pin.computeJointJacobians(model, data, self._q2)
+        M = pin.updateFramePlacement(model, data, fid)
+        kin = self.kin2
+        kin.set_pose(M.translation.copy(), rotation=M.rotation.copy())
+        kin.jacobian = pin.getFrameJacobian(model, data, fid, _LWA)
+        kin.q, kin.qd = self._q2, v2
+        return kin
 
 
 def _frame_state_from(kin: FrameKinematics, out: CartesianState) -> CartesianState:
