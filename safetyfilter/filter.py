@@ -436,13 +436,19 @@ class SafetyFilter:
         z_nom = self._z_nom
         rows.A.dot(self._u_nom, z_nom)
         z_nom += rows.b
-        law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
         pred = self._pred
         predicted = False
-        if pred is not None:
+        if pred is None:
+            law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
+        else:
             self._pred_miss = None
-            if self._kernel.any(law.active) or pred.near(rows, z_nom):
-                predicted = True
+            # predict near a predicted row's boundary, and on every step where some row is active (a correction
+            # may push any row: all of them are then exact)
+            predicted = pred.near(rows, z_nom)
+            if not predicted:
+                law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
+                predicted = self._kernel.any(law.active)
+            if predicted:
                 u_lin = self._u  # the last command (the linearization point), or u_nom if it is not finite
                 pred.start(state, rows, u_lin if math.isfinite(u_lin.dot(u_lin)) else self._u_nom)
                 pred.A.dot(self._u_nom, z_nom)

@@ -83,7 +83,11 @@ class Prediction:
         for con in cons:
             sl = constraints.rows_of(con)
             mask[sl] = con.relative_degree == 2
-        self.idx = np.flatnonzero(mask)
+        self.idx = idx = np.flatnonzero(mask)
+        # a slice where the rows are contiguous (the usual case): views, no gathers
+        contiguous = idx.size and idx[-1] - idx[0] + 1 == idx.size
+        self.sel = slice(int(idx[0]), int(idx[-1]) + 1) if contiguous else idx
+        self._few = idx.size <= 8
         self.rows1 = constraints.allocate(nu, False, only=cons)
         self.rows2 = constraints.allocate(nu, False, only=cons)
         self.A, self.b, self.hdot = rows.A.copy(), rows.b.copy(), np.zeros(m)
@@ -91,6 +95,7 @@ class Prediction:
         a = -constraints.gamma[self.idx]
         T = self.T
         self._a, self._inv_2a, self._inv_aT = a, 0.5 / a, 1.0 / (a * T)
+        self._a_f, self._inv_2a_f, self._inv_aT_f = a.tolist(), (0.5 / a).tolist(), (1.0 / (a * T)).tolist()
         self._w = WINDOW * T * T
         self._h0 = np.zeros(self.idx.size)
         self._h1 = np.zeros(self.idx.size)
@@ -103,8 +108,19 @@ class Prediction:
         by second-order terms, estimated as ``T^2 (|z_nom| + |b| + a) (2 + v / (a T))`` with
         ``v = |hdot| + T |z_nom|``. A row is near if ``U`` or ``h`` is within :data:`WINDOW` times that of 0.
         """
-        i, T = self.idx, self.T
+        i, T = self.sel, self.T
         h, hd, zn = rows.h[i], rows.hdot[i], z_nom[i]
+        if self._few:  # floats: cheaper than a dozen numpy calls on a few rows
+            ww, inv2a, invaT = self._w, self._inv_2a_f, self._inv_aT_f
+            for hk, dk, zk, bk, ak, ck, ek in zip(h.tolist(), hd.tolist(), zn.tolist(), rows.b[i].tolist(),
+                                                  self._a_f, inv2a, invaT, strict=True):
+                vp = dk + T * zk
+                vp = vp if vp > 0.0 else 0.0
+                upper = hk + T * dk + T * vp + vp * vp * ck
+                w = ww * (abs(zk) + abs(bk) + ak) * (2.0 + (abs(dk) + T * abs(zk)) * ek)
+                if (upper if upper > hk else hk) + w >= 0.0:
+                    return True
+            return False
         vp = np.maximum(hd + T * zn, 0.0)
         upper = h + T * hd + T * vp + vp * vp * self._inv_2a
         v = np.abs(hd) + T * np.abs(zn)
@@ -122,7 +138,7 @@ class Prediction:
         self.plain(rows)
         kin1 = self.predictor.next_pose(state)
         self.constraints.evaluate(kin1, self.rows1, inputs=False)
-        i = self.idx
+        i = self.sel
         self._h0[...] = rows.h[i]
         self._h1[...] = self.rows1.h[i]
         self.hdot[i] = (self._h1 - self._h0) / self.T
@@ -137,11 +153,11 @@ class Prediction:
 
     def _sampled(self) -> np.ndarray:
         T = self.T
-        return (self.rows2.h[self.idx] - 2.0 * self._h1 + self._h0) / (T * T)
+        return (self.rows2.h[self.sel] - 2.0 * self._h1 + self._h0) / (T * T)
 
     def install(self) -> None:
         """The linear model at the last :meth:`evaluate_at` point into ``A``, ``b``."""
-        i = self.idx
+        i = self.sel
         A2 = self.rows2.A[i]
         self.A[i] = A2
         self.b[i] = self._sampled() - A2 @ self.u_at
@@ -149,13 +165,13 @@ class Prediction:
     def residual(self) -> float:
         """After :meth:`evaluate_at` (u): how far the true ``h2(u)`` exceeds the installed model's, at most
         (m or rad; negative: below it on every row)."""
-        i, T = self.idx, self.T
+        i, T = self.sel, self.T
         model = self.A[i] @ self.u_at + self.b[i]
         return float(((self._sampled() - model) * (T * T)).max())
 
     def labels_missed(self, labels) -> list[str]:
         """The predicted rows whose true ``h2`` exceeds the model by more than :data:`PREDICTION_TOL`."""
-        i, T = self.idx, self.T
+        i, T = self.sel, self.T
         model = self.A[i] @ self.u_at + self.b[i]
         bad = (self._sampled() - model) * (T * T) > PREDICTION_TOL
-        return [labels[j] for j in i[bad].tolist()]
+        return [labels[j] for j in self.idx[bad].tolist()]
