@@ -36,8 +36,10 @@ class FilterResult:
     """Everything one :meth:`SafetyFilter.step` decided.
 
     Arrays (the names of ``safetyfilter.fields.STEP_FIELDS``): ``u`` the command; ``u_nom`` the nominal
-    one; per row ``h``, ``hdot``, ``phi``, ``z_nom = A u_nom + b``, ``zhat`` (upper bound, ``+inf`` on
-    inactive rows), ``z_law`` (the law's target: ``min(z_nom, zhat)`` on active rows, ``z_nom`` elsewhere),
+    one; per row ``h``, ``hdot``, ``phi``, ``z_nom = A u_nom + b`` (with the rows the backend enforced: under the
+    discrete law, on the rows it predicts, the sampled pseudo input, see ``docs/laws.md``), ``zhat`` (upper
+    bound, ``+inf`` on inactive rows), ``z_law`` (the law's target: ``min(z_nom, zhat)`` on active rows,
+    ``z_nom`` elsewhere),
     ``slack`` (relaxation of each row, zero unless ``status == "relaxed"``), ``active`` and ``binding``
     (bool). Scalars: ``status`` (:class:`Status`), ``detail`` (``None`` on ``ok``/``corrected`` steps, or why
     the step is not plainly ``ok``/``corrected``: the solver's verdict or the failed check, in words; with

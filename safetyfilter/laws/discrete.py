@@ -40,8 +40,11 @@ class DiscreteInvarianceLaw(Law):
     nominal next state would leave the kernel (``zhat <= z_nom``: the binding ones) and rows on or past their
     boundary (``h >= 0``), binding or not: an inactive row is no constraint for the correction (14) of the
     others, which could push a violated row further out step after step.
-    Relative-degree-1 rows: ``zhat = max(-h / T, gamma_min)``, ``phi = h``. For nonlinear rows (cone, sphere)
-    and manipulator rows the Euler model of ``h`` holds to first order only: measure the penetration.
+    Relative-degree-1 rows: ``zhat = max(-h / T, gamma_min)``, ``phi = h``. Nonlinear rows (cone, spheres, custom
+    rows, a manipulator's task rows) are made Euler double integrators by the filter: the law asks for it
+    (``needs_prediction``), and a :class:`~safetyfilter.SafetyFilter` on a system with ``predictor()`` hands it
+    their sampled rate ``(h(x+) - h) / T`` and pseudo input ``(h(x++) - 2 h(x+) + h) / T^2``, predicted through
+    the system's own integrator, and the backend their linearization (``docs/laws.md``, "Exact on every row").
 
     Parameters
     ----------
