@@ -7,10 +7,10 @@
 import importlib
 
 from .base import INPUT_GROUPS, FrameKinematics, System
-from .cartesian import CartesianKinematics, CartesianState, CartesianSystem
+from .cartesian import CartesianKinematics, CartesianPredictor, CartesianState, CartesianSystem
 from .joint_state import JointState
 
-_PINOCCHIO = ("Manipulator", "ManipulatorKinematics")
+_PINOCCHIO = ("Manipulator", "ManipulatorKinematics", "ManipulatorPredictor")
 
 
 def __getattr__(name: str):
@@ -19,5 +19,5 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["INPUT_GROUPS", "CartesianKinematics", "CartesianState", "CartesianSystem", "FrameKinematics", "JointState",
-           "Manipulator", "ManipulatorKinematics", "System"]
+__all__ = ["INPUT_GROUPS", "CartesianKinematics", "CartesianPredictor", "CartesianState", "CartesianSystem",
+           "FrameKinematics", "JointState", "Manipulator", "ManipulatorKinematics", "ManipulatorPredictor", "System"]

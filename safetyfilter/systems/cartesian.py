@@ -165,14 +165,14 @@ def _left_jacobian(phi, out: np.ndarray) -> None:
 
 
 class CartesianPredictor:
-    """The poses one and two steps ahead under explicit Euler, from :func:`advance_pose` (the step's own math).
+    """The poses one and two steps ahead under explicit Euler, from ``advance_pose`` (the step's own math).
 
-    Made by :meth:`CartesianSystem.predictor`; a :class:`~safetyfilter.SafetyFilter` with a law that asks for
-    predictions (``needs_prediction``, the discrete law) holds one. :meth:`next_pose` gives the pose after this
-    step (it does not depend on the input); :meth:`pose_after` the pose after the next one under the input
+    Made by :meth:`safetyfilter.CartesianSystem.predictor`; a :class:`~safetyfilter.SafetyFilter` with a law that
+    asks for predictions (``needs_prediction``, the discrete law) holds one. :meth:`next_pose` gives the pose after
+    this step (it does not depend on the input); :meth:`pose_after` the pose after the next one under the input
     ``u`` of this step, with ``jacobian`` the derivative of that pose by ``u`` over ``T^2`` (``[I, 0; 0, J_l(T
-    w+)]`` in world twist coordinates), so that a row's ``G`` there times it is its ``d h / d u`` over ``T^2``.
-    Not picklable state: each filter builds its own.
+    w+)]`` in world twist coordinates), so that a row's ``G`` there times it is its ``d h / d u`` over ``T^2``. Not
+    picklable state: each filter builds its own.
 
     Parameters
     ----------
@@ -420,7 +420,7 @@ class CartesianSystem:
 
         Returns
         -------
-        CartesianPredictor
+        safetyfilter.systems.CartesianPredictor
 
         Raises
         ------

@@ -342,7 +342,7 @@ class Manipulator:
 
         Returns
         -------
-        ManipulatorPredictor
+        safetyfilter.systems.ManipulatorPredictor
 
         Raises
         ------
