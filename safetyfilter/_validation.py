@@ -103,6 +103,19 @@ def as_gamma(value, name: str, rows: int) -> np.ndarray:
     return g
 
 
+def as_violation_tol(value, name: str, rows: int) -> np.ndarray:
+    """Per-row violation tolerance: a scalar or one value per row, every one finite and >= 0."""
+    t = real_array(value, name, "a finite number >= 0 (or one per row)")
+    if t.ndim == 0:
+        t = np.full(rows, float(t))
+    if t.shape != (rows,):
+        raise ConfigurationError(f"{name} must be a scalar or have shape ({rows},), got shape {t.shape}")
+    if not np.isfinite(t).all() or (t < 0).any():
+        raise ConfigurationError(f"{name} must be finite and >= 0 (h above it, in the row's unit, counts as "
+                                 f"outside the set), got {t.tolist()}")
+    return t
+
+
 def real_number(value, name: str, what: str = "a real number") -> float:
     """``value`` as a float; a bool, a string, a complex number or anything ``float()`` refuses raises
     :class:`ConfigurationError` naming ``name`` and ``what`` is valid (nothing else is checked)."""

@@ -8,6 +8,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from ._validation import positive
 from .backends.analytic import AnalyticBackend, _BoundAnalytic
 from .backends.base import Backend, BoundBackend
 from .backends.qp import _BoundQP
@@ -16,7 +17,7 @@ from .constraints.base import Constraint
 from .constraints.set import ConstraintSet
 from .errors import ConfigurationError, StateError
 from .fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS
-from .laws import InvarianceLaw, Law
+from .laws import DiscreteInvarianceLaw, Law
 from .problem import LawResult, Problem, Status
 from .systems.cartesian import CartesianSystem
 
@@ -220,10 +221,17 @@ class SafetyFilter:
     ``h, hdot`` and ``z = A u + b``; the law turns ``(h, hdot, z_nom)`` into the active set, the bound
     ``zhat`` and the target ``z_law``; the backend returns ``u`` and a status, which the filter checks.
 
-    ``constraints``: a :class:`ConstraintSet` or constraints. ``law``: default :class:`InvarianceLaw` (the
-    seed's (13)). ``backend``: default :class:`AnalyticBackend` (14). ``system``: default a
-    :class:`CartesianSystem` with the law's ``dt``. A law with a ``dt`` must match the system's step (the
-    laws look one integrator step ahead): a mismatch is refused.
+    ``constraints``: a :class:`ConstraintSet` or constraints. ``dt``: the control period in seconds (the
+    integrator's step). ``law``: default :class:`DiscreteInvarianceLaw` with that period, the recommended law
+    (exact in sampled time on rows linear in the position, and the fewest switches of the invariance laws in
+    the unperturbed ``families`` runs: docs/laws.md, "Which law to use"). ``backend``: default
+    :class:`AnalyticBackend` (14). ``system``: default a :class:`CartesianSystem` with the period. So
+    ``SafetyFilter(constraints, dt=T)`` is a complete filter whose ``system.step`` integrates at ``T``. The
+    period is ``dt``, else the law's, else the system's; without any (no ``dt``, no law, a system without one)
+    construction is refused, saying what to pass. The seed's conventional law (13) is continuous-time and needs
+    no period: ``SafetyFilter(constraints, law=InvarianceLaw())`` (its system then has no ``dt`` unless one is
+    given). Every period given must agree (to a relative 1e-9): a law, a system and ``dt`` whose steps differ
+    are refused (the laws look one integrator step ahead), and so is ``dt`` with a system that has none.
 
     The filter evaluates the kinematics on a private workspace of the system (``system.bind()``, when the
     system has it) and owns its row, law and solver buffers, so filters built on the same objects never share
@@ -262,12 +270,15 @@ class SafetyFilter:
     constraints : safetyfilter.ConstraintSet, safetyfilter.Constraint or iterable of safetyfilter.Constraint
         The rows to keep.
     law : safetyfilter.laws.Law, optional
-        Default :class:`~safetyfilter.InvarianceLaw`.
+        Default :class:`~safetyfilter.DiscreteInvarianceLaw` at the control period (``dt``, or the system's).
     backend : safetyfilter.backends.Backend, optional
         Default :class:`~safetyfilter.AnalyticBackend`.
     system : optional
-        A :class:`~safetyfilter.CartesianSystem` (default, with the law's ``dt``) or a
+        A :class:`~safetyfilter.CartesianSystem` (default, with the period: ``dt`` or the law's) or a
         :class:`~safetyfilter.Manipulator`.
+    dt : float, optional
+        The control period in seconds (a finite number > 0), keyword only: the default law's and the default
+        system's step; a law or system given with it must have the same step.
     check_braking : bool
         Refuse constant rows the input bounds cannot brake (see above).
 
@@ -277,22 +288,43 @@ class SafetyFilter:
         ``law`` not a :class:`~safetyfilter.laws.Law`, ``backend`` not a :class:`~safetyfilter.backends.Backend`,
         ``check_braking`` not a bool, or bad constraints (see :class:`~safetyfilter.ConstraintSet`).
     safetyfilter.ConfigurationError
-        Joint-space rows on a system without joints, a law ``dt`` that differs from the system's, or (with
+        No law and no period (no ``dt``, and a system without one): the message says to pass ``dt=``; a ``dt``
+        that is not a finite number > 0; a ``dt``, a law's ``dt`` and a system's ``dt`` that differ, or ``dt``
+        with a system that has none; joint-space rows on a system without joints; or (with
         ``check_braking``) a constant row whose ``gamma`` the input bounds cannot deliver.
     """
 
     def __init__(self, constraints: ConstraintSet | Iterable[Constraint] | Constraint, law: Law | None = None,
-                 backend: Backend | None = None, system=None, *, check_braking: bool = True):
+                 backend: Backend | None = None, system=None, *, dt: float | None = None,
+                 check_braking: bool = True):
         if not isinstance(constraints, ConstraintSet):
             constraints = ConstraintSet(constraints)
-        law = InvarianceLaw() if law is None else law
         backend = AnalyticBackend() if backend is None else backend
-        if not isinstance(law, Law):
-            raise TypeError(f"law must be a Law (e.g. sf.InvarianceLaw()), got {type(law).__name__}")
+        if law is not None and not isinstance(law, Law):
+            raise TypeError(f"law must be a Law (e.g. sf.DiscreteInvarianceLaw(dt)), got {type(law).__name__}")
         if not isinstance(backend, Backend):
             raise TypeError(f"backend must be a Backend (e.g. sf.AnalyticBackend()), got {type(backend).__name__}")
+        system_dt = None if system is None else getattr(system, "dt", None)
+        if dt is not None:
+            dt = positive(dt, "dt")
+            if law is not None:
+                check_dt(law, dt, "the dt given to SafetyFilter")
+            if system is not None and system_dt is None:
+                raise ConfigurationError(f"dt={dt:g} was given but the system has no dt: build the system with it "
+                                         f"({type(system).__name__}(..., dt={dt:g})) or leave dt out")
+            _check_dt_values(system_dt, dt, "the system's dt", "the dt given to SafetyFilter")
+        period = dt if dt is not None else (law.dt if law is not None and law.dt is not None else system_dt)
+        if law is None:
+            if period is None:
+                raise ConfigurationError(
+                    "SafetyFilter needs the control period to build its default law (the discrete invariance law, "
+                    "which looks one step ahead): pass dt= (the control period in seconds, e.g. "
+                    "SafetyFilter(constraints, dt=1e-3)), or a system with one (system=sf.CartesianSystem(dt=...)), "
+                    "or a law with one (law=sf.DiscreteInvarianceLaw(dt=...)); law=sf.InvarianceLaw() is the "
+                    "seed's continuous-time law (13), which needs none")
+            law = DiscreteInvarianceLaw(period)
         if system is None:
-            system = CartesianSystem(dt=law.dt)
+            system = CartesianSystem(dt=period)
         check_dt(law, getattr(system, "dt", None), "the system's dt")
         if constraints.joint and getattr(system, "nq", None) is None:
             raise ConfigurationError("joint-space constraints need a system with joints (e.g. a Manipulator)")
@@ -315,7 +347,8 @@ class SafetyFilter:
         self._u_nom, self._u, self._z_nom = work.u_nom, work.u, work.z_nom
         self._rows = constraints.allocate(nu, system.identity_jacobian, h=work.h, hdot=work.hdot)
         self._kernel = law.bind(constraints.gamma, constraints.relative_degree, getattr(system, "dt", None),
-                                out=LawResult(work.phi, work.active, work.binding, work.zhat, work.z_law))
+                                out=LawResult(work.phi, work.active, work.binding, work.zhat, work.z_law),
+                                violation_tol=constraints.violation_tol)
         self._solver = solver = backend.bind(m, nu)
         if check_braking:
             # right after allocate: prepare() has written the constant rows' A and b
@@ -677,6 +710,28 @@ class SafetyFilter:
 
 _TRUSTED = (_BoundAnalytic, _BoundQP)
 """Bound backends of this library: their ``ok`` means ``u = u_nom`` (finite: the filter checked ``z_nom``)."""
+
+
+def _check_dt_values(a: float | None, b: float | None, what_a: str, what_b: str) -> None:
+    """Refuse two steps that are both given and differ (to a relative 1e-9), naming both.
+
+    Parameters
+    ----------
+    a, b : float or None
+        The steps (``None``: nothing to compare).
+    what_a, what_b : str
+        What each is, for the message.
+
+    Raises
+    ------
+    safetyfilter.ConfigurationError
+        Both given and not equal.
+    """
+    if a is None or b is None:
+        return
+    if not math.isclose(a, b, rel_tol=_DT_RTOL, abs_tol=0.0):
+        raise ConfigurationError(f"{what_a} ({a:g} s) differs from {what_b} ({b:g} s): the filter, its law and its "
+                                 "system must share one control period")
 
 
 def check_dt(law: Law, dt: float | None, what: str) -> None:

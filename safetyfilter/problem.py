@@ -13,6 +13,14 @@ import numpy as np
 
 _INF = np.inf
 
+VIOLATION_TOL = 1e-9
+"""The default violation tolerance of a row (:attr:`safetyfilter.Constraint.violation_tol`), in the row's own
+unit: 1e-9 m for position rows (box faces, half-spaces, spheres), 1e-9 rad for the cone and revolute joint
+position rows, 1e-9 rad/s for joint velocity rows (relative degree 1, ``h`` is a velocity). A row whose ``h``
+exceeds its tolerance is *violated*: the state is outside the set there (status ``recovering``, and the
+harness's ``violation_time`` and overshoot columns count it); at or below it, ``h`` is the round-off of a
+state sliding along the boundary and counts as inside."""
+
 
 @dataclass(eq=False)
 class LawResult:

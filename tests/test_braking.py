@@ -52,7 +52,7 @@ def test_gamma_beyond_the_bounds_is_refused_naming_row_gamma_and_allowed_braking
 def test_the_bound_itself_is_accepted_and_the_analytic_backend_has_nothing_to_check():
     assert fast_box(gamma=-5.0).input_bounds[0].tolist() == [-5.0] * 6
     box = sf.CartesianBox([-0.5] * 3, [0.5] * 3, gamma=-18.0)
-    filt = sf.SafetyFilter(box)  # analytic: no bounds
+    filt = sf.SafetyFilter(box, law=sf.InvarianceLaw())  # analytic: no bounds
     assert filt.input_bounds == (None, None)
 
 
@@ -180,9 +180,11 @@ def test_braking_capacity_of_panda_rows_is_the_lp_minimum(seed, speed):
 
 def test_braking_capacity_without_bounds_is_unlimited_on_rows_an_input_moves():
     cons = [sf.Sphere((0, 0, 0), 0.3, gamma=-18.0)]
-    cap = sf.braking_capacity(sf.SafetyFilter(cons), sf.CartesianState([0.1, 0, 0], velocity=[0, 1, 0]))
+    cap = sf.braking_capacity(sf.SafetyFilter(cons, law=sf.InvarianceLaw()),
+                              sf.CartesianState([0.1, 0, 0], velocity=[0, 1, 0]))
     assert cap.capacity.tolist() == [-np.inf] and not cap.short.any()
-    cap = sf.braking_capacity(sf.SafetyFilter(cons, backend=qp(-5, 5)), sf.CartesianState([0.0, 0, 0]))
+    cap = sf.braking_capacity(sf.SafetyFilter(cons, law=sf.InvarianceLaw(), backend=qp(-5, 5)),
+                              sf.CartesianState([0.0, 0, 0]))
     assert cap.capacity.tolist() == [0.0] and cap.short.all()  # at the centre no input moves the row
 
 

@@ -22,7 +22,7 @@ def test_quickstart_corrects_a_fast_approach():
 
 
 def test_each_result_is_the_callers_and_copy_keeps_it():
-    filt = sf.SafetyFilter(paper_set())
+    filt = sf.SafetyFilter(paper_set(), law=sf.InvarianceLaw())
     s1 = sf.CartesianState([0.69, 0, 0], velocity=[0.8, 0, 0])
     s2 = sf.CartesianState([0.6, 0, 0])
     r1 = filt.step(s1, np.zeros(6))
@@ -49,13 +49,13 @@ def test_gamma_min_above_row_gamma_is_refused_at_construction():
 ])
 @pytest.mark.filterwarnings("ignore:invalid value encountered")
 def test_bad_nominal_commands_are_refused(u_nom, match):
-    filt = sf.SafetyFilter(paper_set())
+    filt = sf.SafetyFilter(paper_set(), law=sf.InvarianceLaw())
     with pytest.raises(ValueError, match=match):
         filt.step(sf.CartesianState([0.6, 0, 0]), u_nom)
 
 
 def test_state_gone_bad_is_refused():
-    filt = sf.SafetyFilter(paper_set())
+    filt = sf.SafetyFilter(paper_set(), law=sf.InvarianceLaw())
     state = sf.CartesianState([0.6, 0, 0])
     state.position[0] = np.nan
     with pytest.raises(ValueError, match=r"NaN or inf on the rows \['box.x_min', 'box.x_max'\]"):
@@ -68,4 +68,4 @@ def test_wrong_law_or_backend_types():
     with pytest.raises(TypeError, match="law"):
         sf.SafetyFilter(paper_set(), law="reduced")
     with pytest.raises(TypeError, match="backend"):
-        sf.SafetyFilter(paper_set(), backend="qp:daqp")
+        sf.SafetyFilter(paper_set(), law=sf.InvarianceLaw(), backend="qp:daqp")

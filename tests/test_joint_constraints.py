@@ -88,7 +88,7 @@ def test_joint_limits_in_the_filter_stop_a_joint_at_its_limit(robot):
 
 def test_joint_rows_need_a_system_with_joints():
     with pytest.raises(ValueError, match="joint-space constraints need a system with joints"):
-        sf.SafetyFilter([sf.JointVelocityLimits([-1.0], [1.0], gamma=-1.0)])
+        sf.SafetyFilter([sf.JointVelocityLimits([-1.0], [1.0], gamma=-1.0)], law=sf.InvarianceLaw())
     with pytest.raises(TypeError, match="no value at a frame pose"):
         sf.JointPositionLimits([-1.0], [1.0], gamma=-1.0).value([0, 0, 0], np.eye(3))
 
@@ -111,9 +111,11 @@ def test_bad_joint_rows_are_refused(make, match):
 
 def test_shapes_are_checked_against_the_robot(robot):
     with pytest.raises(ValueError, match="nv = 7"):
-        sf.SafetyFilter([sf.JointVelocityLimits([-1.0] * 9, [1.0] * 9, gamma=-1.0)], system=robot)
+        sf.SafetyFilter([sf.JointVelocityLimits([-1.0] * 9, [1.0] * 9, gamma=-1.0)], law=sf.InvarianceLaw(),
+                        system=robot)
     with pytest.raises(ValueError, match=r"out of range.*nv = 7"):
-        sf.SafetyFilter([sf.JointVelocityLimits([-1.0], [1.0], gamma=-1.0, indices=[7])], system=robot)
+        sf.SafetyFilter([sf.JointVelocityLimits([-1.0], [1.0], gamma=-1.0, indices=[7])], law=sf.InvarianceLaw(),
+                        system=robot)
     with pytest.raises(ValueError, match="margin"):
         sf.joint_limits(robot, margin=2.0)
     with pytest.raises(ValueError, match="velocity_margin"):

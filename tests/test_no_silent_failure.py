@@ -73,7 +73,7 @@ def test_each_result_belongs_to_the_caller(samples, backend):
 
 
 def test_out_must_be_a_result_of_this_filter():
-    filt = sf.SafetyFilter(paper_exp())
+    filt = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw())
     state = sf.CartesianState([0.6, 0.2, -0.4])
     with pytest.raises(sf.ConfigurationError, match="8 rows and 6 inputs"):
         filt.step(state, np.zeros(6), out=sf.FilterResult(3, 6))
@@ -127,7 +127,7 @@ def test_a_backends_own_miss_is_measured_on_the_returned_command(sample, law, ba
 def test_a_recovering_detail_is_the_results_own_after_copies_and_later_steps():
     # the text of a recovering step is composed when first read: from the result's own record, so a copy,
     # a pickle and a result read after later steps all say what that step saw
-    filt = sf.SafetyFilter(paper_exp())
+    filt = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw())
     outside = sf.CartesianState([0.705, 0.2, -0.4], velocity=[0.1, 0, 0])
     res = filt.step(outside, np.zeros(6))
     assert res.status is sf.Status.RECOVERING
@@ -257,7 +257,7 @@ def measured_violation(filt, state, res) -> float:
 @pytest.mark.parametrize("fault", ["", "nan-violation", "text-violation", "int-detail"])
 def test_a_command_that_misses_its_rows_is_never_ok_or_corrected(claim, fault):
     state, u_nom = binding_state()
-    filt = sf.SafetyFilter(paper_exp(), backend=Claims(claim, fault))
+    filt = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw(), backend=Claims(claim, fault))
     res = filt.step(state, u_nom)
     miss = measured_violation(filt, state, res)
     assert miss > 1.0  # u = u_nom misses the braking row
@@ -270,7 +270,7 @@ def test_a_command_that_misses_its_rows_is_never_ok_or_corrected(claim, fault):
 def test_relaxed_without_slack_or_recovering_inside_the_set_is_no_excuse(claim):
     # relaxed with a zero slack, or recovering while no row is violated: the command must still meet the rows
     state, u_nom = binding_state()
-    filt = sf.SafetyFilter(paper_exp(), backend=Claims(claim))
+    filt = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw(), backend=Claims(claim))
     res = filt.step(state, u_nom)
     assert res.status is sf.Status.INACCURATE
     assert res.violation == pytest.approx(measured_violation(filt, state, res))
@@ -281,7 +281,7 @@ def test_relaxed_without_slack_or_recovering_inside_the_set_is_no_excuse(claim):
 def test_a_large_finite_command_is_not_called_nan(backend):
     # |u|^2 overflows above ~1.3e154 although u is finite: not a "NaN or inf" fallback
     state, _ = binding_state()
-    filt = sf.SafetyFilter(paper_exp(), backend=sf.backend(backend))
+    filt = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw(), backend=sf.backend(backend))
     with np.errstate(over="ignore"):
         res = filt.step(state, np.array([1e200, 1e200, 0, 0, 0, 0]))
     assert np.isfinite(res.u).all()
@@ -294,7 +294,8 @@ def test_a_large_finite_command_is_not_called_nan(backend):
 
 def test_a_relaxed_step_with_a_nan_slack_falls_back():
     state, u_nom = binding_state()
-    res = sf.SafetyFilter(paper_exp(), backend=Claims(sf.Status.RELAXED, "nan-slack")).step(state, u_nom)
+    res = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw(),
+                          backend=Claims(sf.Status.RELAXED, "nan-slack")).step(state, u_nom)
     assert res.status is sf.Status.FALLBACK and "slack has NaN" in res.detail
     assert np.isfinite(res.u).all() and np.isfinite(res.slack).all()
 
@@ -302,7 +303,7 @@ def test_a_relaxed_step_with_a_nan_slack_falls_back():
 @pytest.mark.parametrize("claim", [sf.Status.INACCURATE, sf.Status.OVERCONSTRAINED])
 def test_a_status_without_a_reason_gets_one(claim):
     state, u_nom = binding_state()
-    res = sf.SafetyFilter(paper_exp(), backend=Claims(claim)).step(state, u_nom)
+    res = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw(), backend=Claims(claim)).step(state, u_nom)
     assert res.status is claim and "without saying why" in res.detail
 
 
@@ -337,8 +338,8 @@ def test_non_finite_rows_are_a_state_error_under_strict_floating_point_too(mode)
 
 def test_a_slow_backend_is_only_slow():
     state = sf.CartesianState([0.69, 0.2, -0.4], velocity=[0.8, 0, 0])
-    res = sf.SafetyFilter(paper_exp(), backend=Faulty("slow")).step(state, np.zeros(6))
-    ref = sf.SafetyFilter(paper_exp()).step(state, np.zeros(6))
+    res = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw(), backend=Faulty("slow")).step(state, np.zeros(6))
+    ref = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw()).step(state, np.zeros(6))
     assert res.status == ref.status == sf.Status.CORRECTED
     np.testing.assert_array_equal(res.u, ref.u)
 
@@ -412,7 +413,7 @@ def test_a_solution_of_the_wrong_shape_falls_back(monkeypatch, fault, bounded):
     with monkeypatch.context() as mp:
         inject(mp, fault)
         bounds = {"u_min": -30.0, "u_max": 30.0} if bounded else {}
-        res = sf.SafetyFilter(paper_exp(), backend=sf.QPBackend(**bounds)).step(state, u_nom)
+        res = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw(), backend=sf.QPBackend(**bounds)).step(state, u_nom)
     assert res.status is sf.Status.FALLBACK and "not a" in res.detail
     assert np.isfinite(res.u).all()
 
@@ -468,19 +469,19 @@ def test_a_loose_solver_never_returns_a_command_outside_the_input_bounds(slack_p
 
 @pytest.mark.parametrize("u_nom", [np.zeros(1), [0.0], np.zeros((6, 1)), np.zeros(7), 0.0])
 def test_u_nom_of_another_shape_is_refused(u_nom):
-    filt = sf.SafetyFilter(paper_exp())
+    filt = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw())
     with pytest.raises(ValueError, match=r"u_nom must have shape exactly \(6,\)"):
         filt.step(sf.CartesianState([0.6, 0.2, -0.4]), u_nom)
 
 
 def test_non_numeric_u_nom_is_called_so():
-    filt = sf.SafetyFilter(paper_exp())
+    filt = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw())
     with pytest.raises(ValueError, match="must be an array of numbers"):
         filt.step(sf.CartesianState([0.6, 0.2, -0.4]), ["a"] * 6)
 
 
 def test_overflow_names_the_rows_and_the_culprit():
-    filt = sf.SafetyFilter(paper_exp())
+    filt = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw())
     tilted = quat_exp(np.array([0.1, 0.0, 0.1]))
     with pytest.raises(ValueError, match=r"overflows on the rows \['cone") as err:
         filt.step(sf.CartesianState([0.6, 0.2, -0.4], tilted), np.full(6, 1.7e308))

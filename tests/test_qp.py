@@ -109,16 +109,18 @@ def test_equality_mode_overconstrained_falls_back_to_the_analytic_correction():
     # the analytic backend keeps the tighter one (the other then holds as an inequality)
     planes = sf.HalfSpace(normal=[[1, 0, 0], [1, 0, 0]], offset=[0.7, 0.7005], gamma=[-18.0, -5.0])
     state = sf.CartesianState([0.699, 0, 0], velocity=[0.5, 0, 0])
-    res = sf.SafetyFilter(planes, backend=sf.QPBackend(mode="equality")).step(state, np.zeros(6))
-    ref = sf.SafetyFilter(planes, backend=sf.AnalyticBackend()).step(state, np.zeros(6))
+    res = sf.SafetyFilter(planes, law=sf.InvarianceLaw(),
+                          backend=sf.QPBackend(mode="equality")).step(state, np.zeros(6))
+    ref = sf.SafetyFilter(planes, law=sf.InvarianceLaw(), backend=sf.AnalyticBackend()).step(state, np.zeros(6))
     assert ref.status == sf.Status.CORRECTED and res.status == sf.Status.FALLBACK
     np.testing.assert_allclose(res.u, ref.u, atol=1e-12)
     # three dependent, non-parallel rows (x, y and x + y) with inconsistent targets: least squares
     planes = sf.HalfSpace(normal=[[1, 0, 0], [0, 1, 0], [1, 1, 0]], offset=[0.7, 0.7, 1.4],
                           gamma=[-18.0, -5.0, -30.0])
     state = sf.CartesianState([0.699, 0.699, 0], velocity=[0.5, 0.5, 0])
-    res = sf.SafetyFilter(planes, backend=sf.QPBackend(mode="equality")).step(state, np.zeros(6))
-    ref = sf.SafetyFilter(planes, backend=sf.AnalyticBackend()).step(state, np.zeros(6))
+    res = sf.SafetyFilter(planes, law=sf.InvarianceLaw(),
+                          backend=sf.QPBackend(mode="equality")).step(state, np.zeros(6))
+    ref = sf.SafetyFilter(planes, law=sf.InvarianceLaw(), backend=sf.AnalyticBackend()).step(state, np.zeros(6))
     assert ref.active.all() and ref.status == sf.Status.OVERCONSTRAINED and res.status == sf.Status.FALLBACK
     np.testing.assert_allclose(res.u, ref.u, atol=1e-12)
 
@@ -127,17 +129,19 @@ def test_equality_mode_with_bounds(rng):
     box = sf.CartesianBox(lower=[0.57, -np.inf, -np.inf], upper=[0.70, np.inf, np.inf], gamma=-18.0)
     state = sf.CartesianState([0.69, 0.2, -0.4], velocity=[0.8, 0, 0])
     u_nom = np.array([0.0, 3.0, 0, 0, 0, 0])
-    ref = sf.SafetyFilter(box).step(state, u_nom).copy()
-    loose = sf.SafetyFilter(box, backend=sf.QPBackend(mode="equality", u_min=-100.0)).step(state, u_nom)
+    ref = sf.SafetyFilter(box, law=sf.InvarianceLaw()).step(state, u_nom).copy()
+    loose = sf.SafetyFilter(box, law=sf.InvarianceLaw(),
+                            backend=sf.QPBackend(mode="equality", u_min=-100.0)).step(state, u_nom)
     assert loose.status == sf.Status.CORRECTED
     np.testing.assert_allclose(loose.u, ref.u, atol=1e-9)
     # u_max = 1 on y: the nominal 3 is clipped, x still meets its target exactly
-    capped = sf.SafetyFilter(box, backend=sf.QPBackend(mode="equality", u_max=[100, 1, 100, 100, 100, 100]))
+    capped = sf.SafetyFilter(box, law=sf.InvarianceLaw(),
+                             backend=sf.QPBackend(mode="equality", u_max=[100, 1, 100, 100, 100, 100]))
     res = capped.step(state, u_nom)
     assert res.status == sf.Status.CORRECTED
     np.testing.assert_allclose(res.u, [ref.u[0], 1, 0, 0, 0, 0], atol=1e-9)
     # the target needs u_x = ref.u[0] < -18; u_min = -5 makes it infeasible: (14) clipped, status fallback
-    tight = sf.SafetyFilter(box, backend=sf.QPBackend(mode="equality", u_min=-5.0),
+    tight = sf.SafetyFilter(box, law=sf.InvarianceLaw(), backend=sf.QPBackend(mode="equality", u_min=-5.0),
                             check_braking=False).step(state, u_nom)  # too tight on purpose
     assert tight.status == sf.Status.FALLBACK
     np.testing.assert_allclose(tight.u, np.maximum(ref.u, -5.0))
@@ -248,10 +252,10 @@ def wedge():
 def test_more_active_rows_than_translational_inputs_is_solved_by_the_qp():
     state = sf.CartesianState([0.69, 0, 0], velocity=[1.0, 0, 0])
     u_nom = np.array([5.0, 0, 0, 0, 0, 0])
-    ref = sf.SafetyFilter(wedge(), backend=sf.AnalyticBackend()).step(state, u_nom).copy()
+    ref = sf.SafetyFilter(wedge(), law=sf.InvarianceLaw(), backend=sf.AnalyticBackend()).step(state, u_nom).copy()
     assert ref.active.sum() == 4 and ref.status == sf.Status.OVERCONSTRAINED
     for solver in QP_SOLVERS:
-        filt = sf.SafetyFilter(wedge(), backend=sf.QPBackend(solver))
+        filt = sf.SafetyFilter(wedge(), law=sf.InvarianceLaw(), backend=sf.QPBackend(solver))
         res = filt.step(state, u_nom).copy()
         assert res.status == sf.Status.CORRECTED, solver
         z = filt.step(state, res.u).z_nom  # the realized pseudo input A u + b: the command, fed back as nominal
@@ -263,13 +267,13 @@ def test_more_active_rows_than_translational_inputs_is_solved_by_the_qp():
 def test_rank_deficient_rows_are_fine_for_the_qp():
     twin = sf.HalfSpace(normal=[[1, 0, 0], [2, 0, 0]], offset=[0.7, 1.4], gamma=-18.0)
     state = sf.CartesianState([0.69, 0, 0], velocity=[1.0, 0, 0])
-    res = sf.SafetyFilter(twin, backend=sf.QPBackend()).step(state, np.zeros(6))
+    res = sf.SafetyFilter(twin, law=sf.InvarianceLaw(), backend=sf.QPBackend()).step(state, np.zeros(6))
     assert res.status == sf.Status.CORRECTED and res.active.all()
     assert res.u[0] == pytest.approx(-18.0, abs=1e-9)
 
 
 def test_no_binding_row_returns_nominal_without_calling_the_solver():
-    filt = sf.SafetyFilter(paper_exp(), backend=sf.QPBackend())
+    filt = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw(), backend=sf.QPBackend())
 
     def boom(A):
         raise AssertionError("the solver must not be called")
@@ -281,7 +285,8 @@ def test_no_binding_row_returns_nominal_without_calling_the_solver():
 
 def test_nominal_outside_the_bounds_is_clipped_even_with_no_active_row():
     # bounds tighter than the rows' gamma: only the clipping matters here, so the braking check is off
-    filt = sf.SafetyFilter(paper_exp(), backend=sf.QPBackend(u_min=-2.0, u_max=[2, 2, 2, 1, 1, 1]),
+    filt = sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw(),
+                           backend=sf.QPBackend(u_min=-2.0, u_max=[2, 2, 2, 1, 1, 1]),
                            check_braking=False)
     res = filt.step(sf.CartesianState([0.6, 0.2, -0.4]), np.array([5.0, -5, 0, 3, 0, 0]))
     assert not res.active.any() and res.status == sf.Status.CORRECTED
@@ -291,7 +296,8 @@ def test_nominal_outside_the_bounds_is_clipped_even_with_no_active_row():
 def fast_approach(**options):
     """x_max at 0.7, 1 cm away at 1 m/s: braking at gamma = -18 needs |u_x| >= 18; the bound allows 5."""
     box = sf.CartesianBox(lower=[0.57, -np.inf, -np.inf], upper=[0.70, np.inf, np.inf], gamma=-18.0)
-    filt = sf.SafetyFilter(box, backend=sf.QPBackend(u_min=-5, u_max=5, **options), check_braking=False)
+    filt = sf.SafetyFilter(box, law=sf.InvarianceLaw(), backend=sf.QPBackend(u_min=-5, u_max=5, **options),
+                           check_braking=False)
     return filt, filt.step(sf.CartesianState([0.69, 0.2, -0.4], velocity=[1.0, 0, 0]), np.ones(6))
 
 
@@ -344,7 +350,7 @@ def test_relaxed_solution_is_the_least_violating_one(rng):
 
 @pytest.mark.parametrize("solver", [s for s in ("clarabel",) if s in CVXPY_SOLVERS])
 def test_cvxpy_backend_relaxes_and_reproduces_14_too(solver, rng):
-    filt = sf.SafetyFilter(fast_approach()[0].constraints,
+    filt = sf.SafetyFilter(fast_approach()[0].constraints, law=sf.InvarianceLaw(),
                            backend=sf.CvxpyBackend(solver, u_min=-5, u_max=5, slack_penalty=1e6),
                            check_braking=False)
     res = filt.step(sf.CartesianState([0.69, 0.2, -0.4], velocity=[1.0, 0, 0]), np.ones(6))
@@ -369,11 +375,12 @@ def test_infeasible_without_slack_falls_back_to_braking_as_hard_as_allowed():
 @pytest.mark.parametrize("failure", ["raise", "nan", "none"])
 def test_solver_failure_gives_the_analytic_fallback_never_nan(failure):
     box = sf.CartesianBox(lower=[0.57, -np.inf, -np.inf], upper=[0.70, np.inf, np.inf], gamma=-18.0)
-    filt = sf.SafetyFilter(box, backend=sf.QPBackend())
+    filt = sf.SafetyFilter(box, law=sf.InvarianceLaw(), backend=sf.QPBackend())
     bad = {"raise": lambda A: 1 / 0, "nan": lambda A: np.full(6, np.nan), "none": lambda A: None}[failure]
     filt.bound_backend.solver.solve = bad
     res = filt.step(sf.CartesianState([0.69, 0.2, -0.4], velocity=[0.8, 0, 0]), np.zeros(6))
-    ref = sf.SafetyFilter(box).step(sf.CartesianState([0.69, 0.2, -0.4], velocity=[0.8, 0, 0]), np.zeros(6))
+    ref = sf.SafetyFilter(box, law=sf.InvarianceLaw()).step(sf.CartesianState([0.69, 0.2, -0.4], velocity=[0.8, 0, 0]),
+                                                            np.zeros(6))
     assert res.status == sf.Status.FALLBACK and np.isfinite(res.u).all()
     np.testing.assert_allclose(res.u, ref.u)  # the correction (14), not the nominal command
     assert res.u[0] <= -18
@@ -382,7 +389,7 @@ def test_solver_failure_gives_the_analytic_fallback_never_nan(failure):
 def test_inaccurate_solutions_are_flagged():
     # a mock solver off by 1e-3 on every input ...
     box = sf.CartesianBox(lower=[0.57, -np.inf, -np.inf], upper=[0.70, np.inf, np.inf], gamma=-18.0)
-    filt = sf.SafetyFilter(box, backend=sf.QPBackend())
+    filt = sf.SafetyFilter(box, law=sf.InvarianceLaw(), backend=sf.QPBackend())
     real = filt.bound_backend.solver.solve
     state = sf.CartesianState([0.69, 0.2, -0.4], velocity=[0.8, 0, 0])
     exact = filt.step(state, np.zeros(6)).u.copy()
@@ -457,9 +464,9 @@ def test_bad_options_are_refused(kwargs, match):
 
 def test_sizes_are_checked_when_bound_to_a_filter():
     with pytest.raises(ValueError, match=r"u_min must be a scalar or have shape \(6,\)"):
-        sf.SafetyFilter(paper_exp(), backend=sf.QPBackend(u_min=[-1, -1, -1]))
+        sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw(), backend=sf.QPBackend(u_min=[-1, -1, -1]))
     with pytest.raises(ValueError, match="weight"):
-        sf.SafetyFilter(paper_exp(), backend=sf.QPBackend(weight=np.eye(3)))
+        sf.SafetyFilter(paper_exp(), law=sf.InvarianceLaw(), backend=sf.QPBackend(weight=np.eye(3)))
 
 
 def test_describe_reports_the_solver_settings():

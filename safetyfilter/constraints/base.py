@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_gamma, as_poses
+from .._validation import as_gamma, as_poses, as_violation_tol
 from ..errors import ConfigurationError
+from ..problem import VIOLATION_TOL
 from ..rotations import quat_to_matrix
 from ..systems.base import FrameKinematics
 
@@ -36,6 +37,9 @@ class Constraint:
         One label per row; the row's label is ``"<name>.<label>"``.
     name : str
         The constraint's name (unique within a :class:`ConstraintSet`).
+    violation_tol : float or array_like, optional
+        How far past its boundary a row may be and still count as inside (see the attribute); default the class
+        attribute, 1e-9 in the row's unit.
 
     Attributes
     ----------
@@ -51,21 +55,33 @@ class Constraint:
         (size,): ``"<name>.<label>"`` per row.
     space : str
         ``"task"`` (rows of the frame pose) or ``"joint"`` (rows of the joint state).
+    violation_tol : float or numpy.ndarray
+        The rows' violation tolerance, in each row's unit: a scalar for every row or one finite value >= 0 per
+        row (size,). A row with ``h`` above it is outside the set (status ``recovering``; the harness's
+        ``violation_time`` and overshoot count it); at or below it, ``h`` is round-off of a state on the
+        boundary. Default :data:`safetyfilter.laws.VIOLATION_TOL`, 1e-9: m for position rows, rad for the cone
+        and revolute joint position rows, rad/s for joint velocity rows (relative degree 1: ``h`` is a
+        velocity). Set it on an instance (``box.violation_tol = 1e-6``) before building a
+        :class:`ConstraintSet` or :class:`SafetyFilter` from it: the set reads it then, as it reads ``gamma``.
 
     Raises
     ------
     ValueError
         ``gamma`` not a scalar or of shape (size,), not finite, or not < 0; a ``relative_degree`` other than
-        1 or 2, or of a shape that does not broadcast to (size,); a number of labels other than ``size``.
+        1 or 2, or of a shape that does not broadcast to (size,); a number of labels other than ``size``; a
+        ``violation_tol`` that is not finite and >= 0, or not a scalar or of shape (size,).
     """
 
     space = "task"
+    violation_tol = VIOLATION_TOL
+    """``h`` above this, in the row's unit, is outside the set (a scalar or one value per row; see the class
+    docstring). Default 1e-9 (m, rad, or rad/s on joint velocity rows)."""
     constant_gradient = False
     """True if the rows' ``G`` and ``c`` (``A`` and ``b`` for joint rows) never depend on the state and
     :meth:`prepare` writes them: then the filter checks each row's ``gamma`` against the input bounds once, at
     construction (on the Cartesian system, ``A = G``; a manipulator's task rows still vary with ``J(q)``)."""
 
-    def __init__(self, size: int, gamma, relative_degree, labels, name: str):
+    def __init__(self, size: int, gamma, relative_degree, labels, name: str, violation_tol=None):
         self.size = int(size)
         self.name = str(name)
         self.gamma = as_gamma(gamma, f"{name}: gamma", self.size)
@@ -76,6 +92,8 @@ class Constraint:
         self.labels = tuple(f"{self.name}.{lab}" for lab in labels)
         if len(self.labels) != self.size:
             raise ConfigurationError(f"{name}: {len(self.labels)} labels for {self.size} rows")
+        if violation_tol is not None:
+            self.violation_tol = as_violation_tol(violation_tol, f"{name}: violation_tol", self.size)
 
     def evaluate(self, kin: FrameKinematics, h: np.ndarray, hdot: np.ndarray, G: np.ndarray,
                  c: np.ndarray) -> None:

@@ -49,19 +49,22 @@ class FunctionConstraint(Constraint):
         The prefix of the rows' labels.
     labels : sequence of str, optional
         One label per row; default ``0, 1, ...`` (``h`` for one row).
+    violation_tol : float or array_like, optional
+        How far above 0 a row's ``h`` may be and still count as inside the set, in the function's unit, a
+        scalar or (m,), finite and >= 0 (:attr:`Constraint.violation_tol`); default 1e-9.
 
     Raises
     ------
     TypeError
         ``function`` not callable.
     ValueError
-        A bad ``gamma``, ``eps``, ``curvature_eps`` or label count; at a step, ``h``, ``G`` or ``c`` of
-        another shape than the rows' (never reshaped).
+        A bad ``gamma``, ``eps``, ``curvature_eps``, ``violation_tol`` or label count; at a step, ``h``, ``G`` or
+        ``c`` of another shape than the rows' (never reshaped).
     """
 
     def __init__(self, function: Callable, gamma, size: int | None = None, *, gradient: Callable | None = None,
                  curvature: Callable | None = None, eps: float = 1e-6, curvature_eps: float = 1e-4,
-                 name: str = "function", labels=None):
+                 name: str = "function", labels=None, violation_tol=None):
         if not callable(function):
             raise TypeError(f"{name}: function must be callable h(p, R)")
         self.function, self.gradient, self.curvature = function, gradient, curvature
@@ -71,7 +74,7 @@ class FunctionConstraint(Constraint):
             size = np.atleast_1d(real_array(function(np.zeros(3), np.eye(3)), f"{name}: function's value",
                                             "a real number or an array of them")).shape[0]
         labels = labels or ([str(i) for i in range(size)] if size > 1 else ["h"])
-        super().__init__(size, gamma, 2, labels, name)
+        super().__init__(size, gamma, 2, labels, name, violation_tol)
 
     def _h(self, p, R) -> np.ndarray:
         out = np.atleast_1d(real_array(self.function(p, R), f"{self.name}: function's value",

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._validation import as_violation_tol
 from ..errors import ConfigurationError
 from ..systems.base import FrameKinematics
 from .base import Constraint
@@ -88,13 +89,17 @@ class ConstraintSet:
         (m,): the rows' braking.
     relative_degree : numpy.ndarray
         (m,) int: the rows' relative degree.
+    violation_tol : numpy.ndarray
+        (m,): each row's violation tolerance (:attr:`Constraint.violation_tol`, read when the set is built), in
+        the row's unit: ``h`` above it is outside the set.
 
     Raises
     ------
     TypeError
         An element that is not a :class:`~safetyfilter.Constraint`.
     ValueError
-        No constraint, or two constraints with one name (names label the rows).
+        No constraint, two constraints with one name (names label the rows), or a constraint whose
+        ``violation_tol`` is not finite and >= 0 (a scalar or one per row).
     """
 
     def __init__(self, constraints: Iterable[Constraint]):
@@ -119,6 +124,8 @@ class ConstraintSet:
         self.labels = tuple(lab for con in self.constraints for lab in con.labels)
         self.gamma = np.concatenate([con.gamma for con in self.constraints])
         self.relative_degree = np.concatenate([con.relative_degree for con in self.constraints])
+        self.violation_tol = np.concatenate([as_violation_tol(con.violation_tol, f"{con.name}: violation_tol",
+                                                              con.size) for con in self.constraints])
         self._index_rows()
 
     def _index_rows(self) -> None:

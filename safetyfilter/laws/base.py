@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import positive
+from .._validation import as_violation_tol, positive
 from ..errors import ConfigurationError
-from ..problem import LawResult
+from ..problem import VIOLATION_TOL, LawResult
 
 _INF = np.inf
 VARIANTS = ("corrected", "paper")
@@ -17,8 +17,8 @@ RECOVERY_STEPS = 100
 :class:`InvarianceLaw`)."""
 RECOVERY_STALL_TIME = 2.0
 """Within that depth a violated row that returns slower than ``h / RECOVERY_STALL_TIME`` is braked back."""
-VIOLATION_TOL = 1e-9
-"""A row with ``h`` above this (in its own unit, m or rad) is *violated*: the state is outside the set there."""
+# VIOLATION_TOL (safetyfilter.problem): a row with h above its tolerance (default this, 1e-9 in its own unit) is
+# *violated*: the state is outside the set there
 
 
 def invariance_function(h, hdot, gamma, relative_degree=2) -> np.ndarray:
@@ -55,7 +55,8 @@ class Law:
     dt: float | None = None
     gamma_min: float | None = None
 
-    def bind(self, gamma, relative_degree, dt: float | None = None, out: LawResult | None = None) -> _Kernel:
+    def bind(self, gamma, relative_degree, dt: float | None = None, out: LawResult | None = None, *,
+             violation_tol=None) -> _Kernel:
         """Compile for rows with these ``gamma`` (< 0) and relative degrees (1 or 2).
 
         ``dt``: the integrator's step, for a law that has none of its own (the conventional law): with it the
@@ -73,6 +74,10 @@ class Law:
             The integrator step (> 0), for a law without its own.
         out : safetyfilter.laws.LawResult, optional
             Arrays of shape (m,) to write every evaluation into.
+        violation_tol : float or array_like, optional
+            Each row's violation tolerance (m,) or one for all, finite and >= 0, in the row's unit: a row with
+            ``h`` above it is flagged ``violated`` (the filter passes
+            :attr:`safetyfilter.ConstraintSet.violation_tol`). Default ``VIOLATION_TOL`` (1e-9) on every row.
 
         Returns
         -------
@@ -83,7 +88,8 @@ class Law:
         ------
         safetyfilter.ConfigurationError
             ``gamma`` and ``relative_degree`` not 1-D of one length, ``gamma`` not finite and < 0, a relative degree
-            other than 1 or 2, a row's ``gamma`` below the law's ``gamma_min``, or ``out`` arrays of another shape.
+            other than 1 or 2, a row's ``gamma`` below the law's ``gamma_min``, ``out`` arrays of another shape,
+            or a ``violation_tol`` that is not finite and >= 0 (a scalar or one per row).
         ValueError
             ``dt`` not a finite number > 0.
         """
@@ -102,7 +108,10 @@ class Law:
                              f"is {worst:g}): the law may not ask less braking than a row counts on")
         if dt is not None:
             dt = positive(dt, "dt")
+        tol = as_violation_tol(VIOLATION_TOL if violation_tol is None else violation_tol, "violation_tol",
+                               gamma.shape[0])
         kernel = self._kernel(gamma, rd, self.dt if self.dt is not None else dt)
+        kernel.set_violation_tol(tol)
         if out is not None:
             m = gamma.shape[0]
             for name in ("phi", "active", "binding", "zhat", "z"):
@@ -112,7 +121,7 @@ class Law:
             kernel.adopt(out)
         return kernel
 
-    def evaluate(self, h, hdot, z_nom, gamma, relative_degree=2) -> LawResult:
+    def evaluate(self, h, hdot, z_nom, gamma, relative_degree=2, *, violation_tol=None) -> LawResult:
         """Pure-function form: bind, evaluate once, return a copy.
 
         Parameters
@@ -123,6 +132,8 @@ class Law:
             Each row's braking (< 0).
         relative_degree : int or array_like of int
             1 or 2, per row or for all.
+        violation_tol : float or array_like, optional
+            Each row's violation tolerance, as :meth:`bind` (default 1e-9).
 
         Returns
         -------
@@ -137,7 +148,7 @@ class Law:
         h = np.atleast_1d(np.asarray(h, dtype=float))
         gamma = np.broadcast_to(np.asarray(gamma, dtype=float), h.shape)
         rd = np.broadcast_to(np.asarray(relative_degree, dtype=int), h.shape)
-        kernel = self.bind(gamma, rd)
+        kernel = self.bind(gamma, rd, violation_tol=violation_tol)
         hdot = np.broadcast_to(np.asarray(hdot, dtype=float), h.shape)
         z_nom = np.broadcast_to(np.asarray(z_nom, dtype=float), h.shape)
         return kernel.evaluate(h, hdot, z_nom).copy()
@@ -201,6 +212,7 @@ class _Kernel:
         self._zeros = np.zeros(m)
         self._inf = np.full(m, _INF)
         self._tol = np.full(m, VIOLATION_TOL)
+        self._tol_min = VIOLATION_TOL
         self._t = np.zeros(m)
         self._g = np.zeros(m)
         self._mask = np.zeros(m, bool)
@@ -208,6 +220,11 @@ class _Kernel:
         self._idle_last = False
         self._violated_clear = True  # out.violated holds False on every row
         self._last = (self._zeros, self._zeros, self._zeros)
+
+    def set_violation_tol(self, tol: np.ndarray) -> None:
+        """Each row's violation tolerance (m,), checked by :meth:`Law.bind`: ``h`` above it flags the row."""
+        self._tol = np.array(tol, dtype=float)
+        self._tol_min = float(self._tol.min()) if self.m else 0.0
 
     def adopt(self, out: LawResult) -> None:
         """Evaluate into ``out`` (the caller's arrays, e.g. views of a filter's result block) from now on."""
@@ -232,15 +249,15 @@ class _Kernel:
         return phi
 
     def _flag_violated(self, h) -> float:
-        """``violated`` and ``any_violated``; returns ``max h`` (the laws skip their recovery terms where it is
-        ``<= 0``). Inside the set (the usual step) one reduction, and ``violated`` is written only if it held
-        a row."""
+        """``violated`` (``h`` above the row's tolerance) and ``any_violated``; returns ``max h`` (the laws skip
+        their recovery terms where it is ``<= 0``). Inside the set (the usual step) one reduction, and
+        ``violated`` is written only if it held a row."""
         out = self.out
         h_max = self.max(h)
-        if h_max > VIOLATION_TOL:
+        if h_max > self._tol_min:
             np.greater(h, self._tol, out.violated)
-            out.any_violated = True
-            self._violated_clear = False
+            out.any_violated = self.any(out.violated)
+            self._violated_clear = not out.any_violated
         elif not self._violated_clear:
             out.violated.fill(False)
             out.any_violated = False
