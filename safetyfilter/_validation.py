@@ -105,6 +105,8 @@ def as_gamma(value, name: str, rows: int) -> np.ndarray:
 
 def as_violation_tol(value, name: str, rows: int) -> np.ndarray:
     """Per-row violation tolerance: a scalar or one value per row, every one finite and >= 0."""
+    if np.asarray(value).dtype.kind in "SU":  # numpy would parse "1e-9"
+        raise ConfigurationError(f"{name} must be a finite number >= 0 (or one per row), got {value!r}")
     t = real_array(value, name, "a finite number >= 0 (or one per row)")
     if t.ndim == 0:
         t = np.full(rows, float(t))

@@ -12,7 +12,8 @@ of :func:`command_schema`). The terminal and markdown tables print a legend of t
 table; the JSON output is an object whose ``columns`` holds the schema of every key; the CSV's first line names
 the keys and ``bench --out`` writes the schema beside it as ``<name>.columns.csv`` (column, unit, meaning).
 
-No column mixes units. The overshoot (the deepest penetration ``max(0, max_k max_i h_i)``) is reported per
+No column mixes units. The overshoot (the deepest penetration: the largest ``h_i`` above the row's violation
+tolerance, :func:`~safetyfilter.harness.metrics.overshoot_by_row`, 0 if none) is reported per
 group of rows of one unit (:data:`~safetyfilter.harness.metrics.ROW_GROUPS`: position rows in mm, orientation
 and joint position rows in mrad, joint velocity rows in mrad/s), each with the row that gives it, and so is the
 largest miss of a row's bound (``max_unmet_pos`` in m/s^2, ...). The command's total variation, high-frequency
@@ -73,8 +74,9 @@ SCHEMA: dict[str, dict[str, str]] = {
                                    "discrete, ecbf (exponential CBF), dcbf (discrete-time CBF)"},
     "backend": {"unit": "", "meaning": "analytic (closed form (14)) or qp:<solver> / cvxpy:<solver>"},
     "switches": {"unit": "", "meaning": "flips of any row's 'correction binds' flag between steps (chattering)"},
-    "violation_time": {"unit": "s", "meaning": "time with any row of the desired trajectory past its bound "
-                                               "(h > 1e-9)"},
+    "violation_time": {"unit": "s", "meaning": "time with any row of the desired trajectory outside the set: h above "
+                                               "the row's tolerance (1e-9 m, rad or rad/s unless the row sets "
+                                               "another), the steps the status recovering counts"},
     "step_us_median": {"unit": "us", "meaning": "median wall time of SafetyFilter.step (first 100 steps left out)"},
     "step_us_p99": {"unit": "us", "meaning": "99th percentile of the step time"},
     "step_us_max": {"unit": "us", "meaning": "largest step time"},
@@ -82,11 +84,12 @@ SCHEMA: dict[str, dict[str, str]] = {
                                              "inaccurate, fallback, failed, error)"},
     "relaxed": {"unit": "steps", "meaning": "steps solved only with slack on the rows (status relaxed)"},
     "recovering": {"unit": "steps", "meaning": "steps that started outside the set (status recovering: some row "
-                                               "had h > 1e-9)"},
+                                               "had h above its tolerance, 1e-9 m, rad or rad/s unless the row sets "
+                                               "another)"},
     "unmet": {"unit": "steps", "meaning": "steps whose applied command misses an active row's bound by more than "
                                           "1e-6 max(1, |zhat|)"},
-    "overshoot_rows": {"unit": "", "meaning": "per violated row: its overshoot on the desired trajectory, in the "
-                                              "row's SI unit (m, rad, rad/s)"},
+    "overshoot_rows": {"unit": "", "meaning": "per violated row (h above its tolerance): its overshoot on the "
+                                              "desired trajectory, in the row's SI unit (m, rad, rad/s)"},
     "steps": {"unit": "steps", "meaning": "control steps simulated"},
     "statuses": {"unit": "", "meaning": "steps per filter status, as 'status count' pairs separated by commas"},
     "wall_s": {"unit": "s", "meaning": "wall time of the whole run (simulation and metrics)"},
@@ -179,8 +182,9 @@ def overshoot_schema(group: str) -> dict[str, dict[str, str]]:
     """Unit and meaning of a group's four overshoot columns."""
     _, unit, _, rows = ROW_GROUPS[group]
     des, des_row, act, act_row = overshoot_columns(group)
-    what = "deepest penetration max(0, max h) over the {}, on the {}" + (" (each row in its own unit)"
-                                                                         if not unit else "")
+    what = ("deepest penetration over the {}, on the {}: the largest h above the row's tolerance (1e-9 in its SI "
+            "unit unless the row sets another; 0 if h never exceeds it)" + (" (each row in its own unit)"
+                                                                            if not unit else ""))
     return {des: {"unit": unit, "meaning": what.format(rows, "desired (filtered) trajectory")},
             des_row: {"unit": "", "meaning": f"the row that gives {des} (empty if none is violated)"},
             act: {"unit": unit, "meaning": what.format(rows, "tracking robot's trajectory")},

@@ -113,6 +113,8 @@ def _table(report: dict) -> str:
              f"run       {meta.get('steps')} steps of {meta.get('dt')} s, plant {plant}",
              *([f"perturbed {' '.join(f'{k}={v}' for k, v in meta['perturbation'].items())}"]
                if "perturbation" in meta else []),
+             f"result    filtered trajectory {report['summary']['desired']}",
+             f"          tracking robot {report['summary']['actual']}",
              "", "metric".ljust(width) + "  " + "value".rjust(10) + "  " + "unit".ljust(uw) + "  meaning"]
     indent = width + 10 + uw + 6
     for k, v in report["metrics"].items():  # meanings wrap within 120 columns
@@ -123,9 +125,13 @@ def _table(report: dict) -> str:
     for label, r in report["rows"].items():
         lines.append(f"{label:14s} {r['unit']:>6s} {r['overshoot']:11.3e} {r['overshoot_actual']:11.3e} "
                      f"{r['bound']:11.3e} {r['switches']:8d}")
-    lines += ["", "per row, in the row's SI unit: overshoot = max(0, max h) of the desired (filtered) trajectory, "
-                  "actual = of the", "tracking robot's, bound = the Euler bound B on the desired one "
-                  "(metrics.penetration_bound), switches = flips of", "its 'correction binds' flag"]
+    tols = sorted({r["tolerance"] for r in report["rows"].values()})
+    tol = f"{tols[0]:.3g}" if len(tols) == 1 else "its own, per row"
+    lines += ["", "per row, in the row's SI unit: overshoot = the largest h of the desired (filtered) trajectory "
+                  "above the row's", f"tolerance ({tol}; 0 if h never exceeds it: the steps 'recovering' and "
+                  "violation_time count), actual = the same", "on the tracking robot's, bound = the Euler bound B "
+                  "on the desired one (metrics.penetration_bound), switches =", "flips of its 'correction binds' "
+                  "flag"]
     return "\n".join(lines)
 
 
@@ -165,9 +171,12 @@ def _run(args) -> int:
     row_bound = metrics.trajectory_penetration_bound(traj)
     per_row_switches = (traj.binding[1:] != traj.binding[:-1]).sum(axis=0)
     units = [metrics.ROW_GROUPS[g][0] for g in metrics.row_groups(traj)]
-    rows = {lab: {"unit": unit, "overshoot": d, "overshoot_actual": a, "bound": float(bnd), "switches": int(s)}
-            for (lab, (d, a)), unit, bnd, s in zip(metrics.overshoot_by_row(traj).items(), units, row_bound,
-                                                   per_row_switches, strict=True)}
+    tolerance = metrics.row_tolerance(traj)
+    rows = {lab: {"unit": unit, "overshoot": d, "overshoot_actual": a, "bound": float(bnd), "switches": int(s),
+                  "tolerance": float(t)}
+            for (lab, (d, a)), unit, bnd, s, t in zip(metrics.overshoot_by_row(traj).items(), units, row_bound,
+                                                      per_row_switches, tolerance, strict=True)}
+    summary = {"desired": metrics.set_summary(traj), "actual": metrics.set_summary(traj, actual=True)}
     meta = dict(traj.meta)
     meta["law_params_used"] = {k: meta[k] for k in ("n", "g", "gamma_min") if k in meta}
     names = ("scenario", "law", "backend", "error", "overshoot_rows")
@@ -179,10 +188,11 @@ def _run(args) -> int:
     if args.format == "json":
         schema = bench.schema()
         print(report.to_json({**{k: cell[k] for k in ("scenario", "law", "backend")}, **measured, "rows": rows,
-                              "params": meta, "columns": {k: schema[k] for k in measured if k in schema}}), end="")
+                              "summary": summary, "params": meta,
+                              "columns": {k: schema[k] for k in measured if k in schema}}), end="")
     else:
         print(_table({"scenario": cell["scenario"], "law": args.law, "backend": args.backend, "metrics": measured,
-                      "rows": rows, "params": meta, "schema": bench.schema()}))
+                      "rows": rows, "summary": summary, "params": meta, "schema": bench.schema()}))
     return 0
 
 

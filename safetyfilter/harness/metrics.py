@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..problem import VIOLATION_TOL
 from ..systems.base import INPUT_GROUPS
 
 METRIC_NAMES = ("switches", "tv_u", "hfc", "overshoot", "overshoot_actual", "violation_time", "intervention",
@@ -13,8 +14,11 @@ METRIC_NAMES = ("switches", "tv_u", "hfc", "overshoot", "overshoot_actual", "vio
                 "max_unmet")
 """The keys of :func:`~safetyfilter.harness.evaluate`, in report order."""
 
-VIOLATION_TOLERANCE = 1e-9
-"""``h`` above this counts as a violation in :func:`violation_time` (round-off while sliding is below it)."""
+VIOLATION_TOLERANCE = VIOLATION_TOL
+"""The default tolerance of the violation metrics, 1e-9 in each row's unit (m, rad, rad/s): ``h`` above it counts
+as a violation (round-off while sliding along a boundary is below it). :func:`evaluate` and the per-row and
+per-group overshoots take each row's own tolerance from the run's constraints (:func:`row_tolerance`,
+:attr:`safetyfilter.Constraint.violation_tol`), the one the filter's status ``recovering`` uses."""
 
 WARMUP_STEPS = 100
 """Filter steps left out of the step-time statistics (caches, first allocations, solver set-up)."""
@@ -113,14 +117,18 @@ def hfc(u, dt: float) -> float:
     return float((f[:, None] * spectrum).sum())
 
 
-def overshoot(h) -> float:
-    """``max_k max_i h_i``, or 0 if no row is ever violated: the deepest penetration, in the row's unit (m for
-    position rows, rad for the cone).
+def overshoot(h, tolerance=VIOLATION_TOLERANCE) -> float:
+    """The deepest penetration: the largest ``h_i`` over the steps where it exceeds the row's ``tolerance``, or 0
+    if no row is ever violated (every ``h_i <= tolerance_i``), in the row's unit (m for position rows, rad for
+    the cone).
 
     Parameters
     ----------
     h : array_like
         Row values, any shape (N, m).
+    tolerance : float or array_like
+        ``h`` above it counts as a violation: a scalar, or one value per row (m,) (the last axis of ``h``);
+        default 1e-9.
 
     Returns
     -------
@@ -128,11 +136,19 @@ def overshoot(h) -> float:
         0 for an empty ``h``.
     """
     h = np.asarray(h, dtype=float)
-    return max(0.0, float(h.max())) if h.size else 0.0
+    if not h.size:
+        return 0.0
+    over = h > np.asarray(tolerance, dtype=float)
+    return float(h[over].max()) if over.any() else 0.0
 
 
-def violation_time(h, dt: float, tolerance: float = VIOLATION_TOLERANCE) -> float:
-    """Seconds during which any row has ``h_i > tolerance`` (default 1e-9): steps counted times ``dt``.
+def violation_time(h, dt: float, tolerance=VIOLATION_TOLERANCE) -> float:
+    """Seconds during which any row has ``h_i > tolerance_i`` (default 1e-9): steps counted times ``dt``.
+
+    With the rows' own tolerances (:func:`evaluate` passes :func:`row_tolerance`) and the library's backends, on
+    a run without measurement noise (the filter saw this ``h``), these are the steps reported ``recovering``,
+    and those of them reported ``relaxed``, ``inaccurate``, ``fallback`` or ``overconstrained`` instead (a
+    failed step keeps its status).
 
     Parameters
     ----------
@@ -140,8 +156,8 @@ def violation_time(h, dt: float, tolerance: float = VIOLATION_TOLERANCE) -> floa
         (N, m) or (N,) row values.
     dt : float
         The step in seconds.
-    tolerance : float
-        ``h`` above it counts as a violation.
+    tolerance : float or array_like
+        ``h`` above it counts as a violation: a scalar, or one value per row (m,).
 
     Returns
     -------
@@ -150,7 +166,29 @@ def violation_time(h, dt: float, tolerance: float = VIOLATION_TOLERANCE) -> floa
     h = np.asarray(h, dtype=float)
     if h.ndim == 1:
         h = h[:, None]
-    return float(np.count_nonzero((h > tolerance).any(axis=1)) * dt)
+    return float(np.count_nonzero((h > np.asarray(tolerance, dtype=float)).any(axis=1)) * dt)
+
+
+def row_tolerance(traj) -> np.ndarray:
+    """Each row's violation tolerance in a run (m,), in the row's unit: its constraints' ``violation_tol``
+    (:attr:`safetyfilter.ConstraintSet.violation_tol`, what the filter flagged ``recovering`` with), or
+    :data:`VIOLATION_TOLERANCE` on every row of a run without constraints.
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run.
+
+    Returns
+    -------
+    numpy.ndarray
+        (m,), in the order of ``traj.labels``.
+    """
+    cons = getattr(traj, "constraints", None)
+    tol = getattr(cons, "violation_tol", None)
+    if tol is None or np.shape(tol) != (len(traj.labels),):
+        return np.full(len(traj.labels), VIOLATION_TOLERANCE)
+    return np.asarray(tol, dtype=float)
 
 
 def intervention(u, u_nom) -> float:
@@ -257,7 +295,8 @@ def relaxed(status, legend=None) -> int:
 
 
 def recovering(status, legend) -> int:
-    """Steps that started outside the set (status ``recovering``: some row had ``h > 1e-9``).
+    """Steps that started outside the set (status ``recovering``: some row had ``h`` above its tolerance, 1e-9 in
+    its unit by default).
 
     Parameters
     ----------
@@ -332,7 +371,9 @@ def evaluate(traj) -> dict[str, float | int]:
     """All metrics of a run, keyed by :data:`.METRIC_NAMES` (the definitions are the functions of this module).
 
     ``overshoot`` is taken on the desired (filtered) trajectory, ``overshoot_actual`` on the tracking robot's;
-    both are maxima over *all* rows, whatever their unit (m or rad), and so is ``max_unmet``:
+    both, and ``violation_time``, count a row only where its ``h`` exceeds its tolerance (:func:`row_tolerance`,
+    the one behind the status ``recovering``). Both are maxima over *all* rows, whatever their unit (m or rad),
+    and so is ``max_unmet``:
     :func:`~safetyfilter.harness.metrics.overshoot_by_group` and
     :func:`~safetyfilter.harness.metrics.max_unmet_by_group` split them by unit (the bench reports those).
     ``tv_u``, ``hfc`` and ``intervention`` sum or combine *all* the command's components in their SI units:
@@ -355,13 +396,14 @@ def evaluate(traj) -> dict[str, float | int]:
     ValueError
         A run of zero duration; integer status codes without their legend.
     """
+    tol = row_tolerance(traj)
     out = {
         "switches": switches(traj.binding),
         "tv_u": total_variation(traj.u, traj.duration),
         "hfc": hfc(traj.u, traj.dt),
-        "overshoot": overshoot(traj.h),
-        "overshoot_actual": overshoot(traj.h_actual),
-        "violation_time": violation_time(traj.h, traj.dt),
+        "overshoot": overshoot(traj.h, tol),
+        "overshoot_actual": overshoot(traj.h_actual, tol),
+        "violation_time": violation_time(traj.h, traj.dt, tol),
         "intervention": intervention(traj.u, traj.u_nom),
         **step_times(traj.step_ns),
         "failures": failures(traj.status, traj.status_legend),
@@ -374,7 +416,8 @@ def evaluate(traj) -> dict[str, float | int]:
 
 
 def overshoot_by_row(traj) -> dict[str, tuple[float, float]]:
-    """Per row label: ``(overshoot, overshoot_actual)``, each ``max(0, max_k h)`` in the row's unit.
+    """Per row label: ``(overshoot, overshoot_actual)``, each the row's largest ``h`` over the steps where it
+    exceeds the row's tolerance (:func:`row_tolerance`), else 0, in the row's unit.
 
     Parameters
     ----------
@@ -386,8 +429,13 @@ def overshoot_by_row(traj) -> dict[str, tuple[float, float]]:
     dict
         Row label to a tuple of two floats.
     """
-    des = np.maximum(traj.h.max(axis=0), 0.0)
-    act = np.maximum(traj.h_actual.max(axis=0), 0.0)
+    tol = row_tolerance(traj)
+
+    def deepest(h):
+        h = np.asarray(h, dtype=float)
+        return np.where(h > tol, h, 0.0).max(axis=0) if h.shape[0] else np.zeros(len(traj.labels))
+
+    des, act = deepest(traj.h), deepest(traj.h_actual)
     return {lab: (float(d), float(a)) for lab, d, a in zip(traj.labels, des, act, strict=True)}
 
 
@@ -550,9 +598,10 @@ def overshoot_by_group(traj) -> dict[str, dict[str, tuple[float, str]]]:
     """Per group of rows present in the run (:data:`ROW_GROUPS`), the deepest penetration and the row it comes
     from: ``{group: {"desired": (value, row), "actual": (value, row)}}``.
 
-    ``value`` is ``max(0, max_k max_i h_i)`` over the group's rows, in the group's SI unit (m, rad, rad/s),
-    on the desired (filtered) trajectory and on the tracking robot's; ``row`` is the label of the row that
-    gives it (empty when no row of the group is ever violated, the value then 0).
+    ``value`` is the largest ``h_i`` over the group's rows and the steps where it exceeds the row's tolerance
+    (:func:`overshoot_by_row`), else 0, in the group's SI unit (m, rad, rad/s), on the desired (filtered)
+    trajectory and on the tracking robot's; ``row`` is the label of the row that gives it (empty when no row of
+    the group is ever violated, the value then 0).
 
     Parameters
     ----------
@@ -584,6 +633,68 @@ def overshoot_by_group(traj) -> dict[str, dict[str, tuple[float, str]]]:
             entry[which] = (float(vals[j]), labels[idx[j]] if vals[j] > 0 else "")
         out[g] = entry
     return out
+
+
+def set_summary(traj, actual: bool = False) -> str:
+    """In words: whether a run left the set, how deep and for how long (the summary line of ``safetyfilter run``).
+
+    On the desired (filtered) trajectory, or with ``actual=True`` on the tracking robot's (``h_actual``). A row
+    counts as outside where its ``h`` exceeds its tolerance (:func:`row_tolerance`), as for ``violation_time``
+    and the overshoot columns. Per group of rows (:data:`ROW_GROUPS`), in the group's report unit (mm for
+    positions, mrad for angles, mrad/s for joint velocities):
+
+    - ``"left the set: 0.21 mm deep (box.x_max), 0.31 mrad (cone.angle), for 0.12 s"``: each violated group's
+      deepest penetration and its row, then the time outside (:func:`violation_time`);
+    - ``"stayed in the set (largest h -2.5e-13 m, -0.0012 rad)"``: the largest ``h`` of each group, in its SI
+      unit (at most the tolerance; ``h`` between 0 and the tolerance is round-off on the boundary, then the
+      text adds ``"; within the tolerance 1e-09"``).
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run.
+    actual : bool
+        The tracking robot's trajectory instead of the desired one.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    ValueError
+        See :func:`row_groups`.
+    """
+    h = np.asarray(traj.h_actual if actual else traj.h, dtype=float).reshape(len(traj.t), -1)
+    tol = row_tolerance(traj)
+    groups = np.asarray(row_groups(traj))
+    labels = list(traj.labels)
+    over = h > tol
+    if over.any():
+        parts = []
+        for g in ROW_GROUPS:
+            idx = np.flatnonzero((groups == g) & over.any(axis=0))
+            if idx.size == 0:
+                continue
+            deep = np.where(over[:, idx], h[:, idx], -np.inf).max(axis=0)
+            j = int(np.argmax(deep))
+            _, unit, factor, _ = ROW_GROUPS[g]
+            value = f"{deep[j] * factor:.3g} {unit}".rstrip() if unit else f"{deep[j]:.3g} (the row's unit)"
+            parts.append(f"{value}{' deep' if not parts else ''} ({labels[idx[j]]})")
+        return f"left the set: {', '.join(parts)}, for {violation_time(h, traj.dt, tol):.3g} s"
+    if not h.size:
+        return "stayed in the set (no step)"
+    parts = []
+    for g in ROW_GROUPS:
+        idx = np.flatnonzero(groups == g)
+        if idx.size:
+            unit = ROW_GROUPS[g][0]
+            parts.append(f"{float(h[:, idx].max()):.2g} {unit}".rstrip())
+    text = f"stayed in the set (largest h {', '.join(parts)}"
+    if float(h.max()) > 0.0:
+        tols = sorted(set(tol[(h > 0.0).any(axis=0)].tolist()))
+        text += f"; within the tolerance {', '.join(f'{t:.3g}' for t in tols)}"
+    return text + ")"
 
 
 def penetration_bound(h, hdot, z, gamma, dt: float, curvature=None, relative_degree=None) -> np.ndarray:
@@ -728,10 +839,10 @@ LOOKBACK = 0.5
 """Seconds before a violation episode searched for the saturation that caused it (:func:`violation_episodes`)."""
 
 
-def violation_episodes(traj, tolerance: float = VIOLATION_TOLERANCE, lookback: float = LOOKBACK) -> list[dict]:
+def violation_episodes(traj, tolerance=None, lookback: float = LOOKBACK) -> list[dict]:
     """The actual robot's violations, one entry per episode, each with the actuator saturation that caused it.
 
-    An episode is a maximal run of steps with any row of ``h_actual`` above ``tolerance``. Its *window* starts
+    An episode is a maximal run of steps with any row of ``h_actual`` above its ``tolerance``. Its *window* starts
     at the later of (a) the last step before it at which the actual state equalled the desired one (within
     :data:`TRACKING_TOLERANCE` on every state field: the robot tracked exactly, nothing had gone wrong yet) and
     (b) ``lookback`` seconds before it, and ends with it. Per episode:
@@ -750,8 +861,9 @@ def violation_episodes(traj, tolerance: float = VIOLATION_TOLERANCE, lookback: f
     ----------
     traj : safetyfilter.harness.Trajectory
         A run.
-    tolerance : float
-        ``h_actual`` above it counts as a violation.
+    tolerance : float or array_like, optional
+        ``h_actual`` above it counts as a violation: a scalar or one per row (m,); default each row's own
+        (:func:`row_tolerance`, 1e-9 in its unit unless the constraint sets another).
     lookback : float
         Seconds before an episode searched for saturation.
 
@@ -761,6 +873,7 @@ def violation_episodes(traj, tolerance: float = VIOLATION_TOLERANCE, lookback: f
         One dict per episode, in time order (empty when the actual robot never left the set).
     """
     h = np.asarray(traj.h_actual, dtype=float)
+    tolerance = row_tolerance(traj) if tolerance is None else np.asarray(tolerance, dtype=float)
     bad = (h > tolerance).any(axis=1)
     if not bad.any():
         return []
