@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from safetyfilter import bench
@@ -85,3 +86,43 @@ def test_a_closed_output_pipe_ends_quietly():
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=60) == 1
     assert "Traceback" not in err and "BrokenPipeError" not in err
+
+
+def _run_json(capsys, *args):
+    assert main(["run", "paper-sim", "--duration", "2", "--format", "json", *args]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_the_summary_says_in_words_how_deep_and_how_long_a_run_left_the_set(capsys):
+    """conventional (13) on paper-sim leaves the box and the cone: depth per unit (mm, mrad), the rows, the time."""
+    import safetyfilter as sf
+
+    out = _run_json(capsys, "--law", "conventional")
+    traj = sf.simulate(sf.scenarios.get("paper-sim", duration=2.0), law="conventional", backend="analytic")
+    box, cone = traj.h[:, :2], traj.h[:, 2:]
+    assert box.max() > 1e-9 and cone.max() > 1e-9  # the run does leave both
+    rows = ("box.x_min", "box.x_max")[int(np.unravel_index(box.argmax(), box.shape)[1])]
+    cone_row = ("cone.angle", "cone.far")[int(np.unravel_index(cone.argmax(), cone.shape)[1])]
+    steps = int((traj.h > 1e-9).any(axis=1).sum())
+    assert out["summary"]["desired"] == (f"left the set: {box.max() * 1e3:.3g} mm deep ({rows}), "
+                                         f"{cone.max() * 1e3:.3g} mrad ({cone_row}), for {steps * 1e-3:.3g} s")
+    assert out["overshoot_pos_mm"] == pytest.approx(box.max() * 1e3) and out["overshoot_pos_row"] == rows
+    assert out["violation_time"] == pytest.approx(steps * 1e-3)
+    assert out["summary"]["actual"].startswith("left the set: ")  # the PD robot yields to the push
+    assert main(["run", "paper-sim", "--duration", "2", "--law", "conventional"]) == 0
+    text = capsys.readouterr().out
+    assert f"result    filtered trajectory {out['summary']['desired']}\n" in text
+    assert f"          tracking robot {out['summary']['actual']}\n" in text
+
+
+def test_the_summary_of_a_run_that_stays_in_gives_the_largest_h(capsys):
+    """the exponential CBF keeps paper-sim's desired trajectory inside: the largest h per unit, in m and rad."""
+    import safetyfilter as sf
+
+    out = _run_json(capsys, "--law", "ecbf")
+    traj = sf.simulate(sf.scenarios.get("paper-sim", duration=2.0), law="ecbf", backend="analytic")
+    box, cone = traj.h[:, :2].max(), traj.h[:, 2:].max()
+    assert box <= 0.0 and cone <= 0.0
+    assert out["summary"]["desired"] == f"stayed in the set (largest h {box:.2g} m, {cone:.2g} rad)"
+    assert out["violation_time"] == 0.0 and out["recovering"] == 0 and out["overshoot_pos_mm"] == 0.0
+    assert {r["tolerance"] for r in out["rows"].values()} == {1e-9}

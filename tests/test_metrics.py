@@ -179,3 +179,55 @@ def test_unmet_counts_steps_whose_applied_command_misses_the_law():
     assert metrics.unmet(z, zhat, active) == 1
     assert metrics.max_unmet(z, zhat, active) == pytest.approx(0.01)
     assert metrics.unmet(z, zhat, np.zeros_like(active)) == 0
+
+
+# --- one tolerance for 'recovering', violation_time and the overshoots ------------------------------------------
+
+import copy  # noqa: E402
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+def test_overshoot_and_violation_time_take_each_rows_tolerance():
+    h = np.array([[5e-10, -1.0], [2e-9, 3e-6], [-1.0, 2e-5]])
+    tol = np.array([1e-9, 1e-5])  # row 0: 1e-9 m; row 1: 1e-5 (its own)
+    assert metrics.overshoot(h, tol) == pytest.approx(2e-5)  # 3e-6 on row 1 is within its tolerance
+    assert metrics.overshoot(h[:2], tol) == pytest.approx(2e-9)
+    assert metrics.overshoot(np.array([[5e-10, 3e-6]]), tol) == 0.0  # nothing above a tolerance: no overshoot
+    assert metrics.violation_time(h, 0.5, tol) == pytest.approx(1.0)  # steps 1 and 2
+    assert metrics.violation_time(h[:1], 0.5, tol) == 0.0
+
+
+def _with_tolerances(scenario, box_tol, cone_tol):
+    box, cone = (copy.deepcopy(c) for c in scenario.constraints)
+    box.violation_tol, cone.violation_tol = box_tol, cone_tol
+    return scenario.replace(constraints=sf.ConstraintSet([box, cone]))
+
+
+@settings(max_examples=12, deadline=None)
+@given(law=st.sampled_from(["conventional", "reduced", "discrete"]),
+       backend=st.sampled_from(["analytic", "qp:daqp"]),
+       box_tol=st.floats(-9.0, -5.0).map(lambda e: 10.0 ** e), cone_tol=st.floats(-9.0, -5.0).map(lambda e: 10.0 ** e))
+def test_violation_time_and_overshoot_count_the_steps_the_filter_reports_recovering(law, backend, box_tol, cone_tol):
+    """paper-sim with a tolerance of its own on the box rows and on the cone rows: the filter's 'recovering'
+    steps are exactly the steps some row has h above its tolerance, and so are violation_time's; a row's
+    overshoot is 0 unless its h exceeds its tolerance."""
+    scenario = _with_tolerances(sf.scenarios.get("paper-sim", duration=1.5), box_tol, cone_tol)
+    traj = sf.simulate(scenario, law=law, backend=backend)
+    tol = np.array([box_tol, box_tol, cone_tol, cone_tol])  # box.x_min, box.x_max, cone.angle, cone.far
+    outside = (traj.h > tol).any(axis=1)
+    if law != "discrete":  # both leave the box by more than 1e-5 m in these 1.5 s (3e-5 m and more)
+        assert outside.any()
+    status = np.asarray(traj.status)
+    if status.dtype.kind in "iu":  # codes into the legend
+        status = np.asarray(traj.status_legend)[status]
+    row = sf.evaluate(traj)
+    assert row["failures"] == 0 and row["relaxed"] == 0
+    np.testing.assert_array_equal(status == "recovering", outside)
+    assert row["recovering"] == int(outside.sum())
+    assert row["violation_time"] == pytest.approx(outside.sum() * traj.dt, abs=1e-12)
+    for j, (label, (des, _)) in enumerate(metrics.overshoot_by_row(traj).items()):
+        h = traj.h[:, j]
+        assert des == (float(h.max()) if (h > tol[j]).any() else 0.0), label
+    assert metrics.set_summary(traj).startswith("left the set: " if outside.any() else "stayed in the set (")
