@@ -59,7 +59,7 @@ class Constraint:
         The rows' violation tolerance, in each row's unit: a scalar for every row or one finite value >= 0 per
         row (size,). A row with ``h`` above it is outside the set (status ``recovering``; the harness's
         ``violation_time`` and overshoot count it); at or below it, ``h`` is round-off of a state on the
-        boundary. Default :data:`safetyfilter.laws.VIOLATION_TOL`, 1e-9: m for position rows, rad for the cone
+        boundary. Default ``safetyfilter.laws.VIOLATION_TOL``, 1e-9: m for position rows, rad for the cone
         and revolute joint position rows, rad/s for joint velocity rows (relative degree 1: ``h`` is a
         velocity). Set it on an instance (``box.violation_tol = 1e-6``) before building a
         :class:`ConstraintSet` or :class:`SafetyFilter` from it: the set reads it then, as it reads ``gamma``.

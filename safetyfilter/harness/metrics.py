@@ -15,8 +15,10 @@ METRIC_NAMES = ("switches", "tv_u", "hfc", "overshoot", "overshoot_actual", "vio
 """The keys of :func:`~safetyfilter.harness.evaluate`, in report order."""
 
 VIOLATION_TOLERANCE = VIOLATION_TOL
-"""The default tolerance of the violation metrics, 1e-9 in each row's unit (m, rad, rad/s): ``h`` above it counts
-as a violation (round-off while sliding along a boundary is below it). :func:`evaluate` and the per-row and
+"""The default tolerance of the violation metrics, 1e-9 in each row's unit (m, rad, rad/s).
+
+``h`` above it counts as a violation (round-off while sliding along a boundary is below it).
+:func:`~safetyfilter.harness.evaluate` and the per-row and
 per-group overshoots take each row's own tolerance from the run's constraints (:func:`row_tolerance`,
 :attr:`safetyfilter.Constraint.violation_tol`), the one the filter's status ``recovering`` uses."""
 
@@ -145,10 +147,10 @@ def overshoot(h, tolerance=VIOLATION_TOLERANCE) -> float:
 def violation_time(h, dt: float, tolerance=VIOLATION_TOLERANCE) -> float:
     """Seconds during which any row has ``h_i > tolerance_i`` (default 1e-9): steps counted times ``dt``.
 
-    With the rows' own tolerances (:func:`evaluate` passes :func:`row_tolerance`) and the library's backends, on
-    a run without measurement noise (the filter saw this ``h``), these are the steps reported ``recovering``,
-    and those of them reported ``relaxed``, ``inaccurate``, ``fallback`` or ``overconstrained`` instead (a
-    failed step keeps its status).
+    With the rows' own tolerances (:func:`~safetyfilter.harness.evaluate` passes :func:`row_tolerance`) and the
+    library's backends, on a run without measurement noise (the filter saw this ``h``), these are the steps
+    reported ``recovering``, and those of them reported ``relaxed``, ``inaccurate``, ``fallback`` or
+    ``overconstrained`` instead (a failed step keeps its status).
 
     Parameters
     ----------
@@ -171,7 +173,7 @@ def violation_time(h, dt: float, tolerance=VIOLATION_TOLERANCE) -> float:
 
 def row_tolerance(traj) -> np.ndarray:
     """Each row's violation tolerance in a run (m,), in the row's unit: its constraints' ``violation_tol``
-    (:attr:`safetyfilter.ConstraintSet.violation_tol`, what the filter flagged ``recovering`` with), or
+    (``ConstraintSet.violation_tol``, what the filter flagged ``recovering`` with), or
     :data:`VIOLATION_TOLERANCE` on every row of a run without constraints.
 
     Parameters
@@ -371,9 +373,9 @@ def evaluate(traj) -> dict[str, float | int]:
     """All metrics of a run, keyed by :data:`.METRIC_NAMES` (the definitions are the functions of this module).
 
     ``overshoot`` is taken on the desired (filtered) trajectory, ``overshoot_actual`` on the tracking robot's;
-    both, and ``violation_time``, count a row only where its ``h`` exceeds its tolerance (:func:`row_tolerance`,
-    the one behind the status ``recovering``). Both are maxima over *all* rows, whatever their unit (m or rad),
-    and so is ``max_unmet``:
+    both, and ``violation_time``, count a row only where its ``h`` exceeds its tolerance
+    (:func:`~safetyfilter.harness.metrics.row_tolerance`, the one behind the status ``recovering``). Both are
+    maxima over *all* rows, whatever their unit (m or rad), and so is ``max_unmet``:
     :func:`~safetyfilter.harness.metrics.overshoot_by_group` and
     :func:`~safetyfilter.harness.metrics.max_unmet_by_group` split them by unit (the bench reports those).
     ``tv_u``, ``hfc`` and ``intervention`` sum or combine *all* the command's components in their SI units:

@@ -77,7 +77,7 @@ class Law:
         violation_tol : float or array_like, optional
             Each row's violation tolerance (m,) or one for all, finite and >= 0, in the row's unit: a row with
             ``h`` above it is flagged ``violated`` (the filter passes
-            :attr:`safetyfilter.ConstraintSet.violation_tol`). Default ``VIOLATION_TOL`` (1e-9) on every row.
+            ``ConstraintSet.violation_tol``). Default ``VIOLATION_TOL`` (1e-9) on every row.
 
         Returns
         -------
