@@ -53,7 +53,8 @@ def test_overshoot_by_group_is_the_deepest_row_of_that_unit_and_names_it(data):
         rows = np.flatnonzero(groups == g)
         for k, (which, arr) in enumerate((("desired", h), ("actual", h_actual))):
             val, row = entry[which]
-            assert val == max(0.0, arr[:, rows].max())
+            sub = arr[:, rows]  # h counts only above the rows' tolerance (1e-9 in their unit): 1e-12 is inside
+            assert val == (sub[sub > 1e-9].max() if (sub > 1e-9).any() else 0.0)
             if val > 0:
                 assert row in [CONS.labels[i] for i in rows] and by_row[row][k] == val
             else:
