@@ -28,7 +28,8 @@ class LawResult:
 
     Besides the law's own outputs it carries, for the backends:
 
-    - ``violated`` (``h > VIOLATION_TOL``) and ``any_violated``: rows the state is already outside of;
+    - ``violated`` (``h`` above the row's tolerance, default ``VIOLATION_TOL``) and ``any_violated``: rows the
+      state is already outside of;
     - ``bound``, via :meth:`fill_bound`: an upper bound on the pseudo input of *every* row, for the rows that a
       correction of other rows could push out (coupled rows). On active rows it is ``zhat``; on the others it
       is ``max(guard, z_nom)``, with ``guard`` the largest ``z`` that keeps the row inside the law's own kernel
@@ -50,7 +51,9 @@ class LawResult:
     any_binding : bool
         Whether some row binds (``binding.any()``).
     violated : numpy.ndarray
-        (m,) bool: rows with ``h > 1e-9`` (``safetyfilter.laws.VIOLATION_TOL``): the state is outside them.
+        (m,) bool: rows whose ``h`` exceeds their tolerance (``violation_tol`` of :meth:`Law.bind
+        <safetyfilter.laws.Law.bind>`, the constraints' :attr:`~safetyfilter.Constraint.violation_tol`; default
+        1e-9, ``safetyfilter.laws.VIOLATION_TOL``, in the row's unit): the state is outside them.
     any_violated : bool
         Whether some row is violated.
     bound : numpy.ndarray
@@ -140,7 +143,9 @@ class Status(str, Enum):
     - ``fallback``: the solver failed (error, NaN or inf, a malformed solution, infeasible without slack, or a
       solution worse than the fallback); ``u`` is the documented fallback of the backend, or the filter's last
       resort when the backend itself fails (:class:`~safetyfilter.SafetyFilter`);
-    - ``recovering``: the state is outside the set (some row has ``h > 1e-9``); ``u`` holds every row that
+    - ``recovering``: the state is outside the set: some row has ``h`` above its tolerance
+      (:attr:`~safetyfilter.Constraint.violation_tol`, default 1e-9 in the row's unit: m, rad, or rad/s for
+      joint velocity rows; at or below it ``h > 0`` is round-off on the boundary); ``u`` holds every row that
       holds and brings the violated rows back as fast as those rows and the input bounds allow (strict
       priority: where both cannot be had, the held rows win and ``detail`` says so). It replaces ``ok`` and
       ``corrected`` until the state is admissible again; a failed step is still ``fallback``.

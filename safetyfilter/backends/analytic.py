@@ -50,11 +50,11 @@ class AnalyticBackend(Backend):
     bound, and (14) is solved again, ``MAX_ROUNDS`` (4) rounds at most. If that needs more rows than inputs
     (or dependent ones) the status is ``overconstrained``.
 
-    *Outside the set* (some row has ``h > 1e-9``): (14) over every active row first; if that cannot be met and
-    its least-squares command pushes a held row (one with ``h <= 1e-9``) past its bound, strict priority: (14)
-    over the violated rows, then (14) over the held rows from that command, so the held rows are met and the
-    violated ones corrected as far as the held rows allow (``detail`` says so). The filter reports such steps
-    as ``recovering``.
+    *Outside the set* (some row has ``h`` above its tolerance, ``Constraint.violation_tol``, default 1e-9): (14)
+    over every active row first; if that cannot be met and its least-squares command pushes a held row (one with
+    ``h`` at or below its tolerance) past its bound, strict priority: (14) over the violated rows, then (14) over
+    the held rows from that command, so the held rows are met and the violated ones corrected as far as the held
+    rows allow (``detail`` says so). The filter reports such steps as ``recovering``.
 
     Parameters
     ----------

@@ -62,11 +62,11 @@ class QPBackend(Backend):
     law's guard (see :class:`~safetyfilter.laws.LawResult`), so that correcting one row never pushes another out of
     its kernel. With the discrete law, linear rows then never penetrate while the QP is feasible.
 
-    **Outside the set** (some row has ``h > 1e-9``, status ``recovering``): when the hard problem is infeasible
-    (e.g. the violated row's bound fights a held row's guard), strict priority: the violated rows' closed-form
-    correction clipped to the bounds, then the hard QP over the held rows only, from that command. The held rows
-    are met; ``slack`` says how far each violated row misses its bound. Only if the held rows cannot be met
-    either does the step relax (``slack_penalty``) or fall back.
+    **Outside the set** (some row has ``h`` above its tolerance, default 1e-9; status ``recovering``): when the hard
+    problem is infeasible (e.g. the violated row's bound fights a held row's guard), strict priority: the violated
+    rows' closed-form correction clipped to the bounds, then the hard QP over the held rows only, from that command.
+    The held rows are met; ``slack`` says how far each violated row misses its bound. Only if the held rows cannot
+    be met either does the step relax (``slack_penalty``) or fall back.
 
     **Large sets**: with more than ``COMPACT_ABOVE`` (32) rows, the QP gets only the active rows (1000
     half-spaces of which 20 are near cost a 32-row QP); rows its solution pushes past their guard are added and
