@@ -102,6 +102,9 @@ class OrientationCone(Constraint):
     axis_zone : float, optional
         ``z``, the radius of the zone around the axis, in (0, max_angle / 2] rad; default ``max_angle / 2``.
         Only with ``through_axis=True``.
+    violation_tol : float or array_like, optional
+        How far above 0 a row's ``h`` may be and still count as inside the set, in the row's unit, a scalar or
+        one per row (:attr:`~safetyfilter.Constraint.violation_tol`); default 1e-9.
 
     Raises
     ------
@@ -114,7 +117,7 @@ class OrientationCone(Constraint):
     _parameters = ("axis", "reference", "max_angle", "through_axis", "axis_zone")
 
     def __init__(self, axis, reference, max_angle: float, gamma: float, name: str = "cone",
-                 through_axis: bool = True, axis_zone: float | None = None):
+                 through_axis: bool = True, axis_zone: float | None = None, *, violation_tol=None):
         self.axis = unit_vector(axis, f"{name}: axis")
         self.reference = unit_vector(reference, f"{name}: reference")
         max_angle = real_number(max_angle, f"{name}: max_angle", "a number in (0, pi) rad")
@@ -144,9 +147,9 @@ class OrientationCone(Constraint):
         self._across = tuple((across / np.linalg.norm(across)).tolist())  # a direction at alpha = pi
         g = as_gamma(gamma, f"{name}: gamma", 1)
         if self.through_axis:
-            super().__init__(2, np.repeat(g, 2), 2, ["angle", "far"], name)
+            super().__init__(2, np.repeat(g, 2), 2, ["angle", "far"], name, violation_tol)
         else:
-            super().__init__(1, g, 2, ["angle"], name)
+            super().__init__(1, g, 2, ["angle"], name, violation_tol)
 
     def angle(self, rotation: np.ndarray) -> float:
         """``alpha`` for a rotation matrix (not on the hot path).
