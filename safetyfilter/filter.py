@@ -444,6 +444,22 @@ class SafetyFilter:
         """``(u_min, u_max)`` (nu,) the backend enforces, or ``(None, None)`` (e.g. the analytic backend)."""
         return self._solver.u_min, self._solver.u_max
 
+    def enforced_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The rows the last :meth:`step` enforced, as copies: ``(A, b, hdot)``.
+
+        The backend met ``A u + b <= zhat`` on these rows, and the law read ``(h, hdot, z_nom)`` with this
+        ``hdot``. They are the rows of the step (``FilterResult.hdot``, and ``A``, ``b`` of
+        ``ConstraintSet.evaluate_state``) except on the rows the discrete law's exact prediction models (see
+        :mod:`safetyfilter.prediction`): there they are the sampled rate and the linearized sampled pseudo input.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            ``A`` (m, nu), ``b`` (m,), ``hdot`` (m,).
+        """
+        hdot = self._rows.hdot if self._pred is None else self._pred.hdot
+        return self._A.copy(), self._b.copy(), hdot.copy()
+
     def new_result(self) -> FilterResult:
         """An empty result of this filter's size, to fill with ``step(state, u_nom, out=result)``.
 

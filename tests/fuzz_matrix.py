@@ -439,7 +439,8 @@ def law_bound(cell: Cell, res) -> tuple:
     if cell.kernel is None:
         cons = cell.filt.constraints
         cell.kernel = cell.law.bind(cons.gamma, cons.relative_degree, T)
-    out = cell.kernel.evaluate(res.h.copy(), res.hdot.copy(), res.z_nom.copy())
+    _, _, hdot = cell.filt.enforced_rows()  # the law's rates (sampled on the rows the exact prediction models)
+    out = cell.kernel.evaluate(res.h.copy(), hdot, res.z_nom.copy())
     return out, out.fill_bound().copy()
 
 
@@ -473,8 +474,9 @@ def check_step(cell: Cell, state, u_nom, res, tally: Tally, rows=None) -> list[s
                                                     f"(u = {u.tolist()}); {where}"))
     if rows is None:
         rows = cell.filt.constraints.evaluate_state(cell.system, state)
-    z = rows.A @ u + rows.b
-    scale = 1e-9 * (np.abs(rows.b) + np.abs(rows.A) @ np.abs(u))  # round-off of z itself
+    A, b, _ = cell.filt.enforced_rows()  # what the backend met (the rows, or the exact prediction's model)
+    z = A @ u + b
+    scale = 1e-9 * (np.abs(b) + np.abs(A) @ np.abs(u))  # round-off of z itself
     labels = cell.filt.labels
     # 1. met
     if status in ("ok", "corrected"):
@@ -515,7 +517,7 @@ def check_recovery(cell: Cell, res, rows, z, scale, tally: Tally, where: str) ->
     law, bound = law_bound(cell, res)
     violated = law.violated
     held = ~violated & np.isfinite(bound)
-    A, b = rows.A, rows.b
+    A, b, _ = cell.filt.enforced_rows()
     nu = A.shape[1]
     lo = cell.u_min if cell.u_min is not None else np.full(nu, -np.inf)
     hi = cell.u_max if cell.u_max is not None else np.full(nu, np.inf)
@@ -629,7 +631,8 @@ def episode(cell: Cell, rng, steps: int, tally: Tally, start: str = "inside") ->
             fails.append(tally.fail(cell, "penetration", (
                 f"[penetration] row {cell.filt.labels[i]} penetrates {pen[i]:.4g} > Euler bound {bound[i]:.4g} "
                 f"({steps} steps from {x0}, first above the bound at step {int(np.argmax(H[:, i] > bound[i]))})")))
-    elif cell.law_name in ("discrete", "ecbf", "dcbf") and cell.row_type in LINEAR_ROWS:
+    elif cell.law_name == "discrete" or (cell.law_name in ("ecbf", "dcbf") and cell.row_type in LINEAR_ROWS):
+        # the discrete law is exact in sampled time on every row (its exact prediction, docs/laws.md)
         if not realized:
             tally.excluded_episodes += 1
             return fails
@@ -637,7 +640,7 @@ def episode(cell: Cell, rng, steps: int, tally: Tally, start: str = "inside") ->
         if (pen > 1e-12).any():
             i = int(np.argmax(pen))
             fails.append(tally.fail(cell, "penetration", (
-                f"[penetration] linear row {cell.filt.labels[i]} penetrates {pen[i]:.4g} under {cell.law_name} "
+                f"[penetration] row {cell.filt.labels[i]} penetrates {pen[i]:.4g} under {cell.law_name} "
                 f"({steps} steps from {x0}, first at step {int(np.argmax(H[:, i] > 1e-12))})")))
     else:
         tally.unbounded_episodes += 1
