@@ -255,9 +255,12 @@ def test_the_tables_show_each_input_group_in_its_own_section():
             {"scenario": "p", "law": "l", "backend": "b", "switches": 1, "violation_time": 0.0, "tv_u_joint": 7.0,
              "hfc_joint": 8.0, "intervention_joint": 9.0}]
     sections = bench.columns(rows)
-    per_group = {name: cols[3:] for name, cols in sections.items() if name.startswith("command:")}
+    per_group = {name: cols[3:] for name, cols in sections.items() if name.startswith("the command on")}
     assert list(per_group.values()) == [list(bench.command_columns(g)) for g in ("lin", "rot", "joint")]
-    assert "[m/s^2]" in next(iter(per_group)) and sections["command"][3:] == ["switches", "violation_time"]
+    assert "[m/s^3, m/s^3, m/s^2]" in next(iter(per_group))
+    first = next(iter(sections))
+    assert first.startswith("chattering and time outside the set") and sections[first][3:] == ["switches",
+                                                                                              "violation_time"]
     text = bench.render(rows, {}, "table")
     assert max(len(line) for line in text.splitlines()) <= report.TABLE_WIDTH
     assert "tv_u_lin [m/s^3]" in text and "intervention_joint [rad/s^2]" in text

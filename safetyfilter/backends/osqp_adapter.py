@@ -27,9 +27,11 @@ Speed: the calls go to the compiled solver object (``OSQP._solver``) when it has
 every info field into a new namespace, ``update`` clips the bounds into new arrays and keeps a cache for
 derivatives), more than the solve itself. Without that object (another osqp version), the public API.
 
-OSQP prints "Polishing not needed - no active set detected" from C, ignoring ``verbose``, when no constraint
-is active at the solution. The backend calls the solver only when a row binds or the nominal command is out of
-its bounds, so some constraint is active at the optimum and the message does not appear in practice.
+Zero correction: when ``du = 0`` meets every row (``l <= 0 <= u``) it is the exact optimum (the cost has no
+linear term and ``P`` is positive semidefinite), returned without a solve. This happens on a step where a row
+binds but the nominal command already meets its bound. OSQP would print "Polishing not needed - no active set
+detected" from C on such a step, ignoring ``verbose`` (1056 solves of the ``saturation`` scenario with the
+``reduced`` law printed it 286 times, once for each such step); with the shortcut nothing reaches stdout.
 """
 
 from __future__ import annotations
@@ -86,6 +88,7 @@ class OsqpSolver(QPSolver):
                              int(status.OSQP_TIME_LIMIT_REACHED))
         self._names = {int(s): s.name for s in status}
         self._zx, self._zy = np.zeros(n), np.zeros(k)
+        self._zero = np.zeros(nu)
         ext = getattr(model, "_solver", None)
         self._ext = ext if all(hasattr(ext, a) for a in ("update_data_vec", "update_data_mat", "solve", "info",
                                                          "solution")) else None
@@ -117,6 +120,8 @@ class OsqpSolver(QPSolver):
         np.minimum(self.upper, _OSQP_INF, out=self._u[head])
         if self._two_sided:
             np.maximum(self.lower, -_OSQP_INF, out=self._l[head])
+        if self._u.min() >= 0.0 and (not self._two_sided or self._l.max() <= 0.0):
+            return self._zero  # du = 0 is feasible: the optimum, exactly (and OSQP would print about it)
         status, x = self._run()
         if status != self._solved:
             self._cold()

@@ -37,6 +37,7 @@ import inspect
 import math
 import os
 import sys
+import textwrap
 import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
@@ -89,6 +90,8 @@ SCHEMA: dict[str, dict[str, str]] = {
                                               "row's SI unit (m, rad, rad/s)"},
     "steps": {"unit": "steps", "meaning": "control steps simulated"},
     "statuses": {"unit": "", "meaning": "steps per filter status, as 'status count' pairs separated by commas"},
+    "flagged": {"unit": "steps", "meaning": "steps whose status is neither ok nor corrected (each says why in its "
+                                            "detail): failures + relaxed + recovering"},
     "wall_s": {"unit": "s", "meaning": "wall time of the whole run (simulation and metrics)"},
     "error": {"unit": "", "meaning": "empty, or why the run failed (its metrics are then empty)"},
     "perturbation": {"unit": "", "meaning": "the run's perturbations (delay in steps, noise sigma in m, model error "
@@ -106,7 +109,7 @@ _KEYS = ("scenario", "law", "backend")
 _COMMAND = ("switches", "violation_time")
 _SOLVER = ("step_us_median", "step_us_p99", "failures", "relaxed", "unmet", "error")
 _STATISTICS = ("switches", "violation_time", "step_us_median", "step_us_p99", "step_us_max", "failures", "relaxed",
-               "recovering", "unmet", "steps")
+               "recovering", "flagged", "unmet", "steps")
 
 
 def per_second(unit: str) -> str:
@@ -206,25 +209,87 @@ def schema() -> dict[str, dict[str, str]]:
     return out
 
 
+PER_RUN = "per run (scenario x law x backend)"
+
+SUMMARY_TITLE = (f"summary, {PER_RUN}: does it chatter (switches), does it leave the set (overshoot, violation "
+                 "time), how fast (step time), flagged steps")
+"""The title of the default ``bench`` table (:func:`summary_columns`)."""
+
+
 def columns(rows: Sequence[dict]) -> dict[str, list[str]]:
-    """The human tables for ``rows``, as :func:`~safetyfilter.report.render`'s sections: ``command``
-    (chattering and violation time); per group of inputs present in ``rows``
+    """The full human tables for ``rows``, as :func:`~safetyfilter.report.render`'s sections, each titled with
+    what it holds: chattering and violation time; per group of inputs present in ``rows``
     (:data:`~safetyfilter.systems.base.INPUT_GROUPS`) the command's total variation, high-frequency content and
-    intervention on those inputs; ``solver`` (step times and statuses); and per group of rows present
-    (:data:`ROW_GROUPS`) its overshoot (the deepest penetration of the desired and of the actual trajectory,
-    each with its row); all keyed by scenario, law and backend."""
+    intervention on those inputs; step times and statuses; and per group of rows present (:data:`ROW_GROUPS`)
+    its overshoot (the deepest penetration of the desired and of the actual trajectory, each with its row); all
+    keyed by scenario, law and backend."""
     keys = [*_KEYS, *(("perturbation",) if any("perturbation" in r for r in rows) else ())]
     episodes = ("n_episodes",) if any("n_episodes" in r for r in rows) else ()
-    out = {"command": [*keys, *episodes, *_COMMAND]}
+    out = {f"chattering and time outside the set, {PER_RUN}": [*keys, *episodes, *_COMMAND]}
     for g, (unit, what) in INPUT_GROUPS.items():
         cols = command_columns(g)
         if any(c in r or f"{c}_mean" in r for c in cols for r in rows):
-            out[f"command: {what}" + (f" [{unit}]" if unit else "")] = [*keys, *cols]
-    out["solver"] = [*keys, *_SOLVER]
+            units = (f" [{per_second(unit)}, {per_second(unit)}, {unit}]" if unit else " [each input in its unit]")
+            out[f"the command on the {what}: total variation, high-frequency content, intervention{units}, "
+                f"{PER_RUN}"] = [*keys, *cols]
+    out[f"step time and statuses, {PER_RUN}"] = [*keys, *_SOLVER]
     for g, (_, unit, _, what) in ROW_GROUPS.items():
         col = overshoot_columns(g)[0]
         if any(col in r or f"{col}_mean" in r for r in rows):
-            out[f"overshoot: {what}" + (f" [{unit}]" if unit else "")] = [*keys, *overshoot_columns(g)]
+            out[f"overshoot on the {what}" + (f" [{unit}]" if unit else "") + ", desired (filtered) and actual "
+                f"(tracked) trajectory, with the row, {PER_RUN}"] = [*keys, *overshoot_columns(g)]
+    return out
+
+
+def _overshoots(row: dict, col: str) -> bool:
+    value = row.get(col, row.get(f"{col}_mean"))
+    return isinstance(value, (int, float)) and value > 0
+
+
+def summary_columns(rows: Sequence[dict]) -> tuple[list[str], list[str]]:
+    """The columns of the default ``bench`` table, and the groups of rows it leaves out.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        Bench rows (:func:`run_case`) or summaries of episodes.
+
+    Returns
+    -------
+    tuple of (list of str, list of str)
+        The columns: scenario, law, backend (with ``perturbation`` and ``n_episodes`` when rows have them),
+        ``switches``, the desired trajectory's overshoot of each group of rows (:data:`ROW_GROUPS`) in which some
+        run overshoots (``overshoot_pos_mm``, ...), ``violation_time``, ``step_us_median`` and ``flagged``; and
+        the groups present in ``rows`` in which no run overshoots (their column would be zeros: the table says
+        so under it instead).
+    """
+    keys = [*_KEYS, *(("perturbation",) if any("perturbation" in r for r in rows) else ())]
+    episodes = ["n_episodes"] if any("n_episodes" in r for r in rows) else []
+    shown, zero = [], []
+    for g in ROW_GROUPS:
+        col = overshoot_columns(g)[0]
+        if not any(col in r or f"{col}_mean" in r for r in rows):
+            continue
+        (shown if any(_overshoots(r, col) for r in rows) else zero).append(g)
+    cols = [*keys, *episodes, "switches", *(overshoot_columns(g)[0] for g in shown), "violation_time",
+            "step_us_median", "flagged"]
+    return cols, zero
+
+
+def summary_notes(rows: Sequence[dict], zero: Sequence[str]) -> list[str]:
+    """The lines under the default table: the groups of rows no run overshoots, the runs that failed (with their
+    error), and where the full tables are."""
+    out = []
+    if zero:
+        names = [f"{overshoot_columns(g)[0]} ({ROW_GROUPS[g][3]})" for g in zero]
+        out.append("Overshoot 0 in every run that has the rows, so not shown: " + "; ".join(names) + ".")
+    failed = [r for r in rows if r.get("error")]
+    for r in failed:
+        out.append(f"failed: {r['scenario']} {r['law']} {r['backend']}"
+                   + (f" {r['perturbation']}" if r.get("perturbation") else "") + f": {r['error']}")
+    out.append("The full tables (the command per group of inputs, step time percentiles and statuses, every group's "
+               "overshoot and its row, the settings of every scenario, law and backend): --full, --format "
+               "markdown|csv|json, or --out DIR.")
     return out
 
 
@@ -344,7 +409,9 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None,
         row[max_unmet_column(g)] = value
     row["overshoot_rows"] = {label: d for label, (d, _) in overshoot_by_row(traj).items() if d > 0}
     row["steps"] = traj.steps
-    row["statuses"] = ", ".join(f"{k} {v}" for k, v in sorted(traj.status_counts().items()))
+    counts = traj.status_counts()
+    row["statuses"] = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+    row["flagged"] = sum(v for k, v in counts.items() if str(k) not in ("ok", "corrected"))
     row["error"] = ""
     return traj, row
 
@@ -503,15 +570,49 @@ def header(cases: Sequence[Case], jobs: int, seed: int | None, duration: float |
     return out
 
 
+SUMMARY_HEADER_SKIP = ("scenario ", "law ", "backend ")
+"""Header keys the default table leaves to the full output: the settings of every scenario, law and backend."""
+
+
 def render(rows: Sequence[dict], head: dict, fmt: str, title: str = "safetyfilter bench",
-           per_episode: bool = False) -> str:
-    """The report of ``rows`` in ``fmt`` (see :func:`~safetyfilter.report.render`): the human tables show
-    :func:`columns` with their legend, the JSON carries :func:`schema` as ``columns``. Rows that summarize
-    episodes show ``mean ± ci95`` in the human tables; the CSV has their ``_mean`` and ``_ci95`` columns, or
-    with ``per_episode`` one line per episode (the JSON always carries the episodes' rows)."""
+           per_episode: bool = False, full: bool = True) -> str:
+    """The report of ``rows`` in ``fmt`` (see :func:`~safetyfilter.report.render`).
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        The grid's rows (:func:`run_grid`).
+    head : dict
+        The header (:func:`header`).
+    fmt : str
+        ``table``, ``markdown``, ``csv`` or ``json``.
+    title : str
+        The report's first line.
+    per_episode : bool
+        ``csv`` of summaries of episodes: one line per episode instead of one per cell.
+    full : bool
+        ``True``: the human formats show every table of :func:`columns` with their legend. ``False`` (the
+        ``table`` format only; the others are always full): one table, :func:`summary_columns`, titled
+        :data:`SUMMARY_TITLE`, under a header without the settings of every scenario, law and backend
+        (:data:`SUMMARY_HEADER_SKIP`), with its legend and :func:`summary_notes`.
+
+    Returns
+    -------
+    str
+        The text. Rows that summarize episodes show ``mean ± ci95`` in the human tables; the CSV has their
+        ``_mean`` and ``_ci95`` columns, or with ``per_episode`` one line per episode; the JSON carries
+        :func:`schema` as ``columns`` and always the episodes' rows.
+    """
     from .episodes import display
 
     summaries = any("n_episodes" in r for r in rows)
+    if not full and fmt == "table":
+        cols, zero = summary_columns(rows)
+        shown = [display(r) for r in rows] if summaries else list(rows)
+        short = {k: v for k, v in head.items() if not k.startswith(SUMMARY_HEADER_SKIP)}
+        text = report.render(shown, {SUMMARY_TITLE: cols}, fmt, header=short, title=title, schema=schema())
+        notes = [wrapped for line in summary_notes(rows, zero) for wrapped in textwrap.wrap(line, report.TABLE_WIDTH)]
+        return text + "\n" + "\n".join(notes) + "\n"
     if summaries and fmt in ("table", "markdown"):
         shown = [display(r) for r in rows]
         return report.render(shown, columns(shown), fmt, header=head, title=title, schema=schema())

@@ -18,9 +18,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="store_true", help="print the version and exit")
     sub = p.add_subparsers(dest="command")
     bench = sub.add_parser(
-        "bench", help="run the benchmark grid: scenarios x laws x backends, one table",
+        "bench", help="run the benchmark grid: scenarios x laws x backends; print one summary table",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="columns: the table and markdown formats print each column's unit and meaning under the table; "
+        epilog="output: the default table format prints one summary table (a row per run: switches, the overshoot of "
+               "each group of\nrows some run overshoots, violation time, median step time, flagged steps) under a "
+               "short header;\n--full prints every table (the command per group of inputs, step time percentiles "
+               "and statuses, every\ngroup's overshoot with its row) under the header with every scenario's, law's "
+               "and backend's settings;\n--format markdown, csv and json and the files of --out are always full.\n"
+               "columns: the table and markdown formats print each column's unit and meaning under the table; "
                "json is an\nobject {title, header, columns, rows} whose 'columns' holds the unit and meaning of "
                "every key; csv\nnames the keys on its first line, and --out writes their units and meanings "
                "beside it as\n<name>.columns.csv. No column mixes units. The overshoot is reported per group "
@@ -36,6 +41,8 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--backend", action="append",
                        help="a backend to run (repeatable; default: analytic and every installed qp:* solver)")
     bench.add_argument("--format", default="table", help="table, markdown, csv or json (default: table)")
+    bench.add_argument("--full", action="store_true",
+                       help="with the table format: every table and the full header, not the summary table")
     bench.add_argument("--out", metavar="DIR", help="also write <name>.md, .csv, .columns.csv and .json into DIR")
     bench.add_argument("--name", help="file name stem for --out (default: the suite's name)")
     bench.add_argument("--plots", action="store_true",
@@ -250,7 +257,7 @@ def _bench(args) -> int:
         head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped)
         head["interrupted"] = f"Ctrl-C: {len(stop.rows)} of {stop.total} runs finished (shown), nothing written"
         if stop.rows:
-            print(bench.render(stop.rows, head, args.format), end="")
+            print(bench.render(stop.rows, head, args.format, full=args.full), end="")
         print(f"safetyfilter bench: interrupted, {len(stop.rows)} of {stop.total} runs finished", file=sys.stderr)
         return 130
     except (ValueError, ImportError, OSError) as exc:
@@ -258,7 +265,7 @@ def _bench(args) -> int:
     head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped, episodes)
     if args.scheduler:
         head["jobs"] = f"the Dask cluster at {args.scheduler}"
-    print(bench.render(rows, head, args.format, per_episode=args.per_episode), end="")
+    print(bench.render(rows, head, args.format, per_episode=args.per_episode, full=args.full), end="")
     if args.out:
         paths = bench.write_outputs(rows, head, args.out, stem)
         if args.plots:

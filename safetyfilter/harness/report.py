@@ -358,7 +358,7 @@ def _rich_tables(members, sections, head, title, schema) -> str:
         free = [c == "error" or (_is_text(rows, c) and max(len(row[i]) for row in cells) > 24)
                 for i, c in enumerate(cols)]
         # a value keeps its width (no number is folded); free text (an error) folds, headers wrap at words
-        titles = [" ".join(w for w in c.split("_") if w) or c for c in cols]
+        titles = [_title(c, schema) for c in cols]
         widths = [8 if free[i] else max([len(row[i]) for row in cells] + [len(w) for w in titles[i].split()])
                   for i in range(len(cols))]
         keys = len(shared) if shared else next((i for i, c in enumerate(cols) if not _is_text(rows, c)), 1)
@@ -380,10 +380,21 @@ def _rich_tables(members, sections, head, title, schema) -> str:
         described.update(cols)
         if legend:
             console.print("")
-            console.print("Columns (header words joined by _):")
+            console.print("Columns (header words joined by _; the unit in brackets):")
             for line in legend:
                 console.print(line, overflow="fold")
     return "\n".join(line.rstrip() for line in buf.getvalue().splitlines()) + "\n"
+
+
+def _title(column: str, schema: Mapping[str, Mapping[str, str]]) -> str:
+    """A terminal table's header of ``column``: its words (the key split at ``_``), then ``[unit]`` from the
+    schema unless the key already ends in or holds the unit (``overshoot_pos_mm``, ``step_us_median``)."""
+    words = " ".join(w for w in column.split("_") if w) or column
+    unit = (schema.get(column) or {}).get("unit", "")
+    spelled = unit.replace("/", "_").replace("^", "")
+    if unit and f"_{spelled}_" not in f"_{column}_":
+        words += f" [{unit}]"
+    return words
 
 
 def _csv_value(v):
