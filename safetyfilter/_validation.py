@@ -8,15 +8,78 @@ numbers are refused where a real number is meant (``True`` is not a 1 s step; an
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from .errors import ConfigurationError
+from .errors import ConfigurationError, check_options
 
 QUATERNION_TOLERANCE = 1e-6
 """A quaternion whose norm differs from 1 by more than this is refused; within it, it is renormalized."""
+
+
+HINTS = {"QPBackend": "a solver's own settings (tolerances, iteration limits) go in settings={...}"}
+"""What the message of an unknown keyword adds for a constructor, by name (:func:`strict_keywords`)."""
+
+
+def strict_keywords(obj):
+    """Make a public class's constructor (or a public function) refuse an unknown keyword argument with a
+    :class:`~safetyfilter.ConfigurationError` naming the valid ones, instead of Python's bare ``TypeError``.
+
+    Parameters
+    ----------
+    obj : type or callable
+        A class (its ``__init__`` is wrapped) or a function. One that takes ``**kwargs`` is returned as it is
+        (it checks its options itself, with :func:`~safetyfilter.errors.check_options`).
+
+    Returns
+    -------
+    The same class (its ``__init__`` wrapped) or the wrapped function; ``inspect.signature`` and the docs see
+    the original signature. Positional arguments, and a keyword that is valid, cost one ``if`` per call.
+
+    Raises
+    ------
+    TypeError
+        If ``obj`` is neither a class nor a callable.
+    """
+    target = obj.__init__ if isinstance(obj, type) else obj
+    if not callable(target):
+        raise TypeError(f"strict_keywords takes a class or a function, not {type(obj).__name__}")
+    params = inspect.signature(target).parameters.values()
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
+        return obj
+    valid = frozenset(p.name for p in params if p.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD,
+                                                             inspect.Parameter.KEYWORD_ONLY) and p.name != "self")
+    name = obj.__name__
+    hint = HINTS.get(name)
+
+    def refuse(kwargs) -> None:
+        try:
+            check_options(kwargs, valid, name)
+        except ConfigurationError as exc:
+            raise ConfigurationError(f"{exc}" + (f" ({hint})" if hint else "")) from None
+
+    wrapper: Callable
+    if isinstance(obj, type):
+        @functools.wraps(target)
+        def wrapper(self, *args, **kwargs):
+            if kwargs and not valid.issuperset(kwargs):
+                refuse(kwargs)
+            return target(self, *args, **kwargs)
+
+        obj.__init__ = wrapper
+        return obj
+
+    @functools.wraps(target)
+    def wrapper(*args, **kwargs):
+        if kwargs and not valid.issuperset(kwargs):
+            refuse(kwargs)
+        return target(*args, **kwargs)
+
+    return wrapper
 
 
 def _real_array(value, name: str, error: type[ValueError] = ConfigurationError) -> np.ndarray:

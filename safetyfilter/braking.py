@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ._validation import strict_keywords
 from .constraints.set import ConstraintSet
 from .errors import ConfigurationError
 
@@ -252,6 +253,7 @@ class BrakingCapacity:
         return self.gamma - self.capacity
 
 
+@strict_keywords
 def braking_capacity(filt: SafetyFilter, state) -> BrakingCapacity:
     """The braking each row of ``filt`` can get within its backend's input bounds at ``state``.
 

@@ -8,6 +8,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from ._validation import strict_keywords
 from .backends.analytic import AnalyticBackend, _BoundAnalytic
 from .backends.base import Backend, BoundBackend
 from .backends.qp import _BoundQP
@@ -31,6 +32,7 @@ INACCURATE_TOL = 1e-6
 """A command that misses the law's bounds by more than this (and the backend's ``check_tol``) is ``inaccurate``."""
 
 
+@strict_keywords
 class FilterResult:
     """Everything one :meth:`SafetyFilter.step` decided.
 
@@ -213,6 +215,7 @@ for _i, _name in enumerate(ROW_FLAGS):
                                             f"``{_name}`` (m,) bool, see the class docstring"))
 
 
+@strict_keywords
 class SafetyFilter:
     """Supervises a nominal command and corrects it only when needed to stay in the admissible set.
 

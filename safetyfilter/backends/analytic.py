@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import real_number
+from .._validation import real_number, strict_keywords
 from ..errors import ConfigurationError
 from .base import Backend, BoundBackend, Problem, Status
 
@@ -24,6 +24,7 @@ MAX_ROUNDS = 4
 """Rounds of the active-set loop: rows pushed past their bound by a correction are added and (14) solved again."""
 
 
+@strict_keywords
 class AnalyticBackend(Backend):
     """``u = u_nom + A_K^+ (z_K - A_K u_nom - b_K)`` over the active rows ``K``, ``A^+ = A^T (A A^T)^-1``.
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .._validation import broadcast_to_inputs, input_bound, real_number, weight_matrix
+from .._validation import broadcast_to_inputs, input_bound, real_number, strict_keywords, weight_matrix
 from ..errors import ConfigurationError
 from ..problem import LawResult
 from .adapter import QPSolver, make_solver
@@ -30,6 +30,7 @@ SLACK_COST_RTOL = 1e-3
 solver failure: the step falls back."""
 
 
+@strict_keywords
 class QPBackend(Backend):
     """The command closest to the nominal one that meets every active row and the input bounds.
 

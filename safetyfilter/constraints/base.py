@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_gamma, as_poses
+from .._validation import as_gamma, as_poses, strict_keywords
 from ..errors import ConfigurationError
 from ..rotations import quat_to_matrix
 from ..systems.base import FrameKinematics
 
 
+@strict_keywords
 class Constraint:
     """A block of constraint rows ``h(x) <= 0`` (seed eq. (3)).
 

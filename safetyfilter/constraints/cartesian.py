@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_matrix, as_poses, as_vector
+from .._validation import as_matrix, as_poses, as_vector, strict_keywords
 from ..errors import ConfigurationError
 from .base import Constraint
 
@@ -82,6 +82,7 @@ class LinearPositionConstraint(Constraint):
         return P @ self.S.T - self.d
 
 
+@strict_keywords
 class CartesianBox(LinearPositionConstraint):
     """Axis-aligned box ``lower <= p <= upper`` (seed eq. (17): ``h = [p_min - p; p - p_max]``).
 
@@ -130,6 +131,7 @@ class CartesianBox(LinearPositionConstraint):
         super().__init__(np.array(rows), np.array(offsets), gamma, labels, name)
 
 
+@strict_keywords
 class HalfSpace(LinearPositionConstraint):
     """Half-spaces ``n_i^T p <= d_i``; ``normal`` is (3,) or (m, 3), ``offset`` scalar or (m,).
 
@@ -182,6 +184,7 @@ class HalfSpace(LinearPositionConstraint):
         super().__init__(unit, off, gamma, labels, name)
 
 
+@strict_keywords
 class Sphere(Constraint):
     """Distance to centres: keep inside (``|p - c| <= r``) or outside (``|p - c| >= r``).
 

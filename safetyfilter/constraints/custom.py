@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .._validation import positive, real_array
+from .._validation import positive, real_array, strict_keywords
 from ..errors import ConfigurationError
 from ..rotations import rotvec_to_matrix
 from .base import Constraint
@@ -14,6 +14,7 @@ from .base import Constraint
 _UNIT = np.eye(6)
 
 
+@strict_keywords
 class FunctionConstraint(Constraint):
     """Rows ``h(p, R) <= 0`` from a callable returning a scalar or an (m,) array.
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_indices, as_vector, nonnegative_vector, real_array
+from .._validation import as_indices, as_vector, nonnegative_vector, real_array, strict_keywords
 from ..errors import ConfigurationError
 from .base import Constraint
 
@@ -168,6 +168,7 @@ class JointBounds(Constraint):
         h -= self._offset
 
 
+@strict_keywords
 class JointPositionLimits(JointBounds):
     """Joint position limits ``lower <= q[idx] <= upper``: relative degree 2, ``z = q_dd``.
 
@@ -224,6 +225,7 @@ class JointPositionLimits(JointBounds):
         Sv.dot(kin.qd, out=hdot)
 
 
+@strict_keywords
 class JointVelocityLimits(JointBounds):
     """Joint velocity limits ``lower <= v[idx] <= upper``: relative degree 1, ``z = hdot = +-q_dd_i``.
 
@@ -275,6 +277,7 @@ class JointVelocityLimits(JointBounds):
         hdot.fill(0.0)
 
 
+@strict_keywords
 def joint_limits(robot, position: bool = True, velocity: bool = True, *, gamma_position=None,
                  gamma_velocity=None, margin=0.0, velocity_margin=0.0, indices=None) -> list[JointBounds]:
     """Joint position and velocity limit rows of ``robot`` from its URDF limits.

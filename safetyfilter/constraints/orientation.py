@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from .._validation import as_gamma, as_poses, real_number, unit_vector
+from .._validation import as_gamma, as_poses, real_number, strict_keywords, unit_vector
 from ..errors import ConfigurationError
 from .base import Constraint
 from .batch import rotate_batch
@@ -15,6 +15,7 @@ from .batch import rotate_batch
 _DEGENERATE = 1e-9
 
 
+@strict_keywords
 class OrientationCone(Constraint):
     """The angle ``alpha`` between a body axis ``e`` and a world axis ``r`` stays below ``max_angle``.
 

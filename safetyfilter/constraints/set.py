@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._validation import strict_keywords
 from ..errors import ConfigurationError
 from ..systems.base import FrameKinematics
 from .base import Constraint
@@ -57,6 +58,7 @@ class Rows:
     b_task: np.ndarray | None = None
 
 
+@strict_keywords
 class ConstraintSet:
     """An ordered collection of constraints, evaluated into stacked arrays in one pass.
 

@@ -37,6 +37,7 @@ import math
 
 import numpy as np
 
+from .._validation import strict_keywords
 from ..errors import ConfigurationError
 from .base import Law, _Kernel
 
@@ -119,6 +120,7 @@ def _check_step(dt: float | None, rates: dict[str, float], law: str) -> None:
                 f"<= 1 (else one Euler step crosses the boundary: h+ = (1 - dt {name}) h + ...)")
 
 
+@strict_keywords
 class ExponentialCBF(Law):
     """The exponential (high-order) CBF for relative degree 2 (Nguyen and Sreenath 2016; Xiao and Belta 2019).
 
@@ -191,6 +193,7 @@ class ExponentialCBF(Law):
         return _CBFKernel(self, gamma, rd, dt, self.k0, self.k1, self.alpha, self.p1)
 
 
+@strict_keywords
 class DiscreteCBF(Law):
     """A discrete-time CBF on the sampled system (Agrawal and Sreenath 2017), high-order form for relative
     degree 2.

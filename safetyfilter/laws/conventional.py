@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._validation import strict_keywords
 from .base import RECOVERY_STALL_TIME, RECOVERY_STEPS, Law, _Kernel
 
 
+@strict_keywords
 class InvarianceLaw(Law):
     """The conventional invariance law, seed eq. (13), as an upper bound on the pseudo input.
 

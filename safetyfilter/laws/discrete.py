@@ -6,11 +6,12 @@ import math
 
 import numpy as np
 
-from .._validation import positive, real_number
+from .._validation import positive, real_number, strict_keywords
 from ..errors import ConfigurationError
 from .base import Law, _Kernel
 
 
+@strict_keywords
 class DiscreteInvarianceLaw(Law):
     """An invariance law that is exact for the sampled (explicit Euler) system; beyond the seed.
 

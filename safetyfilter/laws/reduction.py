@@ -6,11 +6,12 @@ import math
 
 import numpy as np
 
-from .._validation import positive, real_number
+from .._validation import positive, real_number, strict_keywords
 from ..errors import ConfigurationError
 from .base import _INF, VARIANTS, Law, _Kernel
 
 
+@strict_keywords
 class ChatteringReduction(Law):
     """Invariance control with chattering reduction, seed section IV, eqs. (19)-(24).
 

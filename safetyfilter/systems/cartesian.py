@@ -6,12 +6,13 @@ import math
 
 import numpy as np
 
-from .._validation import QUATERNION_TOLERANCE, as_unit_quaternion, as_vector, positive
+from .._validation import QUATERNION_TOLERANCE, as_unit_quaternion, as_vector, positive, strict_keywords
 from ..errors import ConfigurationError, StateError
 from ..rotations import quat_to_matrix
 from .base import FrameKinematics
 
 
+@strict_keywords
 class CartesianState:
     """Desired pose and velocity of the controlled frame (all world frame).
 
@@ -151,6 +152,7 @@ class CartesianKinematics:
         return kin
 
 
+@strict_keywords
 class CartesianSystem:
     """Input ``u = [linear acceleration, angular acceleration]`` (world frame), ``J = I``, no drift.
 

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_vector
+from .._validation import as_vector, strict_keywords
 from ..errors import StateError
 
 
+@strict_keywords
 class JointState:
     """Joint position ``q`` (nq,) and velocity ``v`` (nv,), copied and validated (1-D, no NaN or inf).
 

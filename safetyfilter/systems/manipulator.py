@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .._validation import as_vector, positive
+from .._validation import as_vector, positive, strict_keywords
 from ..errors import ConfigurationError, StateError
 from ..rotations import from_xyzw
 from .base import FrameKinematics
@@ -24,6 +24,7 @@ _PRISMATIC = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismat
 _UNBOUNDED = 1e30  # Pinocchio marks a missing limit with the largest double: read anything beyond as inf
 
 
+@strict_keywords
 class Manipulator:
     """A robot arm with input ``u = q_dd`` (``input_dim = nv``) and one controlled frame, from a Pinocchio model.
 
