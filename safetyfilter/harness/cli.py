@@ -35,12 +35,18 @@ def _parser() -> argparse.ArgumentParser:
                "(m/s^3), intervention_lin (m/s^2) on the Cartesian\nsystem's linear accelerations, tv_u_rot, "
                "hfc_rot (rad/s^3), intervention_rot (rad/s^2) on its angular ones,\n*_joint (rad/s^3, rad/s^2) "
                "on a manipulator's joint accelerations.")
-    bench.add_argument("--suite", default="default", help="a named suite (default: default; see `list`)")
+    from .suites import SUITES
+
+    bench.add_argument("--suite", default="default",
+                       help=f"a named suite: {', '.join(SUITES)} (default: default; `safetyfilter list` describes "
+                            "each)")
     bench.add_argument("--scenario", action="append", help="a scenario to run (repeatable; default: the suite's)")
     bench.add_argument("--law", action="append", help="a law to run (repeatable; default: the suite's)")
     bench.add_argument("--backend", action="append",
                        help="a backend to run (repeatable; default: analytic and every installed qp:* solver)")
-    bench.add_argument("--format", default="table", help="table, markdown, csv or json (default: table)")
+    bench.add_argument("--format", default="table",
+                       help="table, markdown, csv or json on stdout (default: table: the summary table; the others "
+                            "are full)")
     bench.add_argument("--full", action="store_true",
                        help="with the table format: every table and the full header, not the summary table")
     bench.add_argument("--out", metavar="DIR", help="also write <name>.md, .csv, .columns.csv and .json into DIR")
@@ -55,7 +61,7 @@ def _parser() -> argparse.ArgumentParser:
                        help="run the grid on this existing Dask cluster instead")
     bench.add_argument("--seed", type=int, help="seed of the scenarios' random parts")
     bench.add_argument("--duration", type=float, help="simulated seconds per run (default: each scenario's)")
-    _perturbation_flags(bench, " of every cell (replaces the suite's perturbations)")
+    _perturbation_flags(bench, ", in every cell (replaces the suite's perturbations)")
     bench.add_argument("--episodes", type=int, metavar="N",
                        help="N seeded episodes per cell (episode i: seed base + i); tables show mean ± 95%% CI, "
                             "json/csv <metric>_mean and <metric>_ci95 (default: the suite's, else one plain run)")
