@@ -12,7 +12,7 @@ from ..systems.base import FrameKinematics
 
 @strict_keywords
 class Constraint:
-    """A block of constraint rows ``h(x) <= 0`` (seed eq. (3)).
+    """A block of constraint rows ``h(x) <= 0`` (the seed paper's equation (3)).
 
     A *task-space* constraint (``space == "task"``) is a function ``h(p, R)`` of the controlled frame's pose.
     Its :meth:`evaluate` writes, per row, ``h``, ``hdot``, the frame-space gradient ``G`` (``hdot = G [v; w]``)

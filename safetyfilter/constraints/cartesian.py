@@ -84,7 +84,7 @@ class LinearPositionConstraint(Constraint):
 
 @strict_keywords
 class CartesianBox(LinearPositionConstraint):
-    """Axis-aligned box ``lower <= p <= upper`` (seed eq. (17): ``h = [p_min - p; p - p_max]``).
+    """Axis-aligned box ``lower <= p <= upper`` (the seed paper's equation (17): ``h = [p_min - p; p - p_max]``).
 
     Infinite bounds are allowed and produce no row. Rows are ordered as (17): the finite lower bounds
     (x, y, z), then the finite upper bounds. ``gamma`` is a scalar or one value per produced row.

@@ -10,7 +10,7 @@ from .base import RECOVERY_STALL_TIME, RECOVERY_STEPS, Law, _Kernel
 
 @strict_keywords
 class InvarianceLaw(Law):
-    """The conventional invariance law, seed eq. (13), as an upper bound on the pseudo input.
+    """The conventional invariance law, the seed paper's equation (13), as an upper bound on the pseudo input.
 
     Active rows ``K = {Phi >= 0}`` with ``Phi`` from (6). On an active row ``z = min(z_nom, zhat)`` with
     ``zhat = 0`` if ``hdot < 0`` (moving away: do not accelerate back) and ``zhat = gamma`` otherwise. This is

@@ -13,7 +13,7 @@ from .base import _INF, VARIANTS, Law, _Kernel
 
 @strict_keywords
 class ChatteringReduction(Law):
-    """Invariance control with chattering reduction, seed section IV, eqs. (19)-(24).
+    """Invariance control with chattering reduction, the seed paper's section IV, equations (19)-(24).
 
     The law looks one explicit Euler step ahead (``h+ = h + T hdot``, ``hdot+ = hdot + T z``). On an active
     relative-degree-2 row (``Phi >= 0`` from (6)):

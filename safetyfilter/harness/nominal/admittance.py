@@ -10,7 +10,7 @@ from ..nominal.references import FixedPose, Reference
 
 
 class CartesianAdmittance(Nominal):
-    """Translational and rotational admittance towards a reference pose, seed eqs. (15) and (16).
+    """Translational and rotational admittance towards a reference pose, the seed paper's equations (15) and (16).
 
     Translation, (15) with the spring towards the reference ``p_ref(t)``::
 

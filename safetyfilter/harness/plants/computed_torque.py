@@ -16,7 +16,7 @@ INTEGRATORS = ("explicit", "semi-implicit")
 
 
 class ComputedTorquePlant(Plant):
-    """The robot that tracks the filtered desired joint trajectory, as in the seed's experiment (Fig. 11).
+    """The robot that tracks the filtered desired joint trajectory, as in the seed's experiment (its Figure 11).
 
     A :class:`~safetyfilter.harness.Plant`: :meth:`step` gets the desired state at the *end* of the step,
     ``x_{k+1}``, with the step's desired acceleration ``qdd_d = u_k`` (the filter's output) and the human wrench
