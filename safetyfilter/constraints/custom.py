@@ -32,7 +32,10 @@ class FunctionConstraint(Constraint):
       the twist (or of ``G`` along it, when ``gradient`` is given), with a step scaled so the pose moves by
       ``curvature_eps``.
 
-    Finite differences cost 12-14 calls of ``h`` per step: give the analytic terms on a fast loop.
+    Finite differences cost 12-14 calls of ``h`` per step: give the analytic terms on a fast loop. The
+    documentation's page "Your own constraint" (``docs/own-constraint.md``) works one example through: a
+    keep-in cylinder with its analytic gradient and curvature, checked against finite differences, in a
+    filter.
 
     Parameters
     ----------
@@ -42,8 +45,12 @@ class FunctionConstraint(Constraint):
         The braking each row may count on (< 0), scalar or (m,).
     size : int, optional
         The number of rows; default: found by calling ``function`` once at ``p = 0``, ``R = I``.
-    gradient, curvature : callable, optional
-        The analytic ``G`` and ``c`` (see above); default: finite differences.
+    gradient : callable, optional
+        ``gradient(p, R)``: the analytic ``G``, an (m, 6) array (one row: also (6,)), columns ``d/d`` of the
+        position (3) and of the world-frame rotation vector (3); default: central differences of ``h``.
+    curvature : callable, optional
+        ``curvature(p, R, v, w)``: the analytic ``c``, an (m,) array (one row: also a scalar), the second
+        derivative of ``F`` along the twist ``(v, w)``; default: a second difference.
     eps, curvature_eps : float
         The finite-difference steps (> 0) of ``G`` and of ``c``.
     name : str
