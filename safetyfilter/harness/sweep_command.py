@@ -152,7 +152,7 @@ def main(args) -> int:
         summary = None
         try:
             with executor:
-                print(f"safetyfilter sweep: {len(runs)} runs on {executor.describe()}, store {store_path}",
+                print(f"safetyfilter sweep: {start_line(len(runs), todo, executor.describe())}, store {store_path}",
                       file=sys.stderr)
                 if bar is not None:
                     with bar:
@@ -188,6 +188,16 @@ def main(args) -> int:
         if any(r["status"] != "ok" for r in rows):  # a failed or lost run of this grid: said, and the status says so
             status = 1
     return status
+
+
+def start_line(total: int, todo: int, where: str) -> str:
+    """What a sweep says when it starts: the runs it will run, on what; a resumed one also how many the store
+    already holds (``"27 of 60 runs on ..., 33 already in the store"``), so the count is the work ahead."""
+    if todo == total:
+        return f"{total} runs on {where}"
+    if todo == 0:
+        return f"0 of {total} runs to run (all {total} already in the store)"
+    return f"{todo} of {total} runs on {where}, {total - todo} already in the store"
 
 
 def _takes_seed(scenario: str) -> bool:
