@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 import safetyfilter as sf
+from safetyfilter.harness.report import measurement_header
 from safetyfilter.metrics import WARMUP_STEPS
 
 
@@ -51,6 +52,7 @@ def main() -> None:
     sc = sf.scenarios.get("panda-box")
     robot, rows = sc.system, sc.constraints
     state = robot.state(v=np.full(robot.nv, 0.1))
+    print("\n".join(measurement_header()))
     print(f"Panda ({robot.frame}), {rows.size} rows (panda-box), median / p99 in us, {sc.steps} steps in the run "
           f"({WARMUP_STEPS} warm-up left out), {args.steps} in the tight loop")
     kin = tight_loop(lambda: robot.kinematics(state), args.steps)

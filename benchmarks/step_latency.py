@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import gc
 import importlib.metadata
-import os
 import platform
 import sys
 import time
@@ -44,6 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a ch
 
 import safetyfilter as sf
 from safetyfilter.backends.solvers import SOLVERS, installed_solvers
+from safetyfilter.harness.report import measurement_header
 from safetyfilter.rotations import quat_exp
 
 BOX_LOWER, BOX_UPPER = np.array([0.57, 0.13, -0.5]), np.array([0.7, 0.4, -0.35])
@@ -207,21 +207,11 @@ def versions() -> str:
     return ", ".join(out)
 
 
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def header(args, law) -> list[str]:
     lines = [
         "# Step latency of SafetyFilter.step",
         f"date: {time.strftime('%Y-%m-%d %H:%M:%S')}",
-        f"machine: {cpu_name()}, {os.cpu_count()} logical cores, {platform.system()} {platform.release()}",
+        *(line for line in measurement_header() if line.startswith(("machine:", "load:"))),
         f"python: {platform.python_version()} ({platform.python_implementation()}); safetyfilter {sf.__version__}",
         f"packages: {versions()}",
         f"law: {law.describe()}; system: CartesianSystem(dt={DT})",

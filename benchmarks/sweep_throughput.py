@@ -3,6 +3,11 @@ local Dask cluster of 1 and 2 workers (what ``safetyfilter sweep --jobs 2`` uses
 
     python benchmarks/sweep_throughput.py                  # 40 runs of 2 simulated seconds
     python benchmarks/sweep_throughput.py --runs 100 --duration 0.2
+    python benchmarks/sweep_throughput.py --record benchmarks/results/sweep_throughput.md   # what docs/sweeps.md shows
+
+The output starts with the header of :func:`safetyfilter.harness.report.measurement_header` (date, machine,
+versions): ``--record FILE`` writes the whole output to ``FILE`` too, and ``docs/sweeps.md`` includes that file
+as it is, so the figures come with the machine that measured them.
 
 Every mode runs the same runs (seeds 0, 1, ...) through :func:`safetyfilter.harness.sweep.run_one`, the function a
 sweep's workers execute; the results store is left out (one SQLite commit per run costs well under a
@@ -19,8 +24,10 @@ import multiprocessing as mp
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 from safetyfilter.harness.executor import Executor
+from safetyfilter.harness.report import measurement_header
 from safetyfilter.harness.sweep import Param, expand, run_one
 
 
@@ -74,6 +81,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=40)
     p.add_argument("--duration", type=float, default=2.0, help="simulated seconds per run")
+    p.add_argument("--record", metavar="FILE", help="also write the output (markdown) to FILE")
     args = p.parse_args()
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
@@ -85,13 +93,18 @@ def main() -> None:
     rows.append(("local Dask cluster, 1 worker", run1, f"start {start1:.1f} s, stop {stop1:.1f} s"))
     start2, run2, stop2, _ = dask(items, 2)
     rows.append(("local Dask cluster, 2 workers (--jobs 2)", run2, f"start {start2:.1f} s, stop {stop2:.1f} s"))
-    print(f"{args.runs} runs of paper-exp, {args.duration:g} simulated s each, {os.cpu_count()} cores\n")
-    print("| mode | runs/min | s per run | cluster |\n| --- | ---: | ---: | --- |")
-    for name, wall, note in rows:
-        print(f"| {name} | {args.runs / wall * 60:.0f} | {wall / args.runs:.3f} | {note} |")
+    head = measurement_header(runs=f"{args.runs} runs of paper-exp (reduced, analytic), {args.duration:g} simulated s "
+                                   "each, per mode")
+    lines = ["```text", *head, "```", "", "| mode | runs/min | s per run | cluster |", "| --- | ---: | ---: | --- |"]
+    lines += [f"| {name} | {args.runs / wall * 60:.0f} | {wall / args.runs:.3f} | {note} |"
+              for name, wall, note in rows]
     overhead = (run1 - rows[0][1]) / args.runs
-    print(f"\nDask overhead per run: {empty1 * 1e3:.1f} ms (an empty task's round trip on 1 worker); "
-          f"1 worker minus in this process: {overhead * 1e3:.1f} ms per run")
+    lines += ["", f"Dask overhead per run: {empty1 * 1e3:.1f} ms (an empty task's round trip on 1 worker); "
+                  f"1 worker minus in this process: {overhead * 1e3:.1f} ms per run."]
+    text = "\n".join(lines) + "\n"
+    print(text, end="")
+    if args.record:
+        Path(args.record).write_text(text)
 
 
 if __name__ == "__main__":

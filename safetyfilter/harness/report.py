@@ -91,6 +91,27 @@ def environment() -> dict:
     }
 
 
+def measurement_header(**settings) -> list[str]:
+    """The lines a measurement prints above its figures (the benchmark scripts, ``bench``): what ran, on what.
+
+    Parameters
+    ----------
+    **settings
+        The measurement's own settings, one line each after the environment (e.g. ``runs="40 of paper-exp"``).
+
+    Returns
+    -------
+    list of str
+        ``date``, ``machine``, ``python`` and ``packages`` of :func:`environment`, the load at the start (where
+        the OS reports it: other processes contend for the cores), then ``settings``, as
+        ``key: value`` lines (:func:`header_lines`). A page that quotes figures quotes these lines with them,
+        so that each measurement names its own machine.
+    """
+    load = {"load": f"{os.getloadavg()[0]:.2f} (1-minute average of runnable processes, on {os.cpu_count()} cores) "
+                    "at the start"} if hasattr(os, "getloadavg") else {}
+    return header_lines({**environment(), **load, **settings})
+
+
 def header_lines(header: dict) -> list[str]:
     """``key: value`` lines; nested dicts become ``key: a=1, b=2``.
 
