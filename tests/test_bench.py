@@ -43,8 +43,10 @@ def test_bench_every_format_end_to_end(fmt):
         rows = list(csv.DictReader(io.StringIO(out)))
         assert len(rows) == 2 and KEYS <= set(rows[0])
     else:
-        for needle in ("date:", "machine:", "python:", "packages:", "jobs: 1", "law reduced:", "backend analytic:",
-                       "corner"):
+        needles = ("date:", "machine:", "python:", "packages:", "jobs: 1", "corner")
+        if fmt == "markdown":  # full; the default table leaves the settings to --full
+            needles += ("law reduced:", "backend analytic:")
+        for needle in needles:
             assert needle in out
         assert "\x1b[" not in out  # no progress bar or colour in the output
 

@@ -172,7 +172,9 @@ def main(args) -> int:
             cols = ["scenario", "law", "backend", *pcols, "seed", "status", *summary_columns(rows), "error"]
             from .bench import schema
 
-            print(report.render(rows, cols, args.format, header={"store": str(store_path), "runs": summary.line()},
+            title = "one row per run of this sweep's grid (scenario x law x backend x parameters x seed)"
+            print(report.render(rows, {title: cols}, args.format, header={"store": str(store_path),
+                                                                        "runs": summary.line()},
                                 title="safetyfilter sweep", schema=schema()), end="")
         paths = []
         if out is not None:
