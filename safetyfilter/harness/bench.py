@@ -6,6 +6,11 @@ fails is a row with its error, not a crash of the grid. Parallel runs contend fo
 from ``jobs > 1`` are for comparison within one report only; timings meant to be quoted come from
 ``jobs = 1`` (the header says how many ran).
 
+Output. ``safetyfilter bench`` prints by default one summary table, a row per run (:func:`summary_columns`:
+switches, the overshoot of each group of rows some run overshoots, violation time, median step time, flagged
+steps; :func:`render` with ``full=False``); ``--full``, the other formats and ``--out`` give every table of
+:func:`columns`, each titled with what it holds.
+
 Columns. Every key of a row has its unit and meaning in :func:`schema` (:data:`SCHEMA`; per group of rows the
 overshoot columns of :func:`overshoot_schema` and ``max_unmet_<group>``; per group of inputs the command columns
 of :func:`command_schema`). The terminal and markdown tables print a legend of the columns they show under the
