@@ -5,15 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 from .._fixed import FixedParameters
-from .._validation import as_gamma, as_poses, as_violation_tol
+from .._validation import as_gamma, as_poses, as_violation_tol, strict_keywords
 from ..errors import ConfigurationError
 from ..problem import VIOLATION_TOL
 from ..rotations import quat_to_matrix
 from ..systems.base import FrameKinematics
 
 
+@strict_keywords
 class Constraint(FixedParameters):
-    """A block of constraint rows ``h(x) <= 0`` (seed eq. (3)).
+    """A block of constraint rows ``h(x) <= 0`` (the seed paper's equation (3)).
 
     A *task-space* constraint (``space == "task"``) is a function ``h(p, R)`` of the controlled frame's pose.
     Its :meth:`evaluate` writes, per row, ``h``, ``hdot``, the frame-space gradient ``G`` (``hdot = G [v; w]``)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import as_matrix, as_poses, as_vector
+from .._validation import as_matrix, as_poses, as_vector, strict_keywords
 from ..errors import ConfigurationError
 from .base import Constraint
 
@@ -86,8 +86,9 @@ class LinearPositionConstraint(Constraint):
         return P @ self.S.T - self.d
 
 
+@strict_keywords
 class CartesianBox(LinearPositionConstraint):
-    """Axis-aligned box ``lower <= p <= upper`` (seed eq. (17): ``h = [p_min - p; p - p_max]``).
+    """Axis-aligned box ``lower <= p <= upper`` (the seed paper's equation (17): ``h = [p_min - p; p - p_max]``).
 
     Infinite bounds are allowed and produce no row. Rows are ordered as (17): the finite lower bounds
     (x, y, z), then the finite upper bounds. ``gamma`` is a scalar or one value per produced row.
@@ -139,6 +140,7 @@ class CartesianBox(LinearPositionConstraint):
         super().__init__(np.array(rows), np.array(offsets), gamma, labels, name, violation_tol)
 
 
+@strict_keywords
 class HalfSpace(LinearPositionConstraint):
     """Half-spaces ``n_i^T p <= d_i``; ``normal`` is (3,) or (m, 3), ``offset`` scalar or (m,).
 
@@ -197,6 +199,7 @@ class HalfSpace(LinearPositionConstraint):
         self.normal, self.offset = self.S, self.d
 
 
+@strict_keywords
 class Sphere(Constraint):
     """Distance to centres: keep inside (``|p - c| <= r``) or outside (``|p - c| >= r``); ``h`` in metres.
 

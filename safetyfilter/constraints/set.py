@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._fixed import FixedParameters
-from .._validation import as_violation_tol
+from .._validation import as_violation_tol, strict_keywords
 from ..errors import ConfigurationError
 from ..systems.base import FrameKinematics
 from .base import Constraint
@@ -59,6 +59,7 @@ class Rows:
     b_task: np.ndarray | None = None
 
 
+@strict_keywords
 class ConstraintSet(FixedParameters):
     """An ordered collection of constraints, evaluated into stacked arrays in one pass.
 

@@ -18,9 +18,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="store_true", help="print the version and exit")
     sub = p.add_subparsers(dest="command")
     bench = sub.add_parser(
-        "bench", help="run the benchmark grid: scenarios x laws x backends, one table",
+        "bench", help="run the benchmark grid: scenarios x laws x backends; print one summary table",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="columns: the table and markdown formats print each column's unit and meaning under the table; "
+        epilog="output: the default table format prints one summary table (a row per run: switches, the overshoot of "
+               "each group of\nrows some run overshoots, violation time, median step time, flagged steps) under a "
+               "short header;\n--full prints every table (the command per group of inputs, step time percentiles "
+               "and statuses, every\ngroup's overshoot with its row) under the header with every scenario's, law's "
+               "and backend's settings;\n--format markdown, csv and json and the files of --out are always full.\n"
+               "columns: the table and markdown formats print each column's unit and meaning under the table; "
                "json is an\nobject {title, header, columns, rows} whose 'columns' holds the unit and meaning of "
                "every key; csv\nnames the keys on its first line, and --out writes their units and meanings "
                "beside it as\n<name>.columns.csv. No column mixes units. The overshoot is reported per group "
@@ -30,12 +35,20 @@ def _parser() -> argparse.ArgumentParser:
                "(m/s^3), intervention_lin (m/s^2) on the Cartesian\nsystem's linear accelerations, tv_u_rot, "
                "hfc_rot (rad/s^3), intervention_rot (rad/s^2) on its angular ones,\n*_joint (rad/s^3, rad/s^2) "
                "on a manipulator's joint accelerations.")
-    bench.add_argument("--suite", default="default", help="a named suite (default: default; see `list`)")
+    from .suites import SUITES
+
+    bench.add_argument("--suite", default="default",
+                       help=f"a named suite: {', '.join(SUITES)} (default: default; `safetyfilter list` describes "
+                            "each)")
     bench.add_argument("--scenario", action="append", help="a scenario to run (repeatable; default: the suite's)")
     bench.add_argument("--law", action="append", help="a law to run (repeatable; default: the suite's)")
     bench.add_argument("--backend", action="append",
                        help="a backend to run (repeatable; default: analytic and every installed qp:* solver)")
-    bench.add_argument("--format", default="table", help="table, markdown, csv or json (default: table)")
+    bench.add_argument("--format", default="table",
+                       help="table, markdown, csv or json on stdout (default: table: the summary table; the others "
+                            "are full)")
+    bench.add_argument("--full", action="store_true",
+                       help="with the table format: every table and the full header, not the summary table")
     bench.add_argument("--out", metavar="DIR", help="also write <name>.md, .csv, .columns.csv and .json into DIR")
     bench.add_argument("--name", help="file name stem for --out (default: the suite's name)")
     bench.add_argument("--plots", action="store_true",
@@ -48,7 +61,7 @@ def _parser() -> argparse.ArgumentParser:
                        help="run the grid on this existing Dask cluster instead")
     bench.add_argument("--seed", type=int, help="seed of the scenarios' random parts")
     bench.add_argument("--duration", type=float, help="simulated seconds per run (default: each scenario's)")
-    _perturbation_flags(bench, " of every cell (replaces the suite's perturbations)")
+    _perturbation_flags(bench, ", in every cell (replaces the suite's perturbations)")
     bench.add_argument("--episodes", type=int, metavar="N",
                        help="N seeded episodes per cell (episode i: seed base + i); tables show mean ± 95%% CI, "
                             "json/csv <metric>_mean and <metric>_ci95 (default: the suite's, else one plain run)")
@@ -260,7 +273,7 @@ def _bench(args) -> int:
         head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped)
         head["interrupted"] = f"Ctrl-C: {len(stop.rows)} of {stop.total} runs finished (shown), nothing written"
         if stop.rows:
-            print(bench.render(stop.rows, head, args.format), end="")
+            print(bench.render(stop.rows, head, args.format, full=args.full), end="")
         print(f"safetyfilter bench: interrupted, {len(stop.rows)} of {stop.total} runs finished", file=sys.stderr)
         return 130
     except (ValueError, ImportError, OSError) as exc:
@@ -268,7 +281,7 @@ def _bench(args) -> int:
     head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped, episodes)
     if args.scheduler:
         head["jobs"] = f"the Dask cluster at {args.scheduler}"
-    print(bench.render(rows, head, args.format, per_episode=args.per_episode), end="")
+    print(bench.render(rows, head, args.format, per_episode=args.per_episode, full=args.full), end="")
     if args.out:
         try:
             paths = bench.write_outputs(rows, head, args.out, stem)

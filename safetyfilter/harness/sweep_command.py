@@ -154,7 +154,7 @@ def main(args) -> int:
         summary = None
         try:
             with executor:
-                print(f"safetyfilter sweep: {len(runs)} runs on {executor.describe()}, store {store_path}",
+                print(f"safetyfilter sweep: {start_line(len(runs), todo, executor.describe())}, store {store_path}",
                       file=sys.stderr)
                 if bar is not None:
                     with bar:
@@ -184,7 +184,9 @@ def main(args) -> int:
             cols = ["scenario", "law", "backend", *pcols, "seed", "status", *summary_columns(rows), "error"]
             from .bench import schema
 
-            print(report.render(rows, cols, args.format, header={"store": str(store_path), "runs": summary.line()},
+            title = "one row per run of this sweep's grid (scenario x law x backend x parameters x seed)"
+            print(report.render(rows, {title: cols}, args.format, header={"store": str(store_path),
+                                                                        "runs": summary.line()},
                                 title="safetyfilter sweep", schema=schema()), end="")
         files = ([out / f"{args.name}.csv", out / f"{args.name}.json"] if out is not None else []) + args.export
         if files and _export(store.rows(), files):
@@ -226,6 +228,16 @@ def _discard(store) -> bool:
         for part in ("", "-wal", "-shm", "-journal"):
             Path(f"{store.path}{part}").unlink(missing_ok=True)
     return remove
+
+
+def start_line(total: int, todo: int, where: str) -> str:
+    """What a sweep says when it starts: the runs it will run, on what; a resumed one also how many the store
+    already holds (``"27 of 60 runs on ..., 33 already in the store"``), so the count is the work ahead."""
+    if todo == total:
+        return f"{total} runs on {where}"
+    if todo == 0:
+        return f"0 of {total} runs to run (all {total} already in the store)"
+    return f"{todo} of {total} runs on {where}, {total - todo} already in the store"
 
 
 def _takes_seed(scenario: str) -> bool:
