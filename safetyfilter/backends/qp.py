@@ -233,12 +233,13 @@ class _BoundQP(BoundBackend):
             self._select, self._crossed = np.zeros(m, bool), np.zeros(m, bool)
             self._idx = np.zeros(0, dtype=np.intp)
             self._k = 0
-        # strict priority outside the set: the held rows' problem, shifted to the violated rows' correction
-        self._u_rec = np.zeros(nu)
-        self._held_law = LawResult.empty(m)
-        self._held_law._bound_ready = True  # no law behind it: its bound is what _priority writes
-        self._held_law.any_binding = True
-        self._shifted = Problem(self._u_rec, np.zeros((m, nu)), np.zeros(m), np.zeros(m), self._held_law)
+        self._rec: _RecoveryQP | None = None  # strict priority outside the set: built on first use
+        if self.equality:  # equality mode: the held rows' problem, shifted to the violated rows' correction (14)
+            self._u_rec = np.zeros(nu)
+            self._held_law = LawResult.empty(m)
+            self._held_law._bound_ready = True  # no law behind it: its bound is what _priority_equality writes
+            self._held_law.any_binding = True
+            self._shifted = Problem(self._u_rec, np.zeros((m, nu)), np.zeros(m), np.zeros(m), self._held_law)
         self._analytic = AnalyticBackend().bind(m, nu)
         self._inactive = np.zeros(m, bool)
         self._x = np.zeros(nu)
@@ -297,7 +298,7 @@ class _BoundQP(BoundBackend):
         try:
             A, x = self._solve_hard(problem)
             if x is None and law.any_violated:
-                priority = self._priority(problem)
+                priority = self._priority_equality(problem) if self.equality else self._priority(problem)
                 if priority is not None:
                     return priority
                 A = self._fill_bounds(problem)  # the relaxed path and the fallback read this step's bounds
@@ -446,7 +447,68 @@ class _BoundQP(BoundBackend):
         return self._Ac
 
     def _priority(self, problem: Problem) -> Status | None:
-        """Outside the set and infeasible as posed: strict priority. The violated rows' correction (14) first
+        """Outside the set and infeasible as posed: strict priority, a lexicographic QP (see QPBackend).
+
+        Stage 1 (:class:`_RecoveryQP`): the held rows and the input bounds hard, the violated rows' excess over
+        their bound the cost (least squares, a 1e-6-weighted ``|du|_W`` on top to make it strictly convex); with
+        two or more violated rows, first the excess over ``max(bound, 0)`` (no violated row accelerates outward
+        where some command avoids it), then the excess over the bound within that. Stage 2: the hard QP of this
+        step with each violated row's bound raised by its stage-1 excess: the command closest to ``u_nom`` that
+        brings the violated rows back as far as stage 1 found possible. ``None`` if the held rows cannot be met
+        (the caller relaxes or falls back)."""
+        law = problem.law
+        rec = self._rec
+        if rec is None or rec.rows != self.rows:
+            rec = self._rec = _RecoveryQP(self)
+        for _ in range(MAX_ROUNDS + 1):
+            A = self._Ac if self.compact else problem.A
+            if self.compact:
+                V, zn, k = rec.violated, rec.z_nom, self._k
+                V.fill(False)
+                zn.fill(0.0)
+                law.violated.take(self._idx, None, V[:k])
+                problem.z_nom.take(self._idx, None, zn[:k])
+            else:
+                V, zn = law.violated, problem.z_nom
+            x = rec.solve(A, V, zn)
+            if x is None:
+                return None
+            if not self.compact or not self._add_crossed(problem, x):
+                break
+            self._gather(problem.A)  # rows the command pushes past their guard join the QP, and again
+        else:
+            self.detail = f"rows still pushed past their guard after {MAX_ROUNDS} rounds"
+        v = self._check(A, x)  # against the held rows, the bounds and the violated rows' raised bounds
+        if not math.isfinite(v) or v > INACCURATE_LIMIT:
+            return None
+        np.add(problem.u_nom, x, out=self.u)
+        if self.has_bounds:  # input bounds are hard: never return a command outside them
+            np.clip(self.u, self.u_min, self.u_max, out=self.u)
+            np.subtract(self.u, problem.u_nom, out=self._x)
+            v = self._check(A, self._x)
+        self.violation = v
+        # the slack says how far each violated row misses its bound (held rows: none)
+        np.subtract(self.u, problem.u_nom, out=self._x)
+        A = problem.A
+        A.dot(self._x, out=self.slack)
+        self.slack += problem.z_nom
+        self.slack -= law.fill_bound()
+        np.maximum(self.slack, 0.0, out=self.slack)
+        self.slack[~law.violated] = 0.0
+        self._slack_set = True
+        note = ("strict priority: the held rows met, the violated rows brought back as far as the held rows and "
+                "the input bounds allow")
+        if rec.note:
+            note = f"{note} ({rec.note})"
+        self.detail = note if self.detail is None else f"{note}; {self.detail}"
+        if v <= self.tol:
+            return _CORRECTED
+        self.detail += f"; the solution violates its own constraints by {v:.3g}"
+        return _INACCURATE
+
+    def _priority_equality(self, problem: Problem) -> Status | None:
+        """Equality mode, outside the set and infeasible as posed: strict priority as (14) does it (the
+        cross-check with AnalyticBackend). The violated rows' correction (14) first
         (clipped to the input bounds), then the hard QP over the held rows from that command. ``None`` if the
         held rows cannot be met either (the caller relaxes or falls back)."""
         law, A = problem.law, problem.A
@@ -601,6 +663,122 @@ class _BoundQP(BoundBackend):
         np.subtract(u, problem.u_nom, out=self._x)
         self.violation = self._check(self._Ac if self.compact else problem.A, self._x)
         return _FALLBACK
+
+
+RECOVERY_WEIGHT = 1e-6
+"""The weight of ``|du|_W`` (relative to W's largest diagonal entry) in stage 1 of the strict priority, against
+the violated rows' excess (weight 1): it makes the stage-1 QP strictly convex; stage 2 then finds the command
+closest to ``u_nom`` among those that bring the violated rows back as far."""
+RECOVERY_MARGIN = 1e-9
+"""Stage 2 raises each violated row's bound by its stage-1 excess plus this, relative (``1 + |bound - z_nom|``):
+the raised bound is met at stage 1's optimum, so stage 2 is feasible to the solvers' tolerance."""
+
+
+class _RecoveryQP:
+    """Stage 1 of the strict priority outside the set, in ``x = [du, s]`` (``s``: one excess per row)::
+
+        minimize    1/2 RECOVERY_WEIGHT du^T W du / max(diag W) + 1/2 |s|^2
+        subject to  A_i du - s_i <= bound_i - z_nom_i   on every row (s_i in the row only if row i is violated)
+                    A_i du <= cap_i                     (violated rows, when capped; +inf otherwise)
+                    u_min - u_nom <= du <= u_max - u_nom
+
+    On a held row ``s_i`` is not in its row: its cost keeps it 0, and the row is hard. ``s >= 0`` needs no
+    constraint (a negative ``s_i`` only tightens its row and costs). The problem has a fixed shape (``nu + rows``
+    variables, ``2 rows`` rows), built once with the solver of the backend (a hard QP to every adapter), only
+    its bounds and the slack columns change per step. With two or more violated rows and some bound below 0,
+    stage 1 runs twice: first to ``max(bound, 0)`` (which rows must accelerate outward, and by how little),
+    then to the bound with each row capped at what the first found; so no violated row is left accelerating
+    outward while some command within the bounds and the held rows avoids it. Stage 2 (the backend's own QP,
+    the violated rows' bounds raised by their stage-1 excess) returns the command closest to ``u_nom``.
+    """
+
+    def __init__(self, bound: _BoundQP):
+        backend, nu, rows = bound.backend, bound.nu, bound.rows
+        self.bound, self.nu, self.rows = bound, nu, rows
+        n = nu + rows
+        nb = n if bound.has_bounds else 0
+        self.upper, self.lower = np.full(nb + 2 * rows, np.inf), np.full(nb + 2 * rows, -np.inf)
+        if bound.has_bounds:  # the pattern the adapters read at construction: du's bounds; s has none
+            self.upper[:nu], self.lower[:nu] = bound.u_max, bound.u_min
+        self.ub, self.lb = self.upper[:nu], self.lower[:nu]
+        self.soft_up, self.cap_up = self.upper[nb:nb + rows], self.upper[nb + rows:]
+        H = np.zeros((n, n))
+        H[:nu, :nu] = bound.H * (RECOVERY_WEIGHT / float(np.max(np.diag(bound.H))))
+        H[nu:, nu:] = np.eye(rows)
+        self.M = np.zeros((2 * rows, n))
+        self._diag = (np.arange(rows), nu + np.arange(rows))
+        self.solver = make_solver(backend.spec, H, 2 * rows, n, nb, False, None, backend.settings, self.upper,
+                                  self.lower)
+        self.violated, self.z_nom = np.zeros(rows, bool), np.zeros(rows)
+        self._up_o, self._e, self._du = np.zeros(rows), np.zeros(rows), np.zeros(nu)
+        self.note = ""
+
+    def _excess(self, A: np.ndarray, du: np.ndarray, up: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """``max(A du - up, 0)`` on the rows ``V``, 0 elsewhere."""
+        e = self._e
+        A.dot(du, out=e)
+        e -= up
+        np.maximum(e, 0.0, out=e)
+        e[~V] = 0.0
+        return e
+
+    def solve(self, A: np.ndarray, V: np.ndarray, z_nom: np.ndarray) -> np.ndarray | None:
+        """``du`` of the strict priority (module doc), or ``None`` if the held rows and the bounds cannot be
+        met. Leaves the violated rows' raised bounds in the backend's ``upper`` (its check reads them)."""
+        b, nu, rows, M = self.bound, self.nu, self.rows, self.M
+        self.note = ""
+        M[:rows, :nu] = A
+        M[rows:, :nu] = A
+        M[self._diag] = V
+        M[self._diag] *= -1.0
+        if b.has_bounds:
+            self.ub[:] = b.ub
+            self.lb[:] = b.lb
+        up = b.up  # bound - z_nom on every row of the QP (+inf without a bound)
+        np.copyto(self.soft_up, up)
+        self.cap_up.fill(np.inf)
+        k = int(np.count_nonzero(V))
+        up_o = self._up_o
+        np.negative(z_nom, out=up_o)
+        np.maximum(up_o, up, out=up_o)  # max(bound, 0) - z_nom: not accelerating outward (beyond the bound)
+        first = None
+        if k > 1 and bool((up_o[V] > up[V]).any()):
+            np.copyto(self.soft_up, up_o, where=V)
+            x = self.solver.solve(M)
+            if x is None:
+                return None  # the held rows and the bounds alone: infeasible
+            first = self._du
+            first[:] = x[:nu]
+            e = self._excess(A, first, up_o, V)
+            e += RECOVERY_MARGIN * (1.0 + np.abs(up_o))
+            np.add(up_o, e, out=self.cap_up, where=V)
+            np.copyto(self.soft_up, up)
+        x = self.solver.solve(M)
+        if x is None:
+            if first is None:
+                return None
+            du1 = first  # the cap of the first pass, to its tolerance, left the second none: keep the first
+            self.note = "the second pass of stage 1 found no solution: the first's command"
+        else:
+            du1 = self._du
+            du1[:] = x[:nu]
+        # stage 2: the backend's QP, each violated row's bound raised by its stage-1 excess
+        e = self._excess(A, du1, up, V)
+        e += RECOVERY_MARGIN * (1.0 + np.abs(np.where(V, up, 0.0)))
+        np.add(up, e, out=up, where=V)
+        x = b.solver.solve(A)
+        if x is not None:
+            try:
+                if b._check(A, x) <= b.tol:
+                    return x
+            except Exception:
+                pass  # a malformed solution: stage 1's command
+            why = "it violates its rows"
+        else:
+            why = b.solver.reason
+        self.note = (f"{self.note}; " if self.note else "") + (
+            f"the command of stage 1: stage 2, the closest to u_nom, found none ({why})")
+        return du1
 
 
 def _not_a_solution(x, nu: int) -> str:
