@@ -78,7 +78,7 @@ def test_the_wedge_brings_the_violated_row_back_as_far_as_the_held_row_and_bound
     z = rows.A @ res.u + rows.b
     best = lp(rows, violated, bound, np.full(6, -30.0), np.full(6, 30.0), cost=rows.A[0])  # the fastest return
     assert best is not None and rows.A[0] @ best + rows.b[0] < -1.0
-    assert z[0] <= rows.A[0] @ best + rows.b[0] + TOL
+    assert z[0] <= rows.A[0] @ best + rows.b[0] + TOL * (1 + abs(bound[0]))  # (stage 2's margin: 1e-7 relative)
     assert z[1] <= bound[1] + TOL and np.abs(res.u).max() <= 30.0  # the held row and the bounds
     np.testing.assert_allclose(res.slack, [z[0] - bound[0], 0.0], atol=1e-6)
     assert PRIORITY in res.detail

@@ -496,8 +496,12 @@ class _BoundQP(BoundBackend):
         np.maximum(self.slack, 0.0, out=self.slack)
         self.slack[~law.violated] = 0.0
         self._slack_set = True
-        note = ("strict priority: the held rows met, the violated rows brought back as far as the held rows and "
-                "the input bounds allow")
+        if rec.partial:
+            note = ("strict priority: the held rows met, the violated rows kept from accelerating outward as far as "
+                    "the held rows and the input bounds allow, not brought back further")
+        else:
+            note = ("strict priority: the held rows met, the violated rows brought back as far as the held rows and "
+                    "the input bounds allow")
         if rec.note:
             note = f"{note} ({rec.note})"
         self.detail = note if self.detail is None else f"{note}; {self.detail}"
@@ -669,7 +673,7 @@ RECOVERY_WEIGHT = 1e-6
 """The weight of ``|du|_W`` (relative to W's largest diagonal entry) in stage 1 of the strict priority, against
 the violated rows' excess (weight 1): it makes the stage-1 QP strictly convex; stage 2 then finds the command
 closest to ``u_nom`` among those that bring the violated rows back as far."""
-RECOVERY_MARGIN = 1e-9
+RECOVERY_MARGIN = 1e-7
 """Stage 2 raises each violated row's bound by its stage-1 excess plus this, relative (``1 + |bound - z_nom|``):
 the raised bound is met at stage 1's optimum, so stage 2 is feasible to the solvers' tolerance."""
 
@@ -712,6 +716,7 @@ class _RecoveryQP:
         self.violated, self.z_nom = np.zeros(rows, bool), np.zeros(rows)
         self._up_o, self._e, self._du = np.zeros(rows), np.zeros(rows), np.zeros(nu)
         self.note = ""
+        self.partial = False  # only the first pass of stage 1 (no row accelerating outward) was solved
 
     def _excess(self, A: np.ndarray, du: np.ndarray, up: np.ndarray, V: np.ndarray) -> np.ndarray:
         """``max(A du - up, 0)`` on the rows ``V``, 0 elsewhere."""
@@ -726,7 +731,7 @@ class _RecoveryQP:
         """``du`` of the strict priority (module doc), or ``None`` if the held rows and the bounds cannot be
         met. Leaves the violated rows' raised bounds in the backend's ``upper`` (its check reads them)."""
         b, nu, rows, M = self.bound, self.nu, self.rows, self.M
-        self.note = ""
+        self.note, self.partial = "", False
         M[:rows, :nu] = A
         M[rows:, :nu] = A
         M[self._diag] = V
@@ -753,32 +758,40 @@ class _RecoveryQP:
             e += RECOVERY_MARGIN * (1.0 + np.abs(up_o))
             np.add(up_o, e, out=self.cap_up, where=V)
             np.copyto(self.soft_up, up)
-        x = self.solver.solve(M)
-        if x is None:
-            if first is None:
-                return None
-            du1 = first  # the cap of the first pass, to its tolerance, left the second none: keep the first
-            self.note = "the second pass of stage 1 found no solution: the first's command"
-        else:
-            du1 = self._du
-            du1[:] = x[:nu]
+        if first is None:
+            x = self.solver.solve(M)  # (a solver error here: the step falls back, detail says so)
+            if x is None:
+                return None  # the held rows and the bounds alone: infeasible
+        else:  # the first pass has a command: a failure of the second keeps it
+            x, why = _attempt(self.solver, M)
+            if x is None:
+                self.note = f"stage 1 to the rows' bounds found no solution ({why}): its first pass's command"
+                self.partial = True
+        du1 = self._du if x is None else x[:nu].copy()
         # stage 2: the backend's QP, each violated row's bound raised by its stage-1 excess
         e = self._excess(A, du1, up, V)
         e += RECOVERY_MARGIN * (1.0 + np.abs(np.where(V, up, 0.0)))
         np.add(up, e, out=up, where=V)
-        x = b.solver.solve(A)
+        x, why = _attempt(b.solver, A)
         if x is not None:
             try:
                 if b._check(A, x) <= b.tol:
                     return x
+                why = "its solution violates its rows"
             except Exception:
-                pass  # a malformed solution: stage 1's command
-            why = "it violates its rows"
-        else:
-            why = b.solver.reason
+                why = _not_a_solution(x, nu)
         self.note = (f"{self.note}; " if self.note else "") + (
             f"the command of stage 1: stage 2, the closest to u_nom, found none ({why})")
         return du1
+
+
+def _attempt(solver: QPSolver, A: np.ndarray) -> tuple[np.ndarray | None, str]:
+    """``solver.solve(A)`` and why there is no solution (its reason, or the error it raised)."""
+    try:
+        x = solver.solve(A)
+    except Exception as exc:  # a solver error on a later stage: the caller keeps the earlier stage's command
+        return None, f"solver error: {type(exc).__name__}: {exc}"
+    return x, "" if x is not None else solver.reason
 
 
 def _not_a_solution(x, nu: int) -> str:
