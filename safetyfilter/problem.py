@@ -133,9 +133,13 @@ class Status(str, Enum):
       solution worse than the fallback); ``u`` is the documented fallback of the backend, or the filter's last
       resort when the backend itself fails (:class:`~safetyfilter.SafetyFilter`);
     - ``recovering``: the state is outside the set (some row has ``h > 1e-9``); ``u`` holds every row that
-      holds and brings the violated rows back as fast as those rows and the input bounds allow (strict
-      priority: where both cannot be had, the held rows win and ``detail`` says so). It replaces ``ok`` and
-      ``corrected`` until the state is admissible again; a failed step is still ``fallback``.
+      holds and brings the violated rows back with their law's bound where it can. Where both cannot be had,
+      strict priority: the held rows win and ``detail`` says so. A QP backend (inequality mode) then brings the
+      violated rows back as fast as the held rows and the input bounds allow (a lexicographic QP: no violated
+      row left accelerating outward where some command avoids it); the analytic backend and equality mode
+      correct the violated rows by (14) first and then the held rows from that command, which may take back
+      part of it. It replaces ``ok`` and ``corrected`` until the state is admissible again; a failed step is
+      still ``fallback``.
 
     Every status but ``ok`` and ``corrected`` comes with ``FilterResult.detail`` saying why.
 

@@ -52,9 +52,10 @@ class AnalyticBackend(Backend):
 
     *Outside the set* (some row has ``h > 1e-9``): (14) over every active row first; if that cannot be met and
     its least-squares command pushes a held row (one with ``h <= 1e-9``) past its bound, strict priority: (14)
-    over the violated rows, then (14) over the held rows from that command, so the held rows are met and the
-    violated ones corrected as far as the held rows allow (``detail`` says so). The filter reports such steps
-    as ``recovering``.
+    over the violated rows, then (14) over the held rows from that command: the held rows are met (``detail`` says
+    so); their correction may take back part of the violated rows' (the backend has no input bounds; for the
+    violated rows brought back as far as the held rows allow, use a :class:`~safetyfilter.QPBackend`). The
+    filter reports such steps as ``recovering``.
 
     Parameters
     ----------
@@ -260,8 +261,8 @@ class _BoundAnalytic(BoundBackend):
         du_h, status = self.correct(A, z_rec, held, law.z, self._bound)
         u += du_v
         u += du_h
-        note = ("strict priority: the held rows met, the violated rows corrected as far as they allow "
-                "(violation: the held rows')")
+        note = ("strict priority: the violated rows' correction (14) first, then the held rows met from that "
+                "command (violation: the held rows')")
         self.detail = note if status is _CORRECTED else f"{note}; {self.detail}"
         return status
 

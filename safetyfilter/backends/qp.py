@@ -63,10 +63,18 @@ class QPBackend(Backend):
     its kernel. With the discrete law, linear rows then never penetrate while the QP is feasible.
 
     **Outside the set** (some row has ``h > 1e-9``, status ``recovering``): when the hard problem is infeasible
-    (e.g. the violated row's bound fights a held row's guard), strict priority: the violated rows' closed-form
-    correction clipped to the bounds, then the hard QP over the held rows only, from that command. The held rows
-    are met; ``slack`` says how far each violated row misses its bound. Only if the held rows cannot be met
-    either does the step relax (``slack_penalty``) or fall back.
+    (e.g. the violated row's bound fights a held row's guard or is beyond the input bounds), strict priority, a
+    lexicographic QP solved with the backend's own solver (inequality mode). Stage 1: the held rows and the input
+    bounds hard, the least-squares excess of the violated rows over their bounds minimized (plus ``1e-6 |du|_W``,
+    ``RECOVERY_WEIGHT``); with two or more violated rows and a bound below 0, first the excess over
+    ``max(bound, 0)``, so that no violated row is left accelerating outward (``z > 0``) where some command avoids
+    it, then the excess over the bound within that. Stage 2: this QP with each violated row's bound raised by its
+    stage-1 excess (plus ``RECOVERY_MARGIN``, 1e-7 relative): the command closest to ``u_nom`` among those
+    that bring the violated rows back as far as the held rows and the input bounds allow. The held rows are met;
+    ``slack`` says how far each violated row misses its bound; ``detail`` says if a later stage found no solution
+    (then the earlier stage's command). Only if the held rows cannot be met within the bounds does the step relax
+    (``slack_penalty``) or fall back. In equality mode the priority is that of :class:`AnalyticBackend`: the
+    violated rows' (14), clipped to the bounds, then the held rows' QP from that command.
 
     **Large sets**: with more than ``COMPACT_ABOVE`` (32) rows, the QP gets only the active rows (1000
     half-spaces of which 20 are near cost a 32-row QP); rows its solution pushes past their guard are added and
@@ -512,7 +520,8 @@ class _BoundQP(BoundBackend):
 
     def _priority_equality(self, problem: Problem) -> Status | None:
         """Equality mode, outside the set and infeasible as posed: strict priority as (14) does it (the
-        cross-check with AnalyticBackend). The violated rows' correction (14) first
+        cross-check with AnalyticBackend; the held rows' correction may take back part of the violated rows').
+        The violated rows' correction (14) first
         (clipped to the input bounds), then the hard QP over the held rows from that command. ``None`` if the
         held rows cannot be met either (the caller relaxes or falls back)."""
         law, A = problem.law, problem.A
@@ -556,7 +565,8 @@ class _BoundQP(BoundBackend):
         np.maximum(self.slack, 0.0, out=self.slack)
         self.slack[~V] = 0.0
         self._slack_set = True
-        self.detail = "strict priority: the held rows met, the violated rows corrected as far as they allow"
+        self.detail = ("strict priority: the violated rows' correction (14) first, clipped to the input bounds, then "
+                       "the held rows met from that command")
         if v <= self.tol:
             return _CORRECTED
         self.detail += f"; the solution violates its own constraints by {v:.3g}"
