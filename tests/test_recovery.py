@@ -153,3 +153,20 @@ def test_no_recovering_step_leaves_a_violated_row_accelerating_outward_where_a_c
 @given(sample=outside_polytopes())
 def test_every_solver_brings_the_violated_rows_back(solver, sample):
     check_recovering_step(solver, sample)
+
+
+def test_a_large_set_recovers_as_its_near_rows_alone_do():
+    # more than 32 rows: the QP holds a block of the rows that have a bound; the two stages run on that block
+    far = np.random.default_rng(1).normal(size=(38, 3))
+    planes = sf.HalfSpace(far, np.full(38, 5.0) * np.linalg.norm(far, axis=1), GAMMA, name="far")
+    state = sf.CartesianState([0.016, -0.005, 0.0], velocity=[-1.35, 0.73, 0.0])
+    u_nom = np.array([-33.0, 34.5, 0.0, 0.0, 0.0, 0.0])
+    small, law = bounded_filter([wedge()], "daqp", -30.0, 30.0)
+    large, _ = bounded_filter([wedge(), planes], "daqp", -30.0, 30.0)
+    res_small, res_large = small.step(state, u_nom), large.step(state, u_nom)
+    assert res_large.status == sf.Status.RECOVERING
+    rows, violated, bound = law_rows(small, law, state, u_nom)
+    best = lp(rows, violated, bound, np.full(6, -30.0), np.full(6, 30.0), cost=rows.A[0])
+    assert rows.A[0] @ res_large.u <= rows.A[0] @ best + TOL * (1 + abs(bound[0]))
+    np.testing.assert_allclose(res_large.u, res_small.u, atol=1e-9)
+    assert PRIORITY in res_large.detail
