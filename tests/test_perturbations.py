@@ -66,7 +66,10 @@ def test_delay_shifts_the_applied_command_and_nothing_else(law, delay, seed):
             assert np.array_equal(getattr(nxt, name), traj.desired[name][k + 1]), (k, name)
     # the realized pseudo input is the delayed command's
     z = np.einsum("kmi,ki->km", _A(sc, traj), traj.u_applied) + traj.b
-    assert np.allclose(traj.z, z, rtol=1e-12, atol=1e-12)
+    rows = list(range(len(traj.labels)))
+    if law == "discrete":  # on the cone rows z is the exact prediction's sampled pseudo input (docs/laws.md)
+        rows = [i for i, label in enumerate(traj.labels) if label.startswith("box.")]
+    assert np.allclose(traj.z[:, rows], z[:, rows], rtol=1e-12, atol=1e-12)
 
 
 def _A(sc, traj):
