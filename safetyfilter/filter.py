@@ -18,7 +18,7 @@ from .constraints.set import ConstraintSet
 from .errors import ConfigurationError, StateError
 from .fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS
 from .laws import DiscreteInvarianceLaw, Law
-from .prediction import NEWTON_SOLVES, PREDICTION_TOL, Prediction, prediction_constraints
+from .prediction import NEWTON_SOLVES, PREDICTION_TOL, PredictedRowError, Prediction, prediction_constraints
 from .problem import LawResult, Problem, Status
 from .systems.cartesian import CartesianSystem
 
@@ -528,10 +528,18 @@ class SafetyFilter:
                 predicted = self._kernel.any(law.active)
             if predicted:
                 u_lin = self._u  # the last command (the linearization point), or u_nom if it is not finite
-                pred.start(state, rows, u_lin if math.isfinite(u_lin.dot(u_lin)) else self._u_nom)
-                pred.A.dot(self._u_nom, z_nom)
-                z_nom += pred.b
-                law = self._kernel.evaluate(rows.h, pred.hdot, z_nom)
+                try:
+                    pred.start(state, rows, u_lin if math.isfinite(u_lin.dot(u_lin)) else self._u_nom)
+                except PredictedRowError as err:  # a row that raises at the predicted pose: left out, as at this one
+                    failed = [(err.constraint, self._job_of(err.constraint), err.error)]
+                    self._leave_out(failed)
+                    law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
+                    pred.plain(rows)
+                    predicted = False
+                else:
+                    pred.A.dot(self._u_nom, z_nom)
+                    z_nom += pred.b
+                    law = self._kernel.evaluate(rows.h, pred.hdot, z_nom)
             else:
                 pred.plain(rows)
         # NaN or inf in u_nom, A or b reaches z_nom, and in h or hdot reaches phi; a NaN or inf in either makes
@@ -568,6 +576,9 @@ class SafetyFilter:
             elif status is _RELAXED and not math.isfinite(self._slack.dot(self._slack)):
                 why = "the backend's slack has NaN or inf"
             detail, violation = solver.detail, solver.violation
+        except PredictedRowError as exc:  # a row that raises at a pose the exact prediction's iteration tried
+            t1 = _clock()
+            why = str(exc)
         except Exception as exc:  # a user backend's error must not leave the robot without a command
             t1 = _clock()
             why = f"the backend raised {type(exc).__name__}: {exc}"
@@ -614,6 +625,10 @@ class SafetyFilter:
                 except Exception as later:
                     failed.append((con, job, later))
         return failed
+
+    def _job_of(self, constraint) -> tuple:
+        """The evaluation job (constraint and its views) of ``constraint`` in this filter's rows."""
+        return next(job for job in self._rows.jobs if job[0] is constraint)
 
     def _leave_out(self, failed: list) -> None:
         """Rows of constraints that raised: zero in ``A``, ``b`` (and their own buffers, as at allocation), and a

@@ -36,6 +36,35 @@ WINDOW = 4.0
 sampled rows differ from the continuous ones."""
 
 
+class PredictedRowError(Exception):
+    """A constraint raised while the prediction evaluated it at a predicted pose (the filter reports the step as
+    ``fallback`` naming it, as for a row that raises at the step's own pose).
+
+    Parameters
+    ----------
+    constraint : safetyfilter.Constraint
+        The constraint that raised.
+    error : Exception
+        What it raised.
+    """
+
+    def __init__(self, constraint, error: Exception):
+        super().__init__(f"the constraint {constraint.name!r} raised {type(error).__name__}: {error} (at a predicted "
+                         "pose)")
+        self.constraint, self.error = constraint, error
+
+
+def _evaluate(constraints, kin, rows, inputs: bool) -> None:
+    """``constraints.evaluate(kin, rows, inputs)``, naming the constraint that raises (:class:`PredictedRowError`)."""
+    for con, h, hdot, X, y in rows.jobs:
+        try:
+            con.evaluate(kin, h, hdot, X, y)
+        except Exception as exc:
+            raise PredictedRowError(con, exc) from exc
+    if inputs:
+        constraints._to_inputs(kin, rows)
+
+
 def prediction_constraints(constraints, system) -> list:
     """The constraints of ``constraints`` whose rows explicit Euler does not move as a double integrator.
 
@@ -137,7 +166,7 @@ class Prediction:
         """Predict ``h1`` and install the model linearized at ``u_lin`` (the last command, or ``u_nom``)."""
         self.plain(rows)
         kin1 = self.predictor.next_pose(state)
-        self.constraints.evaluate(kin1, self.rows1, inputs=False)
+        _evaluate(self.constraints, kin1, self.rows1, inputs=False)
         i = self.sel
         self._h0[...] = rows.h[i]
         self._h1[...] = self.rows1.h[i]
@@ -149,7 +178,7 @@ class Prediction:
         """The rows two steps ahead under this step's input ``u``: ``h2(u)`` and the gradient there."""
         self.u_at[...] = u
         kin2 = self.predictor.pose_after(self.u_at)
-        self.constraints.evaluate(kin2, self.rows2)
+        _evaluate(self.constraints, kin2, self.rows2, inputs=True)
 
     def _sampled(self) -> np.ndarray:
         T = self.T

@@ -40,6 +40,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 import safetyfilter as sf
+from safetyfilter.backends.qp import RECOVERY_MARGIN, RECOVERY_WEIGHT
 from safetyfilter.harness.metrics import penetration_bound
 from safetyfilter.laws import invariance_function
 from safetyfilter.rotations import quat_exp, quat_log
@@ -542,7 +543,14 @@ def check_recovery(cell: Cell, res, rows, z, scale, tally: Tally, where: str) ->
             can = False  # the held rows alone cannot be met within the bounds: no claim
         tally.checks["recovery"] += 1
         limit = max(0.0, float(res.zhat[v])) if np.isfinite(res.zhat[v]) else 0.0
-        if can and z[v] > limit + TOL + scale[v]:
+        # the QP's stage 2 raises a violated row's bound by its stage-1 excess plus RECOVERY_MARGIN (relative)
+        # and stage 1 trades RECOVERY_WEIGHT |du| against the excess (docs/backends.md, "Recovery")
+        margin = RECOVERY_MARGIN * (1.0 + abs(float(res.zhat[v]) - float(res.z_nom[v]))) if np.isfinite(res.zhat[v]) \
+            else 0.0
+        if limit > 0.0:  # a row coming back faster than its bound asks: within the weight's effect of it
+            du = float(np.abs(res.u - res.u_nom).max())
+            margin += 10.0 * RECOVERY_WEIGHT * (1.0 + du) * (1.0 + float(np.abs(A[v]).sum()))
+        if can and z[v] > limit + TOL + scale[v] + margin:
             fails.append(tally.fail(cell, "recovery", (
                 f"[recovery] violated row {cell.filt.labels[v]} (h {res.h[v]:.4g}, hdot {res.hdot[v]:.4g}) is pushed "
                 f"outward, z = {z[v]:.6g} > max(0, zhat {res.zhat[v]:.4g}), although a bounded command meets the held "

@@ -86,7 +86,8 @@ def test_a_row_that_raises_gives_a_fallback_command_naming_the_row(seed, error, 
 def test_after_a_failed_row_the_next_steps_are_those_of_a_fresh_filter(seed, law, backend):
     """A failed step leaves nothing behind: the constant rows (written once at allocation) are intact."""
     rng = np.random.default_rng(seed)
-    fn = sf.FunctionConstraint(Flaky(ZeroDivisionError, fail=[1]), gamma=-10.0, size=1, gradient=_grad, name="mine")
+    flaky = Flaky(ZeroDivisionError, fail=())
+    fn = sf.FunctionConstraint(flaky, gamma=-10.0, size=1, gradient=_grad, name="mine")
     twin = sf.FunctionConstraint(Flaky(ZeroDivisionError, fail=()), gamma=-10.0, size=1, gradient=_grad, name="mine")
     make = lambda con: sf.SafetyFilter([sf.CartesianBox(**BOX), con, sf.HalfSpace([0, 1, 1], 0.4, -8.0)],  # noqa: E731
                                        sf.make_law(law, dt=T), sf.backend(backend), sf.CartesianSystem(dt=T))
@@ -94,6 +95,7 @@ def test_after_a_failed_row_the_next_steps_are_those_of_a_fresh_filter(seed, law
     statuses = []
     for k in range(4):
         state, u_nom = _state(rng), rng.normal(scale=5.0, size=6)
+        flaky.fail = {flaky.calls} if k == 1 else set()  # step 1's first call (the discrete law calls it more)
         res = filt.step(state, u_nom)
         statuses.append(res.status)
         if k == 1:
@@ -279,3 +281,26 @@ def test_the_check_reports_the_values_it_compared():
     right = sf.FunctionConstraint(lambda p, R: p[0], gamma=-1.0, gradient=_grad, name="w")
     report = sf.check_gradient(right, sf.CartesianState([0, 0, 0], velocity=[0, 1, 0]))
     assert report["curvature"] is None and math.isfinite(report["gradient_tolerance"][0])
+
+
+@pytest.mark.parametrize("backend", ["analytic", "qp:daqp"])
+def test_a_row_that_raises_only_at_a_predicted_pose_is_a_fallback_naming_it(backend):
+    """The discrete law's exact prediction evaluates the rows at the poses one and two steps ahead: a row that
+    raises there gives the step's fallback naming it, as at the step's own pose (never an exception)."""
+    calls = {"n": 0}
+
+    def h(p, R):  # fine at the step's own pose (the first call of a step), raises at the predicted ones
+        calls["n"] += 1
+        if calls["n"] > 1:
+            raise ZeroDivisionError("boom at the predicted pose")
+        return np.array([np.linalg.norm(p) - 0.3])
+
+    def grad(p, R):
+        return np.concatenate([p / np.linalg.norm(p), np.zeros(3)])[None]
+
+    row = sf.FunctionConstraint(h, gamma=-10.0, size=1, gradient=grad, name="ball")
+    filt = sf.SafetyFilter(row, sf.DiscreteInvarianceLaw(T), sf.backend(backend), sf.CartesianSystem(dt=T))
+    res = filt.step(sf.CartesianState([0.299, 0.0, 0.0], velocity=[0.5, 0, 0]), np.zeros(6))
+    assert res.status == sf.Status.FALLBACK, res
+    assert "'ball' raised ZeroDivisionError" in res.detail and "predicted" in res.detail
+    assert np.isfinite(res.u).all()
