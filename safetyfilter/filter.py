@@ -14,11 +14,13 @@ from .backends.qp import _BoundQP
 from .braking import check_constant_rows, out_of_reach_detail
 from .constraints.base import Constraint
 from .constraints.set import ConstraintSet
+from .engine import build as _build_core
+from .engine import resolve as _resolve_engine
 from .errors import ConfigurationError, StateError
 from .fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS
 from .laws import InvarianceLaw, Law
 from .problem import LawResult, Problem, Status
-from .systems.cartesian import CartesianSystem
+from .systems.cartesian import CartesianState, CartesianSystem, _unit_quaternion
 
 _DT_RTOL = 1e-9
 _F64 = np.dtype(np.float64)
@@ -282,7 +284,7 @@ class SafetyFilter:
     """
 
     def __init__(self, constraints: ConstraintSet | Iterable[Constraint] | Constraint, law: Law | None = None,
-                 backend: Backend | None = None, system=None, *, check_braking: bool = True):
+                 backend: Backend | None = None, system=None, *, check_braking: bool = True, engine: str = "auto"):
         if not isinstance(constraints, ConstraintSet):
             constraints = ConstraintSet(constraints)
         law = InvarianceLaw() if law is None else law
@@ -336,17 +338,21 @@ class SafetyFilter:
         # the backend's own tolerance where it has one (QPBackend's check_tol), else the statuses' 1e-6
         tol = getattr(solver, "tol", None) if self._trusted else None  # (a user backend's attribute may be anything)
         self._check_tol = max(INACCURATE_TOL, float(tol)) if isinstance(tol, float | int) else INACCURATE_TOL
+        self._requested_engine = engine
+        self.engine = _resolve_engine(engine, constraints, law, backend, system)
+        """The engine that runs :meth:`step`: ``"compiled"`` or ``"numpy"`` (see :mod:`safetyfilter.engine`)."""
+        self._core = _build_core(self, self._check_tol) if self.engine == "compiled" else None
 
     def __getstate__(self) -> dict:
         # Only the configuration: the per-step buffers are views into one another (rows, law and backend
         # outputs, the system's kinematics), which a pickle or a deep copy would turn into independent arrays
         # that the evaluation no longer writes. The copy is built anew from the copied parts (__setstate__).
         return {"constraints": self.constraints, "law": self.law, "backend": self.backend, "system": self.system,
-                "check_braking": self.check_braking}
+                "check_braking": self.check_braking, "engine": self._requested_engine}
 
     def __setstate__(self, state: dict) -> None:
         self.__init__(state["constraints"], state["law"], state["backend"], state["system"],
-                      check_braking=state.get("check_braking", True))
+                      check_braking=state.get("check_braking", True), engine=state.get("engine", "auto"))
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -409,6 +415,8 @@ class SafetyFilter:
         """
         if out is not None and out is not self._checked_out:
             self._check_out(out)
+        if self._core is not None:
+            return self._step_compiled(state, u_nom, out)
         if type(u_nom) is np.ndarray and u_nom.dtype is _F64 and u_nom.shape == self._u_shape:  # else: checked
             self._u_nom[...] = u_nom  # the fast path: no conversion
         else:
@@ -478,6 +486,63 @@ class SafetyFilter:
         out.status, out.solve_time, out._detail, out.violation, out._pending = (status, (t1 - t0) * 1e-9, detail,
                                                                                 violation, pending)
         return out
+
+    def _step_compiled(self, state, u_nom, out: FilterResult | None) -> FilterResult:
+        """:meth:`step` on the compiled core: the same rules, fused in C++; the details are composed here, from
+        what the core wrote into this filter's workspace, only on the steps that have one."""
+        if not (type(u_nom) is np.ndarray and u_nom.dtype is _F64 and u_nom.shape == self._u_shape):
+            self._set_u_nom(u_nom)  # validates (the errors of the numpy engine), then the core reads the copy
+            u_nom = self._u_nom
+        if type(state) is not CartesianState:
+            _unit_quaternion(state)  # the numpy engine's TypeError
+        core = self._core
+        code = core.step(state.position, state.quaternion, state.twist, u_nom)
+        if code < 0:
+            self._compiled_refusal(state, core.note)
+        status, violation, pending, detail = _STATUS_OF[code], core.violation, None, None
+        if code > 1:  # neither ok nor corrected: the detail the numpy engine gives
+            status, detail, violation, pending = self._compiled_detail(state, status, core)
+        if out is None:
+            return FilterResult._wrap(self._buf.copy(), self._sl, status, core.solve_time, detail, violation, pending)
+        self._out_bytes[:] = self._bytes
+        out.status, out.solve_time, out._detail, out.violation, out._pending = (status, core.solve_time, detail,
+                                                                                violation, pending)
+        return out
+
+    def _compiled_refusal(self, state, note: int) -> None:
+        """A state the compiled core refused: raise the numpy engine's error for it."""
+        if note == _NOTE_NONUNIT:
+            _unit_quaternion(state)
+        self._kernel.out.any_violated = False
+        self._refuse_nonfinite(self._rows)
+        raise StateError("the state gives NaN or inf on some row (the compiled core's check)")  # not reached
+
+    def _compiled_detail(self, state, status: Status, core) -> tuple:
+        """Status, detail, violation and pending text of a compiled step that is not plainly ok/corrected."""
+        law = self._kernel.out
+        law.any_violated, law.any_binding = core.any_violated, core.any_binding
+        law._bound_ready = False
+        law._filler = core.fill_bound  # the core's bound, for helpers that read it
+        backend_detail = core.backend_detail or None
+        note = core.note
+        violation = core.violation
+        if note == _NOTE_FALLBACK:
+            claimed = _STATUS_OF[core.status_claimed]
+            why = (f"the backend returned a command with NaN or inf (status {claimed.value}; largest |u_nom| "
+                   f"{float(np.abs(self._u_nom).max()):.3g})")
+            status, detail, violation = self._measure(_FALLBACK, self._last_resort(state, why), None)
+        elif note == _NOTE_INACCURATE:
+            claimed = _STATUS_OF[core.status_claimed]
+            names = self._rows_missed(False)
+            detail = self._join(backend_detail, f"the command misses the law's bounds by up to {core.measured:.3g} "
+                                                f"(rows {names}; the backend said {claimed.value}): largest |u_nom| "
+                                                f"{float(np.abs(self._u_nom).max()):.3g}")
+        else:
+            detail = backend_detail
+        if status is _RECOVERING:
+            return status, None, violation, (self.constraints.labels, law.violated.tobytes(),
+                                              max(self._rows.h.tolist()), detail)
+        return status, self._detail(status, detail), violation, None
 
     def _check_out(self, out) -> None:
         """Accept ``out`` if it is a result of this filter's size (remembered: the next call with it is free)."""
@@ -674,6 +739,10 @@ class SafetyFilter:
                 v = float(zu[held].max()) if held.any() else 0.0
         return v if v > 0.0 else 0.0
 
+
+_STATUS_OF = (_OK, _CORRECTED, Status.OVERCONSTRAINED, _RELAXED, _INACCURATE, _FALLBACK, _RECOVERING)
+"""Status by the compiled core's code (``sfcore::Status``)."""
+_NOTE_NONUNIT, _NOTE_NONFINITE, _NOTE_INACCURATE, _NOTE_FALLBACK = 1, 2, 3, 4
 
 _TRUSTED = (_BoundAnalytic, _BoundQP)
 """Bound backends of this library: their ``ok`` means ``u = u_nom`` (finite: the filter checked ``z_nom``)."""

@@ -1,0 +1,170 @@
+"""The two engines of a :class:`~safetyfilter.SafetyFilter` step: the compiled core and the numpy reference.
+
+``engine="numpy"`` runs the step as the Python modules read (constraints -> law -> backend -> the filter's
+checks). ``engine="compiled"`` runs the same step fused in C++ (``safetyfilter._core``, built by
+``pip install .``): the same rows, laws, backend and checks, held equal to the numpy engine by property tests.
+``engine="auto"`` (the default) takes the compiled core when it runs every part of the filter, and numpy
+otherwise. :func:`unsupported` names the parts the core does not run.
+
+The compiled engine runs, on the :class:`~safetyfilter.CartesianSystem`: :class:`~safetyfilter.CartesianBox`,
+:class:`~safetyfilter.HalfSpace`, :class:`~safetyfilter.Sphere` and :class:`~safetyfilter.OrientationCone` rows;
+the laws :class:`~safetyfilter.InvarianceLaw`, :class:`~safetyfilter.ChatteringReduction` (both variants),
+:class:`~safetyfilter.DiscreteInvarianceLaw`, :class:`~safetyfilter.ExponentialCBF` and
+:class:`~safetyfilter.DiscreteCBF`; and the :class:`~safetyfilter.AnalyticBackend`. Subclasses of these
+are not taken for them (they may change what a step computes): they run on numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .backends.analytic import AnalyticBackend
+from .constraints.cartesian import CartesianBox, HalfSpace, Sphere
+from .constraints.orientation import OrientationCone
+from .errors import ConfigurationError
+from .laws import ChatteringReduction, DiscreteInvarianceLaw, InvarianceLaw
+from .laws.cbf import DiscreteCBF, ExponentialCBF
+from .systems.cartesian import CartesianSystem
+
+ENGINES = ("auto", "compiled", "numpy")
+"""The values of ``SafetyFilter(..., engine=...)``."""
+
+try:
+    from . import _core
+except ImportError as exc:  # a source tree without the built extension
+    _core = None
+    _IMPORT_ERROR = f"{type(exc).__name__}: {exc}"
+else:
+    _IMPORT_ERROR = None
+
+_ROWS = (CartesianBox, HalfSpace, Sphere, OrientationCone)
+_LAWS = (InvarianceLaw, ChatteringReduction, DiscreteInvarianceLaw, ExponentialCBF, DiscreteCBF)
+
+
+def available() -> bool:
+    """Whether the compiled core is importable here (``safetyfilter._core``, built by ``pip install .``).
+
+    Returns
+    -------
+    bool
+    """
+    return _core is not None
+
+
+def unsupported(constraints, law, backend, system) -> list[str]:
+    """The parts of a filter the compiled core does not run (empty: it runs all of them).
+
+    Parameters
+    ----------
+    constraints : safetyfilter.ConstraintSet
+    law : safetyfilter.laws.Law
+    backend : safetyfilter.backends.Backend
+    system : object
+        The filter's system.
+
+    Returns
+    -------
+    list of str
+        One entry per part, e.g. ``"constraint 'wall' (FunctionConstraint)"``.
+    """
+    parts = []
+    if _core is None:
+        parts.append(f"the compiled core itself (not built: {_IMPORT_ERROR})")
+    if type(system) is not CartesianSystem:
+        parts.append(f"the system ({type(system).__name__})")
+    for con in constraints:
+        if type(con) not in _ROWS:
+            parts.append(f"constraint {con.name!r} ({type(con).__name__})")
+    if type(law) not in _LAWS:
+        parts.append(f"the law ({type(law).__name__})")
+    if type(backend) is not AnalyticBackend:
+        parts.append(f"the backend ({type(backend).__name__})")
+    return parts
+
+
+def resolve(engine, constraints, law, backend, system) -> str:
+    """``"compiled"`` or ``"numpy"`` for a requested ``engine``.
+
+    Parameters
+    ----------
+    engine : str
+        One of :data:`ENGINES`.
+    constraints, law, backend, system
+        The filter's parts.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    safetyfilter.ConfigurationError
+        An ``engine`` not in :data:`ENGINES`, or ``"compiled"`` with a part the core does not run (named).
+    """
+    if not isinstance(engine, str) or engine not in ENGINES:
+        raise ConfigurationError(f"engine must be one of {ENGINES}, got {engine!r}")
+    if engine == "numpy":
+        return "numpy"
+    missing = unsupported(constraints, law, backend, system)
+    if not missing:
+        return "compiled"
+    if engine == "compiled":
+        raise ConfigurationError(f"engine='compiled' does not run {', '.join(missing)}: use engine='auto' (numpy "
+                                 "for such filters) or engine='numpy'")
+    return "numpy"
+
+
+def _block(con) -> tuple:
+    if isinstance(con, (CartesianBox, HalfSpace)):
+        return ("linear", np.ascontiguousarray(con.S, dtype=float), np.ascontiguousarray(con.d, dtype=float))
+    if isinstance(con, Sphere):
+        return ("sphere", np.ascontiguousarray(con.center, dtype=float),
+                np.ascontiguousarray(con.radius, dtype=float), float(con._sign))
+    if isinstance(con, OrientationCone):
+        return ("cone", np.asarray(con._axis, dtype=float), np.asarray(con._reference, dtype=float),
+                np.asarray(con._across, dtype=float), float(con.max_angle), float(con.axis_zone),
+                bool(con.through_axis))
+    raise ConfigurationError(f"the compiled core has no rows for {type(con).__name__}")  # resolve() checked
+
+
+def _law_params(law, dt: float | None) -> dict:
+    p = {"kind": law.name, "dt": 0.0, "recovery": True, "n": 10, "g": 0.5, "gamma_min": -200.0, "k0": 0.0,
+         "k1": 0.0, "alpha": 0.0, "p1": 1.0}
+    if isinstance(law, InvarianceLaw):
+        p.update(kind="conventional", dt=0.0 if dt is None else float(dt), recovery=law.recovery)
+    elif isinstance(law, ChatteringReduction):
+        p.update(kind="reduced-paper" if law.variant == "paper" else "reduced", dt=law.dt, n=law.n, g=law.g,
+                 gamma_min=law.gamma_min)
+    elif isinstance(law, DiscreteInvarianceLaw):
+        p.update(kind="discrete", dt=law.dt, gamma_min=law.gamma_min)
+    elif isinstance(law, ExponentialCBF):
+        p.update(kind="cbf", k0=law.k0, k1=law.k1, alpha=law.alpha, p1=law.p1)
+    elif isinstance(law, DiscreteCBF):
+        T, g1, g2 = law.dt, law.gamma1, law.gamma2
+        p.update(kind="cbf", k0=g1 * g2 / (T * T), k1=(g1 + g2) / T, alpha=g1 / T, p1=max(g1, g2) / T)
+    return p
+
+
+def build(filt, check_tol: float):
+    """The compiled core of a filter, writing into the filter's own workspace (its result block, rows, law flags).
+
+    Parameters
+    ----------
+    filt : safetyfilter.SafetyFilter
+        A filter whose parts :func:`resolve` accepted.
+    check_tol : float
+        The tolerance of the filter's check of the command.
+
+    Returns
+    -------
+    safetyfilter._core.Filter
+    """
+    work, rows, law_out = filt._work, filt._rows, filt._kernel.out
+    ws = {"u_nom": work.u_nom, "u": work.u, "h": work.h, "hdot": work.hdot, "phi": work.phi, "z_nom": work.z_nom,
+          "zhat": work.zhat, "z_law": work.z_law, "slack": work.slack, "active": work.active,
+          "binding": work.binding, "violated": law_out.violated, "A": rows.A, "b": rows.b, "bound": law_out.bound}
+    blocks = [_block(con) for con in filt.constraints]
+    dt = filt.dt
+    return _core.Filter(blocks, _law_params(filt.law, dt), np.ascontiguousarray(filt.constraints.gamma, float),
+                        np.ascontiguousarray(filt.constraints.relative_degree, np.int64),
+                        float(filt.backend.rcond), 0.0 if dt is None else float(dt), float(check_tol), ws)

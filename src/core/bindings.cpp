@@ -1,0 +1,127 @@
+// The Python bindings of the compiled core: conversions only (the logic is in the headers).
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include <memory>
+
+#include "step.hpp"
+
+namespace nb = nanobind;
+using namespace sfcore;
+
+using F64 = nb::ndarray<double, nb::device::cpu>;
+using ConstF64 = nb::ndarray<const double, nb::ndim<1>, nb::device::cpu>;
+using Bool = nb::ndarray<bool, nb::device::cpu>;
+
+namespace {
+
+std::vector<double> to_vector(const F64& a) {
+  const double* d = a.data();
+  return std::vector<double>(d, d + a.size());
+}
+
+void copy3(double out[3], const F64& a) {
+  for (int i = 0; i < 3; ++i) out[i] = a.data()[i];
+}
+
+Block to_block(const nb::tuple& spec) {
+  const std::string kind = nb::cast<std::string>(spec[0]);
+  if (kind == "linear") {
+    LinearRows rows;
+    rows.S = to_vector(nb::cast<F64>(spec[1]));
+    rows.d = to_vector(nb::cast<F64>(spec[2]));
+    return rows;
+  }
+  if (kind == "sphere") {
+    SphereRows rows;
+    rows.C = to_vector(nb::cast<F64>(spec[1]));
+    rows.r = to_vector(nb::cast<F64>(spec[2]));
+    rows.sign = nb::cast<double>(spec[3]);
+    return rows;
+  }
+  if (kind == "cone") {
+    ConeRows rows;
+    copy3(rows.axis, nb::cast<F64>(spec[1]));
+    copy3(rows.ref, nb::cast<F64>(spec[2]));
+    copy3(rows.across, nb::cast<F64>(spec[3]));
+    rows.max_angle = nb::cast<double>(spec[4]);
+    rows.zone = nb::cast<double>(spec[5]);
+    rows.far = nb::cast<bool>(spec[6]);
+    return rows;
+  }
+  throw nb::value_error(("unknown row block kind: " + kind).c_str());
+}
+
+LawParams to_law(const nb::dict& d) {
+  LawParams p;
+  const std::string kind = nb::cast<std::string>(d["kind"]);
+  if (kind == "conventional") p.kind = LawKind::Conventional;
+  else if (kind == "reduced") p.kind = LawKind::Reduced;
+  else if (kind == "reduced-paper") p.kind = LawKind::ReducedPaper;
+  else if (kind == "discrete") p.kind = LawKind::Discrete;
+  else if (kind == "cbf") p.kind = LawKind::CBF;
+  else throw nb::value_error(("unknown law kind: " + kind).c_str());
+  p.dt = nb::cast<double>(d["dt"]);
+  p.recovery = nb::cast<bool>(d["recovery"]);
+  p.n = nb::cast<int>(d["n"]);
+  p.g = nb::cast<double>(d["g"]);
+  p.gamma_min = nb::cast<double>(d["gamma_min"]);
+  p.k0 = nb::cast<double>(d["k0"]);
+  p.k1 = nb::cast<double>(d["k1"]);
+  p.alpha = nb::cast<double>(d["alpha"]);
+  p.p1 = nb::cast<double>(d["p1"]);
+  return p;
+}
+
+// The compiled filter with the arrays it writes kept alive.
+struct PyFilter {
+  std::vector<nb::object> keep;
+  std::unique_ptr<Filter> core;
+
+  PyFilter(nb::list blocks, nb::dict law, F64 gamma, nb::ndarray<int64_t, nb::device::cpu> rd, double rcond,
+           double dt, double check_tol, nb::dict ws) {
+    auto f = [&](const char* name) {
+      F64 a = nb::cast<F64>(ws[name]);
+      keep.push_back(ws[name]);
+      return a.data();
+    };
+    auto flags = [&](const char* name) {
+      Bool a = nb::cast<Bool>(ws[name]);
+      keep.push_back(ws[name]);
+      return reinterpret_cast<unsigned char*>(a.data());
+    };
+    Workspace w{f("u_nom"), f("u"), f("h"), f("hdot"), f("phi"), f("z_nom"), f("zhat"), f("z_law"), f("slack"),
+                flags("active"), flags("binding"), flags("violated"), f("A"), f("b"), f("bound")};
+    std::vector<Block> bl;
+    for (nb::handle spec : blocks) bl.push_back(to_block(nb::cast<nb::tuple>(spec)));
+    std::vector<int> rdv(rd.data(), rd.data() + rd.size());
+    const int m = static_cast<int>(gamma.size());
+    const int nu = static_cast<int>(nb::cast<F64>(ws["u"]).size());
+    core = std::make_unique<Filter>(m, nu, std::move(bl), to_law(law), to_vector(gamma), rdv, rcond, dt, check_tol, w);
+  }
+
+  int step(ConstF64 p, ConstF64 q, ConstF64 twist, ConstF64 u_nom) {
+    nb::gil_scoped_release release;
+    return core->step(p.data(), q.data(), twist.data(), u_nom.data(), u_nom.stride(0));
+  }
+};
+
+}  // namespace
+
+NB_MODULE(_core, m) {
+  m.doc() = "The compiled core of safetyfilter (C++17, Eigen): the fused filter step.";
+  nb::class_<PyFilter>(m, "Filter")
+      .def(nb::init<nb::list, nb::dict, F64, nb::ndarray<int64_t, nb::device::cpu>, double, double, double, nb::dict>())
+      .def("step", &PyFilter::step)
+      .def_prop_ro("note", [](const PyFilter& f) { return f.core->note(); })
+      .def_prop_ro("violation", [](const PyFilter& f) { return f.core->violation(); })
+      .def_prop_ro("measured", [](const PyFilter& f) { return f.core->measured(); })
+      .def_prop_ro("solve_time", [](const PyFilter& f) { return f.core->solve_time(); })
+      .def_prop_ro("any_violated", [](const PyFilter& f) { return f.core->any_violated(); })
+      .def_prop_ro("any_binding", [](const PyFilter& f) { return f.core->any_binding(); })
+      .def_prop_ro("backend_detail", [](const PyFilter& f) { return f.core->backend_detail(); })
+      .def_prop_ro("status_claimed", [](const PyFilter& f) { return f.core->status_before_fallback(); })
+      .def("fill_bound", [](PyFilter& f) { f.core->fill_bound(); });
+}

@@ -1,0 +1,323 @@
+// The laws: (h, hdot, z_nom) -> (phi, active, zhat, z_law, binding, violated) per row, and the bound on every
+// row's pseudo input for the coupled-rows test (LawResult.bound). One struct per law, as the numpy laws
+// (safetyfilter/laws/*.py), whose docstrings give the math; the numpy engine is the reference.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <vector>
+
+namespace sfcore {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr double kViolationTol = 1e-9;  // laws.base.VIOLATION_TOL
+
+// The per-row outputs, written into the filter's result block (views owned by Python).
+struct LawOut {
+  double* phi;
+  double* zhat;
+  double* z;
+  unsigned char* active;
+  unsigned char* binding;
+  unsigned char* violated;
+  double* bound;
+  bool any_binding = false;
+  bool any_violated = false;
+};
+
+enum class LawKind { Conventional, Reduced, ReducedPaper, Discrete, CBF };
+
+struct LawParams {
+  LawKind kind = LawKind::Conventional;
+  double dt = 0.0;  // 0: none (the conventional law on a system without dt)
+  bool recovery = true;              // conventional
+  int n = 10;                        // reduction
+  double g = 0.5, gamma_min = -200;  // reduction, discrete
+  double k0 = 0, k1 = 0, alpha = 0, p1 = 1;  // CBF: zhat = c_h h + c_v hdot, phi = h + max(hdot,0)/p1
+};
+
+class Law {
+ public:
+  Law(const LawParams& p, std::vector<double> gamma, std::vector<int> rd)
+      : p_(p), gamma_(std::move(gamma)), rd2_(rd.size()), m_(static_cast<int>(gamma_.size())) {
+    for (int i = 0; i < m_; ++i) rd2_[i] = rd[i] == 2;
+    for (int i = 0; i < m_; ++i) has_rd1_ = has_rd1_ || !rd2_[i];
+    full_.assign(m_, 0.0);
+    t_.assign(m_, 0.0);
+  }
+
+  // Evaluate into out. Returns nothing; out.any_binding / any_violated say what happened.
+  void evaluate(const double* h, const double* hdot, const double* z_nom, LawOut& out) {
+    h_ = h; hdot_ = hdot; z_nom_ = z_nom;
+    bound_ready_ = false;
+    full_valid_ = false;
+    switch (p_.kind) {
+      case LawKind::Conventional: conventional(out); break;
+      case LawKind::Reduced: reduced(out, false); break;
+      case LawKind::ReducedPaper: reduced(out, true); break;
+      case LawKind::Discrete: discrete(out); break;
+      case LawKind::CBF: cbf(out); break;
+    }
+  }
+
+  // LawResult.fill_bound: zhat on active rows; on the others max(guard, z_nom) (the law's own step model).
+  const double* fill_bound(LawOut& out) {
+    if (bound_ready_) return out.bound;
+    bound_ready_ = true;
+    double* bound = out.bound;
+    switch (p_.kind) {
+      case LawKind::Discrete:
+      case LawKind::CBF:
+        if (!full_valid_) {  // an idle step of the discrete law: its kernel bound on every row
+          if (p_.kind == LawKind::Discrete) discrete_bound(bound); else cbf_bound(bound);
+        } else {
+          std::copy(full_.begin(), full_.end(), bound);
+        }
+        for (int i = 0; i < m_; ++i) {
+          bound[i] = std::max(bound[i], z_nom_[i]);
+          if (out.active[i]) bound[i] = out.zhat[i];
+        }
+        return bound;
+      default:
+        break;
+    }
+    if (p_.dt <= 0.0) {
+      std::copy(out.zhat, out.zhat + m_, bound);
+      return bound;
+    }
+    const double T = p_.dt, inv_dt = 1.0 / T;
+    for (int i = 0; i < m_; ++i) {
+      double g;
+      if (rd2_[i]) {  // z <= (sqrt(2a max(-(h + T hdot), 0)) - hdot) / T
+        double t = (hdot_[i] * T + h_[i]) * (2.0 * gamma_[i]);
+        t = std::sqrt(std::max(t, 0.0)) - hdot_[i];
+        g = t * inv_dt;
+      } else {
+        g = h_[i] * (-1.0 / T);
+      }
+      g = std::max(g, z_nom_[i]);
+      bound[i] = out.active[i] ? out.zhat[i] : g;
+    }
+    return bound;
+  }
+
+  int size() const { return m_; }
+
+ private:
+  // phi = h + k max(hdot, 0)^2 with k = -1/(2 gamma) on rd-2 rows (the invariance function (6))
+  void phi_continuous(LawOut& out) {
+    for (int i = 0; i < m_; ++i) {
+      double t = std::max(hdot_[i], 0.0);
+      t = t * t;
+      t_[i] = t;
+      const double k = rd2_[i] ? -0.5 / gamma_[i] : 0.0;
+      out.phi[i] = t * k + h_[i];
+    }
+  }
+
+  double flag_violated(LawOut& out) {
+    double h_max = -kInf;
+    for (int i = 0; i < m_; ++i) h_max = std::max(h_max, h_[i]);
+    out.any_violated = h_max > kViolationTol;
+    for (int i = 0; i < m_; ++i) out.violated[i] = out.any_violated && h_[i] > kViolationTol;
+    return h_max;
+  }
+
+  void idle(LawOut& out) {
+    for (int i = 0; i < m_; ++i) {
+      out.zhat[i] = kInf;
+      out.binding[i] = 0;
+      out.violated[i] = 0;
+      out.z[i] = z_nom_[i];
+    }
+    out.any_binding = out.any_violated = false;
+  }
+
+  void finish(LawOut& out) {
+    bool any = false;
+    for (int i = 0; i < m_; ++i) {
+      if (!out.active[i]) out.zhat[i] = kInf;
+      out.z[i] = std::min(z_nom_[i], out.zhat[i]);
+      out.binding[i] = out.zhat[i] < z_nom_[i];
+      any = any || out.binding[i];
+    }
+    out.any_binding = any;
+  }
+
+  bool any_active(const LawOut& out) const {
+    for (int i = 0; i < m_; ++i)
+      if (out.active[i]) return true;
+    return false;
+  }
+
+  // (13) as an upper bound, with the recovery rule of InvarianceLaw
+  void conventional(LawOut& out) {
+    phi_continuous(out);
+    for (int i = 0; i < m_; ++i) out.active[i] = out.phi[i] >= 0.0;
+    if (!any_active(out)) return idle(out);
+    const double h_max = flag_violated(out);
+    const bool recover = p_.recovery && h_max > 0.0;
+    const double T = p_.dt;
+    for (int i = 0; i < m_; ++i) {
+      out.zhat[i] = gamma_[i];
+      bool away;
+      if (recover) {
+        const double hp = std::max(h_[i], 0.0);
+        const double depth = T > 0.0 ? 100.0 * T * T * -gamma_[i] : 0.0;  // RECOVERY_STEPS T^2 |gamma|
+        const double thr = h_[i] <= depth ? hp * (1.0 / 2.0) : std::sqrt(hp * (-2.0 * gamma_[i]));
+        away = hdot_[i] < -thr;
+      } else {
+        away = hdot_[i] < 0.0;
+      }
+      if (away && rd2_[i]) out.zhat[i] = 0.0;
+    }
+    finish(out);
+  }
+
+  // the chattering reduction (19)-(24), corrected or as printed
+  void reduced(LawOut& out, bool paper) {
+    const double T = p_.dt, n = p_.n, g = p_.g;
+    phi_continuous(out);
+    for (int i = 0; i < m_; ++i) out.active[i] = out.phi[i] >= 0.0;
+    if (has_rd1_) {
+      for (int i = 0; i < m_; ++i) {
+        if (rd2_[i]) continue;
+        const double t = std::max(z_nom_[i] * T + h_[i], h_[i]);
+        out.active[i] = t >= 0.0;
+      }
+    }
+    if (!any_active(out)) return idle(out);
+    flag_violated(out);
+    const double a_h = -(1 - g) / ((n - 1) * T * T);
+    const double a_v = -g / (n * T) - (1 - g) * n / ((n - 1) * T);
+    const double inv_T2 = 1.0 / (T * T), minus_inv_T = -1.0 / T;
+    if (paper) return reduced_paper(out, a_h, a_v, inv_T2, minus_inv_T);
+    for (int i = 0; i < m_; ++i) {
+      // the discriminant of (19) with max(hdot, 0)^2, its smaller-magnitude root
+      const double disc = t_[i] * (-T * T) + h_[i] * h_[i];
+      const bool rooted = h_[i] <= 0.0 && disc >= 0.0;
+      double zh = (std::sqrt(std::max(disc, 0.0)) + h_[i]) * inv_T2;
+      if (out.active[i] && !rooted) zh = h_[i] * a_h + hdot_[i] * a_v;  // (22)
+      if (!rd2_[i]) zh = h_[i] * minus_inv_T;
+      out.zhat[i] = std::max(zh, p_.gamma_min);
+    }
+    finish(out);
+  }
+
+  void reduced_paper(LawOut& out, double a_h, double a_v, double inv_T2, double minus_inv_T) {
+    const double T = p_.dt;
+    bool any = false;
+    for (int i = 0; i < m_; ++i) {
+      const double disc = hdot_[i] * hdot_[i] * (-4.0 * T * T) + h_[i] * h_[i];
+      const double root = (std::sqrt(std::max(disc, 0.0)) + h_[i]) * inv_T2;
+      double zh = h_[i] * a_h + hdot_[i] * a_v;  // (22) everywhere
+      const bool case12 = hdot_[i] > 0.0 && out.phi[i] > 0.0;
+      const bool case1 = case12 && h_[i] <= 0.0 && disc >= 0.0;
+      const bool case2 = case12 && h_[i] > 0.0;
+      if (case1) zh = root;
+      zh = std::max(zh, p_.gamma_min);
+      bool m2 = case1 || case2;
+      const bool case3 = hdot_[i] < 0.0 && z_nom_[i] > 0.0 && !m2;
+      if (case3) zh = 0.0;
+      m2 = (m2 || case3) && rd2_[i] && out.active[i];
+      if (!rd2_[i]) {
+        zh = std::max(h_[i] * minus_inv_T, p_.gamma_min);
+        m2 = m2 || out.active[i];
+      }
+      if (!m2) zh = kInf;
+      out.zhat[i] = zh;
+      double z = z_nom_[i];
+      if (m2 && rd2_[i]) z = zh;
+      if (!rd2_[i]) z = std::min(z, zh);
+      out.z[i] = z;
+      out.binding[i] = z != z_nom_[i];
+      any = any || out.binding[i];
+    }
+    out.any_binding = any;
+  }
+
+  // D^-1 on its linear pieces, zhat = max((D^-1(d) - hdot) / T, gamma_min); rd-1: -h / T
+  void discrete_bound(double* zhat) const {
+    const double T = p_.dt;
+    for (int i = 0; i < m_; ++i) {
+      if (!rd2_[i]) {
+        zhat[i] = std::max(h_[i] * (-1.0 / T), p_.gamma_min);
+        continue;
+      }
+      const double a = std::abs(gamma_[i]);
+      const double d = hdot_[i] * -T - h_[i];
+      double t = std::max(d, 0.0) * (8.0 / (T * T * a)) + 1.0;
+      t = std::ceil((std::sqrt(t) - 1.0) * 0.5);
+      t = std::max(t, 1.0);  // the piece m holding d
+      double mv = (t - 1.0) * t * (0.5 * T * T * a) + d;
+      mv /= t * T;  // D^-1(d)
+      zhat[i] = std::max((mv - hdot_[i]) * (1.0 / T), p_.gamma_min);
+    }
+  }
+
+  void discrete(LawOut& out) {
+    const double T = p_.dt;
+    bool may_bind = false;
+    for (int i = 0; i < m_; ++i) {
+      const double a = std::abs(gamma_[i]);
+      // phi = h + D(hdot)
+      const double v = std::max(hdot_[i], 0.0);
+      double mm = std::ceil(v * (1.0 / (T * a)));
+      double phi = mm * v - mm * (mm - 1.0) * (0.5 * T * a);
+      phi *= T;
+      out.phi[i] = rd2_[i] ? phi + h_[i] : h_[i];
+      const double d = hdot_[i] * -T - h_[i];
+      // a cheap sufficient test for "inactive": D(v) <= T v + v^2 / (2a)
+      double test;
+      if (rd2_[i]) {
+        const double vp = std::max(z_nom_[i] * T + hdot_[i], 0.0);
+        test = std::max((vp * (0.5 / a) + T) * vp - d, h_[i]);
+      } else {
+        test = std::max(z_nom_[i] * T + h_[i], h_[i]);
+      }
+      may_bind = may_bind || test >= 0.0;
+    }
+    if (!may_bind) {
+      std::fill(out.active, out.active + m_, 0);
+      return idle(out);
+    }
+    discrete_bound(out.zhat);
+    std::copy(out.zhat, out.zhat + m_, full_.begin());
+    full_valid_ = true;
+    for (int i = 0; i < m_; ++i) out.active[i] = out.zhat[i] <= z_nom_[i] || h_[i] >= 0.0;
+    if (!any_active(out)) return idle(out);
+    flag_violated(out);
+    finish(out);
+  }
+
+  void cbf_bound(double* full) const {
+    for (int i = 0; i < m_; ++i)
+      full[i] = rd2_[i] ? h_[i] * -p_.k0 + hdot_[i] * -p_.k1 : h_[i] * -p_.alpha + hdot_[i] * 0.0;
+  }
+
+  void cbf(LawOut& out) {
+    cbf_bound(full_.data());
+    full_valid_ = true;
+    for (int i = 0; i < m_; ++i) {
+      const double inv_p1 = rd2_[i] ? 1.0 / p_.p1 : 0.0;
+      out.phi[i] = h_[i] + std::max(hdot_[i], 0.0) * inv_p1;
+      out.active[i] = full_[i] <= z_nom_[i] || h_[i] >= 0.0;
+    }
+    if (!any_active(out)) return idle(out);
+    flag_violated(out);
+    std::copy(full_.begin(), full_.end(), out.zhat);
+    finish(out);
+  }
+
+  LawParams p_;
+  std::vector<double> gamma_;
+  std::vector<char> rd2_;
+  int m_;
+  bool has_rd1_ = false;
+  std::vector<double> full_, t_;
+  bool full_valid_ = false, bound_ready_ = false;
+  const double *h_ = nullptr, *hdot_ = nullptr, *z_nom_ = nullptr;
+};
+
+}  // namespace sfcore

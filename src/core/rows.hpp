@@ -1,0 +1,144 @@
+// Constraint rows h(x) <= 0 of the controlled frame: each block writes h, hdot, the frame-space gradient G
+// (hdot = G [v; w]) and the curvature c = (d/dt G) [v; w] of its rows. The formulas are those of the numpy
+// constraints (safetyfilter/constraints/*.py), which document them; the numpy engine is the reference.
+#pragma once
+
+#include <cmath>
+#include <vector>
+
+namespace sfcore {
+
+// The frame of one step: position p, unit quaternion q = (w, x, y, z), twist [v; w] (world frame).
+struct Frame {
+  const double* p = nullptr;
+  const double* q = nullptr;
+  const double* twist = nullptr;
+
+  // R(q) e, as FrameKinematics.rotate: v' = v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
+  void rotate(const double e[3], double out[3]) const {
+    const double w = q[0], x = q[1], y = q[2], z = q[3];
+    const double tx = 2 * (y * e[2] - z * e[1]), ty = 2 * (z * e[0] - x * e[2]), tz = 2 * (x * e[1] - y * e[0]);
+    out[0] = e[0] + w * tx + y * tz - z * ty;
+    out[1] = e[1] + w * ty + z * tx - x * tz;
+    out[2] = e[2] + w * tz + x * ty - y * tx;
+  }
+};
+
+// Views of one block's rows in the stacked arrays: h, hdot (size), G (size x 6, row-major), c (size).
+struct RowView {
+  double* h;
+  double* hdot;
+  double* G;  // row stride 6 (task rows) or nu (joint rows write A directly)
+  double* c;
+  int stride;
+};
+
+// h = S p - d (boxes and half-spaces): G = [S, 0] constant, c = 0.
+struct LinearRows {
+  std::vector<double> S, d;  // (k, 3) row-major, (k,)
+  int size() const { return static_cast<int>(d.size()); }
+  void prepare(RowView r) const {
+    for (int i = 0; i < size(); ++i) {
+      double* g = r.G + i * r.stride;
+      g[0] = S[3 * i]; g[1] = S[3 * i + 1]; g[2] = S[3 * i + 2];
+      g[3] = g[4] = g[5] = 0.0;
+      r.c[i] = 0.0;
+    }
+  }
+  void evaluate(const Frame& f, RowView r) const {
+    for (int i = 0; i < size(); ++i) {
+      const double* s = &S[3 * i];
+      r.h[i] = (s[0] * f.p[0] + s[1] * f.p[1] + s[2] * f.p[2]) - d[i];
+      r.hdot[i] = s[0] * f.twist[0] + s[1] * f.twist[1] + s[2] * f.twist[2];
+    }
+  }
+};
+
+// Spheres: h = s (rho - r), hdot = s n.v, G = s [n, 0], c = s (|v|^2 - (n.v)^2) / rho; at the centre
+// (rho <= 1e-12) the gradient and curvature are zero (constraints/cartesian.py: Sphere).
+struct SphereRows {
+  std::vector<double> C, r;  // (k, 3), (k,)
+  double sign = 1.0;         // +1 keep in, -1 keep out
+  int size() const { return static_cast<int>(r.size()); }
+  void prepare(RowView) const {}
+  void evaluate(const Frame& f, RowView out) const {
+    const double* v = f.twist;
+    const double vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    for (int i = 0; i < size(); ++i) {
+      const double dx = f.p[0] - C[3 * i], dy = f.p[1] - C[3 * i + 1], dz = f.p[2] - C[3 * i + 2];
+      const double rho = std::sqrt(dx * dx + dy * dy + dz * dz);
+      const double inv = rho > 1e-12 ? 1.0 / rho : 0.0;
+      const double nx = dx * inv, ny = dy * inv, nz = dz * inv;
+      const double nv = nx * v[0] + ny * v[1] + nz * v[2];
+      double* g = out.G + i * out.stride;
+      out.h[i] = (rho - r[i]) * sign;
+      out.hdot[i] = nv * sign;
+      g[0] = nx * sign; g[1] = ny * sign; g[2] = nz * sign;
+      g[3] = g[4] = g[5] = 0.0;
+      out.c[i] = ((vv - nv * nv) * inv) * sign;
+    }
+  }
+};
+
+// The orientation cone with its axis zone and far row (constraints/orientation.py: OrientationCone).
+struct ConeRows {
+  double axis[3], ref[3], across[3];
+  double max_angle = 0.0, zone = 0.0;
+  bool far = true;
+  int size() const { return far ? 2 : 1; }
+  void prepare(RowView) const {}
+  void evaluate(const Frame& f, RowView out) const {
+    double y[3];
+    f.rotate(axis, y);
+    const double rx = ref[0], ry = ref[1], rz = ref[2];
+    double cx = ry * y[2] - rz * y[1], cy = rz * y[0] - rx * y[2], cz = rx * y[1] - ry * y[0];
+    double s = std::sqrt(cx * cx + cy * cy + cz * cz);
+    const double alpha = std::atan2(s, rx * y[0] + ry * y[1] + rz * y[2]);
+    const double z = zone;
+    const bool inside = alpha < z;
+    double fv, fp, fpp;
+    if (inside) {
+      fv = (alpha * alpha + z * z) / (2.0 * z); fp = alpha / z; fpp = 1.0 / z;
+    } else {
+      fv = alpha; fp = 1.0; fpp = 0.0;
+    }
+    out.h[0] = fv - max_angle;
+    if (far) out.h[1] = -fv - max_angle + 2.0 * z;
+    const double wx = f.twist[3], wy = f.twist[4], wz = f.twist[5];
+    const double ux = wy * y[2] - wz * y[1], uy = wz * y[0] - wx * y[2], uz = wx * y[1] - wy * y[0];
+    const double dx = ry * uz - rz * uy, dy = rz * ux - rx * uz, dz = rx * uy - ry * ux;
+    const double wd = wx * dx + wy * dy + wz * dz;
+    constexpr double degenerate = 1e-9;
+    if (s < degenerate && !inside && alpha > 1.0) {  // alpha = pi: a fixed direction across r
+      cx = across[0]; cy = across[1]; cz = across[2];
+      s = 1.0;
+    }
+    double* g0 = out.G;
+    double* g1 = out.G + out.stride;
+    if (s < degenerate) {
+      for (int i = 0; i < size(); ++i) {
+        out.hdot[i] = 0.0;
+        double* g = out.G + i * out.stride;
+        g[3] = g[4] = g[5] = 0.0;
+      }
+      out.c[0] = inside ? wd / z : 0.0;
+      if (far) out.c[1] = -out.c[0];
+      return;
+    }
+    const double nx = cx / s, ny = cy / s, nz = cz / s;
+    const double nd = nx * dx + ny * dy + nz * dz;
+    const double nw = nx * wx + ny * wy + nz * wz;
+    const double curv = fpp * nw * nw + fp * (wd - nw * nd) / s;
+    const double gx = fp * nx, gy = fp * ny, gz = fp * nz;
+    out.hdot[0] = fp * nw;
+    g0[3] = gx; g0[4] = gy; g0[5] = gz;
+    out.c[0] = curv;
+    if (far) {
+      out.hdot[1] = -out.hdot[0];
+      g1[3] = -gx; g1[4] = -gy; g1[5] = -gz;
+      out.c[1] = -curv;
+    }
+  }
+};
+
+}  // namespace sfcore

@@ -1,0 +1,172 @@
+// One filter step, fused: rows -> z_nom -> law -> backend -> the filter's checks of the command
+// (safetyfilter/filter.py: SafetyFilter.step is the reference and documents every rule). The arrays are the
+// Python filter's own workspace (its FilterResult block, rows A and b, the law's violated flags and bound),
+// so the numpy helpers that compose a detail read what this step wrote. Nothing is allocated per step.
+#pragma once
+
+#include <chrono>
+#include <cmath>
+#include <string>
+#include <variant>
+#include <vector>
+
+#include "analytic.hpp"
+#include "laws.hpp"
+#include "rows.hpp"
+
+namespace sfcore {
+
+using Block = std::variant<LinearRows, SphereRows, ConeRows>;
+
+// Where the step reads and writes (pointers into arrays the Python filter owns and keeps alive).
+struct Workspace {
+  double *u_nom, *u, *h, *hdot, *phi, *z_nom, *zhat, *z_law, *slack;
+  unsigned char *active, *binding, *violated;
+  double *A, *b, *bound;
+};
+
+// What the Python side reads after a step that is not plainly ok/corrected.
+enum Note : int {
+  NOTE_NONE = 0,
+  NOTE_NONUNIT = 1,      // the quaternion is not unit: Python raises the documented StateError
+  NOTE_NONFINITE = 2,    // rows or z_nom not finite: Python raises the documented StateError
+  NOTE_INACCURATE = 3,   // the measured miss exceeds the check tolerance: the detail names the rows missed
+  NOTE_FALLBACK = 4,     // the backend's command was not finite: the last resort is in u
+};
+
+class Filter {
+ public:
+  Filter(int m, int nu, std::vector<Block> blocks, const LawParams& law, std::vector<double> gamma,
+         std::vector<int> rd, double rcond, double dt, double check_tol, const Workspace& ws)
+      : m_(m), nu_(nu), blocks_(std::move(blocks)), law_(law, std::move(gamma), std::move(rd)),
+        backend_(m, nu, rcond), dt_(dt), check_tol_(check_tol), ws_(ws) {
+    lawout_ = LawOut{ws.phi, ws.zhat, ws.z_law, ws.active, ws.binding, ws.violated, ws.bound};
+    int start = 0;
+    for (auto& blk : blocks_) {
+      const int k = std::visit([](auto& b) { return b.size(); }, blk);
+      views_.push_back(RowView{ws.h + start, ws.hdot + start, ws.A + static_cast<std::ptrdiff_t>(start) * nu,
+                               ws.b + start, nu});
+      std::visit([&](auto& b) { b.prepare(views_.back()); }, blk);
+      start += k;
+    }
+  }
+
+  // Returns the status (sfcore::Status); note() says what Python must add (or raise).
+  int step(const double* p, const double* q, const double* twist, const double* u_nom, std::ptrdiff_t u_stride) {
+    note_ = NOTE_NONE;
+    measured_ = 0.0;
+    for (int j = 0; j < nu_; ++j) ws_.u_nom[j] = u_nom[j * u_stride];
+    const double n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+    if (!(std::abs(n2 - 1.0) <= kQuatTol2)) return fail(NOTE_NONUNIT);
+    const Frame frame{p, q, twist};
+    for (std::size_t k = 0; k < blocks_.size(); ++k)
+      std::visit([&](auto& b) { b.evaluate(frame, views_[k]); }, blocks_[k]);
+    for (int i = 0; i < m_; ++i) {
+      double z = 0.0;
+      const double* a = ws_.A + static_cast<std::ptrdiff_t>(i) * nu_;
+      for (int j = 0; j < nu_; ++j) z += a[j] * ws_.u_nom[j];
+      ws_.z_nom[i] = z + ws_.b[i];
+    }
+    law_.evaluate(ws_.h, ws_.hdot, ws_.z_nom, lawout_);
+    for (int i = 0; i < m_; ++i)
+      if (!std::isfinite(ws_.z_nom[i]) || !std::isfinite(lawout_.phi[i])) return fail(NOTE_NONFINITE);
+    const Problem problem{ws_.A, ws_.b, ws_.z_nom, ws_.u_nom, &lawout_, &law_};
+    const auto t0 = std::chrono::steady_clock::now();
+    int status = backend_.solve(problem, ws_.u);
+    const auto t1 = std::chrono::steady_clock::now();
+    solve_time_ = std::chrono::duration<double>(t1 - t0).count();
+    violation_ = backend_.violation;
+    if (status != OK && !finite_command()) return last_resort(status);
+    if (status == OK) {
+      violation_ = 0.0;  // u = u_nom, and nothing binds: every active row is met
+    } else if (backend_.has_miss && !(backend_.miss > check_tol_)) {
+      violation_ = std::max(violation_, backend_.miss);
+    } else {
+      status = measure(status);
+    }
+    if (lawout_.any_violated && (status == OK || status == CORRECTED)) status = RECOVERING;
+    status_ = status;
+    return status;
+  }
+
+  int note() const { return note_; }
+  double violation() const { return violation_; }
+  double measured() const { return measured_; }
+  double solve_time() const { return solve_time_; }
+  bool any_violated() const { return lawout_.any_violated; }
+  bool any_binding() const { return lawout_.any_binding; }
+  const std::string& backend_detail() const { return backend_.detail(); }
+  int status_before_fallback() const { return fallback_status_; }
+  int size() const { return m_; }
+  int input_dim() const { return nu_; }
+  // the bound of every row (LawResult.fill_bound), for the Python side's detail
+  void fill_bound() { law_.fill_bound(lawout_); }
+
+ private:
+  // |q|^2 - 1 within ((1 + 1e-6)^2 - 1), as CartesianSystem.validate_state
+  static constexpr double kQuatTol2 = (1.0 + 1e-6) * (1.0 + 1e-6) - 1.0;
+
+  int fail(int note) {
+    note_ = note;
+    status_ = FALLBACK;
+    return -1;
+  }
+
+  bool finite_command() const {
+    for (int j = 0; j < nu_; ++j)
+      if (!std::isfinite(ws_.u[j])) return false;
+    return true;
+  }
+
+  // a non-finite command: brake to rest in one step (system.brake) when there is a dt, else u = 0
+  int last_resort(int status) {
+    fallback_status_ = status;
+    note_ = NOTE_FALLBACK;
+    for (int i = 0; i < m_; ++i) ws_.slack[i] = 0.0;
+    violation_ = kNoViolation;
+    status_ = FALLBACK;
+    return FALLBACK;
+  }
+
+  // the step's violation measured on the returned u (SafetyFilter._measure); inaccurate when it misses
+  int measure(int status) {
+    double v = 0.0;
+    bool any = false;
+    for (int i = 0; i < m_; ++i) {
+      if (!ws_.active[i] || ws_.violated[i]) continue;
+      double z = 0.0;
+      const double* a = ws_.A + static_cast<std::ptrdiff_t>(i) * nu_;
+      for (int j = 0; j < nu_; ++j) z += a[j] * ws_.u[j];
+      z = z + ws_.b[i] - ws_.zhat[i];
+      v = any ? std::max(v, z) : z;
+      any = true;
+    }
+    const double measured = v > 0.0 ? v : 0.0;
+    measured_ = measured;
+    violation_ = violation_ >= 0.0 ? std::max(violation_, measured) : measured;
+    const bool claims_met = status == OK || status == CORRECTED || (status == RECOVERING && !lawout_.any_violated);
+    if (measured > check_tol_ && claims_met) {
+      note_ = NOTE_INACCURATE;
+      fallback_status_ = status;
+      return INACCURATE;
+    }
+    return status;
+  }
+
+ public:
+  static constexpr double kNoViolation = -1.0;
+
+ private:
+  int m_, nu_;
+  std::vector<Block> blocks_;
+  std::vector<RowView> views_;
+  Law law_;
+  Analytic backend_;
+  double dt_, check_tol_;
+  Workspace ws_;
+  LawOut lawout_{};
+  int note_ = NOTE_NONE, status_ = OK, fallback_status_ = OK;
+  double violation_ = 0.0, measured_ = 0.0, solve_time_ = 0.0;
+};
+
+}  // namespace sfcore
