@@ -20,6 +20,7 @@ import numpy as np
 
 from .backends.analytic import AnalyticBackend
 from .constraints.cartesian import CartesianBox, HalfSpace, Sphere
+from .constraints.joint import JointPositionLimits, JointVelocityLimits
 from .constraints.orientation import OrientationCone
 from .errors import ConfigurationError
 from .laws import ChatteringReduction, DiscreteInvarianceLaw, InvarianceLaw
@@ -37,8 +38,23 @@ except ImportError as exc:  # a source tree without the built extension
 else:
     _IMPORT_ERROR = None
 
-_ROWS = (CartesianBox, HalfSpace, Sphere, OrientationCone)
+_ROWS = (CartesianBox, HalfSpace, Sphere, OrientationCone, JointPositionLimits, JointVelocityLimits)
 _LAWS = (InvarianceLaw, ChatteringReduction, DiscreteInvarianceLaw, ExponentialCBF, DiscreteCBF)
+
+
+def is_manipulator(system) -> bool:
+    """Whether ``system`` is a :class:`~safetyfilter.Manipulator` (not a subclass), without importing Pinocchio.
+
+    Parameters
+    ----------
+    system : object
+
+    Returns
+    -------
+    bool
+    """
+    cls = type(system)
+    return cls.__name__ == "Manipulator" and cls.__module__ == "safetyfilter.systems.manipulator"
 
 
 def available() -> bool:
@@ -70,7 +86,7 @@ def unsupported(constraints, law, backend, system) -> list[str]:
     parts = []
     if _core is None:
         parts.append(f"the compiled core itself (not built: {_IMPORT_ERROR})")
-    if type(system) is not CartesianSystem:
+    if type(system) is not CartesianSystem and not is_manipulator(system):
         parts.append(f"the system ({type(system).__name__})")
     for con in constraints:
         if type(con) not in _ROWS:
@@ -120,6 +136,10 @@ def _block(con) -> tuple:
     if isinstance(con, Sphere):
         return ("sphere", np.ascontiguousarray(con.center, dtype=float),
                 np.ascontiguousarray(con.radius, dtype=float), float(con._sign))
+    if isinstance(con, (JointPositionLimits, JointVelocityLimits)):
+        return ("joint", np.ascontiguousarray(con._gather, np.int64), np.ascontiguousarray(con._col, np.int64),
+                np.ascontiguousarray(con._sign, float), np.ascontiguousarray(con._offset, float),
+                isinstance(con, JointVelocityLimits))
     if isinstance(con, OrientationCone):
         return ("cone", np.asarray(con._axis, dtype=float), np.asarray(con._reference, dtype=float),
                 np.asarray(con._across, dtype=float), float(con.max_angle), float(con.axis_zone),
@@ -162,8 +182,15 @@ def build(filt, check_tol: float):
     work, rows, law_out = filt._work, filt._rows, filt._kernel.out
     ws = {"u_nom": work.u_nom, "u": work.u, "h": work.h, "hdot": work.hdot, "phi": work.phi, "z_nom": work.z_nom,
           "zhat": work.zhat, "z_law": work.z_law, "slack": work.slack, "active": work.active,
-          "binding": work.binding, "violated": law_out.violated, "A": rows.A, "b": rows.b, "bound": law_out.bound}
+          "binding": work.binding, "violated": law_out.violated, "A": rows.A, "b": rows.b, "bound": law_out.bound,
+          "G": rows.G, "c": rows.c, "task_rows": filt.constraints.task_size,
+          "identity_jacobian": bool(rows.identity_jacobian), "nq": int(getattr(filt.system, "nq", 0))}
     blocks = [_block(con) for con in filt.constraints]
+    nq, nv = ws["nq"], filt.input_dim
+    for con, block in zip(filt.constraints, blocks, strict=True):
+        if block[0] == "joint" and ((block[1].max() >= (nv if block[5] else nq)) or block[2].max() >= nv):
+            raise ConfigurationError(f"{con.name}: joint indices {block[1].tolist()} out of range for a system with "
+                                     f"nq = {nq}, nv = {nv}")
     dt = filt.dt
     return _core.Filter(blocks, _law_params(filt.law, dt), np.ascontiguousarray(filt.constraints.gamma, float),
                         np.ascontiguousarray(filt.constraints.relative_degree, np.int64),

@@ -342,6 +342,7 @@ class SafetyFilter:
         self.engine = _resolve_engine(engine, constraints, law, backend, system)
         """The engine that runs :meth:`step`: ``"compiled"`` or ``"numpy"`` (see :mod:`safetyfilter.engine`)."""
         self._core = _build_core(self, self._check_tol) if self.engine == "compiled" else None
+        self._frame_step = type(system) is not CartesianSystem
 
     def __getstate__(self) -> dict:
         # Only the configuration: the per-step buffers are views into one another (rows, law and backend
@@ -493,12 +494,18 @@ class SafetyFilter:
         if not (type(u_nom) is np.ndarray and u_nom.dtype is _F64 and u_nom.shape == self._u_shape):
             self._set_u_nom(u_nom)  # validates (the errors of the numpy engine), then the core reads the copy
             u_nom = self._u_nom
-        if type(state) is not CartesianState:
-            _unit_quaternion(state)  # the numpy engine's TypeError
         core = self._core
-        code = core.step(state.position, state.quaternion, state.twist, u_nom)
+        if self._frame_step:  # a manipulator: its kinematics (Pinocchio) here, the rest in the core
+            if self._validate is not None:
+                self._validate(state)
+            kin = self._kinematics(state)
+            code = core.step_frame(kin.position, kin.rotation, kin.twist, kin.jacobian, kin.drift, kin.q, kin.qd, u_nom)
+        else:
+            if type(state) is not CartesianState:
+                _unit_quaternion(state)  # the numpy engine's TypeError
+            code = core.step(state.position, state.quaternion, state.twist, u_nom)
         if code < 0:
-            self._compiled_refusal(state, core.note)
+            self._compiled_refusal(state, code if code == -2 else core.note)
         status, violation, pending, detail = _STATUS_OF[code], core.violation, None, None
         if code > 1:  # neither ok nor corrected: the detail the numpy engine gives
             status, detail, violation, pending = self._compiled_detail(state, status, core)
@@ -513,6 +520,9 @@ class SafetyFilter:
         """A state the compiled core refused: raise the numpy engine's error for it."""
         if note == _NOTE_NONUNIT:
             _unit_quaternion(state)
+        if note == _NOTE_SHAPE:
+            raise StateError("the state's arrays do not have the system's shapes (position (3,), quaternion (4,), "
+                             "twist (6,); q (nq,), v (nv,)): they were replaced in place")
         self._kernel.out.any_violated = False
         self._refuse_nonfinite(self._rows)
         raise StateError("the state gives NaN or inf on some row (the compiled core's check)")  # not reached
@@ -742,7 +752,7 @@ class SafetyFilter:
 
 _STATUS_OF = (_OK, _CORRECTED, Status.OVERCONSTRAINED, _RELAXED, _INACCURATE, _FALLBACK, _RECOVERING)
 """Status by the compiled core's code (``sfcore::Status``)."""
-_NOTE_NONUNIT, _NOTE_NONFINITE, _NOTE_INACCURATE, _NOTE_FALLBACK = 1, 2, 3, 4
+_NOTE_NONUNIT, _NOTE_NONFINITE, _NOTE_INACCURATE, _NOTE_FALLBACK, _NOTE_SHAPE = 1, 2, 3, 4, -2
 
 _TRUSTED = (_BoundAnalytic, _BoundQP)
 """Bound backends of this library: their ``ok`` means ``u = u_nom`` (finite: the filter checked ``z_nom``)."""

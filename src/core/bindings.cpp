@@ -14,6 +14,7 @@ using namespace sfcore;
 using F64 = nb::ndarray<double, nb::device::cpu>;
 using ConstF64 = nb::ndarray<const double, nb::ndim<1>, nb::device::cpu>;
 using Bool = nb::ndarray<bool, nb::device::cpu>;
+using Mat2 = nb::ndarray<const double, nb::ndim<2>, nb::device::cpu>;
 
 namespace {
 
@@ -51,6 +52,17 @@ Block to_block(const nb::tuple& spec) {
     rows.far = nb::cast<bool>(spec[6]);
     return rows;
   }
+  if (kind == "joint") {
+    JointRows rows;
+    auto ints = [](nb::handle h) { auto a = nb::cast<nb::ndarray<int64_t, nb::device::cpu>>(h);
+                                   return std::vector<int>(a.data(), a.data() + a.size()); };
+    rows.gather = ints(spec[1]);
+    rows.col = ints(spec[2]);
+    rows.sign = to_vector(nb::cast<F64>(spec[3]));
+    rows.offset = to_vector(nb::cast<F64>(spec[4]));
+    rows.velocity = nb::cast<bool>(spec[5]);
+    return rows;
+  }
   throw nb::value_error(("unknown row block kind: " + kind).c_str());
 }
 
@@ -79,6 +91,8 @@ LawParams to_law(const nb::dict& d) {
 struct PyFilter {
   std::vector<nb::object> keep;
   std::unique_ptr<Filter> core;
+  std::vector<double> jrow;  // the Jacobian, row-major
+  size_t nq = 0;
 
   PyFilter(nb::list blocks, nb::dict law, F64 gamma, nb::ndarray<int64_t, nb::device::cpu> rd, double rcond,
            double dt, double check_tol, nb::dict ws) {
@@ -93,18 +107,46 @@ struct PyFilter {
       return reinterpret_cast<unsigned char*>(a.data());
     };
     Workspace w{f("u_nom"), f("u"), f("h"), f("hdot"), f("phi"), f("z_nom"), f("zhat"), f("z_law"), f("slack"),
-                flags("active"), flags("binding"), flags("violated"), f("A"), f("b"), f("bound")};
+                flags("active"), flags("binding"), flags("violated"), f("A"), f("b"), f("bound"), f("G"), f("c"),
+                nb::cast<int>(ws["task_rows"]), nb::cast<bool>(ws["identity_jacobian"])};
     std::vector<Block> bl;
     for (nb::handle spec : blocks) bl.push_back(to_block(nb::cast<nb::tuple>(spec)));
     std::vector<int> rdv(rd.data(), rd.data() + rd.size());
     const int m = static_cast<int>(gamma.size());
     const int nu = static_cast<int>(nb::cast<F64>(ws["u"]).size());
+    nq = nb::cast<size_t>(ws["nq"]);
+    jrow.assign(6 * static_cast<size_t>(nu), 0.0);
     core = std::make_unique<Filter>(m, nu, std::move(bl), to_law(law), to_vector(gamma), rdv, rcond, dt, check_tol, w);
   }
 
+  // -2: an argument of the wrong size (the Python side names it)
   int step(ConstF64 p, ConstF64 q, ConstF64 twist, ConstF64 u_nom) {
+    if (p.size() != 3 || q.size() != 4 || twist.size() != 6 || u_nom.size() != size_t(core->input_dim())) return -2;
+    if (p.stride(0) != 1 || q.stride(0) != 1 || twist.stride(0) != 1) return -2;
     nb::gil_scoped_release release;
     return core->step(p.data(), q.data(), twist.data(), u_nom.data(), u_nom.stride(0));
+  }
+
+  // the Jacobian and rotation in any layout (Pinocchio's are column-major): copied row-major
+  int step_frame(ConstF64 p, Mat2 R, ConstF64 twist, Mat2 J, ConstF64 drift, ConstF64 qpos, ConstF64 qvel,
+                 ConstF64 u_nom) {
+    const size_t nu = core->input_dim();
+    if (p.size() != 3 || R.shape(0) != 3 || R.shape(1) != 3 || twist.size() != 6 || J.shape(0) != 6 ||
+        J.shape(1) != nu || drift.size() != 6 || qpos.size() != nq || qvel.size() != nu || u_nom.size() != nu)
+      return -2;
+    if (p.stride(0) != 1 || twist.stride(0) != 1 || drift.stride(0) != 1 || qpos.stride(0) != 1 ||
+        qvel.stride(0) != 1)
+      return -2;
+    auto r = R.view();
+    auto jac = J.view();
+    nb::gil_scoped_release release;
+    double Rm[9];
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) Rm[3 * i + j] = r(i, j);
+    for (int i = 0; i < 6; ++i)
+      for (size_t j = 0; j < nu; ++j) jrow[i * nu + j] = jac(i, j);
+    return core->step_frame(p.data(), Rm, twist.data(), jrow.data(), drift.data(), qpos.data(), qvel.data(),
+                            u_nom.data(), u_nom.stride(0));
   }
 };
 
@@ -115,6 +157,7 @@ NB_MODULE(_core, m) {
   nb::class_<PyFilter>(m, "Filter")
       .def(nb::init<nb::list, nb::dict, F64, nb::ndarray<int64_t, nb::device::cpu>, double, double, double, nb::dict>())
       .def("step", &PyFilter::step)
+      .def("step_frame", &PyFilter::step_frame)
       .def_prop_ro("note", [](const PyFilter& f) { return f.core->note(); })
       .def_prop_ro("violation", [](const PyFilter& f) { return f.core->violation(); })
       .def_prop_ro("measured", [](const PyFilter& f) { return f.core->measured(); })

@@ -8,14 +8,22 @@
 
 namespace sfcore {
 
-// The frame of one step: position p, unit quaternion q = (w, x, y, z), twist [v; w] (world frame).
+// The frame of one step: position p, orientation as a unit quaternion q = (w, x, y, z) or a rotation matrix R
+// (row-major), twist [v; w] (world frame); on a manipulator also the joint position and velocity.
 struct Frame {
   const double* p = nullptr;
   const double* q = nullptr;
+  const double* R = nullptr;
   const double* twist = nullptr;
+  const double* qpos = nullptr;
+  const double* qvel = nullptr;
 
-  // R(q) e, as FrameKinematics.rotate: v' = v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
+  // R e, as FrameKinematics.rotate: from the quaternion v' = v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
   void rotate(const double e[3], double out[3]) const {
+    if (q == nullptr) {
+      for (int i = 0; i < 3; ++i) out[i] = R[3 * i] * e[0] + R[3 * i + 1] * e[1] + R[3 * i + 2] * e[2];
+      return;
+    }
     const double w = q[0], x = q[1], y = q[2], z = q[3];
     const double tx = 2 * (y * e[2] - z * e[1]), ty = 2 * (z * e[0] - x * e[2]), tz = 2 * (x * e[1] - y * e[0]);
     out[0] = e[0] + w * tx + y * tz - z * ty;
@@ -137,6 +145,23 @@ struct ConeRows {
       out.hdot[1] = -out.hdot[0];
       g1[3] = -gx; g1[4] = -gy; g1[5] = -gz;
       out.c[1] = -curv;
+    }
+  }
+};
+
+// Joint position or velocity limits: h = s x[gather] - d, hdot = s v[col] (position rows) or 0 (velocity
+// rows, relative degree 1); A = s e_col and b = 0 are constant (written once by the numpy allocation).
+struct JointRows {
+  std::vector<int> gather, col;
+  std::vector<double> sign, offset;
+  bool velocity = false;  // x = v (rate rows) instead of x = q
+  int size() const { return static_cast<int>(sign.size()); }
+  void prepare(RowView) const {}
+  void evaluate(const Frame& f, RowView r) const {
+    const double* x = velocity ? f.qvel : f.qpos;
+    for (int i = 0; i < size(); ++i) {
+      r.h[i] = sign[i] * x[gather[i]] - offset[i];
+      r.hdot[i] = velocity ? 0.0 : sign[i] * f.qvel[col[i]];
     }
   }
 };

@@ -16,13 +16,16 @@
 
 namespace sfcore {
 
-using Block = std::variant<LinearRows, SphereRows, ConeRows>;
+using Block = std::variant<LinearRows, SphereRows, ConeRows, JointRows>;
 
 // Where the step reads and writes (pointers into arrays the Python filter owns and keeps alive).
 struct Workspace {
   double *u_nom, *u, *h, *hdot, *phi, *z_nom, *zhat, *z_law, *slack;
   unsigned char *active, *binding, *violated;
   double *A, *b, *bound;
+  double *G, *c;  // the task rows' frame-space gradient and curvature (== A, b when the Jacobian is the identity)
+  int task_rows;  // the first task_rows rows are task rows (then joint rows, which write A and b directly)
+  bool identity_jacobian;
 };
 
 // What the Python side reads after a step that is not plainly ok/corrected.
@@ -44,11 +47,38 @@ class Filter {
     int start = 0;
     for (auto& blk : blocks_) {
       const int k = std::visit([](auto& b) { return b.size(); }, blk);
-      views_.push_back(RowView{ws.h + start, ws.hdot + start, ws.A + static_cast<std::ptrdiff_t>(start) * nu,
-                               ws.b + start, nu});
+      const bool task = start < ws.task_rows;
+      double* G = task ? ws.G + static_cast<std::ptrdiff_t>(start) * 6 : ws.A + static_cast<std::ptrdiff_t>(start) * nu;
+      double* c = task ? ws.c + start : ws.b + start;
+      views_.push_back(RowView{ws.h + start, ws.hdot + start, G, c, task ? 6 : nu});
       std::visit([&](auto& b) { b.prepare(views_.back()); }, blk);
       start += k;
     }
+  }
+
+  // A step on a manipulator: the frame's pose, twist, Jacobian J (6, nu) and drift (6,) from its kinematics.
+  int step_frame(const double* p, const double* R, const double* twist, const double* J, const double* drift,
+                 const double* qpos, const double* qvel, const double* u_nom, std::ptrdiff_t u_stride) {
+    note_ = NOTE_NONE;
+    measured_ = 0.0;
+    for (int j = 0; j < nu_; ++j) ws_.u_nom[j] = u_nom[j * u_stride];
+    Frame frame;
+    frame.p = p; frame.R = R; frame.twist = twist; frame.qpos = qpos; frame.qvel = qvel;
+    evaluate_rows(frame);
+    // one product maps every task row to the input space: A = G J, b = G drift + c
+    for (int i = 0; i < ws_.task_rows; ++i) {
+      const double* g = ws_.G + static_cast<std::ptrdiff_t>(i) * 6;
+      double* a = ws_.A + static_cast<std::ptrdiff_t>(i) * nu_;
+      for (int j = 0; j < nu_; ++j) {
+        double s = 0.0;
+        for (int k = 0; k < 6; ++k) s += g[k] * J[k * nu_ + j];
+        a[j] = s;
+      }
+      double s = 0.0;
+      for (int k = 0; k < 6; ++k) s += g[k] * drift[k];
+      ws_.b[i] = s + ws_.c[i];
+    }
+    return finish_step();
   }
 
   // Returns the status (sfcore::Status); note() says what Python must add (or raise).
@@ -58,9 +88,20 @@ class Filter {
     for (int j = 0; j < nu_; ++j) ws_.u_nom[j] = u_nom[j * u_stride];
     const double n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     if (!(std::abs(n2 - 1.0) <= kQuatTol2)) return fail(NOTE_NONUNIT);
-    const Frame frame{p, q, twist};
+    Frame frame;
+    frame.p = p; frame.q = q; frame.twist = twist;
+    evaluate_rows(frame);
+    return finish_step();
+  }
+
+ private:
+  void evaluate_rows(const Frame& frame) {
     for (std::size_t k = 0; k < blocks_.size(); ++k)
       std::visit([&](auto& b) { b.evaluate(frame, views_[k]); }, blocks_[k]);
+  }
+
+  // z_nom, the law, the backend and the filter's checks (SafetyFilter.step after the rows)
+  int finish_step() {
     for (int i = 0; i < m_; ++i) {
       double z = 0.0;
       const double* a = ws_.A + static_cast<std::ptrdiff_t>(i) * nu_;
@@ -89,6 +130,7 @@ class Filter {
     return status;
   }
 
+ public:
   int note() const { return note_; }
   double violation() const { return violation_; }
   double measured() const { return measured_; }
