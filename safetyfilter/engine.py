@@ -10,8 +10,11 @@ The compiled engine runs, on the :class:`~safetyfilter.CartesianSystem`: :class:
 :class:`~safetyfilter.HalfSpace`, :class:`~safetyfilter.Sphere` and :class:`~safetyfilter.OrientationCone` rows;
 the laws :class:`~safetyfilter.InvarianceLaw`, :class:`~safetyfilter.ChatteringReduction` (both variants),
 :class:`~safetyfilter.DiscreteInvarianceLaw`, :class:`~safetyfilter.ExponentialCBF` and
-:class:`~safetyfilter.DiscreteCBF`; and the :class:`~safetyfilter.AnalyticBackend`. Subclasses of these
-are not taken for them (they may change what a step computes): they run on numpy.
+:class:`~safetyfilter.DiscreteCBF`; the :class:`~safetyfilter.AnalyticBackend` in full; with a
+:class:`~safetyfilter.QPBackend` (or :class:`~safetyfilter.CvxpyBackend`) the core evaluates the rows and the law
+and completes the steps on which nothing binds (the QP's own ``ok``), and a step that needs the QP is solved
+through the solver's persistent API and checked as on the numpy engine. Subclasses of these are not taken for
+them (they may change what a step computes): they run on numpy.
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ from __future__ import annotations
 import numpy as np
 
 from .backends.analytic import AnalyticBackend
+from .backends.cvxpy_backend import CvxpyBackend
+from .backends.qp import QPBackend
 from .constraints.cartesian import CartesianBox, HalfSpace, Sphere
 from .constraints.joint import JointPositionLimits, JointVelocityLimits
 from .constraints.orientation import OrientationCone
@@ -39,6 +44,7 @@ else:
     _IMPORT_ERROR = None
 
 _ROWS = (CartesianBox, HalfSpace, Sphere, OrientationCone, JointPositionLimits, JointVelocityLimits)
+_BACKENDS = (AnalyticBackend, QPBackend, CvxpyBackend)
 _LAWS = (InvarianceLaw, ChatteringReduction, DiscreteInvarianceLaw, ExponentialCBF, DiscreteCBF)
 
 
@@ -93,7 +99,7 @@ def unsupported(constraints, law, backend, system) -> list[str]:
             parts.append(f"constraint {con.name!r} ({type(con).__name__})")
     if type(law) not in _LAWS:
         parts.append(f"the law ({type(law).__name__})")
-    if type(backend) is not AnalyticBackend:
+    if type(backend) not in _BACKENDS:
         parts.append(f"the backend ({type(backend).__name__})")
     return parts
 
@@ -192,6 +198,11 @@ def build(filt, check_tol: float):
             raise ConfigurationError(f"{con.name}: joint indices {block[1].tolist()} out of range for a system with "
                                      f"nq = {nq}, nv = {nv}")
     dt = filt.dt
+    external = type(filt.backend) is not AnalyticBackend
+    lo, hi = filt.input_bounds
+    lo = np.full(nv, -np.inf) if lo is None else np.broadcast_to(np.asarray(lo, float), (nv,)).copy()
+    hi = np.full(nv, np.inf) if hi is None else np.broadcast_to(np.asarray(hi, float), (nv,)).copy()
+    rcond = float(filt.backend.rcond) if not external else 1e-10
     return _core.Filter(blocks, _law_params(filt.law, dt), np.ascontiguousarray(filt.constraints.gamma, float),
-                        np.ascontiguousarray(filt.constraints.relative_degree, np.int64),
-                        float(filt.backend.rcond), 0.0 if dt is None else float(dt), float(check_tol), ws)
+                        np.ascontiguousarray(filt.constraints.relative_degree, np.int64), rcond,
+                        0.0 if dt is None else float(dt), float(check_tol), ws, external, lo, hi)

@@ -437,6 +437,10 @@ class SafetyFilter:
             finite = False
         if not finite:
             self._refuse_nonfinite(rows)
+        return self._solve_and_check(state, rows, law, out)
+
+    def _solve_and_check(self, state, rows, law, out: FilterResult | None) -> FilterResult:
+        """The backend on this step's rows and law, then the filter's own checks of its command (both engines)."""
         solver, u = self._solver, self._u
         t0 = _clock()
         try:
@@ -506,6 +510,11 @@ class SafetyFilter:
             code = core.step(state.position, state.quaternion, state.twist, u_nom)
         if code < 0:
             self._compiled_refusal(state, code if code == -2 else core.note)
+        if code == _NEEDS_BACKEND:  # a QP step: the rows and the law from the core, the solve through the solver's API
+            law = self._kernel.out
+            law.any_violated, law.any_binding, law._bound_ready, law._filler = (core.any_violated, core.any_binding,
+                                                                                False, core.fill_bound)
+            return self._solve_and_check(state, self._rows, law, out)
         status, violation, pending, detail = _STATUS_OF[code], core.violation, None, None
         if code > 1:  # neither ok nor corrected: the detail the numpy engine gives
             status, detail, violation, pending = self._compiled_detail(state, status, core)
@@ -549,7 +558,7 @@ class SafetyFilter:
                                                 f"{float(np.abs(self._u_nom).max()):.3g}")
         else:
             detail = backend_detail
-        if status is _RECOVERING:
+        if status is _RECOVERING and self._solver.u_min is None and self._solver.u_max is None:
             return status, None, violation, (self.constraints.labels, law.violated.tobytes(),
                                               max(self._rows.h.tolist()), detail)
         return status, self._detail(status, detail), violation, None
@@ -752,6 +761,8 @@ class SafetyFilter:
 
 _STATUS_OF = (_OK, _CORRECTED, Status.OVERCONSTRAINED, _RELAXED, _INACCURATE, _FALLBACK, _RECOVERING)
 """Status by the compiled core's code (``sfcore::Status``)."""
+_NEEDS_BACKEND = 7
+"""The compiled core's code for a step it hands to the backend in Python (a QP that binds)."""
 _NOTE_NONUNIT, _NOTE_NONFINITE, _NOTE_INACCURATE, _NOTE_FALLBACK, _NOTE_SHAPE = 1, 2, 3, 4, -2
 
 _TRUSTED = (_BoundAnalytic, _BoundQP)

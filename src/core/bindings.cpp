@@ -95,7 +95,7 @@ struct PyFilter {
   size_t nq = 0;
 
   PyFilter(nb::list blocks, nb::dict law, F64 gamma, nb::ndarray<int64_t, nb::device::cpu> rd, double rcond,
-           double dt, double check_tol, nb::dict ws) {
+           double dt, double check_tol, nb::dict ws, bool external, F64 u_lo, F64 u_hi) {
     auto f = [&](const char* name) {
       F64 a = nb::cast<F64>(ws[name]);
       keep.push_back(ws[name]);
@@ -116,7 +116,8 @@ struct PyFilter {
     const int nu = static_cast<int>(nb::cast<F64>(ws["u"]).size());
     nq = nb::cast<size_t>(ws["nq"]);
     jrow.assign(6 * static_cast<size_t>(nu), 0.0);
-    core = std::make_unique<Filter>(m, nu, std::move(bl), to_law(law), to_vector(gamma), rdv, rcond, dt, check_tol, w);
+    core = std::make_unique<Filter>(m, nu, std::move(bl), to_law(law), to_vector(gamma), rdv, rcond, dt, check_tol, w,
+                                  external, to_vector(u_lo), to_vector(u_hi));
   }
 
   // -2: an argument of the wrong size (the Python side names it)
@@ -155,7 +156,8 @@ struct PyFilter {
 NB_MODULE(_core, m) {
   m.doc() = "The compiled core of safetyfilter (C++17, Eigen): the fused filter step.";
   nb::class_<PyFilter>(m, "Filter")
-      .def(nb::init<nb::list, nb::dict, F64, nb::ndarray<int64_t, nb::device::cpu>, double, double, double, nb::dict>())
+      .def(nb::init<nb::list, nb::dict, F64, nb::ndarray<int64_t, nb::device::cpu>, double, double, double, nb::dict, bool,
+                    F64, F64>())
       .def("step", &PyFilter::step)
       .def("step_frame", &PyFilter::step_frame)
       .def_prop_ro("note", [](const PyFilter& f) { return f.core->note(); })

@@ -29,6 +29,8 @@ struct Workspace {
 };
 
 // What the Python side reads after a step that is not plainly ok/corrected.
+constexpr int NEEDS_BACKEND = 7;  // the step goes on in Python: the backend, then the filter's checks
+
 enum Note : int {
   NOTE_NONE = 0,
   NOTE_NONUNIT = 1,      // the quaternion is not unit: Python raises the documented StateError
@@ -39,10 +41,13 @@ enum Note : int {
 
 class Filter {
  public:
+  // external: the backend runs outside the core (a QP through its solver's API); u_lo/u_hi its input bounds
   Filter(int m, int nu, std::vector<Block> blocks, const LawParams& law, std::vector<double> gamma,
-         std::vector<int> rd, double rcond, double dt, double check_tol, const Workspace& ws)
+         std::vector<int> rd, double rcond, double dt, double check_tol, const Workspace& ws, bool external,
+         std::vector<double> u_lo, std::vector<double> u_hi)
       : m_(m), nu_(nu), blocks_(std::move(blocks)), law_(law, std::move(gamma), std::move(rd)),
-        backend_(m, nu, rcond), dt_(dt), check_tol_(check_tol), ws_(ws) {
+        backend_(m, nu, rcond), dt_(dt), check_tol_(check_tol), ws_(ws), external_(external),
+        u_lo_(std::move(u_lo)), u_hi_(std::move(u_hi)) {
     lawout_ = LawOut{ws.phi, ws.zhat, ws.z_law, ws.active, ws.binding, ws.violated, ws.bound};
     int start = 0;
     for (auto& blk : blocks_) {
@@ -111,6 +116,7 @@ class Filter {
     law_.evaluate(ws_.h, ws_.hdot, ws_.z_nom, lawout_);
     for (int i = 0; i < m_; ++i)
       if (!std::isfinite(ws_.z_nom[i]) || !std::isfinite(lawout_.phi[i])) return fail(NOTE_NONFINITE);
+    if (external_) return external_step();
     const Problem problem{ws_.A, ws_.b, ws_.z_nom, ws_.u_nom, &lawout_, &law_};
     const auto t0 = std::chrono::steady_clock::now();
     int status = backend_.solve(problem, ws_.u);
@@ -145,6 +151,20 @@ class Filter {
   void fill_bound() { law_.fill_bound(lawout_); }
 
  private:
+  // a QP backend's own ok (QPBackend.solve): nothing binds and u_nom is within the bounds, u = u_nom; any other
+  // step goes to the backend in Python
+  int external_step() {
+    if (lawout_.any_binding) return NEEDS_BACKEND;
+    for (int j = 0; j < nu_; ++j)
+      if (!(u_lo_[j] <= ws_.u_nom[j] && ws_.u_nom[j] <= u_hi_[j])) return NEEDS_BACKEND;
+    for (int j = 0; j < nu_; ++j) ws_.u[j] = ws_.u_nom[j];
+    for (int i = 0; i < m_; ++i) ws_.slack[i] = 0.0;
+    solve_time_ = 0.0;
+    violation_ = 0.0;
+    status_ = lawout_.any_violated ? RECOVERING : OK;
+    return status_;
+  }
+
   // |q|^2 - 1 within ((1 + 1e-6)^2 - 1), as CartesianSystem.validate_state
   static constexpr double kQuatTol2 = (1.0 + 1e-6) * (1.0 + 1e-6) - 1.0;
 
@@ -206,6 +226,8 @@ class Filter {
   Analytic backend_;
   double dt_, check_tol_;
   Workspace ws_;
+  bool external_;
+  std::vector<double> u_lo_, u_hi_;
   LawOut lawout_{};
   int note_ = NOTE_NONE, status_ = OK, fallback_status_ = OK;
   double violation_ = 0.0, measured_ = 0.0, solve_time_ = 0.0;
