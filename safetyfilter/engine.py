@@ -141,7 +141,8 @@ def _block(con) -> tuple:
         return ("linear", np.ascontiguousarray(con.S, dtype=float), np.ascontiguousarray(con.d, dtype=float))
     if isinstance(con, Sphere):
         return ("sphere", np.ascontiguousarray(con.center, dtype=float),
-                np.ascontiguousarray(con.radius, dtype=float), float(con._sign))
+                np.ascontiguousarray(con.radius, dtype=float), float(con._sign),
+                np.ascontiguousarray(con.center_zone, dtype=float))
     if isinstance(con, (JointPositionLimits, JointVelocityLimits)):
         return ("joint", np.ascontiguousarray(con._gather, np.int64), np.ascontiguousarray(con._col, np.int64),
                 np.ascontiguousarray(con._sign, float), np.ascontiguousarray(con._offset, float),

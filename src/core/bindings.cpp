@@ -40,6 +40,7 @@ Block to_block(const nb::tuple& spec) {
     rows.C = to_vector(nb::cast<F64>(spec[1]));
     rows.r = to_vector(nb::cast<F64>(spec[2]));
     rows.sign = nb::cast<double>(spec[3]);
+    rows.zone = to_vector(nb::cast<F64>(spec[4]));
     return rows;
   }
   if (kind == "cone") {

@@ -62,11 +62,13 @@ struct LinearRows {
   }
 };
 
-// Spheres: h = s (rho - r), hdot = s n.v, G = s [n, 0], c = s (|v|^2 - (n.v)^2) / rho; at the centre
-// (rho <= 1e-12) the gradient and curvature are zero (constraints/cartesian.py: Sphere).
+// Spheres (constraints/cartesian.py: Sphere). Keep in: h = f(rho) - r with f the distance outside the centre
+// zone and (rho^2 + z^2) / (2 z) inside it, gradient delta / max(rho, z), curvature |v|^2 / z in the zone and
+// (|v|^2 - (n.v)^2) / rho outside. Keep out: h = r - rho, gradient -n (at the centre n along the velocity, at
+// rest world x), curvature -(|v|^2 - (n.v)^2) / rho.
 struct SphereRows {
-  std::vector<double> C, r;  // (k, 3), (k,)
-  double sign = 1.0;         // +1 keep in, -1 keep out
+  std::vector<double> C, r, zone;  // (k, 3), (k,), (k,): zone 0 for keep-out
+  double sign = 1.0;               // +1 keep in, -1 keep out
   int size() const { return static_cast<int>(r.size()); }
   void prepare(RowView) const {}
   void evaluate(const Frame& f, RowView out) const {
@@ -75,14 +77,34 @@ struct SphereRows {
     for (int i = 0; i < size(); ++i) {
       const double dx = f.p[0] - C[3 * i], dy = f.p[1] - C[3 * i + 1], dz = f.p[2] - C[3 * i + 2];
       const double rho = std::sqrt(dx * dx + dy * dy + dz * dz);
-      const double inv = rho > 1e-12 ? 1.0 / rho : 0.0;
-      const double nx = dx * inv, ny = dy * inv, nz = dz * inv;
-      const double nv = nx * v[0] + ny * v[1] + nz * v[2];
       double* g = out.G + i * out.stride;
+      g[3] = g[4] = g[5] = 0.0;
+      if (sign > 0.0) {
+        const double z = zone[i];
+        const double prof = rho < z ? (rho * rho + z * z) / (2.0 * z) : rho;
+        out.h[i] = (prof - r[i]) * sign;
+        const double inv = 1.0 / std::max(rho, z);
+        g[0] = dx * inv; g[1] = dy * inv; g[2] = dz * inv;
+        const double nv = g[0] * v[0] + g[1] * v[1] + g[2] * v[2];
+        out.hdot[i] = nv;
+        out.c[i] = (vv - (rho >= z ? nv * nv : 0.0)) * inv;
+        continue;
+      }
       out.h[i] = (rho - r[i]) * sign;
+      const bool safe = rho > 1e-12;
+      const double inv = safe ? 1.0 / rho : 0.0;
+      double nx = dx * inv, ny = dy * inv, nz = dz * inv;
+      if (!safe) {  // at the centre: along the velocity (the one-sided rate), at rest along world x
+        const double speed = std::sqrt(vv);
+        if (speed > 0.0) {
+          nx = v[0] / speed; ny = v[1] / speed; nz = v[2] / speed;
+        } else {
+          nx = 1.0; ny = 0.0; nz = 0.0;
+        }
+      }
+      const double nv = nx * v[0] + ny * v[1] + nz * v[2];
       out.hdot[i] = nv * sign;
       g[0] = nx * sign; g[1] = ny * sign; g[2] = nz * sign;
-      g[3] = g[4] = g[5] = 0.0;
       out.c[i] = ((vv - nv * nv) * inv) * sign;
     }
   }
