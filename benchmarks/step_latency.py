@@ -40,8 +40,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout without installing
-
 import safetyfilter as sf
 from safetyfilter.backends.solvers import SOLVERS, installed_solvers
 from safetyfilter.rotations import quat_exp

@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 import safetyfilter as sf  # noqa: E402
 from safetyfilter.harness import bench  # noqa: E402

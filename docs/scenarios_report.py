@@ -10,14 +10,12 @@ and ``rot``, the angular ones (rad/s^3, rad/s^2).
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 import safetyfilter as sf  # noqa: E402
 from safetyfilter.metrics import (  # noqa: E402
