@@ -276,7 +276,13 @@ def test_every_package_defines_all():
 
 
 def test_the_walk_finds_the_public_names():
-    assert safetyfilter.__file__.startswith(str(__import__("pathlib").Path(__file__).resolve().parent.parent))
+    # the imported package is this checkout's (installed from it: the same modules as src/safetyfilter)
+    from pathlib import Path
+
+    installed = Path(safetyfilter.__file__).parent
+    source = Path(__file__).resolve().parent.parent / "src" / "safetyfilter"
+    names = lambda root: sorted(str(p.relative_to(root)) for p in root.rglob("*.py"))  # noqa: E731
+    assert names(installed) == names(source), "the installed safetyfilter is not this checkout's: pip install ."
     assert "safetyfilter.SafetyFilter.step" in OBJECTS and "safetyfilter.CartesianState.velocity" in OBJECTS
     assert len(OBJECTS) > 200
 

@@ -94,6 +94,7 @@ struct PyFilter {
   std::unique_ptr<Filter> core;
   std::vector<double> jrow;  // the Jacobian, row-major
   size_t nq = 0;
+  bool released_gil = false;  // the last step ran without the GIL (checked inside it)
 
   PyFilter(nb::list blocks, nb::dict law, F64 gamma, nb::ndarray<int64_t, nb::device::cpu> rd, double rcond,
            double dt, double check_tol, nb::dict ws, bool external, F64 u_lo, F64 u_hi) {
@@ -126,6 +127,7 @@ struct PyFilter {
     if (p.size() != 3 || q.size() != 4 || twist.size() != 6 || u_nom.size() != size_t(core->input_dim())) return -2;
     if (p.stride(0) != 1 || q.stride(0) != 1 || twist.stride(0) != 1) return -2;
     nb::gil_scoped_release release;
+    released_gil = PyGILState_Check() == 0;
     return core->step(p.data(), q.data(), twist.data(), u_nom.data(), u_nom.stride(0));
   }
 
@@ -142,6 +144,7 @@ struct PyFilter {
     auto r = R.view();
     auto jac = J.view();
     nb::gil_scoped_release release;
+    released_gil = PyGILState_Check() == 0;
     double Rm[9];
     for (int i = 0; i < 3; ++i)
       for (int j = 0; j < 3; ++j) Rm[3 * i + j] = r(i, j);
@@ -169,5 +172,6 @@ NB_MODULE(_core, m) {
       .def_prop_ro("any_binding", [](const PyFilter& f) { return f.core->any_binding(); })
       .def_prop_ro("backend_detail", [](const PyFilter& f) { return f.core->backend_detail(); })
       .def_prop_ro("status_claimed", [](const PyFilter& f) { return f.core->status_before_fallback(); })
+      .def_ro("released_gil", &PyFilter::released_gil)
       .def("fill_bound", [](PyFilter& f) { f.core->fill_bound(); });
 }

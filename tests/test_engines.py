@@ -1,0 +1,267 @@
+"""The two engines agree: the compiled core and the numpy reference give the same step.
+
+Every row type, law and backend (analytic, qp:daqp, qp:osqp, with and without input bounds), on states
+inside, on and outside the set and at the singular points (sphere centres, the cone's axis), single steps and
+whole episodes: the same command (1e-12 relative for the analytic backend, the solver's tolerance for a QP),
+the same status, and the same kind of ``detail`` (its text with the numbers taken out: the numbers are
+round-off apart where least squares are involved). A change to one engine alone breaks these tests.
+"""
+
+from __future__ import annotations
+
+import copy
+import pickle
+import re
+import threading
+import tracemalloc
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import safetyfilter as sf
+from safetyfilter import engine as engines
+
+T = 1e-3
+LAWS = ("conventional", "reduced", "reduced-paper", "discrete", "ecbf", "dcbf")
+BACKENDS = ("analytic", "qp:daqp", "qp:osqp", "qp:daqp+bounds")
+ROWS = ("box", "halfspace", "sphere-in", "sphere-out", "cone")
+SETTINGS = settings(max_examples=40, deadline=None, derandomize=True,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+
+def make_law(name: str):
+    return {"conventional": lambda: sf.InvarianceLaw(), "reduced": lambda: sf.ChatteringReduction(dt=T),
+            "reduced-paper": lambda: sf.ChatteringReduction(dt=T, variant="paper"),
+            "discrete": lambda: sf.DiscreteInvarianceLaw(dt=T), "ecbf": lambda: sf.ExponentialCBF(),
+            "dcbf": lambda: sf.DiscreteCBF(dt=T)}[name]()
+
+
+def make_backend(name: str):
+    if name == "analytic":
+        return sf.AnalyticBackend()
+    if name == "qp:daqp+bounds":
+        return sf.QPBackend("daqp", u_min=-40.0, u_max=40.0, slack_penalty=1e6)
+    return sf.backend(name)
+
+
+def make_rows(kinds, normals) -> list:
+    rows = []
+    for kind in kinds:
+        if kind == "box":
+            rows.append(sf.CartesianBox([-0.2, -0.25, -np.inf], [0.2, 0.25, 0.3], gamma=-18.0))
+        elif kind == "halfspace":
+            rows.append(sf.HalfSpace(normal=normals, offset=[0.15, 0.2], gamma=-10.0))
+        elif kind == "sphere-in":
+            rows.append(sf.Sphere([0.0, 0.0, 0.0], 0.3, gamma=-10.0, name="room"))
+        elif kind == "sphere-out":
+            rows.append(sf.Sphere([[0.1, 0.0, 0.0], [0.0, -0.1, 0.05]], [0.05, 0.04], gamma=-15.0, keep="out",
+                                  name="obstacle"))
+        else:
+            rows.append(sf.OrientationCone([0, 1, 0], [0, 1, 0], np.deg2rad(15.0), gamma=-12.0))
+    return rows
+
+
+def pair(kinds, law, backend, normals):
+    """The same filter on each engine."""
+    parts = dict(system=sf.CartesianSystem(dt=T), check_braking=False)
+    compiled = sf.SafetyFilter(make_rows(kinds, normals), make_law(law), make_backend(backend), engine="compiled",
+                               **parts)
+    parts = dict(system=sf.CartesianSystem(dt=T), check_braking=False)
+    numpy_ = sf.SafetyFilter(make_rows(kinds, normals), make_law(law), make_backend(backend), engine="numpy",
+                             **parts)
+    return compiled, numpy_
+
+
+def kind_of(detail):
+    return None if detail is None else re.sub(r"[-+]?(\d+\.?\d*|\.\d+)(e[-+]?\d+)?", "#", detail)
+
+
+def assert_same(a: sf.FilterResult, b: sf.FilterResult, backend: str, where: str) -> None:
+    assert a.status == b.status, f"{where}: status {a.status} (compiled) != {b.status} (numpy); {a.detail!r} / {b.detail!r}"
+    assert kind_of(a.detail) == kind_of(b.detail), f"{where}: detail {a.detail!r} != {b.detail!r}"
+    scale = 1.0 + float(np.abs(b.u).max())
+    tol = 1e-12 if backend == "analytic" else 1e-6
+    if a.status == "overconstrained":
+        tol = 1e-9  # least squares by another factorization (SVD of the same matrix)
+    assert float(np.abs(a.u - b.u).max()) <= tol * scale, f"{where}: u {a.u} != {b.u}"
+    for name in ("h", "hdot", "phi", "z_nom", "zhat", "z_law"):
+        x, y = getattr(a, name), getattr(b, name)
+        np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-9 * (1.0 + np.abs(y[np.isfinite(y)]).max(initial=0.0)),
+                                   err_msg=f"{where}: {name}")
+    np.testing.assert_array_equal(a.active, b.active, err_msg=f"{where}: active")
+    np.testing.assert_array_equal(a.binding, b.binding, err_msg=f"{where}: binding")
+
+
+unit = st.floats(-1.0, 1.0)
+vec3 = st.tuples(unit, unit, unit)
+
+
+@st.composite
+def states(draw):
+    """States inside, near and outside the rows, and the singular points (centres, the cone's axis)."""
+    family = draw(st.sampled_from(("inside", "face", "outside", "centre", "axis", "fast")))
+    p = np.array(draw(vec3)) * 0.35
+    if family == "centre":
+        p = np.array([0.1, 0.0, 0.0]) if draw(st.booleans()) else np.zeros(3)
+        p = p + np.array(draw(vec3)) * draw(st.sampled_from((0.0, 1e-13, 1e-4)))
+    elif family == "face":
+        p[0] = 0.2 + draw(st.sampled_from((-1e-3, 0.0, 2e-10, 1e-3)))
+    elif family == "outside":
+        p = p * 2.0
+    axis = np.array(draw(vec3)) + np.array([1e-3, 0, 0])
+    angle = draw(st.sampled_from((0.0, 1e-9, 0.05, 0.2, 0.3, 3.0)) if family == "axis" else st.floats(0.0, 0.4))
+    half = 0.5 * angle
+    q = np.concatenate([[np.cos(half)], np.sin(half) * axis / np.linalg.norm(axis)])
+    speed = 8.0 if family == "fast" else 1.0
+    v = np.array(draw(vec3)) * speed
+    w = np.array(draw(vec3)) * 3.0 * speed
+    return sf.CartesianState(position=p, quaternion=q, velocity=v, angular_velocity=w)
+
+
+normals_st = st.lists(vec3.filter(lambda n: np.linalg.norm(n) > 0.2), min_size=2, max_size=2)
+
+
+@SETTINGS
+@given(kinds=st.lists(st.sampled_from(ROWS), min_size=1, max_size=4, unique=True),
+       law=st.sampled_from(LAWS), backend=st.sampled_from(BACKENDS), normals=normals_st,
+       state=states(), u_nom=st.tuples(*[st.floats(-50, 50)] * 6))
+def test_one_step_is_the_same_on_both_engines(kinds, law, backend, normals, state, u_nom):
+    compiled, reference = pair(kinds, law, backend, normals)
+    assert compiled.engine == "compiled" and reference.engine == "numpy"
+    u = np.array(u_nom)
+    assert_same(compiled.step(state, u), reference.step(state, u), backend, f"{kinds} {law} {backend}")
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("law", LAWS)
+def test_whole_episodes_are_the_same_on_both_engines(law, backend):
+    """An episode of pushes through every row type: the numpy engine's command drives the state, and the
+    compiled engine steps on the same states (out= on both: the results' own buffers)."""
+    rng = np.random.default_rng(LAWS.index(law) * 10 + BACKENDS.index(backend))
+    normals = [[1.0, 0.2, 0.0], [-0.3, 1.0, 0.1]]
+    compiled, reference = pair(ROWS, law, backend, normals)
+    state = sf.CartesianState(position=[0.15, 0.05, 0.0], velocity=[0.6, 0.0, 0.0], angular_velocity=[0.0, 0.0, 2.0])
+    ra, rb = compiled.new_result(), reference.new_result()
+    push = np.zeros(6)
+    for k in range(400):
+        if k % 50 == 0:
+            push = rng.normal(size=6) * np.array([8, 8, 8, 20, 20, 20])
+        a, b = compiled.step(state, push, out=ra), reference.step(state, push, out=rb)
+        assert_same(a, b, backend, f"{law} {backend} step {k}")
+        reference.system.step(state, b.u, out=state)
+
+
+def test_every_built_in_part_runs_compiled():
+    for law in LAWS:
+        for backend in BACKENDS:
+            compiled, _ = pair(ROWS, law, backend, [[1, 0, 0], [0, 1, 0]])
+            assert compiled.engine == "compiled"
+
+
+def test_the_manipulator_steps_the_same_on_both_engines():
+    robot = sf.Manipulator.panda(dt=T)
+    p0, _ = robot.frame_pose(robot.q_home)
+    rng = np.random.default_rng(7)
+
+    def scene():
+        box = sf.CartesianBox(p0 + np.array([-0.2, -0.3, -0.25]), p0 + np.array([0.05, 0.3, 0.25]), gamma=-5.0)
+        cone = sf.OrientationCone([0, 0, 1], [0, 0, -1], np.deg2rad(9.0), gamma=-12.0)
+        return [box, cone, *sf.joint_limits(robot)]
+
+    for law in LAWS:
+        for backend in ("analytic", "qp:daqp"):
+            a_f = sf.SafetyFilter(scene(), make_law(law), make_backend(backend), system=robot, engine="compiled")
+            b_f = sf.SafetyFilter(scene(), make_law(law), make_backend(backend), system=robot, engine="numpy")
+            for k in range(60):
+                state = robot.state(q=robot.q_home + rng.normal(size=7) * 0.3, v=rng.normal(size=7) * 0.5)
+                u = rng.normal(size=7) * 5.0
+                assert_same(a_f.step(state, u), b_f.step(state, u), backend, f"panda {law} {backend} {k}")
+
+
+def test_unsupported_parts_are_named():
+    fc = sf.FunctionConstraint(lambda p, R: np.array([p[0] - 1.0]), gradient=lambda p, R: np.array([[1.0, 0, 0, 0, 0, 0]]),
+                               name="wall")
+    box = sf.CartesianBox([-1, -1, -1], [1, 1, 1], gamma=-10.0)
+    with pytest.raises(sf.ConfigurationError, match="'wall' \\(FunctionConstraint\\)"):
+        sf.SafetyFilter([box, fc], sf.DiscreteInvarianceLaw(dt=T), engine="compiled")
+    auto = sf.SafetyFilter([box, fc], sf.DiscreteInvarianceLaw(dt=T))
+    assert auto.engine == "numpy"
+    with pytest.raises(sf.ConfigurationError, match="engine must be one of"):
+        sf.SafetyFilter(box, sf.DiscreteInvarianceLaw(dt=T), engine="fast")
+
+    class MyLaw(sf.DiscreteInvarianceLaw):
+        pass
+
+    with pytest.raises(sf.ConfigurationError, match="the law \\(MyLaw\\)"):
+        sf.SafetyFilter(box, MyLaw(dt=T), engine="compiled")
+    assert engines.unsupported(sf.ConstraintSet(box), sf.DiscreteInvarianceLaw(dt=T), sf.AnalyticBackend(),
+                               sf.CartesianSystem(dt=T)) == []
+
+
+def test_a_compiled_step_with_out_allocates_nothing():
+    box = sf.CartesianBox([-0.2, -0.2, -0.2], [0.2, 0.2, 0.2], gamma=-18.0)
+    cone = sf.OrientationCone([0, 1, 0], [0, 1, 0], np.deg2rad(9.0), gamma=-12.0)
+    filt = sf.SafetyFilter([box, cone], sf.ChatteringReduction(dt=T))
+    assert filt.engine == "compiled"
+    state = sf.CartesianState(position=[0.19, 0.0, 0.0], velocity=[0.5, 0, 0])
+    u, out = np.zeros(6), filt.new_result()
+    for _ in range(100):  # warm up (first-call caches)
+        filt.step(state, u, out=out)
+    assert out.status == "corrected"
+    tracemalloc.start()
+    try:
+        before = tracemalloc.take_snapshot()
+        for _ in range(2000):
+            filt.step(state, u, out=out)
+        after = tracemalloc.take_snapshot()
+    finally:
+        tracemalloc.stop()
+    grown = [s for s in after.compare_to(before, "lineno") if s.size_diff > 0
+             and any("safetyfilter" in f.filename for f in s.traceback)]
+    assert sum(s.size_diff for s in grown) < 1024, grown[:5]
+
+
+def test_a_compiled_step_releases_the_gil():
+    box = sf.CartesianBox([-0.2, -0.2, -0.2], [0.2, 0.2, 0.2], gamma=-18.0)
+    filt = sf.SafetyFilter(box, sf.DiscreteInvarianceLaw(dt=T))
+    state = sf.CartesianState(position=[0.19, 0.0, 0.0], velocity=[0.5, 0, 0])
+    filt.step(state, np.zeros(6))
+    assert filt._core.released_gil  # the core checks, inside its step, that this thread does not hold the GIL
+
+
+def test_threads_step_their_own_filters_as_alone():
+    """Two threads, each with its own compiled filter on one shared system: each gets the commands it gets
+    alone (the filters share no per-step state)."""
+    system = sf.CartesianSystem(dt=T)
+    box = sf.CartesianBox([-0.2, -0.2, -0.2], [0.2, 0.2, 0.2], gamma=-18.0)
+    states = [sf.CartesianState(position=[0.1 + 0.09 * k / 500, 0.0, 0.0], velocity=[0.5, 0.1, 0]) for k in range(500)]
+    alone = [sf.SafetyFilter(box, sf.DiscreteInvarianceLaw(dt=T), system=system).step(s, np.zeros(6)).u.copy()
+             for s in states]
+    results: dict[int, list] = {}
+
+    def work(i):
+        filt = sf.SafetyFilter(box, sf.DiscreteInvarianceLaw(dt=T), system=system)
+        results[i] = [filt.step(s, np.zeros(6)).u.copy() for s in states]
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for i in range(2):
+        np.testing.assert_array_equal(np.array(results[i]), np.array(alone))
+
+
+@pytest.mark.parametrize("clone", [copy.deepcopy, lambda f: pickle.loads(pickle.dumps(f))])
+def test_copies_keep_the_engine_and_step_the_same(clone):
+    box = sf.CartesianBox([-0.2, -0.2, -0.2], [0.2, 0.2, 0.2], gamma=-18.0)
+    for engine in ("compiled", "numpy"):
+        filt = sf.SafetyFilter(box, sf.DiscreteInvarianceLaw(dt=T), engine=engine)
+        twin = clone(filt)
+        assert twin.engine == engine
+        state = sf.CartesianState(position=[0.19, 0.0, 0.0], velocity=[0.5, 0, 0])
+        a, b = filt.step(state, np.zeros(6)), twin.step(state, np.zeros(6))
+        np.testing.assert_array_equal(a.u, b.u)
+        assert a.status == b.status == "corrected"
