@@ -39,9 +39,10 @@ from .constraints import (
     JointVelocityLimits,
     OrientationCone,
     Sphere,
+    check_gradient,
     joint_limits,
 )
-from .errors import ConfigurationError, SafetyFilterError, SolverNotInstalledError, StateError
+from .errors import ConfigurationError, SafetyFilterError, SolverNotInstalledError, StateError, StoreError
 from .filter import FilterResult, SafetyFilter
 from .laws import ChatteringReduction, DiscreteCBF, DiscreteInvarianceLaw, ExponentialCBF, InvarianceLaw, make_law
 from .problem import Status
@@ -121,8 +122,10 @@ __all__ = [
     "Sphere",
     "StateError",
     "Status",
+    "StoreError",
     "backend",
     "braking_capacity",
+    "check_gradient",
     "joint_limits",
     "make_law",
 ]
