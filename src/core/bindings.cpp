@@ -13,17 +13,18 @@ using namespace sfcore;
 
 using F64 = nb::ndarray<double, nb::device::cpu>;
 using ConstF64 = nb::ndarray<const double, nb::ndim<1>, nb::device::cpu>;
+using In = nb::ndarray<const double, nb::c_contig, nb::device::cpu>;  // a parameter array (read-only is fine)
 using Bool = nb::ndarray<bool, nb::device::cpu>;
 using Mat2 = nb::ndarray<const double, nb::ndim<2>, nb::device::cpu>;
 
 namespace {
 
-std::vector<double> to_vector(const F64& a) {
+std::vector<double> to_vector(const In& a) {
   const double* d = a.data();
   return std::vector<double>(d, d + a.size());
 }
 
-void copy3(double out[3], const F64& a) {
+void copy3(double out[3], const In& a) {
   for (int i = 0; i < 3; ++i) out[i] = a.data()[i];
 }
 
@@ -31,23 +32,23 @@ Block to_block(const nb::tuple& spec) {
   const std::string kind = nb::cast<std::string>(spec[0]);
   if (kind == "linear") {
     LinearRows rows;
-    rows.S = to_vector(nb::cast<F64>(spec[1]));
-    rows.d = to_vector(nb::cast<F64>(spec[2]));
+    rows.S = to_vector(nb::cast<In>(spec[1]));
+    rows.d = to_vector(nb::cast<In>(spec[2]));
     return rows;
   }
   if (kind == "sphere") {
     SphereRows rows;
-    rows.C = to_vector(nb::cast<F64>(spec[1]));
-    rows.r = to_vector(nb::cast<F64>(spec[2]));
+    rows.C = to_vector(nb::cast<In>(spec[1]));
+    rows.r = to_vector(nb::cast<In>(spec[2]));
     rows.sign = nb::cast<double>(spec[3]);
-    rows.zone = to_vector(nb::cast<F64>(spec[4]));
+    rows.zone = to_vector(nb::cast<In>(spec[4]));
     return rows;
   }
   if (kind == "cone") {
     ConeRows rows;
-    copy3(rows.axis, nb::cast<F64>(spec[1]));
-    copy3(rows.ref, nb::cast<F64>(spec[2]));
-    copy3(rows.across, nb::cast<F64>(spec[3]));
+    copy3(rows.axis, nb::cast<In>(spec[1]));
+    copy3(rows.ref, nb::cast<In>(spec[2]));
+    copy3(rows.across, nb::cast<In>(spec[3]));
     rows.max_angle = nb::cast<double>(spec[4]);
     rows.zone = nb::cast<double>(spec[5]);
     rows.far = nb::cast<bool>(spec[6]);
@@ -55,12 +56,12 @@ Block to_block(const nb::tuple& spec) {
   }
   if (kind == "joint") {
     JointRows rows;
-    auto ints = [](nb::handle h) { auto a = nb::cast<nb::ndarray<int64_t, nb::device::cpu>>(h);
+    auto ints = [](nb::handle h) { auto a = nb::cast<nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>>(h);
                                    return std::vector<int>(a.data(), a.data() + a.size()); };
     rows.gather = ints(spec[1]);
     rows.col = ints(spec[2]);
-    rows.sign = to_vector(nb::cast<F64>(spec[3]));
-    rows.offset = to_vector(nb::cast<F64>(spec[4]));
+    rows.sign = to_vector(nb::cast<In>(spec[3]));
+    rows.offset = to_vector(nb::cast<In>(spec[4]));
     rows.velocity = nb::cast<bool>(spec[5]);
     return rows;
   }
@@ -96,8 +97,8 @@ struct PyFilter {
   size_t nq = 0;
   bool released_gil = false;  // the last step ran without the GIL (checked inside it)
 
-  PyFilter(nb::list blocks, nb::dict law, F64 gamma, nb::ndarray<int64_t, nb::device::cpu> rd, double rcond,
-           double dt, double check_tol, nb::dict ws, bool external, F64 u_lo, F64 u_hi) {
+  PyFilter(nb::list blocks, nb::dict law, In gamma, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> rd,
+           double rcond, double dt, double check_tol, nb::dict ws, bool external, In u_lo, In u_hi) {
     auto f = [&](const char* name) {
       F64 a = nb::cast<F64>(ws[name]);
       keep.push_back(ws[name]);
@@ -160,8 +161,8 @@ struct PyFilter {
 NB_MODULE(_core, m) {
   m.doc() = "The compiled core of safetyfilter (C++17, Eigen): the fused filter step.";
   nb::class_<PyFilter>(m, "Filter")
-      .def(nb::init<nb::list, nb::dict, F64, nb::ndarray<int64_t, nb::device::cpu>, double, double, double, nb::dict, bool,
-                    F64, F64>())
+      .def(nb::init<nb::list, nb::dict, In, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>, double, double,
+                    double, nb::dict, bool, In, In>())
       .def("step", &PyFilter::step)
       .def("step_frame", &PyFilter::step_frame)
       .def_prop_ro("note", [](const PyFilter& f) { return f.core->note(); })
