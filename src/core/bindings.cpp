@@ -174,5 +174,15 @@ NB_MODULE(_core, m) {
       .def_prop_ro("backend_detail", [](const PyFilter& f) { return f.core->backend_detail(); })
       .def_prop_ro("status_claimed", [](const PyFilter& f) { return f.core->status_before_fallback(); })
       .def_ro("released_gil", &PyFilter::released_gil)
+      .def("set_prediction_window",
+           [](PyFilter& f, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> rows, In a, double T,
+              double factor) {
+             PredictionWindow w;
+             w.rows.assign(rows.data(), rows.data() + rows.size());
+             w.a = to_vector(a);
+             w.T = T;
+             w.factor = factor;
+             f.core->set_window(std::move(w));
+           })
       .def("fill_bound", [](PyFilter& f) { f.core->fill_bound(); });
 }

@@ -30,6 +30,28 @@ struct Workspace {
 
 // What the Python side reads after a step that is not plainly ok/corrected.
 constexpr int NEEDS_BACKEND = 7;  // the step goes on in Python: the backend, then the filter's checks
+constexpr int NEEDS_NUMPY = 8;    // the step is the numpy engine's (the discrete law's exact prediction)
+
+// The window test of the discrete law's prediction (prediction.Prediction.near): the rows that explicit Euler
+// does not move as a double integrator, and when one of them may be near its kernel's boundary.
+struct PredictionWindow {
+  std::vector<int> rows;      // the predicted rows
+  std::vector<double> a;      // their |gamma|
+  double T = 0.0, factor = 4.0;  // prediction.WINDOW
+  bool near(const double* h, const double* hdot, const double* z_nom, const double* b) const {
+    for (std::size_t k = 0; k < rows.size(); ++k) {
+      const int i = rows[k];
+      const double ak = a[k];
+      double vp = hdot[i] + T * z_nom[i];
+      vp = vp > 0.0 ? vp : 0.0;
+      const double upper = h[i] + T * hdot[i] + T * vp + vp * vp * (0.5 / ak);
+      const double w = factor * T * T * (std::abs(z_nom[i]) + std::abs(b[i]) + ak) *
+                       (2.0 + (std::abs(hdot[i]) + T * std::abs(z_nom[i])) * (1.0 / (ak * T)));
+      if ((upper > h[i] ? upper : h[i]) + w >= 0.0) return true;
+    }
+    return false;
+  }
+};
 
 enum Note : int {
   NOTE_NONE = 0,
@@ -116,6 +138,9 @@ class Filter {
     law_.evaluate(ws_.h, ws_.hdot, ws_.z_nom, lawout_);
     for (int i = 0; i < m_; ++i)
       if (!std::isfinite(ws_.z_nom[i]) || !std::isfinite(lawout_.phi[i])) return fail(NOTE_NONFINITE);
+    if (!window_.rows.empty() && (lawout_.any_binding || any_active() ||
+                                   window_.near(ws_.h, ws_.hdot, ws_.z_nom, ws_.b)))
+      return NEEDS_NUMPY;
     if (external_) return external_step();
     const Problem problem{ws_.A, ws_.b, ws_.z_nom, ws_.u_nom, &lawout_, &law_};
     const auto t0 = std::chrono::steady_clock::now();
@@ -137,6 +162,7 @@ class Filter {
   }
 
  public:
+  void set_window(PredictionWindow w) { window_ = std::move(w); }
   int note() const { return note_; }
   double violation() const { return violation_; }
   double measured() const { return measured_; }
@@ -172,6 +198,12 @@ class Filter {
     note_ = note;
     status_ = FALLBACK;
     return -1;
+  }
+
+  bool any_active() const {
+    for (int i = 0; i < m_; ++i)
+      if (ws_.active[i]) return true;
+    return false;
   }
 
   bool finite_command() const {
@@ -229,6 +261,7 @@ class Filter {
   bool external_;
   std::vector<double> u_lo_, u_hi_;
   LawOut lawout_{};
+  PredictionWindow window_;
   int note_ = NOTE_NONE, status_ = OK, fallback_status_ = OK;
   double violation_ = 0.0, measured_ = 0.0, solve_time_ = 0.0;
 };

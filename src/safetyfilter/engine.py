@@ -30,6 +30,7 @@ from .constraints.orientation import OrientationCone
 from .errors import ConfigurationError
 from .laws import ChatteringReduction, DiscreteInvarianceLaw, InvarianceLaw
 from .laws.cbf import DiscreteCBF, ExponentialCBF
+from .prediction import WINDOW
 from .systems.cartesian import CartesianSystem
 
 ENGINES = ("auto", "compiled", "numpy")
@@ -204,6 +205,11 @@ def build(filt, check_tol: float):
     lo = np.full(nv, -np.inf) if lo is None else np.broadcast_to(np.asarray(lo, float), (nv,)).copy()
     hi = np.full(nv, np.inf) if hi is None else np.broadcast_to(np.asarray(hi, float), (nv,)).copy()
     rcond = float(filt.backend.rcond) if not external else 1e-10
-    return _core.Filter(blocks, _law_params(filt.law, dt), np.ascontiguousarray(filt.constraints.gamma, float),
+    core = _core.Filter(blocks, _law_params(filt.law, dt), np.ascontiguousarray(filt.constraints.gamma, float),
                         np.ascontiguousarray(filt.constraints.relative_degree, np.int64), rcond,
                         0.0 if dt is None else float(dt), float(check_tol), ws, external, lo, hi)
+    pred = filt._pred
+    if pred is not None:  # the discrete law's exact prediction: the steps that need it are the numpy engine's
+        core.set_prediction_window(np.ascontiguousarray(pred.idx, np.int64), np.ascontiguousarray(pred._a, float),
+                                   float(pred.T), float(WINDOW))
+    return core
