@@ -505,10 +505,11 @@ class SafetyFilter:
             self._refuse_nonfinite(rows)
         if failed is not None:
             return self._rows_failed(state, failed, out)
-        return self._solve_and_check(state, rows, law, out)
+        return self._solve_and_check(state, rows, law, out, predicted)
 
-    def _solve_and_check(self, state, rows, law, out: FilterResult | None) -> FilterResult:
-        """The backend on this step's rows and law, then the filter's own checks of its command (both engines)."""
+    def _solve_and_check(self, state, rows, law, out: FilterResult | None, predicted: bool = False) -> FilterResult:
+        """The backend on this step's rows and law (``predicted``: with the exact prediction's model, iterated),
+        then the filter's own checks of its command (both engines)."""
         solver, u = self._solver, self._u
         t0 = _clock()
         try:
