@@ -101,8 +101,11 @@ def test_after_a_failed_row_the_next_steps_are_those_of_a_fresh_filter(seed, law
             continue
         ref = fresh.step(state, u_nom)
         assert res.status == ref.status
-        np.testing.assert_array_equal(res.u, ref.u)
         np.testing.assert_array_equal(res.h, ref.h)
+        if filt._pred is None:
+            np.testing.assert_array_equal(res.u, ref.u)
+        else:  # the exact prediction linearizes at the last command (the brake here): the same to its tolerance
+            np.testing.assert_allclose(res.u, ref.u, rtol=1e-9, atol=1e-9)
 
 
 def test_a_row_that_raises_on_a_manipulator_gives_the_brake():

@@ -33,6 +33,9 @@ class LinearPositionConstraint(Constraint):
         One label per row (k).
     name : str
         The prefix of the rows' labels.
+    violation_tol : float or array_like, optional
+        How far above 0 a row's ``h`` may be and still count as inside the set, in the row's unit, a scalar or
+        one per row (:attr:`~safetyfilter.Constraint.violation_tol`); default 1e-9.
 
     Raises
     ------
@@ -43,11 +46,11 @@ class LinearPositionConstraint(Constraint):
     constant_gradient = True
     _parameters = ("S", "d")
 
-    def __init__(self, S: np.ndarray, d: np.ndarray, gamma, labels, name: str):
+    def __init__(self, S: np.ndarray, d: np.ndarray, gamma, labels, name: str, violation_tol=None):
         self.S = np.ascontiguousarray(S, dtype=float)
         self.d = np.ascontiguousarray(d, dtype=float)
         self._G = np.hstack([self.S, np.zeros_like(self.S)])  # hdot = [S, 0] [v; w]
-        super().__init__(self.S.shape[0], gamma, 2, labels, name)
+        super().__init__(self.S.shape[0], gamma, 2, labels, name, violation_tol)
 
     def prepare(self, G: np.ndarray, c: np.ndarray) -> None:
         G[:, :3] = self.S
@@ -97,6 +100,9 @@ class CartesianBox(LinearPositionConstraint):
         The braking each row may count on (< 0, m/s^2): a scalar or one value per produced row.
     name : str
         The prefix of the rows' labels.
+    violation_tol : float or array_like, optional
+        How far above 0 a row's ``h`` may be and still count as inside the set, in the row's unit, a scalar or
+        one per row (:attr:`~safetyfilter.Constraint.violation_tol`); default 1e-9.
 
     Raises
     ------
@@ -107,7 +113,7 @@ class CartesianBox(LinearPositionConstraint):
 
     _parameters = ("lower", "upper")
 
-    def __init__(self, lower, upper, gamma, name: str = "box"):
+    def __init__(self, lower, upper, gamma, name: str = "box", *, violation_tol=None):
         lower = as_vector(lower, f"{name}: lower", 3, allow_inf=True)
         upper = as_vector(upper, f"{name}: upper", 3, allow_inf=True)
         if (lower > upper).any():
@@ -130,7 +136,7 @@ class CartesianBox(LinearPositionConstraint):
         if not rows:
             raise ConfigurationError(f"{name}: every bound is infinite; the box has no rows")
         self.lower, self.upper = lower, upper
-        super().__init__(np.array(rows), np.array(offsets), gamma, labels, name)
+        super().__init__(np.array(rows), np.array(offsets), gamma, labels, name, violation_tol)
 
 
 class HalfSpace(LinearPositionConstraint):
@@ -153,6 +159,9 @@ class HalfSpace(LinearPositionConstraint):
         The braking each row may count on (< 0, m/s^2), scalar or (m,).
     name : str
         The prefix of the rows' labels.
+    violation_tol : float or array_like, optional
+        How far above 0 a row's ``h`` may be and still count as inside the set, in the row's unit, a scalar or
+        one per row (:attr:`~safetyfilter.Constraint.violation_tol`); default 1e-9.
 
     Raises
     ------
@@ -162,7 +171,7 @@ class HalfSpace(LinearPositionConstraint):
 
     _parameters = ("normal", "offset")
 
-    def __init__(self, normal, offset, gamma, name: str = "halfspace"):
+    def __init__(self, normal, offset, gamma, name: str = "halfspace", *, violation_tol=None):
         N = as_matrix(normal, f"{name}: normal", 3)
         d = as_vector(offset, f"{name}: offset")
         if d.shape[0] not in (1, N.shape[0]):
@@ -184,7 +193,7 @@ class HalfSpace(LinearPositionConstraint):
                 f"offset={d[bad].tolist()}; give each normal with a norm between {_MIN_NORMAL:g} and "
                 "about 1e154")
         labels = [str(i) for i in range(N.shape[0])] if N.shape[0] > 1 else ["plane"]
-        super().__init__(unit, off, gamma, labels, name)
+        super().__init__(unit, off, gamma, labels, name, violation_tol)
         self.normal, self.offset = self.S, self.d
 
 
@@ -232,6 +241,9 @@ class Sphere(Constraint):
     center_zone : float or array_like, optional
         ``z``, the radius of the zone around each centre where the keep-in row is made smooth, in
         ``(0, r / 2]`` metres, scalar or (m,); default ``r / 2``. Only with ``keep="in"``.
+    violation_tol : float or array_like, optional
+        How far above 0 a row's ``h`` may be and still count as inside the set, in the row's unit, a scalar or
+        one per row (:attr:`~safetyfilter.Constraint.violation_tol`); default 1e-9.
 
     Raises
     ------
@@ -242,7 +254,8 @@ class Sphere(Constraint):
 
     _parameters = ("center", "radius", "keep", "center_zone")
 
-    def __init__(self, center, radius, gamma, keep: str = "in", name: str = "sphere", center_zone=None):
+    def __init__(self, center, radius, gamma, keep: str = "in", name: str = "sphere", center_zone=None, *,
+                 violation_tol=None):
         if keep not in ("in", "out"):
             raise ConfigurationError(f"{name}: keep must be 'in' or 'out', got {keep!r}")
         C = as_matrix(center, f"{name}: center", 3)
@@ -273,7 +286,7 @@ class Sphere(Constraint):
         self._sign = 1.0 if keep == "in" else -1.0
         self._zone_div = np.where(zone > 0, zone, 1.0)  # z where there is a zone (no division by 0 for keep-out)
         labels = [keep] if C.shape[0] == 1 else [f"{keep}{i}" for i in range(C.shape[0])]
-        super().__init__(C.shape[0], gamma, 2, labels, name)
+        super().__init__(C.shape[0], gamma, 2, labels, name, violation_tol)
 
     def profile(self, rho):
         """``f(rho)`` of the rows, ``h = s (f(rho) - r)``: the distance ``rho`` outside the centre zone,

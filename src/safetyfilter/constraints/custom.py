@@ -72,22 +72,26 @@ class FunctionConstraint(Constraint):
         Compare ``gradient`` and ``curvature`` with finite differences (needs ``gradient``).
     check_state : safetyfilter.CartesianState or safetyfilter.systems.FrameKinematics, optional
         With ``check_gradient``: check at construction, at this state.
+    violation_tol : float or array_like, optional
+        How far above 0 a row's ``h`` may be and still count as inside the set, in the function's unit, a
+        scalar or (m,), finite and >= 0 (:attr:`Constraint.violation_tol`); default 1e-9.
 
     Raises
     ------
     TypeError
         ``function`` not callable.
     ValueError
-        A bad ``gamma``, ``eps``, ``curvature_eps`` or label count; ``check_gradient`` not a bool, or True
-        without ``gradient``; with ``check_state``, a gradient or curvature that fails the check; at a step,
-        ``h``, ``G`` or ``c`` of another shape than the rows' (never reshaped) or not real numbers.
+        A bad ``gamma``, ``eps``, ``curvature_eps``, ``violation_tol`` or label count; ``check_gradient`` not a
+        bool, or True without ``gradient``; with ``check_state``, a gradient or curvature that fails the check; at
+        a step, ``h``, ``G`` or ``c`` of another shape than the rows' (never reshaped) or not real numbers.
     """
 
     _parameters = ("function", "gradient", "curvature", "eps", "curvature_eps", "check_gradient")
 
     def __init__(self, function: Callable, gamma, size: int | None = None, *, gradient: Callable | None = None,
                  curvature: Callable | None = None, eps: float = 1e-6, curvature_eps: float = 1e-4,
-                 name: str = "function", labels=None, check_gradient: bool = False, check_state=None):
+                 name: str = "function", labels=None, check_gradient: bool = False, check_state=None,
+                 violation_tol=None):
         if not callable(function):
             raise TypeError(f"{name}: function must be callable h(p, R)")
         if not isinstance(check_gradient, bool):
@@ -104,7 +108,7 @@ class FunctionConstraint(Constraint):
         if size is None:
             size = np.atleast_1d(user_array(function(np.zeros(3), np.eye(3)), f"{name}: function")).shape[0]
         labels = labels or ([str(i) for i in range(size)] if size > 1 else ["h"])
-        super().__init__(size, gamma, 2, labels, name)
+        super().__init__(size, gamma, 2, labels, name, violation_tol)
         self._unchecked = check_gradient
         if check_state is not None:
             check_gradient_of(self, check_state)

@@ -51,6 +51,9 @@ class JointBounds(Constraint):
     label_indices : array_like of int, optional
         Where each joint's ``x`` sits (n,) and the index in its labels (position rows: the ``q`` index when
         ``nq != nv``); default ``indices``.
+    violation_tol : float or array_like, optional
+        How far above 0 a row's ``h`` may be and still count as inside the set, in the row's unit, a scalar or
+        one per row (:attr:`~safetyfilter.Constraint.violation_tol`); default 1e-9.
 
     Raises
     ------
@@ -67,7 +70,8 @@ class JointBounds(Constraint):
     constant_gradient = True
     _parameters = ("lower", "upper", "indices", "label_indices")
 
-    def __init__(self, lower, upper, gamma, indices, relative_degree: int, name: str, label_indices=None):
+    def __init__(self, lower, upper, gamma, indices, relative_degree: int, name: str, label_indices=None,
+                 violation_tol=None):
         lower = as_vector(lower, f"{name}: lower", allow_inf=True)
         upper = as_vector(upper, f"{name}: upper", allow_inf=True)
         n = lower.shape[0]
@@ -100,7 +104,7 @@ class JointBounds(Constraint):
         self._gather = label_idx[sel]  # where each row reads x (q index for positions, v index for velocities)
         self._S = self._Sv = None
         labels = [f"{self.symbol}{i}_min" for i in label_idx[lo]] + [f"{self.symbol}{i}_max" for i in label_idx[up]]
-        super().__init__(sel.size, g[sel], relative_degree, labels, name)
+        super().__init__(sel.size, g[sel], relative_degree, labels, name, violation_tol)
 
     def prepare(self, A: np.ndarray, b: np.ndarray) -> None:
         """Write the constant rows once: ``A`` gets ``-1`` / ``+1`` in each row's joint column, ``b`` zeros.
@@ -189,6 +193,9 @@ class JointPositionLimits(JointBounds):
         Their position indices in ``q`` (default ``indices``).
     name : str
         The prefix of the rows' labels.
+    violation_tol : float or array_like, optional
+        How far above 0 a row's ``h`` may be and still count as inside the set, in the row's unit, a scalar or
+        one per row (:attr:`~safetyfilter.Constraint.violation_tol`); default 1e-9.
 
     Raises
     ------
@@ -199,9 +206,10 @@ class JointPositionLimits(JointBounds):
 
     symbol = "q"
 
-    def __init__(self, lower, upper, gamma, indices=None, q_indices=None, name: str = "joints"):
+    def __init__(self, lower, upper, gamma, indices=None, q_indices=None, name: str = "joints", *,
+                 violation_tol=None):
         super().__init__(lower, upper, gamma, indices, 2, name,
-                         label_indices=q_indices if q_indices is not None else indices)
+                         label_indices=q_indices if q_indices is not None else indices, violation_tol=violation_tol)
 
     def evaluate(self, kin, h, hdot, A, b) -> None:
         """Write ``h = s q[idx] - d`` and ``hdot = s v[idx]`` of this step (``A``, ``b`` are constant).
@@ -244,6 +252,9 @@ class JointVelocityLimits(JointBounds):
         The joints' velocity indices (k,); default ``0 .. k-1``.
     name : str
         The prefix of the rows' labels.
+    violation_tol : float or array_like, optional
+        How far above 0 a row's ``h`` may be and still count as inside the set, in the row's unit, a scalar or
+        one per row (:attr:`~safetyfilter.Constraint.violation_tol`); default 1e-9.
 
     Raises
     ------
@@ -254,8 +265,8 @@ class JointVelocityLimits(JointBounds):
 
     symbol = "v"
 
-    def __init__(self, lower, upper, gamma, indices=None, name: str = "joint_velocity"):
-        super().__init__(lower, upper, gamma, indices, 1, name)
+    def __init__(self, lower, upper, gamma, indices=None, name: str = "joint_velocity", *, violation_tol=None):
+        super().__init__(lower, upper, gamma, indices, 1, name, violation_tol=violation_tol)
 
     def evaluate(self, kin, h, hdot, A, b) -> None:
         """Write ``h = s v[idx] - d`` of this step and ``hdot = 0`` (relative degree 1: the rate is ``z``).
