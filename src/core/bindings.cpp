@@ -98,7 +98,7 @@ struct PyFilter {
   bool released_gil = false;  // the last step ran without the GIL (checked inside it)
 
   PyFilter(nb::list blocks, nb::dict law, In gamma, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> rd,
-           double rcond, double dt, double check_tol, nb::dict ws, bool external, In u_lo, In u_hi) {
+           In tol, double rcond, double dt, double check_tol, nb::dict ws, bool external, In u_lo, In u_hi) {
     auto f = [&](const char* name) {
       F64 a = nb::cast<F64>(ws[name]);
       keep.push_back(ws[name]);
@@ -119,7 +119,7 @@ struct PyFilter {
     const int nu = static_cast<int>(nb::cast<F64>(ws["u"]).size());
     nq = nb::cast<size_t>(ws["nq"]);
     jrow.assign(6 * static_cast<size_t>(nu), 0.0);
-    core = std::make_unique<Filter>(m, nu, std::move(bl), to_law(law), to_vector(gamma), rdv, rcond, dt, check_tol, w,
+    core = std::make_unique<Filter>(m, nu, std::move(bl), to_law(law), to_vector(gamma), rdv, to_vector(tol), rcond, dt, check_tol, w,
                                   external, to_vector(u_lo), to_vector(u_hi));
   }
 
@@ -161,8 +161,8 @@ struct PyFilter {
 NB_MODULE(_core, m) {
   m.doc() = "The compiled core of safetyfilter (C++17, Eigen): the fused filter step.";
   nb::class_<PyFilter>(m, "Filter")
-      .def(nb::init<nb::list, nb::dict, In, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>, double, double,
-                    double, nb::dict, bool, In, In>())
+      .def(nb::init<nb::list, nb::dict, In, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>, In, double,
+                    double, double, nb::dict, bool, In, In>())
       .def("step", &PyFilter::step)
       .def("step_frame", &PyFilter::step_frame)
       .def_prop_ro("note", [](const PyFilter& f) { return f.core->note(); })

@@ -11,7 +11,6 @@
 namespace sfcore {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
-constexpr double kViolationTol = 1e-9;  // laws.base.VIOLATION_TOL
 
 // The per-row outputs, written into the filter's result block (views owned by Python).
 struct LawOut {
@@ -39,8 +38,9 @@ struct LawParams {
 
 class Law {
  public:
-  Law(const LawParams& p, std::vector<double> gamma, std::vector<int> rd)
-      : p_(p), gamma_(std::move(gamma)), rd2_(rd.size()), m_(static_cast<int>(gamma_.size())) {
+  // tol: each row's violation tolerance (Constraint.violation_tol): h above it is outside the set
+  Law(const LawParams& p, std::vector<double> gamma, std::vector<int> rd, std::vector<double> tol)
+      : p_(p), gamma_(std::move(gamma)), tol_(std::move(tol)), rd2_(rd.size()), m_(static_cast<int>(gamma_.size())) {
     for (int i = 0; i < m_; ++i) rd2_[i] = rd[i] == 2;
     for (int i = 0; i < m_; ++i) has_rd1_ = has_rd1_ || !rd2_[i];
     full_.assign(m_, 0.0);
@@ -118,9 +118,13 @@ class Law {
 
   double flag_violated(LawOut& out) {
     double h_max = -kInf;
-    for (int i = 0; i < m_; ++i) h_max = std::max(h_max, h_[i]);
-    out.any_violated = h_max > kViolationTol;
-    for (int i = 0; i < m_; ++i) out.violated[i] = out.any_violated && h_[i] > kViolationTol;
+    bool any = false;
+    for (int i = 0; i < m_; ++i) {
+      h_max = std::max(h_max, h_[i]);
+      out.violated[i] = h_[i] > tol_[i];
+      any = any || out.violated[i];
+    }
+    out.any_violated = any;
     return h_max;
   }
 
@@ -311,7 +315,7 @@ class Law {
   }
 
   LawParams p_;
-  std::vector<double> gamma_;
+  std::vector<double> gamma_, tol_;
   std::vector<char> rd2_;
   int m_;
   bool has_rd1_ = false;

@@ -65,9 +65,9 @@ class Filter {
  public:
   // external: the backend runs outside the core (a QP through its solver's API); u_lo/u_hi its input bounds
   Filter(int m, int nu, std::vector<Block> blocks, const LawParams& law, std::vector<double> gamma,
-         std::vector<int> rd, double rcond, double dt, double check_tol, const Workspace& ws, bool external,
-         std::vector<double> u_lo, std::vector<double> u_hi)
-      : m_(m), nu_(nu), blocks_(std::move(blocks)), law_(law, std::move(gamma), std::move(rd)),
+         std::vector<int> rd, std::vector<double> tol, double rcond, double dt, double check_tol, const Workspace& ws,
+         bool external, std::vector<double> u_lo, std::vector<double> u_hi)
+      : m_(m), nu_(nu), blocks_(std::move(blocks)), law_(law, std::move(gamma), std::move(rd), std::move(tol)),
         backend_(m, nu, rcond), dt_(dt), check_tol_(check_tol), ws_(ws), external_(external),
         u_lo_(std::move(u_lo)), u_hi_(std::move(u_hi)) {
     lawout_ = LawOut{ws.phi, ws.zhat, ws.z_law, ws.active, ws.binding, ws.violated, ws.bound};

@@ -206,7 +206,8 @@ def build(filt, check_tol: float):
     hi = np.full(nv, np.inf) if hi is None else np.broadcast_to(np.asarray(hi, float), (nv,)).copy()
     rcond = float(filt.backend.rcond) if not external else 1e-10
     core = _core.Filter(blocks, _law_params(filt.law, dt), np.ascontiguousarray(filt.constraints.gamma, float),
-                        np.ascontiguousarray(filt.constraints.relative_degree, np.int64), rcond,
+                        np.ascontiguousarray(filt.constraints.relative_degree, np.int64),
+                        np.ascontiguousarray(filt._kernel._tol, float), rcond,
                         0.0 if dt is None else float(dt), float(check_tol), ws, external, lo, hi)
     pred = filt._pred
     if pred is not None:  # the discrete law's exact prediction: the steps that need it are the numpy engine's
