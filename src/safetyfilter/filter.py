@@ -8,7 +8,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from ._validation import positive
+from ._validation import positive, strict_keywords
 from .backends.analytic import AnalyticBackend, _BoundAnalytic
 from .backends.base import Backend, BoundBackend
 from .backends.qp import _BoundQP
@@ -36,6 +36,7 @@ INACCURATE_TOL = 1e-6
 """A command that misses the law's bounds by more than this (and the backend's ``check_tol``) is ``inaccurate``."""
 
 
+@strict_keywords
 class FilterResult:
     """Everything one :meth:`SafetyFilter.step` decided.
 
@@ -220,6 +221,7 @@ for _i, _name in enumerate(ROW_FLAGS):
                                             f"``{_name}`` (m,) bool, see the class docstring"))
 
 
+@strict_keywords
 class SafetyFilter:
     """Supervises a nominal command and corrects it only when needed to stay in the admissible set.
 
@@ -450,6 +452,22 @@ class SafetyFilter:
     def input_bounds(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         """``(u_min, u_max)`` (nu,) the backend enforces, or ``(None, None)`` (e.g. the analytic backend)."""
         return self._solver.u_min, self._solver.u_max
+
+    def enforced_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The rows the last :meth:`step` enforced, as copies: ``(A, b, hdot)``.
+
+        The backend met ``A u + b <= zhat`` on these rows, and the law read ``(h, hdot, z_nom)`` with this
+        ``hdot``. They are the rows of the step (``FilterResult.hdot``, and ``A``, ``b`` of
+        ``ConstraintSet.evaluate_state``) except on the rows the discrete law's exact prediction models (see
+        :mod:`safetyfilter.prediction`): there they are the sampled rate and the linearized sampled pseudo input.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            ``A`` (m, nu), ``b`` (m,), ``hdot`` (m,).
+        """
+        hdot = self._rows.hdot if self._pred is None else self._pred.hdot
+        return self._A.copy(), self._b.copy(), hdot.copy()
 
     def new_result(self) -> FilterResult:
         """An empty result of this filter's size, to fill with ``step(state, u_nom, out=result)``.

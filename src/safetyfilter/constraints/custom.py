@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .._validation import positive, user_array
+from .._validation import positive, strict_keywords, user_array
 from ..errors import ConfigurationError
 from ..rotations import rotvec_to_matrix
 from ..systems.base import FrameKinematics
@@ -20,6 +20,7 @@ GRADIENT_ATOL = 1e-6
 ``xi`` the twist)."""
 
 
+@strict_keywords
 class FunctionConstraint(Constraint):
     """Rows ``h(p, R) <= 0`` from a callable returning a scalar or an (m,) array.
 
@@ -48,7 +49,10 @@ class FunctionConstraint(Constraint):
     a :class:`~safetyfilter.ConfigurationError` naming the row; in a :class:`~safetyfilter.SafetyFilter` a row
     that raises gives the step status ``fallback`` (see there), so a wrong gradient never gives an ``ok`` step.
 
-    Finite differences cost 12-14 calls of ``h`` per step: give the analytic terms on a fast loop.
+    Finite differences cost 12-14 calls of ``h`` per step: give the analytic terms on a fast loop. The
+    documentation's page "Your own constraint" (``docs/own-constraint.md``) works one example through: a
+    keep-in cylinder with its analytic gradient and curvature, checked against finite differences, in a
+    filter.
 
     The parameters are fixed at construction (see :class:`~safetyfilter.Constraint`).
 
@@ -60,8 +64,12 @@ class FunctionConstraint(Constraint):
         The braking each row may count on (< 0), scalar or (m,).
     size : int, optional
         The number of rows; default: found by calling ``function`` once at ``p = 0``, ``R = I``.
-    gradient, curvature : callable, optional
-        The analytic ``G`` and ``c`` (see above); default: finite differences.
+    gradient : callable, optional
+        ``gradient(p, R)``: the analytic ``G``, an (m, 6) array (one row: also (6,)), columns ``d/d`` of the
+        position (3) and of the world-frame rotation vector (3); default: central differences of ``h``.
+    curvature : callable, optional
+        ``curvature(p, R, v, w)``: the analytic ``c``, an (m,) array (one row: also a scalar), the second
+        derivative of ``F`` along the twist ``(v, w)``; default: a second difference.
     eps, curvature_eps : float
         The finite-difference steps (> 0) of ``G`` and of ``c``.
     name : str
@@ -219,6 +227,7 @@ def _frame(state) -> FrameKinematics:
     return CartesianSystem().kinematics(state)
 
 
+@strict_keywords
 def check_gradient(constraint: FunctionConstraint, state, *, rtol: float = GRADIENT_RTOL,
                    atol: float = GRADIENT_ATOL) -> dict:
     """Compare a :class:`~safetyfilter.FunctionConstraint`'s analytic gradient and curvature with central finite

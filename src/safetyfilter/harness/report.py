@@ -91,6 +91,27 @@ def environment() -> dict:
     }
 
 
+def measurement_header(**settings) -> list[str]:
+    """The lines a measurement prints above its figures (the benchmark scripts, ``bench``): what ran, on what.
+
+    Parameters
+    ----------
+    **settings
+        The measurement's own settings, one line each after the environment (e.g. ``runs="40 of paper-exp"``).
+
+    Returns
+    -------
+    list of str
+        ``date``, ``machine``, ``python`` and ``packages`` of :func:`environment`, the load at the start (where
+        the OS reports it: other processes contend for the cores), then ``settings``, as
+        ``key: value`` lines (:func:`header_lines`). A page that quotes figures quotes these lines with them,
+        so that each measurement names its own machine.
+    """
+    load = {"load": f"{os.getloadavg()[0]:.2f} (1-minute average of runnable processes, on {os.cpu_count()} cores) "
+                    "at the start"} if hasattr(os, "getloadavg") else {}
+    return header_lines({**environment(), **load, **settings})
+
+
 def header_lines(header: dict) -> list[str]:
     """``key: value`` lines; nested dicts become ``key: a=1, b=2``.
 
@@ -358,7 +379,7 @@ def _rich_tables(members, sections, head, title, schema) -> str:
         free = [c == "error" or (_is_text(rows, c) and max(len(row[i]) for row in cells) > 24)
                 for i, c in enumerate(cols)]
         # a value keeps its width (no number is folded); free text (an error) folds, headers wrap at words
-        titles = [" ".join(w for w in c.split("_") if w) or c for c in cols]
+        titles = [_title(c, schema) for c in cols]
         widths = [8 if free[i] else max([len(row[i]) for row in cells] + [len(w) for w in titles[i].split()])
                   for i in range(len(cols))]
         keys = len(shared) if shared else next((i for i, c in enumerate(cols) if not _is_text(rows, c)), 1)
@@ -380,10 +401,21 @@ def _rich_tables(members, sections, head, title, schema) -> str:
         described.update(cols)
         if legend:
             console.print("")
-            console.print("Columns (header words joined by _):")
+            console.print("Columns (header words joined by _; the unit in brackets):")
             for line in legend:
                 console.print(line, overflow="fold")
     return "\n".join(line.rstrip() for line in buf.getvalue().splitlines()) + "\n"
+
+
+def _title(column: str, schema: Mapping[str, Mapping[str, str]]) -> str:
+    """A terminal table's header of ``column``: its words (the key split at ``_``), then ``[unit]`` from the
+    schema unless the key already ends in or holds the unit (``overshoot_pos_mm``, ``step_us_median``)."""
+    words = " ".join(w for w in column.split("_") if w) or column
+    unit = (schema.get(column) or {}).get("unit", "")
+    spelled = unit.replace("/", "_").replace("^", "")
+    if unit and f"_{spelled}_" not in f"_{column}_":
+        words += f" [{unit}]"
+    return words
 
 
 def _csv_value(v):
