@@ -398,7 +398,11 @@ def test_any_solver_fault_gives_a_finite_command_within_the_bounds(monkeypatch, 
         if res.status not in (sf.Status.CORRECTED, sf.Status.RECOVERING):  # (recovering: corrected, from outside)
             assert res.detail
         else:  # only a shifted point can still meet every row (checked independently here)
-            assert fault in ("violating", "outside-bounds") and res.violation <= 1e-6
+            if fault not in ("violating", "outside-bounds"):
+                # outside the set the QP solves in two stages (strict priority): a stage whose solution is
+                # malformed is refused, the other stage's command kept, and the detail says which found none
+                assert res.status == sf.Status.RECOVERING and "found none" in res.detail, (res.status, res.detail)
+            assert res.violation <= 1e-6
             rows = rows_at(filt, state)
             held = res.active & (res.h <= 1e-9)  # recovering: the violated rows may miss (strict priority)
             checked = held if res.status == sf.Status.RECOVERING else res.active
