@@ -181,8 +181,8 @@ def test_the_manipulator_steps_the_same_on_both_engines():
 
 
 def test_unsupported_parts_are_named():
-    fc = sf.FunctionConstraint(lambda p, R: np.array([p[0] - 1.0]), gradient=lambda p, R: np.array([[1.0, 0, 0, 0, 0, 0]]),
-                               name="wall")
+    fc = sf.FunctionConstraint(lambda p, R: np.array([p[0] - 1.0]), gamma=-10.0,
+                               gradient=lambda p, R: np.array([[1.0, 0, 0, 0, 0, 0]]), name="wall")
     box = sf.CartesianBox([-1, -1, -1], [1, 1, 1], gamma=-10.0)
     with pytest.raises(sf.ConfigurationError, match="'wall' \\(FunctionConstraint\\)"):
         sf.SafetyFilter([box, fc], sf.DiscreteInvarianceLaw(dt=T), engine="compiled")
@@ -205,7 +205,7 @@ def test_a_compiled_step_with_out_allocates_nothing():
     cone = sf.OrientationCone([0, 1, 0], [0, 1, 0], np.deg2rad(9.0), gamma=-12.0)
     filt = sf.SafetyFilter([box, cone], sf.ChatteringReduction(dt=T))
     assert filt.engine == "compiled"
-    state = sf.CartesianState(position=[0.19, 0.0, 0.0], velocity=[0.5, 0, 0])
+    state = sf.CartesianState(position=[0.195, 0.0, 0.0], velocity=[0.5, 0, 0])
     u, out = np.zeros(6), filt.new_result()
     for _ in range(100):  # warm up (first-call caches)
         filt.step(state, u, out=out)
@@ -226,7 +226,7 @@ def test_a_compiled_step_with_out_allocates_nothing():
 def test_a_compiled_step_releases_the_gil():
     box = sf.CartesianBox([-0.2, -0.2, -0.2], [0.2, 0.2, 0.2], gamma=-18.0)
     filt = sf.SafetyFilter(box, sf.DiscreteInvarianceLaw(dt=T))
-    state = sf.CartesianState(position=[0.19, 0.0, 0.0], velocity=[0.5, 0, 0])
+    state = sf.CartesianState(position=[0.195, 0.0, 0.0], velocity=[0.5, 0, 0])
     filt.step(state, np.zeros(6))
     assert filt._core.released_gil  # the core checks, inside its step, that this thread does not hold the GIL
 
@@ -261,7 +261,7 @@ def test_copies_keep_the_engine_and_step_the_same(clone):
         filt = sf.SafetyFilter(box, sf.DiscreteInvarianceLaw(dt=T), engine=engine)
         twin = clone(filt)
         assert twin.engine == engine
-        state = sf.CartesianState(position=[0.19, 0.0, 0.0], velocity=[0.5, 0, 0])
+        state = sf.CartesianState(position=[0.195, 0.0, 0.0], velocity=[0.5, 0, 0])
         a, b = filt.step(state, np.zeros(6)), twin.step(state, np.zeros(6))
         np.testing.assert_array_equal(a.u, b.u)
         assert a.status == b.status == "corrected"

@@ -329,8 +329,8 @@ class Analytic {
     status = solve_correct(p.A, z_rec_.data(), held_.data(), law.z, bound_.data(), du_h_);
     for (int j = 0; j < nu_; ++j) u[j] += du_v_[j] + du_h_[j];
     const std::string note =
-        "strict priority: the held rows met, the violated rows corrected as far as they allow "
-        "(violation: the held rows')";
+        "strict priority: the violated rows' correction (14) first, then the held rows met from that "
+        "command (violation: the held rows')";
     detail_ = status == CORRECTED ? note : note + "; " + detail_;
     return status;
   }
