@@ -79,7 +79,8 @@ def kind_of(detail):
 
 
 def assert_same(a: sf.FilterResult, b: sf.FilterResult, backend: str, where: str) -> None:
-    assert a.status == b.status, f"{where}: status {a.status} (compiled) != {b.status} (numpy); {a.detail!r} / {b.detail!r}"
+    assert a.status == b.status, (f"{where}: status {a.status} (compiled) != {b.status} (numpy); "
+                                  f"{a.detail!r} / {b.detail!r}")
     assert kind_of(a.detail) == kind_of(b.detail), f"{where}: detail {a.detail!r} != {b.detail!r}"
     scale = 1.0 + float(np.abs(b.u).max())
     tol = 1e-12 if backend == "analytic" else 1e-6
