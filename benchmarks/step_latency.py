@@ -39,8 +39,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout without installing
-
 import safetyfilter as sf
 from safetyfilter.backends.solvers import SOLVERS, installed_solvers
 from safetyfilter.harness.report import measurement_header

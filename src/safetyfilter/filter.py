@@ -15,12 +15,14 @@ from .backends.qp import _BoundQP
 from .braking import check_constant_rows, out_of_reach_detail
 from .constraints.base import Constraint
 from .constraints.set import ConstraintSet
+from .engine import build as _build_core
+from .engine import resolve as _resolve_engine
 from .errors import ConfigurationError, StateError
 from .fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS
 from .laws import DiscreteInvarianceLaw, Law
 from .prediction import NEWTON_SOLVES, PREDICTION_TOL, PredictedRowError, Prediction, prediction_constraints
 from .problem import LawResult, Problem, Status
-from .systems.cartesian import CartesianSystem
+from .systems.cartesian import CartesianState, CartesianSystem, _unit_quaternion
 
 _DT_RTOL = 1e-9
 _F64 = np.dtype(np.float64)
@@ -312,7 +314,7 @@ class SafetyFilter:
 
     def __init__(self, constraints: ConstraintSet | Iterable[Constraint] | Constraint, law: Law | None = None,
                  backend: Backend | None = None, system=None, *, dt: float | None = None,
-                 check_braking: bool = True):
+                 check_braking: bool = True, engine: str = "auto"):
         if not isinstance(constraints, ConstraintSet):
             constraints = ConstraintSet(constraints)
         backend = AnalyticBackend() if backend is None else backend
@@ -400,20 +402,25 @@ class SafetyFilter:
         # the backend's own tolerance where it has one (QPBackend's check_tol), else the statuses' 1e-6
         tol = getattr(solver, "tol", None) if self._trusted else None  # (a user backend's attribute may be anything)
         self._check_tol = max(INACCURATE_TOL, float(tol)) if isinstance(tol, float | int) else INACCURATE_TOL
+        self._requested_engine = engine
+        self.engine = _resolve_engine(engine, constraints, law, backend, system)
+        """The engine that runs :meth:`step`: ``"compiled"`` or ``"numpy"`` (see :mod:`safetyfilter.engine`)."""
+        self._core = _build_core(self, self._check_tol) if self.engine == "compiled" else None
+        self._frame_step = type(system) is not CartesianSystem
 
     def __getstate__(self) -> dict:
         # Only the configuration: the per-step buffers are views into one another (rows, law and backend
         # outputs, the system's kinematics), which a pickle or a deep copy would turn into independent arrays
         # that the evaluation no longer writes. The copy is built anew from the copied parts (__setstate__).
         state = {"constraints": self.constraints, "law": self.law, "backend": self.backend, "system": self.system,
-                 "check_braking": self.check_braking}
+                 "check_braking": self.check_braking, "engine": self._requested_engine}
         if self._pred is not None:  # the prediction linearizes at the last command: the copy starts from it too
             state["last_u"] = self._u.copy()
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__init__(state["constraints"], state["law"], state["backend"], state["system"],
-                      check_braking=state.get("check_braking", True))
+                      check_braking=state.get("check_braking", True), engine=state.get("engine", "auto"))
         last = state.get("last_u")
         if last is not None and self._pred is not None:
             self._u[...] = last
@@ -495,6 +502,12 @@ class SafetyFilter:
         """
         if out is not None and out is not self._checked_out:
             self._check_out(out)
+        if self._core is not None:
+            return self._step_compiled(state, u_nom, out)
+        return self._step_numpy(state, u_nom, out)
+
+    def _step_numpy(self, state, u_nom, out: FilterResult | None) -> FilterResult:
+        """:meth:`step` on the numpy engine."""
         if type(u_nom) is np.ndarray and u_nom.dtype is _F64 and u_nom.shape == self._u_shape:  # else: checked
             self._u_nom[...] = u_nom  # the fast path: no conversion
         else:
@@ -552,6 +565,11 @@ class SafetyFilter:
             self._refuse_nonfinite(rows)
         if failed is not None:
             return self._rows_failed(state, failed, out)
+        return self._solve_and_check(state, rows, law, out, predicted)
+
+    def _solve_and_check(self, state, rows, law, out: FilterResult | None, predicted: bool = False) -> FilterResult:
+        """The backend on this step's rows and law (``predicted``: with the exact prediction's model, iterated),
+        then the filter's own checks of its command (both engines)."""
         solver, u = self._solver, self._u
         t0 = _clock()
         try:
@@ -609,6 +627,80 @@ class SafetyFilter:
         out.status, out.solve_time, out._detail, out.violation, out._pending = (status, (t1 - t0) * 1e-9, detail,
                                                                                 violation, pending)
         return out
+
+    def _step_compiled(self, state, u_nom, out: FilterResult | None) -> FilterResult:
+        """:meth:`step` on the compiled core: the same rules, fused in C++; the details are composed here, from
+        what the core wrote into this filter's workspace, only on the steps that have one."""
+        if not (type(u_nom) is np.ndarray and u_nom.dtype is _F64 and u_nom.shape == self._u_shape):
+            self._set_u_nom(u_nom)  # validates (the errors of the numpy engine), then the core reads the copy
+            u_nom = self._u_nom
+        core = self._core
+        if self._frame_step:  # a manipulator: its kinematics (Pinocchio) here, the rest in the core
+            if self._validate is not None:
+                self._validate(state)
+            kin = self._kinematics(state)
+            code = core.step_frame(kin.position, kin.rotation, kin.twist, kin.jacobian, kin.drift, kin.q, kin.qd, u_nom)
+        else:
+            if type(state) is not CartesianState:
+                _unit_quaternion(state)  # the numpy engine's TypeError
+            code = core.step(state.position, state.quaternion, state.twist, u_nom)
+        if code < 0:
+            self._compiled_refusal(state, code if code == -2 else core.note)
+        if code == _NEEDS_BACKEND:  # a QP step: the rows and the law from the core, the solve through the solver's API
+            law = self._kernel.out
+            law.any_violated, law.any_binding, law._bound_ready, law._filler = (core.any_violated, core.any_binding,
+                                                                                False, core.fill_bound)
+            return self._solve_and_check(state, self._rows, law, out)
+        if code == _NEEDS_NUMPY:  # the discrete law's exact prediction: the numpy engine's step
+            self._kernel.adopt(self._kernel.out)  # the core wrote its arrays: the kernel writes all of them anew
+            return self._step_numpy(state, u_nom, out)
+        status, violation, pending, detail = _STATUS_OF[code], core.violation, None, None
+        if code > 1:  # neither ok nor corrected: the detail the numpy engine gives
+            status, detail, violation, pending = self._compiled_detail(state, status, core)
+        if out is None:
+            return FilterResult._wrap(self._buf.copy(), self._sl, status, core.solve_time, detail, violation, pending)
+        self._out_bytes[:] = self._bytes
+        out.status, out.solve_time, out._detail, out.violation, out._pending = (status, core.solve_time, detail,
+                                                                                violation, pending)
+        return out
+
+    def _compiled_refusal(self, state, note: int) -> None:
+        """A state the compiled core refused: raise the numpy engine's error for it."""
+        if note == _NOTE_NONUNIT:
+            _unit_quaternion(state)
+        if note == _NOTE_SHAPE:
+            raise StateError("the state's arrays do not have the system's shapes (position (3,), quaternion (4,), "
+                             "twist (6,); q (nq,), v (nv,)): they were replaced in place")
+        self._kernel.out.any_violated = False
+        self._refuse_nonfinite(self._rows)
+        raise StateError("the state gives NaN or inf on some row (the compiled core's check)")  # not reached
+
+    def _compiled_detail(self, state, status: Status, core) -> tuple:
+        """Status, detail, violation and pending text of a compiled step that is not plainly ok/corrected."""
+        law = self._kernel.out
+        law.any_violated, law.any_binding = core.any_violated, core.any_binding
+        law._bound_ready = False
+        law._filler = core.fill_bound  # the core's bound, for helpers that read it
+        backend_detail = core.backend_detail or None
+        note = core.note
+        violation = core.violation
+        if note == _NOTE_FALLBACK:
+            claimed = _STATUS_OF[core.status_claimed]
+            why = (f"the backend returned a command with NaN or inf (status {claimed.value}; largest |u_nom| "
+                   f"{float(np.abs(self._u_nom).max()):.3g})")
+            status, detail, violation = self._measure(_FALLBACK, self._last_resort(state, why), None)
+        elif note == _NOTE_INACCURATE:
+            claimed = _STATUS_OF[core.status_claimed]
+            names = self._rows_missed(False)
+            detail = self._join(backend_detail, f"the command misses the law's bounds by up to {core.measured:.3g} "
+                                                f"(rows {names}; the backend said {claimed.value}): largest |u_nom| "
+                                                f"{float(np.abs(self._u_nom).max()):.3g}")
+        else:
+            detail = backend_detail
+        if status is _RECOVERING and self._solver.u_min is None and self._solver.u_max is None:
+            return status, None, violation, (self.constraints.labels, law.violated.tobytes(),
+                                              max(self._rows.h.tolist()), detail)
+        return status, self._detail(status, detail), violation, None
 
     def _evaluate_rest(self, kin, failed_con, exc) -> list:
         """After ``failed_con`` raised ``exc``: evaluate the constraints after it (each may fail too); returns the
@@ -890,6 +982,12 @@ class SafetyFilter:
                 v = float(zu[held].max()) if held.any() else 0.0
         return v if v > 0.0 else 0.0
 
+
+_STATUS_OF = (_OK, _CORRECTED, Status.OVERCONSTRAINED, _RELAXED, _INACCURATE, _FALLBACK, _RECOVERING)
+"""Status by the compiled core's code (``sfcore::Status``)."""
+_NEEDS_BACKEND, _NEEDS_NUMPY = 7, 8
+"""The compiled core's code for a step it hands to the backend in Python (a QP that binds)."""
+_NOTE_NONUNIT, _NOTE_NONFINITE, _NOTE_INACCURATE, _NOTE_FALLBACK, _NOTE_SHAPE = 1, 2, 3, 4, -2
 
 _TRUSTED = (_BoundAnalytic, _BoundQP)
 """Bound backends of this library: their ``ok`` means ``u = u_nom`` (finite: the filter checked ``z_nom``)."""

@@ -1,0 +1,188 @@
+// The Python bindings of the compiled core: conversions only (the logic is in the headers).
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include <memory>
+
+#include "step.hpp"
+
+namespace nb = nanobind;
+using namespace sfcore;
+
+using F64 = nb::ndarray<double, nb::device::cpu>;
+using ConstF64 = nb::ndarray<const double, nb::ndim<1>, nb::device::cpu>;
+using In = nb::ndarray<const double, nb::c_contig, nb::device::cpu>;  // a parameter array (read-only is fine)
+using Bool = nb::ndarray<bool, nb::device::cpu>;
+using Mat2 = nb::ndarray<const double, nb::ndim<2>, nb::device::cpu>;
+
+namespace {
+
+std::vector<double> to_vector(const In& a) {
+  const double* d = a.data();
+  return std::vector<double>(d, d + a.size());
+}
+
+void copy3(double out[3], const In& a) {
+  for (int i = 0; i < 3; ++i) out[i] = a.data()[i];
+}
+
+Block to_block(const nb::tuple& spec) {
+  const std::string kind = nb::cast<std::string>(spec[0]);
+  if (kind == "linear") {
+    LinearRows rows;
+    rows.S = to_vector(nb::cast<In>(spec[1]));
+    rows.d = to_vector(nb::cast<In>(spec[2]));
+    return rows;
+  }
+  if (kind == "sphere") {
+    SphereRows rows;
+    rows.C = to_vector(nb::cast<In>(spec[1]));
+    rows.r = to_vector(nb::cast<In>(spec[2]));
+    rows.sign = nb::cast<double>(spec[3]);
+    rows.zone = to_vector(nb::cast<In>(spec[4]));
+    return rows;
+  }
+  if (kind == "cone") {
+    ConeRows rows;
+    copy3(rows.axis, nb::cast<In>(spec[1]));
+    copy3(rows.ref, nb::cast<In>(spec[2]));
+    copy3(rows.across, nb::cast<In>(spec[3]));
+    rows.max_angle = nb::cast<double>(spec[4]);
+    rows.zone = nb::cast<double>(spec[5]);
+    rows.far = nb::cast<bool>(spec[6]);
+    return rows;
+  }
+  if (kind == "joint") {
+    JointRows rows;
+    auto ints = [](nb::handle h) { auto a = nb::cast<nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>>(h);
+                                   return std::vector<int>(a.data(), a.data() + a.size()); };
+    rows.gather = ints(spec[1]);
+    rows.col = ints(spec[2]);
+    rows.sign = to_vector(nb::cast<In>(spec[3]));
+    rows.offset = to_vector(nb::cast<In>(spec[4]));
+    rows.velocity = nb::cast<bool>(spec[5]);
+    return rows;
+  }
+  throw nb::value_error(("unknown row block kind: " + kind).c_str());
+}
+
+LawParams to_law(const nb::dict& d) {
+  LawParams p;
+  const std::string kind = nb::cast<std::string>(d["kind"]);
+  if (kind == "conventional") p.kind = LawKind::Conventional;
+  else if (kind == "reduced") p.kind = LawKind::Reduced;
+  else if (kind == "reduced-paper") p.kind = LawKind::ReducedPaper;
+  else if (kind == "discrete") p.kind = LawKind::Discrete;
+  else if (kind == "cbf") p.kind = LawKind::CBF;
+  else throw nb::value_error(("unknown law kind: " + kind).c_str());
+  p.dt = nb::cast<double>(d["dt"]);
+  p.recovery = nb::cast<bool>(d["recovery"]);
+  p.n = nb::cast<int>(d["n"]);
+  p.g = nb::cast<double>(d["g"]);
+  p.gamma_min = nb::cast<double>(d["gamma_min"]);
+  p.k0 = nb::cast<double>(d["k0"]);
+  p.k1 = nb::cast<double>(d["k1"]);
+  p.alpha = nb::cast<double>(d["alpha"]);
+  p.p1 = nb::cast<double>(d["p1"]);
+  return p;
+}
+
+// The compiled filter with the arrays it writes kept alive.
+struct PyFilter {
+  std::vector<nb::object> keep;
+  std::unique_ptr<Filter> core;
+  std::vector<double> jrow;  // the Jacobian, row-major
+  size_t nq = 0;
+  bool released_gil = false;  // the last step ran without the GIL (checked inside it)
+
+  PyFilter(nb::list blocks, nb::dict law, In gamma, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> rd,
+           In tol, double rcond, double dt, double check_tol, nb::dict ws, bool external, In u_lo, In u_hi) {
+    auto f = [&](const char* name) {
+      F64 a = nb::cast<F64>(ws[name]);
+      keep.push_back(ws[name]);
+      return a.data();
+    };
+    auto flags = [&](const char* name) {
+      Bool a = nb::cast<Bool>(ws[name]);
+      keep.push_back(ws[name]);
+      return reinterpret_cast<unsigned char*>(a.data());
+    };
+    Workspace w{f("u_nom"), f("u"), f("h"), f("hdot"), f("phi"), f("z_nom"), f("zhat"), f("z_law"), f("slack"),
+                flags("active"), flags("binding"), flags("violated"), f("A"), f("b"), f("bound"), f("G"), f("c"),
+                nb::cast<int>(ws["task_rows"]), nb::cast<bool>(ws["identity_jacobian"])};
+    std::vector<Block> bl;
+    for (nb::handle spec : blocks) bl.push_back(to_block(nb::cast<nb::tuple>(spec)));
+    std::vector<int> rdv(rd.data(), rd.data() + rd.size());
+    const int m = static_cast<int>(gamma.size());
+    const int nu = static_cast<int>(nb::cast<F64>(ws["u"]).size());
+    nq = nb::cast<size_t>(ws["nq"]);
+    jrow.assign(6 * static_cast<size_t>(nu), 0.0);
+    core = std::make_unique<Filter>(m, nu, std::move(bl), to_law(law), to_vector(gamma), rdv, to_vector(tol), rcond, dt, check_tol, w,
+                                  external, to_vector(u_lo), to_vector(u_hi));
+  }
+
+  // -2: an argument of the wrong size (the Python side names it)
+  int step(ConstF64 p, ConstF64 q, ConstF64 twist, ConstF64 u_nom) {
+    if (p.size() != 3 || q.size() != 4 || twist.size() != 6 || u_nom.size() != size_t(core->input_dim())) return -2;
+    if (p.stride(0) != 1 || q.stride(0) != 1 || twist.stride(0) != 1) return -2;
+    nb::gil_scoped_release release;
+    released_gil = PyGILState_Check() == 0;
+    return core->step(p.data(), q.data(), twist.data(), u_nom.data(), u_nom.stride(0));
+  }
+
+  // the Jacobian and rotation in any layout (Pinocchio's are column-major): copied row-major
+  int step_frame(ConstF64 p, Mat2 R, ConstF64 twist, Mat2 J, ConstF64 drift, ConstF64 qpos, ConstF64 qvel,
+                 ConstF64 u_nom) {
+    const size_t nu = core->input_dim();
+    if (p.size() != 3 || R.shape(0) != 3 || R.shape(1) != 3 || twist.size() != 6 || J.shape(0) != 6 ||
+        J.shape(1) != nu || drift.size() != 6 || qpos.size() != nq || qvel.size() != nu || u_nom.size() != nu)
+      return -2;
+    if (p.stride(0) != 1 || twist.stride(0) != 1 || drift.stride(0) != 1 || qpos.stride(0) != 1 ||
+        qvel.stride(0) != 1)
+      return -2;
+    auto r = R.view();
+    auto jac = J.view();
+    nb::gil_scoped_release release;
+    released_gil = PyGILState_Check() == 0;
+    double Rm[9];
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) Rm[3 * i + j] = r(i, j);
+    for (int i = 0; i < 6; ++i)
+      for (size_t j = 0; j < nu; ++j) jrow[i * nu + j] = jac(i, j);
+    return core->step_frame(p.data(), Rm, twist.data(), jrow.data(), drift.data(), qpos.data(), qvel.data(),
+                            u_nom.data(), u_nom.stride(0));
+  }
+};
+
+}  // namespace
+
+NB_MODULE(_core, m) {
+  m.doc() = "The compiled core of safetyfilter (C++17, Eigen): the fused filter step.";
+  nb::class_<PyFilter>(m, "Filter")
+      .def(nb::init<nb::list, nb::dict, In, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>, In, double,
+                    double, double, nb::dict, bool, In, In>())
+      .def("step", &PyFilter::step)
+      .def("step_frame", &PyFilter::step_frame)
+      .def_prop_ro("note", [](const PyFilter& f) { return f.core->note(); })
+      .def_prop_ro("violation", [](const PyFilter& f) { return f.core->violation(); })
+      .def_prop_ro("measured", [](const PyFilter& f) { return f.core->measured(); })
+      .def_prop_ro("solve_time", [](const PyFilter& f) { return f.core->solve_time(); })
+      .def_prop_ro("any_violated", [](const PyFilter& f) { return f.core->any_violated(); })
+      .def_prop_ro("any_binding", [](const PyFilter& f) { return f.core->any_binding(); })
+      .def_prop_ro("backend_detail", [](const PyFilter& f) { return f.core->backend_detail(); })
+      .def_prop_ro("status_claimed", [](const PyFilter& f) { return f.core->status_before_fallback(); })
+      .def_ro("released_gil", &PyFilter::released_gil)
+      .def("set_prediction_window",
+           [](PyFilter& f, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> rows, In a, double T,
+              double factor) {
+             PredictionWindow w;
+             w.rows.assign(rows.data(), rows.data() + rows.size());
+             w.a = to_vector(a);
+             w.T = T;
+             w.factor = factor;
+             f.core->set_window(std::move(w));
+           })
+      .def("fill_bound", [](PyFilter& f) { f.core->fill_bound(); });
+}
