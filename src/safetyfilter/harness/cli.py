@@ -73,9 +73,11 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("list", help="scenarios, laws, backends and the solvers installed here")
     run = sub.add_parser("run", help="run one scenario with one law and backend; print its metrics")
     run.add_argument("scenario", help="a registered scenario (paper-sim, paper-exp, corner, ...)")
-    run.add_argument("--law", default="reduced",
-                     help=f"{', '.join(LAW_NAMES)} (default: reduced)")
-    run.add_argument("--backend", default="analytic", help="analytic, qp:<solver>, ... (default: analytic)")
+    run.add_argument("--law", default="discrete",
+                     help=f"{', '.join(LAW_NAMES)} (default: discrete, the library's recommended law)")
+    run.add_argument("--backend", default=None,
+                     help="analytic, qp:<solver>, ... (default: qp:daqp on a scenario with input bounds, such as "
+                          "panda-box's joint acceleration limits, which only a QP backend enforces; else analytic)")
     run.add_argument("--plot", metavar="FILE", help="save the run's figure (the seed's Figs. 4-9) to FILE")
     run.add_argument("--format", default="table", help="table or json (default: table)")
     run.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
@@ -173,9 +175,11 @@ def _run(args) -> int:
             options[key] = value
     options.update(_perturbations(args))
     try:
-        sf.scenarios.get(args.scenario, **options)  # validate the options before the run
+        scenario = sf.scenarios.get(args.scenario, **options)  # validate the options before the run
     except (ValueError, ImportError) as exc:
         return _fail(str(exc))
+    if args.backend is None:  # input bounds are enforced by a QP backend only (the analytic one's command is clipped)
+        args.backend = "qp:daqp" if scenario.input_bounds is not None else "analytic"
     try:
         sf.backend(args.backend)  # validate the name before the run
     except (ValueError, TypeError, ImportError) as exc:
