@@ -266,3 +266,19 @@ def test_copies_keep_the_engine_and_step_the_same(clone):
         a, b = filt.step(state, np.zeros(6)), twin.step(state, np.zeros(6))
         np.testing.assert_array_equal(a.u, b.u)
         assert a.status == b.status == "corrected"
+
+
+def test_the_enforced_rows_are_the_same_on_both_engines():
+    """With the discrete law's exact prediction (a cone): the rows each step enforced, on every step of an
+    episode (the steps the core completes and those it hands to the numpy engine)."""
+    normals = [[1.0, 0.2, 0.0], [-0.3, 1.0, 0.1]]
+    compiled, reference = pair(("box", "cone"), "discrete", "analytic", normals)
+    assert compiled._pred is not None
+    state = sf.CartesianState(position=[0.15, 0.0, 0.0], velocity=[0.6, 0.0, 0.0], angular_velocity=[0.0, 0.0, 3.0])
+    for k in range(300):
+        push = np.array([5.0, 0, 0, 0, 0, 10.0]) if k < 150 else np.array([-5.0, 0, 0, 0, 0, -10.0])
+        a, b = compiled.step(state, push), reference.step(state, push)
+        assert_same(a, b, "analytic", f"step {k}")
+        for x, y in zip(compiled.enforced_rows(), reference.enforced_rows(), strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12, err_msg=f"step {k}")
+        reference.system.step(state, b.u, out=state)

@@ -654,6 +654,8 @@ class SafetyFilter:
         if code == _NEEDS_NUMPY:  # the discrete law's exact prediction: the numpy engine's step
             self._kernel.adopt(self._kernel.out)  # the core wrote its arrays: the kernel writes all of them anew
             return self._step_numpy(state, u_nom, out)
+        if self._pred is not None:  # a step the core completed predicts nothing: the enforced rows are the rows
+            self._pred.plain(self._rows)
         status, violation, pending, detail = _STATUS_OF[code], core.violation, None, None
         if code > 1:  # neither ok nor corrected: the detail the numpy engine gives
             status, detail, violation, pending = self._compiled_detail(state, status, core)
