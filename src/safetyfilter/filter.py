@@ -650,6 +650,8 @@ class SafetyFilter:
             law = self._kernel.out
             law.any_violated, law.any_binding, law._bound_ready, law._filler = (core.any_violated, core.any_binding,
                                                                                 False, core.fill_bound)
+            if self._pred is not None:  # (u_nom outside the bounds, nothing near a predicted row: the rows as they are)
+                self._pred.plain(self._rows)
             return self._solve_and_check(state, self._rows, law, out)
         if code == _NEEDS_NUMPY:  # the discrete law's exact prediction: the numpy engine's step
             self._kernel.adopt(self._kernel.out)  # the core wrote its arrays: the kernel writes all of them anew
