@@ -184,5 +184,21 @@ NB_MODULE(_core, m) {
              w.factor = factor;
              f.core->set_window(std::move(w));
            })
+      .def("set_prediction",
+           [](PyFilter& f, double T, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> rows,
+              nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> blocks,
+              nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> starts, F64 A_e, F64 b_e, F64 hdot_e) {
+             auto ints = [](const nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>& a) {
+               return std::vector<int>(a.data(), a.data() + a.size());
+             };
+             f.keep.push_back(nb::cast(A_e));
+             f.keep.push_back(nb::cast(b_e));
+             f.keep.push_back(nb::cast(hdot_e));
+             f.core->set_prediction(T, ints(rows), ints(blocks), ints(starts), A_e.data(), b_e.data(), hdot_e.data());
+           })
+      .def_prop_ro("predicts", [](const PyFilter& f) { return f.core->predicts(); })
+      .def_prop_ro("prediction_failed", [](const PyFilter& f) { return f.core->prediction_failed(); })
+      .def_prop_ro("prediction_miss", [](const PyFilter& f) { return f.core->prediction_miss(); })
+      .def("prediction_missed", [](const PyFilter& f) { return f.core->prediction_missed(); })
       .def("fill_bound", [](PyFilter& f) { f.core->fill_bound(); });
 }

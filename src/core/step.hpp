@@ -10,8 +10,11 @@
 #include <variant>
 #include <vector>
 
+#include <memory>
+
 #include "analytic.hpp"
 #include "laws.hpp"
+#include "prediction.hpp"
 #include "rows.hpp"
 
 namespace sfcore {
@@ -71,6 +74,8 @@ class Filter {
         backend_(m, nu, rcond), dt_(dt), check_tol_(check_tol), ws_(ws), external_(external),
         u_lo_(std::move(u_lo)), u_hi_(std::move(u_hi)) {
     lawout_ = LawOut{ws.phi, ws.zhat, ws.z_law, ws.active, ws.binding, ws.violated, ws.bound};
+    A_e_ = ws.A; b_e_ = ws.b; hdot_e_ = ws.hdot;
+    pred_missed_.assign(m, 0);
     int start = 0;
     for (auto& blk : blocks_) {
       const int k = std::visit([](auto& b) { return b.size(); }, blk);
@@ -105,7 +110,7 @@ class Filter {
       for (int k = 0; k < 6; ++k) s += g[k] * drift[k];
       ws_.b[i] = s + ws_.c[i];
     }
-    return finish_step();
+    return finish_step(frame);
   }
 
   // Returns the status (sfcore::Status); note() says what Python must add (or raise).
@@ -118,7 +123,7 @@ class Filter {
     Frame frame;
     frame.p = p; frame.q = q; frame.twist = twist;
     evaluate_rows(frame);
-    return finish_step();
+    return finish_step(frame);
   }
 
  private:
@@ -128,23 +133,35 @@ class Filter {
   }
 
   // z_nom, the law, the backend and the filter's checks (SafetyFilter.step after the rows)
-  int finish_step() {
-    for (int i = 0; i < m_; ++i) {
-      double z = 0.0;
-      const double* a = ws_.A + static_cast<std::ptrdiff_t>(i) * nu_;
-      for (int j = 0; j < nu_; ++j) z += a[j] * ws_.u_nom[j];
-      ws_.z_nom[i] = z + ws_.b[i];
+  int finish_step(const Frame& frame) {
+    pred_failed_ = false;
+    nominal_z(ws_.A, ws_.b);
+    bool predicted = false;
+    if (!window_.rows.empty()) {  // the discrete law's exact prediction (SafetyFilter.step, prediction.py)
+      predicted = window_.near(ws_.h, ws_.hdot, ws_.z_nom, ws_.b);
+      if (!predicted) {
+        law_.evaluate(ws_.h, ws_.hdot, ws_.z_nom, lawout_);
+        predicted = any_active();
+      }
+      if (predicted && (!pred_ || frame.q == nullptr || external_)) return NEEDS_NUMPY;  // a manipulator, a QP
+      if (predicted) {
+        pred_->start(blocks_, frame.p, frame.q, frame.twist, ws_.A, ws_.b, ws_.h, ws_.hdot,
+                     finite_command() ? ws_.u : ws_.u_nom);
+        nominal_z(A_e_, b_e_);
+        law_.evaluate(ws_.h, hdot_e_, ws_.z_nom, lawout_);
+      } else if (pred_) {
+        pred_->plain(ws_.A, ws_.b, ws_.hdot);
+      }
+    } else {
+      law_.evaluate(ws_.h, ws_.hdot, ws_.z_nom, lawout_);
     }
-    law_.evaluate(ws_.h, ws_.hdot, ws_.z_nom, lawout_);
     for (int i = 0; i < m_; ++i)
       if (!std::isfinite(ws_.z_nom[i]) || !std::isfinite(lawout_.phi[i])) return fail(NOTE_NONFINITE);
-    if (!window_.rows.empty() && (lawout_.any_binding || any_active() ||
-                                   window_.near(ws_.h, ws_.hdot, ws_.z_nom, ws_.b)))
-      return NEEDS_NUMPY;
     if (external_) return external_step();
-    const Problem problem{ws_.A, ws_.b, ws_.z_nom, ws_.u_nom, &lawout_, &law_};
+    const Problem problem{A_e_, b_e_, ws_.z_nom, ws_.u_nom, &lawout_, &law_};
     const auto t0 = std::chrono::steady_clock::now();
     int status = backend_.solve(problem, ws_.u);
+    if (predicted && status != FALLBACK) status = newton(status, problem);
     const auto t1 = std::chrono::steady_clock::now();
     solve_time_ = std::chrono::duration<double>(t1 - t0).count();
     violation_ = backend_.violation;
@@ -156,13 +173,65 @@ class Filter {
     } else {
       status = measure(status);
     }
+    if (pred_failed_ && (status == OK || status == CORRECTED || status == RECOVERING)) {
+      if (status != INACCURATE) fallback_status_ = status;
+      status = INACCURATE;  // the detail names the rows (Python: prediction_missed)
+    }
     if (lawout_.any_violated && (status == OK || status == CORRECTED)) status = RECOVERING;
     status_ = status;
     return status;
   }
 
+  void nominal_z(const double* A, const double* b) {
+    for (int i = 0; i < m_; ++i) {
+      double z = 0.0;
+      const double* a = A + static_cast<std::ptrdiff_t>(i) * nu_;
+      for (int j = 0; j < nu_; ++j) z += a[j] * ws_.u_nom[j];
+      ws_.z_nom[i] = z + b[i];
+    }
+  }
+
+  // the prediction's iteration (SafetyFilter._newton): while the true h two steps ahead exceeds the model the
+  // backend met by more than PREDICTION_TOL, install the model at the command and solve again (3 solves in all)
+  int newton(int status, const Problem& problem) {
+    constexpr double tol = 1e-13;  // prediction.PREDICTION_TOL
+    constexpr int solves_max = 3;  // prediction.NEWTON_SOLVES
+    double miss = 0.0;
+    for (int solves = 1; solves <= solves_max; ++solves) {
+      if (!finite_command()) return status;
+      pred_->evaluate_at(blocks_, ws_.u);
+      miss = pred_->residual(tol, pred_missed_.data());
+      if (!(miss > tol)) return status;
+      if (solves == solves_max) break;
+      pred_->install();
+      nominal_z(A_e_, b_e_);
+      law_.evaluate(ws_.h, hdot_e_, ws_.z_nom, lawout_);
+      status = backend_.solve(problem, ws_.u);
+      if (status == FALLBACK) return status;
+    }
+    pred_failed_ = true;
+    pred_miss_ = miss;
+    return status;
+  }
+
  public:
   void set_window(PredictionWindow w) { window_ = std::move(w); }
+  // the exact prediction on the Cartesian system: its rows, blocks and the enforced arrays it writes
+  void set_prediction(double T, std::vector<int> rows, std::vector<int> blocks, std::vector<int> starts, double* A_e,
+                      double* b_e, double* hdot_e) {
+    A_e_ = A_e; b_e_ = b_e; hdot_e_ = hdot_e;
+    pred_ = std::make_unique<CartesianPrediction<Block>>(m_, nu_, T, std::move(rows), std::move(blocks),
+                                                         std::move(starts), A_e, b_e, hdot_e);
+  }
+  bool predicts() const { return static_cast<bool>(pred_); }
+  bool prediction_failed() const { return pred_failed_; }
+  double prediction_miss() const { return pred_miss_; }
+  std::vector<int> prediction_missed() const {
+    std::vector<int> out;
+    for (int i = 0; i < m_; ++i)
+      if (pred_missed_[i]) out.push_back(i);
+    return out;
+  }
   int note() const { return note_; }
   double violation() const { return violation_; }
   double measured() const { return measured_; }
@@ -229,9 +298,9 @@ class Filter {
     for (int i = 0; i < m_; ++i) {
       if (!ws_.active[i] || ws_.violated[i]) continue;
       double z = 0.0;
-      const double* a = ws_.A + static_cast<std::ptrdiff_t>(i) * nu_;
+      const double* a = A_e_ + static_cast<std::ptrdiff_t>(i) * nu_;
       for (int j = 0; j < nu_; ++j) z += a[j] * ws_.u[j];
-      z = z + ws_.b[i] - ws_.zhat[i];
+      z = z + b_e_[i] - ws_.zhat[i];
       v = any ? std::max(v, z) : z;
       any = true;
     }
@@ -262,6 +331,11 @@ class Filter {
   std::vector<double> u_lo_, u_hi_;
   LawOut lawout_{};
   PredictionWindow window_;
+  std::unique_ptr<CartesianPrediction<Block>> pred_;
+  double *A_e_ = nullptr, *b_e_ = nullptr, *hdot_e_ = nullptr;  // the rows the backend enforces
+  std::vector<unsigned char> pred_missed_;
+  bool pred_failed_ = false;
+  double pred_miss_ = 0.0;
   int note_ = NOTE_NONE, status_ = OK, fallback_status_ = OK;
   double violation_ = 0.0, measured_ = 0.0, solve_time_ = 0.0;
 };

@@ -30,7 +30,7 @@ from .constraints.orientation import OrientationCone
 from .errors import ConfigurationError
 from .laws import ChatteringReduction, DiscreteInvarianceLaw, InvarianceLaw
 from .laws.cbf import DiscreteCBF, ExponentialCBF
-from .prediction import WINDOW
+from .prediction import WINDOW, prediction_constraints
 from .systems.cartesian import CartesianSystem
 
 ENGINES = ("auto", "compiled", "numpy")
@@ -210,7 +210,14 @@ def build(filt, check_tol: float):
                         np.ascontiguousarray(filt._kernel._tol, float), rcond,
                         0.0 if dt is None else float(dt), float(check_tol), ws, external, lo, hi)
     pred = filt._pred
-    if pred is not None:  # the discrete law's exact prediction: the steps that need it are the numpy engine's
+    if pred is not None:  # the discrete law's exact prediction: in the core on the Cartesian system (a
+        # manipulator's predicted steps, and a QP's, are the numpy engine's)
         core.set_prediction_window(np.ascontiguousarray(pred.idx, np.int64), np.ascontiguousarray(pred._a, float),
                                    float(pred.T), float(WINDOW))
+        if type(filt.system) is CartesianSystem:
+            predicted = {id(con) for con in prediction_constraints(filt.constraints, filt.system)}
+            blocks = [k for k, con in enumerate(filt.constraints) if id(con) in predicted]
+            starts = [filt.constraints.rows_of(con).start for con in filt.constraints if id(con) in predicted]
+            core.set_prediction(float(pred.T), np.ascontiguousarray(pred.idx, np.int64),
+                                np.asarray(blocks, np.int64), np.asarray(starts, np.int64), pred.A, pred.b, pred.hdot)
     return core

@@ -656,8 +656,8 @@ class SafetyFilter:
         if code == _NEEDS_NUMPY:  # the discrete law's exact prediction: the numpy engine's step
             self._kernel.adopt(self._kernel.out)  # the core wrote its arrays: the kernel writes all of them anew
             return self._step_numpy(state, u_nom, out)
-        if self._pred is not None:  # a step the core completed predicts nothing: the enforced rows are the rows
-            self._pred.plain(self._rows)
+        if self._pred is not None and not core.predicts:  # a step the core completed predicted nothing (a
+            self._pred.plain(self._rows)  # manipulator: the enforced rows are the rows)
         status, violation, pending, detail = _STATUS_OF[code], core.violation, None, None
         if code > 1:  # neither ok nor corrected: the detail the numpy engine gives
             status, detail, violation, pending = self._compiled_detail(state, status, core)
@@ -701,6 +701,11 @@ class SafetyFilter:
                                                 f"{float(np.abs(self._u_nom).max()):.3g}")
         else:
             detail = backend_detail
+        if core.prediction_failed and status is _INACCURATE and note != _NOTE_INACCURATE and note != _NOTE_FALLBACK:
+            missed = [self.constraints.labels[i] for i in core.prediction_missed()]
+            detail = self._join(detail, f"the exact prediction did not converge in {NEWTON_SOLVES} solves: two steps "
+                                        f"ahead the command leaves rows {missed} above the model the backend met by "
+                                        f"up to {core.prediction_miss:.3g}")
         if status is _RECOVERING and self._solver.u_min is None and self._solver.u_max is None:
             return status, None, violation, (self.constraints.labels, law.violated.tobytes(),
                                               max(self._rows.h.tolist()), detail)
