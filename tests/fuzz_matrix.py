@@ -147,8 +147,8 @@ class Cell:
         return self.row_type in PANDA_ROWS
 
 
-def make_cell(row_type: str, law_name: str, backend_name: str, bounded: bool) -> Cell:
-    """A fresh filter for the cell (nothing carried between examples: no warm start)."""
+def make_cell(row_type: str, law_name: str, backend_name: str, bounded: bool, engine: str = "auto") -> Cell:
+    """A fresh filter for the cell (nothing carried between examples: no warm start) on ``engine``."""
     if bounded and backend_name == "analytic":
         raise ValueError("the analytic backend has no input bounds")
     if row_type in PANDA_ROWS:
@@ -166,7 +166,7 @@ def make_cell(row_type: str, law_name: str, backend_name: str, bounded: bool) ->
         if bounded:
             opts.update(u_min=lo, u_max=hi)
         backend = sf.backend(backend_name, **opts)
-    filt = sf.SafetyFilter(cons, law, backend, system=system)
+    filt = sf.SafetyFilter(cons, law, backend, system=system, engine=engine)
     return Cell(row_type, law_name, backend_name, bounded, filt, law, system, row_sizes(row_type, cons), lo, hi)
 
 

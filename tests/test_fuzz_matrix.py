@@ -2,7 +2,8 @@
 checked against the documented invariants (tests/fuzz_matrix.py says which and where they are documented).
 
 The fast slice (the default run) tries a few derandomized examples per cell and one short episode per
-Cartesian cell; the long run (``slow``) tries many more, and longer episodes, the Panda's too. Both add to one
+Cartesian cell, on both engines; the long run (``slow``) tries more, and longer episodes, the Panda's too, on the
+default engine. Both add to one
 tally, printed at the end of the module (``pytest -s``) and written to ``fuzz_matrix.json`` in pytest's base
 temporary directory. ``python benchmarks/fuzz_matrix.py`` runs the long matrix outside pytest and prints the
 figures.
@@ -28,7 +29,9 @@ PANDA = [c for c in CELLS if c[0] in fm.PANDA_ROWS]
 fast = settings(max_examples=3, deadline=None, derandomize=True, database=None,
                 phases=[Phase.explicit, Phase.generate], suppress_health_check=[HealthCheck.too_slow])
 one_fast = settings(fast, max_examples=1)
-long_run = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# the long run in the test suite: a budget that fits CI (a few minutes); benchmarks/fuzz_matrix.py runs as long as
+# asked and prints the figures
+long_run = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 seeds = st.integers(0, 2**32 - 1)
 families = st.sampled_from(fm.FAMILIES)
 
@@ -47,8 +50,11 @@ def figures(tmp_path_factory):
         "failures": {f"{c} [{i}]": len(v) for (c, i), v in TALLY.failures.items()}}, indent=1))
 
 
-def one_step(cell, family, seed):
-    c = fm.make_cell(*cell)
+ENGINES = ("compiled", "numpy")  # every built-in row, law and backend runs on both (tests/test_engines.py)
+
+
+def one_step(cell, family, seed, engine="auto"):
+    c = fm.make_cell(*cell, engine=engine)
     rng = np.random.default_rng(seed)
     state, u_nom = fm.draw_state(c, family, rng)
     res = c.filt.step(state, u_nom)
@@ -56,8 +62,8 @@ def one_step(cell, family, seed):
     assert not fails, "\n".join(fails)
 
 
-def run_episode(cell, seed, steps, start):
-    c = fm.make_cell(*cell)
+def run_episode(cell, seed, steps, start, engine="auto"):
+    c = fm.make_cell(*cell, engine=engine)
     fails = fm.episode(c, np.random.default_rng(seed), steps, TALLY, start=start)
     assert not fails, "\n".join(fails)
 
@@ -78,21 +84,23 @@ def each_family(test):
     return test
 
 
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("cell", CELLS, ids=fm.cell_id)
 @fast
 @given(family=families, seed=seeds)
 @each_family
-def test_step_invariants(cell, family, seed):
-    one_step(cell, family, seed)
+def test_step_invariants(cell, engine, family, seed):
+    one_step(cell, family, seed, engine)
 
 
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("cell", CARTESIAN, ids=fm.cell_id)
 @one_fast
 @given(seed=seeds, start=st.sampled_from(["outside", "outward"]))
-def test_episodes(cell, seed, start):
+def test_episodes(cell, engine, seed, start):
     """One episode from an admissible start (penetration), one from outside (recovery)."""
-    run_episode(cell, seed, 60, "inside")
-    run_episode(cell, seed, 25, start)
+    run_episode(cell, seed, 60, "inside", engine)
+    run_episode(cell, seed, 25, start, engine)
 
 
 # --- the long run ---------------------------------------------------------------------------------------------
@@ -108,15 +116,15 @@ def test_step_invariants_long(cell, family, seed):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("cell", CELLS, ids=fm.cell_id)
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=1, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=seeds)
 def test_episode_from_inside_long(cell, seed):
-    run_episode(cell, seed, 500, "inside")
+    run_episode(cell, seed, 300, "inside")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("cell", CELLS, ids=fm.cell_id)
-@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=1, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=seeds, start=st.sampled_from(["outside", "outward"]))
 def test_episode_recovering_long(cell, seed, start):
-    run_episode(cell, seed, 200, start)
+    run_episode(cell, seed, 120, start)
