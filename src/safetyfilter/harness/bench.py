@@ -79,6 +79,9 @@ SCHEMA: dict[str, dict[str, str]] = {
     "law": {"unit": "", "meaning": "the law: conventional (13), reduced-paper (printed), reduced (corrected), "
                                    "discrete, ecbf (exponential CBF), dcbf (discrete-time CBF)"},
     "backend": {"unit": "", "meaning": "analytic (closed form (14)) or qp:<solver> / cvxpy:<solver>"},
+    "engine": {"unit": "", "meaning": "the engine that ran SafetyFilter.step: compiled (the C++ core) or numpy "
+                                      "(SafetyFilter.engine); a run that failed shows the one requested (auto, "
+                                      "compiled or numpy)"},
     "switches": {"unit": "", "meaning": "flips of any row's 'correction binds' flag between steps (chattering)"},
     "violation_time": {"unit": "s", "meaning": "time with any row of the desired trajectory outside the set: h above "
                                                "the row's tolerance (1e-9 m, rad or rad/s unless the row sets "
@@ -113,7 +116,8 @@ SCHEMA: dict[str, dict[str, str]] = {
 """Unit and meaning of the fixed columns of a bench row (the columns per group of rows: :func:`overshoot_schema`,
 :func:`max_unmet_schema`; per group of inputs: :func:`command_schema`)."""
 
-_KEYS = ("scenario", "law", "backend")
+_KEYS = ("scenario", "law", "backend", "engine")
+"""The key columns of a bench row (``engine``: shown when the rows have it)."""
 _COMMAND = ("switches", "violation_time")
 _SOLVER = ("step_us_median", "step_us_p99", "failures", "relaxed", "unmet", "error")
 _STATISTICS = ("switches", "violation_time", "step_us_median", "step_us_p99", "step_us_max", "failures", "relaxed",
@@ -225,14 +229,21 @@ SUMMARY_TITLE = (f"summary, {PER_RUN}: does it chatter (switches), does it leave
 """The title of the default ``bench`` table (:func:`summary_columns`)."""
 
 
+def _keys(rows: Sequence[dict]) -> list[str]:
+    """The key columns of ``rows``: scenario, law, backend, and ``engine`` and ``perturbation`` when rows have
+    them (rows of a report written before the engine was recorded have none)."""
+    optional = ("engine", "perturbation")
+    return [k for k in (*_KEYS, "perturbation") if k not in optional or any(k in r for r in rows)]
+
+
 def columns(rows: Sequence[dict]) -> dict[str, list[str]]:
     """The full human tables for ``rows``, as :func:`~safetyfilter.report.render`'s sections, each titled with
     what it holds: chattering and violation time; per group of inputs present in ``rows``
     (:data:`~safetyfilter.systems.base.INPUT_GROUPS`) the command's total variation, high-frequency content and
     intervention on those inputs; step times and statuses; and per group of rows present (:data:`ROW_GROUPS`)
     its overshoot (the deepest penetration of the desired and of the actual trajectory, each with its row); all
-    keyed by scenario, law and backend."""
-    keys = [*_KEYS, *(("perturbation",) if any("perturbation" in r for r in rows) else ())]
+    keyed by scenario, law, backend and engine."""
+    keys = _keys(rows)
     episodes = ("n_episodes",) if any("n_episodes" in r for r in rows) else ()
     out = {f"chattering and time outside the set, {PER_RUN}": [*keys, *episodes, *_COMMAND]}
     for g, (unit, what) in INPUT_GROUPS.items():
@@ -266,13 +277,13 @@ def summary_columns(rows: Sequence[dict]) -> tuple[list[str], list[str]]:
     Returns
     -------
     tuple of (list of str, list of str)
-        The columns: scenario, law, backend (with ``perturbation`` and ``n_episodes`` when rows have them),
+        The columns: scenario, law, backend, engine (with ``perturbation`` and ``n_episodes`` when rows have them),
         ``switches``, the desired trajectory's overshoot of each group of rows (:data:`ROW_GROUPS`) in which some
         run overshoots (``overshoot_pos_mm``, ...), ``violation_time``, ``step_us_median`` and ``flagged``; and
         the groups present in ``rows`` in which no run overshoots (their column would be zeros: the table says
         so under it instead).
     """
-    keys = [*_KEYS, *(("perturbation",) if any("perturbation" in r for r in rows) else ())]
+    keys = _keys(rows)
     episodes = ["n_episodes"] if any("n_episodes" in r for r in rows) else []
     shown, zero = [], []
     for g in ROW_GROUPS:
@@ -304,13 +315,15 @@ def summary_notes(rows: Sequence[dict], zero: Sequence[str]) -> list[str]:
 
 @dataclass(frozen=True)
 class Case:
-    """One cell of the grid: names, and ``options``, scenario options as sorted ``(name, value)`` pairs (the
-    perturbations, a per-scenario ``duration``; they win over the grid's ``duration``)."""
+    """One cell of the grid: names, ``options``, scenario options as sorted ``(name, value)`` pairs (the
+    perturbations, a per-scenario ``duration``; they win over the grid's ``duration``), and ``engine``, the
+    filter's requested engine (``"auto"``, ``"compiled"`` or ``"numpy"``; the row records the one that ran)."""
 
     scenario: str
     law: str
     backend: str
     options: tuple = ()
+    engine: str = "auto"
 
     @property
     def perturbation(self) -> str | None:
@@ -342,10 +355,12 @@ def available(name: str) -> tuple[bool, str]:
 
 
 def expand(scenario_names: Iterable[str], laws: Iterable[str], backends: Iterable[str],
-           perturbations: Sequence[dict] | None = None, durations: dict | None = None) -> list[Case]:
+           perturbations: Sequence[dict] | None = None, durations: dict | None = None,
+           engine: str = "auto") -> list[Case]:
     """The grid, scenario-major (rows of one scenario together), then per law and backend each of
     ``perturbations`` (dicts of ``delay``, ``noise``, ``model_error``; ``{}`` is the plain run; each case of
-    such a grid names its perturbation). ``durations``: a duration per scenario (s), as case options."""
+    such a grid names its perturbation). ``durations``: a duration per scenario (s), as case options. ``engine``:
+    every case's requested engine (:attr:`Case.engine`)."""
     laws, backends = list(laws), list(backends)
     perts = [None] if perturbations is None else [
         {"delay": 0, "noise": 0.0, "model_error": 0.0, **dict(p)} for p in perturbations]
@@ -354,7 +369,7 @@ def expand(scenario_names: Iterable[str], laws: Iterable[str], backends: Iterabl
         base = {"duration": durations[s]} if durations and s in durations else {}
         for law in laws:
             for b in backends:
-                cases += [Case(s, law, b, tuple(sorted({**base, **(p or {})}.items()))) for p in perts]
+                cases += [Case(s, law, b, tuple(sorted({**base, **(p or {})}.items())), engine) for p in perts]
     return cases
 
 
@@ -371,7 +386,8 @@ def scenario_options(name: str, seed: int | None, duration: float | None) -> dic
 
 
 def run_cell(scenario: str, law: str, backend: str, options: dict | None = None, *,
-             law_params: dict | None = None, backend_options: dict | None = None) -> tuple[object, dict]:
+             law_params: dict | None = None, backend_options: dict | None = None,
+             engine: str = "auto") -> tuple[object, dict]:
     """Build one cell of the grid (scenario, law, backend, options), simulate it and measure it: what
     ``safetyfilter bench`` does for each cell and ``safetyfilter run`` for one.
 
@@ -385,10 +401,13 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None,
     law_params, backend_options
         Options of the law and of the backend (``sweep --param``), passed to
         :func:`~safetyfilter.simulate` (strict there: an option the law or backend does not take raises).
+    engine
+        The filter's engine: ``"auto"`` (default), ``"compiled"`` or ``"numpy"`` (``safetyfilter.engine``).
 
     Returns
     -------
-    ``(trajectory, row)``: the :class:`~safetyfilter.harness.Trajectory` and its row, with the names, every metric of
+    ``(trajectory, row)``: the :class:`~safetyfilter.harness.Trajectory` and its row, with the names, ``engine`` (the
+    engine that ran, ``trajectory.meta["engine"]``), every metric of
     :func:`~safetyfilter.harness.metrics.evaluate` but the unit-mixing :data:`MIXED_UNITS`, the overshoot and the
     largest miss of a bound per group of rows (:func:`overshoot_columns`, :func:`max_unmet_column`), the command's
     metrics per group of inputs (:func:`command_columns`), ``overshoot_rows``, ``steps`` and ``statuses``; units
@@ -397,7 +416,9 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None,
     Raises
     ------
     ValueError, TypeError, ImportError
-        From the scenario, law or backend (an unknown name, a bad option, a missing extra).
+        From the scenario, law or backend (an unknown name, a bad option, a missing extra); a
+        ``safetyfilter.ConfigurationError`` (a ``ValueError``) for an unknown ``engine`` or ``"compiled"`` with a
+        part the compiled core does not run.
     """
     from .simulation import simulate
 
@@ -405,7 +426,9 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None,
     scen = scenarios.get(scenario, **dict(options or {}))
     with warnings.catch_warnings():  # qpsolvers warns on every inexact SCS exit; the statuses say it
         warnings.filterwarnings("ignore", category=UserWarning, module=r"qpsolvers\.")
-        traj = simulate(scen, law=law, backend=backend, law_params=law_params, backend_options=backend_options)
+        traj = simulate(scen, law=law, backend=backend, law_params=law_params, backend_options=backend_options,
+                        engine=engine)
+    row["engine"] = traj.meta["engine"]
     row.update({k: v for k, v in evaluate(traj).items() if k not in MIXED_UNITS})
     for g, values in command_by_group(traj).items():
         row.update(zip(command_columns(g), (values[name] for name in COMMAND_METRICS), strict=True))
@@ -442,14 +465,14 @@ def run_case(case: Case, seed: int | None = None, duration: float | None = None,
             extra["noise_seed"] = seed
     try:
         options = {**scenario_options(case.scenario, seed, duration), **extra}
-        _, row = run_cell(case.scenario, case.law, case.backend, options)
+        _, row = run_cell(case.scenario, case.law, case.backend, options, engine=case.engine)
     except Exception as exc:
-        row = {"scenario": case.scenario, "law": case.law, "backend": case.backend}
+        row = {"scenario": case.scenario, "law": case.law, "backend": case.backend, "engine": case.engine}
         row.update({name: math.nan for name in METRIC_NAMES if name not in MIXED_UNITS})
         row["overshoot_rows"] = {}
         row["error"] = f"{type(exc).__name__}: {exc}"
     if case.perturbation is not None:
-        row = {**{k: row.pop(k) for k in ("scenario", "law", "backend")}, "perturbation": case.perturbation, **row}
+        row = {**{k: row.pop(k) for k in _KEYS}, "perturbation": case.perturbation, **row}
     if episode is not None:
         row["episode"], row["seed"] = episode, seed
     row["wall_s"] = time.perf_counter() - t0
@@ -520,6 +543,7 @@ def run_grid(cases: Sequence[Case], jobs: int = 1, seed: int | None = None, dura
                 else:  # the executor lost the run (its worker died): a row with the error, like a failed run
                     case = cases[tasks[outcome.index][0]]
                     rows[outcome.index] = {"scenario": case.scenario, "law": case.law, "backend": case.backend,
+                                           "engine": case.engine,
                                            **({"perturbation": case.perturbation} if case.perturbation else {}),
                                            **{n: math.nan for n in METRIC_NAMES if n not in MIXED_UNITS},
                                            "overshoot_rows": {}, "error": outcome.error, "wall_s": math.nan}
@@ -546,6 +570,9 @@ def header(cases: Sequence[Case], jobs: int, seed: int | None, duration: float |
                           f"{len(back_names)} backends) in {wall:.1f} s"}
     out["jobs"] = (f"{jobs} worker process(es)" + (" (timings contend for the cores: quote timings from --jobs 1)"
                                                    if jobs > 1 else ""))
+    engines = list(dict.fromkeys(c.engine for c in cases))
+    out["engine"] = (f"requested {', '.join(engines) or 'auto'} (the engine column: the one that ran each run; "
+                     "safetyfilter.engine)")
     if seed is not None:
         out["seed"] = seed
     if duration is not None:
@@ -683,9 +710,9 @@ def figure_backend(scenario: str, backends: Sequence[str]) -> tuple[str, str]:
 
 
 def plot_scenario(scenario: str, laws: Sequence[str], backend: str, path: str | Path, seed: int | None = None,
-                  duration: float | None = None) -> str:
-    """A figure comparing the laws on one scenario (one backend); returns the path written, or a line saying
-    why there is none (a figure that fails is reported, not a crash of the bench)."""
+                  duration: float | None = None, engine: str = "auto") -> str:
+    """A figure comparing the laws on one scenario (one backend, the filter's ``engine``); returns the path
+    written, or a line saying why there is none (a figure that fails is reported, not a crash of the bench)."""
     from .plotting import plot_comparison
     from .simulation import simulate
 
@@ -693,7 +720,7 @@ def plot_scenario(scenario: str, laws: Sequence[str], backend: str, path: str | 
         runs = {}
         for law in laws:
             scen = scenarios.get(scenario, **scenario_options(scenario, seed, duration))
-            runs[law] = simulate(scen, law=law, backend=backend)
+            runs[law] = simulate(scen, law=law, backend=backend, engine=engine)
         plot_comparison(runs, path, title=f"{scenario}: laws compared (backend {backend})")
     except Exception as exc:
         return f"no figure for {scenario}: {type(exc).__name__}: {exc}"
@@ -702,14 +729,15 @@ def plot_scenario(scenario: str, laws: Sequence[str], backend: str, path: str | 
 
 def plot_scenarios(scenario_names: Sequence[str], laws: Sequence[str], backends: Sequence[str],
                    out_dir: str | Path, jobs: int = 1, seed: int | None = None,
-                   duration: float | None = None) -> list[str]:
+                   duration: float | None = None, engine: str = "auto") -> list[str]:
     """A figure per scenario (``<out_dir>/<scenario>.png``), each with :func:`figure_backend`; returns per
     scenario the path written or why there is none, and the notes of :func:`figure_backend`."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     chosen = [figure_backend(s, backends) for s in scenario_names]
     notes = [note for _, note in chosen if note]
-    args = [(s, laws, b, out / f"{s}.png", seed, duration) for s, (b, _) in zip(scenario_names, chosen, strict=True)]
+    args = [(s, laws, b, out / f"{s}.png", seed, duration, engine)
+            for s, (b, _) in zip(scenario_names, chosen, strict=True)]
     from .executor import Executor
 
     done: list[str] = [""] * len(args)

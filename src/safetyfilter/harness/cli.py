@@ -10,6 +10,23 @@ import time
 
 FORMATS = ("table", "json")
 
+ENGINE_HELP = ("the filter's engine: auto (the compiled core when it runs every part of the filter, else numpy), "
+               "compiled (refused for a filter it does not run) or numpy (default: auto); every result records "
+               "the one that ran (its engine column)")
+
+
+def _engine_flag(parser: argparse.ArgumentParser) -> None:
+    """``--engine auto|compiled|numpy`` (validated by :func:`check_engine`)."""
+    parser.add_argument("--engine", default="auto", metavar="{auto,compiled,numpy}", help=ENGINE_HELP)
+
+
+def check_engine(value: str) -> None:
+    """Refuse an ``--engine`` that is not one of ``safetyfilter.engine.ENGINES`` (``ValueError`` naming them)."""
+    from ..engine import ENGINES
+
+    if value not in ENGINES:
+        raise ValueError(f"unknown engine {value!r}; choose one of {', '.join(ENGINES)}")
+
 
 def _parser() -> argparse.ArgumentParser:
     from ..laws import LAW_NAMES
@@ -59,6 +76,7 @@ def _parser() -> argparse.ArgumentParser:
                             "quote timings from --jobs 1")
     bench.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                        help="run the grid on this existing Dask cluster instead")
+    _engine_flag(bench)
     bench.add_argument("--seed", type=int, help="seed of the scenarios' random parts")
     bench.add_argument("--duration", type=float, help="simulated seconds per run (default: each scenario's)")
     _perturbation_flags(bench, ", in every cell (replaces the suite's perturbations)")
@@ -76,6 +94,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--law", default="reduced",
                      help=f"{', '.join(LAW_NAMES)} (default: reduced)")
     run.add_argument("--backend", default="analytic", help="analytic, qp:<solver>, ... (default: analytic)")
+    _engine_flag(run)
     run.add_argument("--plot", metavar="FILE", help="save the run's figure (the seed's Figs. 4-9) to FILE")
     run.add_argument("--format", default="table", help="table or json (default: table)")
     run.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
@@ -123,6 +142,7 @@ def _table(report: dict) -> str:
     lines = [f"scenario  {report['scenario']}: {meta.get('description', '')}",
              f"law       {report['law']}  {law_params}".rstrip(),
              f"backend   {report['backend']}",
+             f"engine    {report['engine']}",
              f"run       {meta.get('steps')} steps of {meta.get('dt')} s, plant {plant}",
              *([f"perturbed {' '.join(f'{k}={v}' for k, v in meta['perturbation'].items())}"]
                if "perturbation" in meta else []),
@@ -161,6 +181,7 @@ def _run(args) -> int:
     from . import preflight
 
     try:  # before the run: a bad --plot path must not cost a simulation
+        check_engine(args.engine)
         preflight.duration(args.duration)
         preflight.seed(args.seed)
         if args.plot:
@@ -180,7 +201,12 @@ def _run(args) -> int:
         sf.backend(args.backend)  # validate the name before the run
     except (ValueError, TypeError, ImportError) as exc:
         return _fail(f"backend {args.backend!r}: {exc}")
-    traj, cell = bench.run_cell(args.scenario, args.law, args.backend, options)
+    from ..errors import ConfigurationError
+
+    try:
+        traj, cell = bench.run_cell(args.scenario, args.law, args.backend, options, engine=args.engine)
+    except ConfigurationError as exc:  # e.g. --engine compiled for a filter the compiled core does not run
+        return _fail(str(exc))
     row_bound = metrics.trajectory_penetration_bound(traj)
     per_row_switches = (traj.binding[1:] != traj.binding[:-1]).sum(axis=0)
     units = [metrics.ROW_GROUPS[g][0] for g in metrics.row_groups(traj)]
@@ -192,7 +218,7 @@ def _run(args) -> int:
     summary = {"desired": metrics.set_summary(traj), "actual": metrics.set_summary(traj, actual=True)}
     meta = dict(traj.meta)
     meta["law_params_used"] = {k: meta[k] for k in ("n", "g", "gamma_min") if k in meta}
-    names = ("scenario", "law", "backend", "error", "overshoot_rows")
+    names = ("scenario", "law", "backend", "engine", "error", "overshoot_rows")
     measured = {k: v for k, v in cell.items() if k not in names}
     if args.plot:
         from safetyfilter.harness.plotting import plot_run
@@ -200,11 +226,13 @@ def _run(args) -> int:
         plot_run(traj, args.plot)
     if args.format == "json":
         schema = bench.schema()
-        print(report.to_json({**{k: cell[k] for k in ("scenario", "law", "backend")}, **measured, "rows": rows,
+        keys = {k: cell[k] for k in ("scenario", "law", "backend", "engine")}
+        print(report.to_json({**keys, **measured, "rows": rows,
                               "summary": summary, "params": meta,
                               "columns": {k: schema[k] for k in measured if k in schema}}), end="")
     else:
-        print(_table({"scenario": cell["scenario"], "law": args.law, "backend": args.backend, "metrics": measured,
+        print(_table({"scenario": cell["scenario"], "law": args.law, "backend": args.backend,
+                      "engine": cell["engine"], "metrics": measured,
                       "rows": rows, "summary": summary, "params": meta, "schema": bench.schema()}))
     return 0
 
@@ -222,6 +250,7 @@ def _bench(args) -> int:
 
     stem = args.name or (args.suite if not (args.scenario or args.law or args.backend) else "bench")
     try:  # everything the grid needs, before its first run
+        check_engine(args.engine)
         preflight.duration(args.duration)
         preflight.seed(args.seed)
         preflight.name(stem)
@@ -258,7 +287,7 @@ def _bench(args) -> int:
     perturbations = [perturbation] if perturbation else suite.perturbations
     episodes = args.episodes if args.episodes is not None else suite.episodes
     cases = bench.expand(runnable, laws, backends, perturbations, None if args.duration is not None
-                         else suite.durations)
+                         else suite.durations, args.engine)
     runs = len(cases) * (episodes or 1)
     jobs = min(args.jobs, max(1, runs))
     bar, progress = bench.progress_bar(runs)
@@ -291,7 +320,7 @@ def _bench(args) -> int:
                   file=sys.stderr)
             return 1
         if args.plots:
-            paths += bench.plot_scenarios(runnable, laws, backends, args.out, jobs, args.seed, duration)
+            paths += bench.plot_scenarios(runnable, laws, backends, args.out, jobs, args.seed, duration, args.engine)
         print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr)
     return 0
 

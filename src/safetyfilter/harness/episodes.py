@@ -123,7 +123,8 @@ def summarize(rows: Sequence[dict]) -> dict:
     dict
         The cell's keys (:data:`KEYS` present in the rows), ``n_episodes``, ``seeds``; per numeric metric ``m``
         ``m_mean`` and ``m_ci95`` (:func:`confidence95`); a text column (e.g. an overshoot's row) as its most
-        frequent value; ``wall_s`` summed; ``error`` empty or ``"k of N episodes failed: <first error>"``; and
+        frequent value; ``engine`` each engine of the episodes (comma-separated, in order; one when they agree);
+        ``wall_s`` summed; ``error`` empty or ``"k of N episodes failed: <first error>"``; and
         ``episodes``, the rows themselves.
 
     Raises
@@ -139,11 +140,15 @@ def summarize(rows: Sequence[dict]) -> dict:
             raise ValueError(f"summarize: rows of different cells: {[r.get(k) for k in keys]} and "
                              f"{[rows[0][k] for k in keys]}")
     out: dict = {k: rows[0][k] for k in keys}
+    if any("engine" in r for r in rows):  # each engine that ran an episode (one, unless the episodes differ)
+        out["engine"] = ", ".join(dict.fromkeys(str(r.get("engine", "")) for r in rows))
     out["n_episodes"] = len(rows)
     out["seeds"] = [r.get("seed") for r in rows]
     names = list(dict.fromkeys(k for r in rows for k in r))
     for name in names:
         if name in keys or name in NOT_STATISTICS or name in ("error", "statuses", "overshoot_rows"):
+            continue
+        if name == "engine":
             continue
         values = [r.get(name) for r in rows]
         if all(_numeric(v) for v in values):

@@ -112,7 +112,9 @@ class Trajectory:
     constraints : safetyfilter.ConstraintSet or None
         The rows themselves.
     meta : dict
-        Scenario, law, backend, nominal, plant and their parameters, for report headers; ``not_applied`` lists
+        Scenario, law, backend, nominal, plant and their parameters, for report headers; ``engine``, the engine
+        that ran the filter's steps (``"compiled"`` or ``"numpy"``, the filter's ``engine``);
+        ``not_applied`` lists
         the scenario defaults the law or backend does not take; ``perturbation`` in a perturbed run.
     torque_ratio : numpy.ndarray or None
         (N,) the plant's largest actuator load ``max_i |tau_cmd_i| / tau_max_i`` (above 1: saturated) in the
@@ -324,7 +326,7 @@ def _status_array(statuses: list) -> tuple[np.ndarray, tuple[str, ...]]:
 
 def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str | Backend = "analytic", *,
              law_params: Mapping | None = None, backend_options: Mapping | None = None,
-             plant: Plant | None = None, duration: float | None = None) -> Trajectory:
+             plant: Plant | None = None, duration: float | None = None, engine: str = "auto") -> Trajectory:
     """Run ``scenario`` (an object or a registered name) with a law and a backend (names or objects).
 
     ``law_params`` override the scenario's for a law given by name; ``backend_options`` go to a backend
@@ -337,7 +339,8 @@ def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str 
     scenario's tracking robot, ``duration`` its length. A law whose ``dt`` differs from the scenario's
     ``T_A`` is refused: the laws look one Euler step of exactly that length ahead. The filter gets the
     scenario's ``check_braking`` (a row whose ``gamma`` the backend's input bounds cannot deliver is refused
-    unless the scenario opts out).
+    unless the scenario opts out). ``engine`` goes to the filter (:class:`~safetyfilter.SafetyFilter`'s
+    ``engine``) and ``meta["engine"]`` records the engine that ran its steps (``"compiled"`` or ``"numpy"``).
 
     Parameters
     ----------
@@ -357,11 +360,14 @@ def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str 
         The tracking robot, instead of the scenario's.
     duration
         Simulated seconds, instead of the scenario's.
+    engine
+        ``"auto"`` (default), ``"compiled"`` or ``"numpy"``: the filter's engine (``safetyfilter.engine``).
 
     Returns
     -------
     safetyfilter.harness.Trajectory
-        The recorded run; ``meta["not_applied"]`` lists the scenario defaults that were not applied.
+        The recorded run; ``meta["not_applied"]`` lists the scenario defaults that were not applied,
+        ``meta["engine"]`` the engine that ran the filter (``"compiled"`` or ``"numpy"``).
 
     Raises
     ------
@@ -372,7 +378,8 @@ def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str 
     ConfigurationError
         For an unknown law or backend name, an option the law or backend does not take, ``law_params`` or
         ``backend_options`` with an object instead of a name, a law whose ``dt`` is not the scenario's, or rows
-        the backend's input bounds cannot brake (``check_braking``).
+        the backend's input bounds cannot brake (``check_braking``), an ``engine`` not among ``"auto"``,
+        ``"compiled"``, ``"numpy"``, or ``"compiled"`` for a filter with a part the compiled core does not run.
     ValueError
         For an unknown scenario name, a wrench of the wrong shape or not finite, or an invalid initial state.
     """
@@ -389,7 +396,7 @@ def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str 
     backend_obj = _resolve_backend(backend, scenario, backend_options, skipped)
     plant = scenario.plant if plant is None else plant
     filt = SafetyFilter(scenario.constraints, law=law_obj, backend=backend_obj, system=scenario.system,
-                        check_braking=scenario.check_braking)
+                        check_braking=scenario.check_braking, engine=engine)
     traj = _run(scenario, filt, plant)
     # the scenario's defaults this law or backend does not take (u_min/u_max: the input bounds, which the run
     # still applies by clipping the command)
@@ -518,7 +525,7 @@ def _trajectory(scenario, filt, plant, rec: _Recorder, times, W, step_ns, status
             **filt.backend.describe(), "nominal_params": scenario.nominal.describe(),
             "plant_params": plant.describe() if hasattr(plant, "describe") else {"plant": type(plant).__name__},
             "input_bounds": None if scenario.input_bounds is None else [b.tolist() for b in scenario.input_bounds],
-            "steps": len(times)}
+            "steps": len(times), "engine": filt.engine}
     if scenario.perturbation is not None:
         meta["perturbation"] = scenario.perturbation.describe()
     records = {name: col[name] for name in (*INPUT_FIELDS, *ROW_FIELDS, "z", "b")}

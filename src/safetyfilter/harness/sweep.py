@@ -81,6 +81,10 @@ class Run:
         ``(qualified name, value)`` pairs, sorted by name (``("law.n", 2)``).
     seed : int or None
         The scenario's seed; ``None`` for a scenario without random parts.
+    engine : str
+        The filter's requested engine (``"auto"``, ``"compiled"`` or ``"numpy"``). Not part of the identity (the
+        key): the engines give the same steps (held equal by property tests); the stored row's ``engine`` metric
+        records the one that ran.
     """
 
     scenario: str
@@ -88,6 +92,7 @@ class Run:
     backend: str
     params: tuple[tuple[str, Any], ...] = field(default=())  # (qualified name, value), sorted
     seed: int | None = None
+    engine: str = "auto"
 
     def _part(self, target: str) -> dict:
         prefix = target + "."
@@ -365,7 +370,7 @@ def takes_seed(scenario: str) -> bool:
 
 
 def expand(scenario_names: Sequence[str], laws: Sequence[str], backends: Sequence[str], params: Sequence[Param],
-           seed: int = 0, episodes: int = 1) -> list[Run]:
+           seed: int = 0, episodes: int = 1, engine: str = "auto") -> list[Run]:
     """The grid: scenarios x laws x backends x the parameters' values x the episodes' seeds (scenario-major;
     one run without a seed for a scenario without random parts).
 
@@ -379,6 +384,8 @@ def expand(scenario_names: Sequence[str], laws: Sequence[str], backends: Sequenc
         The first episode's seed.
     episodes : int
         Seeds per configuration of a scenario with random parts.
+    engine : str
+        Every run's requested engine (:attr:`Run.engine`).
 
     Returns
     -------
@@ -395,7 +402,7 @@ def expand(scenario_names: Sequence[str], laws: Sequence[str], backends: Sequenc
         seeds = [seed + e for e in range(episodes)] if takes_seed(s) else [None]
         for law, back, combo, sd in itertools.product(laws, backends, combos, seeds):
             items = tuple(sorted((p.qualified, v) for p, v in zip(params, combo, strict=True)))
-            runs.append(Run(s, law, back, items, sd))
+            runs.append(Run(s, law, back, items, sd, engine))
     return runs
 
 
@@ -462,14 +469,14 @@ def run_one(run: Run) -> dict:
     -------
     dict
         ``key`` (str), ``status`` (``"ok"`` or ``"failed"``), ``error`` (str), ``metrics`` (dict of the bench's
-        row, empty on failure), ``wall_s`` (float).
+        row, empty on failure; ``engine`` in it: the engine that ran), ``wall_s`` (float).
     """
     from .bench import run_cell
 
     t0 = time.perf_counter()
     try:
         _, row = run_cell(run.scenario, run.law, run.backend, run.scenario_options, law_params=run.law_params,
-                          backend_options=run.backend_options)
+                          backend_options=run.backend_options, engine=run.engine)
     except Exception as exc:
         return {"key": run.key, "status": "failed", "error": f"{type(exc).__name__}: {exc}", "metrics": {},
                 "wall_s": time.perf_counter() - t0}

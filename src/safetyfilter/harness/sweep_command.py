@@ -14,7 +14,8 @@ examples:
   safetyfilter sweep --scenario paper-exp --param max_force=40,80 --scheduler tcp://10.0.0.5:8786
   safetyfilter sweep --store sweep.sqlite --export runs.csv        # export only
 
-Every finished run is committed to the store at once (one row per run, keyed by its parameters and seed).
+Every finished run is committed to the store at once (one row per run, keyed by its parameters and seed; its
+engine column says which engine ran it, --engine is not part of the key).
 An existing store is only added to with --resume (the runs it holds are not run again; failed ones only with
 --retry-failed). Ctrl-C stops the workers, prints what finished and exits with status 130."""
 
@@ -29,6 +30,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="a law, backend or scenario parameter and its values (repeatable; law.NAME, backend.NAME, "
                         "scenario.NAME when two take NAME)")
+    from .cli import _engine_flag
+
+    _engine_flag(p)
     p.add_argument("--episodes", type=int, default=1,
                    help="seeds per configuration of a scenario with random parts: --seed, --seed + 1, ... "
                         "(default: 1)")
@@ -71,6 +75,9 @@ def main(args) -> int:
     try:
         if args.format not in report.FORMATS:
             raise ValueError(f"unknown format {args.format!r}; choose one of {', '.join(report.FORMATS)}")
+        from .cli import check_engine
+
+        check_engine(args.engine)
         preflight.duration(args.duration)
         preflight.seed(args.seed)
         preflight.positive_int(args.episodes, "--episodes")
@@ -87,8 +94,8 @@ def main(args) -> int:
         if not args.scenario:
             if not args.export:
                 raise ValueError("give --scenario to run a sweep, or --export FILE to export a store")
-            if args.param or args.law or args.backend or args.resume:
-                raise ValueError("--param, --law, --backend and --resume need --scenario")
+            if args.param or args.law or args.backend or args.resume or args.engine != "auto":
+                raise ValueError("--param, --law, --backend, --engine and --resume need --scenario")
             if not store_path.is_file():
                 raise ValueError(f"--store {store_path}: no results store there to export")
             with ResultStore(store_path, readonly=True) as store:
@@ -120,7 +127,7 @@ def main(args) -> int:
             specs.append(("scenario.duration", (args.duration,)))
         scen = list(dict.fromkeys(args.scenario))
         params = resolve_params(specs, scen, laws, backends)
-        runs = expand(scen, laws, backends, params, args.seed, args.episodes)
+        runs = expand(scen, laws, backends, params, args.seed, args.episodes, args.engine)
         validate(runs)
         if store_path.is_dir():
             raise ValueError(f"--store {store_path}: is a directory, give a file name")
@@ -181,13 +188,18 @@ def main(args) -> int:
         rows = table_rows(store, runs)
         if rows:
             pcols = list(dict.fromkeys(k for r in rows for k in r if "." in k))
-            cols = ["scenario", "law", "backend", *pcols, "seed", "status", *summary_columns(rows), "error"]
+            cols = ["scenario", "law", "backend", "engine", *pcols, "seed", "status", *summary_columns(rows), "error"]
             from .bench import schema
 
             title = "one row per run of this sweep's grid (scenario x law x backend x parameters x seed)"
             print(report.render(rows, {title: cols}, args.format, header={"store": str(store_path),
                                                                         "runs": summary.line()},
                                 title="safetyfilter sweep", schema=schema()), end="")
+        other = [r for r in rows if r["status"] == "ok" and args.engine != "auto" and r.get("engine") != args.engine]
+        if other:  # a resumed store: runs an earlier sweep stored with another engine are not run again
+            print(f"safetyfilter sweep: {len(other)} of the stored runs in the table did not run on --engine "
+                  f"{args.engine} (an earlier sweep stored them; their engine column says which ran, empty: not "
+                  "recorded)", file=sys.stderr)
         files = ([out / f"{args.name}.csv", out / f"{args.name}.json"] if out is not None else []) + args.export
         if files and _export(store.rows(), files):
             print(f"safetyfilter sweep: {summary.line()}; the runs are kept in {store_path}", file=sys.stderr)
