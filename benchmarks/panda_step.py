@@ -8,7 +8,12 @@ with ``perf_counter_ns``, after warm-up:
   the box faces and the cone met several times), split into steps where no row binds and steps where one
   does;
 - *floor*: the same filter in a tight loop at one state (the ready pose, moving, no row near its boundary),
-  and the manipulator kinematics alone (pose, twist, ``J``, ``Jdot v``), which every step includes.
+  and the manipulator kinematics alone (pose, twist, ``J``, ``Jdot v``), which every step includes;
+- *the engines* (``step_latency.time_engines``): the first law and backend selected on the compiled and the
+  numpy engine, ``step(state, u_nom, out=result)`` over the states and nominal commands of the run (the
+  desired joint states ``simulate`` recorded, cycled in order), gc on and off: median, p99, p99.9 and max over
+  ``--engine-n`` steps (default 100,000) on the compiled engine and ``--engine-n-numpy`` (default 20,000) on
+  the numpy one, each with its ratio to the numpy engine's with gc on.
 
     python benchmarks/panda_step.py [--law reduced ...] [--backend analytic ...] [--steps 5000]
 """
@@ -16,7 +21,9 @@ with ``perf_counter_ns``, after warm-up:
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -41,12 +48,36 @@ def tight_loop(fn, steps: int) -> np.ndarray:
     return np.array(ns[steps // 10:]) * 1e-3
 
 
-def main() -> None:
+def engines(sc, law: str, backend: str, n_compiled: int, n_numpy: int) -> list[str]:
+    """The engines' table (``step_latency.engine_table``) for one law and backend on the panda-box rows."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from step_latency import engine_table, time_engines
+
+    robot, rows = sc.system, sc.constraints
+    traj = sf.simulate(sc, law, backend)
+    states = [(robot.state(q=q.copy(), v=v.copy()), u.copy())
+              for q, v, u in zip(traj.desired["q"], traj.desired["v"], traj.u_nom, strict=True)]
+    bounds = {} if backend == "analytic" else {"u_min": robot.u_min, "u_max": robot.u_max}
+
+    def make(engine):
+        return sf.SafetyFilter(rows, law=sf.make_law(law, dt=sc.dt), system=robot,
+                               backend=sf.backend(backend, **bounds), engine=engine)
+
+    timings = time_engines(make, states, n_compiled, n_numpy)
+    return [f"the engines: {law}, {backend}, step(..., out=result) over the {len(states)} desired states and "
+            "nominal commands of the run, cycled; times in us; gc off: gc.disable() for the whole loop; ratios: "
+            "over the numpy engine's with gc on (this run)", *engine_table(timings)]
+
+
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--law", action="append", help="law names (default: every law)")
     parser.add_argument("--backend", action="append", help="backend names (default: every one installed)")
     parser.add_argument("--steps", type=int, default=5000, help="tight-loop steps (default 5000)")
-    args = parser.parse_args()
+    parser.add_argument("--engine-n", type=int, default=100_000, help="steps on the compiled engine (the engines)")
+    parser.add_argument("--engine-n-numpy", type=int, default=20_000, help="steps on the numpy engine")
+    parser.add_argument("--no-engines", action="store_true", help="leave out the engines' table")
+    args = parser.parse_args(argv)
     laws = args.law or list(sf.LAW_NAMES)
     backends = args.backend or sf.backend_names()
     sc = sf.scenarios.get("panda-box")
@@ -71,6 +102,9 @@ def main() -> None:
             floor = tight_loop(lambda f=filt, u=u_nom: f.step(state, u), args.steps)
             print(f"{law + ', ' + backend:<32}{percentiles(us[~binding])}{percentiles(us[binding])}"
                   f"{percentiles(floor)}  {binding.mean():.0%}")
+    if not args.no_engines:
+        print()
+        print("\n".join(engines(sc, laws[0], backends[0], args.engine_n, args.engine_n_numpy)))
 
 
 if __name__ == "__main__":

@@ -19,6 +19,13 @@ from a scenario instead, save them with :func:`save_states` (or as an ``.npz`` w
 (N, 3), ``quaternion`` (N, 4, w first), ``velocity`` (N, 3), ``angular_velocity`` (N, 3), ``u_nom`` (N, 6)) and
 pass ``--states FILE``.
 
+Part 1b, the engines (:func:`time_engines`): the same filter (the law chosen, ``analytic``) on the compiled
+and the numpy engine (``SafetyFilter(..., engine=...)``), stepped with ``step(state, u_nom, out=result)`` over
+the same states in the same order, with the garbage collector on (Python's default) and off
+(``gc.disable()`` for the whole loop): median, p99, p99.9 and max over ``--engine-n`` steps (default 100,000)
+for the compiled engine and ``--engine-n-numpy`` (default 20,000; its p99.9 and max rest on fewer steps) for
+the numpy one, and the ratio of each to the numpy engine's with gc on, measured in the same run.
+
 Part 2, scaling: one ``HalfSpace`` with 10, 100 and 1000 rows of which at most 20 can be active (20 planes in a
 cone of normals around +x just ahead of the frame, the rest far away), for the fast backends.
 
@@ -51,6 +58,67 @@ CVXPY_DEFAULT = ("clarabel", "osqp")
 OUT = False
 """``--out``: time ``step(state, u_nom, out=result)`` (no new result per step) instead of a new result."""
 TARGETS_US = {"analytic": 15.0, "qp:daqp": 25.0, "rows_1000": 100.0}
+QUANTILES = (("median", 50.0), ("p99", 99.0), ("p99.9", 99.9), ("max", 100.0))
+"""The statistics of the engines' table, as percentiles of the step times."""
+
+
+@dataclass
+class EngineTiming:
+    engine: str
+    gc: str  # "on" or "off"
+    times_ns: np.ndarray
+
+    def stats_us(self) -> list[float]:
+        return [float(np.percentile(self.times_ns, q)) * 1e-3 for _, q in QUANTILES]
+
+
+def time_engines(make_filter, states: list, n_compiled: int, n_numpy: int, warmup: int = 200) -> list[EngineTiming]:
+    """``make_filter(engine)`` on each engine, stepped ``step(state, u_nom, out=result)`` over ``states``
+    (``(state, u_nom)`` pairs, cycled in order), gc on and gc off (``gc.disable()`` for the whole timed loop).
+    A filter whose parts the compiled core does not run gets no compiled row."""
+    out = []
+    perf = time.perf_counter_ns
+    for engine, n in (("numpy", n_numpy), ("compiled", n_compiled)):
+        try:
+            filt = make_filter(engine)
+        except sf.ConfigurationError as exc:
+            print(f"(no {engine} engine: {exc})")
+            continue
+        res = filt.new_result()
+        step = filt.step
+        for i in range(warmup):
+            state, u = states[i % len(states)]
+            step(state, u, out=res)
+        for mode in ("on", "off"):
+            times = np.empty(n, dtype=np.int64)
+            k = len(states)
+            was = gc.isenabled()
+            gc.enable() if mode == "on" else gc.disable()
+            try:
+                for i in range(n):
+                    state, u = states[i % k]
+                    t0 = perf()
+                    step(state, u, out=res)
+                    times[i] = perf() - t0
+            finally:
+                gc.enable() if was else gc.disable()
+            out.append(EngineTiming(engine, mode, times))
+    return out
+
+
+def engine_table(timings: list[EngineTiming]) -> list[str]:
+    """Median, p99, p99.9, max (us) per engine and gc mode, and each over the numpy engine's with gc on."""
+    ref = next((t for t in timings if t.engine == "numpy" and t.gc == "on"), None)
+    names = [name for name, _ in QUANTILES]
+    head = (f"{'engine':9s} {'gc':3s} {'steps':>7s} | " + " ".join(f"{n:>7s}" for n in names)
+            + " | x numpy gc on: " + " ".join(f"{n:>6s}" for n in names))
+    lines = [head, "-" * len(head)]
+    for t in timings:
+        st = t.stats_us()
+        ratio = " ".join(f"{a / b:6.3f}" for a, b in zip(st, ref.stats_us(), strict=True)) if ref else "-"
+        lines.append(f"{t.engine:9s} {t.gc:3s} {t.times_ns.size:7d} | " + " ".join(f"{v:7.1f}" for v in st)
+                     + " | " + " " * 15 + ratio)
+    return lines
 
 
 def paper_exp() -> sf.ConstraintSet:
@@ -263,12 +331,17 @@ def main(argv=None) -> int:
                     help=f"cvxpy solvers to time (repeatable; default {', '.join(CVXPY_DEFAULT)})")
     ap.add_argument("--law", default="reduced", choices=sf.LAW_NAMES)
     ap.add_argument("--no-scaling", action="store_true")
-    ap.add_argument("--quick", action="store_true", help="n=500, n-slow=100: a smoke test, not for quoting")
+    ap.add_argument("--engine-n", type=int, default=100_000, help="timed steps on the compiled engine (part 1b)")
+    ap.add_argument("--engine-n-numpy", type=int, default=20_000, help="timed steps on the numpy engine (part 1b)")
+    ap.add_argument("--no-engines", action="store_true", help="leave out part 1b (the engines)")
+    ap.add_argument("--quick", action="store_true", help="n=500, n-slow=100, engine-n 2000 and 500: a smoke test, "
+                                                         "not for quoting")
     args = ap.parse_args(argv)
     global OUT
     OUT = args.out
     if args.quick:
         args.n, args.n_slow, args.warmup = 500, 100, 50
+        args.engine_n, args.engine_n_numpy = 2000, 500
     warnings.simplefilter("ignore")  # qpsolvers/cvxpy warn on failed solves; the statuses count them
 
     def law_factory():
@@ -301,6 +374,16 @@ def main(argv=None) -> int:
     print("\n".join(table(timings, daqp)))
     print(f"\nshare of steps with an active row: {daqp.active:.0%}, with a binding row: {daqp.binding.mean():.0%} "
           f"(up to {daqp.max_active} active rows)")
+
+    if not args.no_engines:
+        print(f"\n## the engines: SafetyFilter(paper-exp rows, {args.law}, analytic, engine=...), step(..., "
+              "out=result)\n")
+        pairs = [(s.state, s.u_nom) for s in samples]
+        eng = time_engines(lambda e: sf.SafetyFilter(cs, law=law_factory(), engine=e), pairs, args.engine_n,
+                           args.engine_n_numpy, args.warmup)
+        print(f"times in us over the same {len(pairs)} states cycled in order; gc off: gc.disable() for the whole "
+              "loop; ratios: each statistic over the numpy engine's with gc on (this run)\n")
+        print("\n".join(engine_table(eng)))
 
     scaling = {}
     if not args.no_scaling:

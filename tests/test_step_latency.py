@@ -40,11 +40,14 @@ def test_scaling_set_has_at_most_20_active_rows_and_many_active_steps(bench):
 
 def test_script_prints_the_table_from_sampled_and_from_recorded_states(bench, tmp_path, capsys):
     args = ["--n", "40", "--n-slow", "20", "--warmup", "5", "--backend", "analytic", "--backend", "qp:daqp",
-            "--no-scaling"]
+            "--no-scaling", "--engine-n", "60", "--engine-n-numpy", "30"]
     assert bench.main(args) == 0
     out = capsys.readouterr().out
-    for text in ("machine:", "daqp", "solver settings:", "share of steps with an active row", "targets"):
+    for text in ("machine:", "daqp", "solver settings:", "share of steps with an active row", "targets", "p99.9"):
         assert text in out
+    engines = [line.split()[:3] for line in out.splitlines() if line.startswith(("numpy ", "compiled "))]
+    expected = [["numpy", "on", "30"], ["numpy", "off", "30"], ["compiled", "on", "60"], ["compiled", "off", "60"]]
+    assert engines == (expected if sf.engine.available() else expected[:2])
     assert out.count("qp:daqp ") >= 1 and "analytic " in out
     path = tmp_path / "states.npz"
     bench.save_states(path, bench.sample_states(30, seed=3))
@@ -60,6 +63,8 @@ def test_the_panda_benchmark_runs_with_both_kinds_of_backend():
     pytest.importorskip("pinocchio")
     script = SCRIPT.parent / "panda_step.py"
     proc = subprocess.run([sys.executable, str(script), "--law", "reduced", "--backend", "analytic", "--backend",
-                           "qp:daqp", "--steps", "50"], capture_output=True, text=True, timeout=600)
+                           "qp:daqp", "--steps", "50", "--engine-n", "60", "--engine-n-numpy", "30"],
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     assert "reduced, analytic" in proc.stdout and "reduced, qp:daqp" in proc.stdout
+    assert "the engines: reduced, analytic" in proc.stdout and "p99.9" in proc.stdout
