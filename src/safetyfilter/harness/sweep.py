@@ -385,7 +385,7 @@ def expand(scenario_names: Sequence[str], laws: Sequence[str], backends: Sequenc
     episodes : int
         Seeds per configuration of a scenario with random parts.
     engine : str
-        Every run's requested engine (:attr:`Run.engine`).
+        Every run's requested engine (``engine`` of :class:`Run`).
 
     Returns
     -------
