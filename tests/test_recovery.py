@@ -170,3 +170,18 @@ def test_a_large_set_recovers_as_its_near_rows_alone_do():
     assert rows.A[0] @ res_large.u <= rows.A[0] @ best + TOL * (1 + abs(bound[0]))
     np.testing.assert_allclose(res_large.u, res_small.u, atol=1e-9)
     assert PRIORITY in res_large.detail
+
+
+def test_highs_returns_on_a_recovering_step_it_used_to_cycle_on():
+    """HiGHS's QP solver cycled for minutes on this step's stage-1 problem (found by a probe): its iteration and
+    time limits make it return, and the step says which stage found no solution."""
+    pytest.importorskip("highspy")
+    normals = np.array([[0.928, 0.373, 0], [0.897, 0.442, 0], [0.847, 0.531, 0]])
+    rows = sf.HalfSpace(normal=normals, offset=[0.238, 0.185, 0.132], gamma=[-10.29, -22.42, -18.66])
+    ub = np.array([12.4, 27.2, 16.2, 19.4, 46.3, 20.4])
+    filt = sf.SafetyFilter(rows, dt=1e-3, backend=sf.QPBackend("highs", u_min=-ub, u_max=ub, slack_penalty=1e6),
+                           check_braking=False)
+    res = filt.step(sf.CartesianState(position=[0.5176, 0.4027, 0], velocity=[-3.778, -0.3495, 0]),
+                    np.array([4.27, 4.35, 0, 0, 0, 0]))
+    assert res.status in (sf.Status.RECOVERING, sf.Status.RELAXED, sf.Status.FALLBACK)
+    assert res.detail and np.isfinite(res.u).all() and (np.abs(res.u) <= ub + 1e-9).all()
