@@ -304,3 +304,31 @@ def test_a_row_that_raises_only_at_a_predicted_pose_is_a_fallback_naming_it(back
     assert res.status == sf.Status.FALLBACK, res
     assert "'ball' raised ZeroDivisionError" in res.detail and "predicted" in res.detail
     assert np.isfinite(res.u).all()
+
+
+def test_check_gradient_keeps_checking_until_a_curvature_that_matters_was_compared():
+    """A wrong curvature passes a check at rest (both are 0 there): the flag keeps checking until a check compared
+    a curvature that is not ~0, so a filter started at rest still refuses the wrong row once it moves (a probe
+    found the robot leaving the set by 0.52 m when the first check at rest ended the checks)."""
+    r = 0.3
+
+    def h(p, R):
+        return np.array([np.hypot(p[0], p[1]) - r])  # a keep-in cylinder about z
+
+    def grad(p, R):
+        rho = np.hypot(p[0], p[1])
+        return np.array([[p[0] / rho, p[1] / rho, 0.0, 0.0, 0.0, 0.0]])
+
+    def wrong_curvature(p, R, v, w):
+        rho = np.hypot(p[0], p[1])
+        n = np.array([p[0], p[1]]) / rho
+        v = v[:2]
+        return np.array([-5.0 * (v @ v - (n @ v) ** 2) / rho])  # -5 times the true one
+
+    row = sf.FunctionConstraint(h, gamma=-10.0, size=1, gradient=grad, curvature=wrong_curvature, name="cyl",
+                                check_gradient=True)
+    filt = sf.SafetyFilter(row, law=sf.ChatteringReduction(dt=T), system=sf.CartesianSystem(dt=T))
+    at_rest = filt.step(sf.CartesianState([0.2, 0.0, 0.0]), np.zeros(6))
+    assert at_rest.status == sf.Status.OK  # nothing to compare yet: both curvatures are 0
+    moving = filt.step(sf.CartesianState([0.2, 0.0, 0.0], velocity=[0.0, 0.5, 0.0]), np.zeros(6))
+    assert moving.status == sf.Status.FALLBACK and "cyl" in moving.detail and "curvature" in moving.detail

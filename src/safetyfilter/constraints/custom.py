@@ -45,9 +45,12 @@ class FunctionConstraint(Constraint):
 
     ``check_gradient=True`` compares ``gradient`` and ``curvature`` (those given) with central finite
     differences of ``function`` (see :func:`~safetyfilter.check_gradient`): at construction if ``check_state``
-    is given, else at the first evaluation (then again at every evaluation until one passes). A mismatch raises
-    a :class:`~safetyfilter.ConfigurationError` naming the row; in a :class:`~safetyfilter.SafetyFilter` a row
-    that raises gives the step status ``fallback`` (see there), so a wrong gradient never gives an ``ok`` step.
+    is given, else at the first evaluation, and then again at every evaluation until a check has passed that
+    compared a curvature that is not ~0 (more than 10 times its tolerance on some row; with no ``curvature`` to
+    check, the first pass ends it): at rest, or moving where the true curvature vanishes, a wrong curvature would
+    pass unseen. A mismatch raises a :class:`~safetyfilter.ConfigurationError` naming the row; in a
+    :class:`~safetyfilter.SafetyFilter` a row that raises gives the step status ``fallback`` (see there), so a
+    wrong gradient, or a wrong curvature where it matters, gives no ``ok`` step.
 
     Finite differences cost 12-14 calls of ``h`` per step: give the analytic terms on a fast loop. The
     documentation's page "Your own constraint" (``docs/own-constraint.md``) works one example through: a
@@ -119,8 +122,7 @@ class FunctionConstraint(Constraint):
         super().__init__(size, gamma, 2, labels, name, violation_tol)
         self._unchecked = check_gradient
         if check_state is not None:
-            check_gradient_of(self, check_state)
-            self._unchecked = False
+            self._unchecked = not _informative(check_gradient_of(self, check_state))
 
     def __setstate__(self, state: dict) -> None:
         state.setdefault("_unchecked", False)
@@ -194,8 +196,10 @@ class FunctionConstraint(Constraint):
             real numbers; with ``check_gradient``, until a check passes: a gradient or curvature that fails it.
         """
         if self._unchecked:
-            check_gradient_of(self, kin)
-            self._unchecked = False
+            report = check_gradient_of(self, kin)
+            # done once a check has compared a curvature that is not ~0 (at rest, or moving where the true
+            # curvature vanishes, a wrong one would pass): until then every evaluation checks again
+            self._unchecked = not _informative(report)
         p, R, xi = kin.position, kin.rotation, kin.twist
         h[:] = self._h(p, R)
         G[:] = self._G(p, R)
@@ -309,6 +313,15 @@ def check_gradient_of(con: FunctionConstraint, state, *, rtol: float = GRADIENT_
             f"{scale:.3g} + rtol {rtol:g} * {abs(cn[i]):.3g}); rows {[con.labels[j] for j in bad.tolist()]} fail "
             f"at position {_fmt(p)}, twist {_fmt(xi)}")
     return report
+
+
+def _informative(report: dict) -> bool:
+    """Whether a passed check of ``check_gradient`` tested the curvature where it is not ~0 (or there is none to
+    test): a curvature compared only where both are ~0 proves nothing."""
+    cn = report["numeric_curvature"]
+    if cn is None:
+        return True
+    return bool((np.abs(cn) > 10.0 * report["curvature_tolerance"]).any())
 
 
 def _fmt(x) -> str:
