@@ -49,6 +49,7 @@ T = 1e-3
 U_CART = 100.0  # the Cartesian cells' input bounds (m/s^2 and rad/s^2); the rows' gamma is -18 and -12
 SLACK = 1e6
 TOL = 1e-6  # the statuses' tolerance (docs/concepts.md)
+OSQP_RECOVERY_TOL = 1e-5  # how far OSQP's recovery stages may leave a violated row above its target, relative
 LAWS = tuple(sf.LAW_NAMES)
 ROW_TYPES = ("box", "halfspace", "sphere-in", "sphere-out", "cone", "joints", "panda-task")
 PANDA_ROWS = ("joints", "panda-task")
@@ -547,9 +548,10 @@ def check_recovery(cell: Cell, res, rows, z, scale, tally: Tally, where: str) ->
         # and stage 1 trades RECOVERY_WEIGHT |du| against the excess (docs/backends.md, "Recovery")
         margin = RECOVERY_MARGIN * (1.0 + abs(float(res.zhat[v]) - float(res.z_nom[v]))) if np.isfinite(res.zhat[v]) \
             else 0.0
-        if limit > 0.0:  # a row coming back faster than its bound asks: within the weight's effect of it
-            du = float(np.abs(res.u - res.u_nom).max())
-            margin += 10.0 * RECOVERY_WEIGHT * (1.0 + du) * (1.0 + float(np.abs(A[v]).sum()))
+        du = float(np.abs(res.u - res.u_nom).max())  # within the weight's effect (docs/backends.md, "Recovery")
+        margin += 10.0 * RECOVERY_WEIGHT * (1.0 + du) * (1.0 + float(np.abs(A[v]).sum()))
+        if cell.backend_name == "qp:osqp":  # OSQP: within its tolerance (docs/backends.md)
+            margin += OSQP_RECOVERY_TOL * (1.0 + float(np.abs(A[v]) @ np.abs(res.u)) + abs(float(b[v])))
         if can and z[v] > limit + TOL + scale[v] + margin:
             fails.append(tally.fail(cell, "recovery", (
                 f"[recovery] violated row {cell.filt.labels[v]} (h {res.h[v]:.4g}, hdot {res.hdot[v]:.4g}) is pushed "

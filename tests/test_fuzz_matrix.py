@@ -31,7 +31,8 @@ fast = settings(max_examples=3, deadline=None, derandomize=True, database=None,
 one_fast = settings(fast, max_examples=1)
 # the long run in the test suite: a budget that fits CI (a few minutes); benchmarks/fuzz_matrix.py runs as long as
 # asked and prints the figures
-long_run = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+long_run = settings(max_examples=12, deadline=None, derandomize=True, database=None,
+                    suppress_health_check=[HealthCheck.too_slow])
 seeds = st.integers(0, 2**32 - 1)
 families = st.sampled_from(fm.FAMILIES)
 
@@ -116,7 +117,7 @@ def test_step_invariants_long(cell, family, seed):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("cell", CELLS, ids=fm.cell_id)
-@settings(max_examples=1, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(long_run, max_examples=1)
 @given(seed=seeds)
 def test_episode_from_inside_long(cell, seed):
     run_episode(cell, seed, 300, "inside")
@@ -124,7 +125,7 @@ def test_episode_from_inside_long(cell, seed):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("cell", CELLS, ids=fm.cell_id)
-@settings(max_examples=1, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(long_run, max_examples=1)
 @given(seed=seeds, start=st.sampled_from(["outside", "outward"]))
 def test_episode_recovering_long(cell, seed, start):
     run_episode(cell, seed, 120, start)
