@@ -298,6 +298,10 @@ class SafetyFilter:
         system's step; a law or system given with it must have the same step.
     check_braking : bool
         Refuse constant rows the input bounds cannot brake (see above).
+    engine : str
+        ``"auto"`` (default: the compiled core when it runs every part of the filter, else numpy),
+        ``"compiled"`` (refused, naming the part, for a filter the core does not run) or ``"numpy"``; see
+        :mod:`safetyfilter.engine`. ``filter.engine`` says which one runs.
 
     Raises
     ------
