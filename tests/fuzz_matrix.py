@@ -498,7 +498,12 @@ def check_step(cell: Cell, state, u_nom, res, tally: Tally, rows=None) -> list[s
     phi6 = invariance_function(res.h, res.hdot, cons.gamma, cons.relative_degree)
     within = cell.u_min is None or ((u_nom >= cell.u_min).all() and (u_nom <= cell.u_max).all())
     far = -0.25 * cell.sizes
-    if (res.h <= far).all() and (phi6 <= far).all() and (res.phi <= far).all() and within:
+    # and slow enough that no curved row's curvature can bring its face near within the braking room: a speed
+    # V with V^2 <= |gamma| * distance (the sphere's centre zone is corrected for no pass with V^2 <= 2 |gamma|
+    # (r - z), docs/laws.md); a fast tangential motion in a curved row is not "far from every face"
+    twist = (cell.system.kinematics(state).twist if cell.joint else state.twist)
+    slow = float(twist @ twist) <= float(np.min(np.abs(cons.gamma))) * float(np.min(-res.h))
+    if (res.h <= far).all() and (phi6 <= far).all() and (res.phi <= far).all() and within and slow:
         tally.checks["deep"] += 1
         if status != "ok" or not np.array_equal(u, u_nom):
             i = int(np.argmax(np.abs(z - res.z_nom)))
