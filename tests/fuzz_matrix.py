@@ -18,12 +18,15 @@ The invariants (docs/concepts.md, docs/laws.md, docs/backends.md, the docstrings
    and ``u == u_nom``;
 4. ``penetration``: an episode from an admissible start stays within the law's documented bound: the Euler
    bound :func:`safetyfilter.harness.metrics.penetration_bound` for ``conventional`` and ``reduced``; no
-   penetration (``h <= 1e-12``) on linear rows for ``discrete``, ``ecbf`` and ``dcbf``; nothing is promised
-   for ``reduced-paper`` nor for nonlinear rows under the last three (measured and counted only);
+   penetration (``h <= 1e-12``) on every row for ``discrete`` (its exact prediction) and on linear rows for
+   ``ecbf`` and ``dcbf``; nothing is promised for ``reduced-paper`` nor for nonlinear rows under the CBFs
+   (measured and counted only);
 5. ``recovery``: on a ``recovering`` step, if some command within the bounds meets the held rows' bounds and
-   brings a violated row back (``z_v <= 0``; ``scipy.optimize.linprog`` as the oracle), the filter's command
-   does not push that row outward (``z_v <= max(0, zhat_v) + tol``); not for ``reduced-paper``, which as
-   printed keeps the nominal command on violated rows with ``hdot <= 0`` (docs/laws.md, "Recovery");
+   brings a violated row back (``z_v <= 0``; ``scipy.optimize.linprog`` as the oracle) and, with several
+   violated rows, gives every one of them ``z_v <= max(0, zhat_v)`` at once, the filter's command does not push
+   a violated row outward (``z_v <= max(0, zhat_v) + tol``, the tolerance including the QP's documented stage-1
+   weight and OSQP's tolerance); not for ``reduced-paper``, which as printed keeps the nominal command on
+   violated rows with ``hdot <= 0`` (docs/laws.md, "Recovery");
 6. ``detail``: every status but ``ok``/``corrected`` has a non-empty ``detail``; ``ok``/``corrected`` have
    ``detail is None``;
 7. ``finite``: ``u`` is finite.
@@ -530,9 +533,21 @@ def check_recovery(cell: Cell, res, rows, z, scale, tally: Tally, where: str) ->
     hi = cell.u_max if cell.u_max is not None else np.full(nu, np.inf)
     box = [(None if not np.isfinite(a) else float(a), None if not np.isfinite(c) else float(c))
            for a, c in zip(lo, hi, strict=True)]
-    for v in np.flatnonzero(violated).tolist():
-        if not np.any(A[v]):
-            continue  # no input reaches the row (e.g. the keep-out sphere's centre): nothing to bring back
+    reach = [v for v in np.flatnonzero(violated).tolist() if np.any(A[v])]
+    if len(reach) >= 2:
+        # several violated rows may pull against one another: the documented claim is about a command that gives
+        # *every* violated row z_v <= max(bound_v, 0) at once (docs/backends.md, "Recovery"); without one, the
+        # least squares of stage 1 may leave one of them above its target, and there is nothing to check
+        target = np.array([max(0.0, float(res.zhat[v])) if np.isfinite(res.zhat[v]) else 0.0 for v in reach])
+        A_ub = np.vstack([A[held], A[reach]])
+        b_ub = np.concatenate([bound[held] - b[held], target - b[reach]])
+        if not (np.isfinite(b_ub).all() and np.abs(A_ub).max() < 1e12 and np.abs(b_ub).max() < 1e12):
+            return fails
+        joint = linprog(np.zeros(nu), A_ub=A_ub, b_ub=b_ub, bounds=box, method="highs")
+        if joint.status != 0:
+            tally.checks["recovery"] += 1
+            return fails
+    for v in reach:
         A_ub = np.vstack([A[held], A[v][None]])
         b_ub = np.concatenate([bound[held] - b[held], [-b[v]]])
         if not (np.isfinite(b_ub).all() and np.abs(A_ub).max() < 1e12 and np.abs(b_ub).max() < 1e12):
