@@ -32,8 +32,11 @@ def strict_keywords(obj):
     Parameters
     ----------
     obj : type or callable
-        A class (its ``__init__`` is wrapped) or a function. One that takes ``**kwargs`` is returned as it is
-        (it checks its options itself, with :func:`~safetyfilter.errors.check_options`).
+        A class (its ``__init__`` is wrapped; the message names the class of the object being built, so a
+        subclass that inherits the constructor is named as itself), or a function or method (named by its
+        qualified name, e.g. ``SafetyFilter.step``; under ``@classmethod``, put this decorator below it). One
+        that takes ``**kwargs`` is returned as it is (it checks its options itself, with
+        :func:`~safetyfilter.errors.check_options`).
 
     Returns
     -------
@@ -52,11 +55,12 @@ def strict_keywords(obj):
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
         return obj
     valid = frozenset(p.name for p in params if p.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD,
-                                                             inspect.Parameter.KEYWORD_ONLY) and p.name != "self")
-    name = obj.__name__
-    hint = HINTS.get(name)
+                                                             inspect.Parameter.KEYWORD_ONLY)
+                      and p.name not in ("self", "cls"))
+    cls_name = obj.__name__
 
-    def refuse(kwargs) -> None:
+    def refuse(kwargs, name: str) -> None:
+        hint = HINTS.get(name, HINTS.get(cls_name))
         try:
             check_options(kwargs, valid, name)
         except ConfigurationError as exc:
@@ -67,16 +71,18 @@ def strict_keywords(obj):
         @functools.wraps(target)
         def wrapper(self, *args, **kwargs):
             if kwargs and not valid.issuperset(kwargs):
-                refuse(kwargs)
+                refuse(kwargs, type(self).__name__)  # a subclass that inherits this constructor is named
             return target(self, *args, **kwargs)
 
         obj.__init__ = wrapper
         return obj
 
+    qualname = obj.__qualname__  # a method: ``SafetyFilter.step``
+
     @functools.wraps(target)
     def wrapper(*args, **kwargs):
         if kwargs and not valid.issuperset(kwargs):
-            refuse(kwargs)
+            refuse(kwargs, qualname)
         return target(*args, **kwargs)
 
     return wrapper

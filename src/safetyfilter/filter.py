@@ -478,6 +478,7 @@ class SafetyFilter:
         """
         return FilterResult(self.constraints.size, self.input_dim)
 
+    @strict_keywords
     def step(self, state, u_nom, out: FilterResult | None = None) -> FilterResult:
         """Filter one nominal command.
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._validation import strict_keywords
 from ..problem import VIOLATION_TOL
 from ..systems.base import INPUT_GROUPS
 
@@ -369,6 +370,7 @@ def max_unmet(z, zhat, active) -> float:
     return float(excess.max()) if excess.size else 0.0
 
 
+@strict_keywords
 def evaluate(traj) -> dict[str, float | int]:
     """All metrics of a run, keyed by :data:`.METRIC_NAMES` (the definitions are the functions of this module).
 

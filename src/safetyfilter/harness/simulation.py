@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from .._validation import strict_keywords
 from ..backends import Backend, Status
 from ..backends import backend as make_backend
 from ..backends.registry import ANALYTIC_OPTIONS, QP_OPTIONS
@@ -324,6 +325,7 @@ def _status_array(statuses: list) -> tuple[np.ndarray, tuple[str, ...]]:
     return np.array([names[st] for st in statuses], dtype=STATUS_DTYPE), tuple(legend)
 
 
+@strict_keywords
 def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str | Backend = "analytic", *,
              law_params: Mapping | None = None, backend_options: Mapping | None = None,
              plant: Plant | None = None, duration: float | None = None, engine: str = "auto") -> Trajectory:

@@ -35,6 +35,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from .._validation import strict_keywords
 from ..errors import StoreError
 from .files import write_atomic
 from .report import to_json
@@ -538,6 +539,7 @@ def _metrics(values: dict) -> dict:
     return {k: math.nan if v is None else v for k, v in values.items()}
 
 
+@strict_keywords
 def load_results(path: str | Path):
     """The runs of a results store as a table. The file is opened read-only and never written (no table is
     created, a store on a read-only mount reads), and checked first (see :class:`ResultStore`).

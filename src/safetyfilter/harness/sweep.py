@@ -3,9 +3,10 @@
 stored run by run in a :class:`~safetyfilter.harness.store.ResultStore` (``safetyfilter sweep``).
 
 Parameters. ``--param NAME=V1,V2,...`` sweeps an option of the law (``safetyfilter.laws.LAW_OPTIONS``:
-``n``, ``g``, ``gamma_min``), of the backend (``rcond`` for ``analytic``; ``mode``, ``slack_penalty``, ... for
-``qp:*``) or of the scenario (a keyword argument of its factory, ``safetyfilter.scenarios.get(name,
-**options)``: ``duration``, ``max_force``, ``plant_kind``, and whatever a scenario adds). A name is resolved
+``n``, ``g``, ``gamma_min``, ``recovery``, ...), of the backend (``rcond`` for ``analytic``; ``mode``,
+``slack_penalty``, ... for ``qp:*``) or of the scenario (a keyword argument of its factory,
+``safetyfilter.scenarios.get(name, **options)``: ``duration``, ``max_force``, ``plant_kind``, and whatever a
+scenario adds). A name is resolved
 against the selected laws, backends and scenarios (:func:`resolve_params`); it must be taken by every selected
 member of its kind (a sweep of ``n`` with the ``conventional`` law, which has no ``n``, is refused rather than
 run without it), and a name two kinds take is written ``law.NAME``, ``backend.NAME`` or ``scenario.NAME``.

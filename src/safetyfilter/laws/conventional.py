@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import strict_keywords
+from ..errors import ConfigurationError
 from .base import RECOVERY_STALL_TIME, RECOVERY_STEPS, Law, _Kernel
 
 
@@ -39,17 +40,17 @@ class InvarianceLaw(Law):
 
     Raises
     ------
-    TypeError
-        ``recovery`` not a bool.
+    ConfigurationError
+        ``recovery`` not a bool (``True``/``False``, or a numpy bool).
     """
 
     name = "conventional"
     _parameters = ("recovery",)
 
     def __init__(self, recovery: bool = True):
-        if not isinstance(recovery, bool):
-            raise TypeError(f"recovery must be True or False, got {recovery!r}")
-        self.recovery = recovery
+        if not isinstance(recovery, (bool, np.bool_)):
+            raise ConfigurationError(f"recovery must be True or False, got {recovery!r}")
+        self.recovery = bool(recovery)
 
     def describe(self) -> dict:
         return {"law": self.name, "recovery": self.recovery}

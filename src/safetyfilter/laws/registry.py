@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import inspect
+
 from .._validation import positive
 from ..errors import ConfigurationError, check_options
 from .base import Law
@@ -24,15 +26,30 @@ LAW_DESCRIPTIONS = {
 """One line per law, for ``safetyfilter list`` and reports."""
 
 
-LAW_OPTIONS: dict[str, tuple[str, ...]] = {
-    "conventional": (),
-    "reduced-paper": ("n", "g", "gamma_min"),
-    "reduced": ("n", "g", "gamma_min"),
-    "discrete": ("gamma_min",),
-    "ecbf": ("k0", "k1", "alpha", "poles"),
-    "dcbf": ("gamma1", "gamma2"),
+_CLASSES = {
+    "conventional": InvarianceLaw,
+    "reduced-paper": ChatteringReduction,
+    "reduced": ChatteringReduction,
+    "discrete": DiscreteInvarianceLaw,
+    "ecbf": ExponentialCBF,
+    "dcbf": DiscreteCBF,
 }
-"""The options each law name takes in :func:`make_law` (besides ``dt``)."""
+"""The class each law name builds."""
+
+_FIXED_BY_NAME = ("self", "dt", "variant")
+"""Constructor parameters that are not options: ``dt`` is :func:`make_law`'s own, the name fixes ``variant``."""
+
+
+def _constructor_options(cls: type) -> tuple[str, ...]:
+    return tuple(p.name for p in inspect.signature(cls.__init__).parameters.values()
+                 if p.name not in _FIXED_BY_NAME
+                 and p.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY))
+
+
+LAW_OPTIONS: dict[str, tuple[str, ...]] = {name: _constructor_options(cls) for name, cls in _CLASSES.items()}
+"""The options each law name takes in :func:`make_law` (besides ``dt``): its class's constructor keywords
+(``recovery`` for ``conventional``; ``n``, ``g``, ``gamma_min`` for the reductions; ``gamma_min`` for
+``discrete``; ``k0``, ``k1``, ``alpha``, ``poles`` for ``ecbf``; ``gamma1``, ``gamma2`` for ``dcbf``)."""
 
 _CONTINUOUS_LAWS = ("conventional", "ecbf")
 """The laws without a ``dt`` of their own (continuous time: the filter gives them the system's step)."""
@@ -51,7 +68,7 @@ def make_law(name: str, dt: float | None = None, **params) -> Law:
         and is not kept.
     params : the law's options, ``LAW_OPTIONS`` (``n``, ``g``, ``gamma_min`` for the reductions,
         ``gamma_min`` for ``discrete``, ``k0``, ``k1``, ``alpha`` or ``poles`` for ``ecbf``, ``gamma1``,
-        ``gamma2`` for ``dcbf``, none for ``conventional``).
+        ``gamma2`` for ``dcbf``, ``recovery`` for ``conventional``): the keywords of the law's class.
 
     Returns
     -------
@@ -74,7 +91,7 @@ def make_law(name: str, dt: float | None = None, **params) -> Law:
                 f"the {name!r} law takes no dt of its own: it takes its step from the system when the filter "
                 f"binds it; leave dt out (None), or give a finite number > 0, got dt={dt!r}") from None
     if name == "conventional":
-        return InvarianceLaw()
+        return InvarianceLaw(**params)
     if name == "ecbf":
         return ExponentialCBF(**params)
     if dt is None:

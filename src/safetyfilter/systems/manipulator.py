@@ -149,6 +149,7 @@ class Manipulator:
     # --- construction -------------------------------------------------------------------------------------
 
     @classmethod
+    @strict_keywords
     def from_urdf(cls, path, frame: str, dt: float | None = None, *, locked_joints=None, acceleration_limit=None,
                   q_home=None, base_position=None, base_rotation=None) -> Manipulator:
         """Build from a URDF file (kinematics and inertias only: meshes are not read).
@@ -195,6 +196,7 @@ class Manipulator:
         return cls(model, frame, dt, acceleration_limit=acceleration_limit, q_home=q_home)
 
     @classmethod
+    @strict_keywords
     def panda(cls, dt: float | None = None, frame: str = "panda_hand_tcp", *, base_position=None,
               base_rotation=None) -> Manipulator:
         """The Franka Emika Panda of ``example-robot-data`` (``pip install 'safetyfilter[robots]'``).

@@ -1,0 +1,73 @@
+"""Regressions for the defects an outside probe found: each through the public API."""
+
+import copy
+import inspect
+import pickle
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import safetyfilter as sf
+from safetyfilter.laws import LAW_NAMES, LAW_OPTIONS
+
+
+def box_and_cone():
+    return [sf.CartesianBox(lower=[-1, -1, -1], upper=[1, 1, 1], gamma=-2.0),
+            sf.OrientationCone(axis=[0, 0, 1], reference=[0, 0, 1], max_angle=0.15, gamma=-12.0)]
+
+
+# --- 5. every keyword of a law's class is an option of its name ------------------------------------------------
+
+LAW_CLASSES = {"conventional": sf.InvarianceLaw, "reduced": sf.ChatteringReduction,
+               "reduced-paper": sf.ChatteringReduction, "discrete": sf.DiscreteInvarianceLaw,
+               "ecbf": sf.ExponentialCBF, "dcbf": sf.DiscreteCBF}
+
+
+@pytest.mark.parametrize("name", LAW_NAMES)
+def test_every_constructor_keyword_of_a_law_is_an_option_of_its_name(name):
+    keywords = {p.name for p in inspect.signature(LAW_CLASSES[name]).parameters.values()} - {"dt", "variant"}
+    assert set(LAW_OPTIONS[name]) == keywords
+
+
+@given(st.booleans())
+def test_the_conventional_law_takes_recovery_by_name(recovery):
+    law = sf.make_law("conventional", recovery=recovery)
+    assert law.recovery is recovery and law.describe() == sf.InvarianceLaw(recovery=recovery).describe()
+    assert pickle.loads(pickle.dumps(law)).recovery is recovery
+
+
+def test_recovery_must_be_a_bool():
+    with pytest.raises(sf.ConfigurationError, match="recovery must be True or False"):
+        sf.make_law("conventional", recovery=1)
+
+
+# --- 6, 7. unknown keywords on functions, methods and classmethods; the subclass named --------------------------
+
+def _filter():
+    return sf.SafetyFilter(box_and_cone(), dt=1e-3)
+
+
+@pytest.mark.parametrize("call, name", [
+    (lambda: sf.simulate("paper-exp", duration=0.01, bogus=1), "simulate"),
+    (lambda: sf.evaluate(sf.simulate("paper-exp", duration=0.01), bogus=1), "evaluate"),
+    (lambda: sf.load_results("nowhere.sqlite", bogus=1), "load_results"),
+    (lambda: _filter().step(sf.CartesianState([0, 0, 0]), np.zeros(6), bogus=1), "SafetyFilter.step"),
+    (lambda: sf.Manipulator.panda(bogus=1), "Manipulator.panda"),
+    (lambda: sf.Manipulator.from_urdf("x.urdf", "tcp", bogus=1), "Manipulator.from_urdf"),
+    (lambda: sf.CvxpyBackend("clarabel", bogus=1), "CvxpyBackend"),
+])
+def test_an_unknown_keyword_names_the_callable(call, name):
+    with pytest.raises(sf.ConfigurationError) as info:
+        call()
+    assert str(info.value).startswith(f"{name} takes no option 'bogus'; valid options: ")
+
+
+def test_the_step_keeps_its_signature_and_works_after_copies():
+    filt = _filter()
+    assert list(inspect.signature(sf.SafetyFilter.step).parameters) == ["self", "state", "u_nom", "out"]
+    s = sf.CartesianState([0.5, 0, 0], velocity=[0.3, 0, 0])
+    out = filt.new_result()
+    for other in (copy.deepcopy(filt), pickle.loads(pickle.dumps(filt))):
+        np.testing.assert_array_equal(other.step(s, np.ones(6), out=out).u, filt.step(s, np.ones(6)).u)
