@@ -6,7 +6,7 @@ import pickle
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import safetyfilter as sf
@@ -71,3 +71,57 @@ def test_the_step_keeps_its_signature_and_works_after_copies():
     out = filt.new_result()
     for other in (copy.deepcopy(filt), pickle.loads(pickle.dumps(filt))):
         np.testing.assert_array_equal(other.step(s, np.ones(6), out=out).u, filt.step(s, np.ones(6)).u)
+
+
+# --- 8. the analytic backend refuses QP options (docs/backends.md says so) --------------------------------------
+
+@pytest.mark.parametrize("option", ["u_min", "u_max", "weight", "slack_penalty", "mode"])
+def test_the_analytic_backend_refuses_qp_options(option):
+    with pytest.raises(sf.ConfigurationError, match=f"takes no option '{option}'; valid options: rcond"):
+        sf.backend("analytic", **{option: -1.0})
+
+
+# --- 10. a masked u_nom is refused, on both engines -------------------------------------------------------------
+
+@pytest.mark.parametrize("engine", ["numpy", "compiled"])
+@given(mask=st.lists(st.booleans(), min_size=6, max_size=6))
+@settings(max_examples=10, deadline=None)
+def test_a_masked_u_nom_is_a_state_error(engine, mask):
+    filt = sf.SafetyFilter(box_and_cone(), dt=1e-3, engine=engine)
+    with pytest.raises(sf.StateError, match="masked array"):
+        filt.step(sf.CartesianState([0, 0, 0]), np.ma.masked_array(np.zeros(6), mask=mask))
+
+
+# --- 11. bools and strings are not numbers ----------------------------------------------------------------------
+
+G = -2.0
+BOOL_CASES = [
+    (lambda: sf.Sphere(center=[0, 0, 0], radius=True, gamma=G), sf.ConfigurationError, "radius"),
+    (lambda: sf.Sphere(center=[True, False, False], radius=1.0, gamma=G), sf.ConfigurationError, "center"),
+    (lambda: sf.Sphere(center=[1.0, True, 0.0], radius=1.0, gamma=G), sf.ConfigurationError, "center"),
+    (lambda: sf.CartesianBox(lower=[False] * 3, upper=[True] * 3, gamma=G), sf.ConfigurationError, "lower"),
+    (lambda: sf.CartesianBox(lower=np.zeros(3), upper=np.ones(3, dtype=bool), gamma=G), sf.ConfigurationError,
+     "upper"),
+    (lambda: sf.OrientationCone(axis=[True, False, False], reference=[0, 0, 1], max_angle=0.1, gamma=G),
+     sf.ConfigurationError, "axis"),
+    (lambda: sf.QPBackend("daqp", u_min=True), sf.ConfigurationError, "u_min"),
+    (lambda: sf.QPBackend("daqp", u_max=[1.0, True]), sf.ConfigurationError, "u_max"),
+    (lambda: sf.QPBackend("daqp", weight=True), sf.ConfigurationError, "weight"),
+    (lambda: sf.CartesianState(position=[True, False, True]), sf.StateError, "position"),
+    (lambda: sf.CartesianState(position="abc"), sf.StateError, "position"),
+    (lambda: sf.CartesianState(position=["1", "2", "3"]), sf.StateError, "position"),
+]
+
+
+@pytest.mark.parametrize("case", range(len(BOOL_CASES)))
+def test_bools_and_strings_are_refused_with_the_parameters_error_kind(case):
+    call, kind, name = BOOL_CASES[case]
+    with pytest.raises(kind, match=name):
+        call()
+
+
+@given(st.lists(st.floats(-10, 10), min_size=3, max_size=3))
+def test_numbers_are_still_taken(p):
+    np.testing.assert_array_equal(sf.CartesianState(position=p).position, p)
+    np.testing.assert_array_equal(sf.CartesianState(position=np.array(p, dtype=np.float32)).position,
+                                  np.array(p, dtype=np.float32))

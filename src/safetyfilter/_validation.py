@@ -3,7 +3,8 @@
 Each check raises :class:`~safetyfilter.ConfigurationError` (a ``ValueError``; ``error=StateError`` where the
 value is a state given at run time) or ``TypeError``, with a message that names the parameter and says what is
 wrong, so bad input never turns into a silent wrong answer further down the pipeline. Booleans and complex
-numbers are refused where a real number is meant (``True`` is not a 1 s step; an imaginary part is not dropped).
+numbers are refused where a real number is meant (``True`` is not a 1 s step; an imaginary part is not dropped),
+and so are strings (``"2"`` is not 2), also inside a list, with the parameter's error kind.
 """
 
 from __future__ import annotations
@@ -88,8 +89,22 @@ def strict_keywords(obj):
     return wrapper
 
 
+def _has_bool_or_text(value) -> bool:
+    """Whether ``value`` is, or holds, a bool or a string (numpy would read ``True`` as 1 and ``"2"`` as 2)."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        return True
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind in "bUS" or (value.dtype.kind == "O" and any(map(_has_bool_or_text, value.flat)))
+    if isinstance(value, (list, tuple)):
+        return any(map(_has_bool_or_text, value))
+    return False
+
+
 def _real_array(value, name: str, error: type[ValueError] = ConfigurationError) -> np.ndarray:
-    """``value`` as a float64 array; not numbers: ``TypeError``; complex: ``error`` (naming ``name``)."""
+    """``value`` as a float64 array; bools or strings (also inside a list): ``error``; other things that are not
+    numbers: ``TypeError``; complex: ``error`` (naming ``name``)."""
+    if _has_bool_or_text(value):
+        raise error(f"{name} must be real numbers, got {value!r} (bools and strings are not taken as numbers)")
     try:
         if np.iscomplexobj(value):
             raise error(f"{name} must be real numbers, got complex {value!r} (the imaginary part is not dropped)")
@@ -313,6 +328,9 @@ def input_bound(value, name: str, sign: float) -> np.ndarray | None:
     """``u_min``/``u_max``: None, a scalar or a 1-D array; NaN refused, and the infinity on the wrong side."""
     if value is None:
         return None
+    if _has_bool_or_text(value):
+        raise ConfigurationError(f"{name} must be a number or an array of numbers, got {value!r} (bools and strings "
+                                 "are not taken as numbers)")
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -332,6 +350,9 @@ def weight_matrix(value) -> np.ndarray | None:
     matrix."""
     if value is None:
         return None
+    if _has_bool_or_text(value):
+        raise ConfigurationError(f"weight must be a number or an array of numbers, got {value!r} (bools and strings "
+                                 "are not taken as numbers)")
     try:
         W = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:

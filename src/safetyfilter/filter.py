@@ -496,7 +496,8 @@ class SafetyFilter:
         Raises
         ------
         StateError
-            ``u_nom`` of another shape, not numeric, NaN or inf, or a state whose rows are not finite (the
+            ``u_nom`` of another shape, not numeric, a masked array, NaN or inf, or a state whose rows are not
+            finite (the
             message names the rows and the culprit).
         ConfigurationError
             ``out`` is not a result of this filter's size.
@@ -832,6 +833,9 @@ class SafetyFilter:
         if type(u_nom) is np.ndarray and u_nom.shape == self._u_shape and u_nom.dtype.kind in "fiu":
             u[:] = u_nom  # the fast path: no conversion
             return
+        if isinstance(u_nom, np.ma.MaskedArray):  # np.asarray would drop the mask and read the masked values
+            raise StateError(f"u_nom must be a plain array of {self.input_dim} numbers, got a masked array (its mask "
+                             "would be dropped): fill it first, e.g. u_nom.filled(0.0)")
         try:
             arr = np.asarray(u_nom)
         except Exception as exc:
