@@ -125,3 +125,32 @@ def test_numbers_are_still_taken(p):
     np.testing.assert_array_equal(sf.CartesianState(position=p).position, p)
     np.testing.assert_array_equal(sf.CartesianState(position=np.array(p, dtype=np.float32)).position,
                                   np.array(p, dtype=np.float32))
+
+
+# --- 13, 14. a FunctionConstraint's function cannot write into the state; a probe that raises is named ----------
+
+def _writer(p, R):
+    p[0] = 5.0
+    return p[0] - 1.0
+
+
+@pytest.mark.parametrize("engine", ["numpy", "auto"])  # the compiled core refuses a FunctionConstraint
+@given(x=st.floats(-0.5, 0.5))
+@settings(max_examples=10, deadline=None)
+def test_a_function_that_writes_into_its_pose_is_a_fallback_and_the_state_is_unchanged(engine, x):
+    con = sf.FunctionConstraint(_writer, gamma=-2.0, size=1, name="writer")
+    filt = sf.SafetyFilter([con], dt=1e-3, engine=engine)
+    state = sf.CartesianState([x, 0.0, 0.0])
+    before = state.position.copy()
+    res = filt.step(state, np.zeros(6))
+    assert res.status == sf.Status.FALLBACK and "writer" in res.detail and "read-only" in res.detail
+    np.testing.assert_array_equal(state.position, before)
+
+
+def test_a_function_that_raises_at_the_size_probe_is_a_configuration_error_naming_it():
+    def bad_float(p, R):
+        return 1.0 / float(p[0])
+
+    with pytest.raises(sf.ConfigurationError, match=r"bad_float.*ZeroDivisionError.*size="):
+        sf.FunctionConstraint(bad_float, gamma=-2.0, name="f")
+    assert sf.FunctionConstraint(bad_float, gamma=-2.0, size=1).size == 1  # with size=, no probe

@@ -43,6 +43,10 @@ class FunctionConstraint(Constraint):
     object, bool or complex array is refused with a :class:`~safetyfilter.ConfigurationError` naming the
     function and what it returned, never converted (a masked array would lose its mask).
 
+    The three functions receive read-only views of the pose (``p``, ``R``, and ``v``, ``w``): the caller's state
+    is never written. A function that writes into its arguments raises ``ValueError`` (``assignment destination
+    is read-only``); in a :class:`~safetyfilter.SafetyFilter` that step is a ``fallback`` naming the constraint.
+
     ``check_gradient=True`` compares ``gradient`` and ``curvature`` (those given) with central finite
     differences of ``function`` (see :func:`~safetyfilter.check_gradient`): at construction if ``check_state``
     is given, else at the first evaluation (then again at every evaluation until one passes). A mismatch raises
@@ -63,7 +67,8 @@ class FunctionConstraint(Constraint):
     gamma : float or array_like
         The braking each row may count on (< 0), scalar or (m,).
     size : int, optional
-        The number of rows; default: found by calling ``function`` once at ``p = 0``, ``R = I``.
+        The number of rows; default: found by calling ``function`` once at ``p = 0``, ``R = I`` (a function that
+        raises there is a :class:`~safetyfilter.ConfigurationError` naming it and the exception: give ``size``).
     gradient : callable, optional
         ``gradient(p, R)``: the analytic ``G``, an (m, 6) array (one row: also (6,)), columns ``d/d`` of the
         position (3) and of the world-frame rotation vector (3); default: central differences of ``h``.
@@ -89,7 +94,8 @@ class FunctionConstraint(Constraint):
     TypeError
         ``function`` not callable.
     ValueError
-        A bad ``gamma``, ``eps``, ``curvature_eps``, ``violation_tol`` or label count; ``check_gradient`` not a
+        A bad ``gamma``, ``eps``, ``curvature_eps``, ``violation_tol`` or label count; without ``size``, a
+        ``function`` that raises or returns no real numbers at ``p = 0``, ``R = I``; ``check_gradient`` not a
         bool, or True without ``gradient``; with ``check_state``, a gradient or curvature that fails the check; at
         a step, ``h``, ``G`` or ``c`` of another shape than the rows' (never reshaped) or not real numbers.
     """
@@ -114,7 +120,14 @@ class FunctionConstraint(Constraint):
         self.curvature_eps = positive(curvature_eps, f"{name}: curvature_eps")
         self.check_gradient = check_gradient
         if size is None:
-            size = np.atleast_1d(user_array(function(np.zeros(3), np.eye(3)), f"{name}: function")).shape[0]
+            try:
+                probe = function(_read_only(np.zeros(3)), _read_only(np.eye(3)))
+            except Exception as exc:
+                raise ConfigurationError(
+                    f"{name}: function {getattr(function, '__qualname__', function)!r} raised "
+                    f"{type(exc).__name__}: {exc} when called at p = 0, R = I to find the number of rows; give "
+                    "size=") from exc
+            size = np.atleast_1d(user_array(probe, f"{name}: function")).shape[0]
         labels = labels or ([str(i) for i in range(size)] if size > 1 else ["h"])
         super().__init__(size, gamma, 2, labels, name, violation_tol)
         self._unchecked = check_gradient
@@ -127,7 +140,7 @@ class FunctionConstraint(Constraint):
         super().__setstate__(state)
 
     def _h(self, p, R) -> np.ndarray:
-        out = np.atleast_1d(user_array(self.function(p, R), f"{self.name}: function"))
+        out = np.atleast_1d(user_array(self.function(_read_only(p), _read_only(R)), f"{self.name}: function"))
         if out.shape != (self.size,):
             raise ConfigurationError(f"{self.name}: function returned shape {out.shape}, expected ({self.size},)")
         return out
@@ -137,7 +150,7 @@ class FunctionConstraint(Constraint):
 
     def _gradient(self, p, R) -> np.ndarray:
         """The user's ``gradient(p, R)``, of shape (rows, 6) exactly (one row: also (6,))."""
-        G = user_array(self.gradient(p, R), f"{self.name}: gradient")
+        G = user_array(self.gradient(_read_only(p), _read_only(R)), f"{self.name}: gradient")
         if G.shape != (self.size, 6):
             if self.size == 1 and G.shape == (6,):  # one row, as a scalar function value is one row
                 return G[None, :]
@@ -148,7 +161,8 @@ class FunctionConstraint(Constraint):
 
     def _curvature(self, p, R, xi) -> np.ndarray:
         """The user's ``curvature(p, R, v, w)``, of shape (rows,) exactly (one row: also a scalar)."""
-        curv = np.atleast_1d(user_array(self.curvature(p, R, xi[:3], xi[3:]), f"{self.name}: curvature"))
+        curv = np.atleast_1d(user_array(self.curvature(_read_only(p), _read_only(R), _read_only(xi[:3]),
+                                                       _read_only(xi[3:])), f"{self.name}: curvature"))
         if curv.shape != (self.size,):  # a scalar for many rows would be broadcast to all of them
             raise ConfigurationError(f"{self.name}: curvature returned shape {curv.shape}, expected ({self.size},)")
         return curv
@@ -215,6 +229,13 @@ class FunctionConstraint(Constraint):
         Gm = self._gradient(p - s * xi[:3], rotvec_to_matrix(-s * xi[3:]) @ R)
         c[:] = (Gp - Gm) @ xi / (2 * s)
 
+
+def _read_only(a) -> np.ndarray:
+    """A read-only view of ``a`` (a float array): what a user's function receives, so that it cannot write into
+    the caller's state (a write raises ``ValueError: assignment destination is read-only``)."""
+    v = np.asarray(a).view()
+    v.flags.writeable = False
+    return v
 
 def _frame(state) -> FrameKinematics:
     if isinstance(state, FrameKinematics):
