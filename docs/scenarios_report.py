@@ -108,8 +108,8 @@ def overhead() -> str:
     import safetyfilter.sim as sim
 
     class NoFilter(sf.SafetyFilter):
-        def step(self, state, u_nom):
-            return self._result
+        def step(self, state, u_nom, out=None):
+            return self._result if out is None else out
 
     rows = []
     for plant in ("perfect", "pd"):
