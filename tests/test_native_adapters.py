@@ -37,7 +37,7 @@ def agrees_with_daqp(bound, prob, **options):
     """Solve ``prob`` with ``bound`` and with daqp: the same status and the same command. Returns the status."""
     status = bound.solve(prob)
     ref_status, ref = reference(prob, **options)
-    assert status == ref_status, (bound.backend.solver, bound.detail)
+    assert status == ref_status, (bound.backend.spec.name, bound.detail)
     np.testing.assert_allclose(bound.u, ref.u, rtol=0, atol=1e-6)
     return status
 

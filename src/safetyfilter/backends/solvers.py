@@ -289,10 +289,11 @@ _QP = (
                note="proximal interior point, dense backend"),
     SolverSpec("highs", "qp", "highs", "highs", ("highspy",), "highspy", "solvers",
                {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10,
-                "qp_regularization_value": 0.0, "qp_iteration_limit": 10000, "time_limit": 0.05},
+                "qp_regularization_value": 0.0, "qp_iteration_limit": 10000},
                sparse=True, note="active set; its default QP regularization 1e-7 moves the solution by ~3e-7: off; "
-                                 "without limits one recovering step's QP cycled for minutes: 10000 iterations and "
-                                 "50 ms at most (then no solution: the backend's fallback)"),
+                                 "without a limit one recovering step's QP cycled for minutes: 10000 iterations at "
+                                 "most (then no solution: the backend's fallback; an iteration limit, not a time "
+                                 "limit, so that a step's result does not depend on the machine's load)"),
     SolverSpec("scs", "qp", "qpsolvers", "scs", ("qpsolvers", "scs"), "scs", "cvxpy",
                {"eps_abs": 1e-10, "eps_rel": 0.0, "max_iters": 100000},
                {"eps_rel": 1e-12},
