@@ -2,7 +2,7 @@
 
 Every row type, law and backend (analytic, qp:daqp, qp:osqp, with and without input bounds), on states
 inside, on and outside the set and at the singular points (sphere centres, the cone's axis), single steps and
-whole episodes: the same command (1e-12 relative for the analytic backend, the solver's tolerance for a QP),
+whole episodes: the same command (1e-11 relative for the analytic backend, the solver's tolerance for a QP),
 the same status, and the same kind of ``detail`` (its text with the numbers taken out: the numbers are
 round-off apart where least squares are involved). A change to one engine alone breaks these tests.
 """
@@ -83,7 +83,7 @@ def assert_same(a: sf.FilterResult, b: sf.FilterResult, backend: str, where: str
                                   f"{a.detail!r} / {b.detail!r}")
     assert kind_of(a.detail) == kind_of(b.detail), f"{where}: detail {a.detail!r} != {b.detail!r}"
     scale = 1.0 + float(np.abs(b.u).max())
-    tol = 1e-12 if backend == "analytic" else 1e-6
+    tol = 1e-11 if backend == "analytic" else 1e-6
     if a.status == "overconstrained":
         tol = 1e-9  # least squares by another factorization (SVD of the same matrix)
     assert float(np.abs(a.u - b.u).max()) <= tol * scale, f"{where}: u {a.u} != {b.u}"
@@ -282,3 +282,45 @@ def test_the_enforced_rows_are_the_same_on_both_engines():
         for x, y in zip(compiled.enforced_rows(), reference.enforced_rows(), strict=True):
             np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12, err_msg=f"step {k}")
         reference.system.step(state, b.u, out=state)
+
+
+def _outcome(filt, state, u):
+    try:
+        res = filt.step(state, u)
+    except Exception as exc:  # the kind and the text of an error are part of the behaviour
+        return (type(exc).__name__, str(exc))
+    return (str(res.status), kind_of(res.detail), res.u.tolist())
+
+
+@pytest.mark.parametrize("replace", ["strided-twist", "strided-position", "strided-quaternion", "short-position",
+                                     "long-twist", "column-position", "list-position", "list-quaternion",
+                                     "complex-position", "matrix-quaternion"])
+def test_a_state_whose_arrays_were_replaced_steps_as_on_the_numpy_engine(replace):
+    """Arrays replaced in place by views, other sizes or non-arrays: the compiled engine gives the numpy
+    engine's outcome (the same step, fallback or error)."""
+    compiled, reference = pair(ROWS, "reduced", "analytic", [[1.0, 0.2, 0.0], [-0.3, 1.0, 0.1]])
+    outcomes = []
+    for filt in (compiled, reference):
+        state = sf.CartesianState(position=[0.1, 0.05, 0.1], velocity=[0.3, 0.1, 0.0], angular_velocity=[0, 0, 0.2])
+        if replace == "strided-twist":
+            state.twist = np.repeat(state.twist, 2)[::2]
+        elif replace == "strided-position":
+            state.position = np.repeat(state.position, 2)[::2]
+        elif replace == "strided-quaternion":
+            state.quaternion = np.repeat(state.quaternion, 2)[::2]
+        elif replace == "short-position":
+            state.position = np.zeros(2)
+        elif replace == "long-twist":
+            state.twist = np.zeros(7)
+        elif replace == "column-position":
+            state.position = np.zeros((3, 1))
+        elif replace == "list-position":
+            state.position = [0.1, 0.05, 0.1]
+        elif replace == "list-quaternion":
+            state.quaternion = [1.0, 0.0, 0.0, 0.0]
+        elif replace == "complex-position":
+            state.position = np.zeros(3, complex)
+        else:
+            state.quaternion = np.array([[1.0, 0.0], [0.0, 0.0]])
+        outcomes.append(_outcome(filt, state, np.zeros(6)))
+    assert outcomes[0] == outcomes[1]

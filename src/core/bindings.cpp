@@ -94,6 +94,7 @@ struct PyFilter {
   std::vector<nb::object> keep;
   std::unique_ptr<Filter> core;
   std::vector<double> jrow;  // the Jacobian, row-major
+  std::vector<double> qbuf, vbuf;  // the joint state, contiguous
   size_t nq = 0;
   bool released_gil = false;  // the last step ran without the GIL (checked inside it)
 
@@ -119,17 +120,22 @@ struct PyFilter {
     const int nu = static_cast<int>(nb::cast<F64>(ws["u"]).size());
     nq = nb::cast<size_t>(ws["nq"]);
     jrow.assign(6 * static_cast<size_t>(nu), 0.0);
+    qbuf.assign(nq, 0.0);
+    vbuf.assign(static_cast<size_t>(nu), 0.0);
     core = std::make_unique<Filter>(m, nu, std::move(bl), to_law(law), to_vector(gamma), rdv, to_vector(tol), rcond, dt, check_tol, w,
                                   external, to_vector(u_lo), to_vector(u_hi));
   }
 
-  // -2: an argument of the wrong size (the Python side names it)
+  // -2: an argument of the wrong size (the Python side then steps the numpy engine, whose errors are the reference)
   int step(ConstF64 p, ConstF64 q, ConstF64 twist, ConstF64 u_nom) {
     if (p.size() != 3 || q.size() != 4 || twist.size() != 6 || u_nom.size() != size_t(core->input_dim())) return -2;
-    if (p.stride(0) != 1 || q.stride(0) != 1 || twist.stride(0) != 1) return -2;
+    double pc[3], qc[4], tc[6];  // any strides: copied (a state's arrays may be views)
+    for (int i = 0; i < 3; ++i) pc[i] = p.data()[i * p.stride(0)];
+    for (int i = 0; i < 4; ++i) qc[i] = q.data()[i * q.stride(0)];
+    for (int i = 0; i < 6; ++i) tc[i] = twist.data()[i * twist.stride(0)];
     nb::gil_scoped_release release;
     released_gil = PyGILState_Check() == 0;
-    return core->step(p.data(), q.data(), twist.data(), u_nom.data(), u_nom.stride(0));
+    return core->step(pc, qc, tc, u_nom.data(), u_nom.stride(0));
   }
 
   // the Jacobian and rotation in any layout (Pinocchio's are column-major): copied row-major
@@ -139,11 +145,14 @@ struct PyFilter {
     if (p.size() != 3 || R.shape(0) != 3 || R.shape(1) != 3 || twist.size() != 6 || J.shape(0) != 6 ||
         J.shape(1) != nu || drift.size() != 6 || qpos.size() != nq || qvel.size() != nu || u_nom.size() != nu)
       return -2;
-    if (p.stride(0) != 1 || twist.stride(0) != 1 || drift.stride(0) != 1 || qpos.stride(0) != 1 ||
-        qvel.stride(0) != 1)
-      return -2;
     auto r = R.view();
     auto jac = J.view();
+    double pc[3], tc[6], dc[6];  // any strides: copied (the joint state's arrays may be views)
+    for (int i = 0; i < 3; ++i) pc[i] = p.data()[i * p.stride(0)];
+    for (int i = 0; i < 6; ++i) tc[i] = twist.data()[i * twist.stride(0)];
+    for (int i = 0; i < 6; ++i) dc[i] = drift.data()[i * drift.stride(0)];
+    for (size_t i = 0; i < nq; ++i) qbuf[i] = qpos.data()[i * qpos.stride(0)];
+    for (size_t i = 0; i < nu; ++i) vbuf[i] = qvel.data()[i * qvel.stride(0)];
     nb::gil_scoped_release release;
     released_gil = PyGILState_Check() == 0;
     double Rm[9];
@@ -151,8 +160,7 @@ struct PyFilter {
       for (int j = 0; j < 3; ++j) Rm[3 * i + j] = r(i, j);
     for (int i = 0; i < 6; ++i)
       for (size_t j = 0; j < nu; ++j) jrow[i * nu + j] = jac(i, j);
-    return core->step_frame(p.data(), Rm, twist.data(), jrow.data(), drift.data(), qpos.data(), qvel.data(),
-                            u_nom.data(), u_nom.stride(0));
+    return core->step_frame(pc, Rm, tc, jrow.data(), dc, qbuf.data(), vbuf.data(), u_nom.data(), u_nom.stride(0));
   }
 };
 

@@ -641,17 +641,24 @@ class SafetyFilter:
             self._set_u_nom(u_nom)  # validates (the errors of the numpy engine), then the core reads the copy
             u_nom = self._u_nom
         core = self._core
-        if self._frame_step:  # a manipulator: its kinematics (Pinocchio) here, the rest in the core
-            if self._validate is not None:
-                self._validate(state)
-            kin = self._kinematics(state)
-            code = core.step_frame(kin.position, kin.rotation, kin.twist, kin.jacobian, kin.drift, kin.q, kin.qd, u_nom)
-        else:
-            if type(state) is not CartesianState:
-                _unit_quaternion(state)  # the numpy engine's TypeError
-            code = core.step(state.position, state.quaternion, state.twist, u_nom)
+        try:
+            if self._frame_step:  # a manipulator: its kinematics (Pinocchio) here, the rest in the core
+                if self._validate is not None:
+                    self._validate(state)
+                kin = self._kinematics(state)
+                code = core.step_frame(kin.position, kin.rotation, kin.twist, kin.jacobian, kin.drift, kin.q, kin.qd,
+                                       u_nom)
+            else:
+                if type(state) is not CartesianState:
+                    _unit_quaternion(state)  # the numpy engine's TypeError
+                code = core.step(state.position, state.quaternion, state.twist, u_nom)
+        except TypeError:  # arrays the core cannot take (replaced by lists, 2-D, complex): the numpy engine's step
+            code = _SHAPE
+        if code == _SHAPE:  # (its errors, or its fallback, are the reference for such a state)
+            self._kernel.adopt(self._kernel.out)
+            return self._step_numpy(state, u_nom, out)
         if code < 0:
-            self._compiled_refusal(state, code if code == -2 else core.note)
+            self._compiled_refusal(state, core.note)
         if code == _NEEDS_BACKEND:  # a QP step: the rows and the law from the core, the solve through the solver's API
             law = self._kernel.out
             law.any_violated, law.any_binding, law._bound_ready, law._filler = (core.any_violated, core.any_binding,
@@ -678,9 +685,6 @@ class SafetyFilter:
         """A state the compiled core refused: raise the numpy engine's error for it."""
         if note == _NOTE_NONUNIT:
             _unit_quaternion(state)
-        if note == _NOTE_SHAPE:
-            raise StateError("the state's arrays do not have the system's shapes (position (3,), quaternion (4,), "
-                             "twist (6,); q (nq,), v (nv,)): they were replaced in place")
         self._kernel.out.any_violated = False
         self._refuse_nonfinite(self._rows)
         raise StateError("the state gives NaN or inf on some row (the compiled core's check)")  # not reached
@@ -1005,7 +1009,9 @@ _STATUS_OF = (_OK, _CORRECTED, Status.OVERCONSTRAINED, _RELAXED, _INACCURATE, _F
 """Status by the compiled core's code (``sfcore::Status``)."""
 _NEEDS_BACKEND, _NEEDS_NUMPY = 7, 8
 """The compiled core's code for a step it hands to the backend in Python (a QP that binds)."""
-_NOTE_NONUNIT, _NOTE_NONFINITE, _NOTE_INACCURATE, _NOTE_FALLBACK, _NOTE_SHAPE = 1, 2, 3, 4, -2
+_NOTE_NONUNIT, _NOTE_NONFINITE, _NOTE_INACCURATE, _NOTE_FALLBACK = 1, 2, 3, 4
+_SHAPE = -2
+"""The compiled core's code for state arrays it cannot take (another size): the step is the numpy engine's."""
 
 _TRUSTED = (_BoundAnalytic, _BoundQP)
 """Bound backends of this library: their ``ok`` means ``u = u_nom`` (finite: the filter checked ``z_nom``)."""
