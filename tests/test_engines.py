@@ -324,3 +324,14 @@ def test_a_state_whose_arrays_were_replaced_steps_as_on_the_numpy_engine(replace
             state.quaternion = np.array([[1.0, 0.0], [0.0, 0.0]])
         outcomes.append(_outcome(filt, state, np.zeros(6)))
     assert outcomes[0] == outcomes[1]
+
+
+@pytest.mark.parametrize("law", ["reduced", "discrete", "conventional"])
+def test_a_closed_loop_along_several_faces_is_the_same_on_both_engines(law):
+    """The pyramid's apex (`overconstrained`): the pose slides along four planes, with h at round-off of 0 on
+    many steps. Both engines sum the rows' products in one order, so the laws' ties go the same way: the same
+    statuses over the whole run, and the same command on the numpy run's states."""
+    runs = {engine: sf.simulate("overconstrained", law, "analytic", engine=engine) for engine in ("compiled", "numpy")}
+    assert runs["compiled"].meta["engine"] == "compiled" and runs["numpy"].meta["engine"] == "numpy"
+    assert runs["compiled"].status_counts() == runs["numpy"].status_counts()
+    np.testing.assert_allclose(runs["compiled"].u, runs["numpy"].u, rtol=0, atol=1e-9)

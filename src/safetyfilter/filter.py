@@ -528,7 +528,7 @@ class SafetyFilter:
             failed = self._evaluate_rest(kin, con, exc)
         self.constraints._to_inputs(kin, rows)
         z_nom = self._z_nom
-        rows.A.dot(self._u_nom, z_nom)
+        _product(rows.A, self._u_nom, z_nom)
         z_nom += rows.b
         if failed is not None:
             self._leave_out(failed)
@@ -556,7 +556,7 @@ class SafetyFilter:
                     pred.plain(rows)
                     predicted = False
                 else:
-                    pred.A.dot(self._u_nom, z_nom)
+                    _product(pred.A, self._u_nom, z_nom)
                     z_nom += pred.b
                     law = self._kernel.evaluate(rows.h, pred.hdot, z_nom)
             else:
@@ -796,7 +796,7 @@ class SafetyFilter:
                 break
             pred.install()
             z_nom = self._z_nom
-            pred.A.dot(self._u_nom, z_nom)
+            _product(pred.A, self._u_nom, z_nom)
             z_nom += pred.b
             self._kernel.evaluate(self._rows.h, pred.hdot, z_nom)
             status = solver.solve(self._problem)
@@ -1037,6 +1037,16 @@ def _check_dt_values(a: float | None, b: float | None, what_a: str, what_b: str)
     if not math.isclose(a, b, rel_tol=_DT_RTOL, abs_tol=0.0):
         raise ConfigurationError(f"{what_a} ({a:g} s) differs from {what_b} ({b:g} s): the filter, its law and its "
                                  "system must share one control period")
+
+
+def _product(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``A x`` into ``out``, summed over the columns in order (as the compiled core sums: a BLAS product may
+    sum in another order, and a row at a tie of its law, ``h`` or ``z_nom`` at round-off of a bound, would
+    then go either way on the two engines)."""
+    np.multiply(A[:, 0], x[0], out=out)
+    for j in range(1, A.shape[1]):
+        out += A[:, j] * x[j]
+    return out
 
 
 def check_dt(law: Law, dt: float | None, what: str) -> None:

@@ -58,9 +58,16 @@ class LinearPositionConstraint(Constraint):
         c[:] = 0.0
 
     def evaluate(self, kin, h, hdot, G, c) -> None:
-        self.S.dot(kin.position, out=h)
+        # h = S p - d and hdot = S v, summed over x, y, z in this order (the compiled core sums as this does: a
+        # BLAS product may sum in another order, and a state sliding along a face has h at round-off of 0)
+        S, p, v = self.S, kin.position, kin.twist
+        np.multiply(S[:, 0], p[0], out=h)
+        h += S[:, 1] * p[1]
+        h += S[:, 2] * p[2]
         h -= self.d
-        self._G.dot(kin.twist, out=hdot)
+        np.multiply(S[:, 0], v[0], out=hdot)
+        hdot += S[:, 1] * v[1]
+        hdot += S[:, 2] * v[2]
 
     def values_along(self, positions, quaternions) -> np.ndarray:
         """``h = S p - d`` at every pose, in one product (see :meth:`~safetyfilter.Constraint.values_along`).
