@@ -277,13 +277,16 @@ def summary_columns(rows: Sequence[dict]) -> tuple[list[str], list[str]]:
     Returns
     -------
     tuple of (list of str, list of str)
-        The columns: scenario, law, backend, engine (with ``perturbation`` and ``n_episodes`` when rows have them),
+        The columns: scenario, law, backend, engine (unless every row has the same one: a note says which; with
+        ``perturbation`` and ``n_episodes`` when rows have them),
         ``switches``, the desired trajectory's overshoot of each group of rows (:data:`ROW_GROUPS`) in which some
         run overshoots (``overshoot_pos_mm``, ...), ``violation_time``, ``step_us_median`` and ``flagged``; and
         the groups present in ``rows`` in which no run overshoots (their column would be zeros: the table says
         so under it instead).
     """
     keys = _keys(rows)
+    if "engine" in keys and len({r.get("engine") for r in rows}) == 1:  # one engine for every run: said under it
+        keys.remove("engine")
     episodes = ["n_episodes"] if any("n_episodes" in r for r in rows) else []
     shown, zero = [], []
     for g in ROW_GROUPS:
@@ -300,6 +303,9 @@ def summary_notes(rows: Sequence[dict], zero: Sequence[str]) -> list[str]:
     """The lines under the default table: the groups of rows no run overshoots, the runs that failed (with their
     error), and where the full tables are."""
     out = []
+    engines = {r.get("engine") for r in rows}
+    if len(engines) == 1 and None not in engines:
+        out.append(f"Every run on the {next(iter(engines))} engine (the engine column of the full tables).")
     if zero:
         names = [f"{overshoot_columns(g)[0]} ({ROW_GROUPS[g][3]})" for g in zero]
         out.append("Overshoot 0 in every run that has the rows, so not shown: " + "; ".join(names) + ".")
