@@ -11,7 +11,7 @@ The compiled engine runs, on the :class:`~safetyfilter.CartesianSystem`: :class:
 the laws :class:`~safetyfilter.InvarianceLaw`, :class:`~safetyfilter.ChatteringReduction` (both variants),
 :class:`~safetyfilter.DiscreteInvarianceLaw`, :class:`~safetyfilter.ExponentialCBF` and
 :class:`~safetyfilter.DiscreteCBF`; the :class:`~safetyfilter.AnalyticBackend` in full; with a
-:class:`~safetyfilter.QPBackend` (or :class:`~safetyfilter.CvxpyBackend`) the core evaluates the rows and the law
+:class:`~safetyfilter.QPBackend` (or :class:`~safetyfilter.backends.CvxpyBackend`) the core evaluates the rows and the law
 and completes the steps on which nothing binds (the QP's own ``ok``), and a step that needs the QP is solved
 through the solver's persistent API and checked as on the numpy engine. The discrete law's exact prediction
 (:mod:`safetyfilter.prediction`) runs in the core on the Cartesian system with the analytic backend; on a
@@ -113,7 +113,7 @@ def resolve(engine, constraints, law, backend, system) -> str:
     Parameters
     ----------
     engine : str
-        One of :data:`ENGINES`.
+        One of ``ENGINES``.
     constraints, law, backend, system
         The filter's parts.
 
@@ -124,7 +124,7 @@ def resolve(engine, constraints, law, backend, system) -> str:
     Raises
     ------
     safetyfilter.ConfigurationError
-        An ``engine`` not in :data:`ENGINES`, or ``"compiled"`` with a part the core does not run (named).
+        An ``engine`` not in ``ENGINES``, or ``"compiled"`` with a part the core does not run (named).
     """
     if not isinstance(engine, str) or engine not in ENGINES:
         raise ConfigurationError(f"engine must be one of {ENGINES}, got {engine!r}")

@@ -15,9 +15,9 @@ integrator in these variables, and the discrete law's condition ``h + T hdot + D
 ``h1 + D((h2 - h1) / T) <= 0``, which keeps ``h2 <= 0``. ``z_s`` is nonlinear in ``u``; the backend gets it
 linearized, ``z_s ~ A_s u + b_s`` with ``A_s = d z_s / d u`` at the predicted pose (the row's gradient there,
 through the integrator's derivative), and the filter iterates (Newton): after a solve it predicts again at the
-command and solves once more if the true ``h2`` exceeds the linear model's by more than :data:`PREDICTION_TOL`.
+command and solves once more if the true ``h2`` exceeds the linear model's by more than ``PREDICTION_TOL``.
 
-Far from every boundary nothing is predicted (a cheap window test, :meth:`Prediction.near`): the law then
+Far from every boundary nothing is predicted (a cheap window test, ``Prediction.near``): the law then
 sees the continuous rows, whose first-order error cannot reach a boundary within the window.
 """
 
@@ -30,9 +30,9 @@ PREDICTION_TOL = 1e-13
 backend solved, before the filter solves again on the model at its command."""
 NEWTON_SOLVES = 3
 """The most backend solves in one step of the prediction's iteration; a command that still misses the model
-by more than :data:`PREDICTION_TOL` after them makes the step ``inaccurate``."""
+by more than ``PREDICTION_TOL`` after them makes the step ``inaccurate``."""
 WINDOW = 4.0
-"""The safety factor of the window test (:meth:`Prediction.near`) over the first-order estimate of how far the
+"""The safety factor of the window test (``Prediction.near``) over the first-order estimate of how far the
 sampled rows differ from the continuous ones."""
 
 
@@ -135,7 +135,7 @@ class Prediction:
         ``U = h + T hdot + T v+ + v+^2 / (2a)`` (``v+ = max(hdot + T z_nom, 0)``) bounds the continuous
         kernel function of the nominal next state from above; the sampled rows differ from the continuous ones
         by second-order terms, estimated as ``T^2 (|z_nom| + |b| + a) (2 + v / (a T))`` with
-        ``v = |hdot| + T |z_nom|``. A row is near if ``U`` or ``h`` is within :data:`WINDOW` times that of 0.
+        ``v = |hdot| + T |z_nom|``. A row is near if ``U`` or ``h`` is within ``WINDOW`` times that of 0.
         """
         i, T = self.sel, self.T
         h, hd, zn = rows.h[i], rows.hdot[i], z_nom[i]
@@ -199,7 +199,7 @@ class Prediction:
         return float(((self._sampled() - model) * (T * T)).max())
 
     def labels_missed(self, labels) -> list[str]:
-        """The predicted rows whose true ``h2`` exceeds the model by more than :data:`PREDICTION_TOL`."""
+        """The predicted rows whose true ``h2`` exceeds the model by more than ``PREDICTION_TOL``."""
         i, T = self.sel, self.T
         model = self.A[i] @ self.u_at + self.b[i]
         bad = (self._sampled() - model) * (T * T) > PREDICTION_TOL
