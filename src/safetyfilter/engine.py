@@ -11,8 +11,8 @@ The compiled engine runs, on the :class:`~safetyfilter.CartesianSystem`: :class:
 the laws :class:`~safetyfilter.InvarianceLaw`, :class:`~safetyfilter.ChatteringReduction` (both variants),
 :class:`~safetyfilter.DiscreteInvarianceLaw`, :class:`~safetyfilter.ExponentialCBF` and
 :class:`~safetyfilter.DiscreteCBF`; the :class:`~safetyfilter.AnalyticBackend` in full; with a
-:class:`~safetyfilter.QPBackend` (or :class:`~safetyfilter.backends.CvxpyBackend`) the core evaluates the rows and the law
-and completes the steps on which nothing binds (the QP's own ``ok``), and a step that needs the QP is solved
+:class:`~safetyfilter.QPBackend` (or :class:`~safetyfilter.backends.CvxpyBackend`) the core evaluates the rows
+and the law and completes the steps on which nothing binds (the QP's own ``ok``), and a step that needs the QP is solved
 through the solver's persistent API and checked as on the numpy engine. The discrete law's exact prediction
 (:mod:`safetyfilter.prediction`) runs in the core on the Cartesian system with the analytic backend; on a
 manipulator or with a QP backend, the steps it models are the numpy engine's. Subclasses of these are not taken
