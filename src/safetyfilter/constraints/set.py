@@ -223,20 +223,15 @@ class ConstraintSet(FixedParameters):
         c = b[:mt] if share else np.zeros(mt)
         rows = Rows(h, hdot, A, b, G, c, share, A_task=A[:mt], b_task=b[:mt])
         chosen = None if only is None else {id(con) for con in only}
-        for con in self.task:
-            if chosen is not None and id(con) not in chosen:
-                continue
-            sl = self.rows_of(con)
-            job = (con, rows.h[sl], rows.hdot[sl], G[sl], c[sl])
-            con.prepare(job[3], job[4])
-            rows.jobs.append(job)
-        for con in self.joint:
-            if chosen is not None and id(con) not in chosen:
-                continue
-            sl = self.rows_of(con)
-            job = (con, rows.h[sl], rows.hdot[sl], A[sl], b[sl])
-            con.prepare(job[3], job[4])
-            rows.jobs.append(job)
+        # task rows write the frame-space G and c; joint rows write A and b directly
+        for group, X, y in ((self.task, G, c), (self.joint, A, b)):
+            for con in group:
+                if chosen is not None and id(con) not in chosen:
+                    continue
+                sl = self.rows_of(con)
+                job = (con, rows.h[sl], rows.hdot[sl], X[sl], y[sl])
+                con.prepare(job[3], job[4])
+                rows.jobs.append(job)
         return rows
 
     def evaluate(self, kin: FrameKinematics, rows: Rows, inputs: bool = True) -> Rows:
