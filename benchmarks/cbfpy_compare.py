@@ -49,6 +49,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -63,12 +64,13 @@ ARM_POLES = (-10.0, -10.0)
 """The ECBF's poles on the arm rows: OSCBF's examples' ``alpha(h) = alpha_2(h) = 10 h``."""
 CBFPY_TOL = 1e-3
 """CBFpy's default ``solver_tol`` (the timed setting)."""
-CHECK_TOL = 1e-8
+CHECK_TOL = 1e-6
 """The tighter ``solver_tol`` of the agreement check (the QPs are the same if the gap closes with it)."""
 QUANTILES = (("median", 50.0), ("p99", 99.0), ("p99.9", 99.9))
 SIZES = (40, 200, 400, 800)
 OBSTACLE_RADIUS = 0.05
-TABLE_HEIGHT = 0.0
+TABLE_HEIGHT = -0.05
+"""The table top (m): below the base link's sphere, which would otherwise start (and stay) through it."""
 ROW_GAMMA = -5.0
 """The rows' ``gamma`` (every Constraint needs one; the ECBF does not use it)."""
 
@@ -233,16 +235,23 @@ def linear_gain(rate: float):
 def cbfpy_qp(cbf, z, u, tol: float):
     """CBFpy's QP at (z, u) solved as its ``safety_filter`` solves it (``qpax.solve_qp`` on ``cbf.qp_data``):
     ``(u, converged, iterations)``."""
-    import qpax
+    solve = _SOLVERS.get(tol)
+    if solve is None:
+        import jax
+        import qpax
 
-    P, q, A, b, G, h = cbf.qp_data(z, u)
-    x, _s, _z, _y, converged, iters = qpax.solve_qp(P, q, A, b, G, h, solver_tol=tol)
+        solve = _SOLVERS[tol] = jax.jit(lambda P, q, A, b, G, h: qpax.solve_qp(P, q, A, b, G, h, solver_tol=tol))
+    x, _s, _z, _y, converged, iters = solve(*cbf.qp_data(z, u))
     return np.asarray(x)[: cbf.m], bool(converged), int(iters)
+
+
+_SOLVERS: dict = {}
+"""``qpax.solve_qp`` jitted per tolerance (the check's calls; compiled once each)."""
 
 
 def agreement(ours: list, cbf, inputs: list, tol: float) -> dict:
     """``max |u_ours - u_cbfpy|`` over the states where our step is ok/corrected and CBFpy's QP converged."""
-    worst, skipped, unconverged, iters = 0.0, 0, 0, []
+    worst, skipped, unconverged, iters = 0.0, {}, 0, []
     for res, (z, u) in zip(ours, inputs, strict=True):
         x, conv, it = cbfpy_qp(cbf, z, u, tol)
         iters.append(it)
@@ -250,10 +259,10 @@ def agreement(ours: list, cbf, inputs: list, tol: float) -> dict:
             unconverged += 1
             continue
         if str(res.status) not in ("ok", "corrected"):
-            skipped += 1
+            skipped[str(res.status)] = skipped.get(str(res.status), 0) + 1
             continue
         worst = max(worst, float(np.abs(res.u - x).max()))
-    return {"max_du": worst, "unconverged": unconverged, "ours_not_ok": skipped, "states": len(inputs),
+    return {"max_du": worst, "unconverged": unconverged, "ours_not_ok": skipped or "none", "states": len(inputs),
             "max_iters": max(iters) if iters else 0}
 
 
@@ -346,8 +355,8 @@ def run_box(args, missing: str | None) -> None:
         print(f"CBFpy compile (first call): {t.extra['compile_s']:.2f} s")
         for tol, a in ((CBFPY_TOL, agree), (args.check_tol, tight)):
             print(f"agreement at CBFpy solver_tol {tol:g}: max |u_ours - u_cbfpy| = {a['max_du']:.2e} m/s^2 over "
-                  f"{a['states']} states ({a['unconverged']} with CBFpy unconverged, {a['ours_not_ok']} with our "
-                  f"status not ok/corrected left out; CBFpy iterations up to {a['max_iters']})")
+                  f"{a['states']} states ({a['unconverged']} with CBFpy unconverged; our steps with "
+                  f"another status left out: {a['ours_not_ok']}; CBFpy iterations up to {a['max_iters']})")
     binding = np.mean([box_filter("numpy").step(s, u).binding.any() for s, u in states[: args.check]])
     print(f"share of states with a binding row (ours): {binding:.0%}\n")
     print("times in us; ratios: each statistic over ours (compiled) in this run")
@@ -432,7 +441,7 @@ def arm_scene(robot, spheres: list, pairs: np.ndarray, target: int, seed: int = 
     if target <= n + P:
         N, used = 0, pairs[: max(target - n, 0)]
     else:
-        N, used = max(int(round((target - P) / n)) - 1, 0), pairs
+        N, used = max(round((target - P) / n) - 1, 0), pairs
     rng = np.random.default_rng(seed)
     home = sphere_positions(robot, spheres, robot.q_home)
     radii = np.array([r for _, _, r in spheres])
@@ -569,7 +578,8 @@ class JaxKinematics:
     ``oMj = oM(parent) * placement_j * Rot(axis, q_j)`` and ``p = oMj * offset``.
     """
 
-    AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+    AXES: ClassVar[dict] = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0),
+                            "JointModelRZ": (0.0, 0.0, 1.0)}
 
     def __init__(self, model, spheres: list):
         self.joints = []  # (parent, R, t, axis, idx_q)
@@ -717,7 +727,8 @@ def run_arm(args, missing: str | None) -> None:
             a = agreement(results[: args.check], cbf, inputs[: args.check], CBFPY_TOL)
             print(f"CBFpy compile {t.extra['compile_s']:.1f} s; max |u_ours - u_cbfpy| {a['max_du']:.2e} rad/s^2 at "
                   f"solver_tol {CBFPY_TOL:g} over {a['states']} states ({a['unconverged']} unconverged, CBFpy "
-                  f"iterations up to {a['max_iters']}; {a['ours_not_ok']} of ours not ok/corrected left out)")
+                  f"iterations up to {a['max_iters']}; ours with another status left out: "
+                  f"{a['ours_not_ok']})")
             line.update(cbfpy=t.stats_us(), compile_s=t.extra["compile_s"], max_du=a["max_du"],
                         unconverged=a["unconverged"])
         print("\n".join(table(timings, timings[0])))
