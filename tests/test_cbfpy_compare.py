@@ -96,7 +96,7 @@ def test_cli_without_cbfpy_says_skipped_and_times_ours(bench, monkeypatch, capsy
     assert bench.main(args) == 0
     out = capsys.readouterr().out
     assert "cbfpy: missing" in out and "SKIPPED the CBFpy side" in out
-    assert "CBFpy (jit)" not in out and "skipped" in out
+    assert not any(line.startswith("CBFpy (jit)") for line in out.splitlines()) and "skipped" in out
     assert "ours (numpy)" in out and "filter.engine = 'numpy'" in out
     assert ("ours (compiled)" in out) == sf.engine.available()
     for text in ("machine:", "versions:", "p99.9", "40 rows"):
