@@ -162,6 +162,53 @@ struct PyFilter {
       for (size_t j = 0; j < nu; ++j) jrow[i * nu + j] = jac(i, j);
     return core->step_frame(pc, Rm, tc, jrow.data(), dc, qbuf.data(), vbuf.data(), u_nom.data(), u_nom.stride(0));
   }
+
+  // a QPBackend's arrays (qp.hpp): the backend's bounds, the compact block, the adapter's own copies (or None)
+  void set_qp(nb::dict arrays, nb::dict config) {
+    auto f = [&](const char* name) -> double* {
+      if (!arrays.contains(name) || arrays[name].is_none()) return nullptr;
+      F64 a = nb::cast<F64>(arrays[name]);
+      qp_keep.push_back(arrays[name]);
+      return a.data();
+    };
+    auto flags = [&](const char* name) -> unsigned char* {
+      if (!arrays.contains(name) || arrays[name].is_none()) return nullptr;
+      auto a = nb::cast<nb::ndarray<uint8_t, nb::device::cpu>>(arrays[name]);
+      qp_keep.push_back(arrays[name]);
+      return reinterpret_cast<unsigned char*>(a.data());
+    };
+    qp_keep.clear();
+    QPArrays a;
+    a.upper = f("upper");
+    a.lower = f("lower");
+    a.Ac = f("Ac");
+    a.rows_full = f("rows_full");
+    a.select = flags("select");
+    a.solver_upper = f("solver_upper");
+    a.solver_lower = f("solver_lower");
+    a.written = flags("written");
+    a.fresh = flags("fresh");
+    a.violation = f("violation");
+    a.rows = nb::cast<int>(config["rows"]);
+    QPConfig c;
+    c.m = core->size();
+    c.nu = core->input_dim();
+    c.nb = nb::cast<int>(config["nb"]);
+    c.compact = nb::cast<bool>(config["compact"]);
+    c.two_sided = nb::cast<bool>(config["two_sided"]);
+    c.solver_two_sided = nb::cast<bool>(config["solver_two_sided"]);
+    c.tol = nb::cast<double>(config["tol"]);
+    c.solver_inf = nb::cast<double>(config["solver_inf"]);
+    c.max_rounds = nb::cast<int>(config["max_rounds"]);
+    core->set_qp(c, a);
+  }
+
+  int qp_result(ConstF64 x) {
+    if (x.size() != size_t(core->input_dim())) return NEEDS_RESUME;  // Python's checks name what it is
+    return core->qp_result(x.data(), x.stride(0));
+  }
+
+  std::vector<nb::object> qp_keep;
 };
 
 }  // namespace
@@ -173,6 +220,9 @@ NB_MODULE(_core, m) {
                     double, double, nb::dict, bool, In, In>())
       .def("step", &PyFilter::step)
       .def("step_frame", &PyFilter::step_frame)
+      .def("set_qp", &PyFilter::set_qp)
+      .def("qp_result", &PyFilter::qp_result)
+      .def_prop_ro("qp_rounds", [](const PyFilter& f) { return f.core->qp_rounds(); })
       .def_prop_ro("note", [](const PyFilter& f) { return f.core->note(); })
       .def_prop_ro("violation", [](const PyFilter& f) { return f.core->violation(); })
       .def_prop_ro("measured", [](const PyFilter& f) { return f.core->measured(); })

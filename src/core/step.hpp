@@ -15,6 +15,7 @@
 #include "analytic.hpp"
 #include "laws.hpp"
 #include "prediction.hpp"
+#include "qp.hpp"
 #include "rows.hpp"
 
 namespace sfcore {
@@ -34,6 +35,8 @@ struct Workspace {
 // What the Python side reads after a step that is not plainly ok/corrected.
 constexpr int NEEDS_BACKEND = 7;  // the step goes on in Python: the backend, then the filter's checks
 constexpr int NEEDS_NUMPY = 8;    // the step is the numpy engine's (the discrete law's exact prediction)
+constexpr int NEEDS_SOLVE = 9;    // the QP is built (qp.hpp): Python solves it and hands the solution to qp_result
+constexpr int NEEDS_RESUME = 10;  // the QP's solution is not plainly met: Python's _BoundQP resumes from here
 
 // The window test of the discrete law's prediction (prediction.Prediction.near): the rows that explicit Euler
 // does not move as a double integrator, and when one of them may be near its kernel's boundary.
@@ -247,11 +250,12 @@ class Filter {
 
  private:
   // a QP backend's own ok (QPBackend.solve): nothing binds and u_nom is within the bounds, u = u_nom; any other
-  // step goes to the backend in Python
+  // step builds its QP here (qp.hpp) for Python to solve, or goes to the backend in Python
   int external_step() {
-    if (lawout_.any_binding) return NEEDS_BACKEND;
-    for (int j = 0; j < nu_; ++j)
-      if (!(u_lo_[j] <= ws_.u_nom[j] && ws_.u_nom[j] <= u_hi_[j])) return NEEDS_BACKEND;
+    bool nominal = !lawout_.any_binding;
+    for (int j = 0; j < nu_ && nominal; ++j)
+      if (!(u_lo_[j] <= ws_.u_nom[j] && ws_.u_nom[j] <= u_hi_[j])) nominal = false;
+    if (!nominal) return qp_ ? qp_build() : NEEDS_BACKEND;
     for (int j = 0; j < nu_; ++j) ws_.u[j] = ws_.u_nom[j];
     for (int i = 0; i < m_; ++i) ws_.slack[i] = 0.0;
     solve_time_ = 0.0;
@@ -260,6 +264,42 @@ class Filter {
     return status_;
   }
 
+  int qp_build() {
+    qp_t0_ = std::chrono::steady_clock::now();
+    const double* bound = law_.fill_bound(lawout_);
+    if (!qp_->build(A_e_, ws_.z_nom, ws_.u_nom, bound, ws_.active)) return NEEDS_BACKEND;
+    return NEEDS_SOLVE;
+  }
+
+ public:
+  // a QPBackend's step in the core (qp.hpp); the solve is Python's, between the step and qp_result
+  void set_qp(const QPConfig& c, const QPArrays& a) { qp_ = std::make_unique<QPStage>(c, a, u_lo_.data(), u_hi_.data()); }
+  bool has_qp() const { return static_cast<bool>(qp_); }
+  int qp_rounds() const { return qp_ ? qp_->rounds() : 0; }
+
+  // the solver's du (nu,): another solve, Python's resume, or the step's status after the filter's checks
+  // (SafetyFilter._solve_and_check on a corrected QP step)
+  int qp_result(const double* x, std::ptrdiff_t stride) {
+    const int r = qp_->take(x, stride, ws_.u, b_e_);
+    if (r > 0) return NEEDS_SOLVE;
+    if (r < 0) return NEEDS_RESUME;
+    solve_time_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - qp_t0_).count();
+    for (int i = 0; i < m_; ++i) ws_.slack[i] = 0.0;
+    int status = CORRECTED;
+    violation_ = qp_->violation();
+    if (!finite_command()) return last_resort(status);
+    if (qp_->plain()) {  // the backend measured on u itself (its miss), within the tolerance
+      const double miss = violation_ > 0.0 ? violation_ : 0.0;
+      violation_ = violation_ > miss ? violation_ : miss;
+    } else {
+      status = measure(status);
+    }
+    if (lawout_.any_violated && status == CORRECTED) status = RECOVERING;
+    status_ = status;
+    return status;
+  }
+
+ private:
   // |q|^2 - 1 within ((1 + 1e-6)^2 - 1), as CartesianSystem.validate_state
   static constexpr double kQuatTol2 = (1.0 + 1e-6) * (1.0 + 1e-6) - 1.0;
 
@@ -304,7 +344,9 @@ class Filter {
       v = any ? std::max(v, z) : z;
       any = true;
     }
-    const double measured = v > 0.0 ? v : 0.0;
+    double measured = v > 0.0 ? v : 0.0;
+    if (external_)  // a QP's input bounds (SafetyFilter._measure)
+      for (int j = 0; j < nu_; ++j) measured = std::max(std::max(measured, ws_.u[j] - u_hi_[j]), u_lo_[j] - ws_.u[j]);
     measured_ = measured;
     violation_ = violation_ >= 0.0 ? std::max(violation_, measured) : measured;
     const bool claims_met = status == OK || status == CORRECTED || (status == RECOVERING && !lawout_.any_violated);
@@ -334,6 +376,8 @@ class Filter {
   std::unique_ptr<CartesianPrediction<Block>> pred_;
   double *A_e_ = nullptr, *b_e_ = nullptr, *hdot_e_ = nullptr;  // the rows the backend enforces
   std::vector<unsigned char> pred_missed_;
+  std::unique_ptr<QPStage> qp_;
+  std::chrono::steady_clock::time_point qp_t0_{};
   bool pred_failed_ = false;
   double pred_miss_ = 0.0;
   int note_ = NOTE_NONE, status_ = OK, fallback_status_ = OK;

@@ -25,7 +25,7 @@ import numpy as np
 
 from .backends.analytic import AnalyticBackend
 from .backends.cvxpy_backend import CvxpyBackend
-from .backends.qp import QPBackend
+from .backends.qp import QPBackend, _BoundQP
 from .constraints.cartesian import CartesianBox, HalfSpace, Sphere
 from .constraints.joint import JointPositionLimits, JointVelocityLimits
 from .constraints.orientation import OrientationCone
@@ -175,6 +175,28 @@ def _law_params(law, dt: float | None) -> dict:
     return p
 
 
+def bind_qp(filt, core=None) -> None:
+    """Give the compiled core the arrays of the filter's QP backend (``_BoundQP.core_arrays``), so that it builds
+    each step's QP and checks its solution (``qp.hpp``); again after the backend rebuilt them (a compacted QP
+    that outgrew its block). Nothing for other backends, equality mode, or arrays the core has.
+
+    Parameters
+    ----------
+    filt : safetyfilter.SafetyFilter
+    core : safetyfilter._core.Filter, optional
+        The filter's core (default ``filt._core``).
+    """
+    core = filt._core if core is None else core
+    bound = filt._solver
+    if core is None or type(bound) is not _BoundQP or filt._qp_rows == bound.rows:
+        return
+    layout = bound.core_arrays()
+    if layout is None:
+        return
+    core.set_qp(*layout)
+    filt._qp_rows = bound.rows
+
+
 def build(filt, check_tol: float):
     """The compiled core of a filter, writing into the filter's own workspace (its result block, rows, law flags).
 
@@ -211,6 +233,8 @@ def build(filt, check_tol: float):
                         np.ascontiguousarray(filt.constraints.relative_degree, np.int64),
                         np.ascontiguousarray(filt._kernel._tol, float), rcond,
                         0.0 if dt is None else float(dt), float(check_tol), ws, external, lo, hi)
+    filt._qp_rows = None
+    bind_qp(filt, core)
     pred = filt._pred
     if pred is not None:  # the discrete law's exact prediction: in the core on the Cartesian system (a
         # manipulator's predicted steps, and a QP's, are the numpy engine's)

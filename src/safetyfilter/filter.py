@@ -15,6 +15,7 @@ from .backends.qp import _BoundQP
 from .braking import check_constant_rows, out_of_reach_detail
 from .constraints.base import Constraint
 from .constraints.set import ConstraintSet
+from .engine import bind_qp as _bind_qp
 from .engine import build as _build_core
 from .engine import resolve as _resolve_engine
 from .errors import ConfigurationError, StateError
@@ -573,13 +574,15 @@ class SafetyFilter:
             return self._rows_failed(state, failed, out)
         return self._solve_and_check(state, rows, law, out, predicted)
 
-    def _solve_and_check(self, state, rows, law, out: FilterResult | None, predicted: bool = False) -> FilterResult:
+    def _solve_and_check(self, state, rows, law, out: FilterResult | None, predicted: bool = False,
+                         first=None) -> FilterResult:
         """The backend on this step's rows and law (``predicted``: with the exact prediction's model, iterated),
-        then the filter's own checks of its command (both engines)."""
+        then the filter's own checks of its command (both engines). ``first``: a QP the compiled core built and
+        the solver solved, ``(x, error, rounds)``, resumed in Python (``_BoundQP.resume``)."""
         solver, u = self._solver, self._u
         t0 = _clock()
         try:
-            status = solver.solve(self._problem)
+            status = solver.solve(self._problem) if first is None else solver.resume(self._problem, *first)
             if predicted and status.__class__ is Status and status is not _FALLBACK and solver.u is u:
                 status = self._newton(status)
             t1 = _clock()
@@ -659,13 +662,19 @@ class SafetyFilter:
             return self._step_numpy(state, u_nom, out)
         if code < 0:
             self._compiled_refusal(state, core.note)
+        if code == _NEEDS_SOLVE:  # a QP the core built: one solve through the solver's API, checked in the core
+            code = self._qp_solve(core)
+            if code == _NEEDS_RESUME:  # not plainly met (infeasible, a solver error, inaccurate): Python's rules
+                return self._qp_resume(state, core, out)
         if code == _NEEDS_BACKEND:  # a QP step: the rows and the law from the core, the solve through the solver's API
             law = self._kernel.out
             law.any_violated, law.any_binding, law._bound_ready, law._filler = (core.any_violated, core.any_binding,
                                                                                 False, core.fill_bound)
             if self._pred is not None:  # (u_nom outside the bounds, nothing near a predicted row: the rows as they are)
                 self._pred.plain(self._rows)
-            return self._solve_and_check(state, self._rows, law, out)
+            res = self._solve_and_check(state, self._rows, law, out)
+            _bind_qp(self)  # (a compacted QP that outgrew its block was rebuilt: the core writes the new arrays)
+            return res
         if code == _NEEDS_NUMPY:  # the discrete law's exact prediction: the numpy engine's step
             self._kernel.adopt(self._kernel.out)  # the core wrote its arrays: the kernel writes all of them anew
             return self._step_numpy(state, u_nom, out)
@@ -680,6 +689,38 @@ class SafetyFilter:
         out.status, out.solve_time, out._detail, out.violation, out._pending = (status, core.solve_time, detail,
                                                                                 violation, pending)
         return out
+
+    def _qp_solve(self, core) -> int:
+        """The solves of a QP the compiled core built (``qp.hpp``): the solver's own ``solve`` on the arrays the
+        core wrote, the solution to the core (which checks it, and may add rows and ask for another solve)."""
+        if self._pred is not None and not core.predicts:  # (a manipulator: the enforced rows are the rows)
+            self._pred.plain(self._rows)
+        bound = self._solver
+        solve, A = bound.solver.solve, bound._Ac if bound.compact else self._A
+        code = _NEEDS_SOLVE
+        while code == _NEEDS_SOLVE:
+            try:
+                x = solve(A)
+            except Exception as exc:  # (the fallback's detail names it: _BoundQP.resume)
+                self._qp_first = (None, exc)
+                return _NEEDS_RESUME
+            try:
+                code = core.qp_result(x)
+            except TypeError:  # None, or not a float array the core takes: _BoundQP's checks say what it is
+                code = _NEEDS_RESUME
+        if code == _NEEDS_RESUME:
+            self._qp_first = (x, None)
+        return code
+
+    def _qp_resume(self, state, core, out: FilterResult | None) -> FilterResult:
+        """A compiled QP step whose solution the core did not take: ``_BoundQP`` resumes from the core's state."""
+        law = self._kernel.out
+        law.any_violated, law.any_binding, law._bound_ready, law._filler = (core.any_violated, core.any_binding,
+                                                                            False, core.fill_bound)
+        (x, error), self._qp_first = self._qp_first, None
+        res = self._solve_and_check(state, self._rows, law, out, first=(x, error, core.qp_rounds))
+        _bind_qp(self)
+        return res
 
     def _compiled_refusal(self, state, note: int) -> None:
         """A state the compiled core refused: raise the numpy engine's error for it."""
@@ -1007,8 +1048,9 @@ class SafetyFilter:
 
 _STATUS_OF = (_OK, _CORRECTED, Status.OVERCONSTRAINED, _RELAXED, _INACCURATE, _FALLBACK, _RECOVERING)
 """Status by the compiled core's code (``sfcore::Status``)."""
-_NEEDS_BACKEND, _NEEDS_NUMPY = 7, 8
-"""The compiled core's code for a step it hands to the backend in Python (a QP that binds)."""
+_NEEDS_BACKEND, _NEEDS_NUMPY, _NEEDS_SOLVE, _NEEDS_RESUME = 7, 8, 9, 10
+"""The compiled core's codes for a step it hands to Python: the backend (a QP it does not build), the numpy
+engine, the solve of the QP it built (``qp.hpp``), the backend's rules from the core's state."""
 _NOTE_NONUNIT, _NOTE_NONFINITE, _NOTE_INACCURATE, _NOTE_FALLBACK = 1, 2, 3, 4
 _SHAPE = -2
 """The compiled core's code for state arrays it cannot take (another size): the step is the numpy engine's."""

@@ -40,6 +40,12 @@ class QPSolver:
         self.soft = slack_penalty is not None
         self.reason = ""
 
+    def core_layout(self) -> dict | None:
+        """The adapter's own arrays that the compiled core fills before :meth:`solve` (its bounds in the solver's
+        layout, and a flag that says they are this step's), or ``None``: the adapter converts ``upper`` and
+        ``lower`` itself on every solve."""
+        return None
+
     def solve(self, A: np.ndarray) -> np.ndarray | None:
         """``du`` (nu,), or ``None`` when there is no solution (infeasible, or none found: :attr:`reason` says
         which). Raises on a solver error. The returned array may be reused by the next call."""

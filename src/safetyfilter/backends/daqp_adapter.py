@@ -51,6 +51,17 @@ class DaqpSolver(QPSolver):
         model.settings = self.settings
         self._model = model
         self._two_sided = equality or nb > 0  # otherwise lower is all -inf and never changes
+        # set by the compiled core when it wrote this step's bounds into _bu/_bl itself (qp.hpp); solve clears it
+        self._written_buf = bytearray(1)
+        self._written = np.frombuffer(self._written_buf, np.uint8)
+
+    def core_layout(self) -> dict | None:
+        """The arrays the compiled core writes for a hard solve (the bounds clipped to daqp's infinity), or
+        ``None`` (the soft problem: the core does not build it)."""
+        if self.soft:
+            return None
+        return {"solver_upper": self._bu, "solver_lower": self._bl, "written": self._written,
+                "solver_two_sided": self._two_sided, "solver_inf": _DAQP_INF}
 
     def solve(self, A):
         model, nb, nu = self._model, self.nb, self.nu
@@ -62,9 +73,14 @@ class DaqpSolver(QPSolver):
                 np.maximum(self.lower[:nb], self._minus_big[:nb], out=self._bl[:nb])
             model.update(A=self._Aw, bupper=self._bu, blower=self._bl)
         else:
-            np.minimum(self.upper, self._big, out=self._bu)
+            written = self._written_buf
+            if written[0]:  # the core wrote _bu/_bl from this step's upper/lower
+                written[0] = 0
+            else:
+                np.minimum(self.upper, self._big, out=self._bu)
+                if self._two_sided:
+                    np.maximum(self.lower, self._minus_big, out=self._bl)
             if self._two_sided:
-                np.maximum(self.lower, self._minus_big, out=self._bl)
                 model.update(A=A, bupper=self._bu, blower=self._bl)
             else:
                 model.update(A=A, bupper=self._bu)

@@ -233,6 +233,10 @@ class _BoundQP(BoundBackend):
     """
 
     def __init__(self, backend: QPBackend, m: int, nu: int):
+        # the compiled core's step (qp.hpp) writes these: its check passed (detail None), and its violation
+        self._fresh, self._core_violation = np.zeros(1, np.uint8), np.zeros(1)
+        self._detail: str | None = None
+        self._violation: float | None = 0.0
         super().__init__(backend, m, nu)
         self.u_min, self.u_max, self.H = backend._sized(nu)
         self.has_bounds = self.u_min is not None
@@ -268,6 +272,43 @@ class _BoundQP(BoundBackend):
         self.miss: float | None = None
         self._build(COMPACT_ABOVE if self.compact else m)
 
+    @property
+    def detail(self) -> str | None:
+        """Why the last step was not ``ok``/``corrected`` (``None`` otherwise)."""
+        return None if self._fresh[0] else self._detail
+
+    @detail.setter
+    def detail(self, value: str | None) -> None:
+        self._detail = value
+        self._fresh[0] = 0
+
+    @property
+    def violation(self) -> float | None:
+        """The largest violation of the last ``u`` against the backend's rows and bounds."""
+        return float(self._core_violation[0]) if self._fresh[0] else self._violation
+
+    @violation.setter
+    def violation(self, value: float | None) -> None:
+        self._violation = value
+
+    def core_arrays(self) -> tuple[dict, dict] | None:
+        """The arrays and the layout of this step's QP for the compiled core (``qp.hpp``), which builds it in
+        place and checks its solution; ``None`` for what the core leaves to this class (equality mode)."""
+        if self.equality:
+            return None
+        arrays = {"upper": self.upper, "lower": self.lower, "fresh": self._fresh, "violation": self._core_violation}
+        if self.compact:
+            arrays.update(Ac=self._Ac, rows_full=self._rows_full, select=self._select.view(np.uint8))
+        config = {"rows": self.rows, "nb": self.nb, "compact": self.compact, "two_sided": self._two_sided,
+                  "solver_two_sided": False, "tol": float(self.tol), "solver_inf": math.inf,
+                  "max_rounds": MAX_ROUNDS}
+        layout = self.solver.core_layout()
+        if layout is not None:
+            arrays.update(solver_upper=layout["solver_upper"], solver_lower=layout["solver_lower"],
+                          written=layout["written"])
+            config.update(solver_two_sided=bool(layout["solver_two_sided"]), solver_inf=float(layout["solver_inf"]))
+        return arrays, config
+
     def _build(self, rows: int) -> None:
         """Allocate the bound arrays, the solver adapters and the check buffers for a QP with ``rows`` rows."""
         backend, nu, nb = self.backend, self.nu, self.nb
@@ -283,6 +324,7 @@ class _BoundQP(BoundBackend):
         if backend.slack_penalty is not None:
             soft_settings = {**backend.settings, **backend.spec.soft_settings, **backend.user_settings}
             self.soft = make_solver(backend.spec, *args, backend.slack_penalty, soft_settings, self.upper, self.lower)
+        self._written = None if (layout := self.solver.core_layout()) is None else layout["written"]
         if self.compact:
             self._Ac = np.zeros((rows, nu))
             self._k = 0
@@ -309,8 +351,33 @@ class _BoundQP(BoundBackend):
             u[...] = u_nom  # du = 0 meets every row and bound: it is the optimum
             self.violation = 0.0
             return _OK
+        if self._written is not None:
+            self._written[0] = 0  # the adapter converts upper/lower itself (the core did not write them)
+        return self._hard(problem, None)
+
+    def resume(self, problem: Problem, x, error: Exception | None, rounds: int) -> Status:
+        """:meth:`solve` from where the compiled core left it (``qp.hpp``): it built this step's QP into
+        ``upper``/``lower`` (and the compacted block, ``rounds`` rounds of added rows), and the solver returned
+        ``x`` or raised ``error``; the core did not take the solution as met. The same rules as ``solve`` from
+        there on."""
+        self.detail = None
+        self.miss = None
+        if self._slack_set:
+            self.slack.fill(0.0)
+            self._slack_set = False
+        if self._written is not None:
+            self._written[0] = 0
+        self._bound = problem.law.fill_bound()
+        if self.compact:
+            self._idx = self._select.nonzero()[0]
+            self._k = self._idx.shape[0]
+        return self._hard(problem, (x, error, rounds))
+
+    def _hard(self, problem: Problem, first) -> Status:
+        """The hard QP, then the relaxation, the strict priority or the fallback (``first``: the core's solve)."""
+        law, u, u_nom = problem.law, self.u, problem.u_nom
         try:
-            A, x = self._solve_hard(problem)
+            A, x = self._solve_hard(problem, first)
             if x is None and law.any_violated:
                 priority = self._priority_equality(problem) if self.equality else self._priority(problem)
                 if priority is not None:
@@ -384,17 +451,24 @@ class _BoundQP(BoundBackend):
                 return False
         return True
 
-    def _solve_hard(self, problem: Problem) -> tuple[np.ndarray, np.ndarray | None]:
+    def _solve_hard(self, problem: Problem, first=None) -> tuple[np.ndarray, np.ndarray | None]:
         """The hard QP of this step: its row matrix and ``du`` (``None``: infeasible or no solution found).
 
         Every row with a bound is in it: the law's bound on active rows, the guard on the others (coupled rows).
         A compacted QP holds the active rows first; rows the solution pushes past their guard are added and the
         QP solved again (:data:`MAX_ROUNDS` rounds at most)."""
-        A = self._fill_bounds(problem)
-        x = self.solver.solve(A)
+        if first is None:
+            A = self._fill_bounds(problem)
+            x = self.solver.solve(A)
+            rounds = 0
+        else:  # the compiled core filled the bounds (and gathered the block) and the solver ran
+            x, error, rounds = first
+            A = self._Ac if self.compact else problem.A
+            if error is not None:
+                raise error
         if not self.compact:
             return A, x
-        for _ in range(MAX_ROUNDS):
+        for _ in range(rounds, MAX_ROUNDS):
             if x is None or not self._add_crossed(problem, x):
                 return A, x
             A = self._gather(problem.A)

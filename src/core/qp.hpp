@@ -1,0 +1,231 @@
+// A QPBackend's step in the core (safetyfilter/backends/qp.py, _BoundQP, is the reference and documents every
+// rule): the QP's bounds built into the backend's own arrays (and the solver adapter's, where it has a layout of
+// its own), the compact gathering of the rows that have a bound, and the check of the returned solution. The
+// solve itself goes through the solver's own API in Python, between build() and take(). Inequality mode only;
+// every path that is not "the solution meets its rows" (infeasible, a solver error, a malformed or inaccurate
+// solution) is handed back to Python, which resumes _BoundQP from exactly this state.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <vector>
+
+namespace sfcore {
+
+// The arrays of one bound QPBackend (pointers into numpy arrays the Python side owns and keeps alive).
+struct QPArrays {
+  double *upper = nullptr, *lower = nullptr;  // nb + rows: the bounds of [du; A du] (backend's layout)
+  double* Ac = nullptr;                       // compact: the gathered rows (rows, nu)
+  double* rows_full = nullptr;                // compact: bound - z_nom on every row (m)
+  unsigned char* select = nullptr;            // compact: the rows in the QP (m)
+  double *solver_upper = nullptr, *solver_lower = nullptr;  // the adapter's clipped copies (daqp), or null
+  unsigned char* written = nullptr;           // the adapter's flag: its copies hold this step's bounds
+  unsigned char* fresh = nullptr;             // the backend's flag: the core checked this step's solution
+  double* violation = nullptr;                // the backend's violation of that solution
+  int rows = 0;                               // the QP's rows (compact: the block's capacity)
+};
+
+struct QPConfig {
+  int m = 0, nu = 0, nb = 0;  // rows, inputs, simple bounds (nu with input bounds, else 0)
+  bool compact = false, two_sided = false;  // two_sided: lower is not all -inf (input bounds)
+  bool solver_two_sided = false;            // the adapter passes its lower bounds too
+  double tol = 1e-6;                        // QPBackend.check_tol
+  double solver_inf = 1e30;                 // the adapter's infinity (daqp's DAQP_INF)
+  int max_rounds = 4;                       // analytic.MAX_ROUNDS
+};
+
+class QPStage {
+ public:
+  QPStage(const QPConfig& c, const QPArrays& a, const double* u_lo, const double* u_hi)
+      : c_(c), a_(a), u_lo_(u_lo, u_lo + c.nu), u_hi_(u_hi, u_hi + c.nu) {
+    plain_ = !(c.compact || c.nb > 0);
+    const int n = c.nb + a.rows;
+    small_ = (c.two_sided ? 2 * n : n) <= 64;  // _BoundQP._small: max over a list, else ndarray.max
+    idx_.assign(c.m, 0);
+    crossed_.assign(c.m, 0);
+    t_.assign(std::max(n, c.m), 0.0);
+    res_.assign(c.two_sided ? 2 * n : n, 0.0);
+    x_.assign(c.nu, 0.0);
+  }
+
+  bool plain() const { return plain_; }
+  int rounds() const { return rounds_; }
+
+  // _fill_bounds: this step's rows and bounds in du. false: more rows have a bound than the compact block holds
+  // (Python's path rebuilds it), nothing written to the solver's arrays.
+  bool build(const double* A, const double* z_nom, const double* u_nom, const double* bound,
+             const unsigned char* active) {
+    rounds_ = 0;
+    A_ = A;
+    u_nom_ = u_nom;
+    bound_ = bound;
+    double* rows = c_.compact ? a_.rows_full : a_.upper + c_.nb;
+    for (int i = 0; i < c_.m; ++i) rows[i] = bound[i] - z_nom[i];
+    if (c_.compact) {
+      for (int i = 0; i < c_.m; ++i) a_.select[i] = active[i] ? 1 : 0;
+      if (!gather()) return false;
+    }
+    for (int j = 0; j < c_.nb; ++j) {
+      a_.upper[j] = u_hi_[j] - u_nom[j];
+      a_.lower[j] = u_lo_[j] - u_nom[j];
+    }
+    write_solver();
+    return true;
+  }
+
+  // After the solver returned x (nu,): 1 solve again (compact: rows crossed their guard, now in the QP);
+  // 0 x meets the QP (violation() <= tol), u = u_nom + x written (clipped into the bounds); -1 Python resumes
+  // (x not finite, inaccurate, or the crossed rows do not fit the block).
+  int take(const double* x, std::ptrdiff_t stride, double* u, const double* b) {
+    for (int j = 0; j < c_.nu; ++j) x_[j] = x[j * stride];
+    const double* xv = x_.data();
+    if (c_.compact && rounds_ < c_.max_rounds) {
+      const int crossed = add_crossed(xv);
+      if (crossed < 0) return -1;
+      if (crossed > 0) {
+        gather();
+        write_solver();
+        ++rounds_;
+        return 1;
+      }
+    }
+    double v;
+    if (plain_) {
+      v = check_command(xv, u, b);
+    } else {
+      v = check(c_.compact ? a_.Ac : A_, xv);
+      for (int j = 0; j < c_.nu; ++j) u[j] = u_nom_[j] + xv[j];
+    }
+    violation_ = v;
+    if (!(v <= c_.tol)) return -1;  // inaccurate, or NaN: _BoundQP._inaccurate / its fallback
+    if (v > 0.0 && c_.nb > 0)
+      for (int j = 0; j < c_.nu; ++j) u[j] = std::min(std::max(u[j], u_lo_[j]), u_hi_[j]);
+    if (a_.fresh != nullptr) *a_.fresh = 1;
+    if (a_.violation != nullptr) *a_.violation = v;
+    return 0;
+  }
+
+  double violation() const { return violation_; }
+
+ private:
+  // the selected rows into Ac and the rows' bounds; the slots left free get no bound (_BoundQP._gather)
+  bool gather() {
+    int k = 0;
+    for (int i = 0; i < c_.m; ++i)
+      if (a_.select[i]) idx_[k++] = i;
+    if (k > a_.rows) return false;
+    double* up = a_.upper + c_.nb;
+    const int nu = c_.nu;
+    for (int r = 0; r < k; ++r) {
+      const double* src = A_ + static_cast<std::ptrdiff_t>(idx_[r]) * nu;
+      std::copy(src, src + nu, a_.Ac + static_cast<std::ptrdiff_t>(r) * nu);
+      up[r] = a_.rows_full[idx_[r]];
+    }
+    for (int r = k; r < a_.rows; ++r) up[r] = kInf;
+    return true;
+  }
+
+  // _BoundQP._add_crossed: the rows outside the compacted QP that du = x pushes past their bound. Returns how
+  // many (selected now), or -1 when they would not fit the block (nothing selected: Python rebuilds it)
+  int add_crossed(const double* x) {
+    int crossed = 0, k = 0;
+    for (int i = 0; i < c_.m; ++i) {
+      const double* a = A_ + static_cast<std::ptrdiff_t>(i) * c_.nu;
+      double z = 0.0;
+      for (int j = 0; j < c_.nu; ++j) z += a[j] * x[j];
+      crossed_[i] = (z - a_.rows_full[i] > c_.tol) && !a_.select[i];
+      crossed += crossed_[i];
+      k += a_.select[i] || crossed_[i];
+    }
+    if (crossed == 0) return 0;
+    if (k > a_.rows) return -1;
+    for (int i = 0; i < c_.m; ++i)
+      if (crossed_[i]) a_.select[i] = 1;
+    return crossed;
+  }
+
+  // the adapter's own copies of the bounds, clipped to its infinity (DaqpSolver.solve)
+  void write_solver() {
+    if (a_.solver_upper == nullptr) return;
+    const int n = c_.nb + a_.rows;
+    for (int i = 0; i < n; ++i) a_.solver_upper[i] = std::min(a_.upper[i], c_.solver_inf);
+    if (c_.solver_two_sided)
+      for (int i = 0; i < n; ++i) a_.solver_lower[i] = std::max(a_.lower[i], -c_.solver_inf);
+    if (a_.written != nullptr) *a_.written = 1;
+  }
+
+  // max as Python's max() over a list (a NaN is kept only where it comes first) or as ndarray.max (NaN wins)
+  double reduce(const double* t, int n) const {
+    if (n == 0) return -kInf;
+    double v = t[0];
+    if (small_) {
+      for (int i = 1; i < n; ++i)
+        if (t[i] > v) v = t[i];
+      return v;
+    }
+    for (int i = 1; i < n; ++i) {
+      if (std::isnan(t[i]) || std::isnan(v)) return std::numeric_limits<double>::quiet_NaN();
+      if (t[i] > v) v = t[i];
+    }
+    return v;
+  }
+
+  // _BoundQP._check_command (the plain QP): u = u_nom + x; the largest A u + b - bound over the rows
+  double check_command(const double* x, double* u, const double* b) {
+    double sx = 0.0;
+    for (int j = 0; j < c_.nu; ++j) {
+      sx += x[j];
+      u[j] = u_nom_[j] + x[j];
+    }
+    if (sx - sx != 0.0) return std::numeric_limits<double>::quiet_NaN();
+    for (int i = 0; i < c_.m; ++i) {
+      const double* a = A_ + static_cast<std::ptrdiff_t>(i) * c_.nu;
+      double z = 0.0;
+      for (int j = 0; j < c_.nu; ++j) z += a[j] * u[j];
+      t_[i] = z + b[i] - bound_[i];
+    }
+    return reduce(t_.data(), c_.m);
+  }
+
+  // _BoundQP._check: the largest violation of du = x against lower <= [du; A du] <= upper
+  double check(const double* A, const double* x) {
+    const int nb = c_.nb, n = nb + a_.rows, nu = c_.nu;
+    if (small_) {
+      double sx = 0.0;
+      for (int j = 0; j < nu; ++j) sx += x[j];
+      if (sx - sx != 0.0) return std::numeric_limits<double>::quiet_NaN();
+    } else {
+      double xx = 0.0;
+      for (int j = 0; j < nu; ++j) xx += x[j] * x[j];
+      if (!std::isfinite(xx)) return std::numeric_limits<double>::quiet_NaN();
+    }
+    for (int i = 0; i < n; ++i) {
+      double t;
+      if (i < nb) {
+        t = x[i];
+      } else {
+        const double* a = A + static_cast<std::ptrdiff_t>(i - nb) * nu;
+        t = 0.0;
+        for (int j = 0; j < nu; ++j) t += a[j] * x[j];
+      }
+      res_[i] = t - a_.upper[i];
+      if (c_.two_sided) res_[n + i] = a_.lower[i] - t;
+    }
+    return reduce(res_.data(), static_cast<int>(res_.size()));
+  }
+
+  static constexpr double kInf = std::numeric_limits<double>::infinity();
+  QPConfig c_;
+  QPArrays a_;
+  std::vector<double> u_lo_, u_hi_;
+  bool plain_ = false, small_ = true;
+  const double *A_ = nullptr, *u_nom_ = nullptr, *bound_ = nullptr;
+  std::vector<int> idx_;
+  std::vector<unsigned char> crossed_;
+  std::vector<double> t_, res_, x_;
+  int rounds_ = 0;
+  double violation_ = 0.0;
+};
+
+}  // namespace sfcore
