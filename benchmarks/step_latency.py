@@ -26,8 +26,11 @@ the same states in the same order, with the garbage collector on (Python's defau
 for the compiled engine and ``--engine-n-numpy`` (default 20,000; its p99.9 and max rest on fewer steps) for
 the numpy one, and the ratio of each to the numpy engine's with gc on, measured in the same run.
 
+Part 1b runs for ``analytic`` and ``qp:daqp`` (``--engine-backend`` chooses).
+
 Part 2, scaling: one ``HalfSpace`` with 10, 100 and 1000 rows of which at most 20 can be active (20 planes in a
-cone of normals around +x just ahead of the frame, the rest far away), for the fast backends.
+cone of normals around +x just ahead of the frame, the rest far away), for the fast backends; then the engines'
+table (as part 1b) for ``qp:daqp`` on the 1000 rows.
 
 Timings compare backends within one run only; the header says on what.
 """
@@ -334,6 +337,8 @@ def main(argv=None) -> int:
     ap.add_argument("--engine-n", type=int, default=100_000, help="timed steps on the compiled engine (part 1b)")
     ap.add_argument("--engine-n-numpy", type=int, default=20_000, help="timed steps on the numpy engine (part 1b)")
     ap.add_argument("--no-engines", action="store_true", help="leave out part 1b (the engines)")
+    ap.add_argument("--engine-backend", action="append", help="backends of part 1b (repeatable; default analytic "
+                                                               "and qp:daqp)")
     ap.add_argument("--quick", action="store_true", help="n=500, n-slow=100, engine-n 2000 and 500: a smoke test, "
                                                          "not for quoting")
     args = ap.parse_args(argv)
@@ -376,14 +381,16 @@ def main(argv=None) -> int:
           f"(up to {daqp.max_active} active rows)")
 
     if not args.no_engines:
-        print(f"\n## the engines: SafetyFilter(paper-exp rows, {args.law}, analytic, engine=...), step(..., "
-              "out=result)\n")
         pairs = [(s.state, s.u_nom) for s in samples]
-        eng = time_engines(lambda e: sf.SafetyFilter(cs, law=law_factory(), engine=e), pairs, args.engine_n,
-                           args.engine_n_numpy, args.warmup)
-        print(f"times in us over the same {len(pairs)} states cycled in order; gc off: gc.disable() for the whole "
-              "loop; ratios: each statistic over the numpy engine's with gc on (this run)\n")
-        print("\n".join(engine_table(eng)))
+        for backend in args.engine_backend or ["analytic", "qp:daqp"]:
+            print(f"\n## the engines: SafetyFilter(paper-exp rows, {args.law}, {backend}, engine=...), step(..., "
+                  "out=result)\n")
+            eng = time_engines(lambda e, b=backend: sf.SafetyFilter(cs, law=law_factory(), backend=sf.backend(b),
+                                                                    engine=e), pairs, args.engine_n,
+                               args.engine_n_numpy, args.warmup)
+            print(f"times in us over the same {len(pairs)} states cycled in order; gc off: gc.disable() for the "
+                  "whole loop; ratios: each statistic over the numpy engine's with gc on (this run)\n")
+            print("\n".join(engine_table(eng)))
 
     scaling = {}
     if not args.no_scaling:
@@ -402,6 +409,14 @@ def main(argv=None) -> int:
                          f"up to {d.max_active} active rows)")
             scaling[m] = d
         print("\n".join(lines))
+        if not args.no_engines:
+            cs_m, samples_m = halfspace_scaling_set(1000)
+            print(f"\n## the engines: SafetyFilter(1000 half-spaces, {args.law}, qp:daqp, engine=...), step(..., "
+                  "out=result)\n")
+            eng = time_engines(lambda e: sf.SafetyFilter(cs_m, law=law_factory(), backend=sf.backend("qp:daqp"),
+                                                         engine=e), [(s.state, s.u_nom) for s in samples_m],
+                               args.engine_n, args.engine_n_numpy, args.warmup)
+            print("\n".join(engine_table(eng)))
 
     print("\n## targets (development machine; step medians over all steps / over binding steps)\n")
     a = by_name.get("analytic")

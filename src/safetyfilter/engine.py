@@ -12,8 +12,13 @@ the laws :class:`~safetyfilter.InvarianceLaw`, :class:`~safetyfilter.ChatteringR
 :class:`~safetyfilter.DiscreteInvarianceLaw`, :class:`~safetyfilter.ExponentialCBF` and
 :class:`~safetyfilter.DiscreteCBF`; the :class:`~safetyfilter.AnalyticBackend` in full; with a
 :class:`~safetyfilter.QPBackend` (or :class:`~safetyfilter.backends.CvxpyBackend`) the core evaluates the rows
-and the law and completes the steps on which nothing binds (the QP's own ``ok``), and a step that needs the QP is solved
-through the solver's persistent API and checked as on the numpy engine. The discrete law's exact prediction
+and the law and completes the steps on which nothing binds (the QP's own ``ok``); on a step that needs the QP
+(inequality mode) the core builds it in the backend's arrays (the rows with a bound, gathered into the compacted
+block above 32 rows; the bounds in the solver adapter's own layout where it has one, daqp's), the solver solves
+it through its persistent API from Python, and the core checks the solution as the numpy engine does. A step
+whose solution is not plainly met (infeasible, a solver error, an inaccurate or malformed solution) is handed
+back to the backend in Python from that point (the recovery QP, the slack problem, the fallback), and equality
+mode runs in Python throughout. The discrete law's exact prediction
 (:mod:`safetyfilter.prediction`) runs in the core on the Cartesian system with the analytic backend; on a
 manipulator or with a QP backend, the steps it models are the numpy engine's. Subclasses of these are not taken
 for them (they may change what a step computes): they run on numpy.
