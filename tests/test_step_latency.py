@@ -47,7 +47,9 @@ def test_script_prints_the_table_from_sampled_and_from_recorded_states(bench, tm
         assert text in out
     engines = [line.split()[:3] for line in out.splitlines() if line.startswith(("numpy ", "compiled "))]
     expected = [["numpy", "on", "30"], ["numpy", "off", "30"], ["compiled", "on", "60"], ["compiled", "off", "60"]]
-    assert engines == (expected if sf.engine.available() else expected[:2])
+    one = expected if sf.engine.available() else expected[:2]
+    assert engines == one * 2  # part 1b: analytic, then qp:daqp
+    assert "paper-exp rows, reduced, analytic" in out and "paper-exp rows, reduced, qp:daqp" in out
     assert out.count("qp:daqp ") >= 1 and "analytic " in out
     path = tmp_path / "states.npz"
     bench.save_states(path, bench.sample_states(30, seed=3))
