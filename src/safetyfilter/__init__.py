@@ -30,6 +30,8 @@ from . import _compat
 from .backends import AnalyticBackend, QPBackend, backend
 from .braking import braking_capacity
 from .constraints import (
+    ArmClearance,
+    BodySpheres,
     CartesianBox,
     Constraint,
     ConstraintSet,
@@ -38,6 +40,7 @@ from .constraints import (
     JointPositionLimits,
     JointVelocityLimits,
     OrientationCone,
+    SelfClearance,
     Sphere,
     check_gradient,
     joint_limits,
@@ -96,6 +99,8 @@ def __dir__() -> list[str]:
 
 __all__ = [
     "AnalyticBackend",
+    "ArmClearance",
+    "BodySpheres",
     "CartesianBox",
     "CartesianState",
     "CartesianSystem",
@@ -118,6 +123,7 @@ __all__ = [
     "QPBackend",
     "SafetyFilter",
     "SafetyFilterError",
+    "SelfClearance",
     "SolverNotInstalledError",
     "Sphere",
     "StateError",

@@ -70,7 +70,10 @@ def prediction_constraints(constraints, system) -> list:
 
     Every task-space constraint, except the ones with a constant gradient (half-spaces, boxes) on a system whose
     Jacobian is the identity (the Cartesian system): those rows are linear in the position, and the position
-    moves by ``T v``. Joint rows are linear in ``q`` or ``v`` and move exactly so.
+    moves by ``T v``. Joint rows linear in ``q`` or ``v`` (joint limits) move exactly so; joint rows nonlinear
+    in ``q`` (``exact_prediction = True``: :class:`~safetyfilter.ArmClearance`,
+    :class:`~safetyfilter.SelfClearance`) are predicted too: their ``A = dh/dq`` at ``q++`` times
+    ``d q++ / d u = T^2 I`` is ``d h2 / d u``, so they need no mapping through a frame Jacobian.
 
     Parameters
     ----------
@@ -82,8 +85,9 @@ def prediction_constraints(constraints, system) -> list:
     list of safetyfilter.Constraint
     """
     identity = bool(getattr(system, "identity_jacobian", False))
-    return [con for con in constraints.task if not (identity and con.constant_gradient)
-            and bool((con.relative_degree == 2).any())]
+    task = [con for con in constraints.task if not (identity and con.constant_gradient)]
+    joint = [con for con in constraints.joint if getattr(con, "exact_prediction", False)]
+    return [con for con in task + joint if bool((con.relative_degree == 2).any())]
 
 
 class Prediction:

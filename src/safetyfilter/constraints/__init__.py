@@ -1,6 +1,7 @@
 """Constraint rows ``h(x) <= 0``: geometry and each row's own ``gamma`` (docs/laws.md, docs/concepts.md)."""
 
 from .base import Constraint
+from .body import ArmClearance, BodySpheres, SelfClearance
 from .cartesian import CartesianBox, HalfSpace, LinearPositionConstraint, Sphere
 from .custom import FunctionConstraint, check_gradient
 from .joint import JointBounds, JointPositionLimits, JointVelocityLimits, joint_limits
@@ -8,6 +9,8 @@ from .orientation import OrientationCone
 from .set import ConstraintSet, Rows
 
 __all__ = [
+    "ArmClearance",
+    "BodySpheres",
     "CartesianBox",
     "Constraint",
     "ConstraintSet",
@@ -19,6 +22,7 @@ __all__ = [
     "LinearPositionConstraint",
     "OrientationCone",
     "Rows",
+    "SelfClearance",
     "Sphere",
     "check_gradient",
     "joint_limits",

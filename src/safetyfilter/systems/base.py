@@ -41,6 +41,9 @@ class FrameKinematics:
         (6,): the frame acceleration at zero input; ``None``: zero.
     q, qd : numpy.ndarray, optional
         (nv,) joint position and velocity; ``None`` on systems without joints.
+    model, data : optional
+        The ``pinocchio.Model`` and the ``pinocchio.Data`` of this step (joint placements, Jacobians and their
+        time variation computed at ``q``, ``qd``); ``None`` on systems without one.
 
     Attributes
     ----------
@@ -61,6 +64,10 @@ class FrameKinematics:
         (nv,) joint position.
     qd : numpy.ndarray or None
         (nv,) joint velocity.
+    model : pinocchio.Model or None
+        The robot's model (a manipulator's; ``None`` on the Cartesian system).
+    data : pinocchio.Data or None
+        The Pinocchio data of this step, private to the workspace that computed it.
 
     Notes
     -----
@@ -68,16 +75,18 @@ class FrameKinematics:
     buffers, on the control loop.
     """
 
-    __slots__ = ("_rotation", "drift", "jacobian", "position", "q", "qd", "quaternion", "quaternion_floats", "twist")
+    __slots__ = ("_rotation", "data", "drift", "jacobian", "model", "position", "q", "qd", "quaternion",
+                 "quaternion_floats", "twist")
 
     def __init__(self, position=None, rotation=None, twist=None, quaternion=None, jacobian=None, drift=None,
-                 q=None, qd=None):
+                 q=None, qd=None, model=None, data=None):
         self.position = np.zeros(3) if position is None else position
         self.twist = np.zeros(6) if twist is None else twist
         self.quaternion = quaternion
         self.quaternion_floats = None
         self._rotation = rotation if rotation is not None or quaternion is not None else np.eye(3)
         self.jacobian, self.drift, self.q, self.qd = jacobian, drift, q, qd
+        self.model, self.data = model, data
 
     def set_pose(self, position, quaternion=None, rotation=None) -> None:
         """Set the pose for this step (the rotation matrix is recomputed lazily from a quaternion).

@@ -546,8 +546,10 @@ class ManipulatorKinematics:
         self._twist, self._drift = np.zeros(6), np.zeros(6)
         placement = self.data.oMf[self.frame_id]
         # views into the Pinocchio data: updateFramePlacement rewrites them in place
+        # model and data: rows on other frames than the controlled one (body spheres) read this step's Pinocchio
+        # data (computeJointJacobiansTimeVariation ran on it), each filter on its own workspace
         self._kin = FrameKinematics(position=placement.translation, rotation=placement.rotation,
-                                    twist=self._twist, drift=self._drift)
+                                    twist=self._twist, drift=self._drift, model=self.model, data=self.data)
         self._live_views = True
         self._live_views = self._views_follow(robot.q_home, robot.nv)
 
@@ -618,8 +620,10 @@ class ManipulatorPredictor:
         self.data = robot.model.createData()
         self._q1, self._q2, self._v1 = np.zeros(robot.nq), np.zeros(robot.nq), np.zeros(robot.nv)
         self._zero_twist = np.zeros(6)
-        self.kin1 = FrameKinematics(twist=self._zero_twist)
-        self.kin2 = FrameKinematics(twist=self._zero_twist)
+        # joint-space rows predicted on the body (ArmClearance) read the predicted configuration's data: after
+        # next_pose its placements (framesForwardKinematics), after pose_after also its joint Jacobians
+        self.kin1 = FrameKinematics(twist=self._zero_twist, model=self.model, data=self.data)
+        self.kin2 = FrameKinematics(twist=self._zero_twist, model=self.model, data=self.data)
 
     def __reduce__(self):
         raise TypeError("a ManipulatorPredictor holds Pinocchio data and cannot be copied or pickled: copy the "
