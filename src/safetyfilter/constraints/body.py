@@ -669,7 +669,7 @@ class SelfClearance(_BodyRows):
 def _as_pairs(pairs, n: int, name: str) -> np.ndarray:
     arr = np.asarray(pairs)
     if arr.size == 0:
-        arr = arr.reshape(0, 2)
+        arr = np.zeros((0, 2), dtype=np.int64)
     if arr.ndim != 2 or arr.shape[1] != 2 or not (np.issubdtype(arr.dtype, np.integer) or arr.dtype == object
                                                    and all(isinstance(x, (int, np.integer)) for x in arr.ravel())):
         raise ConfigurationError(f"{name}: pairs must be (P, 2) integer sphere indices, got {np.asarray(pairs)!r}")

@@ -1,0 +1,418 @@
+"""The whole arm: the Panda's body spheres cover its collision meshes; ArmClearance and SelfClearance rows are the
+derivatives of their h along joint motions; every law and backend runs them; the filter keeps the spheres apart."""
+
+from __future__ import annotations
+
+import copy
+import importlib.util
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import safetyfilter as sf
+from tests.test_manipulator import assert_rows_match_fd, random_motion
+
+T = 1e-3
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return sf.Manipulator.panda(dt=T)
+
+
+@pytest.fixture(scope="module")
+def body(robot):
+    return sf.BodySpheres.panda(robot)
+
+
+def two_link() -> pin.Model:
+    """A planar two-joint arm, not the Panda."""
+    model = pin.Model()
+    j1 = model.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "j1")
+    j2 = model.addJoint(j1, pin.JointModelRZ(), pin.SE3(np.eye(3), np.array([0.3, 0, 0])), "j2")
+    model.addFrame(pin.Frame("tool", j2, 0, pin.SE3(np.eye(3), np.array([0.3, 0, 0])), pin.FrameType.OP_FRAME))
+    return model
+
+
+def fit_script():
+    spec = importlib.util.spec_from_file_location("fit_panda_spheres", ROOT / "scripts" / "fit_panda_spheres.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def obstacles(rng, moving=False):
+    """A tilted plane, a box, three keep-out balls about the arm and a keep-in workspace ball."""
+    kw = {}
+    balls = sf.Sphere(rng.uniform(-0.5, 0.5, (3, 3)) + [0.3, 0, 0.5], rng.uniform(0.03, 0.1, 3), -5.0, keep="out",
+                      name="balls")
+    out = [sf.HalfSpace([0.2, -0.1, -1.0], 0.05, -5.0, name="table"),
+           sf.CartesianBox([-1.2, -1.0, -0.4], [1.0, 1.1, 1.6], -5.0, name="room"), balls,
+           sf.Sphere([0.0, 0.0, 0.4], 1.4, -5.0, keep="in", name="ws")]
+    if moving:
+        if not hasattr(balls, "update"):
+            pytest.skip("moving geometry (Sphere.update with velocity/acceleration) is not on this branch")
+        kw = {"velocity": rng.normal(size=(3, 3)), "acceleration": rng.normal(size=(3, 3))}
+        balls.update(center=balls.center.copy(), **kw)
+    return out
+
+
+# --- the sphere model -------------------------------------------------------------------------------------------
+
+
+def test_the_panda_model_covers_every_collision_vertex_in_the_links_frame(robot, body):
+    """Every mesh vertex, box corner and face-grid point (loaded by the fitting script, through pinocchio and
+    coal) lies inside a sphere of the committed table on its own frame; the table is what the script writes."""
+    mod = fit_script()
+    points = mod.link_points(robot)
+    assert set(points) == set(body.links)
+    for link, P in points.items():
+        mine = [i for i, f in enumerate(body.links) if f == link]
+        d = np.min([np.linalg.norm(P - body.offsets[i], axis=1) - body.radii[i] for i in mine], axis=0)
+        assert d.max() <= 1e-12, (link, d.max())
+    assert 20 <= body.size <= 30
+
+
+def test_the_panda_model_covers_the_geometry_in_the_world_at_random_configurations(robot, body, rng):
+    """Independently of the script's frame mapping: pinocchio's own geometry placements (oMg) at random q, every
+    vertex (mesh) and corner (finger box) inside a sphere on the same joint, at body.positions(q)."""
+    import coal
+
+    urdf = sf.systems.panda.urdf_path()
+    geom = pin.buildGeomFromUrdf(robot.model, str(urdf), pin.GeometryType.COLLISION, package_dirs=[str(urdf.parents[4])])
+    gdata = geom.createData()
+    joint_of = np.array([robot.model.frames[int(f)].parentJoint for f in body.frame_ids])
+    data = robot.model.createData()
+    for _ in range(3):
+        q = robot.random_configuration(rng)
+        pin.forwardKinematics(robot.model, data, q)
+        pin.updateGeometryPlacements(robot.model, data, geom, gdata)
+        centres = body.positions(q)
+        for k, obj in enumerate(geom.geometryObjects):
+            g = obj.geometry
+            if isinstance(g, coal.Box):
+                local = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * g.halfSide
+            else:
+                local = np.asarray(g.vertices())
+            M = gdata.oMg[k]
+            W = local @ M.rotation.T + M.translation
+            mine = np.flatnonzero(joint_of == obj.parentJoint)
+            d = np.min([np.linalg.norm(W - centres[i], axis=1) - body.radii[i] for i in mine], axis=0)
+            assert d.max() <= 1e-9, (obj.name, d.max())
+
+
+def test_body_spheres_attributes_and_positions(robot, body):
+    assert body.frame_ids.dtype == np.int64 and body.offsets.shape == (body.size, 3)
+    assert len(body.links) == len(body.spheres) == body.size
+    with pytest.raises(ValueError, match="read-only"):
+        body.offsets[0, 0] = 1.0
+    with pytest.raises(ValueError, match="read-only"):
+        body.spheres[0][1][0] = 1.0
+    with pytest.raises(sf.ConfigurationError, match="fixed at construction"):
+        body.radii = body.radii
+    P = body.positions(robot.q_home)
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, robot.q_home)
+    for i, (frame, o, _) in enumerate(body.spheres):
+        np.testing.assert_allclose(P[i], data.oMf[robot.model.getFrameId(frame)].act(o), atol=1e-15)
+
+
+@pytest.mark.parametrize(("spheres", "error", "match"), [
+    ([], sf.ConfigurationError, "at least one"),
+    ([("nope", [0, 0, 0], 0.1)], sf.ConfigurationError, "frame 'nope' is not a frame.*panda_link3"),
+    ([("panda_link3", [0, 0], 0.1)], sf.ConfigurationError, r"spheres\[0\]: offset"),
+    ([("panda_link3", [0, 0, np.nan], 0.1)], sf.ConfigurationError, r"spheres\[0\]: offset"),
+    ([("panda_link3", [0, 0, 0], 0.0)], sf.ConfigurationError, r"spheres\[0\]: radius must be a finite number > 0"),
+    ([("panda_link3", [0, 0, 0], np.inf)], sf.ConfigurationError, r"spheres\[0\]: radius"),
+    ([("panda_link3", [0, 0, 0])], TypeError, r"spheres\[0\] must be a \(frame, offset, radius\)"),
+])
+def test_bad_spheres_are_refused_naming_the_parameter(robot, spheres, error, match):
+    with pytest.raises(error, match=match):
+        sf.BodySpheres(robot, spheres)
+
+
+def test_panda_model_refuses_another_robot(robot, tmp_path):
+    with pytest.raises(TypeError, match="robot must be a safetyfilter.Manipulator"):
+        sf.BodySpheres.panda(sf.CartesianSystem(T))
+    free = sf.Manipulator.from_urdf(sf.systems.panda.urdf_path(), "panda_hand_tcp")
+    with pytest.raises(sf.ConfigurationError, match="finger joints"):
+        sf.BodySpheres.panda(free)
+    model = two_link()
+    with pytest.raises(sf.ConfigurationError, match="is not the Panda's: it has no frame panda_hand"):
+        sf.BodySpheres.panda(sf.Manipulator(model, "tool"))
+
+
+# --- the rows against finite differences ------------------------------------------------------------------------
+
+
+def test_arm_and_self_rows_match_finite_differences(robot, body, rng):
+    """A = dh/dq and b = (d/dt A) v along q(t) = q0 + v t + u t^2 / 2, every obstacle kind, random configurations."""
+    cs = sf.ConstraintSet([sf.ArmClearance(body, obstacles(rng), -5.0, margin=0.02),
+                           sf.SelfClearance(body, -5.0, margin=0.01)])
+    for _ in range(8):
+        assert_rows_match_fd(robot, cs, *random_motion(robot, rng))
+
+
+def test_moving_obstacle_rows_match_finite_differences(robot, body, rng):
+    """With the obstacles' own motion (c + cdot t + cddot t^2 / 2 advanced with the joints)."""
+    obs = obstacles(rng, moving=True)
+    con = sf.ArmClearance(body, obs, -5.0)
+    balls = obs[2]
+    c0, cv, ca = balls.center.copy(), balls.velocity.copy(), balls.acceleration.copy()
+    q, v, a = random_motion(robot, rng)
+    cs = sf.ConstraintSet([con])
+
+    def at(t):
+        balls.update(center=c0 + cv * t + 0.5 * ca * t * t, velocity=cv + ca * t, acceleration=ca)
+        return cs.evaluate_state(robot, sf.JointState(q + v * t + 0.5 * a * t * t, v + a * t))
+
+    d = 1e-4
+    hm, hp = at(-d).h.copy(), at(d).h.copy()
+    rows = at(0.0)
+    np.testing.assert_allclose(rows.hdot, (hp - hm) / (2 * d), rtol=2e-5, atol=2e-5)
+    np.testing.assert_allclose(rows.A @ a + rows.b, (hp - 2 * rows.h + hm) / d**2, rtol=2e-5, atol=2e-5)
+
+
+def test_centre_coincidence_gives_finite_rows(robot, body):
+    """A sphere centre exactly on an obstacle's centre (and two body spheres on one point): finite rows, the
+    direction along the relative velocity, at rest along world x."""
+    P = body.positions(robot.q_home)
+    con = sf.ArmClearance(body, sf.Sphere(P[5], 0.05, -5.0, keep="out", name="ball"), -5.0)
+    pairs_body = sf.BodySpheres(robot, [body.spheres[3], body.spheres[3], body.spheres[12]])
+    self_con = sf.SelfClearance(pairs_body, -5.0, pairs=[[0, 1], [0, 2]])
+    cs = sf.ConstraintSet([con, self_con])
+    for v in (np.zeros(7), np.linspace(0.2, 0.8, 7)):
+        rows = cs.evaluate_state(robot, robot.state(v=v))
+        assert np.isfinite(rows.A).all() and np.isfinite(rows.b).all() and np.isfinite(rows.hdot).all()
+        i = cs.rows_of(con).start + 5
+        assert rows.h[i] == pytest.approx(0.05 + body.radii[5], abs=1e-12)
+        assert np.linalg.norm(rows.A[i]) > 0  # a direction to recover along
+    kin = robot.kinematics(robot.state(v=np.linspace(0.2, 0.8, 7)))
+    pdot = body.kinematics(kin.model, kin.data, kin.qd)["pdot"][5]
+    rows = cs.evaluate_state(robot, robot.state(v=np.linspace(0.2, 0.8, 7)))
+    assert rows.hdot[5] == pytest.approx(-np.linalg.norm(pdot), rel=1e-12)  # the exact one-sided rate
+
+
+def test_value_at_is_h_of_the_step(robot, body, rng):
+    obs = obstacles(rng)
+    arm, selfc = sf.ArmClearance(body, obs, -5.0, margin=0.01), sf.SelfClearance(body, -5.0)
+    cs = sf.ConstraintSet([arm, selfc])
+    Q = np.array([robot.random_configuration(rng) for _ in range(3)])
+    for q in Q:
+        rows = cs.evaluate_state(robot, robot.state(q))
+        np.testing.assert_allclose(arm.value_at(q), rows.h[cs.rows_of(arm)], atol=1e-14)
+        np.testing.assert_allclose(selfc.value_at(q), rows.h[cs.rows_of(selfc)], atol=1e-14)
+    assert arm.value_at(Q).shape == (3, arm.size)
+    with pytest.raises(TypeError, match="value_at"):
+        arm.value(np.zeros(3), np.eye(3))
+
+
+def test_rows_labels_and_order(robot, body, rng):
+    obs = obstacles(rng)
+    arm = sf.ArmClearance(body, obs, -5.0)
+    n = body.size
+    assert arm.size == n * sum(o.size for o in obs)
+    assert arm.labels[0] == "arm.table.plane.0" and arm.labels[n] == "arm.room.x_min.0"
+    assert arm.labels[n * 7 + 3] == "arm.balls.out0.3"
+    selfc = sf.SelfClearance(body, -5.0)
+    i, j = selfc.pairs[0]
+    assert selfc.labels[0] == f"self.{i}-{j}"
+
+
+# --- pairs and validation ---------------------------------------------------------------------------------------
+
+
+def test_default_pairs_follow_the_documented_rule(robot, body):
+    pairs = sf.SelfClearance.default_pairs(body)
+    model = robot.model
+    joint = [model.frames[int(f)].parentJoint for f in body.frame_ids]
+    P = body.positions(robot.q_home)
+    chosen = {tuple(p) for p in pairs.tolist()}
+    for i in range(body.size):
+        for j in range(i + 1, body.size):
+            a, b = joint[i], joint[j]
+            adjacent = a == b or model.parents[a] == b or model.parents[b] == a
+            overlap = np.linalg.norm(P[i] - P[j]) <= body.radii[i] + body.radii[j]
+            assert ((i, j) in chosen) == (not adjacent and not overlap)
+    selfc = sf.SelfClearance(body, -5.0)
+    np.testing.assert_array_equal(selfc.pairs, pairs)
+    with pytest.raises(ValueError, match="read-only"):
+        selfc.pairs[0, 0] = 1
+    edited = sf.SelfClearance(body, -5.0, pairs=pairs[:4].tolist() + [[0, 20]])
+    assert edited.size == 5
+    assert (selfc.value_at(robot.q_home) < 0).all()  # the home pose is clear on every default pair
+
+
+@pytest.mark.parametrize(("pairs", "match"), [
+    ([[0, 24]], r"self: pairs \[\[0, 24\]\] index spheres out of range 0 .. 23"),
+    ([[-1, 3]], "out of range"),
+    ([[3, 3]], "with itself"),
+    ([[1, 5], [5, 1]], "more than once"),
+    ([[1.5, 2]], r"self: pairs must be \(P, 2\) integer"),
+    ([1, 2, 3], r"\(P, 2\)"),
+    ([], "no pair"),
+])
+def test_bad_pairs_are_refused(body, pairs, match):
+    with pytest.raises(sf.ConfigurationError, match=match):
+        sf.SelfClearance(body, -5.0, pairs=pairs)
+
+
+def test_bad_arm_clearance_is_refused_naming_the_parameter(robot, body):
+    ball = sf.Sphere([0, 0, 0], 0.1, -5.0, keep="out", name="ball")
+    with pytest.raises(TypeError, match=r"arm: obstacles\[0\] must be a safetyfilter.Sphere, HalfSpace or Cart"):
+        sf.ArmClearance(body, [sf.OrientationCone([0, 0, 1], [0, 0, 1], 0.3, -5.0)], -5.0)
+    with pytest.raises(sf.ConfigurationError, match="arm: obstacles: give at least one"):
+        sf.ArmClearance(body, [], -5.0)
+    with pytest.raises(sf.ConfigurationError, match="names must be unique"):
+        sf.ArmClearance(body, [ball, ball], -5.0)
+    with pytest.raises(sf.ConfigurationError, match="arm: margin must be a finite number >= 0"):
+        sf.ArmClearance(body, ball, -5.0, margin=-0.1)
+    with pytest.raises(sf.ConfigurationError, match="arm: gamma"):
+        sf.ArmClearance(body, ball, 5.0)
+    with pytest.raises(sf.ConfigurationError, match="'ws': keep-in ball 0 .* has no room for body sphere"):
+        sf.ArmClearance(body, sf.Sphere([0, 0, 0], 0.1, -5.0, keep="in", name="ws"), -5.0)
+    with pytest.raises(TypeError, match="arm: body must be a safetyfilter.BodySpheres"):
+        sf.ArmClearance(robot, ball, -5.0)
+    with pytest.raises(TypeError, match="self: body must be"):
+        sf.SelfClearance(robot, -5.0)
+    with pytest.raises(sf.ConfigurationError, match="self: margin"):
+        sf.SelfClearance(body, -5.0, margin=np.nan)
+    with pytest.raises(sf.ConfigurationError, match="fixed at construction"):
+        sf.ArmClearance(body, ball, -5.0).margin = 0.1
+    with pytest.raises(sf.ConfigurationError, match="joint-space constraints need a system with joints"):
+        sf.SafetyFilter(sf.ArmClearance(body, ball, -5.0), system=sf.CartesianSystem(T))
+
+
+def test_rows_refuse_another_robots_model(body):
+    other = sf.Manipulator.panda(dt=T)
+    model = two_link()
+    con = sf.ArmClearance(body, sf.Sphere([0, 0, 0], 0.1, -5.0, keep="out", name="ball"), -5.0)
+    sf.ConstraintSet([con]).evaluate_state(other, other.state())  # the same Panda, another object: fine
+    with pytest.raises(sf.ConfigurationError, match="nv = 7 joints but the system has 2 inputs"):
+        sf.ConstraintSet([con]).evaluate_state(sf.Manipulator(model, "tool"), sf.JointState(np.zeros(2), np.zeros(2)))
+
+
+# --- copies -----------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_copies_behave_the_same(robot, body, rng, how):
+    copier = copy.deepcopy if how == "deepcopy" else (lambda x: pickle.loads(pickle.dumps(x)))
+    cons = [sf.ArmClearance(body, obstacles(rng), -5.0, margin=0.01), sf.SelfClearance(body, -4.0)]
+    filt = sf.SafetyFilter(cons, law=sf.DiscreteInvarianceLaw(dt=T), system=robot)
+    twin = copier(filt)
+    body2 = copier(body)
+    np.testing.assert_array_equal(body2.positions(robot.q_home), body.positions(robot.q_home))
+    with pytest.raises(ValueError, match="read-only"):
+        body2.offsets[0, 0] = 0.0
+    state = robot.state(robot.random_configuration(rng), rng.normal(size=7))
+    u = rng.normal(size=7) * 5
+    a, b = filt.step(state, u), twin.step(state.copy(), u)
+    np.testing.assert_array_equal(a.u, b.u)
+    np.testing.assert_array_equal(a.h, b.h)
+    assert a.status == b.status
+    c = copier(cons[1])
+    np.testing.assert_array_equal(c.pairs, cons[1].pairs)
+    with pytest.raises(ValueError, match="read-only"):
+        c.pairs[0, 0] = 0
+
+
+# --- every law and backend --------------------------------------------------------------------------------------
+
+
+def scene(robot, body):
+    """The table (below every sphere but the base's), a ball in front of the hand, self-clearance."""
+    arm_body = sf.BodySpheres(robot, [s for s in body.spheres if s[0] != "panda_link0"])
+    p_tcp, _ = robot.frame_pose(robot.q_home)
+    table = sf.ArmClearance(arm_body, sf.HalfSpace([0, 0, -1.0], 0.0, -2.0, name="table"), -2.0, name="table")
+    ball = sf.Sphere(p_tcp + [0.16, 0.0, 0.0], 0.04, -2.0, keep="out", name="ball")
+    return [table, sf.ArmClearance(body, ball, -2.0, margin=0.01), sf.SelfClearance(body, -2.0),
+            *sf.joint_limits(robot)]
+
+
+@pytest.mark.parametrize("backend", ["analytic", "qp:daqp"])
+@pytest.mark.parametrize("law", sf.laws.LAW_NAMES)
+def test_every_law_and_backend_runs_the_body_rows(robot, body, law, backend):
+    """From home, pushed at 3 rad/s^2 on every joint towards the ball for 0.2 s: finite commands, statuses ok or
+    corrected (the qp backend with the Panda's acceleration limits), and the ball's rows bind."""
+    be = sf.backend(backend, u_min=robot.u_min, u_max=robot.u_max) if backend != "analytic" else sf.AnalyticBackend()
+    filt = sf.SafetyFilter(scene(robot, body), law=sf.make_law(law, dt=T), backend=be, system=robot)
+    state = robot.state()
+    J = robot.frame_jacobian(state.q)
+    u_nom = np.linalg.pinv(J[:3]) @ np.array([3.0, 0.0, 0.0])
+    statuses = set()
+    for _ in range(200):
+        res = filt.step(state, u_nom)
+        assert np.isfinite(res.u).all()
+        statuses.add(res.status)
+        if res.status is sf.Status.FALLBACK:
+            assert "cannot brake rows [arm.ball" in res.detail  # names the row and the braking it lacks
+        robot.step(state, res.u, out=state)
+    allowed = {sf.Status.OK, sf.Status.CORRECTED}
+    if backend == "qp:daqp" and law in ("reduced-paper", "ecbf", "dcbf"):
+        # documented (docs/whole-arm.md): these three ask the ball's row for more braking than the acceleration
+        # limits reach (the seed's (22) past its bound; the CBFs' poles, blind to gamma): infeasible, fallback,
+        # and the CBFs then recover from a crossing
+        allowed |= {sf.Status.FALLBACK, sf.Status.RECOVERING}
+    assert statuses <= allowed, statuses
+    assert statuses & {sf.Status.CORRECTED, sf.Status.FALLBACK}  # the ball's rows bind
+
+
+# --- the filter keeps the spheres clear -------------------------------------------------------------------------
+
+BOUND = {"discrete": 1e-9, "ecbf": 1e-5}
+"""The documented penetration bounds on body rows (m, docs/whole-arm.md): the discrete law's exact prediction
+(round-off), the exponential CBF's first-order Euler model of the nonlinear rows."""
+
+
+def run_pushes(robot, body, seed, law, steps, n_balls):
+    rng = np.random.default_rng(seed)
+    q0 = robot.q_home + rng.uniform(-0.3, 0.3, 7)
+    P = body.positions(q0)
+    centres, radii = [], []
+    while len(centres) < n_balls:  # balls that clear every sphere by 2 cm at the start
+        c = rng.uniform([-0.2, -0.6, 0.05], [0.8, 0.6, 1.0])
+        r = rng.uniform(0.03, 0.12)
+        if (np.linalg.norm(P - c, axis=1) - body.radii - r > 0.02).all():
+            centres.append(c)
+            radii.append(r)
+    arm_body = sf.BodySpheres(robot, [s for s in body.spheres if s[0] != "panda_link0"])
+    cons = [sf.ArmClearance(arm_body, sf.HalfSpace([0, 0, -1.0], 0.0, -2.0, name="table"), -2.0, name="table"),
+            sf.ArmClearance(body, sf.Sphere(np.array(centres), np.array(radii), -2.0, keep="out", name="balls"),
+                            -2.0),
+            sf.SelfClearance(body, -2.0), *sf.joint_limits(robot)]
+    filt = sf.SafetyFilter(cons, law=sf.make_law(law, dt=T),
+                           backend=sf.backend("qp:daqp", u_min=robot.u_min, u_max=robot.u_max), system=robot)
+    body_rows = np.concatenate([np.arange(filt.constraints.rows_of(c).start, filt.constraints.rows_of(c).stop)
+                                for c in cons[:3]])
+    state = robot.state(q0)
+    worst = -np.inf
+    for k in range(steps):
+        if k % 50 == 0:
+            u_nom = rng.uniform(-1, 1, 7) * robot.acceleration_limit * 0.5
+        res = filt.step(state, u_nom)
+        if res.status not in (sf.Status.OK, sf.Status.CORRECTED):
+            break  # the claim holds while the QP is feasible
+        robot.step(state, res.u, out=state)
+        h = filt.constraints.evaluate_state(robot, state).h[body_rows]
+        worst = max(worst, float(h.max()))
+    return worst
+
+
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), law=st.sampled_from(["discrete", "ecbf"]))
+def test_no_sphere_penetrates_beyond_the_laws_bound(robot, body, seed, law):
+    assert run_pushes(robot, body, seed, law, 150, 2) <= BOUND[law]
+
+
+@pytest.mark.slow
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), law=st.sampled_from(["discrete", "ecbf"]))
+def test_no_sphere_penetrates_beyond_the_laws_bound_long(robot, body, seed, law):
+    assert run_pushes(robot, body, seed, law, 1000, 6) <= BOUND[law]
