@@ -50,7 +50,8 @@ def fit_script():
 def obstacles(rng, moving=False):
     """A tilted plane, a box, three keep-out balls about the arm and a keep-in workspace ball."""
     kw = {}
-    balls = sf.Sphere(rng.uniform(-0.5, 0.5, (3, 3)) + [0.3, 0, 0.5], rng.uniform(0.03, 0.1, 3), -5.0, keep="out",
+    centres = rng.uniform(-0.5, 0.5, (3, 3)) + np.array([0.3, 0, 0.5])
+    balls = sf.Sphere(centres, rng.uniform(0.03, 0.1, 3), -5.0, keep="out",
                       name="balls")
     out = [sf.HalfSpace([0.2, -0.1, -1.0], 0.05, -5.0, name="table"),
            sf.CartesianBox([-1.2, -1.0, -0.4], [1.0, 1.1, 1.6], -5.0, name="room"), balls,
@@ -85,7 +86,8 @@ def test_the_panda_model_covers_the_geometry_in_the_world_at_random_configuratio
     import coal
 
     urdf = sf.systems.panda.urdf_path()
-    geom = pin.buildGeomFromUrdf(robot.model, str(urdf), pin.GeometryType.COLLISION, package_dirs=[str(urdf.parents[4])])
+    geom = pin.buildGeomFromUrdf(robot.model, str(urdf), pin.GeometryType.COLLISION,
+                                 package_dirs=[str(urdf.parents[4])])
     gdata = geom.createData()
     joint_of = np.array([robot.model.frames[int(f)].parentJoint for f in body.frame_ids])
     data = robot.model.createData()
@@ -138,7 +140,7 @@ def test_bad_spheres_are_refused_naming_the_parameter(robot, spheres, error, mat
 
 
 def test_panda_model_refuses_another_robot(robot, tmp_path):
-    with pytest.raises(TypeError, match="robot must be a safetyfilter.Manipulator"):
+    with pytest.raises(TypeError, match=r"robot must be a safetyfilter\.Manipulator"):
         sf.BodySpheres.panda(sf.CartesianSystem(T))
     free = sf.Manipulator.from_urdf(sf.systems.panda.urdf_path(), "panda_hand_tcp")
     with pytest.raises(sf.ConfigurationError, match="finger joints"):
@@ -244,7 +246,7 @@ def test_default_pairs_follow_the_documented_rule(robot, body):
     np.testing.assert_array_equal(selfc.pairs, pairs)
     with pytest.raises(ValueError, match="read-only"):
         selfc.pairs[0, 0] = 1
-    edited = sf.SelfClearance(body, -5.0, pairs=pairs[:4].tolist() + [[0, 20]])
+    edited = sf.SelfClearance(body, -5.0, pairs=[*pairs[:4].tolist(), [0, 20]])
     assert edited.size == 5
     assert (selfc.value_at(robot.q_home) < 0).all()  # the home pose is clear on every default pair
 
@@ -275,9 +277,9 @@ def test_bad_arm_clearance_is_refused_naming_the_parameter(robot, body):
         sf.ArmClearance(body, ball, -5.0, margin=-0.1)
     with pytest.raises(sf.ConfigurationError, match="arm: gamma"):
         sf.ArmClearance(body, ball, 5.0)
-    with pytest.raises(sf.ConfigurationError, match="'ws': keep-in ball 0 .* has no room for body sphere"):
+    with pytest.raises(sf.ConfigurationError, match=r"'ws': keep-in ball 0 .* has no room for body sphere"):
         sf.ArmClearance(body, sf.Sphere([0, 0, 0], 0.1, -5.0, keep="in", name="ws"), -5.0)
-    with pytest.raises(TypeError, match="arm: body must be a safetyfilter.BodySpheres"):
+    with pytest.raises(TypeError, match=r"arm: body must be a safetyfilter\.BodySpheres"):
         sf.ArmClearance(robot, ball, -5.0)
     with pytest.raises(TypeError, match="self: body must be"):
         sf.SelfClearance(robot, -5.0)
@@ -331,7 +333,7 @@ def scene(robot, body):
     arm_body = sf.BodySpheres(robot, [s for s in body.spheres if s[0] != "panda_link0"])
     p_tcp, _ = robot.frame_pose(robot.q_home)
     table = sf.ArmClearance(arm_body, sf.HalfSpace([0, 0, -1.0], 0.0, -2.0, name="table"), -2.0, name="table")
-    ball = sf.Sphere(p_tcp + [0.16, 0.0, 0.0], 0.04, -2.0, keep="out", name="ball")
+    ball = sf.Sphere(p_tcp + np.array([0.16, 0.0, 0.0]), 0.04, -2.0, keep="out", name="ball")
     return [table, sf.ArmClearance(body, ball, -2.0, margin=0.01), sf.SelfClearance(body, -2.0),
             *sf.joint_limits(robot)]
 

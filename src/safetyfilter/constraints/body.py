@@ -670,8 +670,9 @@ def _as_pairs(pairs, n: int, name: str) -> np.ndarray:
     arr = np.asarray(pairs)
     if arr.size == 0:
         arr = np.zeros((0, 2), dtype=np.int64)
-    if arr.ndim != 2 or arr.shape[1] != 2 or not (np.issubdtype(arr.dtype, np.integer) or arr.dtype == object
-                                                   and all(isinstance(x, (int, np.integer)) for x in arr.ravel())):
+    integer = np.issubdtype(arr.dtype, np.integer) or (
+        arr.dtype == object and all(isinstance(x, (int, np.integer)) for x in arr.ravel()))
+    if arr.ndim != 2 or arr.shape[1] != 2 or not integer:
         raise ConfigurationError(f"{name}: pairs must be (P, 2) integer sphere indices, got {np.asarray(pairs)!r}")
     arr = arr.astype(np.int64)
     bad = np.flatnonzero((arr < 0).any(axis=1) | (arr >= n).any(axis=1))
@@ -681,7 +682,7 @@ def _as_pairs(pairs, n: int, name: str) -> np.ndarray:
     if same.size:
         raise ConfigurationError(f"{name}: pairs {arr[same].tolist()} pair a sphere with itself")
     key = np.sort(arr, axis=1)
-    _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
+    _, counts = np.unique(key, axis=0, return_counts=True)
     if (counts > 1).any():
         raise ConfigurationError(f"{name}: pairs given more than once (in either order): "
                                  f"{np.unique(key, axis=0)[counts > 1].tolist()}")
