@@ -2,10 +2,11 @@
 
 Scene: ``BodySpheres.panda`` (24 spheres), an ``ArmClearance`` with the table (every sphere but the base's) and
 one with 12 keep-out balls (every sphere), ``SelfClearance`` on the default pairs. Each law and backend is
-timed over ``--n`` random states (configurations inside the joint limits, joint speeds up to 1 rad/s, random
-nominal commands), after warm-up, wall time with ``perf_counter_ns``; the reference, measured in the same run,
-is the same filter on the joint limits alone (28 rows). Prints median, p99, p99.9 (us) and the ratio of the
-medians.
+timed over ``--n`` random admissible states (configurations inside the joint limits where every sphere is
+clear of the table, the balls and the other links; joint speeds up to 0.5 rad/s; random nominal commands up to
+half the acceleration limits), after warm-up, wall time with ``perf_counter_ns``; the reference, measured in
+the same run, is the same filter on the joint limits alone (28 rows). Prints median, p99, p99.9 (us) and the
+ratio of the medians.
 
     PYTHONPATH=src python benchmarks/body_step.py [--n 3000] [--law discrete ...] [--backend analytic ...]
 """
@@ -53,7 +54,11 @@ def main() -> None:
     robot = sf.Manipulator.panda(dt=T)
     cons = scene(robot, rng)
     limits = sf.joint_limits(robot)
-    states = [robot.state(robot.random_configuration(rng), rng.uniform(-1, 1, 7)) for _ in range(args.n)]
+    states = []
+    while len(states) < args.n:  # admissible configurations: every sphere clear (h < 0 on every body row)
+        q = robot.random_configuration(rng)
+        if all((c.value_at(q) < 0).all() for c in cons):
+            states.append(robot.state(q, rng.uniform(-0.5, 0.5, 7)))
     u_noms = [rng.uniform(-1, 1, 7) * robot.acceleration_limit * 0.5 for _ in range(args.n)]
     rows = sum(c.size for c in cons) + sum(c.size for c in limits)
     print(f"rows: {' + '.join(f'{c.name} {c.size}' for c in cons)} + joint limits "

@@ -418,3 +418,12 @@ def test_no_sphere_penetrates_beyond_the_laws_bound(robot, body, seed, law):
 @given(seed=st.integers(0, 2**32 - 1), law=st.sampled_from(["discrete", "ecbf"]))
 def test_no_sphere_penetrates_beyond_the_laws_bound_long(robot, body, seed, law):
     assert run_pushes(robot, body, seed, law, 1000, 6) <= BOUND[law]
+
+
+def test_the_discrete_laws_exact_prediction_covers_the_body_rows(robot, body):
+    """The body rows are nonlinear in q: the discrete law predicts them (joint limits, linear in q, it does not)."""
+    from safetyfilter.prediction import prediction_constraints
+
+    cons = scene(robot, body)
+    cs = sf.ConstraintSet(cons)
+    assert prediction_constraints(cs, robot) == cons[:3]

@@ -105,7 +105,7 @@ def test_the_joint_space_classes_are_the_same_object_wherever_they_are_imported_
 
 
 def test_the_top_level_is_what_a_user_of_the_filter_needs():
-    assert 20 <= len(sf.__all__) <= 34
+    assert 20 <= len(sf.__all__) <= 37  # 34 + the whole-arm rows (BodySpheres, ArmClearance, SelfClearance)
     for name in sf.__all__:
         assert getattr(sf, name) is not None
     assert not any(name in sf.__all__ for name in ("simulate", "evaluate", "scenarios", "control", "harness"))

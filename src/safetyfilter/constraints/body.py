@@ -245,13 +245,20 @@ class BodySpheres(FixedParameters):
         r = np.einsum("nij,nj->ni", R[idx], self.offsets)
         np.add(t[idx], r, out=out["p"])
         Jv, Jw = J6[idx, :3], J6[idx, 3:]
-        # [r]x Jw, column by column: r x Jw[:, j]
-        np.subtract(Jv, np.cross(r[:, :, None], Jw, axisa=1, axisb=1, axisc=1), out=out["J"])
+        # [r]x Jw, column by column: r x Jw[:, j] (written out: numpy's cross is ten times slower on these sizes)
+        np.subtract(Jv, _cross(r[:, :, None], Jw), out=out["J"])
         np.einsum("nij,j->ni", out["J"], v, out=out["pdot"])
         w = (J6[:, 3:] @ v)[idx]
         acc, alpha = a6[idx, :3], a6[idx, 3:]
-        out["drift"][...] = acc + np.cross(alpha, r) + np.cross(w, np.cross(w, r))
+        out["drift"][...] = acc + _cross(alpha, r) + _cross(w, _cross(w, r))
         return out
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` along axis 1 of (n, 3, ...) arrays (broadcast)."""
+    ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
+    bx, by, bz = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=1)
 
 
 def _distance_rows(delta, ddelta, J, drift_rel, sign: float, h_off, h, hdot, A, b) -> None:
