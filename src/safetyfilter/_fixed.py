@@ -63,6 +63,21 @@ class FixedParameters:
         for name, value in parameters.items():
             object.__setattr__(self, name, frozen(value))
 
+    def _write(self, **values) -> None:
+        """Write validated values IN PLACE into stored parameter arrays of the same shape (an ``update``): every
+        filter holding the array, or the compiled core's pointer to it, reads the new values on its next step.
+        The arrays stay read-only to everyone else."""
+        for name, value in values.items():
+            buf = self.__dict__[name]
+            buf.flags.writeable = True  # (the stored arrays own their data: frozen() copied views)
+            try:
+                buf[...] = value
+            finally:
+                buf.flags.writeable = False
+
     def __setstate__(self, state: dict) -> None:
         names = parameter_names(type(self))
-        self.__dict__.update({k: frozen(v) if k in names else v for k, v in state.items()})
+        # a copy of its own of every parameter array, also in a shallow copy: an update() writes in place, and a
+        # copy keeps the values it had
+        self.__dict__.update({k: frozen(v.copy() if isinstance(v, np.ndarray) else v) if k in names else v
+                              for k, v in state.items()})

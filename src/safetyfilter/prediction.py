@@ -9,7 +9,9 @@ and pseudo input instead of the continuous ones:
 
 with ``h1 = h(x_{k+1})`` (the pose after this step, which does not depend on this step's input under explicit
 Euler) and ``h2(u) = h(x_{k+2}(u))`` (after the next one, through the velocity ``nu + T u``), both through the
-system's own integrator (its ``predictor()``) and each constraint's own ``evaluate``. Then
+system's own integrator (its ``predictor()``) and each constraint's own ``evaluate``; moving geometry is
+evaluated where it is at those times (``FrameKinematics.ahead`` = ``T``, ``2 T``: a centre at
+``c + v t + a t^2 / 2``, an offset at ``d + t d_velocity + t^2 / 2 d_acceleration``). Then
 ``h1 = h + T hdot_s`` and ``h2 = h1 + T (hdot_s + T z_s)`` hold exactly: the row *is* an Euler double
 integrator in these variables, and the discrete law's condition ``h + T hdot + D(hdot + T z) <= 0`` becomes
 ``h1 + D((h2 - h1) / T) <= 0``, which keeps ``h2 <= 0``. ``z_s`` is nonlinear in ``u``; the backend gets it
@@ -70,7 +72,10 @@ def prediction_constraints(constraints, system) -> list:
 
     Every task-space constraint, except the ones with a constant gradient (half-spaces, boxes) on a system whose
     Jacobian is the identity (the Cartesian system): those rows are linear in the position, and the position
-    moves by ``T v``. Joint rows are linear in ``q`` or ``v`` and move exactly so.
+    moves by ``T v``. Joint rows are linear in ``q`` or ``v`` and move exactly so. Linear rows built
+    :attr:`~safetyfilter.constraints.cartesian.LinearPositionConstraint.moving` are predicted too: their
+    offset moves by ``T d_velocity + T^2 / 2 d_acceleration`` in a step, which explicit Euler's
+    ``h + T hdot`` misses by ``T^2 / 2 d_acceleration``.
 
     Parameters
     ----------
@@ -82,7 +87,8 @@ def prediction_constraints(constraints, system) -> list:
     list of safetyfilter.Constraint
     """
     identity = bool(getattr(system, "identity_jacobian", False))
-    return [con for con in constraints.task if not (identity and con.constant_gradient)
+    return [con for con in constraints.task if not (identity and con.constant_gradient
+                                                    and not getattr(con, "moving", False))
             and bool((con.relative_degree == 2).any())]
 
 

@@ -41,6 +41,10 @@ class FrameKinematics:
         (6,): the frame acceleration at zero input; ``None``: zero.
     q, qd : numpy.ndarray, optional
         (nv,) joint position and velocity; ``None`` on systems without joints.
+    ahead : float, optional
+        How far after the step's time the pose is, in seconds: 0 for the step's own pose; a predictor's poses
+        one and two steps ahead set ``T`` and ``2 T``, and rows of moving geometry evaluate the geometry there
+        (``c + v t + a t^2 / 2``).
 
     Attributes
     ----------
@@ -61,6 +65,8 @@ class FrameKinematics:
         (nv,) joint position.
     qd : numpy.ndarray or None
         (nv,) joint velocity.
+    ahead : float
+        Seconds after the step's time (0, or ``T`` / ``2 T`` at a predicted pose).
 
     Notes
     -----
@@ -68,16 +74,18 @@ class FrameKinematics:
     buffers, on the control loop.
     """
 
-    __slots__ = ("_rotation", "drift", "jacobian", "position", "q", "qd", "quaternion", "quaternion_floats", "twist")
+    __slots__ = ("_rotation", "ahead", "drift", "jacobian", "position", "q", "qd", "quaternion", "quaternion_floats",
+                 "twist")
 
     def __init__(self, position=None, rotation=None, twist=None, quaternion=None, jacobian=None, drift=None,
-                 q=None, qd=None):
+                 q=None, qd=None, ahead: float = 0.0):
         self.position = np.zeros(3) if position is None else position
         self.twist = np.zeros(6) if twist is None else twist
         self.quaternion = quaternion
         self.quaternion_floats = None
         self._rotation = rotation if rotation is not None or quaternion is not None else np.eye(3)
         self.jacobian, self.drift, self.q, self.qd = jacobian, drift, q, qd
+        self.ahead = float(ahead)
 
     def set_pose(self, position, quaternion=None, rotation=None) -> None:
         """Set the pose for this step (the rotation matrix is recomputed lazily from a quaternion).

@@ -188,9 +188,10 @@ class CartesianPredictor:
         self._zero_twist = np.zeros(6)
         self._jac = np.eye(6)
         self._state = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0,) * 6)
-        self.kin1 = FrameKinematics(position=self._p1, quaternion=self._q1, twist=self._zero_twist)
+        # ahead: moving geometry is evaluated where it is at the predicted times
+        self.kin1 = FrameKinematics(position=self._p1, quaternion=self._q1, twist=self._zero_twist, ahead=dt)
         self.kin2 = FrameKinematics(position=self._p2, quaternion=self._q2, twist=self._zero_twist,
-                                    jacobian=self._jac)
+                                    jacobian=self._jac, ahead=2.0 * dt)
 
     def next_pose(self, state: CartesianState) -> FrameKinematics:
         """The pose after this step (``step``'s, whatever the input): a kinematics for the rows' ``h``.

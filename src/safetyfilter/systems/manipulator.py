@@ -618,8 +618,8 @@ class ManipulatorPredictor:
         self.data = robot.model.createData()
         self._q1, self._q2, self._v1 = np.zeros(robot.nq), np.zeros(robot.nq), np.zeros(robot.nv)
         self._zero_twist = np.zeros(6)
-        self.kin1 = FrameKinematics(twist=self._zero_twist)
-        self.kin2 = FrameKinematics(twist=self._zero_twist)
+        self.kin1 = FrameKinematics(twist=self._zero_twist, ahead=self.dt)
+        self.kin2 = FrameKinematics(twist=self._zero_twist, ahead=2.0 * self.dt)
 
     def __reduce__(self):
         raise TypeError("a ManipulatorPredictor holds Pinocchio data and cannot be copied or pickled: copy the "
