@@ -28,20 +28,35 @@ void copy3(double out[3], const In& a) {
   for (int i = 0; i < 3; ++i) out[i] = a.data()[i];
 }
 
-Block to_block(const nb::tuple& spec) {
+// a live parameter array of n doubles: its pointer, the array kept alive in `keep` (update() writes it in place)
+const double* live(nb::handle h, size_t n, std::vector<nb::object>& keep) {
+  In a = nb::cast<In>(h);
+  if (a.size() != n) throw nb::value_error("a live row array of the wrong size");
+  keep.push_back(nb::borrow(h));
+  return a.data();
+}
+
+Block to_block(const nb::tuple& spec, std::vector<nb::object>& keep) {
   const std::string kind = nb::cast<std::string>(spec[0]);
   if (kind == "linear") {
     LinearRows rows;
     rows.S = to_vector(nb::cast<In>(spec[1]));
-    rows.d = to_vector(nb::cast<In>(spec[2]));
+    rows.k = static_cast<int>(rows.S.size() / 3);
+    const size_t k = static_cast<size_t>(rows.k);
+    rows.d = live(spec[2], k, keep);
+    rows.dv = live(spec[3], k, keep);
+    rows.da = live(spec[4], k, keep);
     return rows;
   }
   if (kind == "sphere") {
     SphereRows rows;
-    rows.C = to_vector(nb::cast<In>(spec[1]));
     rows.r = to_vector(nb::cast<In>(spec[2]));
+    const size_t k3 = 3 * rows.r.size();
+    rows.C = live(spec[1], k3, keep);
     rows.sign = nb::cast<double>(spec[3]);
     rows.zone = to_vector(nb::cast<In>(spec[4]));
+    rows.V = live(spec[5], k3, keep);
+    rows.Acc = live(spec[6], k3, keep);
     return rows;
   }
   if (kind == "cone") {
@@ -114,7 +129,7 @@ struct PyFilter {
                 flags("active"), flags("binding"), flags("violated"), f("A"), f("b"), f("bound"), f("G"), f("c"),
                 nb::cast<int>(ws["task_rows"]), nb::cast<bool>(ws["identity_jacobian"])};
     std::vector<Block> bl;
-    for (nb::handle spec : blocks) bl.push_back(to_block(nb::cast<nb::tuple>(spec)));
+    for (nb::handle spec : blocks) bl.push_back(to_block(nb::cast<nb::tuple>(spec), keep));
     std::vector<int> rdv(rd.data(), rd.data() + rd.size());
     const int m = static_cast<int>(gamma.size());
     const int nu = static_cast<int>(nb::cast<F64>(ws["u"]).size());

@@ -61,6 +61,18 @@ class CartesianPrediction {
         A_e_(A_e), b_e_(b_e), hdot_e_(hdot_e), h1_(m), hd1_(m), c1_(m), G1_(6 * m), h2_(m), hd2_(m), c2_(m),
         G2_(6 * m), h0_(m), u_at_(nu) {}
 
+  // the constant parts of the predicted blocks' G (linear rows of moving geometry write only h, hdot, c)
+  void prepare(const std::vector<Block>& blocks) {
+    for (double* G : {G1_.data(), G2_.data()}) {
+      for (std::size_t k = 0; k < blocks_.size(); ++k) {
+        const int s = starts_[k];
+        double* c = G == G1_.data() ? c1_.data() : c2_.data();
+        RowView view{h0_.data() + s, h0_.data() + s, G + 6 * static_cast<std::ptrdiff_t>(s), c + s, 6};
+        std::visit([&](auto& blk) { blk.prepare(view); }, blocks[blocks_[k]]);
+      }
+    }
+  }
+
   bool empty() const { return rows_.empty(); }
   const std::vector<int>& rows() const { return rows_; }
 
@@ -78,7 +90,7 @@ class CartesianPrediction {
     advance_pose(p, q, twist, T_, p1_, q1_);
     for (int k = 0; k < 6; ++k) state_twist_[k] = twist[k];
     Frame f1;
-    f1.p = p1_; f1.q = q1_; f1.twist = zero_;
+    f1.p = p1_; f1.q = q1_; f1.twist = zero_; f1.ahead = T_;  // moving geometry where it is then
     evaluate(blocks, f1, h1_.data(), hd1_.data(), G1_.data(), c1_.data());
     for (int i : rows_) {
       h0_[i] = h[i];
@@ -99,7 +111,7 @@ class CartesianPrediction {
     const double phi[3] = {T * tw[3], T * tw[4], T * tw[5]};
     left_jacobian(phi, Jl_);
     Frame f2;
-    f2.p = p2_; f2.q = q2_; f2.twist = zero_;
+    f2.p = p2_; f2.q = q2_; f2.twist = zero_; f2.ahead = 2.0 * T;
     evaluate(blocks, f2, h2_.data(), hd2_.data(), G2_.data(), c2_.data());
   }
 
@@ -112,7 +124,7 @@ class CartesianPrediction {
       for (int c = 0; c < 3; ++c) a[3 + c] = g[3] * Jl_[c] + g[4] * Jl_[3 + c] + g[5] * Jl_[6 + c];
       double au = 0.0;
       for (int j = 0; j < nu_; ++j) au += a[j] * u_at_[j];
-      b_e_[i] = sampled(i) - au;  // (the curvature at the predicted pose, at rest, is 0 on these rows)
+      b_e_[i] = sampled(i) - au;  // (the sampled second difference holds the geometry's motion too)
     }
   }
 

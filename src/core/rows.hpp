@@ -17,6 +17,7 @@ struct Frame {
   const double* twist = nullptr;
   const double* qpos = nullptr;
   const double* qvel = nullptr;
+  double ahead = 0.0;  // seconds after the step's time (the prediction's poses: T, 2 T): where moving geometry is
 
   // R e, as FrameKinematics.rotate: from the quaternion v' = v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
   void rotate(const double e[3], double out[3]) const {
@@ -41,41 +42,72 @@ struct RowView {
   int stride;
 };
 
-// h = S p - d (boxes and half-spaces): G = [S, 0] constant, c = 0.
+// h = S p - d(t) (boxes and half-spaces): G = [S, 0] constant, c = -d_acceleration. The offset and its rates
+// are read through pointers to the constraint's live arrays (constraints/cartesian.py: update() writes them in
+// place; the binding keeps them alive), so an update reaches the next step. At t = ahead seconds after the step
+// the offset is d + t dv + (t^2 / 2) da, its rate dv + t da.
 struct LinearRows {
-  std::vector<double> S, d;  // (k, 3) row-major, (k,)
-  int size() const { return static_cast<int>(d.size()); }
+  std::vector<double> S;  // (k, 3) row-major: fixed at construction
+  const double* d = nullptr;
+  const double* dv = nullptr;
+  const double* da = nullptr;
+  int k = 0;
+  int size() const { return k; }
   void prepare(RowView r) const {
     for (int i = 0; i < size(); ++i) {
       double* g = r.G + i * r.stride;
       g[0] = S[3 * i]; g[1] = S[3 * i + 1]; g[2] = S[3 * i + 2];
       g[3] = g[4] = g[5] = 0.0;
-      r.c[i] = 0.0;
+      r.c[i] = 0.0 - da[i];
     }
   }
   void evaluate(const Frame& f, RowView r) const {
+    const double t = f.ahead;
     for (int i = 0; i < size(); ++i) {
       const double* s = &S[3 * i];
-      r.h[i] = (s[0] * f.p[0] + s[1] * f.p[1] + s[2] * f.p[2]) - d[i];
-      r.hdot[i] = s[0] * f.twist[0] + s[1] * f.twist[1] + s[2] * f.twist[2];
+      const double sp = s[0] * f.p[0] + s[1] * f.p[1] + s[2] * f.p[2];
+      const double sv = s[0] * f.twist[0] + s[1] * f.twist[1] + s[2] * f.twist[2];
+      if (t == 0.0) {
+        r.h[i] = sp - d[i];
+        r.hdot[i] = sv - dv[i];
+      } else {
+        r.h[i] = sp - (d[i] + t * dv[i] + (0.5 * t * t) * da[i]);
+        r.hdot[i] = sv - (dv[i] + t * da[i]);
+      }
+      r.c[i] = 0.0 - da[i];
     }
   }
 };
 
-// Spheres (constraints/cartesian.py: Sphere). Keep in: h = f(rho) - r with f the distance outside the centre
-// zone and (rho^2 + z^2) / (2 z) inside it, gradient delta / max(rho, z), curvature |v|^2 / z in the zone and
-// (|v|^2 - (n.v)^2) / rho outside. Keep out: h = r - rho, gradient -n (at the centre n along the velocity, at
-// rest world x), curvature -(|v|^2 - (n.v)^2) / rho.
+// Spheres (constraints/cartesian.py: Sphere), relative to centres that may move: delta = p - c(t),
+// w = v - c'(t) (c(t) = c + t c' + (t^2 / 2) c'', t = ahead). Keep in: h = f(rho) - r with f the distance
+// outside the centre zone and (rho^2 + z^2) / (2 z) inside it, gradient delta / max(rho, z), curvature |w|^2 / z
+// in the zone and (|w|^2 - (n.w)^2) / rho outside. Keep out: h = r - rho, gradient -n (at the centre n along
+// w, at rest world x), curvature -(|w|^2 - (n.w)^2) / rho. Both: c = curvature - G . c''. The centres and their
+// motion are read through pointers to the constraint's live arrays (update() writes them in place).
 struct SphereRows {
-  std::vector<double> C, r, zone;  // (k, 3), (k,), (k,): zone 0 for keep-out
-  double sign = 1.0;               // +1 keep in, -1 keep out
+  std::vector<double> r, zone;  // (k,), (k,): zone 0 for keep-out
+  const double* C = nullptr;    // (k, 3) live
+  const double* V = nullptr;    // (k, 3) live
+  const double* Acc = nullptr;  // (k, 3) live
+  double sign = 1.0;            // +1 keep in, -1 keep out
   int size() const { return static_cast<int>(r.size()); }
   void prepare(RowView) const {}
   void evaluate(const Frame& f, RowView out) const {
-    const double* v = f.twist;
-    const double vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    const double t = f.ahead, half_t2 = 0.5 * t * t;
     for (int i = 0; i < size(); ++i) {
-      const double dx = f.p[0] - C[3 * i], dy = f.p[1] - C[3 * i + 1], dz = f.p[2] - C[3 * i + 2];
+      const double* c = C + 3 * i;
+      const double* cv = V + 3 * i;
+      const double* ca = Acc + 3 * i;
+      double cx = c[0], cy = c[1], cz = c[2], vx = cv[0], vy = cv[1], vz = cv[2];
+      if (t != 0.0) {
+        cx = cx + t * cv[0] + half_t2 * ca[0]; cy = cy + t * cv[1] + half_t2 * ca[1];
+        cz = cz + t * cv[2] + half_t2 * ca[2];
+        vx = vx + t * ca[0]; vy = vy + t * ca[1]; vz = vz + t * ca[2];
+      }
+      const double w[3] = {f.twist[0] - vx, f.twist[1] - vy, f.twist[2] - vz};
+      const double ww = w[0] * w[0] + w[1] * w[1] + w[2] * w[2];
+      const double dx = f.p[0] - cx, dy = f.p[1] - cy, dz = f.p[2] - cz;
       const double rho = std::sqrt(dx * dx + dy * dy + dz * dz);
       double* g = out.G + i * out.stride;
       g[3] = g[4] = g[5] = 0.0;
@@ -85,27 +117,27 @@ struct SphereRows {
         out.h[i] = (prof - r[i]) * sign;
         const double inv = 1.0 / std::max(rho, z);
         g[0] = dx * inv; g[1] = dy * inv; g[2] = dz * inv;
-        const double nv = g[0] * v[0] + g[1] * v[1] + g[2] * v[2];
-        out.hdot[i] = nv;
-        out.c[i] = (vv - (rho >= z ? nv * nv : 0.0)) * inv;
+        const double nw = g[0] * w[0] + g[1] * w[1] + g[2] * w[2];
+        out.hdot[i] = nw;
+        out.c[i] = (ww - (rho >= z ? nw * nw : 0.0)) * inv - (g[0] * ca[0] + g[1] * ca[1] + g[2] * ca[2]);
         continue;
       }
       out.h[i] = (rho - r[i]) * sign;
       const bool safe = rho > 1e-12;
       const double inv = safe ? 1.0 / rho : 0.0;
       double nx = dx * inv, ny = dy * inv, nz = dz * inv;
-      if (!safe) {  // at the centre: along the velocity (the one-sided rate), at rest along world x
-        const double speed = std::sqrt(vv);
+      if (!safe) {  // at the centre: along the relative velocity (the one-sided rate), at rest along world x
+        const double speed = std::sqrt(ww);
         if (speed > 0.0) {
-          nx = v[0] / speed; ny = v[1] / speed; nz = v[2] / speed;
+          nx = w[0] / speed; ny = w[1] / speed; nz = w[2] / speed;
         } else {
           nx = 1.0; ny = 0.0; nz = 0.0;
         }
       }
-      const double nv = nx * v[0] + ny * v[1] + nz * v[2];
-      out.hdot[i] = nv * sign;
+      const double nw = nx * w[0] + ny * w[1] + nz * w[2];
+      out.hdot[i] = nw * sign;
       g[0] = nx * sign; g[1] = ny * sign; g[2] = nz * sign;
-      out.c[i] = ((vv - nv * nv) * inv) * sign;
+      out.c[i] = ((ww - nw * nw) * inv) * sign - (g[0] * ca[0] + g[1] * ca[1] + g[2] * ca[2]);
     }
   }
 };

@@ -222,6 +222,7 @@ class Filter {
     A_e_ = A_e; b_e_ = b_e; hdot_e_ = hdot_e;
     pred_ = std::make_unique<CartesianPrediction<Block>>(m_, nu_, T, std::move(rows), std::move(blocks),
                                                          std::move(starts), A_e, b_e, hdot_e);
+    pred_->prepare(blocks_);
   }
   bool predicts() const { return static_cast<bool>(pred_); }
   bool prediction_failed() const { return pred_failed_; }

@@ -139,13 +139,21 @@ def resolve(engine, constraints, law, backend, system) -> str:
     return "numpy"
 
 
+def _live(arr: np.ndarray) -> np.ndarray:
+    """A constraint's live array itself (``update()`` writes it in place; the core reads it by pointer): it must
+    already be float64 and C-contiguous, as the constraints store it (a converted copy would go stale)."""
+    if arr.dtype != np.float64 or not arr.flags.c_contiguous:  # pragma: no cover (the constraints store them so)
+        raise ConfigurationError("a moving row's array is not float64 C-contiguous: the core cannot read it live")
+    return arr
+
+
 def _block(con) -> tuple:
     if isinstance(con, (CartesianBox, HalfSpace)):
-        return ("linear", np.ascontiguousarray(con.S, dtype=float), np.ascontiguousarray(con.d, dtype=float))
+        return ("linear", np.ascontiguousarray(con.S, dtype=float), _live(con.d), _live(con.d_velocity),
+                _live(con.d_acceleration))
     if isinstance(con, Sphere):
-        return ("sphere", np.ascontiguousarray(con.center, dtype=float),
-                np.ascontiguousarray(con.radius, dtype=float), float(con._sign),
-                np.ascontiguousarray(con.center_zone, dtype=float))
+        return ("sphere", _live(con.center), np.ascontiguousarray(con.radius, dtype=float), float(con._sign),
+                np.ascontiguousarray(con.center_zone, dtype=float), _live(con.velocity), _live(con.acceleration))
     if isinstance(con, (JointPositionLimits, JointVelocityLimits)):
         return ("joint", np.ascontiguousarray(con._gather, np.int64), np.ascontiguousarray(con._col, np.int64),
                 np.ascontiguousarray(con._sign, float), np.ascontiguousarray(con._offset, float),
