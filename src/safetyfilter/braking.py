@@ -15,6 +15,13 @@ late and the robot leaves the set.
   (:attr:`~safetyfilter.Constraint.constant_gradient`: half-spaces and boxes on the Cartesian system, joint
   position and velocity limits on a manipulator) are checked once, at construction
   (:func:`check_constant_rows`, called by :class:`~safetyfilter.SafetyFilter` unless ``check_braking=False``).
+- **Moving geometry.** A row's pseudo input is the *relative* acceleration: for ``h = S p - d(t)``,
+  ``z = S a - d_acceleration``, for a sphere ``z = n . (a - c'') + curvature``; so ``b`` holds the geometry's
+  acceleration and ``z_min`` is the strongest relative braking: a geometry accelerating towards the robot
+  leaves less of the bounds for ``gamma``. The construction check uses the acceleration given then; an
+  ``update()`` of a half-space's or box's motion is checked again on the next step of every filter built on
+  it (:func:`moving_rows_short`): while a row is short, every step's ``FilterResult.detail`` says so, whatever
+  its status. A sphere's ``z_min`` depends on the state anyway (as below).
 - Other rows (spheres, the orientation cone, every task row of a manipulator) have a ``z_min`` that changes
   with the state: :func:`~safetyfilter.braking_capacity` reports it at a state (off the control loop), and a
   filter step whose backend could not meet its rows names, in ``FilterResult.detail``, the rows whose bound
@@ -212,6 +219,41 @@ def check_constant_rows(constraints: ConstraintSet, A: np.ndarray, b: np.ndarray
         "braking the bounds can deliver (the most negative A u + b over u_min <= u <= u_max): give those rows a "
         "gamma >= that value or widen the bounds; SafetyFilter(..., check_braking=False) accepts it knowingly "
         "(the robot may then leave the set, with steps reported relaxed or fallback)")
+
+
+def moving_rows_short(constraints: ConstraintSet, A: np.ndarray, u_min: np.ndarray | None,
+                      u_max: np.ndarray | None, watched) -> str | None:
+    """After an ``update()`` of moving linear rows (constant ``A``; ``b = -d_acceleration`` changes with the
+    geometry's acceleration): the sentence naming the rows whose ``gamma`` the input bounds can no longer
+    deliver relative to the geometry, or ``None`` if every one is within reach.
+
+    Parameters
+    ----------
+    constraints : ~safetyfilter.ConstraintSet
+    A : numpy.ndarray
+        (m, nu): the rows' constant input matrix (the filter's).
+    u_min, u_max : numpy.ndarray or None
+        (nu,): the input bounds.
+    watched : iterable of safetyfilter.constraints.cartesian.LinearPositionConstraint
+        The linear constraints of the set, whose live ``d_acceleration`` is read.
+
+    Returns
+    -------
+    str or None
+    """
+    parts = []
+    for con in watched:
+        sl = constraints.rows_of(con)
+        zmin = min_pseudo_input(A[sl], 0.0 - con.d_acceleration, u_min, u_max)
+        bad = con.gamma < zmin
+        for i in np.flatnonzero(bad).tolist():
+            parts.append(f"{con.labels[i]}: gamma = {con.gamma[i]:g}, the bounds brake down to {zmin[i]:.6g} relative "
+                         f"to the geometry (which accelerates towards the robot at {-con.d_acceleration[i]:.6g} m/s^2 "
+                         "along the row)")
+    if not parts:
+        return None
+    return (f"gamma beyond the input bounds' reach with the geometry's acceleration on {len(parts)} row(s) "
+            f"[{'; '.join(parts)}]: the law may activate them too late and the robot leave the set")
 
 
 @dataclass(eq=False)

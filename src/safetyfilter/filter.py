@@ -12,8 +12,9 @@ from ._validation import positive, strict_keywords
 from .backends.analytic import AnalyticBackend, _BoundAnalytic
 from .backends.base import Backend, BoundBackend
 from .backends.qp import _BoundQP
-from .braking import check_constant_rows, out_of_reach_detail
+from .braking import check_constant_rows, moving_rows_short, out_of_reach_detail
 from .constraints.base import Constraint
+from .constraints.cartesian import LinearPositionConstraint
 from .constraints.set import ConstraintSet
 from .engine import build as _build_core
 from .engine import resolve as _resolve_engine
@@ -46,7 +47,9 @@ class FilterResult:
     bound, ``+inf`` on inactive rows), ``z_law`` (the law's target: ``min(z_nom, zhat)`` on active rows,
     ``z_nom`` elsewhere),
     ``slack`` (relaxation of each row, zero unless ``status == "relaxed"``), ``active`` and ``binding``
-    (bool). Scalars: ``status`` (:class:`Status`), ``detail`` (``None`` on ``ok``/``corrected`` steps, or why
+    (bool). Scalars: ``status`` (:class:`Status`), ``detail`` (``None`` on ``ok``/``corrected`` steps, except
+    while an ``update()`` has left a moving row's ``gamma`` beyond the input bounds' reach, which every step
+    then names; or why
     the step is not plainly ``ok``/``corrected``: the solver's verdict or the failed check, in words; with
     input bounds, also the rows whose bound no bounded command reaches, "cannot brake rows [...]"; on
     ``recovering`` steps the rows the state violates), ``violation`` (the largest violation by ``u`` of the
@@ -271,7 +274,11 @@ class SafetyFilter:
     leaves the set. A row beyond it is refused (ValueError naming the row, its ``gamma`` and that minimum).
     Only ``gamma`` is checked: a law's ``gamma_min`` (the most it may ask on recovery from outside) may exceed
     the bounds; such steps are reported (``recovering``/``relaxed``/``fallback`` with the rows in ``detail``).
-    ``check_braking=False`` skips the check, for users who accept that risk knowingly. Rows whose gradient
+    ``check_braking=False`` skips the check, for users who accept that risk knowingly. Moving half-spaces
+    and boxes are checked with their geometry's acceleration (``b = -d_acceleration``: the braking is relative
+    to the geometry); after an ``update()`` of one, the next step checks again, and while a row is short every
+    step's ``detail`` names it (also on ``ok`` and ``corrected`` steps), see :mod:`safetyfilter.braking`. Rows
+    whose gradient
     depends on the state (spheres, the cone, a manipulator's task rows) cannot be checked once: see
     :func:`~safetyfilter.braking_capacity` and the ``detail`` of steps that cannot brake them.
     **The filter's own check** (whatever the backend): a backend that raises, returns something that is not
@@ -381,6 +388,13 @@ class SafetyFilter:
             # right after allocate: prepare() has written the constant rows' A and b
             check_constant_rows(constraints, self._rows.A, self._rows.b, self._rows.identity_jacobian,
                                 *self.input_bounds)
+        # moving linear rows on the Cartesian system: b = -d_acceleration changes with update(); checked again on
+        # the next step after one (their revisions), and while short every step's detail says so
+        self._watched: tuple = ()
+        self._braking_note: str | None = None
+        if check_braking and any(x is not None for x in self.input_bounds) and self._rows.identity_jacobian:
+            self._watched = tuple(con for con in constraints.task if isinstance(con, LinearPositionConstraint))
+        self._seen = [con._revision for con in self._watched]
         self._slack = work.slack
         # the backend writes its command and slack straight into the workspace (BoundBackend contract); one
         # that replaces them instead is noticed after its solve and read from its own arrays, checked
@@ -508,9 +522,24 @@ class SafetyFilter:
         """
         if out is not None and out is not self._checked_out:
             self._check_out(out)
-        if self._core is not None:
-            return self._step_compiled(state, u_nom, out)
-        return self._step_numpy(state, u_nom, out)
+        if self._watched:
+            self._check_motion()
+        res = self._step_compiled(state, u_nom, out) if self._core is not None else self._step_numpy(state, u_nom, out)
+        if self._braking_note is not None:
+            res.detail = self._join(res.detail, self._braking_note)
+        return res
+
+    def _check_motion(self) -> None:
+        """After an ``update()`` of a watched linear constraint: its rows' braking against the input bounds again,
+        with the geometry's new acceleration (:func:`~safetyfilter.braking.moving_rows_short`)."""
+        seen = self._seen
+        changed = False
+        for k, con in enumerate(self._watched):
+            if con._revision != seen[k]:
+                seen[k], changed = con._revision, True
+        if changed:
+            self._braking_note = moving_rows_short(self.constraints, self._rows.A, *self.input_bounds,
+                                                   self._watched)
 
     def _step_numpy(self, state, u_nom, out: FilterResult | None) -> FilterResult:
         """:meth:`step` on the numpy engine."""

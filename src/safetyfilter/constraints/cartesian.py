@@ -264,9 +264,9 @@ class CartesianBox(LinearPositionConstraint):
         if new:
             lo, up = _box_bounds(name, self.lower if lower is None else lower, self.upper if upper is None else upper)
             if (np.isfinite(lo) != np.isfinite(self.lower)).any() or (np.isfinite(up) != np.isfinite(self.upper)).any():
-                raise ConfigurationError(f"{name}: update keeps the rows of the box: the finite bounds must stay on the "
-                                         f"same axes (lower={self.lower.tolist()}, upper={self.upper.tolist()}), got "
-                                         f"lower={lo.tolist()}, upper={up.tolist()}; build a new CartesianBox")
+                raise ConfigurationError(f"{name}: update keeps the rows of the box: the finite bounds must stay on "
+                                         f"the same axes (lower={self.lower.tolist()}, upper={self.upper.tolist()}), "
+                                         f"got lower={lo.tolist()}, upper={up.tolist()}; build a new CartesianBox")
         velocity, acceleration = _motion_rule(new, velocity, acceleration, np.zeros(3))
         vel = None if velocity is None else self._row_rates(_box_rates(name, velocity, "velocity"))
         acc = None if acceleration is None else self._row_rates(_box_rates(name, acceleration, "acceleration"))
