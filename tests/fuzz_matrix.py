@@ -59,6 +59,11 @@ PANDA_ROWS = ("joints", "panda-task")
 BACKENDS = (("analytic", False), ("qp:daqp", False), ("qp:daqp", True), ("qp:osqp", False), ("qp:osqp", True))
 FAMILIES = ("inside", "boundary", "deep", "outside", "outward")
 INVARIANTS = ("met", "bounds", "deep", "penetration", "recovery", "detail", "finite")
+MOVING_ROW_TYPES = ("halfspace-moving", "sphere-out-moving")  # the geometry moves (update() every step)
+MOVING_LAWS = ("conventional", "discrete", "ecbf")  # a small slice: the CI budget
+MOVING_BACKENDS = (("analytic", False), ("qp:daqp", True))
+MOTION_AMPLITUDE, MOTION_OMEGA, MOTION_PHASE = 0.01, 4.0 * math.pi, 0.7  # m, rad/s: |a| <= 1.6 m/s^2, |v| <= 0.13
+_MOTION_DIRECTION = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)
 LINEAR_ROWS = ("box", "halfspace", "joints")  # rows linear in the position: the discrete law and CBFs are exact
 BOUNDED_LAWS = ("conventional", "reduced")  # the laws the Euler bound is derived for
 
@@ -73,6 +78,32 @@ SINGULAR_OFFSETS = (0.0, 1e-300, 1e-12, 1e-9, 1e-6, 1e-3, 2e-2)
 def cells(row_types=ROW_TYPES, laws=LAWS, backends=BACKENDS):
     """Every (row type, law, backend, bounded) of the matrix."""
     return [(r, law, b, bounded) for r in row_types for law in laws for b, bounded in backends]
+
+
+def moving_cells():
+    """The moving-geometry slice: moving half-spaces and keep-out spheres x a few laws and backends."""
+    return cells(MOVING_ROW_TYPES, MOVING_LAWS, MOVING_BACKENDS)
+
+
+def motion(t: float) -> tuple[float, float, float]:
+    """The geometry's displacement, velocity and acceleration at time ``t`` (a sinusoid)."""
+    w, ph = MOTION_OMEGA, MOTION_PHASE
+    x = MOTION_AMPLITUDE * math.sin(w * t + ph)
+    return x, MOTION_AMPLITUDE * w * math.cos(w * t + ph), -w * w * x
+
+
+def move(cell, t: float) -> None:
+    """Put a moving cell's geometry where it is at ``t`` (with its velocity and acceleration), as a user's loop
+    would before each step; nothing for the other cells."""
+    if not cell.row_type.endswith("-moving"):
+        return
+    (con,) = cell.filt.constraints.constraints
+    x, v, a = motion(t)
+    if cell.base == "halfspace":  # the tetrahedron's faces move out and in together
+        con.update(offset=HALF + x, velocity=v, acceleration=a)
+    else:
+        e = _MOTION_DIRECTION
+        con.update(center=x * e, velocity=v * e, acceleration=a * e)
 
 
 def cell_id(cell) -> str:
@@ -92,6 +123,12 @@ def panda():
 
 
 def constraints_of(row_type: str) -> list:
+    x, v, a = motion(0.0)
+    if row_type == "halfspace-moving":
+        return [sf.HalfSpace(_TETRA, HALF + x, gamma=-18.0, velocity=v, acceleration=a)]
+    if row_type == "sphere-out-moving":
+        e = _MOTION_DIRECTION
+        return [sf.Sphere(x * e, KEEP_OUT_RADIUS, gamma=-18.0, keep="out", velocity=v * e, acceleration=a * e)]
     if row_type == "box":
         return [sf.CartesianBox([-HALF] * 3, [HALF] * 3, gamma=-18.0)]
     if row_type == "halfspace":
@@ -150,6 +187,11 @@ class Cell:
     def joint(self) -> bool:
         return self.row_type in PANDA_ROWS
 
+    @property
+    def base(self) -> str:
+        """The row type without ``-moving`` (the states are drawn around the geometry's mean place)."""
+        return self.row_type.removesuffix("-moving")
+
 
 def make_cell(row_type: str, law_name: str, backend_name: str, bounded: bool, engine: str = "auto") -> Cell:
     """A fresh filter for the cell (nothing carried between examples: no warm start) on ``engine``."""
@@ -171,7 +213,8 @@ def make_cell(row_type: str, law_name: str, backend_name: str, bounded: bool, en
             opts.update(u_min=lo, u_max=hi)
         backend = sf.backend(backend_name, **opts)
     filt = sf.SafetyFilter(cons, law, backend, system=system, engine=engine)
-    return Cell(row_type, law_name, backend_name, bounded, filt, law, system, row_sizes(row_type, cons), lo, hi)
+    return Cell(row_type, law_name, backend_name, bounded, filt, law, system,
+                row_sizes(row_type.removesuffix("-moving"), cons), lo, hi)
 
 
 # --- states -------------------------------------------------------------------------------------------------
@@ -276,7 +319,7 @@ def _scale_into_kernel(cell: Cell, state, rng) -> None:
 
 def cartesian_state(cell: Cell, family: str, rng):
     """A state of the family for a Cartesian cell, and a nominal command."""
-    r = cell.row_type
+    r = cell.base
     u_nom = rng.uniform(-50, 50, 6) * rng.choice([0.0, 0.2, 1.0])
     if r == "cone":
         p = rng.uniform(-1, 1, 3)
@@ -615,7 +658,7 @@ def episode(cell: Cell, rng, steps: int, tally: Tally, start: str = "inside") ->
             0.5 * (robot.position_lower + robot.position_upper)
         scale_push = robot.acceleration_limit * 0.8
     else:
-        ref = (_inside_point(cell.row_type, rng) if cell.row_type != "cone" else np.zeros(3),
+        ref = (_inside_point(cell.base, rng) if cell.row_type != "cone" else np.zeros(3),
                _tilt(rng.uniform(0, CONE_MAX), rng)[0])
         scale_push = np.array([40.0] * 3 + [30.0] * 3)
     nu = cell.filt.input_dim
@@ -636,6 +679,7 @@ def episode(cell: Cell, rng, steps: int, tally: Tally, start: str = "inside") ->
         u_nom = nominal(cell, state, ref, push)
         if cell.u_min is not None:
             u_nom = np.clip(u_nom, cell.u_min, cell.u_max)
+        move(cell, k * T)  # (moving cells: the geometry where it is at this step)
         rows = cons.evaluate_state(cell.system, state)
         res = cell.filt.step(state, u_nom)
         step_fails = check_step(cell, state, u_nom, res, tally, rows=rows)

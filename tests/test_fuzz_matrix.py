@@ -104,6 +104,31 @@ def test_episodes(cell, engine, seed, start):
     run_episode(cell, seed, 25, start, engine)
 
 
+MOVING = fm.moving_cells()
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("cell", MOVING, ids=fm.cell_id)
+@fast
+@given(family=families, seed=seeds)
+@each_family
+def test_step_invariants_moving_geometry(cell, engine, family, seed):
+    """The moving-geometry slice (moving half-spaces and keep-out spheres, updated every step): the same
+    invariants on one step with the geometry in motion."""
+    one_step(cell, family, seed, engine)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("cell", MOVING, ids=fm.cell_id)
+@one_fast
+@given(seed=seeds, start=st.sampled_from(["outside", "outward"]))
+def test_episodes_moving_geometry(cell, engine, seed, start):
+    """Episodes with the geometry moving (``update()`` before every step): the penetration invariant from an
+    admissible start (exact for ``discrete``, the Euler bound for ``conventional``), recovery from outside."""
+    run_episode(cell, seed, 60, "inside", engine)
+    run_episode(cell, seed, 25, start, engine)
+
+
 # --- the long run ---------------------------------------------------------------------------------------------
 
 
