@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import math
 import pickle
+import re
 
 import numpy as np
 import pytest
@@ -346,7 +347,7 @@ def test_the_ecbf_keeps_a_moving_plane_within_its_documented_bound(a_amp, omega,
     step, which the CBF's contraction sums)."""
     backend = sf.backend("qp:daqp", u_min=-60.0, u_max=60.0, slack_penalty=1e6)
     c0 = np.array([0.25, 0.0, 0.0])
-    H, S, _ = _approach("ecbf", backend, "auto", sinusoid(c0, np.array([-speed, 0, 0]), a_amp, omega),
+    H, _, _ = _approach("ecbf", backend, "auto", sinusoid(c0, np.array([-speed, 0, 0]), a_amp, omega),
                         cons_kind="plane", u_push=1.0)
     law = sf.make_law("ecbf", dt=T)
     p1, p2 = law.p1, law.k1 - law.p1
@@ -368,8 +369,8 @@ def test_the_engines_agree_on_moving_rows(seed, a_amp, omega, speed, law, backen
     def make():
         return None if backend == "analytic" else sf.backend("qp:daqp", u_min=-10.0, u_max=10.0, slack_penalty=1e6)
     path = sinusoid(c0, v0, a_amp, omega)
-    Ha, Sa, Ua = _approach(law, make(), "numpy", path, steps=300, cons_kind=kind)
-    Hb, Sb, Ub = _approach(law, make(), "compiled", path, steps=300, cons_kind=kind)
+    _, Sa, Ua = _approach(law, make(), "numpy", path, steps=300, cons_kind=kind)
+    _, Sb, Ub = _approach(law, make(), "compiled", path, steps=300, cons_kind=kind)
     assert Sa == Sb
     tol = 1e-12 if backend == "analytic" else 1e-7
     np.testing.assert_allclose(Ub, Ua, rtol=tol, atol=tol)
@@ -383,7 +384,8 @@ def test_the_construction_check_counts_the_geometrys_acceleration():
     towards the robot (the braking relative to it is 1.5)."""
     qp = sf.backend("qp:daqp", u_min=-3.0, u_max=3.0)
     sf.SafetyFilter([sf.HalfSpace([1, 0, 0], 0.5, -2.0, velocity=0.0)], dt=T, backend=qp)
-    with pytest.raises(sf.ConfigurationError, match="halfspace.plane: gamma = -2, the bounds allow braking down to -1.5"):
+    with pytest.raises(sf.ConfigurationError, match=re.escape("halfspace.plane: gamma = -2, the bounds allow "
+                                                              "braking down to -1.5")):
         sf.SafetyFilter([sf.HalfSpace([1, 0, 0], 0.5, -2.0, acceleration=-1.5)], dt=T,
                         backend=sf.backend("qp:daqp", u_min=-3.0, u_max=3.0))
 
