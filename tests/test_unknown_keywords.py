@@ -62,6 +62,6 @@ def test_valid_keywords_build_the_same_object_as_before(check_tol, penalty):
 def test_signatures_are_the_documented_ones():
     # the wrapper is invisible to inspect (and so to the API pages): the class's own parameters
     assert list(inspect.signature(sf.Sphere).parameters) == ["center", "radius", "gamma", "keep", "name", "center_zone",
-                                                             "violation_tol"]
+                                                             "velocity", "acceleration", "violation_tol"]
     box = sf.CartesianBox(lower=np.zeros(3), upper=np.ones(3), gamma=-2.0)
     assert pickle.loads(pickle.dumps(box)).labels == box.labels

@@ -460,6 +460,15 @@ class Sphere(Constraint):
     outside), curvature ``s (f'' (n . v)^2 + f' (|v|^2 - (n . v)^2) / rho)`` (in the zone ``s |v|^2 / z``).
     ``center`` is (3,) or (m, 3), ``radius`` scalar or (m,).
 
+    **Moving centres.** With the centres' velocity ``c'`` and acceleration ``c''`` (``velocity=``,
+    ``acceleration=``; zero by default), every formula above holds in the relative motion: ``delta = p - c``,
+    ``v`` replaced by ``w = v - c'``, and ``c`` (the curvature term) gets ``- G . c''``, so that ``hdot`` and
+    ``z = A a + b`` are the rates of ``h`` with both the frame and the centre moving; at a predicted pose ``t``
+    seconds after the step (``FrameKinematics.ahead``) the centre is ``c + t c' + t^2 / 2 c''``. The library
+    does not advance ``center`` between steps: it is where the centre is at the step, until :meth:`update`.
+    With input bounds, ``gamma`` must leave room for the centre's acceleration towards the frame (the pseudo
+    input is the relative acceleration; see :mod:`safetyfilter.braking`).
+
     Parameters
     ----------
     center : array_like
@@ -475,6 +484,10 @@ class Sphere(Constraint):
     center_zone : float or array_like, optional
         ``z``, the radius of the zone around each centre where the keep-in row is made smooth, in
         ``(0, r / 2]`` metres, scalar or (m,); default ``r / 2``. Only with ``keep="in"``.
+    velocity, acceleration : array_like, optional
+        The centres' velocity (m/s) and acceleration (m/s^2) at the step, (m, 3) ((3,) for one centre); default
+        zero. The rows are then relative to the moving centres (see **Moving centres** above);
+        :meth:`update` changes them between steps.
     violation_tol : float or array_like, optional
         How far above 0 a row's ``h`` may be and still count as inside the set, in the row's unit, a scalar or
         one per row (:attr:`~safetyfilter.Constraint.violation_tol`); default 1e-9.
@@ -482,8 +495,9 @@ class Sphere(Constraint):
     Raises
     ------
     ValueError
-        ``keep`` not ``"in"``/``"out"``, shapes that do not match, a radius <= 0, NaN or inf, a bad ``gamma``,
-        a ``center_zone`` outside ``(0, r / 2]`` or given with ``keep="out"``.
+        ``keep`` not ``"in"``/``"out"``, shapes that do not match (also of ``velocity``/``acceleration``), a
+        radius <= 0, NaN or inf, a bad ``gamma``, a ``center_zone`` outside ``(0, r / 2]`` or given with
+        ``keep="out"``.
     """
 
     _parameters = ("center", "radius", "keep", "center_zone", "velocity", "acceleration")
