@@ -433,6 +433,8 @@ class ArmClearance(_BodyRows):
     J_p``, ``b = s . drift_p - dddot``. ``J_p`` and ``drift_p`` are the sphere's point kinematics
     (:class:`BodySpheres`); moving obstacles are read live each step (a sphere's ``velocity`` and
     ``acceleration``, a linear row's ``d_velocity`` and ``d_acceleration``; geometry without them is still).
+    At a pose predicted ``t`` s ahead (``FrameKinematics.ahead``: the discrete law's ``q+`` and ``q++``) the
+    obstacle is taken there too, ``c + t cdot + t^2 / 2 cddot`` (and ``d + t ddot + t^2 / 2 dddot``).
     At a centre coincidence (``rho < 1e-12``) ``n`` is the relative velocity's direction, at rest world x, and the
     curvature term 0: the rows stay finite.
 
@@ -516,6 +518,7 @@ class ArmClearance(_BodyRows):
         p, J, pdot, drift = s["p"], s["J"], s["pdot"], s["drift"]
         n, nv = self.body.size, J.shape[2]
         pad = self.body.radii + self.margin
+        t = float(getattr(kin, "ahead", 0.0))  # > 0 at the discrete law's predicted poses (moving obstacles)
         start = 0
         for obs in self.obstacles:
             k = obs.size
@@ -525,6 +528,8 @@ class ArmClearance(_BodyRows):
                 c = obs.center
                 cv = _obstacle_motion(obs, "velocity", c.shape)
                 ca = _obstacle_motion(obs, "acceleration", c.shape)
+                if t != 0.0:  # a predicted pose t s ahead: the centre there, c + t c' + t^2 / 2 c''
+                    c, cv = c + t * cv + (0.5 * t * t) * ca, cv + t * ca
                 delta = (p[None] - c[:, None]).reshape(-1, 3)
                 dd = (pdot[None] - cv[:, None]).reshape(-1, 3)
                 dr = (drift[None] - ca[:, None]).reshape(-1, 3)
@@ -539,8 +544,11 @@ class ArmClearance(_BodyRows):
                 S = obs.S
                 dv = _obstacle_motion(obs, "d_velocity", obs.d.shape)
                 da = _obstacle_motion(obs, "d_acceleration", obs.d.shape)
+                d = obs.d
+                if t != 0.0:  # the offset t s ahead, d + t d' + t^2 / 2 d''
+                    d, dv = d + t * dv + (0.5 * t * t) * da, dv + t * da
                 norm = np.sqrt(np.einsum("ij,ij->i", S, S))
-                h[sl] = (S @ p.T + norm[:, None] * pad[None] - obs.d[:, None]).reshape(-1)
+                h[sl] = (S @ p.T + norm[:, None] * pad[None] - d[:, None]).reshape(-1)
                 hdot[sl] = (S @ pdot.T - dv[:, None]).reshape(-1)
                 A[sl] = np.einsum("ki,nij->knj", S, J).reshape(-1, nv)
                 b[sl] = (S @ drift.T - da[:, None]).reshape(-1)
