@@ -61,6 +61,8 @@ from .metrics import (
     METRIC_NAMES,
     PSEUDO_INPUT_UNITS,
     ROW_GROUPS,
+    body_clearance_by_group,
+    body_summary,
     command_by_group,
     evaluate,
     max_unmet_by_group,
@@ -104,6 +106,17 @@ SCHEMA: dict[str, dict[str, str]] = {
     "flagged": {"unit": "steps", "meaning": "steps whose status is neither ok nor corrected (each says why in its "
                                             "detail): failures + relaxed + recovering"},
     "wall_s": {"unit": "s", "meaning": "wall time of the whole run (simulation and metrics)"},
+    "rows": {"unit": "", "meaning": "constraint rows of the run's filter (the step time grows with them)"},
+    "body_rows": {"unit": "", "meaning": "whole-arm rows (ArmClearance, SelfClearance) among them"},
+    "body_clearance_mm": {"unit": "mm", "meaning": "least clearance -h of any whole-arm row over the run (desired "
+                                                   "trajectory; negative: a penetration that deep)"},
+    "body_clearance_row": {"unit": "", "meaning": "the whole-arm row of body_clearance_mm"},
+    "body_violation_time": {"unit": "s", "meaning": "time with a whole-arm row above its tolerance (1e-9 m unless "
+                                                    "the row sets another)"},
+    "body_clearance_links": {"unit": "mm", "meaning": "per link of the body spheres, the least clearance of its "
+                                                      "rows (a self row counts for both its links)"},
+    "body_clearance_constraints": {"unit": "mm", "meaning": "per whole-arm constraint (e.g. arm, table, self), "
+                                                           "the least clearance of its rows"},
     "error": {"unit": "", "meaning": "empty, or why the run failed (its metrics are then empty)"},
     "perturbation": {"unit": "", "meaning": "the run's perturbations (delay in steps, noise sigma in m, model error "
                                             "fraction; safetyfilter.harness.perturbations), or none"},
@@ -120,8 +133,9 @@ _KEYS = ("scenario", "law", "backend", "engine")
 """The key columns of a bench row (``engine``: shown when the rows have it)."""
 _COMMAND = ("switches", "violation_time")
 _SOLVER = ("step_us_median", "step_us_p99", "failures", "relaxed", "unmet", "error")
+_BODY = ("body_clearance_mm", "body_clearance_row", "body_violation_time", "body_rows", "rows")
 _STATISTICS = ("switches", "violation_time", "step_us_median", "step_us_p99", "step_us_max", "failures", "relaxed",
-               "recovering", "flagged", "unmet", "steps")
+               "recovering", "flagged", "unmet", "steps", "body_clearance_mm", "body_violation_time")
 
 
 def per_second(unit: str) -> str:
@@ -253,6 +267,9 @@ def columns(rows: Sequence[dict]) -> dict[str, list[str]]:
             out[f"the command on the {what}: total variation, high-frequency content, intervention{units}, "
                 f"{PER_RUN}"] = [*keys, *cols]
     out[f"step time and statuses, {PER_RUN}"] = [*keys, *_SOLVER]
+    if any("body_clearance_mm" in r or "body_clearance_mm_mean" in r for r in rows):
+        out[f"the whole arm: least clearance (mm) and its row, time with a body row violated, rows, {PER_RUN}"] = [
+            *keys, *_BODY]
     for g, (_, unit, _, what) in ROW_GROUPS.items():
         col = overshoot_columns(g)[0]
         if any(col in r or f"{col}_mean" in r for r in rows):
@@ -446,12 +463,30 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None,
     for g, value in max_unmet_by_group(traj).items():
         row[max_unmet_column(g)] = value
     row["overshoot_rows"] = {label: d for label, (d, _) in overshoot_by_row(traj).items() if d > 0}
+    row["rows"] = len(traj.labels)
+    row.update(body_columns(traj))
     row["steps"] = traj.steps
     counts = traj.status_counts()
     row["statuses"] = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
     row["flagged"] = sum(v for k, v in counts.items() if str(k) not in ("ok", "corrected"))
     row["error"] = ""
     return traj, row
+
+
+def body_columns(traj) -> dict:
+    """A run's whole-arm columns (:func:`~safetyfilter.harness.metrics.body_summary`,
+    :func:`~safetyfilter.harness.metrics.body_clearance_by_group`): ``body_rows``, ``body_clearance_mm`` and its
+    row, ``body_violation_time``, and the per-link and per-constraint least clearances (mm) as dicts; empty for a
+    run without whole-arm rows (their penetration is the ``body`` group's overshoot column)."""
+    summary = body_summary(traj)
+    if not summary:
+        return {}
+    return {"body_rows": summary["body_rows"], "body_clearance_mm": summary["body_clearance"] * 1e3,
+            "body_clearance_row": summary["body_clearance_row"],
+            "body_violation_time": summary["body_violation_time"],
+            "body_clearance_links": {g: v["clearance"] * 1e3 for g, v in body_clearance_by_group(traj).items()},
+            "body_clearance_constraints": {g: v["clearance"] * 1e3
+                                           for g, v in body_clearance_by_group(traj, by="constraint").items()}}
 
 
 def run_case(case: Case, seed: int | None = None, duration: float | None = None,

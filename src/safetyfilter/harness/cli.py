@@ -156,10 +156,24 @@ def _table(report: dict) -> str:
         meaning = textwrap.wrap(schema.get(k, {}).get("meaning", ""), 120 - indent) or [""]
         lines.append(f"{k.ljust(width)}  {_format_value(v).rjust(10)}  {units[k].ljust(uw)}  {meaning[0]}".rstrip())
         lines += [" " * indent + more for more in meaning[1:]]
+    body = report.get("body") or {}
+    if body:
+        lines += ["", "the whole arm: least clearance -h (mm; negative: a penetration), its row and time, per "
+                      "constraint and per link (a self row counts for both its links)",
+                  f"{'group':16s} {'rows':>5s} {'clearance':>10s}  {'t (s)':>6s}  row"]
+        for kind in ("constraints", "links"):
+            for g, v in body[kind].items():
+                lines.append(f"{g:16s} {v['rows']:5d} {v['clearance'] * 1e3:10.3f}  {v['t']:6.3f}  {v['row']}")
     lines += ["", f"{'row':14s} {'unit':>6s} {'overshoot':>11s} {'actual':>11s} {'bound':>11s} {'switches':>8s}"]
+    quiet = 0
     for label, r in report["rows"].items():
+        if r.get("body") and r["overshoot"] == 0 and r["overshoot_actual"] == 0:
+            quiet += 1  # hundreds of whole-arm rows: the table above has their clearances
+            continue
         lines.append(f"{label:14s} {r['unit']:>6s} {r['overshoot']:11.3e} {r['overshoot_actual']:11.3e} "
                      f"{r['bound']:11.3e} {r['switches']:8d}")
+    if quiet:
+        lines.append(f"({quiet} whole-arm rows never violated are not listed: --format json lists every row)")
     tols = sorted({r["tolerance"] for r in report["rows"].values()})
     tol = f"{tols[0]:.3g}" if len(tols) == 1 else "its own, per row"
     lines += ["", "per row, in the row's SI unit: overshoot = the largest h of the desired (filtered) trajectory "
@@ -213,16 +227,20 @@ def _run(args) -> int:
         return _fail(str(exc))
     row_bound = metrics.trajectory_penetration_bound(traj)
     per_row_switches = (traj.binding[1:] != traj.binding[:-1]).sum(axis=0)
-    units = [metrics.ROW_GROUPS[g][0] for g in metrics.row_groups(traj)]
+    groups = metrics.row_groups(traj)
+    units = [metrics.ROW_GROUPS[g][0] for g in groups]
     tolerance = metrics.row_tolerance(traj)
     rows = {lab: {"unit": unit, "overshoot": d, "overshoot_actual": a, "bound": float(bnd), "switches": int(s),
-                  "tolerance": float(t)}
-            for (lab, (d, a)), unit, bnd, s, t in zip(metrics.overshoot_by_row(traj).items(), units, row_bound,
-                                                      per_row_switches, tolerance, strict=True)}
+                  "tolerance": float(t), **({"body": True} if g == "body" else {})}
+            for (lab, (d, a)), unit, g, bnd, s, t in zip(metrics.overshoot_by_row(traj).items(), units, groups,
+                                                         row_bound, per_row_switches, tolerance, strict=True)}
+    body = {"constraints": metrics.body_clearance_by_group(traj, by="constraint"),
+            "links": metrics.body_clearance_by_group(traj)} if metrics.body_rows(traj) else {}
     summary = {"desired": metrics.set_summary(traj), "actual": metrics.set_summary(traj, actual=True)}
     meta = dict(traj.meta)
     meta["law_params_used"] = {k: meta[k] for k in ("n", "g", "gamma_min") if k in meta}
-    names = ("scenario", "law", "backend", "engine", "error", "overshoot_rows")
+    names = ("scenario", "law", "backend", "engine", "error", "overshoot_rows", "body_clearance_links",
+             "body_clearance_constraints")
     measured = {k: v for k, v in cell.items() if k not in names}
     if args.plot:
         from safetyfilter.harness.plotting import plot_run
@@ -231,13 +249,13 @@ def _run(args) -> int:
     if args.format == "json":
         schema = bench.schema()
         keys = {k: cell[k] for k in ("scenario", "law", "backend", "engine")}
-        print(report.to_json({**keys, **measured, "rows": rows,
+        print(report.to_json({**keys, **measured, "rows": rows, **({"body": body} if body else {}),
                               "summary": summary, "params": meta,
                               "columns": {k: schema[k] for k in measured if k in schema}}), end="")
     else:
         print(_table({"scenario": cell["scenario"], "law": args.law, "backend": args.backend,
                       "engine": cell["engine"], "metrics": measured,
-                      "rows": rows, "summary": summary, "params": meta, "schema": bench.schema()}))
+                      "rows": rows, "body": body, "summary": summary, "params": meta, "schema": bench.schema()}))
     return 0
 
 

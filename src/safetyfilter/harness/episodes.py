@@ -146,7 +146,8 @@ def summarize(rows: Sequence[dict]) -> dict:
     out["seeds"] = [r.get("seed") for r in rows]
     names = list(dict.fromkeys(k for r in rows for k in r))
     for name in names:
-        if name in keys or name in NOT_STATISTICS or name in ("error", "statuses", "overshoot_rows"):
+        if name in keys or name in NOT_STATISTICS or name in ("error", "statuses", "overshoot_rows",
+                                                                 "body_clearance_links", "body_clearance_constraints"):
             continue
         if name == "engine":
             continue

@@ -448,6 +448,7 @@ ROW_GROUPS = {
     "rot": ("rad", "mrad", 1e3, "orientation rows (cone angles)"),
     "joint": ("rad", "mrad", 1e3, "joint position rows (revolute joints: radians)"),
     "jvel": ("rad/s", "mrad/s", 1e3, "joint velocity rows"),
+    "body": ("m", "mm", 1e3, "whole-arm rows (body spheres against obstacles, a table, each other)"),
     "other": ("", "", 1.0, "rows of other kinds (a user's function rows), each in its own unit"),
 }
 """Rows grouped by their unit, so that no figure mixes metres and radians. Per group the SI unit of ``h``, the
@@ -456,7 +457,8 @@ unit reports show it in, the factor from one to the other, and which rows it hol
 
 def row_groups(traj) -> tuple[str, ...]:
     """The :data:`ROW_GROUPS` key of each row of a run (in the order of ``traj.labels``), from its constraint's
-    kind: ``pos`` (m), ``rot`` (rad), ``joint`` (rad), ``jvel`` (rad/s), ``other`` (rows whose unit the
+    kind: ``pos`` (m), ``rot`` (rad), ``joint`` (rad), ``jvel`` (rad/s), ``body`` (m:
+    :class:`~safetyfilter.ArmClearance`, :class:`~safetyfilter.SelfClearance`), ``other`` (rows whose unit the
     package does not know: :class:`~safetyfilter.FunctionConstraint` and a user's own classes).
 
     Parameters
@@ -475,10 +477,12 @@ def row_groups(traj) -> tuple[str, ...]:
         The run's constraints and labels have different numbers of rows.
     """
     from ..constraints import JointPositionLimits, JointVelocityLimits, OrientationCone, Sphere
+    from ..constraints.body import ArmClearance, SelfClearance
     from ..constraints.cartesian import LinearPositionConstraint
 
     kinds = ((LinearPositionConstraint, "pos"), (Sphere, "pos"), (OrientationCone, "rot"),
-             (JointPositionLimits, "joint"), (JointVelocityLimits, "jvel"))
+             (JointPositionLimits, "joint"), (JointVelocityLimits, "jvel"), (ArmClearance, "body"),
+             (SelfClearance, "body"))
     cons = traj.constraints
     if cons is None:
         return ("other",) * len(traj.labels)
@@ -491,7 +495,8 @@ def row_groups(traj) -> tuple[str, ...]:
     return tuple(out)
 
 
-PSEUDO_INPUT_UNITS = {"pos": "m/s^2", "rot": "rad/s^2", "joint": "rad/s^2", "jvel": "rad/s^2", "other": ""}
+PSEUDO_INPUT_UNITS = {"pos": "m/s^2", "rot": "rad/s^2", "joint": "rad/s^2", "jvel": "rad/s^2", "body": "m/s^2",
+                      "other": ""}
 """Per group of rows (:data:`ROW_GROUPS`), the unit of the rows' pseudo input ``z`` (``h_dd``; ``h_dot`` for the
 joint velocity rows, of relative degree 1) and so of :func:`max_unmet` on them."""
 
@@ -637,6 +642,117 @@ def overshoot_by_group(traj) -> dict[str, dict[str, tuple[float, str]]]:
             entry[which] = (float(vals[j]), labels[idx[j]] if vals[j] > 0 else "")
         out[g] = entry
     return out
+
+
+BODY_GROUPINGS = ("link", "constraint")
+"""How :func:`body_clearance_by_group` groups the whole-arm rows: by the link of each sphere, or by constraint."""
+
+
+def body_rows(traj) -> list[tuple[int, str, tuple[str, ...]]]:
+    """The run's whole-arm rows (:class:`~safetyfilter.ArmClearance`, :class:`~safetyfilter.SelfClearance`):
+    ``(row index, constraint name, links)`` for each, ``links`` the link of the row's sphere (``body.links``;
+    an arm row's sphere is its index within its obstacle row: the rows are obstacle-row-major) or, for a self
+    row, the links of both spheres.
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run (``traj.constraints`` ``None``: no rows).
+
+    Returns
+    -------
+    list of tuple
+        In the order of ``traj.labels``; empty without whole-arm rows.
+    """
+    from ..constraints.body import ArmClearance, SelfClearance
+
+    out, start = [], 0
+    for con in traj.constraints or ():
+        if isinstance(con, ArmClearance):
+            links, n = con.body.links, con.body.size
+            out += [(start + r, con.name, (links[r % n],)) for r in range(con.size)]
+        elif isinstance(con, SelfClearance):
+            links = con.body.links
+            out += [(start + r, con.name, (links[i], links[j])) for r, (i, j) in enumerate(con.pairs.tolist())]
+        start += con.size
+    return out
+
+
+def body_clearance_by_group(traj, by: str = "link", actual: bool = False) -> dict[str, dict]:
+    """The whole arm's minimum clearance per group: per link (``by="link"``: the rows of the link's spheres, a
+    self row in both its links' groups) or per constraint (``by="constraint"``: e.g. ``arm``, ``table``,
+    ``self``).
+
+    The clearance of a row is ``-h`` (m): the distance between the sphere's surface and the obstacle's, the
+    table's or the other sphere's; negative is a penetration that deep. Per group, the least over its rows and
+    the run's steps, on the desired (filtered) trajectory or with ``actual=True`` on the tracking robot's.
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run.
+    by : str
+        ``"link"`` or ``"constraint"`` (:data:`BODY_GROUPINGS`).
+    actual : bool
+        On ``h_actual`` instead of ``h``.
+
+    Returns
+    -------
+    dict
+        Group name to ``{"clearance": m, "row": label, "t": s, "rows": count}`` (the least clearance, the row and
+        the time it comes from, the group's number of rows), in the order the groups first appear; empty
+        without whole-arm rows.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``by`` (the message names the choices).
+    """
+    if by not in BODY_GROUPINGS:
+        raise ValueError(f"by must be one of {BODY_GROUPINGS}, got {by!r}")
+    rows = body_rows(traj)
+    if not rows or traj.h.shape[0] == 0:
+        return {}
+    h = traj.h_actual if actual else traj.h
+    idx = np.array([r for r, _, _ in rows])
+    worst = h[:, idx].max(axis=0)  # the least clearance of each row over the run
+    members: dict[str, list[int]] = {}
+    for k, (_, con, links) in enumerate(rows):
+        for g in (links if by == "link" else (con,)):
+            members.setdefault(g, []).append(k)
+    out = {}
+    for g, ks in members.items():
+        k = ks[int(np.argmax(worst[ks]))]
+        out[g] = {"clearance": float(-worst[k]), "row": traj.labels[idx[k]],
+                  "t": float(traj.t[int(np.argmax(h[:, idx[k]]))]), "rows": len(ks)}
+    return out
+
+
+def body_summary(traj) -> dict[str, float | int | str]:
+    """The whole arm's figures of a run: ``body_rows`` (count), ``body_clearance`` (m, the least clearance
+    ``-h`` of any whole-arm row on the desired trajectory) and ``body_clearance_row``, ``body_penetration`` (m,
+    the deepest ``h`` above its row's tolerance, else 0: :func:`overshoot` over these rows) and
+    ``body_violation_time`` (s, :func:`violation_time` over these rows).
+
+    Parameters
+    ----------
+    traj : safetyfilter.harness.Trajectory
+        A run.
+
+    Returns
+    -------
+    dict
+        Empty without whole-arm rows.
+    """
+    rows = body_rows(traj)
+    if not rows:
+        return {}
+    idx = np.array([r for r, _, _ in rows])
+    h, tol = traj.h[:, idx], row_tolerance(traj)[idx]
+    worst = h.max(axis=0)
+    j = int(np.argmax(worst))
+    return {"body_rows": len(rows), "body_clearance": float(-worst[j]), "body_clearance_row": traj.labels[idx[j]],
+            "body_penetration": overshoot(h, tol), "body_violation_time": violation_time(h, traj.dt, tol)}
 
 
 def set_summary(traj, actual: bool = False) -> str:

@@ -10,6 +10,9 @@ One control step ``k`` (time ``t_k = k T_A``), in this order:
 4. explicit Euler: ``x_{k+1} = x_k + T_A f(x_k, u)`` (``system.step(x, u, out=x)``, in place);
 5. the robot advances towards ``x_{k+1}`` under ``w_k`` (``plant.step``).
 
+Before step 1, the scenario's ``motions`` move its geometry to time ``t_k`` (``motion.apply(t_k)``; the first, at
+``t = 0``, also before the run's warm-up step).
+
 A perturbed scenario (:mod:`safetyfilter.harness.perturbations`) changes two signals of this loop: with ``noise`` the
 nominal (1) and the filter (2) get the desired state plus noise, and with ``delay`` steps 4 and 5 use the
 command of step ``k - delay`` (zero before the first arrives); everything else is the same code.
@@ -417,6 +420,9 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
     plant.reset(x)
     exact = bool(getattr(plant, "exact", False))
     m, nu = cons.size, filt.input_dim
+    motions = scenario.motions
+    for motion in motions:  # the geometry at t = 0, whatever a previous run left (reruns are identical)
+        motion.apply(0.0)
     res = filt.new_result()  # filled in place every step (step(..., out=res)): the recorder reads its arrays
     filt.step(x, np.zeros(nu), out=res)  # a first step, discarded, warms up
     pert = scenario.perturbation
@@ -465,6 +471,8 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
     lo, hi = bounds if bounds is not None else (None, None)
     for k in range(n):
         w = wrench_rows[k]
+        for motion in motions:
+            motion.apply(tlist[k])
         seen = measure(k, x) if noisy else x
         command(tlist[k], seen, w, u_nom)
         t0 = clock()

@@ -49,6 +49,10 @@ class Scenario:
     - ``perturbation``: a :class:`~safetyfilter.harness.perturbations.Perturbation` (command delay, measurement noise;
       set by :func:`~safetyfilter.harness.perturbations.perturb`, which also puts the model error into the plant), or
       ``None`` for a plain run.
+    - ``motions``: moving geometry, objects with ``apply(t)`` and ``describe()`` (e.g.
+      :class:`~safetyfilter.harness.motion.ObstacleMotion`): a run calls ``apply(t_k)`` of each, in order, before
+      the nominal and the filter of step ``k`` (and ``apply(0)`` before its first, warm-up, step, so a rerun starts
+      from the same geometry); they move the constraint objects the scenario's rows hold. Default: none.
 
     Scenarios from :func:`safetyfilter.harness.scenarios.get` are fresh objects; a run never changes a scenario
     except by resetting its nominal and plant. A scenario survives ``copy.deepcopy`` and ``pickle`` (the
@@ -96,6 +100,9 @@ class Scenario:
     perturbation : safetyfilter.harness.perturbations.Perturbation or None
         Command delay and measurement noise applied by the run (set by
         :func:`~safetyfilter.harness.perturbations.perturb`); ``None`` for a plain run.
+    motions : tuple
+        Objects with ``apply(t)`` and ``describe()`` moving the rows' geometry before each step (a list is
+        stored as a tuple).
 
     Raises
     ------
@@ -106,7 +113,8 @@ class Scenario:
     ValueError
         ``dt`` or ``duration`` not finite and > 0, or ``duration < dt``; ``system.dt`` different from ``dt``;
         no constraint, or two with one name; unknown ``law_params`` (the message lists the allowed ones);
-        ``input_bounds`` not a pair of (nu,) bounds (or scalars) with ``u_min <= u_max``.
+        ``input_bounds`` not a pair of (nu,) bounds (or scalars) with ``u_min <= u_max``; an element of
+        ``motions`` without callable ``apply`` and ``describe`` (a TypeError).
     safetyfilter.ConfigurationError
         Unknown ``backend_options`` (a ValueError; the message lists the valid ones).
     """
@@ -130,6 +138,7 @@ class Scenario:
     doc: str = ""
     params: Mapping[str, Any] = field(default_factory=dict)
     perturbation: Any = None
+    motions: tuple = ()
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -165,6 +174,11 @@ class Scenario:
 
         if self.perturbation is not None and not isinstance(self.perturbation, Perturbation):
             raise TypeError(f"perturbation must be a Perturbation or None, got {type(self.perturbation).__name__}")
+        set_(self, "motions", tuple(self.motions))
+        for motion in self.motions:
+            if not (callable(getattr(motion, "apply", None)) and callable(getattr(motion, "describe", None))):
+                raise TypeError(f"motions must have apply(t) and describe() (e.g. ObstacleMotion), got "
+                                f"{type(motion).__name__}")
 
     @property
     def steps(self) -> int:
@@ -199,8 +213,8 @@ class Scenario:
         -------
         dict
             ``scenario``, ``dt``, ``duration``, ``seed``, ``law_params`` and the open ``params``; also
-            ``input_bounds`` (as a ``"[min, max]"`` string), ``backend_options`` and ``check_braking`` where
-            they are set.
+            ``input_bounds`` (as a ``"[min, max]"`` string), ``backend_options``, ``check_braking`` and
+            ``motions`` (each one's ``describe()``) where they are set.
         """
         out = {"scenario": self.name, "dt": self.dt, "duration": self.duration, "seed": self.seed,
                "law_params": dict(self.law_params), **dict(self.params)}
@@ -210,5 +224,7 @@ class Scenario:
             out["backend_options"] = dict(self.backend_options)
         if not self.check_braking:
             out["check_braking"] = False
+        if self.motions:
+            out["motions"] = [motion.describe() for motion in self.motions]
         return out
 
