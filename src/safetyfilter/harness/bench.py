@@ -798,7 +798,7 @@ def resolve(suite: Suite, scenario_names: Sequence[str] | None, laws: Sequence[s
     """The selection: command-line choices win over the suite's; names are checked (``ValueError`` naming the
     bad value and the valid choices)."""
     known = scenarios.names()
-    scen = list(scenario_names or suite.scenarios or known)
+    scen = list(scenario_names or suite.scenarios or [s for s in known if s not in suite.exclude])
     for s in scen:
         if s not in known:
             raise ValueError(f"unknown scenario {s!r}; choose one of {', '.join(known)}")

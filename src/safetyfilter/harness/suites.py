@@ -1,8 +1,8 @@
 """Benchmark suites: which scenarios, laws and backends ``safetyfilter bench`` runs.
 
 ``families`` (docs/families.md) compares the laws under perturbations over seeded episodes.
-The CLI's default is :data:`SUITES["default"]`: every registered scenario, every law (``LAW_NAMES``), and the
-analytic backend beside every installed ``qp:*`` solver (``cvxpy:*`` only when asked: it is slow). ``None`` in a
+The CLI's default is :data:`SUITES["default"]`: every registered scenario but :data:`WHOLE_ARM`, every law
+(``LAW_NAMES``), and the analytic backend beside every installed ``qp:*`` solver (``cvxpy:*`` only when asked: it is slow). ``None`` in a
 field means "all available here". ``benchmarks/README.md`` points here.
 """
 
@@ -42,6 +42,8 @@ class Suite:
         Seeded episodes per cell, or ``None`` for one plain run.
     durations : dict or None
         Simulated seconds per scenario name, over ``duration``.
+    exclude : tuple
+        Scenario names left out when ``scenarios`` is ``None`` (named on the command line, they run).
     """
 
     description: str
@@ -52,6 +54,7 @@ class Suite:
     perturbations: tuple[dict, ...] | None = None
     episodes: int | None = None
     durations: dict[str, float] | None = None
+    exclude: tuple[str, ...] = ()
 
 
 FAMILY_LAWS = ("conventional", "reduced", "discrete", "ecbf", "dcbf")
@@ -72,8 +75,14 @@ where the laws differ (most clearly paired by episode: every law runs the same s
 with ``--jobs 2`` on a shared, busy 2-core machine (9 CPU minutes: about 4.5 minutes on two free cores); pass
 ``--episodes`` for fewer."""
 
+WHOLE_ARM = ("panda-clutter", "panda-hand")
+"""The whole-arm scenarios: left out of the ``default`` suite (170 and 412 rows on the numpy engine: a 4 s run takes
+5 to 10 s, every law and backend of the grid minutes) and out of ``families`` (its 20 episodes x 4 perturbations per
+cell would be 80 such runs per law); the ``whole-arm`` suite runs them."""
+
 SUITES: dict[str, Suite] = {
-    "default": Suite("every registered scenario x every law x analytic and every installed qp:* solver"),
+    "default": Suite("every registered scenario but the whole-arm ones (suite whole-arm) x every law x analytic "
+                     "and every installed qp:* solver", exclude=WHOLE_ARM),
     "laws": Suite("the seed's scenarios x every law, analytic backend", ("paper-sim", "paper-exp", "corner"),
                   backends=("analytic",)),
     "quick": Suite("a smoke run, 1 s simulated: paper-sim and corner, conventional and reduced, analytic and daqp",
@@ -83,4 +92,6 @@ SUITES: dict[str, Suite] = {
                       f"{FAMILY_EPISODES} episodes per cell", ("paper-exp", "panda-box"), FAMILY_LAWS,
                       ("qp:daqp",), perturbations=FAMILY_PERTURBATIONS, episodes=FAMILY_EPISODES,
                       durations={"paper-exp": 6.0, "panda-box": 5.0}),
+    "whole-arm": Suite("the whole arm among obstacles: panda-clutter and panda-hand x every law, qp:daqp",
+                       WHOLE_ARM, backends=("qp:daqp",)),
 }

@@ -18,8 +18,8 @@ from ..control import CartesianAdmittance, FixedPose, PerfectTracking, Push, Pus
 from ..motion import ObstacleMotion, SpherePath
 from .base import Scenario
 from .limits import SLACK_PENALTY
-from .paper import M_O, M_P, TABLE_I
 from .panda import PLANTS, _needs_the_panda
+from .paper import M_O, M_P, TABLE_I
 from .registry import register
 
 GAMMA_BODY = -2.0
@@ -341,7 +341,7 @@ def panda_hand(duration: float = 4.0, seed: int = 11, hand_radius: float = 0.07,
         raise ConfigurationError(f"hand_known must be True or False, got {hand_known!r}")
     from ...constraints.body import ArmClearance
 
-    robot, body, arm, table, self_rows, limits, plant = _robot_and_rows(plant_kind)
+    robot, _, arm, table, self_rows, limits, plant = _robot_and_rows(plant_kind)
     nominal, ref, _ = _nominal(robot)
     hand = Sphere(HAND_START, hand_radius, GAMMA_BODY, keep="out", name="hand", velocity=np.zeros(3),
                   acceleration=np.zeros(3))
