@@ -2,8 +2,8 @@
 
 ``families`` (docs/families.md) compares the laws under perturbations over seeded episodes.
 The CLI's default is :data:`SUITES["default"]`: every registered scenario but :data:`WHOLE_ARM`, every law
-(``LAW_NAMES``), and the analytic backend beside every installed ``qp:*`` solver (``cvxpy:*`` only when asked: it is slow). ``None`` in a
-field means "all available here". ``benchmarks/README.md`` points here.
+(``LAW_NAMES``), and the analytic backend beside every installed ``qp:*`` solver (``cvxpy:*`` only when asked: it
+is slow). ``None`` in a field means "all available here". ``benchmarks/README.md`` points here.
 """
 
 from __future__ import annotations
