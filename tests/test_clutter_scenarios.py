@@ -29,10 +29,10 @@ def body_index(traj) -> np.ndarray:
 
 def test_row_counts_and_a_clear_start():
     sc = sf.scenarios.get("panda-clutter")
-    assert sc.constraints.size == 412
-    assert sf.scenarios.get("panda-clutter", obstacles=6).constraints.size == 412 - 6 * 22
+    assert sc.constraints.size == 411
+    assert sf.scenarios.get("panda-clutter", obstacles=6).constraints.size == 411 - 6 * 22
     hand = sf.scenarios.get("panda-hand")
-    assert hand.constraints.size == 170
+    assert hand.constraints.size == 169
     for s in (sc, hand):
         rows = s.constraints.evaluate_state(s.system, s.initial_state)
         body = [i for i, lab in enumerate(s.constraints.labels) if lab.split(".")[0] in ("arm", "table", "self")]
@@ -99,7 +99,7 @@ def test_body_clearance_groups_every_body_row_by_link_and_by_constraint():
 @pytest.mark.parametrize("law", sf.LAW_NAMES)
 def test_a_short_run_of_every_law_shows_the_body_metrics(law):
     traj, row = bench.run_cell("panda-clutter", law, "qp:daqp", {"duration": 0.05})
-    assert row["rows"] == 412 and row["body_rows"] == 384
+    assert row["rows"] == 411 and row["body_rows"] == 383
     assert row["body_clearance_mm"] == pytest.approx(-traj.h[:, body_index(traj)].max() * 1e3)
     assert set(row["body_clearance_links"]) <= set(traj.constraints.constraints[0].body.links) | {"panda_link0"}
     assert set(row["body_clearance_constraints"]) == {"arm", "table", "self"}
@@ -133,15 +133,17 @@ def _hand_scenario(seed: int, acceleration: float, duration: float):
     path = SpherePath(start, [p + rng.uniform(-0.05, 0.05, 3), start], acceleration)
     motion = ObstacleMotion(sc.motions[0].sphere, path)
     motion.apply(0.0)
-    assume(sc.constraints.constraints[0].value_at(sc.initial_state.q).max() < -0.01)  # the hand starts clear
-    return sc.replace(motions=(motion,))
+    clear = bool(sc.constraints.constraints[0].value_at(sc.initial_state.q).max() < -0.01)  # the hand starts clear
+    return sc.replace(motions=(motion,)), clear
 
 
 @settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(law=st.sampled_from(["discrete", "ecbf"]), seed=st.integers(0, 10_000),
        acceleration=st.floats(1.5, 3.5))
 def test_the_hand_is_kept_clear_within_the_laws_bound_while_feasible(law, seed, acceleration):
-    traj = simulate(_hand_scenario(seed, acceleration, 0.5), law, "qp:daqp")
+    sc, clear = _hand_scenario(seed, acceleration, 0.5)
+    assume(clear)
+    traj = simulate(sc, law, "qp:daqp")
     _flagged_before_penetration(traj, BOUND[law])
 
 
@@ -162,7 +164,8 @@ def test_the_long_runs_keep_the_arm_clear_within_the_laws_bound_while_feasible(l
 
 
 def test_a_hand_faster_than_the_arm_can_brake_is_reported_in_detail():
-    sc = _hand_scenario(3, 40.0, 0.3)
+    sc, clear = _hand_scenario(3, 40.0, 0.3)
+    assert clear
     robot, motion = sc.system, sc.motions[0]
     filt = sf.SafetyFilter(sc.constraints, law=sf.DiscreteInvarianceLaw(dt=sc.dt),
                            backend=sf.backend("qp:daqp", u_min=robot.u_min, u_max=robot.u_max, slack_penalty=1e6),

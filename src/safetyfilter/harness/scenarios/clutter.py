@@ -76,12 +76,19 @@ def arm_bodies(robot):
     return body, arm
 
 
+PAIR_MARGIN = 0.01
+"""The pairs kept are clear by at least this much (m) at ``q_home`` (``default_pairs(body, margin=0.01)``): it
+leaves out the Panda's pair 11-17 (``panda_link5`` / ``panda_link7``, 7.5 mm apart at ``q_home``, across joint
+6), whose spheres the arm can barely move apart (braking capacity about -0.01 m/s^2 at the ready pose): kept, it
+made steps infeasible whenever a push turned joint 6."""
+
+
 def distal_pairs(body) -> np.ndarray:
-    """The default self-clearance pairs (:meth:`~safetyfilter.SelfClearance.default_pairs`) with a sphere on a
-    :data:`DISTAL` link: 98 of the Panda's 186."""
+    """The self-clearance pairs of :meth:`~safetyfilter.SelfClearance.default_pairs` with ``margin`` =
+    :data:`PAIR_MARGIN` that have a sphere on a :data:`DISTAL` link: 97 of the Panda's 185."""
     from ...constraints.body import SelfClearance
 
-    pairs = SelfClearance.default_pairs(body)
+    pairs = SelfClearance.default_pairs(body, margin=PAIR_MARGIN)
     links = np.array(body.links)
     keep = np.isin(links[pairs[:, 0]], DISTAL) | np.isin(links[pairs[:, 1]], DISTAL)
     return pairs[keep]
@@ -169,7 +176,7 @@ def _nominal(robot):
     return JointSpaceNominal(robot, admittance_soft(ref)), ref, p
 
 
-CLUTTER_SUMMARY = "a Panda pushed over a table with 12 still balls: the whole arm kept clear (412 body and joint rows)"
+CLUTTER_SUMMARY = "a Panda pushed over a table with 12 still balls: the whole arm kept clear (411 body and joint rows)"
 
 
 @register("panda-clutter", requires=_needs_the_panda, summary=CLUTTER_SUMMARY)
@@ -196,8 +203,9 @@ def panda_clutter(duration: float = 4.0, seed: int = 7, obstacles: int = 12, max
       x 0.05-0.8, y -0.5-0.5, z up to 0.75 m, resting on or above the table, each at least 5 cm from every body
       sphere at the start and not overlapping another;
     - rows: the arm's 22 spheres without the base (:func:`arm_bodies`) against every ball (264 rows) and the
-      table (22), self-clearance of the pairs with a sphere on ``panda_link7`` or the hand (:func:`distal_pairs`:
-      98 pairs), and :func:`~safetyfilter.joint_limits` as ``panda-box`` (28): **412 rows** at the default
+      table (22), self-clearance of the pairs with a sphere on ``panda_link7`` or the hand, clear by 1 cm at
+      ``q_home`` (:func:`distal_pairs`: 97 pairs), and :func:`~safetyfilter.joint_limits` as ``panda-box`` (28):
+      **411 rows** at the default
       ``obstacles``; ``gamma`` = -2 m/s^2 on every body row (:data:`GAMMA_BODY`), no margin;
     - braking: :func:`~safetyfilter.braking_capacity` with the Panda's acceleration limits over the default run's
       states (``discrete``, ``qp:daqp``, every 10th of 4000 steps): on the body rows the joints move, the worst
@@ -294,8 +302,8 @@ def panda_hand(duration: float = 4.0, seed: int = 11, hand_radius: float = 0.07,
       cannot move aside), resting 0.2 s at each, every move minimum-jerk with peak acceleration
       ``hand_acceleration`` = 1 m/s^2. With ``hand_known`` (default) the rows get the hand's velocity and
       acceleration (a tracker that estimates them); ``False``: its position only, taken as still at every step;
-    - rows: the arm's 22 spheres without the base against the hand (22) and the table (22), 98 self pairs, 28
-      joint rows: **170 rows**; ``gamma`` -2 m/s^2 on the body rows;
+    - rows: the arm's 22 spheres without the base against the hand (22) and the table (22), 97 self pairs, 28
+      joint rows: **169 rows**; ``gamma`` -2 m/s^2 on the body rows;
     - braking: the hand's acceleration enters the rows' ``b`` (the pseudo input is the relative acceleration), so
       :func:`~safetyfilter.braking_capacity` over the default run's states (``discrete``, ``qp:daqp``, every
       10th step) includes it: on the hand's rows the worst capacity was -6.6 m/s^2, the 1st percentile
