@@ -99,12 +99,12 @@ def test_body_clearance_groups_every_body_row_by_link_and_by_constraint():
 @pytest.mark.parametrize("law", sf.LAW_NAMES)
 def test_a_short_run_of_every_law_shows_the_body_metrics(law):
     traj, row = bench.run_cell("panda-clutter", law, "qp:daqp", {"duration": 0.05})
-    assert row["rows"] == 411 and row["body_rows"] == 383
+    assert row["n_rows"] == 411 and row["body_rows"] == 383
     assert row["body_clearance_mm"] == pytest.approx(-traj.h[:, body_index(traj)].max() * 1e3)
     assert set(row["body_clearance_links"]) <= set(traj.constraints.constraints[0].body.links) | {"panda_link0"}
     assert set(row["body_clearance_constraints"]) == {"arm", "table", "self"}
     assert "overshoot_body_mm" in row and "max_unmet_body" in row
-    assert set(bench.schema()) >= {"body_clearance_mm", "body_clearance_links", "rows"}
+    assert set(bench.schema()) >= {"body_clearance_mm", "body_clearance_links", "n_rows"}
 
 
 def test_the_default_suite_leaves_the_whole_arm_scenarios_out():

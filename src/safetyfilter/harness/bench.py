@@ -106,7 +106,7 @@ SCHEMA: dict[str, dict[str, str]] = {
     "flagged": {"unit": "steps", "meaning": "steps whose status is neither ok nor corrected (each says why in its "
                                             "detail): failures + relaxed + recovering"},
     "wall_s": {"unit": "s", "meaning": "wall time of the whole run (simulation and metrics)"},
-    "rows": {"unit": "", "meaning": "constraint rows of the run's filter (the step time grows with them)"},
+    "n_rows": {"unit": "", "meaning": "constraint rows of the run's filter (the step time grows with them)"},
     "body_rows": {"unit": "", "meaning": "whole-arm rows (ArmClearance, SelfClearance) among them"},
     "body_clearance_mm": {"unit": "mm", "meaning": "least clearance -h of any whole-arm row over the run (desired "
                                                    "trajectory; negative: a penetration that deep)"},
@@ -133,7 +133,7 @@ _KEYS = ("scenario", "law", "backend", "engine")
 """The key columns of a bench row (``engine``: shown when the rows have it)."""
 _COMMAND = ("switches", "violation_time")
 _SOLVER = ("step_us_median", "step_us_p99", "failures", "relaxed", "unmet", "error")
-_BODY = ("body_clearance_mm", "body_clearance_row", "body_violation_time", "body_rows", "rows")
+_BODY = ("body_clearance_mm", "body_clearance_row", "body_violation_time", "body_rows", "n_rows")
 _STATISTICS = ("switches", "violation_time", "step_us_median", "step_us_p99", "step_us_max", "failures", "relaxed",
                "recovering", "flagged", "unmet", "steps", "body_clearance_mm", "body_violation_time")
 
@@ -463,7 +463,7 @@ def run_cell(scenario: str, law: str, backend: str, options: dict | None = None,
     for g, value in max_unmet_by_group(traj).items():
         row[max_unmet_column(g)] = value
     row["overshoot_rows"] = {label: d for label, (d, _) in overshoot_by_row(traj).items() if d > 0}
-    row["rows"] = len(traj.labels)
+    row["n_rows"] = len(traj.labels)
     row.update(body_columns(traj))
     row["steps"] = traj.steps
     counts = traj.status_counts()
