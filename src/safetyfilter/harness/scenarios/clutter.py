@@ -23,9 +23,9 @@ from .paper import M_O, M_P, TABLE_I
 from .registry import register
 
 GAMMA_BODY = -2.0
-"""Braking of every body row (m/s^2 along the row's normal). :func:`~safetyfilter.braking_capacity` over the
-default runs' states (``discrete``, ``qp:daqp``, every 10th step) is far below it on every row that the joints
-move (see the factories' docstrings for the figures)."""
+"""Braking of every body row (m/s^2 along the row's normal), as docs/whole-arm.md suggests: within the
+:func:`~safetyfilter.braking_capacity` of the ball, table and hand rows near contact over the default runs, not
+of the self rows across the wrist (see the factories' docstrings for the figures)."""
 
 STIFFNESS = 100.0
 """The admittance's translational stiffness (N/m): softer than Table I's 600 N/m so that a person's push of tens
@@ -208,9 +208,12 @@ def panda_clutter(duration: float = 4.0, seed: int = 7, obstacles: int = 12, max
       **411 rows** at the default
       ``obstacles``; ``gamma`` = -2 m/s^2 on every body row (:data:`GAMMA_BODY`), no margin;
     - braking: :func:`~safetyfilter.braking_capacity` with the Panda's acceleration limits over the default run's
-      states (``discrete``, ``qp:daqp``, every 10th of 4000 steps): on the body rows the joints move, the worst
-      capacity of a row was -5.9 m/s^2 and the median over rows and states -17 m/s^2: -2 is within it at every
-      state, with about 4 m/s^2 left for the rows sharing the joints;
+      states (``discrete``, ``qp:daqp``, every 10th of 4000 steps), on the rows within 3 cm of contact: the ball
+      rows had -6.1 m/s^2 at worst (513 row-states), the table rows -4.9 (25): -2 is within reach with 4 m/s^2
+      left for the rows sharing the joints. The self rows within 3 cm (pairs across the wrist, 21-35 mm apart at
+      ``q_home``) had only -0.8 m/s^2 at worst (133 row-states): -2 is not deliverable there, and a step that
+      needs it is ``relaxed`` (its ``detail`` names the row); the default run never came closer than 20 mm on
+      them;
     - input bounds: the Panda's joint acceleration limits (``robot.u_min``, ``robot.u_max``), so ``safetyfilter
       run`` picks ``qp:daqp``; QP backends built by name get ``slack_penalty`` 1e6 (an infeasible step returns the
       least-violating command, status ``relaxed``, its ``detail`` naming the rows);
@@ -306,11 +309,12 @@ def panda_hand(duration: float = 4.0, seed: int = 11, hand_radius: float = 0.07,
       joint rows: **169 rows**; ``gamma`` -2 m/s^2 on the body rows;
     - braking: the hand's acceleration enters the rows' ``b`` (the pseudo input is the relative acceleration), so
       :func:`~safetyfilter.braking_capacity` over the default run's states (``discrete``, ``qp:daqp``, every
-      10th step) includes it: on the hand's rows the worst capacity was -6.6 m/s^2, the 1st percentile
-      -9.7 m/s^2: -2 is within it with about 4 m/s^2 to spare, so a hand accelerating at 1 m/s^2 is braked for.
-      ``hand_acceleration`` = 30 m/s^2 is beyond every state's capacity: the steps it makes infeasible are
-      ``relaxed`` (or ``fallback``) with the rows named in their ``detail``, the steps that then start inside the
-      hand are ``recovering`` (never ``ok`` or ``corrected``);
+      10th step) includes it: on the hand's rows within 3 cm of contact the worst capacity was -7.2 m/s^2 (473
+      row-states), -2 within reach with 5 m/s^2 to spare, so a hand accelerating at 1 m/s^2 is braked for (the
+      self rows: as ``panda-clutter``, -0.4 m/s^2 at worst within 3 cm). With ``hand_acceleration`` = 30 m/s^2
+      the hand's rows reach a capacity of +27 m/s^2 (no command keeps ``h`` from accelerating up): the steps it
+      makes infeasible are ``relaxed`` (or ``fallback``) with the rows named in their ``detail``, the steps that
+      then start inside the hand ``recovering`` (never ``ok`` or ``corrected``);
     - input bounds, backend options: as ``panda-clutter``; ``duration`` 4 s.
 
     Parameters
