@@ -44,6 +44,10 @@ class FrameKinematics:
     model, data : optional
         The ``pinocchio.Model`` and the ``pinocchio.Data`` of this step (joint placements, Jacobians and their
         time variation computed at ``q``, ``qd``); ``None`` on systems without one.
+    ahead : float, optional
+        How far after the step's time the pose is, in seconds: 0 for the step's own pose; a predictor's poses
+        one and two steps ahead set ``T`` and ``2 T``, and rows of moving geometry evaluate the geometry there
+        (``c + v t + a t^2 / 2``).
 
     Attributes
     ----------
@@ -68,6 +72,8 @@ class FrameKinematics:
         The robot's model (a manipulator's; ``None`` on the Cartesian system).
     data : pinocchio.Data or None
         The Pinocchio data of this step, private to the workspace that computed it.
+    ahead : float
+        Seconds after the step's time (0, or ``T`` / ``2 T`` at a predicted pose).
 
     Notes
     -----
@@ -75,11 +81,11 @@ class FrameKinematics:
     buffers, on the control loop.
     """
 
-    __slots__ = ("_rotation", "data", "drift", "jacobian", "model", "position", "q", "qd", "quaternion",
+    __slots__ = ("_rotation", "ahead", "data", "drift", "jacobian", "model", "position", "q", "qd", "quaternion",
                  "quaternion_floats", "twist")
 
     def __init__(self, position=None, rotation=None, twist=None, quaternion=None, jacobian=None, drift=None,
-                 q=None, qd=None, model=None, data=None):
+                 q=None, qd=None, model=None, data=None, ahead: float = 0.0):
         self.position = np.zeros(3) if position is None else position
         self.twist = np.zeros(6) if twist is None else twist
         self.quaternion = quaternion
@@ -87,6 +93,7 @@ class FrameKinematics:
         self._rotation = rotation if rotation is not None or quaternion is not None else np.eye(3)
         self.jacobian, self.drift, self.q, self.qd = jacobian, drift, q, qd
         self.model, self.data = model, data
+        self.ahead = float(ahead)
 
     def set_pose(self, position, quaternion=None, rotation=None) -> None:
         """Set the pose for this step (the rotation matrix is recomputed lazily from a quaternion).
