@@ -172,7 +172,9 @@ def test_sphere_rows_match_finite_differences_on_and_near_the_centre(seed, rho_f
     assume(abs(rho - z) > 3 * delta * (speed + 1.0) if keep == "in" else rho > 3 * delta * (speed + 1.0))
     rows, hdot_fd, hddot_fd = fd_check(sphere, state, accel, delta)
     scale = 1.0 + (speed + 1.0) ** 2 / length
-    np.testing.assert_allclose(rows.hdot, hdot_fd, rtol=1e-5, atol=1e-9)
+    # central differences are off by delta^2 |h'''| / 6, and |h'''| <= 3 |v| |a| / length near the centre
+    truncation = delta**2 * (speed + 1.0) * (np.abs(accel).sum() + 1.0) / length
+    np.testing.assert_allclose(rows.hdot, hdot_fd, rtol=1e-5, atol=1e-9 + truncation)
     np.testing.assert_allclose(rows.A @ accel + rows.b, hddot_fd, rtol=1e-4, atol=1e-7 * scale + 1e-15 / delta**2)
     if keep == "in":  # bounded everywhere: |b| <= |v|^2 / z
         assert abs(rows.b[0]) <= speed**2 / z * (1 + 1e-12)
