@@ -9,13 +9,27 @@ find_package(Python 3.10 COMPONENTS Interpreter Development.Module REQUIRED)
 execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
                 OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE nanobind_ROOT)
 find_package(nanobind CONFIG REQUIRED)
-# Eigen's headers come from the cmeel-eigen wheel (a build requirement): its prefix is a folder on sys.path
-execute_process(COMMAND "${Python_EXECUTABLE}" -c
-  "import os, sys; print(next(os.path.join(p, 'cmeel.prefix') for p in sys.path if os.path.isdir(os.path.join(p, 'cmeel.prefix', 'share', 'eigen3'))))"
-  OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE CMEEL_PREFIX RESULT_VARIABLE CMEEL_FOUND)
-find_package(Eigen3 3.4 CONFIG REQUIRED PATHS "${CMEEL_PREFIX}" NO_DEFAULT_PATH)
+# Eigen and Pinocchio (with its Boost, urdfdom and coal) come from cmeel wheels (build requirements:
+# cmeel-eigen, libpinocchio[build]): cmeel lists their prefixes (folders on sys.path)
+execute_process(COMMAND "${Python_EXECUTABLE}" -m cmeel cmake
+  OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE CMEEL_PREFIXES ERROR_QUIET RESULT_VARIABLE CMEEL_FAILED)
+if(CMEEL_FAILED OR NOT CMEEL_PREFIXES)
+  message(FATAL_ERROR "the build Python has no cmeel prefix (pip install cmeel-eigen 'libpinocchio[build]')")
+endif()
+string(REPLACE ":" ";" CMEEL_PREFIXES "${CMEEL_PREFIXES}")
+list(PREPEND CMAKE_PREFIX_PATH ${CMEEL_PREFIXES})
+find_package(Eigen3 3.4 CONFIG REQUIRED)
+find_package(pinocchio CONFIG REQUIRED)
+# the library the extension links: its folder (a cmeel prefix) is the build tree's run path
+get_target_property(PINOCCHIO_LIB pinocchio::pinocchio_default IMPORTED_LOCATION_RELEASE)
+get_filename_component(PINOCCHIO_LIBDIR "${PINOCCHIO_LIB}" DIRECTORY)
+message(STATUS "Pinocchio ${pinocchio_VERSION}: ${PINOCCHIO_LIB}")
 nanobind_add_module(_core NB_STATIC src/core/bindings.cpp)
 target_include_directories(_core PRIVATE src/core)
-target_link_libraries(_core PRIVATE Eigen3::Eigen)
+target_link_libraries(_core PRIVATE Eigen3::Eigen pinocchio::pinocchio_default)
 target_compile_options(_core PRIVATE -O2)
+# libpinocchio_default.so is in site-packages/cmeel.prefix/lib: installed, the extension is in
+# site-packages/safetyfilter; built in place (src/safetyfilter or build/*), the build's own prefix
+set_target_properties(_core PROPERTIES BUILD_RPATH "${PINOCCHIO_LIBDIR}"
+                      INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib")
 install(TARGETS _core LIBRARY DESTINATION safetyfilter)

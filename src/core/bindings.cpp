@@ -28,8 +28,65 @@ void copy3(double out[3], const In& a) {
   for (int i = 0; i < 3; ++i) out[i] = a.data()[i];
 }
 
-Block to_block(const nb::tuple& spec) {
+// a float64 C-contiguous array that the core reads by pointer every step (the constraint's live geometry):
+// kept alive by the filter
+const double* live(nb::handle h, std::size_t size, std::vector<nb::object>& keep, const char* what) {
+  In a = nb::cast<In>(h);
+  if (a.size() != size) throw nb::value_error((std::string(what) + ": an array of another size").c_str());
+  keep.push_back(nb::borrow(h));
+  return a.data();
+}
+
+Obstacle to_obstacle(const nb::tuple& spec, std::vector<nb::object>& keep) {
   const std::string kind = nb::cast<std::string>(spec[0]);
+  Obstacle o;
+  if (kind == "linear") {  // ("linear", S (k, 3), d, d_velocity, d_acceleration)
+    o.kind = Obstacle::LINEAR;
+    o.S = to_vector(nb::cast<In>(spec[1]));
+    o.k = static_cast<int>(o.S.size() / 3);
+    for (int q = 0; q < o.k; ++q)
+      o.Snorm.push_back(std::sqrt(o.S[3 * q] * o.S[3 * q] + o.S[3 * q + 1] * o.S[3 * q + 1] +
+                                  o.S[3 * q + 2] * o.S[3 * q + 2]));
+    o.d = live(spec[2], o.k, keep, "d");
+    o.dv = live(spec[3], o.k, keep, "d_velocity");
+    o.da = live(spec[4], o.k, keep, "d_acceleration");
+    return o;
+  }
+  if (kind == "out" || kind == "in") {  // (kind, center (k, 3), velocity, acceleration, radius (k,))
+    o.kind = kind == "in" ? Obstacle::KEEP_IN : Obstacle::KEEP_OUT;
+    o.k = static_cast<int>(nb::cast<In>(spec[4]).size());
+    o.C = live(spec[1], 3 * o.k, keep, "center");
+    o.Cv = live(spec[2], 3 * o.k, keep, "velocity");
+    o.Ca = live(spec[3], 3 * o.k, keep, "acceleration");
+    o.R = live(spec[4], o.k, keep, "radius");
+    return o;
+  }
+  throw nb::value_error(("unknown obstacle kind: " + kind).c_str());
+}
+
+Block to_block(const nb::tuple& spec, Kinematics* kin, std::vector<nb::object>& keep) {
+  const std::string kind = nb::cast<std::string>(spec[0]);
+  if (kind == "arm" || kind == "self") {
+    if (kin == nullptr) throw nb::value_error("body rows need the robot's kinematics in the core");
+    const int body = nb::cast<int>(spec[1]);
+    if (body < 0 || body >= static_cast<int>(kin->bodies().size())) throw nb::value_error("no such body");
+    const int n = kin->bodies()[body].size();
+    if (kind == "arm") {  // ("arm", body, margin, [obstacle specs])
+      ArmRows rows;
+      rows.body = body; rows.n = n; rows.nv = kin->nv();
+      rows.margin = nb::cast<double>(spec[2]);
+      for (nb::handle o : nb::cast<nb::list>(spec[3])) rows.obstacles.push_back(to_obstacle(nb::cast<nb::tuple>(o), keep));
+      return rows;
+    }
+    SelfRows rows;  // ("self", body, margin, pairs (P, 2) int64)
+    rows.body = body; rows.nv = kin->nv();
+    rows.margin = nb::cast<double>(spec[2]);
+    auto a = nb::cast<nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>>(spec[3]);
+    rows.pairs.assign(a.data(), a.data() + a.size());
+    for (int i : rows.pairs)
+      if (i < 0 || i >= n) throw nb::value_error("a pair's sphere index is out of range");
+    return rows;
+  }
   if (kind == "linear") {
     LinearRows rows;
     rows.S = to_vector(nb::cast<In>(spec[1]));
@@ -98,8 +155,11 @@ struct PyFilter {
   size_t nq = 0;
   bool released_gil = false;  // the last step ran without the GIL (checked inside it)
 
+  // robot: None, or (model text from pinocchio.Model.saveToString(), frame id, [(frame ids, offsets, radii)]
+  // of each set of body spheres): the core then computes the kinematics (step_joint)
   PyFilter(nb::list blocks, nb::dict law, In gamma, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> rd,
-           In tol, double rcond, double dt, double check_tol, nb::dict ws, bool external, In u_lo, In u_hi) {
+           In tol, double rcond, double dt, double check_tol, nb::dict ws, bool external, In u_lo, In u_hi,
+           nb::object robot) {
     auto f = [&](const char* name) {
       F64 a = nb::cast<F64>(ws[name]);
       keep.push_back(ws[name]);
@@ -113,8 +173,21 @@ struct PyFilter {
     Workspace w{f("u_nom"), f("u"), f("h"), f("hdot"), f("phi"), f("z_nom"), f("zhat"), f("z_law"), f("slack"),
                 flags("active"), flags("binding"), flags("violated"), f("A"), f("b"), f("bound"), f("G"), f("c"),
                 nb::cast<int>(ws["task_rows"]), nb::cast<bool>(ws["identity_jacobian"])};
+    std::unique_ptr<Kinematics> kin;
+    if (!robot.is_none()) {
+      auto r = nb::cast<nb::tuple>(robot);
+      kin = std::make_unique<Kinematics>(nb::cast<std::string>(r[0]), nb::cast<int>(r[1]));
+      for (nb::handle b : nb::cast<nb::list>(r[2])) {
+        auto t = nb::cast<nb::tuple>(b);
+        auto ids = nb::cast<nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>>(t[0]);
+        std::vector<double> off = to_vector(nb::cast<In>(t[1])), rad = to_vector(nb::cast<In>(t[2]));
+        if (off.size() != 3 * ids.size() || rad.size() != ids.size())
+          throw nb::value_error("body spheres: frame ids (n,), offsets (n, 3) and radii (n,) of one n");
+        kin->add_body(std::vector<int>(ids.data(), ids.data() + ids.size()), std::move(off), std::move(rad));
+      }
+    }
     std::vector<Block> bl;
-    for (nb::handle spec : blocks) bl.push_back(to_block(nb::cast<nb::tuple>(spec)));
+    for (nb::handle spec : blocks) bl.push_back(to_block(nb::cast<nb::tuple>(spec), kin.get(), keep));
     std::vector<int> rdv(rd.data(), rd.data() + rd.size());
     const int m = static_cast<int>(gamma.size());
     const int nu = static_cast<int>(nb::cast<F64>(ws["u"]).size());
@@ -124,6 +197,22 @@ struct PyFilter {
     vbuf.assign(static_cast<size_t>(nu), 0.0);
     core = std::make_unique<Filter>(m, nu, std::move(bl), to_law(law), to_vector(gamma), rdv, to_vector(tol), rcond, dt, check_tol, w,
                                   external, to_vector(u_lo), to_vector(u_hi));
+    if (kin) {
+      if (kin->nv() != nu || static_cast<size_t>(kin->nq()) != nq)
+        throw nb::value_error("the robot's model has other sizes than the filter's system");
+      core->set_kinematics(std::move(kin));
+    }
+  }
+
+  // the step on a joint state when the core computes the kinematics (any strides: copied)
+  int step_joint(ConstF64 qpos, ConstF64 qvel, ConstF64 u_nom) {
+    const size_t nu = core->input_dim();
+    if (core->kinematics() == nullptr || qpos.size() != nq || qvel.size() != nu || u_nom.size() != nu) return -2;
+    for (size_t i = 0; i < nq; ++i) qbuf[i] = qpos.data()[i * qpos.stride(0)];
+    for (size_t i = 0; i < nu; ++i) vbuf[i] = qvel.data()[i * qvel.stride(0)];
+    nb::gil_scoped_release release;
+    released_gil = PyGILState_Check() == 0;
+    return core->step_joint(qbuf.data(), vbuf.data(), u_nom.data(), u_nom.stride(0));
   }
 
   // -2: an argument of the wrong size (the Python side then steps the numpy engine, whose errors are the reference)
@@ -167,11 +256,18 @@ struct PyFilter {
 }  // namespace
 
 NB_MODULE(_core, m) {
-  m.doc() = "The compiled core of safetyfilter (C++17, Eigen): the fused filter step.";
+  m.doc() = "The compiled core of safetyfilter (C++17, Eigen, Pinocchio): the fused filter step.";
+  // the Pinocchio the core was built against: a process running another one must not hand it a model
+  m.attr("pinocchio_version") = PINOCCHIO_VERSION;
   nb::class_<PyFilter>(m, "Filter")
       .def(nb::init<nb::list, nb::dict, In, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>, In, double,
-                    double, double, nb::dict, bool, In, In>())
+                    double, double, nb::dict, bool, In, In, nb::object>(),
+           nb::arg("blocks"), nb::arg("law"), nb::arg("gamma"), nb::arg("rd"), nb::arg("tol"), nb::arg("rcond"),
+           nb::arg("dt"), nb::arg("check_tol"), nb::arg("ws"), nb::arg("external"), nb::arg("u_lo"), nb::arg("u_hi"),
+           nb::arg("robot") = nb::none())
       .def("step", &PyFilter::step)
+      .def("step_joint", &PyFilter::step_joint)
+      .def_prop_ro("computes_kinematics", [](const PyFilter& f) { return f.core->kinematics() != nullptr; })
       .def("step_frame", &PyFilter::step_frame)
       .def_prop_ro("note", [](const PyFilter& f) { return f.core->note(); })
       .def_prop_ro("violation", [](const PyFilter& f) { return f.core->violation(); })

@@ -8,6 +8,8 @@
 
 namespace sfcore {
 
+struct BodyPoints;  // kinematics.hpp: the body spheres' points of the step
+
 // The frame of one step: position p, orientation as a unit quaternion q = (w, x, y, z) or a rotation matrix R
 // (row-major), twist [v; w] (world frame); on a manipulator also the joint position and velocity.
 struct Frame {
@@ -17,6 +19,7 @@ struct Frame {
   const double* twist = nullptr;
   const double* qpos = nullptr;
   const double* qvel = nullptr;
+  const std::vector<BodyPoints>* bodies = nullptr;  // on a manipulator whose kinematics the core computes
 
   // R e, as FrameKinematics.rotate: from the quaternion v' = v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
   void rotate(const double e[3], double out[3]) const {

@@ -13,13 +13,15 @@
 #include <memory>
 
 #include "analytic.hpp"
+#include "body.hpp"
+#include "kinematics.hpp"
 #include "laws.hpp"
 #include "prediction.hpp"
 #include "rows.hpp"
 
 namespace sfcore {
 
-using Block = std::variant<LinearRows, SphereRows, ConeRows, JointRows>;
+using Block = std::variant<LinearRows, SphereRows, ConeRows, JointRows, ArmRows, SelfRows>;
 
 // Where the step reads and writes (pointers into arrays the Python filter owns and keeps alive).
 struct Workspace {
@@ -62,6 +64,7 @@ enum Note : int {
   NOTE_NONFINITE = 2,    // rows or z_nom not finite: Python raises the documented StateError
   NOTE_INACCURATE = 3,   // the measured miss exceeds the check tolerance: the detail names the rows missed
   NOTE_FALLBACK = 4,     // the backend's command was not finite: the last resort is in u
+  NOTE_NONFINITE_STATE = 5,  // the joint state has NaN or inf: Python raises the system's StateError
 };
 
 class Filter {
@@ -96,22 +99,30 @@ class Filter {
     for (int j = 0; j < nu_; ++j) ws_.u_nom[j] = u_nom[j * u_stride];
     Frame frame;
     frame.p = p; frame.R = R; frame.twist = twist; frame.qpos = qpos; frame.qvel = qvel;
-    evaluate_rows(frame);
-    // one product maps every task row to the input space: A = G J, b = G drift + c
-    for (int i = 0; i < ws_.task_rows; ++i) {
-      const double* g = ws_.G + static_cast<std::ptrdiff_t>(i) * 6;
-      double* a = ws_.A + static_cast<std::ptrdiff_t>(i) * nu_;
-      for (int j = 0; j < nu_; ++j) {
-        double s = 0.0;
-        for (int k = 0; k < 6; ++k) s += g[k] * J[k * nu_ + j];
-        a[j] = s;
-      }
-      double s = 0.0;
-      for (int k = 0; k < 6; ++k) s += g[k] * drift[k];
-      ws_.b[i] = s + ws_.c[i];
-    }
-    return finish_step(frame);
+    return frame_rows(frame, J, drift);
   }
+
+  // A step on a manipulator whose kinematics the core computes (set_kinematics): the joint state (q, v),
+  // contiguous. A state with NaN or inf is refused (NOTE_NONFINITE_STATE: Python raises the system's error).
+  int step_joint(const double* qpos, const double* qvel, const double* u_nom, std::ptrdiff_t u_stride) {
+    note_ = NOTE_NONE;
+    measured_ = 0.0;
+    double sum = 0.0;  // NaN or inf if any entry is (as Manipulator.validate_state's sum)
+    for (int i = 0; i < kin_->nq(); ++i) sum += qpos[i];
+    for (int i = 0; i < kin_->nv(); ++i) sum += qvel[i];
+    if (!std::isfinite(sum)) return fail(NOTE_NONFINITE_STATE);
+    for (int j = 0; j < nu_; ++j) ws_.u_nom[j] = u_nom[j * u_stride];
+    kin_->compute(qpos, qvel);
+    Frame frame;
+    frame.p = kin_->position(); frame.R = kin_->rotation(); frame.twist = kin_->twist();
+    frame.qpos = qpos; frame.qvel = qvel; frame.bodies = &kin_->bodies();
+    return frame_rows(frame, kin_->jacobian(), kin_->drift());
+  }
+
+  void set_kinematics(std::unique_ptr<Kinematics> kin) { kin_ = std::move(kin); }
+  Kinematics* kinematics() { return kin_.get(); }
+  // the blocks, to fill in the rows that need the kinematics (the body spheres) after set_kinematics
+  std::vector<Block>& blocks() { return blocks_; }
 
   // Returns the status (sfcore::Status); note() says what Python must add (or raise).
   int step(const double* p, const double* q, const double* twist, const double* u_nom, std::ptrdiff_t u_stride) {
@@ -127,6 +138,25 @@ class Filter {
   }
 
  private:
+  // the rows on a manipulator's frame, then one product maps every task row to the input space:
+  // A = G J, b = G drift + c (J row-major)
+  int frame_rows(const Frame& frame, const double* J, const double* drift) {
+    evaluate_rows(frame);
+    for (int i = 0; i < ws_.task_rows; ++i) {
+      const double* g = ws_.G + static_cast<std::ptrdiff_t>(i) * 6;
+      double* a = ws_.A + static_cast<std::ptrdiff_t>(i) * nu_;
+      for (int j = 0; j < nu_; ++j) {
+        double s = 0.0;
+        for (int k = 0; k < 6; ++k) s += g[k] * J[k * nu_ + j];
+        a[j] = s;
+      }
+      double s = 0.0;
+      for (int k = 0; k < 6; ++k) s += g[k] * drift[k];
+      ws_.b[i] = s + ws_.c[i];
+    }
+    return finish_step(frame);
+  }
+
   void evaluate_rows(const Frame& frame) {
     for (std::size_t k = 0; k < blocks_.size(); ++k)
       std::visit([&](auto& b) { b.evaluate(frame, views_[k]); }, blocks_[k]);
@@ -332,6 +362,7 @@ class Filter {
   LawOut lawout_{};
   PredictionWindow window_;
   std::unique_ptr<CartesianPrediction<Block>> pred_;
+  std::unique_ptr<Kinematics> kin_;  // a manipulator's kinematics, when the core computes them
   double *A_e_ = nullptr, *b_e_ = nullptr, *hdot_e_ = nullptr;  // the rows the backend enforces
   std::vector<unsigned char> pred_missed_;
   bool pred_failed_ = false;

@@ -45,8 +45,18 @@ except ImportError as exc:  # a source tree without the built extension
     _IMPORT_ERROR = f"{type(exc).__name__}: {exc}"
 else:
     _IMPORT_ERROR = None
+# the Pinocchio the core was built against (None: a core without it); a manipulator's model goes to the core
+# only when the process runs that very version (the core links Pinocchio's C++ library, whose ABI is the
+# version's: another one would read the model with another layout)
+_CORE_PINOCCHIO = getattr(_core, "pinocchio_version", None)
 
-_ROWS = (CartesianBox, HalfSpace, Sphere, OrientationCone, JointPositionLimits, JointVelocityLimits)
+try:  # the whole-arm rows (the body spheres)
+    from .constraints.body import ArmClearance, SelfClearance
+except ImportError:  # (not in this tree yet)
+    ArmClearance = SelfClearance = None
+_BODY_ROWS = tuple(cls for cls in (ArmClearance, SelfClearance) if cls is not None)
+
+_ROWS = (CartesianBox, HalfSpace, Sphere, OrientationCone, JointPositionLimits, JointVelocityLimits, *_BODY_ROWS)
 _BACKENDS = (AnalyticBackend, QPBackend, CvxpyBackend)
 _LAWS = (InvarianceLaw, ChatteringReduction, DiscreteInvarianceLaw, ExponentialCBF, DiscreteCBF)
 
@@ -97,6 +107,10 @@ def unsupported(constraints, law, backend, system) -> list[str]:
         parts.append(f"the compiled core itself (not built: {_IMPORT_ERROR})")
     if type(system) is not CartesianSystem and not is_manipulator(system):
         parts.append(f"the system ({type(system).__name__})")
+    elif _core is not None and is_manipulator(system):
+        why = _pinocchio_mismatch()
+        if why is not None:
+            parts.append(f"the manipulator's kinematics ({why})")
     for con in constraints:
         if type(con) not in _ROWS:
             parts.append(f"constraint {con.name!r} ({type(con).__name__})")
@@ -105,6 +119,19 @@ def unsupported(constraints, law, backend, system) -> list[str]:
     if type(backend) not in _BACKENDS:
         parts.append(f"the backend ({type(backend).__name__})")
     return parts
+
+
+def _pinocchio_mismatch() -> str | None:
+    """Why the core may not compute a manipulator's kinematics in this process (``None``: it may)."""
+    import pinocchio  # (loaded already: the manipulator was built with it)
+
+    running = getattr(pinocchio, "__version__", None)
+    if _CORE_PINOCCHIO is None:
+        return "this build of the compiled core has no Pinocchio: reinstall safetyfilter (pip install .) to build it"
+    if running != _CORE_PINOCCHIO:
+        return (f"the compiled core was built against Pinocchio {_CORE_PINOCCHIO} and this process runs Pinocchio "
+                f"{running}: install pin=={_CORE_PINOCCHIO}, or reinstall safetyfilter to build it against this one")
+    return None
 
 
 def resolve(engine, constraints, law, backend, system) -> str:
@@ -139,7 +166,54 @@ def resolve(engine, constraints, law, backend, system) -> str:
     return "numpy"
 
 
-def _block(con) -> tuple:
+def _bodies(constraints) -> list:
+    """The distinct body-sphere sets of the whole-arm rows, in the order of first use."""
+    out: list = []
+    for con in constraints:
+        if _BODY_ROWS and isinstance(con, _BODY_ROWS) and not any(con.body is b for b in out):
+            out.append(con.body)
+    return out
+
+
+def _rates(obj, attr: str, shape: tuple) -> np.ndarray:
+    """An obstacle's live rate array (moving geometry), or zeros where it has none (a still obstacle). The core
+    reads the array by pointer every step: the array itself when it is float64 C-contiguous, never a copy of a
+    live one (that would freeze it)."""
+    rate = getattr(obj, attr, None)
+    if rate is None:
+        return np.zeros(shape)
+    if not (isinstance(rate, np.ndarray) and rate.dtype == np.float64 and rate.flags.c_contiguous
+            and rate.shape == shape):
+        raise ConfigurationError(f"{obj.name}: {attr} must be a float64 C-contiguous array of shape {shape} for the "
+                                 f"compiled core, got {type(rate).__name__} {getattr(rate, 'shape', None)}")
+    return rate
+
+
+def _live(obj, attr: str, shape: tuple) -> np.ndarray:
+    """An obstacle's geometry array as the core reads it (by pointer): the array itself (see :func:`_rates`)."""
+    arr = getattr(obj, attr)
+    if isinstance(arr, np.ndarray) and arr.dtype == np.float64 and arr.flags.c_contiguous and arr.shape == shape:
+        return arr
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(arr, dtype=float), shape))
+
+
+def _obstacle(obs) -> tuple:
+    """One obstacle of an ArmClearance as the core reads it."""
+    if isinstance(obs, Sphere):
+        k = len(obs.radius)
+        return ("in" if obs._sign > 0 else "out", _live(obs, "center", (k, 3)), _rates(obs, "velocity", (k, 3)),
+                _rates(obs, "acceleration", (k, 3)), _live(obs, "radius", (k,)))
+    k = len(obs.d)
+    return ("linear", np.ascontiguousarray(obs.S, dtype=float), _live(obs, "d", (k,)), _rates(obs, "d_velocity", (k,)),
+            _rates(obs, "d_acceleration", (k,)))
+
+
+def _block(con, bodies: list | None = None) -> tuple:
+    if _BODY_ROWS and isinstance(con, _BODY_ROWS):
+        body = next(i for i, b in enumerate(bodies) if b is con.body)
+        if SelfClearance is not None and isinstance(con, SelfClearance):
+            return ("self", body, float(con.margin), np.ascontiguousarray(con.pairs, np.int64))
+        return ("arm", body, float(con.margin), [_obstacle(obs) for obs in con.obstacles])
     if isinstance(con, (CartesianBox, HalfSpace)):
         return ("linear", np.ascontiguousarray(con.S, dtype=float), np.ascontiguousarray(con.d, dtype=float))
     if isinstance(con, Sphere):
@@ -155,6 +229,16 @@ def _block(con) -> tuple:
                 np.asarray(con._across, dtype=float), float(con.max_angle), float(con.axis_zone),
                 bool(con.through_axis))
     raise ConfigurationError(f"the compiled core has no rows for {type(con).__name__}")  # resolve() checked
+
+
+def _robot(system, bodies: list) -> tuple | None:
+    """What the core needs to compute a manipulator's kinematics: its model (by Pinocchio's own serialization:
+    the core has its own copy and Data), the controlled frame, and the body spheres' frames, offsets, radii."""
+    if not is_manipulator(system):
+        return None
+    spheres = [(np.ascontiguousarray(b.frame_ids, np.int64), np.ascontiguousarray(b.offsets, float),
+                np.ascontiguousarray(b.radii, float)) for b in bodies]
+    return (system.model.saveToString(), int(system.frame_id), spheres)
 
 
 def _law_params(law, dt: float | None) -> dict:
@@ -195,7 +279,8 @@ def build(filt, check_tol: float):
           "binding": work.binding, "violated": law_out.violated, "A": rows.A, "b": rows.b, "bound": law_out.bound,
           "G": rows.G, "c": rows.c, "task_rows": filt.constraints.task_size,
           "identity_jacobian": bool(rows.identity_jacobian), "nq": int(getattr(filt.system, "nq", 0))}
-    blocks = [_block(con) for con in filt.constraints]
+    bodies = _bodies(filt.constraints)
+    blocks = [_block(con, bodies) for con in filt.constraints]
     nq, nv = ws["nq"], filt.input_dim
     for con, block in zip(filt.constraints, blocks, strict=True):
         if block[0] == "joint" and ((block[1].max() >= (nv if block[5] else nq)) or block[2].max() >= nv):
@@ -210,7 +295,8 @@ def build(filt, check_tol: float):
     core = _core.Filter(blocks, _law_params(filt.law, dt), np.ascontiguousarray(filt.constraints.gamma, float),
                         np.ascontiguousarray(filt.constraints.relative_degree, np.int64),
                         np.ascontiguousarray(filt._kernel._tol, float), rcond,
-                        0.0 if dt is None else float(dt), float(check_tol), ws, external, lo, hi)
+                        0.0 if dt is None else float(dt), float(check_tol), ws, external, lo, hi,
+                        _robot(filt.system, bodies))
     pred = filt._pred
     if pred is not None:  # the discrete law's exact prediction: in the core on the Cartesian system (a
         # manipulator's predicted steps, and a QP's, are the numpy engine's)

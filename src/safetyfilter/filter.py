@@ -23,6 +23,7 @@ from .laws import DiscreteInvarianceLaw, Law
 from .prediction import NEWTON_SOLVES, PREDICTION_TOL, PredictedRowError, Prediction, prediction_constraints
 from .problem import LawResult, Problem, Status
 from .systems.cartesian import CartesianState, CartesianSystem, _unit_quaternion
+from .systems.joint_state import JointState
 
 _DT_RTOL = 1e-9
 _F64 = np.dtype(np.float64)
@@ -642,12 +643,10 @@ class SafetyFilter:
             u_nom = self._u_nom
         core = self._core
         try:
-            if self._frame_step:  # a manipulator: its kinematics (Pinocchio) here, the rest in the core
-                if self._validate is not None:
+            if self._frame_step:  # a manipulator: the kinematics (Pinocchio's C++ library) in the core too
+                if type(state) is not JointState:  # (a JointState's sizes and finiteness: checked by the core)
                     self._validate(state)
-                kin = self._kinematics(state)
-                code = core.step_frame(kin.position, kin.rotation, kin.twist, kin.jacobian, kin.drift, kin.q, kin.qd,
-                                       u_nom)
+                code = core.step_joint(state.q, state.v, u_nom)
             else:
                 if type(state) is not CartesianState:
                     _unit_quaternion(state)  # the numpy engine's TypeError
@@ -685,6 +684,8 @@ class SafetyFilter:
         """A state the compiled core refused: raise the numpy engine's error for it."""
         if note == _NOTE_NONUNIT:
             _unit_quaternion(state)
+        if note == _NOTE_NONFINITE_STATE:
+            self._validate(state)  # the system's StateError
         self._kernel.out.any_violated = False
         self._refuse_nonfinite(self._rows)
         raise StateError("the state gives NaN or inf on some row (the compiled core's check)")  # not reached
@@ -1009,7 +1010,7 @@ _STATUS_OF = (_OK, _CORRECTED, Status.OVERCONSTRAINED, _RELAXED, _INACCURATE, _F
 """Status by the compiled core's code (``sfcore::Status``)."""
 _NEEDS_BACKEND, _NEEDS_NUMPY = 7, 8
 """The compiled core's code for a step it hands to the backend in Python (a QP that binds)."""
-_NOTE_NONUNIT, _NOTE_NONFINITE, _NOTE_INACCURATE, _NOTE_FALLBACK = 1, 2, 3, 4
+_NOTE_NONUNIT, _NOTE_NONFINITE, _NOTE_INACCURATE, _NOTE_FALLBACK, _NOTE_NONFINITE_STATE = 1, 2, 3, 4, 5
 _SHAPE = -2
 """The compiled core's code for state arrays it cannot take (another size): the step is the numpy engine's."""
 

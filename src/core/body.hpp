@@ -1,0 +1,133 @@
+// Whole-arm rows on the robot's body spheres (constraints/body.py: ArmClearance, SelfClearance, the numpy
+// reference, which documents them): joint-space rows (they write A and b directly) on the sphere points that
+// kinematics.hpp computes each step (p, pdot = J_p v, J_p, drift_p).
+//
+// Distance rows, delta = p - c, rho = |delta|, n = delta / rho, ddelta = pdot - cdot (the obstacle's or the
+// other sphere's rate), with s = -1 to keep out of a ball of radius R' and s = +1 to keep within one:
+//   h = s (rho - R'), hdot = s n . ddelta, A = s n^T J, b = s (n . (drift - cddot) + (|ddelta|^2 - (n.ddelta)^2) / rho).
+// At rho == 0 (a sphere centre on the obstacle's centre) n is taken along ddelta, at rest along world x, and
+// the curvature term is 0: as the keep-out Sphere row does (rows.hpp). Linear rows s . p <= d, grown by the
+// sphere's radius: h = s . p + (r + margin) |s| - d, hdot = s . pdot - d_velocity, A = s^T J_p,
+// b = s . drift_p - d_acceleration.
+#pragma once
+
+#include <cmath>
+#include <vector>
+
+#include "kinematics.hpp"
+#include "rows.hpp"
+
+namespace sfcore {
+
+// One distance row: delta, ddelta and the relative drift (drift - cddot) of the point against the centre; J the
+// point's (3, nv) Jacobian, minus J2's when not null (a pair of spheres).
+inline void distance_row(double s, double R, const double* delta, const double* ddelta, const double* rel_drift,
+                         const double* J, const double* J2, int nv, double* h, double* hdot, double* A, double* b) {
+  const double dx = delta[0], dy = delta[1], dz = delta[2];
+  const double rho = std::sqrt(dx * dx + dy * dy + dz * dz);
+  const bool safe = rho > 1e-12;
+  const double inv = safe ? 1.0 / rho : 0.0;
+  double nx = dx * inv, ny = dy * inv, nz = dz * inv;
+  const double vv = ddelta[0] * ddelta[0] + ddelta[1] * ddelta[1] + ddelta[2] * ddelta[2];
+  if (!safe) {  // on the centre: along the relative velocity (the one-sided rate), at rest along world x
+    const double speed = std::sqrt(vv);
+    if (speed > 0.0) {
+      nx = ddelta[0] / speed; ny = ddelta[1] / speed; nz = ddelta[2] / speed;
+    } else {
+      nx = 1.0; ny = 0.0; nz = 0.0;
+    }
+  }
+  const double nv_ = nx * ddelta[0] + ny * ddelta[1] + nz * ddelta[2];
+  *h = s * (rho - R);
+  *hdot = s * nv_;
+  const double gx = s * nx, gy = s * ny, gz = s * nz;
+  for (int j = 0; j < nv; ++j) {
+    if (J2 == nullptr)
+      A[j] = gx * J[j] + gy * J[nv + j] + gz * J[2 * nv + j];
+    else  // (the pair's Jacobian J_i - J_j first, as written)
+      A[j] = gx * (J[j] - J2[j]) + gy * (J[nv + j] - J2[nv + j]) + gz * (J[2 * nv + j] - J2[2 * nv + j]);
+  }
+  *b = s * ((nx * rel_drift[0] + ny * rel_drift[1] + nz * rel_drift[2]) + (vv - nv_ * nv_) * inv);
+}
+
+// An obstacle of ArmClearance: its rows (k of them) against every sphere. Its geometry is read by pointer from
+// the constraint's own arrays (kept alive by the bindings): a moving obstacle's live centre / offset and rates.
+struct Obstacle {
+  enum Kind { KEEP_OUT = 0, KEEP_IN = 1, LINEAR = 2 };
+  int kind = KEEP_OUT;
+  int k = 0;
+  const double *C = nullptr, *Cv = nullptr, *Ca = nullptr, *R = nullptr;  // spheres: (k, 3) x 3, (k,)
+  std::vector<double> S, Snorm;                                           // linear: (k, 3), |s| (k,)
+  const double *d = nullptr, *dv = nullptr, *da = nullptr;                // linear: (k,) x 3
+};
+
+// ArmClearance: obstacle-row-major (for each obstacle row, every sphere).
+struct ArmRows {
+  int body = 0, n = 0, nv = 0;
+  double margin = 0.0;
+  std::vector<Obstacle> obstacles;
+  int size() const {
+    int m = 0;
+    for (const Obstacle& o : obstacles) m += o.k * n;
+    return m;
+  }
+  void prepare(RowView) const {}
+  void evaluate(const Frame& f, RowView out) const {
+    const BodyPoints& pts = (*f.bodies)[body];
+    int row = 0;
+    for (const Obstacle& o : obstacles) {
+      for (int q = 0; q < o.k; ++q) {
+        for (int i = 0; i < n; ++i, ++row) {
+          const double* p = &pts.p[3 * i];
+          const double* pd = &pts.pdot[3 * i];
+          const double* dr = &pts.drift[3 * i];
+          const double grow = pts.radius[i] + margin;
+          double* A = out.G + static_cast<std::ptrdiff_t>(row) * out.stride;
+          if (o.kind == Obstacle::LINEAR) {
+            const double* s = &o.S[3 * q];
+            out.h[row] = (s[0] * p[0] + s[1] * p[1] + s[2] * p[2]) + grow * o.Snorm[q] - o.d[q];
+            out.hdot[row] = (s[0] * pd[0] + s[1] * pd[1] + s[2] * pd[2]) - o.dv[q];
+            const double* J = pts.J(i, nv);
+            for (int j = 0; j < nv; ++j) A[j] = s[0] * J[j] + s[1] * J[nv + j] + s[2] * J[2 * nv + j];
+            out.c[row] = (s[0] * dr[0] + s[1] * dr[1] + s[2] * dr[2]) - o.da[q];
+            continue;
+          }
+          const double* c = &o.C[3 * q];
+          const double* cv = &o.Cv[3 * q];
+          const double* ca = &o.Ca[3 * q];
+          const double delta[3] = {p[0] - c[0], p[1] - c[1], p[2] - c[2]};
+          const double dd[3] = {pd[0] - cv[0], pd[1] - cv[1], pd[2] - cv[2]};
+          const double rd[3] = {dr[0] - ca[0], dr[1] - ca[1], dr[2] - ca[2]};
+          const bool in = o.kind == Obstacle::KEEP_IN;
+          distance_row(in ? 1.0 : -1.0, in ? o.R[q] - grow : o.R[q] + grow, delta, dd, rd, pts.J(i, nv), nullptr, nv,
+                       out.h + row, out.hdot + row, A, out.c + row);
+        }
+      }
+    }
+  }
+};
+
+// SelfClearance: one keep-out row per pair (i, j) of spheres of one body, h = (r_i + r_j + margin) - |p_i - p_j|.
+struct SelfRows {
+  int body = 0, nv = 0;
+  double margin = 0.0;
+  std::vector<int> pairs;  // (P, 2)
+  int size() const { return static_cast<int>(pairs.size() / 2); }
+  void prepare(RowView) const {}
+  void evaluate(const Frame& f, RowView out) const {
+    const BodyPoints& pts = (*f.bodies)[body];
+    for (int k = 0; k < size(); ++k) {
+      const int i = pairs[2 * k], j = pairs[2 * k + 1];
+      const double *pi = &pts.p[3 * i], *pj = &pts.p[3 * j];
+      const double *vi = &pts.pdot[3 * i], *vj = &pts.pdot[3 * j];
+      const double *ai = &pts.drift[3 * i], *aj = &pts.drift[3 * j];
+      const double delta[3] = {pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]};
+      const double dd[3] = {vi[0] - vj[0], vi[1] - vj[1], vi[2] - vj[2]};
+      const double rd[3] = {ai[0] - aj[0], ai[1] - aj[1], ai[2] - aj[2]};
+      distance_row(-1.0, pts.radius[i] + pts.radius[j] + margin, delta, dd, rd, pts.J(i, nv), pts.J(j, nv), nv,
+                   out.h + k, out.hdot + k, out.G + static_cast<std::ptrdiff_t>(k) * out.stride, out.c + k);
+    }
+  }
+};
+
+}  // namespace sfcore
