@@ -9,8 +9,8 @@ with ``perf_counter_ns``, after warm-up:
   does;
 - *floor*: the same filter in a tight loop at one state (the ready pose, moving, no row near its boundary),
   and the manipulator kinematics alone (pose, twist, ``J``, ``Jdot v``), which every step includes;
-- *the engines* (``step_latency.time_engines``): the first law and backend selected on the compiled and the
-  numpy engine, ``step(state, u_nom, out=result)`` over the states and nominal commands of the run (the
+- *the engines* (``step_latency.time_engines``): the first law selected, on each backend selected, on the
+  compiled and the numpy engine, ``step(state, u_nom, out=result)`` over the states and nominal commands of the run (the
   desired joint states ``simulate`` recorded, cycled in order), gc on and off: median, p99, p99.9 and max over
   ``--engine-n`` steps (default 100,000) on the compiled engine and ``--engine-n-numpy`` (default 20,000) on
   the numpy one, each with its ratio to the numpy engine's with gc on.
@@ -103,8 +103,9 @@ def main(argv=None) -> None:
             print(f"{law + ', ' + backend:<32}{percentiles(us[~binding])}{percentiles(us[binding])}"
                   f"{percentiles(floor)}  {binding.mean():.0%}")
     if not args.no_engines:
-        print()
-        print("\n".join(engines(sc, laws[0], backends[0], args.engine_n, args.engine_n_numpy)))
+        for backend in backends:  # the first law, on every backend selected
+            print()
+            print("\n".join(engines(sc, laws[0], backend, args.engine_n, args.engine_n_numpy)))
 
 
 if __name__ == "__main__":

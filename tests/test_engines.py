@@ -335,3 +335,102 @@ def test_a_closed_loop_along_several_faces_is_the_same_on_both_engines(law):
     assert runs["compiled"].meta["engine"] == "compiled" and runs["numpy"].meta["engine"] == "numpy"
     assert runs["compiled"].status_counts() == runs["numpy"].status_counts()
     np.testing.assert_allclose(runs["compiled"].u, runs["numpy"].u, rtol=0, atol=1e-9)
+
+
+def _panda_scene(robot):
+    p0, _ = robot.frame_pose(robot.q_home)
+    box = sf.CartesianBox(p0 + np.array([-0.2, -0.3, -0.25]), p0 + np.array([0.05, 0.3, 0.25]), gamma=-5.0)
+    cone = sf.OrientationCone([0, 0, 1], [0, 0, -1], np.deg2rad(9.0), gamma=-12.0)
+    return [box, cone, *sf.joint_limits(robot)]
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**32 - 1), speed=st.sampled_from((0.0, 0.5, 4.0)))
+def test_the_cores_kinematics_are_the_python_ones(seed, speed):
+    """The core's kinematics (Pinocchio's C++ library on the model handed over by saveToString): the frame's
+    pose, ``J``, twist and classical drift equal ManipulatorKinematics' (Pinocchio's Python bindings) to 1e-12,
+    and the step on them gives the command of the step on the Python kinematics (``step_frame``)."""
+    robot = sf.Manipulator.panda(dt=T)
+    rng = np.random.default_rng(seed)
+    state = robot.state(q=robot.random_configuration(rng), v=rng.normal(size=7) * speed)
+    filt = sf.SafetyFilter(_panda_scene(robot), sf.ChatteringReduction(dt=T), system=robot, engine="compiled")
+    assert filt._core.computes_kinematics
+    u = rng.normal(size=7) * 5.0
+    a = filt.step(state, u)
+    p, R, twist, J, drift = filt._core.frame_kinematics()
+    kin = robot.bind().kinematics(state)
+    for x, y, name in ((p, kin.position, "p"), (R, kin.rotation, "R"), (twist, kin.twist, "twist"),
+                       (J, kin.jacobian, "J"), (drift, kin.drift, "drift")):
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * (1.0 + np.abs(y).max()), err_msg=name)
+    # the same rows, law and backend on the Python side's kinematics
+    code = filt._core.step_frame(kin.position, kin.rotation, kin.twist, kin.jacobian, kin.drift, kin.q, kin.qd, u)
+    assert code >= 0
+    np.testing.assert_allclose(filt._u, a.u, rtol=0, atol=1e-12 * (1.0 + np.abs(a.u).max()))
+
+
+def test_a_compiled_manipulator_step_makes_no_pinocchio_call_from_python(monkeypatch):
+    import pinocchio as pin
+
+    robot = sf.Manipulator.panda(dt=T)
+    filt = sf.SafetyFilter(_panda_scene(robot), sf.ChatteringReduction(dt=T), system=robot, engine="compiled")
+    state, u = robot.state(v=np.full(7, 0.2)), np.zeros(7)
+    before = filt.step(state, u)
+
+    def boom(*args, **kwargs):
+        raise AssertionError("a Pinocchio call from Python on the compiled step")
+
+    for name in ("computeJointJacobiansTimeVariation", "computeJointJacobians", "updateFramePlacement",
+                 "getFrameJacobian", "getFrameJacobianTimeVariation", "forwardKinematics", "framesForwardKinematics"):
+        monkeypatch.setattr(pin, name, boom)
+    after = filt.step(state, u)
+    np.testing.assert_array_equal(before.u, after.u)
+    assert before.status == after.status
+    assert filt._core.released_gil
+
+
+def test_a_core_built_against_another_pinocchio_does_not_take_the_manipulator(monkeypatch):
+    robot = sf.Manipulator.panda(dt=T)
+    monkeypatch.setattr(engines, "_CORE_PINOCCHIO", "0.0.1")
+    with pytest.raises(sf.ConfigurationError, match=r"built against Pinocchio 0\.0\.1 and this process runs Pinocchio"):
+        sf.SafetyFilter(_panda_scene(robot), sf.ChatteringReduction(dt=T), system=robot, engine="compiled")
+    assert sf.SafetyFilter(_panda_scene(robot), sf.ChatteringReduction(dt=T), system=robot).engine == "numpy"
+    # the Cartesian system needs no Pinocchio: still compiled
+    box = sf.CartesianBox([-0.2, -0.2, -0.2], [0.2, 0.2, 0.2], gamma=-18.0)
+    assert sf.SafetyFilter(box, sf.ChatteringReduction(dt=T)).engine == "compiled"
+    monkeypatch.setattr(engines, "_CORE_PINOCCHIO", None)
+    assert any("has no Pinocchio" in part for part in engines.unsupported(
+        sf.ConstraintSet(_panda_scene(robot)), sf.ChatteringReduction(dt=T), sf.AnalyticBackend(), robot))
+
+
+@pytest.mark.parametrize("replace", ["nan-q", "inf-v", "short-q", "long-v", "strided-q", "strided-v", "column-q",
+                                     "list-q", "complex-v", "not-a-joint-state"])
+def test_a_joint_state_whose_arrays_were_replaced_steps_as_on_the_numpy_engine(replace):
+    """The compiled manipulator step checks the joint state as the numpy engine does (the same error, or the
+    same step on arrays of any strides)."""
+    robot = sf.Manipulator.panda(dt=T)
+    outcomes = []
+    for engine in ("compiled", "numpy"):
+        filt = sf.SafetyFilter(_panda_scene(robot), sf.ChatteringReduction(dt=T), system=robot, engine=engine)
+        state = robot.state(v=np.full(7, 0.2))
+        if replace == "nan-q":
+            state.q[3] = np.nan
+        elif replace == "inf-v":
+            state.v[0] = np.inf
+        elif replace == "short-q":
+            state.q = np.zeros(6)
+        elif replace == "long-v":
+            state.v = np.zeros(8)
+        elif replace == "strided-q":
+            state.q = np.repeat(state.q, 2)[::2]
+        elif replace == "strided-v":
+            state.v = np.repeat(state.v, 2)[::2]
+        elif replace == "column-q":
+            state.q = state.q.reshape(7, 1)
+        elif replace == "list-q":
+            state.q = state.q.tolist()
+        elif replace == "complex-v":
+            state.v = state.v.astype(complex)
+        else:
+            state = sf.CartesianState(position=[0.3, 0.0, 0.5])
+        outcomes.append(_outcome(filt, state, np.zeros(7)))
+    assert outcomes[0] == outcomes[1]

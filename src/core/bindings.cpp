@@ -4,6 +4,8 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include <algorithm>
+#include <initializer_list>
 #include <memory>
 
 #include "step.hpp"
@@ -268,6 +270,37 @@ NB_MODULE(_core, m) {
       .def("step", &PyFilter::step)
       .def("step_joint", &PyFilter::step_joint)
       .def_prop_ro("computes_kinematics", [](const PyFilter& f) { return f.core->kinematics() != nullptr; })
+      .def("frame_kinematics",  // the last step's frame kinematics (copies, for tests): p, R, twist, J, drift
+           [](PyFilter& f) {
+             const Kinematics* k = f.core->kinematics();
+             if (k == nullptr) throw nb::value_error("the core does not compute this filter's kinematics");
+             const std::size_t nv = static_cast<std::size_t>(k->nv());
+             auto arr = [](const double* d, std::initializer_list<std::size_t> shape) {
+               std::size_t n = 1;
+               for (std::size_t x : shape) n *= x;
+               double* buf = new double[n];
+               std::copy(d, d + n, buf);
+               nb::capsule owner(buf, [](void* p) noexcept { delete[] static_cast<double*>(p); });
+               return nb::ndarray<nb::numpy, double>(buf, shape, owner);
+             };
+             return nb::make_tuple(arr(k->position(), {3}), arr(k->rotation(), {3, 3}), arr(k->twist(), {6}),
+                                   arr(k->jacobian(), {6, nv}), arr(k->drift(), {6}));
+           })
+      .def("body_points",  // the last step's points of body i (copies, for tests): p, pdot, drift, J_p
+           [](PyFilter& f, int i) {
+             const Kinematics* k = f.core->kinematics();
+             if (k == nullptr || i < 0 || i >= static_cast<int>(k->bodies().size()))
+               throw nb::value_error("no such body in the core");
+             const BodyPoints& b = k->bodies()[i];
+             const std::size_t n = b.size(), nv = static_cast<std::size_t>(k->nv());
+             auto arr = [](const std::vector<double>& d, std::initializer_list<std::size_t> shape) {
+               double* buf = new double[d.size()];
+               std::copy(d.begin(), d.end(), buf);
+               nb::capsule owner(buf, [](void* p) noexcept { delete[] static_cast<double*>(p); });
+               return nb::ndarray<nb::numpy, double>(buf, shape, owner);
+             };
+             return nb::make_tuple(arr(b.p, {n, 3}), arr(b.pdot, {n, 3}), arr(b.drift, {n, 3}), arr(b.Jp, {n, 3, nv}));
+           })
       .def("step_frame", &PyFilter::step_frame)
       .def_prop_ro("note", [](const PyFilter& f) { return f.core->note(); })
       .def_prop_ro("violation", [](const PyFilter& f) { return f.core->violation(); })

@@ -5,7 +5,7 @@
 // Distance rows, delta = p - c, rho = |delta|, n = delta / rho, ddelta = pdot - cdot (the obstacle's or the
 // other sphere's rate), with s = -1 to keep out of a ball of radius R' and s = +1 to keep within one:
 //   h = s (rho - R'), hdot = s n . ddelta, A = s n^T J, b = s (n . (drift - cddot) + (|ddelta|^2 - (n.ddelta)^2) / rho).
-// At rho == 0 (a sphere centre on the obstacle's centre) n is taken along ddelta, at rest along world x, and
+// At rho < 1e-12 (a sphere centre on the obstacle's centre) n is taken along ddelta, at rest along world x, and
 // the curvature term is 0: as the keep-out Sphere row does (rows.hpp). Linear rows s . p <= d, grown by the
 // sphere's radius: h = s . p + (r + margin) |s| - d, hdot = s . pdot - d_velocity, A = s^T J_p,
 // b = s . drift_p - d_acceleration.
@@ -25,7 +25,7 @@ inline void distance_row(double s, double R, const double* delta, const double* 
                          const double* J, const double* J2, int nv, double* h, double* hdot, double* A, double* b) {
   const double dx = delta[0], dy = delta[1], dz = delta[2];
   const double rho = std::sqrt(dx * dx + dy * dy + dz * dz);
-  const bool safe = rho > 1e-12;
+  const bool safe = rho >= 1e-12;  // (constraints/body.py: _CENTRE)
   const double inv = safe ? 1.0 / rho : 0.0;
   double nx = dx * inv, ny = dy * inv, nz = dz * inv;
   const double vv = ddelta[0] * ddelta[0] + ddelta[1] * ddelta[1] + ddelta[2] * ddelta[2];

@@ -114,6 +114,10 @@ def unsupported(constraints, law, backend, system) -> list[str]:
     for con in constraints:
         if type(con) not in _ROWS:
             parts.append(f"constraint {con.name!r} ({type(con).__name__})")
+        elif _BODY_ROWS and type(con) in _BODY_ROWS:
+            why = _body_mismatch(con, system)
+            if why is not None:
+                parts.append(f"constraint {con.name!r} ({type(con).__name__}: {why})")
     if type(law) not in _LAWS:
         parts.append(f"the law ({type(law).__name__})")
     if type(backend) not in _BACKENDS:
@@ -131,6 +135,17 @@ def _pinocchio_mismatch() -> str | None:
     if running != _CORE_PINOCCHIO:
         return (f"the compiled core was built against Pinocchio {_CORE_PINOCCHIO} and this process runs Pinocchio "
                 f"{running}: install pin=={_CORE_PINOCCHIO}, or reinstall safetyfilter to build it against this one")
+    return None
+
+
+def _body_mismatch(con, system) -> str | None:
+    """Why the core may not run a body row on ``system`` (its frames are read in the system's model)."""
+    if not is_manipulator(system):
+        return "body rows need a Manipulator"
+    try:
+        con._check_model(system.model)  # (the numpy engine's check, which it makes on the first step)
+    except ConfigurationError as exc:
+        return str(exc)
     return None
 
 
@@ -201,7 +216,7 @@ def _obstacle(obs) -> tuple:
     """One obstacle of an ArmClearance as the core reads it."""
     if isinstance(obs, Sphere):
         k = len(obs.radius)
-        return ("in" if obs._sign > 0 else "out", _live(obs, "center", (k, 3)), _rates(obs, "velocity", (k, 3)),
+        return ("in" if obs.keep == "in" else "out", _live(obs, "center", (k, 3)), _rates(obs, "velocity", (k, 3)),
                 _rates(obs, "acceleration", (k, 3)), _live(obs, "radius", (k,)))
     k = len(obs.d)
     return ("linear", np.ascontiguousarray(obs.S, dtype=float), _live(obs, "d", (k,)), _rates(obs, "d_velocity", (k,)),

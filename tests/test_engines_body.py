@@ -1,0 +1,191 @@
+"""The two engines agree on the whole-arm rows (:class:`~safetyfilter.ArmClearance`,
+:class:`~safetyfilter.SelfClearance`) on the Panda's body spheres.
+
+The compiled core computes the robot's kinematics (Pinocchio's C++ library), the spheres' point kinematics and
+the rows; the numpy engine does it through Pinocchio's Python bindings and numpy (constraints/body.py, the
+reference). Random states (configurations over the joint range, velocities up to a few rad/s, spheres placed
+on obstacle centres and on each other), every law, the analytic backend and qp:daqp: the same rows (h, hdot,
+A, b to 1e-12), the same command and status (``test_engines.assert_same``). A change to one engine alone breaks
+these tests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import safetyfilter as sf
+
+from .test_engines import LAWS, SETTINGS, T, assert_same, make_backend, make_law
+
+pytest.importorskip("example_robot_data")
+if not hasattr(sf, "BodySpheres"):  # (the whole-arm rows: in the tree once their branch is merged)
+    pytest.skip("no whole-arm rows (sf.BodySpheres) in this tree", allow_module_level=True)
+
+ROBOT = sf.Manipulator.panda(dt=T)
+BODY = sf.BodySpheres.panda(ROBOT)
+P0, _ = ROBOT.frame_pose(ROBOT.q_home)
+HOME = BODY.positions(ROBOT.q_home)
+
+
+def scene(kinds=("table", "balls", "room", "box", "self")) -> list:
+    """Whole-arm rows on the Panda: a table (half-space), balls to keep out of (one on a sphere's home
+    centre: the coincidence rule), a workspace ball to keep in, a box (linear rows) and the self pairs."""
+    rows = []
+    obstacles = []
+    if "table" in kinds:
+        obstacles.append(sf.HalfSpace(normal=[0.0, 0.0, -1.0], offset=[0.02], gamma=-5.0, name="table"))
+    if "balls" in kinds:
+        centres = np.array([[0.45, 0.1, 0.3], [0.3, -0.25, 0.55], HOME[12]])
+        obstacles.append(sf.Sphere(centres, [0.08, 0.1, 0.05], gamma=-5.0, keep="out", name="balls"))
+    if "room" in kinds:
+        obstacles.append(sf.Sphere([0.0, 0.0, 0.4], 1.3, gamma=-5.0, name="room"))
+    if "box" in kinds:
+        obstacles.append(sf.CartesianBox([-1.0, -1.0, -0.1], [1.0, 1.0, 1.4], gamma=-5.0, name="cell"))
+    if obstacles:
+        rows.append(sf.ArmClearance(BODY, obstacles, gamma=-6.0, margin=0.01))
+    if "self" in kinds:
+        rows.append(sf.SelfClearance(BODY, gamma=-6.0, margin=0.005))
+    box = sf.CartesianBox(P0 + np.array([-0.3, -0.4, -0.3]), P0 + np.array([0.2, 0.4, 0.3]), gamma=-5.0)
+    return [box, *rows, *sf.joint_limits(ROBOT)]
+
+
+def pair(law: str, backend: str, kinds=("table", "balls", "room", "box", "self")):
+    made = [sf.SafetyFilter(scene(kinds), make_law(law), make_backend(backend), system=ROBOT, engine=engine)
+            for engine in ("compiled", "numpy")]
+    assert [f.engine for f in made] == ["compiled", "numpy"]
+    return made
+
+
+def assert_same_rows(a: sf.SafetyFilter, b: sf.SafetyFilter, where: str) -> None:
+    for name in ("A", "b", "h", "hdot"):
+        x, y = getattr(a._rows, name), getattr(b._rows, name)
+        scale = 1.0 + float(np.abs(y).max())
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * scale, err_msg=f"{where}: {name}")
+
+
+@st.composite
+def joint_states(draw):
+    """Configurations over the joint range (a margin of 0.05 rad), velocities of every size, and the corners:
+    at rest, a sphere centre exactly on an obstacle's centre (the home pose with the ball on sphere 12)."""
+    family = draw(st.sampled_from(("random", "home", "rest", "fast")))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    q = ROBOT.q_home.copy() if family == "home" else ROBOT.random_configuration(rng, margin=0.05)
+    v = np.zeros(ROBOT.nv) if family in ("home", "rest") and draw(st.booleans()) else rng.normal(size=ROBOT.nv)
+    if family == "fast":
+        v *= 3.0
+    u = rng.normal(size=ROBOT.nv) * draw(st.sampled_from((0.0, 5.0, 40.0)))
+    return ROBOT.state(q=q, v=v), u
+
+
+@SETTINGS
+@given(law=st.sampled_from(LAWS), backend=st.sampled_from(("analytic", "qp:daqp")), sample=joint_states())
+def test_one_step_on_the_body_rows_is_the_same_on_both_engines(law, backend, sample):
+    state, u = sample
+    compiled, reference = pair(law, backend)
+    a, b = compiled.step(state, u), reference.step(state, u)
+    assert_same(a, b, backend, f"{law} {backend}")
+    assert_same_rows(compiled, reference, f"{law} {backend}")
+
+
+@pytest.mark.parametrize("kinds", [("table",), ("balls",), ("room",), ("box",), ("self",)])
+def test_each_obstacle_kind_is_the_same_on_both_engines(kinds):
+    """Each kind of body row alone (a sign or an index wrong in one of them shows here by name)."""
+    rng = np.random.default_rng(3)
+    compiled, reference = pair("reduced", "analytic", kinds)
+    for k in range(40):
+        state = ROBOT.state(q=ROBOT.random_configuration(rng, margin=0.05), v=rng.normal(size=ROBOT.nv))
+        u = rng.normal(size=ROBOT.nv) * 5.0
+        assert_same(compiled.step(state, u), reference.step(state, u), "analytic", f"{kinds} {k}")
+        assert_same_rows(compiled, reference, f"{kinds} {k}")
+
+
+def test_a_sphere_on_an_obstacle_centre_gives_the_same_finite_rows():
+    """Sphere 12 exactly on the ball's centre at the home pose: the direction is chosen (relative velocity,
+    at rest world x) the same way on both engines; nothing is NaN."""
+    compiled, reference = pair("reduced", "analytic", ("balls",))
+    for v in (np.zeros(ROBOT.nv), np.full(ROBOT.nv, 0.3)):
+        state = ROBOT.state(v=v)
+        a, b = compiled.step(state, np.zeros(ROBOT.nv)), reference.step(state, np.zeros(ROBOT.nv))
+        assert np.isfinite(compiled._rows.A).all() and np.isfinite(compiled._rows.b).all()
+        assert_same(a, b, "analytic", f"centre v={v[0]}")
+        assert_same_rows(compiled, reference, f"centre v={v[0]}")
+
+
+@pytest.mark.parametrize("backend", ["analytic", "qp:daqp"])
+@pytest.mark.parametrize("law", LAWS)
+def test_an_episode_against_the_table_is_the_same_on_both_engines(law, backend):
+    """A closed loop pushed down onto the table and into the balls: the numpy engine's command drives the
+    state, the compiled engine steps on the same states."""
+    compiled, reference = pair(law, backend)
+    state = ROBOT.state(v=np.zeros(ROBOT.nv))
+    rng = np.random.default_rng(LAWS.index(law))
+    push = np.zeros(ROBOT.nv)
+    ra, rb = compiled.new_result(), reference.new_result()
+    for k in range(150):
+        if k % 30 == 0:
+            push = rng.normal(size=ROBOT.nv) * 20.0
+        a, b = compiled.step(state, push, out=ra), reference.step(state, push, out=rb)
+        assert_same(a, b, backend, f"{law} {backend} step {k}")
+        ROBOT.step(state, b.u, out=state)
+
+
+def test_the_body_rows_read_the_obstacles_live_arrays():
+    """The core reads an obstacle's geometry by pointer (the arrays the constraint keeps), not a copy taken
+    when the filter was built: an update in place of those arrays is seen by the next compiled step."""
+    ball = sf.Sphere([0.45, 0.1, 0.3], 0.08, gamma=-5.0, keep="out", name="ball")
+    arm = sf.ArmClearance(BODY, [ball], gamma=-6.0)
+    filt = sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=ROBOT, engine="compiled")
+    state = ROBOT.state()
+    before = filt.step(state, np.zeros(ROBOT.nv)).h.copy()
+    centre = ball.center
+    writeable = centre.flags.writeable
+    centre.flags.writeable = True
+    try:
+        centre[0, 0] += 0.1
+        after = filt.step(state, np.zeros(ROBOT.nv)).h.copy()
+        reference = sf.SafetyFilter([sf.ArmClearance(BODY, [ball], gamma=-6.0)], sf.ChatteringReduction(dt=T),
+                                    system=ROBOT, engine="numpy").step(state, np.zeros(ROBOT.nv)).h
+    finally:
+        centre[0, 0] -= 0.1
+        centre.flags.writeable = writeable
+    assert not np.array_equal(before, after)
+    np.testing.assert_allclose(after, reference, rtol=0, atol=1e-12)
+
+
+def test_a_compiled_body_step_allocates_nothing_and_releases_the_gil():
+    import tracemalloc
+
+    filt = sf.SafetyFilter(scene(), sf.ChatteringReduction(dt=T), system=ROBOT, engine="compiled")
+    state, u, out = ROBOT.state(v=np.full(ROBOT.nv, 0.2)), np.zeros(ROBOT.nv), filt.new_result()
+    for _ in range(50):
+        filt.step(state, u, out=out)
+    assert filt._core.released_gil
+    tracemalloc.start()
+    try:
+        before = tracemalloc.take_snapshot()
+        for _ in range(500):
+            filt.step(state, u, out=out)
+        after = tracemalloc.take_snapshot()
+    finally:
+        tracemalloc.stop()
+    grown = [s for s in after.compare_to(before, "lineno") if s.size_diff > 0
+             and any("safetyfilter" in f.filename for f in s.traceback)]
+    assert sum(s.size_diff for s in grown) < 1024, grown[:5]
+
+
+def test_body_rows_of_another_robot_are_not_compiled():
+    """The body's frames are read in the filter's model: a body of another model runs on numpy (whose first
+    step names the mismatch), and engine='compiled' says why."""
+    other = sf.Manipulator.panda(dt=T, frame="panda_link7")
+    arm = sf.ArmClearance(BODY, [sf.HalfSpace(normal=[0, 0, -1.0], offset=[0.0], gamma=-5.0, name="t")], gamma=-5.0)
+    assert sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=other).engine == "compiled"  # same model
+    import pinocchio as pin
+
+    model = pin.buildSampleModelManipulator()
+    robot = sf.Manipulator(model, model.frames[-1].name, dt=T)
+    with pytest.raises(sf.ConfigurationError, match="ArmClearance: .*not the body's robot"):
+        sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=robot, engine="compiled", check_braking=False)
