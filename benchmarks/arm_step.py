@@ -1,9 +1,9 @@
 """Step latency of the whole-arm rows on the Panda, compiled core against the numpy engine.
 
 The scene: the Panda with its committed body spheres (``BodySpheres.panda``), an :class:`~safetyfilter.ArmClearance`
-against a table (a half-space 2 cm below the base) and 12 balls around the arm, a
+against a table (a half-space 10 cm below the base frame: the base's spheres reach 7 cm below it) and 12 balls around the arm, a
 :class:`~safetyfilter.SelfClearance` on the default pairs, and the URDF's joint position and velocity limits
-(about 400 rows). The states: a closed loop of 2000 steps (the numpy engine's command, a nominal command pushing
+(526 rows). The states: a closed loop of 2000 steps (the numpy engine's command, a nominal command pushing
 the arm down and around at random, changed every 200 steps), recorded with their nominal commands and then
 replayed on each engine, ``step(state, u_nom, out=result)``, gc on and off (``step_latency.time_engines``):
 median, p99, p99.9 and max, and each over the numpy engine's with gc on (this run). The share of replayed steps
@@ -37,7 +37,7 @@ def scene(robot) -> list:
     radius = rng.uniform(0.35, 0.65, 12)
     centres = np.column_stack([radius * np.cos(angle), radius * np.sin(angle), rng.uniform(0.1, 0.9, 12)])
     balls = sf.Sphere(centres, rng.uniform(0.04, 0.08, 12), gamma=-5.0, keep="out", name="balls")
-    table = sf.HalfSpace(normal=[0.0, 0.0, -1.0], offset=[0.02], gamma=-5.0, name="table")
+    table = sf.HalfSpace(normal=[0.0, 0.0, -1.0], offset=[0.1], gamma=-5.0, name="table")
     arm = sf.ArmClearance(body, [table, balls], gamma=-6.0, margin=0.01)
     self_clear = sf.SelfClearance(body, gamma=-6.0, margin=0.005)
     return [arm, self_clear, *sf.joint_limits(robot)]

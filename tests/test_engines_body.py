@@ -20,7 +20,6 @@ import safetyfilter as sf
 
 from .test_engines import LAWS, SETTINGS, T, assert_same, make_backend, make_law
 
-pytest.importorskip("example_robot_data")
 if not hasattr(sf, "BodySpheres"):  # (the whole-arm rows: in the tree once their branch is merged)
     pytest.skip("no whole-arm rows (sf.BodySpheres) in this tree", allow_module_level=True)
 
@@ -31,15 +30,17 @@ HOME = BODY.positions(ROBOT.q_home)
 
 
 def scene(kinds=("table", "balls", "room", "box", "self")) -> list:
-    """Whole-arm rows on the Panda: a table (half-space), balls to keep out of (one on a sphere's home
-    centre: the coincidence rule), a workspace ball to keep in, a box (linear rows) and the self pairs."""
+    """Whole-arm rows on the Panda: a table (half-space), balls to keep out of, a workspace ball to keep in,
+    a box (linear rows), the self pairs; ``centre``: a ball on a sphere's home centre (the coincidence rule)."""
     rows = []
     obstacles = []
     if "table" in kinds:
-        obstacles.append(sf.HalfSpace(normal=[0.0, 0.0, -1.0], offset=[0.02], gamma=-5.0, name="table"))
+        obstacles.append(sf.HalfSpace(normal=[0.0, 0.0, -1.0], offset=[0.1], gamma=-5.0, name="table"))
     if "balls" in kinds:
-        centres = np.array([[0.45, 0.1, 0.3], [0.3, -0.25, 0.55], HOME[12]])
+        centres = np.array([[0.45, 0.1, 0.3], [0.3, -0.25, 0.55], [-0.2, 0.4, 0.7]])
         obstacles.append(sf.Sphere(centres, [0.08, 0.1, 0.05], gamma=-5.0, keep="out", name="balls"))
+    if "centre" in kinds:  # a small ball on sphere 12's centre at the home pose
+        obstacles.append(sf.Sphere(HOME[12], 0.01, gamma=-5.0, keep="out", name="dot"))
     if "room" in kinds:
         obstacles.append(sf.Sphere([0.0, 0.0, 0.4], 1.3, gamma=-5.0, name="room"))
     if "box" in kinds:
@@ -69,7 +70,7 @@ def assert_same_rows(a: sf.SafetyFilter, b: sf.SafetyFilter, where: str) -> None
 @st.composite
 def joint_states(draw):
     """Configurations over the joint range (a margin of 0.05 rad), velocities of every size, and the corners:
-    at rest, a sphere centre exactly on an obstacle's centre (the home pose with the ball on sphere 12)."""
+    at rest, the home pose."""
     family = draw(st.sampled_from(("random", "home", "rest", "fast")))
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
@@ -104,9 +105,9 @@ def test_each_obstacle_kind_is_the_same_on_both_engines(kinds):
 
 
 def test_a_sphere_on_an_obstacle_centre_gives_the_same_finite_rows():
-    """Sphere 12 exactly on the ball's centre at the home pose: the direction is chosen (relative velocity,
+    """Sphere 12 exactly on a ball's centre at the home pose: the direction is chosen (relative velocity,
     at rest world x) the same way on both engines; nothing is NaN."""
-    compiled, reference = pair("reduced", "analytic", ("balls",))
+    compiled, reference = pair("reduced", "analytic", ("centre",))
     for v in (np.zeros(ROBOT.nv), np.full(ROBOT.nv, 0.3)):
         state = ROBOT.state(v=v)
         a, b = compiled.step(state, np.zeros(ROBOT.nv)), reference.step(state, np.zeros(ROBOT.nv))
@@ -159,10 +160,13 @@ def test_the_body_rows_read_the_obstacles_live_arrays():
 def test_a_compiled_body_step_allocates_nothing_and_releases_the_gil():
     import tracemalloc
 
-    filt = sf.SafetyFilter(scene(), sf.ChatteringReduction(dt=T), system=ROBOT, engine="compiled")
+    # (no ball on a sphere's centre: the step is ok, not recovering, whose detail Python composes when read)
+    filt = sf.SafetyFilter(scene(("table", "room", "box", "self")), sf.ChatteringReduction(dt=T), system=ROBOT,
+                           engine="compiled")
     state, u, out = ROBOT.state(v=np.full(ROBOT.nv, 0.2)), np.zeros(ROBOT.nv), filt.new_result()
     for _ in range(50):
         filt.step(state, u, out=out)
+    assert out.status in ("ok", "corrected")
     assert filt._core.released_gil
     tracemalloc.start()
     try:
@@ -178,14 +182,19 @@ def test_a_compiled_body_step_allocates_nothing_and_releases_the_gil():
 
 
 def test_body_rows_of_another_robot_are_not_compiled():
-    """The body's frames are read in the filter's model: a body of another model runs on numpy (whose first
-    step names the mismatch), and engine='compiled' says why."""
-    other = sf.Manipulator.panda(dt=T, frame="panda_link7")
-    arm = sf.ArmClearance(BODY, [sf.HalfSpace(normal=[0, 0, -1.0], offset=[0.0], gamma=-5.0, name="t")], gamma=-5.0)
-    assert sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=other).engine == "compiled"  # same model
+    """The body's frames are read in the filter's model: a body of a model whose frames differ runs on numpy
+    (whose steps name the mismatch), and engine='compiled' says why; the same model elsewhere is compiled."""
     import pinocchio as pin
 
-    model = pin.buildSampleModelManipulator()
-    robot = sf.Manipulator(model, model.frames[-1].name, dt=T)
-    with pytest.raises(sf.ConfigurationError, match="ArmClearance: .*not the body's robot"):
-        sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=robot, engine="compiled", check_braking=False)
+    arm = sf.ArmClearance(BODY, [sf.HalfSpace(normal=[0, 0, -1.0], offset=[0.1], gamma=-5.0, name="t")], gamma=-5.0)
+    moved = sf.Manipulator.panda(dt=T, frame="panda_link7", base_position=[0.1, 0.0, 0.0])
+    assert sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=moved).engine == "compiled"
+    model = pin.Model(ROBOT.model)
+    fid = int(BODY.frame_ids[5])
+    frame = model.frames[fid]
+    frame.name = "renamed"
+    model.frames[fid] = frame
+    other = sf.Manipulator(model, "panda_hand_tcp", dt=T)
+    assert sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=other).engine == "numpy"
+    with pytest.raises(sf.ConfigurationError, match="constraint 'arm' \\(ArmClearance: .*not the body's robot"):
+        sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=other, engine="compiled")
