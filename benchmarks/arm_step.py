@@ -1,13 +1,13 @@
 """Step latency of the whole-arm rows on the Panda, compiled core against the numpy engine.
 
-The scene: the Panda with its committed body spheres (``BodySpheres.panda``), an :class:`~safetyfilter.ArmClearance`
-against a table (a half-space 10 cm below the base frame: the base's spheres reach 7 cm below it) and 12 balls around the arm, a
-:class:`~safetyfilter.SelfClearance` on the default pairs, and the URDF's joint position and velocity limits
-(526 rows). The states: a closed loop of 2000 steps (the numpy engine's command, a nominal command pushing
-the arm down and around at random, changed every 200 steps), recorded with their nominal commands and then
-replayed on each engine, ``step(state, u_nom, out=result)``, gc on and off (``step_latency.time_engines``):
-median, p99, p99.9 and max, and each over the numpy engine's with gc on (this run). The share of replayed steps
-on which some row binds is printed.
+The scene: the Panda with its committed body spheres (``BodySpheres.panda``), an
+:class:`~safetyfilter.ArmClearance` against a table (a half-space 10 cm below the base frame: the base's spheres
+reach 7 cm below it) and 12 balls around the arm, a :class:`~safetyfilter.SelfClearance` on the default pairs,
+and the URDF's joint position and velocity limits (526 rows). The states: a closed loop of 2000 steps (the numpy
+engine's command, a nominal command pushing the arm at random, changed every 200 steps), recorded with their
+nominal commands and then replayed on each engine, ``step(state, u_nom, out=result)``, gc on and off
+(``step_latency.time_engines``): median, p99, p99.9 and max, and each over the numpy engine's with gc on (this
+run). The share of replayed steps on which some row binds is printed.
 
     python benchmarks/arm_step.py [--law reduced] [--backend analytic --backend qp:daqp] [--n 20000]
 """
@@ -24,7 +24,7 @@ import safetyfilter as sf
 from safetyfilter.harness.report import measurement_header
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from step_latency import engine_table, time_engines  # noqa: E402
+from step_latency import engine_table, time_engines
 
 T = 1e-3
 

@@ -196,5 +196,21 @@ def test_body_rows_of_another_robot_are_not_compiled():
     model.frames[fid] = frame
     other = sf.Manipulator(model, "panda_hand_tcp", dt=T)
     assert sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=other).engine == "numpy"
-    with pytest.raises(sf.ConfigurationError, match="constraint 'arm' \\(ArmClearance: .*not the body's robot"):
+    with pytest.raises(sf.ConfigurationError, match=r"constraint 'arm' \(ArmClearance: .*not the body's robot"):
         sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=other, engine="compiled")
+
+
+@SETTINGS
+@given(sample=joint_states())
+def test_the_cores_body_points_are_the_numpy_ones(sample):
+    """The spheres' point kinematics the core computes (p, pdot, drift, J_p) equal BodySpheres.kinematics on
+    Pinocchio's Python bindings to 1e-12."""
+    state, u = sample
+    filt = sf.SafetyFilter(scene(("table",)), sf.ChatteringReduction(dt=T), system=ROBOT, engine="compiled")
+    filt.step(state, u)
+    p, pdot, drift, J = filt._core.body_points(0)
+    kin = ROBOT.bind().kinematics(state)
+    ref = BODY.kinematics(kin.model, kin.data, state.v)
+    for x, name in ((p, "p"), (pdot, "pdot"), (drift, "drift"), (J, "J")):
+        y = ref[name]
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * (1.0 + np.abs(y).max()), err_msg=name)

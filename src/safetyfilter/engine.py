@@ -17,6 +17,13 @@ through the solver's persistent API and checked as on the numpy engine. The disc
 (:mod:`safetyfilter.prediction`) runs in the core on the Cartesian system with the analytic backend; on a
 manipulator or with a QP backend, the steps it models are the numpy engine's. Subclasses of these are not taken
 for them (they may change what a step computes): they run on numpy.
+
+On a :class:`~safetyfilter.Manipulator` the core computes the kinematics too, with Pinocchio's C++ library on its
+own copy of the robot's model (handed over once by ``model.saveToString()``; ``src/core/kinematics.hpp``), and runs
+the same rows plus the joint limits and the whole-arm rows (``ArmClearance``, ``SelfClearance``: the body spheres'
+points in ``src/core/body.hpp``); the step makes no Pinocchio call from Python. That needs the Pinocchio the core
+was built against (``_core.pinocchio_version``) to be the one this process runs: otherwise :func:`unsupported`
+names both versions and a manipulator's filter runs on numpy.
 """
 
 from __future__ import annotations
