@@ -260,7 +260,7 @@ struct PyFilter {
 NB_MODULE(_core, m) {
   m.doc() = "The compiled core of safetyfilter (C++17, Eigen, Pinocchio): the fused filter step.";
   // the Pinocchio the core was built against: a process running another one must not hand it a model
-  m.attr("pinocchio_version") = PINOCCHIO_VERSION;
+  m.attr("pinocchio_version") = pinocchio_version();
   nb::class_<PyFilter>(m, "Filter")
       .def(nb::init<nb::list, nb::dict, In, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>, In, double,
                     double, double, nb::dict, bool, In, In, nb::object>(),
