@@ -11,6 +11,9 @@ these tests.
 
 from __future__ import annotations
 
+import copy
+import pickle
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -214,3 +217,18 @@ def test_the_cores_body_points_are_the_numpy_ones(sample):
     for x, name in ((p, "p"), (pdot, "pdot"), (drift, "drift"), (J, "J")):
         y = ref[name]
         np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * (1.0 + np.abs(y).max()), err_msg=name)
+
+
+@pytest.mark.parametrize("clone", [copy.deepcopy, lambda f: pickle.loads(pickle.dumps(f))])
+def test_copies_of_a_compiled_arm_filter_step_the_same(clone):
+    """A copy builds its own core (the model handed over again, its own Pinocchio data): the same step."""
+    filt = sf.SafetyFilter(scene(), sf.ChatteringReduction(dt=T), system=ROBOT, engine="compiled")
+    twin = clone(filt)
+    assert twin.engine == "compiled" and twin._core is not filt._core and twin._core.computes_kinematics
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        state = ROBOT.state(q=ROBOT.random_configuration(rng, margin=0.05), v=rng.normal(size=ROBOT.nv))
+        u = rng.normal(size=ROBOT.nv) * 5.0
+        a, b = filt.step(state, u), twin.step(state, u)
+        np.testing.assert_array_equal(a.u, b.u)
+        assert a.status == b.status
