@@ -434,3 +434,16 @@ def test_a_joint_state_whose_arrays_were_replaced_steps_as_on_the_numpy_engine(r
             state = sf.CartesianState(position=[0.3, 0.0, 0.5])
         outcomes.append(_outcome(filt, state, np.zeros(7)))
     assert outcomes[0] == outcomes[1]
+
+
+def test_a_huge_joint_state_is_judged_as_on_the_numpy_engine():
+    """Finiteness is the sum of q plus the sum of v on both engines (an overflow of a partial sum included)."""
+    robot = sf.Manipulator.panda(dt=T)
+    outcomes = []
+    for engine in ("compiled", "numpy"):
+        filt = sf.SafetyFilter(_panda_scene(robot), sf.ChatteringReduction(dt=T), system=robot, engine=engine)
+        state = robot.state()
+        state.q[:] = [1.5e308, 0, 0, 0, 0, 0, 0]
+        state.v[:] = [1e308, -1e308, 0, 0, 0, 0, 0]
+        outcomes.append(_outcome(filt, state, np.zeros(7)))
+    assert outcomes[0] == outcomes[1]

@@ -107,10 +107,10 @@ class Filter {
   int step_joint(const double* qpos, const double* qvel, const double* u_nom, std::ptrdiff_t u_stride) {
     note_ = NOTE_NONE;
     measured_ = 0.0;
-    double sum = 0.0;  // NaN or inf if any entry is (as Manipulator.validate_state's sum)
-    for (int i = 0; i < kin_->nq(); ++i) sum += qpos[i];
-    for (int i = 0; i < kin_->nv(); ++i) sum += qvel[i];
-    if (!std::isfinite(sum)) return fail(NOTE_NONFINITE_STATE);
+    double sq = 0.0, sv = 0.0;  // NaN or inf if any entry is: Manipulator.validate_state's sums, in its order
+    for (int i = 0; i < kin_->nq(); ++i) sq += qpos[i];
+    for (int i = 0; i < kin_->nv(); ++i) sv += qvel[i];
+    if (!std::isfinite(sq + sv)) return fail(NOTE_NONFINITE_STATE);
     for (int j = 0; j < nu_; ++j) ws_.u_nom[j] = u_nom[j * u_stride];
     kin_->compute(qpos, qvel);
     Frame frame;
