@@ -22,6 +22,13 @@ mode runs in Python throughout. The discrete law's exact prediction
 (:mod:`safetyfilter.prediction`) runs in the core on the Cartesian system with the analytic backend; on a
 manipulator or with a QP backend, the steps it models are the numpy engine's. Subclasses of these are not taken
 for them (they may change what a step computes): they run on numpy.
+
+On a :class:`~safetyfilter.Manipulator` the core computes the kinematics too, with Pinocchio's C++ library on its
+own copy of the robot's model (handed over once by ``model.saveToString()``; ``src/core/kinematics.hpp``), and runs
+the same rows plus the joint limits and the whole-arm rows (``ArmClearance``, ``SelfClearance``: the body spheres'
+points in ``src/core/body.hpp``); the step makes no Pinocchio call from Python. That needs the Pinocchio the core
+was built against (``_core.pinocchio_version``) to be the one this process runs: otherwise :func:`unsupported`
+names both versions and a manipulator's filter runs on numpy.
 """
 
 from __future__ import annotations
@@ -50,8 +57,18 @@ except ImportError as exc:  # a source tree without the built extension
     _IMPORT_ERROR = f"{type(exc).__name__}: {exc}"
 else:
     _IMPORT_ERROR = None
+# the Pinocchio the core was built against (None: a core without it); a manipulator's model goes to the core
+# only when the process runs that very version (the core links Pinocchio's C++ library, whose ABI is the
+# version's: another one would read the model with another layout)
+_CORE_PINOCCHIO = getattr(_core, "pinocchio_version", None)
 
-_ROWS = (CartesianBox, HalfSpace, Sphere, OrientationCone, JointPositionLimits, JointVelocityLimits)
+try:  # the whole-arm rows (the body spheres)
+    from .constraints.body import ArmClearance, SelfClearance
+except ImportError:  # (not in this tree yet)
+    ArmClearance = SelfClearance = None
+_BODY_ROWS = tuple(cls for cls in (ArmClearance, SelfClearance) if cls is not None)
+
+_ROWS = (CartesianBox, HalfSpace, Sphere, OrientationCone, JointPositionLimits, JointVelocityLimits, *_BODY_ROWS)
 _BACKENDS = (AnalyticBackend, QPBackend, CvxpyBackend)
 _LAWS = (InvarianceLaw, ChatteringReduction, DiscreteInvarianceLaw, ExponentialCBF, DiscreteCBF)
 
@@ -102,14 +119,46 @@ def unsupported(constraints, law, backend, system) -> list[str]:
         parts.append(f"the compiled core itself (not built: {_IMPORT_ERROR})")
     if type(system) is not CartesianSystem and not is_manipulator(system):
         parts.append(f"the system ({type(system).__name__})")
+    elif _core is not None and is_manipulator(system):
+        why = _pinocchio_mismatch()
+        if why is not None:
+            parts.append(f"the manipulator's kinematics ({why})")
     for con in constraints:
         if type(con) not in _ROWS:
             parts.append(f"constraint {con.name!r} ({type(con).__name__})")
+        elif _BODY_ROWS and type(con) in _BODY_ROWS:
+            why = _body_mismatch(con, system)
+            if why is not None:
+                parts.append(f"constraint {con.name!r} ({type(con).__name__}: {why})")
     if type(law) not in _LAWS:
         parts.append(f"the law ({type(law).__name__})")
     if type(backend) not in _BACKENDS:
         parts.append(f"the backend ({type(backend).__name__})")
     return parts
+
+
+def _pinocchio_mismatch() -> str | None:
+    """Why the core may not compute a manipulator's kinematics in this process (``None``: it may)."""
+    import pinocchio  # (loaded already: the manipulator was built with it)
+
+    running = getattr(pinocchio, "__version__", None)
+    if _CORE_PINOCCHIO is None:
+        return "this build of the compiled core has no Pinocchio: reinstall safetyfilter (pip install .) to build it"
+    if running != _CORE_PINOCCHIO:
+        return (f"the compiled core was built against Pinocchio {_CORE_PINOCCHIO} and this process runs Pinocchio "
+                f"{running}: install pin=={_CORE_PINOCCHIO}, or reinstall safetyfilter to build it against this one")
+    return None
+
+
+def _body_mismatch(con, system) -> str | None:
+    """Why the core may not run a body row on ``system`` (its frames are read in the system's model)."""
+    if not is_manipulator(system):
+        return "body rows need a Manipulator"
+    try:
+        con._check_model(system.model)  # (the numpy engine's check, which it makes on the first step)
+    except ConfigurationError as exc:
+        return str(exc)
+    return None
 
 
 def resolve(engine, constraints, law, backend, system) -> str:
@@ -152,7 +201,30 @@ def _live(arr: np.ndarray) -> np.ndarray:
     return arr
 
 
-def _block(con) -> tuple:
+def _bodies(constraints) -> list:
+    """The distinct body-sphere sets of the whole-arm rows, in the order of first use."""
+    out: list = []
+    for con in constraints:
+        if _BODY_ROWS and isinstance(con, _BODY_ROWS) and not any(con.body is b for b in out):
+            out.append(con.body)
+    return out
+
+
+def _obstacle(obs) -> tuple:
+    """One obstacle of an ArmClearance as the core reads it: its live geometry and motion arrays (by pointer)."""
+    if isinstance(obs, Sphere):
+        return ("in" if obs.keep == "in" else "out", _live(obs.center), _live(obs.velocity), _live(obs.acceleration),
+                np.ascontiguousarray(obs.radius, dtype=float))
+    return ("linear", np.ascontiguousarray(obs.S, dtype=float), _live(obs.d), _live(obs.d_velocity),
+            _live(obs.d_acceleration))
+
+
+def _block(con, bodies: list | None = None) -> tuple:
+    if _BODY_ROWS and isinstance(con, _BODY_ROWS):
+        body = next(i for i, b in enumerate(bodies) if b is con.body)
+        if SelfClearance is not None and isinstance(con, SelfClearance):
+            return ("self", body, float(con.margin), np.ascontiguousarray(con.pairs, np.int64))
+        return ("arm", body, float(con.margin), [_obstacle(obs) for obs in con.obstacles])
     if isinstance(con, (CartesianBox, HalfSpace)):
         return ("linear", np.ascontiguousarray(con.S, dtype=float), _live(con.d), _live(con.d_velocity),
                 _live(con.d_acceleration))
@@ -168,6 +240,16 @@ def _block(con) -> tuple:
                 np.asarray(con._across, dtype=float), float(con.max_angle), float(con.axis_zone),
                 bool(con.through_axis))
     raise ConfigurationError(f"the compiled core has no rows for {type(con).__name__}")  # resolve() checked
+
+
+def _robot(system, bodies: list) -> tuple | None:
+    """What the core needs to compute a manipulator's kinematics: its model (by Pinocchio's own serialization:
+    the core has its own copy and Data), the controlled frame, and the body spheres' frames, offsets, radii."""
+    if not is_manipulator(system):
+        return None
+    spheres = [(np.ascontiguousarray(b.frame_ids, np.int64), np.ascontiguousarray(b.offsets, float),
+                np.ascontiguousarray(b.radii, float)) for b in bodies]
+    return (system.model.saveToString(), int(system.frame_id), spheres)
 
 
 def _law_params(law, dt: float | None) -> dict:
@@ -230,7 +312,8 @@ def build(filt, check_tol: float):
           "binding": work.binding, "violated": law_out.violated, "A": rows.A, "b": rows.b, "bound": law_out.bound,
           "G": rows.G, "c": rows.c, "task_rows": filt.constraints.task_size,
           "identity_jacobian": bool(rows.identity_jacobian), "nq": int(getattr(filt.system, "nq", 0))}
-    blocks = [_block(con) for con in filt.constraints]
+    bodies = _bodies(filt.constraints)
+    blocks = [_block(con, bodies) for con in filt.constraints]
     nq, nv = ws["nq"], filt.input_dim
     for con, block in zip(filt.constraints, blocks, strict=True):
         if block[0] == "joint" and ((block[1].max() >= (nv if block[5] else nq)) or block[2].max() >= nv):
@@ -245,7 +328,8 @@ def build(filt, check_tol: float):
     core = _core.Filter(blocks, _law_params(filt.law, dt), np.ascontiguousarray(filt.constraints.gamma, float),
                         np.ascontiguousarray(filt.constraints.relative_degree, np.int64),
                         np.ascontiguousarray(filt._kernel._tol, float), rcond,
-                        0.0 if dt is None else float(dt), float(check_tol), ws, external, lo, hi)
+                        0.0 if dt is None else float(dt), float(check_tol), ws, external, lo, hi,
+                        _robot(filt.system, bodies))
     filt._qp_rows = None
     bind_qp(filt, core)
     pred = filt._pred

@@ -72,14 +72,13 @@ def prediction_constraints(constraints, system) -> list:
 
     Every task-space constraint, except the ones with a constant gradient (half-spaces, boxes) on a system whose
     Jacobian is the identity (the Cartesian system): those rows are linear in the position, and the position
-    moves by ``T v``. Linear rows built
-    :attr:`~safetyfilter.constraints.cartesian.LinearPositionConstraint.moving` are predicted too: their
-    offset moves by ``T d_velocity + T^2 / 2 d_acceleration`` in a step, which explicit Euler's
-    ``h + T hdot`` misses by ``T^2 / 2 d_acceleration``. Joint rows linear in ``q`` or ``v`` (joint limits)
-    move exactly so; joint rows nonlinear in ``q`` (``exact_prediction = True``:
+    moves by ``T v``. Linear rows built :attr:`~safetyfilter.constraints.cartesian.LinearPositionConstraint.moving`
+    are predicted too: their offset moves by ``T d_velocity + T^2 / 2 d_acceleration`` in a step, which explicit
+    Euler's ``h + T hdot`` misses by ``T^2 / 2 d_acceleration``. Joint rows linear in ``q`` or ``v`` (joint
+    limits) move exactly so; joint rows nonlinear in ``q`` (``exact_prediction = True``:
     :class:`~safetyfilter.ArmClearance`, :class:`~safetyfilter.SelfClearance`) are predicted too: their
     ``A = dh/dq`` at ``q++`` times ``d q++ / d u = T^2 I`` is ``d h2 / d u``, so they need no mapping through a
-    frame Jacobian (their moving obstacles are advanced to the predicted times, ``FrameKinematics.ahead``).
+    frame Jacobian.
 
     Parameters
     ----------
@@ -91,8 +90,8 @@ def prediction_constraints(constraints, system) -> list:
     list of safetyfilter.Constraint
     """
     identity = bool(getattr(system, "identity_jacobian", False))
-    task = [con for con in constraints.task
-            if not (identity and con.constant_gradient and not getattr(con, "moving", False))]
+    task = [con for con in constraints.task if not (identity and con.constant_gradient
+                                                    and not getattr(con, "moving", False))]
     joint = [con for con in constraints.joint if getattr(con, "exact_prediction", False)]
     return [con for con in task + joint if bool((con.relative_degree == 2).any())]
 

@@ -432,9 +432,9 @@ class ArmClearance(_BodyRows):
     (n . ddelta)^2) / rho`` (keep-in: the opposite signs); a linear row ``hdot = s . pdot_i - ddot``, ``A = s^T
     J_p``, ``b = s . drift_p - dddot``. ``J_p`` and ``drift_p`` are the sphere's point kinematics
     (:class:`BodySpheres`); moving obstacles are read live each step (a sphere's ``velocity`` and
-    ``acceleration``, a linear row's ``d_velocity`` and ``d_acceleration``; geometry without them is still).
-    At a pose predicted ``t`` s ahead (``FrameKinematics.ahead``: the discrete law's ``q+`` and ``q++``) the
-    obstacle is taken there too, ``c + t cdot + t^2 / 2 cddot`` (and ``d + t ddot + t^2 / 2 dddot``).
+    ``acceleration``, a linear row's ``d_velocity`` and ``d_acceleration``; geometry without them is still); at a
+    pose the discrete law's prediction evaluates ``t`` seconds ahead, the geometry is taken at
+    ``c + t c' + t^2 / 2 c''`` (exact for a constant acceleration over the two predicted steps).
     At a centre coincidence (``rho < 1e-12``) ``n`` is the relative velocity's direction, at rest world x, and the
     curvature term 0: the rows stay finite.
 
@@ -518,18 +518,20 @@ class ArmClearance(_BodyRows):
         p, J, pdot, drift = s["p"], s["J"], s["pdot"], s["drift"]
         n, nv = self.body.size, J.shape[2]
         pad = self.body.radii + self.margin
-        t = float(getattr(kin, "ahead", 0.0))  # > 0 at the discrete law's predicted poses (moving obstacles)
+        # at a predicted pose (kin.ahead = t seconds after the step) moving geometry is where its motion takes it:
+        # c + t c' + t^2 / 2 c'', moving at c' + t c'' (as the frame's own rows, constraints/cartesian.py)
+        t = float(getattr(kin, "ahead", 0.0))
         start = 0
         for obs in self.obstacles:
             k = obs.size
             sl = slice(start, start + k * n)
             start += k * n
             if isinstance(obs, Sphere):
-                c = obs.center
-                cv = _obstacle_motion(obs, "velocity", c.shape)
-                ca = _obstacle_motion(obs, "acceleration", c.shape)
-                if t != 0.0:  # a predicted pose t s ahead: the centre there, c + t c' + t^2 / 2 c''
-                    c, cv = c + t * cv + (0.5 * t * t) * ca, cv + t * ca
+                cv = _obstacle_motion(obs, "velocity", obs.center.shape)
+                ca = _obstacle_motion(obs, "acceleration", obs.center.shape)
+                c = obs.center if t == 0.0 else obs.center + t * cv + (0.5 * t * t) * ca
+                if t != 0.0:
+                    cv = cv + t * ca
                 delta = (p[None] - c[:, None]).reshape(-1, 3)
                 dd = (pdot[None] - cv[:, None]).reshape(-1, 3)
                 dr = (drift[None] - ca[:, None]).reshape(-1, 3)
@@ -544,10 +546,10 @@ class ArmClearance(_BodyRows):
                 S = obs.S
                 dv = _obstacle_motion(obs, "d_velocity", obs.d.shape)
                 da = _obstacle_motion(obs, "d_acceleration", obs.d.shape)
-                d = obs.d
-                if t != 0.0:  # the offset t s ahead, d + t d' + t^2 / 2 d''
-                    d, dv = d + t * dv + (0.5 * t * t) * da, dv + t * da
                 norm = np.sqrt(np.einsum("ij,ij->i", S, S))
+                d = obs.d if t == 0.0 else obs.d + t * dv + (0.5 * t * t) * da
+                if t != 0.0:
+                    dv = dv + t * da
                 h[sl] = (S @ p.T + norm[:, None] * pad[None] - d[:, None]).reshape(-1)
                 hdot[sl] = (S @ pdot.T - dv[:, None]).reshape(-1)
                 A[sl] = np.einsum("ki,nij->knj", S, J).reshape(-1, nv)

@@ -621,8 +621,8 @@ class ManipulatorPredictor:
         self._q1, self._q2, self._v1 = np.zeros(robot.nq), np.zeros(robot.nq), np.zeros(robot.nv)
         self._zero_twist = np.zeros(6)
         # joint-space rows predicted on the body (ArmClearance) read the predicted configuration's data: after
-        # next_pose its placements (framesForwardKinematics), after pose_after also its joint Jacobians; rows of
-        # moving geometry evaluate it one and two steps ahead
+        # next_pose its placements (framesForwardKinematics), after pose_after also its joint Jacobians; moving
+        # geometry is evaluated at the predicted times (ahead)
         self.kin1 = FrameKinematics(twist=self._zero_twist, model=self.model, data=self.data, ahead=self.dt)
         self.kin2 = FrameKinematics(twist=self._zero_twist, model=self.model, data=self.data, ahead=2.0 * self.dt)
 
