@@ -123,6 +123,15 @@ def _flagged_before_penetration(traj, bound: float) -> None:
     assert bad.size == 0, (f"step {bad[0]} {statuses[bad[0]]}: next h {traj.h[bad[0] + 1, idx].max():.3g} m", )
 
 
+def jerk_bound(path: SpherePath, dt: float) -> float:
+    """docs/laws.md's bound on the discrete law's miss of geometry whose acceleration varies: ``|j| (2T)^3 / 6``,
+    with the path's largest jerk (a minimum-jerk move's third derivative is at most 60: ``60 D / T_move^3``)."""
+    lengths = np.linalg.norm(path.waypoints - np.vstack([path.start, path.waypoints[:-1]]), axis=1)
+    moving = path.durations > 0
+    jerk = float((60.0 * lengths[moving] / path.durations[moving] ** 3).max()) if moving.any() else 0.0
+    return jerk * (2.0 * dt) ** 3 / 6.0
+
+
 def _hand_scenario(seed: int, acceleration: float, duration: float):
     """panda-hand with a path that starts 0.15-0.3 m from the TCP at once and moves through it."""
     sc = sf.scenarios.get("panda-hand", duration=duration, seed=seed)
@@ -144,7 +153,8 @@ def test_the_hand_is_kept_clear_within_the_laws_bound_while_feasible(law, seed, 
     sc, clear = _hand_scenario(seed, acceleration, 0.5)
     assume(clear)
     traj = simulate(sc, law, "qp:daqp")
-    _flagged_before_penetration(traj, BOUND[law])
+    # the discrete law is exact for constant accelerations; the hand's jerk costs it at most |j| (2T)^3 / 6
+    _flagged_before_penetration(traj, BOUND[law] + jerk_bound(sc.motions[0].path, sc.dt))
 
 
 @settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
