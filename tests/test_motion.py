@@ -30,7 +30,7 @@ def test_derivatives_are_exact_and_acceleration_bounded(seed, a_max):
     h = 1e-6
     worst = 0.0
     for t in ts:
-        c, v, a = path.at(t)
+        _, v, a = path.at(t)
         cp, vp, _ = path.at(t + h)
         cm, vm, _ = path.at(t - h)
         worst = max(worst, float(np.linalg.norm(a)))
