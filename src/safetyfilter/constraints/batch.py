@@ -3,7 +3,9 @@
 The simulation evaluates the rows on the *desired* state inside its loop (the filter needs them); on the
 *actual* state it needs only ``h``, after the run. Each constraint evaluates itself over all poses
 (:meth:`~safetyfilter.Constraint.values_along`): the rows the library defines on the Cartesian system in a few array
-operations, other rows with one :meth:`Constraint.value` call per pose.
+operations, other rows with one :meth:`Constraint.value` call per pose. On a manipulator
+(:func:`h_along_joint_states`) the frame's poses come from one forward-kinematics pass per state, and the
+joint-limit rows read the recorded ``q`` and ``v`` directly.
 """
 
 from __future__ import annotations
@@ -32,4 +34,39 @@ def h_along(constraints: ConstraintSet, positions: np.ndarray, quaternions: np.n
     out = np.empty((np.shape(positions)[0], constraints.size))
     for con in constraints:
         out[:, constraints.rows_of(con)] = con.values_along(positions, quaternions)
+    return out
+
+
+def joint_rows_along(constraints: ConstraintSet) -> bool:
+    """Whether :func:`h_along_joint_states` takes this set: its joint-space constraints are the library's joint
+    limits (another joint-space constraint is evaluated state by state)."""
+    from .joint import JointBounds
+
+    return all(isinstance(con, JointBounds) for con in constraints.joint)
+
+
+def h_along_joint_states(constraints: ConstraintSet, robot, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``h`` (N, m) of every row at the joint states ``q`` (N, nq), ``v`` (N, nv) of a manipulator (a set that
+    :func:`joint_rows_along` takes).
+
+    Task-space rows: at the controlled frame's pose from Pinocchio's forward kinematics (placement only: ``h``
+    needs no Jacobian), through :meth:`~safetyfilter.Constraint.values_along`; joint limits: ``+-q_i`` or ``+-v_i``
+    minus the bound, as at one state.
+    """
+    import pinocchio as pin
+
+    n = q.shape[0]
+    out = np.empty((n, constraints.size))
+    if constraints.task:
+        model, fid = robot.model, robot.frame_id
+        data = model.createData()
+        xyzq = np.empty((n, 7))  # x, y, z, qx, qy, qz, qw (Pinocchio's order)
+        for k in range(n):
+            pin.forwardKinematics(model, data, q[k])
+            xyzq[k] = pin.SE3ToXYZQUAT(pin.updateFramePlacement(model, data, fid))
+        positions, quaternions = xyzq[:, :3], xyzq[:, [6, 3, 4, 5]]
+        for con in constraints.task:
+            out[:, constraints.rows_of(con)] = con.values_along(positions, quaternions)
+    for con in constraints.joint:
+        out[:, constraints.rows_of(con)] = con._values_along(q if con.symbol == "q" else v)
     return out

@@ -158,6 +158,11 @@ class JointBounds(Constraint):
         raise TypeError(f"{self.name}: joint rows have no value at a frame pose; evaluate them with a "
                         "ConstraintSet at a robot state (ConstraintSet.evaluate_state(robot, state))")
 
+    def _values_along(self, X: np.ndarray) -> np.ndarray:
+        """``h`` (N, size) at every row of ``X`` (N, len(x)): the recorded ``q`` (positions) or ``v`` (velocities)
+        of a run, as :meth:`_rows` writes it at one state (``s x[idx] - d``, with ``s = +-1``: the same numbers)."""
+        return X[:, self._gather] * self._sign - self._offset
+
     def _selector(self, x: np.ndarray, columns: np.ndarray) -> np.ndarray:
         """The (rows, len(x)) matrix with ``s`` at each row's entry: one product gathers and signs."""
         S = np.zeros((self.size, x.shape[0]))

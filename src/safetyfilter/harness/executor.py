@@ -181,7 +181,7 @@ class Executor:
                 n_workers=self.jobs, threads_per_worker=1, processes=True, dashboard_address=None,
                 host="127.0.0.1", silence_logs=50)
             self._client = distributed.Client(self._cluster)
-            self._client.register_plugin(_NoSigintPlugin(), name="safetyfilter-no-sigint")
+            self._client.register_plugin(_no_sigint_plugin()(), name="safetyfilter-no-sigint")
         except Exception:
             if not noted:
                 raise
@@ -292,14 +292,29 @@ CLOSE_TIMEOUT = 5.0
 """Seconds the client and the local cluster get to close (then this process leaves them)."""
 
 
-try:  # the plugin class must be importable by name in the workers
-    from distributed import WorkerPlugin as _WorkerPlugin
-except ImportError:  # pragma: no cover - only the serial executor works then
-    _WorkerPlugin = object
+def __getattr__(name: str):
+    # the plugin subclasses Dask's WorkerPlugin: made on first use, so that the serial executor (and a CLI run
+    # that never starts a cluster) does not import distributed (about 0.5 s); still importable by name, as the
+    # workers unpickle it
+    if name != "_NoSigintPlugin":
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return _no_sigint_plugin()
 
 
-class _NoSigintPlugin(_WorkerPlugin):
-    """Dask worker plugin of the local cluster: the worker ignores SIGINT."""
+def _no_sigint_plugin() -> type:
+    """The plugin class, made once (then a module attribute like any other)."""
+    if "_NoSigintPlugin" not in globals():
+        globals()["_NoSigintPlugin"] = _plugin_class(_import_distributed().WorkerPlugin)
+    return globals()["_NoSigintPlugin"]
 
-    def setup(self, worker) -> None:
-        _ignore_sigint()
+
+def _plugin_class(base: type) -> type:
+    class _NoSigintPlugin(base):
+        """Dask worker plugin of the local cluster: the worker ignores SIGINT."""
+
+        def setup(self, worker) -> None:
+            _ignore_sigint()
+
+    _NoSigintPlugin.__qualname__ = _NoSigintPlugin.__name__  # pickled by reference: module-level name
+    _NoSigintPlugin.__module__ = __name__
+    return _NoSigintPlugin

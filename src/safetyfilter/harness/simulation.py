@@ -17,6 +17,7 @@ command of step ``k - delay`` (zero before the first arrives); everything else i
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -29,7 +30,7 @@ from ..backends import Backend, Status
 from ..backends import backend as make_backend
 from ..backends.registry import ANALYTIC_OPTIONS, QP_OPTIONS
 from ..constraints import ConstraintSet
-from ..constraints.batch import h_along
+from ..constraints.batch import h_along, h_along_joint_states, joint_rows_along
 from ..errors import ConfigurationError
 from ..fields import INPUT_FIELDS, ROW_FIELDS, ROW_FLAGS, STEP_FIELDS
 from ..filter import SafetyFilter, check_dt
@@ -433,8 +434,10 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
     # the rows the backend enforced this step (the discrete law's prediction replaces some), for the realized
     # pseudo input z = A u + b
     A, b = filt._A, filt._b
-    # rows on the actual state: after the run, vectorized, where the library knows how (Cartesian poses)
-    batch = not exact and isinstance(system, CartesianSystem) and not cons.joint
+    # rows on the actual state: after the run, vectorized, where the library knows how (Cartesian poses; a
+    # manipulator's frame poses and joint limits)
+    batch = not exact and ((isinstance(system, CartesianSystem) and not cons.joint)
+                           or (_is_manipulator(system) and joint_rows_along(cons)))
     rows_actual = None if exact or batch else cons.allocate(nu, system.identity_jacobian)
     bounds = scenario.input_bounds
     u_apply, z_real, u_nom = np.zeros(nu), np.zeros(m), np.zeros(nu)
@@ -468,7 +471,7 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
         seen = measure(k, x) if noisy else x
         command(tlist[k], seen, w, u_nom)
         t0 = clock()
-        fstep(seen, u_nom, out=res)
+        fstep(seen, u_nom, res)  # out positionally: a keyword costs the strict-keyword check every step
         t1 = clock()
         if lo is not None:  # two ufuncs: np.clip's wrapper costs more than both on short arrays
             np.minimum(res.u, hi, out=u_apply)
@@ -500,6 +503,12 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
                        ratios if has_ratio else None, delay, noisy)
 
 
+def _is_manipulator(system) -> bool:
+    # (a Manipulator exists only once its module, which loads Pinocchio, is imported: no import here)
+    module = sys.modules.get("safetyfilter.systems.manipulator")
+    return module is not None and isinstance(system, module.Manipulator)
+
+
 def _in_place(state, fields: dict[str, np.ndarray]) -> bool:
     """Whether ``state`` still holds the very arrays ``fields`` (then the record needs no new look-up)."""
     now = state_fields(state)
@@ -519,6 +528,8 @@ def _trajectory(scenario, filt, plant, rec: _Recorder, times, W, step_ns, status
         col["h"] = col["h_true"] if "h_true" in col else h_along(cons, des["position"], des["quaternion"])
     if exact:
         h_actual = col["h"]
+    elif batch and "q" in act:
+        h_actual = h_along_joint_states(cons, scenario.system, act["q"], act["v"])
     elif batch:
         h_actual = h_along(cons, act["position"], act["quaternion"])
     else:
