@@ -204,6 +204,6 @@ class JointSpaceNominal(Nominal):
             y *= self.kp_posture
             y -= self.kd_posture * state.v
             V0 = Vt[k:]
-            out += (V0 @ y) @ V0
+            out += np.dot(np.dot(V0, y), V0)  # (np.dot: matmul's wrapper costs more on these short views)
         return out
 

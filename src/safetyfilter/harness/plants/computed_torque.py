@@ -15,6 +15,8 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 INTEGRATORS = ("explicit", "semi-implicit")
 
 
+_max = np.maximum.reduce  # ndarray.max is this reduction behind a Python wrapper
+
 class ComputedTorquePlant(Plant):
     """The robot that tracks the filtered desired joint trajectory, as in the seed's experiment (its Figure 11).
 
@@ -215,7 +217,7 @@ class ComputedTorquePlant(Plant):
         ratio, applied = self.torque_ratio, self.applied_torque
         np.abs(tau, out=ratio)
         ratio *= self._inv_limit
-        self._max_ratio = float(ratio.max())
+        self._max_ratio = float(_max(ratio))  # ndarray.max without its Python wrapper
         self.saturated = self._max_ratio > 1.0
         if self.saturated:
             np.minimum(tau, self.torque_limit, out=applied)
