@@ -428,16 +428,15 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
 
         measurement = NoisyMeasurement(x, n, pert.noise, pert.noise_seed)
         measure = measurement.measure
-        # the rows on the true desired state, beside the filter's (on the measured one)
-        rows_true = None if isinstance(system, CartesianSystem) and not cons.joint else cons.allocate(
-            filt.input_dim, system.identity_jacobian)
+        # the rows on the true desired state, beside the filter's (on the measured one): after the run where
+        # the library evaluates them along a trajectory, else step by step
+        rows_true = None if _along(system, cons) else cons.allocate(filt.input_dim, system.identity_jacobian)
     # the rows the backend enforced this step (the discrete law's prediction replaces some), for the realized
     # pseudo input z = A u + b
     A, b = filt._A, filt._b
     # rows on the actual state: after the run, vectorized, where the library knows how (Cartesian poses; a
     # manipulator's frame poses and joint limits)
-    batch = not exact and ((isinstance(system, CartesianSystem) and not cons.joint)
-                           or (_is_manipulator(system) and joint_rows_along(cons)))
+    batch = not exact and _along(system, cons)
     rows_actual = None if exact or batch else cons.allocate(nu, system.identity_jacobian)
     bounds = scenario.input_bounds
     u_apply, z_real, u_nom = np.zeros(nu), np.zeros(m), np.zeros(nu)
@@ -503,6 +502,20 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
                        ratios if has_ratio else None, delay, noisy)
 
 
+def _along(system, cons: ConstraintSet) -> bool:
+    """Whether the rows' ``h`` on recorded states can be evaluated after the run, along the whole trajectory
+    (:mod:`safetyfilter.constraints.batch`): Cartesian poses, or a manipulator's states with joint limits."""
+    return (isinstance(system, CartesianSystem) and not cons.joint) or (_is_manipulator(system)
+                                                                        and joint_rows_along(cons))
+
+
+def _h_along(system, cons: ConstraintSet, states: dict[str, np.ndarray]) -> np.ndarray:
+    """``h`` (N, m) along recorded states (a set :func:`_along` takes)."""
+    if isinstance(system, CartesianSystem):
+        return h_along(cons, states["position"], states["quaternion"])
+    return h_along_joint_states(cons, system, states["q"], states["v"])
+
+
 def _is_manipulator(system) -> bool:
     # (a Manipulator exists only once its module, which loads Pinocchio, is imported: no import here)
     module = sys.modules.get("safetyfilter.systems.manipulator")
@@ -525,13 +538,11 @@ def _trajectory(scenario, filt, plant, rec: _Recorder, times, W, step_ns, status
     h_seen = None
     if noisy:  # the metrics measure the true desired state; the filter's view stays as h_seen
         h_seen = col["h"]
-        col["h"] = col["h_true"] if "h_true" in col else h_along(cons, des["position"], des["quaternion"])
+        col["h"] = col["h_true"] if "h_true" in col else _h_along(scenario.system, cons, des)
     if exact:
         h_actual = col["h"]
-    elif batch and "q" in act:
-        h_actual = h_along_joint_states(cons, scenario.system, act["q"], act["v"])
     elif batch:
-        h_actual = h_along(cons, act["position"], act["quaternion"])
+        h_actual = _h_along(scenario.system, cons, act)
     else:
         h_actual = col["h_actual"]
     meta = {**scenario.describe(), "description": scenario.description, **filt.law.describe(),
