@@ -39,10 +39,14 @@ def h_along(constraints: ConstraintSet, positions: np.ndarray, quaternions: np.n
 
 def joint_rows_along(constraints: ConstraintSet) -> bool:
     """Whether :func:`h_along_joint_states` takes this set: its joint-space constraints are the library's joint
-    limits (another joint-space constraint is evaluated state by state)."""
+    limits, and each task-space one has its own vectorized ``values_along`` (a function of the frame pose alone).
+    Any other constraint may read more of a manipulator's kinematics (``q``, the twist): such a set is evaluated
+    state by state."""
+    from .base import Constraint
     from .joint import JointBounds
 
-    return all(isinstance(con, JointBounds) for con in constraints.joint)
+    return (all(isinstance(con, JointBounds) for con in constraints.joint)
+            and all(type(con).values_along is not Constraint.values_along for con in constraints.task))
 
 
 def h_along_joint_states(constraints: ConstraintSet, robot, q: np.ndarray, v: np.ndarray) -> np.ndarray:
