@@ -295,7 +295,9 @@ def panda_hand(duration: float = 4.0, seed: int = 11, hand_radius: float = 0.07,
 
     Chosen here:
 
-    - robot, table, nominal, start, tracking robot, self-clearance pairs and joint limits as ``panda-clutter``;
+    - robot, table, start, tracking robot, self-clearance pairs and joint limits as ``panda-clutter``; the
+      nominal as there too: the admittance with ``K_p`` = 100 N/m, ``D_p`` = 63.2 N s/m (critical with
+      ``M_p`` = 10 kg), rotation as Table I, towards the ready pose;
       random pushes only (``seed``, up to ``max_force`` = 30 N, ``max_torque`` = 3 N m);
     - the hand: a :class:`~safetyfilter.Sphere` ``keep="out"`` of ``hand_radius`` = 7 cm (a fist), built moving
       (``velocity`` and ``acceleration`` given, zero at the start), driven by
