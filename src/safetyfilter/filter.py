@@ -28,12 +28,7 @@ from .systems.cartesian import CartesianState, CartesianSystem, _unit_quaternion
 from .systems.joint_state import JointState
 
 _DT_RTOL = 1e-9
-_F64 = np.dtype(np.float64)
-_clock = time.perf_counter_ns
-# the members as module constants: an Enum member lookup costs several times a plain name's
-_OK, _CORRECTED, _RELAXED, _INACCURATE, _FALLBACK, _RECOVERING = (
-    Status.OK, Status.CORRECTED, Status.RELAXED, Status.INACCURATE, Status.FALLBACK, Status.RECOVERING)
-# outputs go positionally (A.dot(x, out)): the out= keyword costs a tenth of a small call
+_F64 = np.dtype(np.float64)  # (the compiled step's test of a u_nom it takes as it is)
 _PLACEHOLDER_H = -1e6  # a failed row's h for the law: far inside, inactive on every law (see _leave_out)
 INACCURATE_TOL = 1e-6
 """A command that misses the law's bounds by more than this (and the backend's ``check_tol``) is ``inaccurate``."""
@@ -103,7 +98,7 @@ class FilterResult:
         self._buf = np.zeros(8 * nf + len(ROW_FLAGS) * int(m), np.uint8)
         self._f, self._b = self._buf[: 8 * nf].view(np.float64), self._buf[8 * nf:].view(np.bool_)
         self._f[sl[len(INPUT_FIELDS) + _ZHAT]] = np.inf
-        self.status, self.solve_time, self.violation = _OK, 0.0, 0.0
+        self.status, self.solve_time, self.violation = Status.OK, 0.0, 0.0
         self._detail = self._pending = None
 
     @classmethod
@@ -165,7 +160,7 @@ class FilterResult:
     @property
     def ok(self) -> bool:
         """True when the command meets every row the backend was asked to enforce."""
-        return self.status in (_OK, _CORRECTED)
+        return self.status in (Status.OK, Status.CORRECTED)
 
     def __repr__(self) -> str:
         m, nu = self.size
@@ -418,7 +413,6 @@ class SafetyFilter:
         self._fallback: AnalyticBackend | None = None
         # this library's backends (their ok is u = u_nom; where they can, they measure their command's ``miss``)
         self._trusted = type(solver) in _TRUSTED
-        self._zu = np.zeros(m)
         # the backend's own tolerance where it has one (QPBackend's check_tol), else the statuses' 1e-6
         tol = getattr(solver, "tol", None) if self._trusted else None  # (a user backend's attribute may be anything)
         self._check_tol = max(INACCURATE_TOL, float(tol)) if isinstance(tol, float | int) else INACCURATE_TOL
@@ -543,129 +537,186 @@ class SafetyFilter:
             self._braking_note = moving_rows_short(self.constraints, self._rows.A, *self.input_bounds,
                                                    self._watched)
 
+    # ---- the numpy engine: the step as docs/laws.md states it -------------------------------------------------
+    # state -> rows (h, hdot, z = A u + b) -> law (active set, zhat, z_law) -> backend (u, status) -> the filter's
+    # own checks of that command. Each stage is one short method below; the compiled core runs the same stages
+    # fused (src/core/step.hpp), and the tests hold the two equal.
+
     def _step_numpy(self, state, u_nom, out: FilterResult | None) -> FilterResult:
-        """:meth:`step` on the numpy engine."""
-        if type(u_nom) is np.ndarray and u_nom.dtype is _F64 and u_nom.shape == self._u_shape:  # else: checked
-            self._u_nom[...] = u_nom  # the fast path: no conversion
-        else:
-            self._set_u_nom(u_nom)
+        """:meth:`step` on the numpy engine: rows, law, backend, checks (the reference the compiled core follows)."""
+        self._set_u_nom(u_nom)
         if self._validate is not None:
             self._validate(state)
-        kin, rows, con, failed = self._kinematics(state), self._rows, None, None
+        failed = self._evaluate_rows(self._kinematics(state))
+        self._nominal_pseudo_input(self._rows.A, self._rows.b)
+        if failed is not None:
+            self._leave_out(failed)
+        law, predicted, failed = self._evaluate_law(state, failed)
+        self._check_finite(law)
+        if failed is not None:
+            return self._rows_failed(state, failed, out)
+        return self._solve_and_check(state, self._rows, law, out, predicted)
+
+    def _evaluate_rows(self, kin) -> list | None:
+        """Every constraint writes its rows (``h``, ``hdot`` and ``A``, ``b`` of ``z = A u + b``) from the frame
+        kinematics ``kin``. Returns the constraints that raised, as ``(constraint, job, exception)``, or ``None``:
+        a row's error must not leave the robot without a command (the class docstring, "A row that raises")."""
+        rows, failed = self._rows, None
+        con = None
         try:
             for con, h, hdot, X, y in rows.jobs:
                 con.evaluate(kin, h, hdot, X, y)
-        except Exception as exc:  # a row's error must not leave the robot without a command
+        except Exception as exc:
             failed = self._evaluate_rest(kin, con, exc)
-        self.constraints._to_inputs(kin, rows)
-        z_nom = self._z_nom
-        _product(rows.A, self._u_nom, z_nom)
-        z_nom += rows.b
-        if failed is not None:
-            self._leave_out(failed)
-        pred = self._pred
-        predicted, self._pred_miss = False, None
-        if pred is None or failed is not None:  # (a constraint that raised is not evaluated again to predict)
+        self.constraints._to_inputs(kin, rows)  # the rows' task-space gradients to the system's inputs
+        return failed
+
+    def _nominal_pseudo_input(self, A: np.ndarray, b: np.ndarray) -> None:
+        """``z_nom = A u_nom + b``, the pseudo input of the nominal command on every row (summed as the core sums,
+        see :func:`_product`)."""
+        _product(A, self._u_nom, self._z_nom)
+        self._z_nom += b
+
+    def _evaluate_law(self, state, failed: list | None) -> tuple[LawResult, bool, list | None]:
+        """The law on this step's rows: returns its result, whether the rows it read are the exact prediction's
+        (then the backend's command is iterated, :meth:`_newton`), and the failed constraints (a row may also
+        raise at the predicted pose).
+
+        The discrete law's exact prediction (:mod:`safetyfilter.prediction`) is made near a predicted row's
+        boundary and on every step where some row is active (a correction may push any row: all of them are then
+        exact); elsewhere the rows as they are. A constraint that raised is not evaluated again to predict."""
+        rows, pred, z_nom = self._rows, self._pred, self._z_nom
+        self._pred_miss = None
+        if pred is None or failed is not None:
             law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
             if pred is not None:
                 pred.plain(rows)
-        else:
-            # predict near a predicted row's boundary, and on every step where some row is active (a correction
-            # may push any row: all of them are then exact)
-            predicted = pred.near(rows, z_nom)
-            if not predicted:
-                law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
-                predicted = self._kernel.any(law.active)
-            if predicted:
-                u_lin = self._u  # the last command (the linearization point), or u_nom if it is not finite
-                try:
-                    pred.start(state, rows, u_lin if math.isfinite(u_lin.dot(u_lin)) else self._u_nom)
-                except PredictedRowError as err:  # a row that raises at the predicted pose: left out, as at this one
-                    failed = [(err.constraint, self._job_of(err.constraint), err.error)]
-                    self._leave_out(failed)
-                    law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
-                    pred.plain(rows)
-                    predicted = False
-                else:
-                    _product(pred.A, self._u_nom, z_nom)
-                    z_nom += pred.b
-                    law = self._kernel.evaluate(rows.h, pred.hdot, z_nom)
-            else:
-                pred.plain(rows)
-        # NaN or inf in u_nom, A or b reaches z_nom, and in h or hdot reaches phi; a NaN or inf in either makes
-        # their dot product NaN or inf (also against a 0): one check covers all, before the backend runs
+            return law, False, failed
+        predicted = pred.near(rows, z_nom)
+        if not predicted:
+            law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
+            predicted = bool(law.active.any())
+        if not predicted:
+            pred.plain(rows)
+            return law, False, None
+        # linearize at the last command, or at u_nom if it is not finite (the core's choice too)
+        u_lin = self._u if np.isfinite(self._u).all() else self._u_nom
         try:
-            finite = math.isfinite(z_nom.dot(law.phi))
-        except (ArithmeticError, RuntimeWarning):  # np.seterr(all="raise") or -W error: inf * 0 in the product
-            finite = False
-        if not finite:
-            self._refuse_nonfinite(rows)
-        if failed is not None:
-            return self._rows_failed(state, failed, out)
-        return self._solve_and_check(state, rows, law, out, predicted)
+            pred.start(state, rows, u_lin)
+        except PredictedRowError as err:  # a row that raises at the predicted pose: left out, as at this one
+            failed = [(err.constraint, self._job_of(err.constraint), err.error)]
+            self._leave_out(failed)
+            law = self._kernel.evaluate(rows.h, rows.hdot, z_nom)
+            pred.plain(rows)
+            return law, False, failed
+        self._nominal_pseudo_input(pred.A, pred.b)  # the sampled rows' model
+        return self._kernel.evaluate(rows.h, pred.hdot, z_nom), True, None
+
+    def _check_finite(self, law: LawResult) -> None:
+        """Refuse non-finite values before the backend runs: NaN or inf in ``u_nom``, ``A`` or ``b`` reaches
+        ``z_nom``, and in ``h`` or ``hdot`` reaches ``phi``, so these two cover every input (the core checks the
+        same two, element by element). :meth:`_refuse_nonfinite` names the culprit."""
+        if not (np.isfinite(self._z_nom).all() and np.isfinite(law.phi).all()):
+            self._refuse_nonfinite(self._rows)
 
     def _solve_and_check(self, state, rows, law, out: FilterResult | None, predicted: bool = False,
                          first=None) -> FilterResult:
         """The backend on this step's rows and law (``predicted``: with the exact prediction's model, iterated),
         then the filter's own checks of its command (both engines). ``first``: a QP the compiled core built and
-        the solver solved, ``(x, error, rounds)``, resumed in Python (``_BoundQP.resume``)."""
-        solver, u = self._solver, self._u
-        t0 = _clock()
+        the solver solved, ``(x, error, rounds)``, resumed in Python (``_BoundQP.resume``).
+
+        Shared by the compiled engine's QP hand-off, off its hot loop: the core completes the steps that need no
+        solve and checks the solutions it takes; this runs only on the steps it hands back."""
+        solver = self._solver
+        t0 = time.perf_counter_ns()
         try:
-            status = solver.solve(self._problem) if first is None else solver.resume(self._problem, *first)
-            if predicted and status.__class__ is Status and status is not _FALLBACK and solver.u is u:
-                status = self._newton(status)
-            t1 = _clock()
-            why = None
-            if solver.u is not u:  # a backend that replaced its array (the contract: write into it)
-                why = self._take_command(solver.u)
-            if why is not None:
-                pass
-            elif status.__class__ is not Status:
-                why = self._check_status(status)
-            elif (status is not _OK or not self._trusted) and not math.isfinite(u.dot(u)) \
-                    and not np.isfinite(u).all():  # (the dot product of a large, finite u overflows)
-                # (this library's backends return u = u_nom on ok, which the z_nom check found finite)
-                why = (f"the backend returned a command with NaN or inf (status {status.value}; largest |u_nom| "
-                       f"{float(np.abs(self._u_nom).max()):.3g})")
-            elif solver.slack is not self._slack:
-                why = self._take_slack(solver.slack, status)
-            elif status is _RELAXED and not math.isfinite(self._slack.dot(self._slack)):
-                why = "the backend's slack has NaN or inf"
+            status = self._solve(first, predicted)
+            t1 = time.perf_counter_ns()
+            why = self._malformed(status)
             detail, violation = solver.detail, solver.violation
         except PredictedRowError as exc:  # a row that raises at a pose the exact prediction's iteration tried
-            t1 = _clock()
+            t1 = time.perf_counter_ns()
             why = str(exc)
         except Exception as exc:  # a user backend's error must not leave the robot without a command
-            t1 = _clock()
+            t1 = time.perf_counter_ns()
             why = f"the backend raised {type(exc).__name__}: {exc}"
         if why is not None:
-            status, detail, violation = _FALLBACK, self._last_resort(state, why), None
-        if status is _OK and self._trusted:
-            violation = 0.0  # u = u_nom, and nothing binds: every active row is met
+            status, detail, violation = Status.FALLBACK, self._last_resort(state, why), None
+        status, detail, violation = self._verdict(status, detail, violation, why)
+        status, detail, pending = self._report(status, detail, law, rows)
+        return self._result(out, status, (t1 - t0) * 1e-9, detail, violation, pending)
+
+    def _solve(self, first, predicted: bool):
+        """The backend's solve (or the resume of the compiled core's QP), then, on predicted rows, the prediction's
+        iteration while the backend returned a command in its array."""
+        solver = self._solver
+        status = solver.solve(self._problem) if first is None else solver.resume(self._problem, *first)
+        if predicted and isinstance(status, Status) and status is not Status.FALLBACK and solver.u is self._u:
+            status = self._newton(status)
+        return status
+
+    def _malformed(self, status) -> str | None:
+        """What is wrong with what the backend returned (the filter's own check, whatever the backend), or
+        ``None``: a replaced command array, a status that is not a :class:`Status`, a command or slack with NaN
+        or inf, a replaced slack array. Any of these makes the step ``fallback``."""
+        solver, u = self._solver, self._u
+        if solver.u is not u:  # a backend that replaced its array (the contract: write into it)
+            why = self._take_command(solver.u)
+            if why is not None:
+                return why
+        if not isinstance(status, Status):
+            return self._check_status(status)
+        if not np.isfinite(u).all():
+            return (f"the backend returned a command with NaN or inf (status {status.value}; largest |u_nom| "
+                    f"{float(np.abs(self._u_nom).max()):.3g})")
+        if solver.slack is not self._slack:
+            return self._take_slack(solver.slack, status)
+        if status is Status.RELAXED and not np.isfinite(self._slack).all():
+            return "the backend's slack has NaN or inf"
+        return None
+
+    def _verdict(self, status: Status, detail, violation, why: str | None) -> tuple[Status, str | None, float]:
+        """The step's ``violation``, and ``inaccurate`` for a command that misses what its status claims.
+
+        This library's backends are trusted for what they measured on ``u`` itself: their ``ok`` is
+        ``u = u_nom`` (nothing binds, so every active row is met), and their ``miss`` (where they give one) is the
+        measurement :meth:`_measure` would make. Every other command is measured here. A step of the exact
+        prediction whose iteration did not converge is ``inaccurate`` (``detail`` says by how much)."""
+        solver = self._solver
+        if status is Status.OK and self._trusted:
+            violation = 0.0
         elif why is None and self._trusted and (miss := solver.miss) is not None and not miss > self._check_tol:
-            violation = violation if violation > miss else miss  # measured on u by the backend (its docstring)
+            violation = violation if violation > miss else miss  # the larger: the backend's own figure, or on u
         else:
             status, detail, violation = self._measure(status, detail, violation)
-        if self._pred_miss is not None and why is None and status in (_OK, _CORRECTED, _RECOVERING):
-            status, detail = _INACCURATE, self._join(detail, self._pred_miss)
-        pending = None
-        if law.any_violated and (status is _OK or status is _CORRECTED):
-            status = _RECOVERING
-        if status is _RECOVERING and solver.u_min is None and solver.u_max is None:  # composed when read
-            pending = (self.constraints.labels, law.violated.tobytes(), max(rows.h.tolist()), detail)
-            detail = None
-        elif status is not _OK and status is not _CORRECTED:
-            detail = self._detail(status, detail)
-        else:
-            detail = None  # ok and corrected carry none, whatever a backend left there
+        if self._pred_miss is not None and why is None and status in (Status.OK, Status.CORRECTED,
+                                                                      Status.RECOVERING):
+            status, detail = Status.INACCURATE, self._join(detail, self._pred_miss)
+        return status, detail, violation
+
+    def _report(self, status: Status, detail, law: LawResult, rows) -> tuple[Status, str | None, tuple | None]:
+        """``recovering`` for a met step outside the set, and the step's ``detail``: ``None`` on ``ok`` and
+        ``corrected`` (whatever a backend left there), else why. Without input bounds a recovering step's text
+        is composed when first read (``pending``: the values it needs, kept now)."""
+        if law.any_violated and status in (Status.OK, Status.CORRECTED):
+            status = Status.RECOVERING
+        if status is Status.RECOVERING and self._solver.u_min is None and self._solver.u_max is None:
+            return status, None, (self.constraints.labels, law.violated.tobytes(), float(rows.h.max()), detail)
+        if status in (Status.OK, Status.CORRECTED):
+            return status, None, None
+        return status, self._detail(status, detail), None
+
+    def _result(self, out: FilterResult | None, status: Status, solve_time: float, detail, violation,
+                pending=None) -> FilterResult:
+        """The step's result: a copy of the workspace (a new result, or into ``out``) and its scalars."""
         if out is None:
-            return FilterResult._wrap(self._buf.copy(), self._sl, status, (t1 - t0) * 1e-9, detail, violation,
-                                      pending)
-        self._out_bytes[:] = self._bytes  # a memoryview copy: a quarter of an ndarray slice assignment's cost
-        out.status, out.solve_time, out._detail, out.violation, out._pending = (status, (t1 - t0) * 1e-9, detail,
+            return FilterResult._wrap(self._buf.copy(), self._sl, status, solve_time, detail, violation, pending)
+        np.copyto(out._buf, self._buf)
+        out.status, out.solve_time, out._detail, out.violation, out._pending = (status, solve_time, detail,
                                                                                 violation, pending)
         return out
+
+    # ---- the compiled engine ----------------------------------------------------------------------------------
 
     def _step_compiled(self, state, u_nom, out: FilterResult | None) -> FilterResult:
         """:meth:`step` on the compiled core: the same rules, fused in C++; the details are composed here, from
@@ -713,6 +764,7 @@ class SafetyFilter:
             status, detail, violation, pending = self._compiled_detail(state, status, core)
         if out is None:
             return FilterResult._wrap(self._buf.copy(), self._sl, status, core.solve_time, detail, violation, pending)
+        # the compiled step's hot loop: a memoryview copy costs a quarter of an ndarray assignment (_result)
         self._out_bytes[:] = self._bytes
         out.status, out.solve_time, out._detail, out.violation, out._pending = (status, core.solve_time, detail,
                                                                                 violation, pending)
@@ -773,7 +825,7 @@ class SafetyFilter:
             claimed = _STATUS_OF[core.status_claimed]
             why = (f"the backend returned a command with NaN or inf (status {claimed.value}; largest |u_nom| "
                    f"{float(np.abs(self._u_nom).max()):.3g})")
-            status, detail, violation = self._measure(_FALLBACK, self._last_resort(state, why), None)
+            status, detail, violation = self._measure(Status.FALLBACK, self._last_resort(state, why), None)
         elif note == _NOTE_INACCURATE:
             claimed = _STATUS_OF[core.status_claimed]
             names = self._rows_missed(False)
@@ -782,12 +834,12 @@ class SafetyFilter:
                                                 f"{float(np.abs(self._u_nom).max()):.3g}")
         else:
             detail = backend_detail
-        if core.prediction_failed and status is _INACCURATE and note != _NOTE_INACCURATE and note != _NOTE_FALLBACK:
+        if core.prediction_failed and status is Status.INACCURATE and note not in (_NOTE_INACCURATE, _NOTE_FALLBACK):
             missed = [self.constraints.labels[i] for i in core.prediction_missed()]
             detail = self._join(detail, f"the exact prediction did not converge in {NEWTON_SOLVES} solves: two steps "
                                         f"ahead the command leaves rows {missed} above the model the backend met by "
                                         f"up to {core.prediction_miss:.3g}")
-        if status is _RECOVERING and self._solver.u_min is None and self._solver.u_max is None:
+        if status is Status.RECOVERING and self._solver.u_min is None and self._solver.u_max is None:
             return status, None, violation, (self.constraints.labels, law.violated.tobytes(),
                                               max(self._rows.h.tolist()), detail)
         return status, self._detail(status, detail), violation, None
@@ -834,7 +886,7 @@ class SafetyFilter:
         why = "; ".join(f"the constraint {con.name!r} raised {type(exc).__name__}: {exc}" for con, _, exc in failed)
         why += f" ({'its' if len(failed) == 1 else 'their'} rows are left out of this step)"
         detail = self._last_resort(state, why)
-        status, detail, violation = self._measure(_FALLBACK, detail, None)
+        status, detail, violation = self._measure(Status.FALLBACK, detail, None)
         work = self._work
         for con, job, _ in failed:
             sl = self.constraints.rows_of(con)
@@ -843,12 +895,7 @@ class SafetyFilter:
             work.active[sl] = work.binding[sl] = False
             work.zhat[sl] = np.inf
             con.prepare(job[3], job[4])  # the constant parts again, as at allocation (the buffers are zero)
-        detail = self._detail(status, detail)
-        if out is None:
-            return FilterResult._wrap(self._buf.copy(), self._sl, status, 0.0, detail, violation)
-        self._out_bytes[:] = self._bytes
-        out.status, out.solve_time, out._detail, out.violation, out._pending = status, 0.0, detail, violation, None
-        return out
+        return self._result(out, status, 0.0, self._detail(status, detail), violation)
 
     def _newton(self, status: Status) -> Status:
         """The prediction's iteration (:mod:`safetyfilter.prediction`): predict at the command; while the true
@@ -857,7 +904,7 @@ class SafetyFilter:
         is kept for the step's ``inaccurate`` verdict."""
         pred, u, solver = self._pred, self._u, self._solver
         for solves in range(1, NEWTON_SOLVES + 1):
-            if not math.isfinite(u.dot(u)):
+            if not np.isfinite(u).all():
                 return status  # the filter's checks say what happened
             pred.evaluate_at(u)
             miss = pred.residual()
@@ -866,12 +913,10 @@ class SafetyFilter:
             if solves == NEWTON_SOLVES:
                 break
             pred.install()
-            z_nom = self._z_nom
-            _product(pred.A, self._u_nom, z_nom)
-            z_nom += pred.b
-            self._kernel.evaluate(self._rows.h, pred.hdot, z_nom)
+            self._nominal_pseudo_input(pred.A, pred.b)
+            self._kernel.evaluate(self._rows.h, pred.hdot, self._z_nom)
             status = solver.solve(self._problem)
-            if status.__class__ is not Status or status is _FALLBACK or solver.u is not u:
+            if not isinstance(status, Status) or status is Status.FALLBACK or solver.u is not u:
                 return status
         self._pred_miss = (f"the exact prediction did not converge in {NEWTON_SOLVES} solves: two steps ahead the "
                            f"command leaves rows {pred.labels_missed(self.constraints.labels)} above the model "
@@ -887,31 +932,29 @@ class SafetyFilter:
         if out.size != (m, nu) or out._buf.shape != self._buf.shape:
             raise ConfigurationError(f"out is a result for {out.size[0]} rows and {out.size[1]} inputs; this filter "
                                      f"has {m} rows and {nu} inputs: use filter.new_result()")
-        self._checked_out, self._out_bytes = out, memoryview(out._buf)
+        self._checked_out = out
+        self._out_bytes = memoryview(out._buf)  # (the compiled step copies its workspace into it through this)
 
     def _detail(self, status: Status, detail: str | None) -> str | None:
         """Why a step is not ok (computed only on such steps: nothing on the normal path): the backend's reason;
         on a recovering step the rows the state violates; with input bounds, the rows whose bound is beyond
         their reach (a recovering step that met its rows names only rows out of reach, if any)."""
-        if status is _RECOVERING:
+        if status is Status.RECOVERING:
             detail = _outside_detail(self.constraints.labels, self._kernel.out.violated.tobytes(),
-                                     max(self._rows.h.tolist()), detail)
-        if detail is None and status is not _RECOVERING:
+                                     float(self._rows.h.max()), detail)
+        elif detail is None:
             detail = f"the backend reported {status.value} without saying why"
         lo, hi = self.input_bounds
         if lo is None and hi is None:
             return detail
         reach = out_of_reach_detail(self.constraints.labels, self._A, self._b, self._kernel.out.zhat, lo, hi,
-                                    report_none=status is not _RECOVERING)
+                                    report_none=status is not Status.RECOVERING)
         if reach is None:
             return detail
         return reach if not detail else f"{detail}; {reach}"
 
     def _set_u_nom(self, u_nom) -> None:
-        u = self._u_nom
-        if type(u_nom) is np.ndarray and u_nom.shape == self._u_shape and u_nom.dtype.kind in "fiu":
-            u[:] = u_nom  # the fast path: no conversion
-            return
+        """Copy ``u_nom`` into the workspace: exactly ``nu`` numbers, nothing broadcast, no mask dropped."""
         if isinstance(u_nom, np.ma.MaskedArray):  # np.asarray would drop the mask and read the masked values
             raise StateError(f"u_nom must be a plain array of {self.input_dim} numbers, got a masked array (its mask "
                              "would be dropped): fill it first, e.g. u_nom.filled(0.0)")
@@ -925,7 +968,7 @@ class SafetyFilter:
         if arr.shape != self._u_shape:
             raise StateError(f"u_nom must have shape exactly ({self.input_dim},) (one value per input; nothing is "
                              f"broadcast), got shape {arr.shape}")
-        u[:] = arr
+        self._u_nom[:] = arr
 
     def _refuse_nonfinite(self, rows) -> None:
         """Name the culprit: u_nom, the rows whose own values are not finite, or the rows whose products
@@ -974,7 +1017,7 @@ class SafetyFilter:
                 f"{'' if shape is None else f' of shape {shape}'}, not a float array of shape {self._u_shape}")
 
     def _take_slack(self, slack, status: Status) -> str | None:
-        if status is not _RELAXED:
+        if status is not Status.RELAXED:
             self._slack.fill(0.0)  # slack is zero unless relaxed (Status)
             return None
         if type(slack) is not np.ndarray or slack.shape != self._slack.shape:
@@ -990,7 +1033,7 @@ class SafetyFilter:
         if self.dt is not None:
             try:
                 self.system.brake(state, u)
-                if math.isfinite(u.dot(u)):
+                if np.isfinite(u).all():
                     return f"{why}; braking to rest in one step (system.brake)"
             except Exception as exc:  # fall through to (14)
                 why = f"{why}; system.brake failed ({type(exc).__name__}: {exc})"
@@ -998,7 +1041,7 @@ class SafetyFilter:
             self._fallback = AnalyticBackend().bind(*self._work.size)
         self._fallback.solve(self._problem)
         u[:] = self._fallback.u
-        if math.isfinite(u.dot(u)):
+        if np.isfinite(u).all():
             return f"{why}; the closed-form correction (14) over the active rows instead"
         u.fill(0.0)
         return f"{why}; the closed form (14) is not finite either: u = 0"
@@ -1010,7 +1053,8 @@ class SafetyFilter:
         largest excess of ``A u + b`` over the law's bound on the active rows, and of ``u`` over the input
         bounds, with the backend's figure if that is larger. A step reported ``ok`` or ``corrected`` whose
         command misses by more than the check tolerance becomes ``inaccurate``, with ``detail`` saying so."""
-        measured = self._row_violation(status is _RELAXED)
+        relaxed = status is Status.RELAXED
+        measured = self._row_violation(relaxed)
         lo, hi = self._solver.u_min, self._solver.u_max
         if lo is not None or hi is not None:
             u = self._u
@@ -1030,14 +1074,15 @@ class SafetyFilter:
             violation = max(violation, measured)
         law = self._kernel.out
         # a backend's "recovering" inside the set is a claim to have met every row, as "corrected" is
-        claims_met = status is _OK or status is _CORRECTED or (status is _RECOVERING and not law.any_violated)
-        if measured > self._check_tol and (claims_met or status is _RELAXED):
-            names = self._rows_missed(status is _RELAXED)
-            beyond = " beyond its slack" if status is _RELAXED else ""
+        claims_met = status in (Status.OK, Status.CORRECTED) or (status is Status.RECOVERING
+                                                                 and not law.any_violated)
+        if measured > self._check_tol and (claims_met or relaxed):
+            names = self._rows_missed(relaxed)
+            beyond = " beyond its slack" if relaxed else ""
             detail = self._join(detail, f"the command misses the law's bounds{beyond} by up to {measured:.3g} "
                                         f"(rows {names}; the backend said {status.value}): largest |u_nom| "
                                         f"{float(np.abs(self._u_nom).max()):.3g}")
-            status = _INACCURATE
+            status = Status.INACCURATE
         if detail is not None and type(detail) is not str:
             detail = str(detail)
         return status, detail, violation
@@ -1060,23 +1105,20 @@ class SafetyFilter:
         none; ``zhat`` is ``+inf`` on the other rows); on a relaxed step, of ``A u + b <= zhat + slack``.
         Outside the set, on the held rows only: a violated row is brought back as far as the held rows and the
         input bounds allow (``recovering``), not met."""
-        zu, law = self._zu, self._kernel.out
-        self._A.dot(self._u, zu)
-        zu += self._b
-        zu -= self._kernel.out.zhat
-        if relaxed:
-            zu -= self._slack
-        if law.any_violated:
-            np.copyto(zu, -np.inf, where=law.violated)
-        v = max(zu.tolist(), default=0.0)
-        if v != v:  # NaN: an inf in A u (a huge u) met the +inf of an inactive row: redo it on the active rows
-            with np.errstate(all="ignore"):
-                held = self._work.active & ~law.violated
-                v = float(zu[held].max()) if held.any() else 0.0
+        law = self._kernel.out
+        held = law.active & ~law.violated  # (on the other rows zhat is +inf, or the row is not met but returned)
+        if not held.any():
+            return 0.0
+        with np.errstate(all="ignore"):  # (a huge u: A u may overflow; the excess is then inf)
+            excess = self._A.dot(self._u) + self._b - law.zhat
+            if relaxed:
+                excess -= self._slack
+        v = float(excess[held].max())
         return v if v > 0.0 else 0.0
 
 
-_STATUS_OF = (_OK, _CORRECTED, Status.OVERCONSTRAINED, _RELAXED, _INACCURATE, _FALLBACK, _RECOVERING)
+_STATUS_OF = (Status.OK, Status.CORRECTED, Status.OVERCONSTRAINED, Status.RELAXED, Status.INACCURATE, Status.FALLBACK,
+              Status.RECOVERING)
 """Status by the compiled core's code (``sfcore::Status``)."""
 _NEEDS_BACKEND, _NEEDS_NUMPY, _NEEDS_SOLVE, _NEEDS_RESUME = 7, 8, 9, 10
 """The compiled core's codes for a step it hands to Python: the backend (a QP it does not build), the numpy
@@ -1112,9 +1154,11 @@ def _check_dt_values(a: float | None, b: float | None, what_a: str, what_b: str)
 
 
 def _product(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``A x`` into ``out``, summed over the columns in order (as the compiled core sums: a BLAS product may
-    sum in another order, and a row at a tie of its law, ``h`` or ``z_nom`` at round-off of a bound, would
-    then go either way on the two engines)."""
+    """``A x`` into ``out``, summed over the columns in order.
+
+    Not for speed: for agreement. The compiled core sums in this order; a BLAS product may sum in another, and
+    a row at a tie of its law (``z_nom`` at round-off of a bound) would then go either way on the two engines.
+    Keep the order (the tests compare the engines to 1e-12)."""
     np.multiply(A[:, 0], x[0], out=out)
     for j in range(1, A.shape[1]):
         out += A[:, j] * x[j]
