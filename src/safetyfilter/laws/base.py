@@ -180,30 +180,14 @@ class Law(FixedParameters):
         return {"law": self.name}
 
 
-def _any_small(mask: np.ndarray) -> bool:
-    return True in mask.tolist()  # cheaper than a numpy reduction below ~100 elements
-
-
-def _any_large(mask: np.ndarray) -> bool:
-    return np.count_nonzero(mask) > 0
-
-
-def _max_small(x: np.ndarray) -> float:
-    return max(x.tolist())  # as _any_small
-
-
-def _max_large(x: np.ndarray) -> float:
-    return float(x.max())
-
-
 class _Kernel:
-    """A law bound to rows: constants precomputed, outputs preallocated.
+    """A law bound to rows: its constants computed once, its outputs written in place into ``out`` (the
+    arrays a filter hands it: views of its result block), every evaluation.
 
-    The hot path uses in-place operations with array operands: on small arrays a Python-scalar operand costs
-    as much as the operation itself. Outputs go positionally (``np.multiply(a, b, t)`` writes ``t``): the
-    ``out=`` keyword costs a tenth of such a call (``np.maximum``/``np.minimum`` keep it: numpy deprecates
-    their positional output). ``dt`` is the step the guards of inactive rows look ahead (``None``: no
-    guards).
+    Each law's ``evaluate`` states the law as docs/laws.md does, on whole arrays (no Python loop per row). The
+    arithmetic is grouped as the compiled core's (``src/core/laws.hpp``) groups it, so that both engines round
+    alike: a row at a tie of its law goes the same way on both. ``dt`` is the step the guards of inactive rows
+    look ahead (``None``: no guards).
     """
 
     def __init__(self, law: Law, gamma: np.ndarray, rd: np.ndarray, dt: float | None):
@@ -215,119 +199,86 @@ class _Kernel:
         # Phi = h + k max(hdot, 0)^2 with k = -1/(2 gamma) on rd-2 rows, 0 on rd-1 rows
         self.k_stop = np.where(self.rd2, -0.5 / gamma, 0.0)
         self.two_a = -2.0 * gamma
-        # arrays, not Python scalars: the guard's operands (see the class docstring)
-        self._guard_constants = (None, None, None) if dt is None else (np.full(m, dt), np.full(m, 1.0 / dt),
-                                                                        2.0 * gamma)
         self.out = LawResult.empty(m)
         self.out._filler = self._fill_bound
-        self.any = _any_small if m <= 96 else _any_large
-        self.max = _max_small if m <= 96 else _max_large
-        self._zeros = np.zeros(m)
-        self._inf = np.full(m, _INF)
         self._tol = np.full(m, VIOLATION_TOL)
-        self._tol_min = VIOLATION_TOL
-        self._t = np.zeros(m)
-        self._g = np.zeros(m)
-        self._mask = np.zeros(m, bool)
-        self._inactive = np.zeros(m, bool)
-        self._idle_last = False
-        self._violated_clear = True  # out.violated holds False on every row
-        self._last = (self._zeros, self._zeros, self._zeros)
+        zeros = np.zeros(m)
+        self._last = (zeros, zeros, zeros)
 
     def set_violation_tol(self, tol: np.ndarray) -> None:
         """Each row's violation tolerance (m,), checked by :meth:`Law.bind`: ``h`` above it flags the row."""
         self._tol = np.array(tol, dtype=float)
-        self._tol_min = float(self._tol.min()) if self.m else 0.0
 
     def adopt(self, out: LawResult) -> None:
         """Evaluate into ``out`` (the caller's arrays, e.g. views of a filter's result block) from now on."""
         out._filler = self._fill_bound
         out._bound_ready = False
         self.out = out
-        self._idle_last = False  # out's arrays hold whatever they held: write them all on the next step
-        self._violated_clear = False
 
     def _start(self, h, hdot, z_nom) -> None:
-        """Every evaluate begins here: the step's inputs for the lazy bound."""
+        """Every evaluate begins here: the step's inputs, kept for the bound (computed when a backend asks)."""
         self._last = (h, hdot, z_nom)
         self.out._bound_ready = False
 
     def _phi_continuous(self, h, hdot) -> np.ndarray:
-        """``Phi = h + k max(hdot, 0)^2`` into ``out.phi``; leaves ``max(hdot, 0)^2`` in ``self._t``."""
-        t, phi = self._t, self.out.phi
-        np.maximum(hdot, self._zeros, out=t)
-        np.square(t, t)
-        np.multiply(t, self.k_stop, phi)
-        phi += h
-        return phi
+        """The invariance function (6), ``Phi = h + max(hdot, 0)^2 / (2a)`` (``h`` on rd-1 rows), into
+        ``out.phi``; returns ``max(hdot, 0)^2`` (the reduction's discriminant uses it)."""
+        v = np.maximum(hdot, 0.0)
+        v2 = v * v
+        self.out.phi[...] = v2 * self.k_stop + h
+        return v2
 
-    def _flag_violated(self, h) -> float:
-        """``violated`` (``h`` above the row's tolerance) and ``any_violated``; returns ``max h`` (the laws skip
-        their recovery terms where it is ``<= 0``). Inside the set (the usual step) one reduction, and
-        ``violated`` is written only if it held a row."""
+    def _flag_violated(self, h) -> None:
+        """``violated``: the rows whose ``h`` is above their tolerance (the state is outside them)."""
         out = self.out
-        h_max = self.max(h)
-        if h_max > self._tol_min:
-            np.greater(h, self._tol, out.violated)
-            out.any_violated = self.any(out.violated)
-            self._violated_clear = not out.any_violated
-        elif not self._violated_clear:
-            out.violated.fill(False)
-            out.any_violated = False
-            self._violated_clear = True
-        return h_max
+        np.greater(h, self._tol, out=out.violated)
+        out.any_violated = bool(out.violated.any())
 
     def _finish_bound(self, z_nom) -> LawResult:
-        """Given ``zhat`` on active rows: ``+inf`` elsewhere, ``z = min(z_nom, zhat)``, binding."""
+        """Given ``zhat`` on the active rows: ``+inf`` on the others, the target ``z = min(z_nom, zhat)`` and
+        ``binding`` (the rows where the nominal exceeds the bound)."""
         out = self.out
-        np.logical_not(out.active, self._inactive)
-        np.putmask(out.zhat, self._inactive, _INF)  # (putmask: a fifth cheaper than copyto's where=)
+        out.zhat[~out.active] = np.inf
         np.minimum(z_nom, out.zhat, out=out.z)
-        np.less(out.zhat, z_nom, out.binding)
-        out.any_binding = self.any(out.binding)
-        self._idle_last = False
+        np.less(out.zhat, z_nom, out=out.binding)
+        out.any_binding = bool(out.binding.any())
         return out
 
     def _idle(self, z_nom) -> LawResult:
+        """No active row: no bound, nothing binds, nothing violated (an idle row has ``Phi < 0`` or ``h < 0``),
+        and the target is the nominal."""
         out = self.out
-        if not self._idle_last:  # after an idle step these already hold their idle values
-            out.zhat.fill(_INF)
-            out.binding.fill(False)
-            out.violated.fill(False)  # idle: Phi < 0 (or h < 0) on every row
-            out.any_binding = out.any_violated = False
-            self._idle_last = self._violated_clear = True
+        out.zhat.fill(np.inf)
+        out.binding.fill(False)
+        out.violated.fill(False)
+        out.any_binding = out.any_violated = False
         out.z[...] = z_nom
         return out
 
-    def _guard(self, h, hdot, g) -> None:
-        """The largest ``z`` per row that keeps the row in the law's kernel one Euler step ahead, into ``g``.
+    def _guard(self, h, hdot) -> np.ndarray:
+        """The largest ``z`` per row that keeps the row in the law's kernel one Euler step ahead.
 
         Continuous-time kernel ``Phi <= 0`` of (6) (conventional law, reduction): relative degree 2,
         ``h1 = h + T hdot``, ``Phi_{k+1} = h1 + max(hdot + T z, 0)^2 / (2a) <= 0`` gives
         ``z <= (sqrt(2a max(-h1, 0)) - hdot) / T`` (where ``h1 > 0`` no ``z`` keeps it: stop, ``-hdot / T``);
         relative degree 1, ``h + T z <= 0``: ``z <= -h / T``."""
-        T, (dt, inv_dt, minus_two_a) = self.dt, self._guard_constants
-        t = self._t
-        np.multiply(hdot, dt, t)
-        t += h
-        t *= minus_two_a
-        np.maximum(t, self._zeros, out=t)
-        np.sqrt(t, t)
-        t -= hdot
-        np.multiply(t, inv_dt, g)
+        T = self.dt
+        h1 = hdot * T + h
+        room = np.sqrt(np.maximum(h1 * (2.0 * self.gamma), 0.0))  # sqrt(2a max(-h1, 0))
+        guard = (room - hdot) * (1.0 / T)
         if self.has_rd1:
-            np.copyto(g, h * (-1.0 / T), where=self.rd1)
+            guard = np.where(self.rd1, h * (-1.0 / T), guard)
+        return guard
 
     def _fill_bound(self) -> None:
         """``bound``: ``zhat`` on active rows, ``max(guard, z_nom)`` on the others (see :class:`LawResult`)."""
-        out, bound = self.out, self.out.bound
+        out = self.out
         h, hdot, z_nom = self._last
         if self.dt is None:
-            bound[...] = out.zhat  # no step model: no guard (zhat is +inf on inactive rows)
+            out.bound[...] = out.zhat  # no step model: no guard (zhat is +inf on inactive rows)
             return
-        self._guard(h, hdot, bound)
-        np.maximum(bound, z_nom, out=bound)
-        np.putmask(bound, out.active, out.zhat)
+        np.maximum(self._guard(h, hdot), z_nom, out=out.bound)
+        out.bound[out.active] = out.zhat[out.active]
 
     def evaluate(self, h, hdot, z_nom) -> LawResult:
         raise NotImplementedError

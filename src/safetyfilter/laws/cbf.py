@@ -81,21 +81,16 @@ class _CBFKernel(_Kernel):
         self.c_h = np.where(self.rd2, -k0, -alpha)
         self.c_v = np.where(self.rd2, -k1, 0.0)
         self.inv_p1 = np.where(self.rd2, 1.0 / p1, 0.0)
-        self._full = np.zeros(self.m)  # this step's CBF bound on every row
+        self._full = np.zeros(self.m)  # this step's CBF bound on every row (evaluate)
 
     def evaluate(self, h, hdot, z_nom):
-        out, t, full = self.out, self._t, self._full
+        out = self.out
         self._start(h, hdot, z_nom)
-        np.maximum(hdot, self._zeros, out=t)
-        t *= self.inv_p1
-        np.add(h, t, out.phi)
-        np.multiply(h, self.c_h, full)
-        np.multiply(hdot, self.c_v, t)
-        full += t
-        np.less_equal(full, z_nom, out.active)
-        np.greater_equal(h, self._zeros, self._mask)  # on or past the boundary: held, binding or not
-        out.active |= self._mask
-        if not self.any(out.active):
+        out.phi[...] = h + np.maximum(hdot, 0.0) * self.inv_p1
+        self._full = full = h * self.c_h + hdot * self.c_v  # the CBF bound on every row
+        # active: the bound binds, or the row is on or past its boundary (held, binding or not)
+        out.active[...] = (full <= z_nom) | (h >= 0.0)
+        if not out.active.any():
             return self._idle(z_nom)
         self._flag_violated(h)
         out.zhat[...] = full
@@ -103,10 +98,9 @@ class _CBFKernel(_Kernel):
 
     def _fill_bound(self) -> None:
         """The CBF condition on every row; ``max(., z_nom)`` on inactive rows (a no-op: there it is above)."""
-        out, bound = self.out, self.out.bound
-        bound[...] = self._full
-        np.maximum(bound, self._last[2], out=bound)
-        np.copyto(bound, out.zhat, where=out.active)
+        out = self.out
+        np.maximum(self._full, self._last[2], out=out.bound)
+        out.bound[out.active] = out.zhat[out.active]
 
 
 def _check_step(dt: float | None, rates: dict[str, float], law: str) -> None:

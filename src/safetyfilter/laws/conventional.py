@@ -64,34 +64,31 @@ class _ConventionalKernel(_Kernel):
         super().__init__(law, gamma, rd, dt)
         # within this depth outside the set the law is (13) as printed (see InvarianceLaw)
         self.recovery_depth = np.full(self.m, 0.0) if dt is None else RECOVERY_STEPS * dt * dt * -gamma
-        self.inv_stall = np.full(self.m, 1.0 / RECOVERY_STALL_TIME)
+
+    def _return_rate(self, h) -> np.ndarray:
+        """The rate at which a violated row counts as returning (``recovery=True``): ``sqrt(2a h)`` deeper than
+        the recovery depth, ``h / RECOVERY_STALL_TIME`` within it; 0 inside the set (``h <= 0``)."""
+        depth = np.maximum(h, 0.0)
+        deep = np.sqrt(depth * self.two_a)
+        near = depth * (1.0 / RECOVERY_STALL_TIME)
+        return np.where(h <= self.recovery_depth, near, deep)
 
     def evaluate(self, h, hdot, z_nom):
         out = self.out
         self._start(h, hdot, z_nom)
         self._phi_continuous(h, hdot)
-        np.greater_equal(out.phi, self._zeros, out.active)
-        if not self.any(out.active):
+        out.active[...] = out.phi >= 0.0  # the active set K of (13)
+        if not out.active.any():
             return self._idle(z_nom)
-        h_max = self._flag_violated(h)
-        out.zhat[...] = self.gamma
-        # "moving away" (zhat = 0) is hdot < -sqrt(2a h) deeper than the depth (else brake back at gamma: a row
-        # that turned would coast home at the rate it had, for minutes under an outward push), hdot < -h / 2 s
-        # within it (so a row cannot stall outside at hdot = -1e-17), and hdot < 0 inside the set: (13)
-        mask = self._mask
-        if self.law.recovery and h_max > 0.0:
-            t, g = self._t, self._g
-            np.maximum(h, self._zeros, out=t)
-            np.multiply(t, self.inv_stall, g)  # within the depth: h / RECOVERY_STALL_TIME
-            t *= self.two_a
-            np.sqrt(t, t)  # deeper: sqrt(2a h)
-            np.less_equal(h, self.recovery_depth, mask)
-            np.copyto(t, g, where=mask)
-            np.negative(t, t)
-            np.less(hdot, t, mask)
+        self._flag_violated(h)
+        # "moving away" (zhat = 0) is hdot < 0 inside the set: (13). Outside it, with recovery, the row must
+        # return at least at _return_rate: else it is braked back at gamma (a row that turned would coast home
+        # at the rate it had, for minutes under an outward push, or stall at hdot = -1e-17)
+        if self.law.recovery:
+            moving_away = hdot < -self._return_rate(h)
         else:
-            np.less(hdot, self._zeros, mask)  # every h <= 0: the threshold above is 0 on every row
+            moving_away = hdot < 0.0
         if self.has_rd1:
-            mask &= self.rd2
-        np.copyto(out.zhat, self._zeros, where=mask)
+            moving_away &= self.rd2  # a relative-degree-1 row: zhat = gamma
+        out.zhat[...] = np.where(moving_away, 0.0, self.gamma)
         return self._finish_bound(z_nom)

@@ -126,115 +126,77 @@ def stopping_distance_inverse(d, dt: float, gamma) -> np.ndarray:
 
 
 class _DiscreteKernel(_Kernel):
+    """The discrete law on whole arrays; the formulas are the class docstring's (``D`` and its inverse)."""
+
     def __init__(self, law: DiscreteInvarianceLaw, gamma, rd, dt):
         super().__init__(law, gamma, rd, dt)
-        T, m = law.dt, self.m
+        T = law.dt
         a = np.abs(gamma)
-        self.T, self.inv_T, self.minus_T = np.full(m, T), np.full(m, 1.0 / T), np.full(m, -T)
-        self.minus_inv_T = np.full(m, -1.0 / T)
-        self.gamma_min = np.full(m, law.gamma_min)
+        self.T, self.gamma_min = T, law.gamma_min
+        # the constants of D and D^-1, grouped as the core groups them (src/core/laws.hpp)
         self.inv_Ta = 1.0 / (T * a)
         self.half_Ta = 0.5 * T * a
         self.half_T2a = 0.5 * T * T * a
         self.eight_inv_T2a = 8.0 / (T * T * a)
-        self._ones = np.ones(m)
-        self._half = np.full(m, 0.5)
-        self._mv = np.zeros(m)
-        self._d = np.zeros(m)
         self.half_inv_a = 0.5 / a
-        self._full = np.zeros(m)  # this step's kernel bound on every row, when computed
-        self._full_valid = False
+        self._full: np.ndarray | None = None  # this step's kernel bound on every row, when the law computed it
+
+    def _stopping_distance(self, hdot) -> np.ndarray:
+        """``D(v) = T (m v - T a m (m - 1) / 2)``, ``m = ceil(v / (T a))``, ``v = max(hdot, 0)``."""
+        v = np.maximum(hdot, 0.0)
+        m = np.ceil(v * self.inv_Ta)
+        return (m * v - m * (m - 1.0) * self.half_Ta) * self.T
 
     def _may_bind(self, h, hdot, z_nom, d) -> bool:
-        """A cheap sufficient test for "no row is active": ``D(v) <= T v + v^2 / (2a)`` for ``v >= 0``, so a
-        nominal next state with ``h+ + T v+ + v+^2 / (2a) < 0`` is inside the kernel; and no row has ``h >= 0``.
-        A relative-degree-1 row is active exactly when ``max(h + T z_nom, h) >= 0`` (``zhat = -h / T <= z_nom``
-        or on the boundary), so joint velocity rows keep the shortcut too."""
-        t, mv = self._t, self._mv
-        np.multiply(z_nom, self.T, t)
-        t += hdot
-        np.maximum(t, self._zeros, out=t)  # v+ (its positive part)
-        np.multiply(t, self.half_inv_a, mv)
-        mv += self.T
-        mv *= t
-        mv -= d
-        np.maximum(mv, h, out=mv)
-        if self.has_rd1:
-            np.multiply(z_nom, self.T, t)
-            t += h
-            np.maximum(t, h, out=t)
-            np.copyto(mv, t, where=self.rd1)
-        np.greater_equal(mv, self._zeros, self._mask)
-        return self.any(self._mask)
+        """Whether some row may be active, by a sufficient test for "none is": ``D(v) <= T v + v^2 / (2a)`` for
+        ``v >= 0``, so a nominal next state with ``h+ + T v+ + v+^2 / (2a) < 0`` is inside the kernel; and no row
+        has ``h >= 0``. A relative-degree-1 row is active exactly when ``max(h + T z_nom, h) >= 0``.
 
-    def _kernel_bound(self, h, hdot, d, zhat) -> None:
-        """``zhat = max((D^-1(d) - hdot) / T, gamma_min)`` on every row (``-h / T`` on rd-1 rows), into ``zhat``."""
-        t, mv, one = self._t, self._mv, self._ones
-        np.maximum(d, self._zeros, out=t)
-        t *= self.eight_inv_T2a
-        t += one
-        np.sqrt(t, t)
-        t -= one
-        t *= self._half
-        np.ceil(t, out=t)
-        np.maximum(t, one, out=t)  # the piece m holding d
-        np.subtract(t, one, mv)
-        mv *= t
-        mv *= self.half_T2a
-        mv += d
-        t *= self.T
-        mv /= t  # D^-1(d)
-        np.subtract(mv, hdot, zhat)
-        zhat *= self.inv_T
+        Not only for speed: the compiled core makes the same test (``laws.hpp``), and an idle step of either
+        engine is then idle on the other too, also where the exact test is at round-off."""
+        T = self.T
+        vp = np.maximum(z_nom * T + hdot, 0.0)  # the nominal next rate, its positive part
+        test = np.maximum((vp * self.half_inv_a + T) * vp - d, h)
         if self.has_rd1:
-            np.copyto(zhat, h * self.minus_inv_T, where=self.rd1)
-        np.maximum(zhat, self.gamma_min, out=zhat)
+            test = np.where(self.rd1, np.maximum(z_nom * T + h, h), test)
+        return bool((test >= 0.0).any())
+
+    def _kernel_bound(self, h, hdot, d) -> np.ndarray:
+        """``zhat = max((D^-1(d) - hdot) / T, gamma_min)`` on every row (``-h / T`` on rd-1 rows): the piece ``m``
+        of ``D`` that holds ``d``, then ``D^-1(d) = (d + T^2 a m (m - 1) / 2) / (T m)``."""
+        T = self.T
+        m = np.ceil((np.sqrt(np.maximum(d, 0.0) * self.eight_inv_T2a + 1.0) - 1.0) * 0.5)
+        m = np.maximum(m, 1.0)
+        v_max = ((m - 1.0) * m * self.half_T2a + d) / (m * T)  # D^-1(d)
+        zhat = (v_max - hdot) * (1.0 / T)
+        if self.has_rd1:
+            zhat = np.where(self.rd1, h * (-1.0 / T), zhat)
+        return np.maximum(zhat, self.gamma_min)
 
     def _fill_bound(self) -> None:
         """The discrete law's guard is its own bound: the kernel bound on every row, ``max(., z_nom)`` where
         inactive (there it is above ``z_nom`` already, unless ``gamma_min`` clamps it)."""
-        out, bound = self.out, self.out.bound
-        if self._full_valid:
-            bound[...] = self._full
-        else:  # an idle step: the bound was not needed by the law itself
-            h, hdot, _ = self._last
-            d = self._d
-            np.multiply(hdot, self.minus_T, d)
-            d -= h
-            self._kernel_bound(h, hdot, d, bound)
-        np.maximum(bound, self._last[2], out=bound)
-        np.copyto(bound, out.zhat, where=out.active)
+        out = self.out
+        h, hdot, z_nom = self._last
+        full = self._full if self._full is not None else self._kernel_bound(h, hdot, hdot * -self.T - h)
+        np.maximum(full, z_nom, out=out.bound)
+        out.bound[out.active] = out.zhat[out.active]
 
     def evaluate(self, h, hdot, z_nom):
-        out, t, mv, d, one = self.out, self._t, self._mv, self._d, self._ones
+        out = self.out
         self._start(h, hdot, z_nom)
-        self._full_valid = False
-        # phi = h + D(hdot) = h + T (m v - T a m (m - 1) / 2), m = ceil(v / (T a)), v = max(hdot, 0)
-        np.maximum(hdot, self._zeros, out=t)
-        np.multiply(t, self.inv_Ta, mv)
-        np.ceil(mv, out=mv)
-        np.multiply(mv, t, out.phi)  # m v
-        np.subtract(mv, one, t)
-        mv *= t  # m (m - 1)
-        mv *= self.half_Ta
-        out.phi -= mv
-        out.phi *= self.T
-        if self.has_rd1:
-            np.copyto(out.phi, self._zeros, where=self.rd1)
-        out.phi += h
-        np.multiply(hdot, self.minus_T, d)
-        d -= h  # d = -(h + T hdot)
+        self._full = None
+        out.phi[...] = np.where(self.rd2, self._stopping_distance(hdot), 0.0) + h  # phi = h + D(hdot)
+        d = hdot * -self.T - h  # d = -(h + T hdot): the room left after this step's position update
         if not self._may_bind(h, hdot, z_nom, d):
             out.active.fill(False)
             return self._idle(z_nom)
-        full = self._full  # the bound on every row; out.zhat gets it only on a step with an active row
-        self._kernel_bound(h, hdot, d, full)
-        self._full_valid = True
-        np.less_equal(full, z_nom, out.active)
-        np.greater_equal(h, self._zeros, self._mask)  # on or past the boundary: held, binding or not
-        out.active |= self._mask
-        if not self.any(out.active):
-            return self._idle(z_nom)  # (zhat stays +inf on every row: never written with the bound)
+        full = self._full = self._kernel_bound(h, hdot, d)
+        # active: the nominal next state would leave the kernel, or the row is on or past its boundary (held,
+        # binding or not)
+        out.active[...] = (full <= z_nom) | (h >= 0.0)
+        if not out.active.any():
+            return self._idle(z_nom)  # (zhat stays +inf on every row)
         out.zhat[...] = full
         self._flag_violated(h)
         return self._finish_bound(z_nom)

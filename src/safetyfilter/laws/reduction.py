@@ -100,116 +100,81 @@ class _ReductionKernel(_Kernel):
     def __init__(self, law: ChatteringReduction, gamma, rd, dt):
         super().__init__(law, gamma, rd, dt)
         T, n, g = law.dt, law.n, law.g
-        m = self.m
-        full = lambda x: np.full(m, float(x))  # noqa: E731
+        self.T, self.gamma_min = T, law.gamma_min
         # (22) = a_h h + a_v hdot, expanding (20) and (21)
-        self.a_h = full(-(1 - g) / ((n - 1) * T * T))
-        self.a_v = full(-g / (n * T) - (1 - g) * n / ((n - 1) * T))
-        self.T, self.inv_T2, self.minus_inv_T = full(T), full(1.0 / (T * T)), full(-1.0 / T)
-        self.gamma_min = full(law.gamma_min)
+        self.a_h = -(1 - g) / ((n - 1) * T * T)
+        self.a_v = -g / (n * T) - (1 - g) * n / ((n - 1) * T)
         self.paper = law.variant == "paper"
-        self.minus_disc_factor = full(-4.0 * T * T if self.paper else -T * T)
-        self._disc = np.zeros(m)
-        self._root = np.zeros(m)
-        self._m2 = np.zeros(m, bool)
-        self._hneg = np.zeros(m, bool)
+        # the discriminant of (19) is h^2 - c T^2 hdot^2: c = 4 as printed, 1 corrected
+        self.minus_disc_factor = -4.0 * T * T if self.paper else -T * T
 
-    def _rd1_active(self, h, z_nom, active):
-        # one-step prediction for rd-1 rows: active where the nominal reaches the boundary this step, and on
-        # or past it (Phi = h >= 0) whatever the nominal: else the correction of other rows could push a
-        # violated row further out, step after step (an inactive row is no constraint for (14))
-        t = self._g  # (self._t holds max(hdot, 0)^2 for evaluate)
-        np.multiply(z_nom, self.T, t)
-        t += h
-        np.maximum(t, h, out=t)
-        np.greater_equal(t, self._zeros, self._mask)
-        self._mask &= self.rd1
-        active &= self.rd2
-        active |= self._mask
+    def _rd1_active(self, h, z_nom) -> None:
+        """One-step prediction for rd-1 rows: active where the nominal reaches the boundary this step, and on
+        or past it (``Phi = h >= 0``) whatever the nominal: else the correction of other rows could push a
+        violated row further out, step after step (an inactive row is no constraint for (14))."""
+        reaches = (np.maximum(z_nom * self.T + h, h) >= 0.0) & self.rd1
+        out = self.out
+        out.active[...] = (out.active & self.rd2) | reaches
+
+    def _root(self, h, disc) -> np.ndarray:
+        """The root of (19) of smaller magnitude, ``(h + sqrt(disc)) / T^2`` (``disc`` clipped at 0)."""
+        return (np.sqrt(np.maximum(disc, 0.0)) + h) * (1.0 / (self.T * self.T))
+
+    def _eq22(self, h, hdot) -> np.ndarray:
+        """(22), ``a_h h + a_v hdot``, on every row."""
+        return h * self.a_h + hdot * self.a_v
+
+    def _rd1_bound(self, h, zhat) -> np.ndarray:
+        """Relative-degree-1 rows: the exact one-step bound ``-h / T``."""
+        if not self.has_rd1:
+            return zhat
+        return np.where(self.rd1, h * (-1.0 / self.T), zhat)
 
     def evaluate(self, h, hdot, z_nom):
         out = self.out
         self._start(h, hdot, z_nom)
-        self._phi_continuous(h, hdot)
-        np.greater_equal(out.phi, self._zeros, out.active)
+        v2 = self._phi_continuous(h, hdot)  # max(hdot, 0)^2
+        out.active[...] = out.phi >= 0.0
         if self.has_rd1:
-            self._rd1_active(h, z_nom, out.active)
-        if not self.any(out.active):
+            self._rd1_active(h, z_nom)
+        if not out.active.any():
             return self._idle(z_nom)
         self._flag_violated(h)
-        disc, root, zhat, t = self._disc, self._root, out.zhat, self._t
-        if self.paper:
-            np.multiply(hdot, hdot, disc)  # discriminant of (19) as printed, its root, and (22) everywhere
-            disc *= self.minus_disc_factor
-            np.square(h, t)
-            disc += t
-            np.maximum(disc, self._zeros, out=root)
-            np.sqrt(root, root)
-            root += h
-            root *= self.inv_T2
-            self._eq22(h, hdot, zhat)
-            return self._paper(h, hdot, z_nom, disc, root)
-        # discriminant of (19) and its smaller-magnitude root; t = max(hdot, 0)^2 (from Phi) in place of hdot^2:
-        # where hdot <= 0 the discriminant is h^2 and the root (h + |h|) / T^2 is 0 for h <= 0, the law's value
-        # there (moving along or away: 0, as (13)), so one case covers both (an active row of that case has
-        # Phi = h = 0: its root is exactly 0)
-        np.multiply(t, self.minus_disc_factor, disc)
-        np.square(h, root)
-        disc += root
-        # the rows of (19): h <= 0 and disc >= 0 (hdot > 0 with a real root, or hdot <= 0)
-        rooted, other = self._hneg, self._mask
-        np.less_equal(h, self._zeros, rooted)
-        np.greater_equal(disc, self._zeros, other)
-        rooted &= other
-        np.maximum(disc, self._zeros, out=zhat)  # the root, on every row
-        np.sqrt(zhat, zhat)
-        zhat += h
-        zhat *= self.inv_T2
-        np.greater(out.active, rooted, other)  # active rows outside (19)'s case: (22) there (usually none)
-        if self.any(other):
-            self._eq22(h, hdot, root)
-            np.putmask(zhat, other, root)
-        self._rd1_bound(h, zhat)
-        np.maximum(zhat, self.gamma_min, out=zhat)
+        if self.paper:  # (19) as printed, its root, and (22) everywhere
+            disc = hdot * hdot * self.minus_disc_factor + h * h
+            return self._paper(h, hdot, z_nom, disc, self._root(h, disc), self._eq22(h, hdot))
+        # the discriminant of (19) with max(hdot, 0)^2 in place of hdot^2: where hdot <= 0 it is h^2 and the
+        # root (h + |h|) / T^2 is 0 for h <= 0, the law's value there (moving along or away: 0, as (13)), so one
+        # case covers both (an active row of that case has Phi = h = 0: its root is exactly 0)
+        disc = v2 * self.minus_disc_factor + h * h
+        rooted = (h <= 0.0) & (disc >= 0.0)  # the rows of (19)
+        zhat = self._root(h, disc)
+        zhat = np.where(out.active & ~rooted, self._eq22(h, hdot), zhat)  # near or past the boundary: (22)
+        out.zhat[...] = np.maximum(self._rd1_bound(h, zhat), self.gamma_min)  # (24)
         return self._finish_bound(z_nom)
 
-    def _eq22(self, h, hdot, into):
-        """(22), ``a_h h + a_v hdot``, on every row."""
-        np.multiply(h, self.a_h, into)
-        np.multiply(hdot, self.a_v, self._t)
-        into += self._t
-
-    def _rd1_bound(self, h, zhat):
-        if self.has_rd1:
-            np.copyto(zhat, h * self.minus_inv_T, where=self.rd1)
-
-    def _paper(self, h, hdot, z_nom, disc, root):
+    def _paper(self, h, hdot, z_nom, disc, root, eq22):
         """Eqs. (23)-(24) as printed (root with +): z = z_corr on cases 1-2, 0 on case 3, else z_nom."""
-        out, zhat, m2, mask = self.out, self.out.zhat, self._m2, self._mask
+        out = self.out
         case12 = (hdot > 0.0) & (out.phi > 0.0)
         case1 = case12 & (h <= 0.0) & (disc >= 0.0)
         case2 = case12 & (h > 0.0)
-        np.copyto(zhat, root, where=case1)
-        np.maximum(zhat, self.gamma_min, out=zhat)  # (24) on the corrective cases
-        np.logical_or(case1, case2, m2)
-        np.less(hdot, 0.0, mask)
-        mask &= z_nom > 0.0
-        mask &= ~m2
-        np.copyto(zhat, 0.0, where=mask)  # case 3
-        m2 |= mask
-        m2 &= self.rd2
-        m2 &= out.active
+        zhat = np.where(case1, root, eq22)
+        zhat = np.maximum(zhat, self.gamma_min)  # (24) on the corrective cases
+        corrective = case1 | case2
+        case3 = (hdot < 0.0) & (z_nom > 0.0) & ~corrective
+        zhat[case3] = 0.0
+        replaced = (corrective | case3) & self.rd2 & out.active  # the rows (23) replaces z on
         if self.has_rd1:
-            self._rd1_bound(h, zhat)
-            np.maximum(zhat, self.gamma_min, out=zhat)
-            m2 |= out.active & self.rd1
-        np.copyto(zhat, _INF, where=~m2)  # "z_nom otherwise": unconstrained
+            zhat = np.maximum(self._rd1_bound(h, zhat), self.gamma_min)
+            replaced |= out.active & self.rd1
+        zhat[~replaced] = _INF  # "z_nom otherwise": unconstrained
+        out.zhat[...] = zhat
         z = out.z
         z[...] = z_nom
-        np.copyto(z, zhat, where=m2 & self.rd2)  # (23) replaces z, even above z_nom
+        np.copyto(z, zhat, where=replaced & self.rd2)  # (23) replaces z, even above z_nom
         if self.has_rd1:
             np.minimum(z, zhat, out=z, where=self.rd1)
-        np.not_equal(z, z_nom, out.binding)
-        out.any_binding = self.any(out.binding)
-        self._idle_last = False
+        np.not_equal(z, z_nom, out=out.binding)
+        out.any_binding = bool(out.binding.any())
         return out
