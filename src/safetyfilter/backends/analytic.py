@@ -15,10 +15,8 @@ def _lapack_posv():
 
     return dposv
 
-# outputs go positionally (np.add(a, b, out), A.dot(x, out)): the out= keyword costs a tenth of a small call
 _PARALLEL_TOL = 1e-9
-# the members as module constants: an Enum member lookup costs several times a plain name's
-_OK, _CORRECTED, _OVERCONSTRAINED = Status.OK, Status.CORRECTED, Status.OVERCONSTRAINED
+_OK, _CORRECTED, _OVERCONSTRAINED = Status.OK, Status.CORRECTED, Status.OVERCONSTRAINED  # (short names)
 _BOUND_TOL = 1e-9
 MAX_ROUNDS = 4
 """Rounds of the active-set loop: rows pushed past their bound by a correction are added and (14) solved again."""
@@ -100,10 +98,7 @@ class _BoundAnalytic(BoundBackend):
         self._K = np.zeros(m, bool)
         self._target = np.zeros(m)
         self._bound = np.zeros(m)
-        self._zc = np.zeros(m)
-        self._z_rec = np.zeros(m)
         self._held = np.zeros(m, bool)
-        self._mask = np.zeros(m, bool)
         self._zeros = np.zeros(nu)
         self._posv = _lapack_posv()
         self.miss: float | None = None
@@ -123,26 +118,19 @@ class _BoundAnalytic(BoundBackend):
         A, z_nom, active, u = problem.A, problem.z_nom, law.active, self.u
         bound = law.fill_bound()
         du, status = self._eq14(A, z_nom, active, law.z)
-        np.add(problem.u_nom, du, u)
+        np.add(problem.u_nom, du, out=u)
         # the returned command's own pseudo input: the test of the other rows, and the miss the filter reports
-        zc, mask = self._zc, self._mask
-        A.dot(u, zc)
-        zc += problem.b
-        np.greater(zc, bound, mask)
-        np.greater(mask, active, mask)  # and not active (for bools, a > b is a and not b)
-        if True in mask.tolist():  # some other row pushed past its bound: the active-set loop of correct()
+        zc = A.dot(u) + problem.b
+        if (~active & (zc > bound)).any():  # some other row pushed past its bound: the active-set loop of correct()
             du, status = self.correct(A, z_nom, active, law.z, bound, first=(du, status))
-            np.add(problem.u_nom, du, u)
+            np.add(problem.u_nom, du, out=u)
             return status
         i = self._row
         if i is not None:  # one active row: its excess alone
             miss = float(zc[i]) - float(law.zhat[i])
-        else:
-            zc -= law.zhat  # -inf on the inactive rows
-            miss = max(zc.tolist())
-            if miss != miss:  # NaN: an overflowed A u met the +inf of an inactive row; the active rows only
-                with np.errstate(invalid="ignore"):
-                    miss = float(np.max(zc, where=active, initial=0.0))
+        else:  # the largest excess over zhat of the active rows
+            with np.errstate(invalid="ignore"):  # (an overflowed A u against the +inf of an inactive row)
+                miss = float(np.max(zc - law.zhat, where=active, initial=0.0))
         self.miss = miss if miss > 0.0 else 0.0
         return status
 
@@ -181,38 +169,29 @@ class _BoundAnalytic(BoundBackend):
     def _crossed(self, A, z0, du, K, bound):
         """Rows outside ``K`` that ``du`` pushes past their bound by more than the tolerance, or ``None``.
 
-        The usual step has none: a first test without the tolerance (four numpy calls) decides it."""
-        zc, mask = self._zc, self._mask
-        A.dot(du, zc)
-        zc += z0
-        np.greater(zc, bound, mask)
-        np.greater(mask, K, mask)  # and not in K (for bools, a > b is a and not b)
-        if True not in mask.tolist():
+        The usual step has none: a first test without the tolerance decides it."""
+        zc = A.dot(du) + z0
+        outside = ~K & (zc > bound)
+        if not outside.any():
             return None
-        zc -= bound
-        crossed = zc > _BOUND_TOL * (1.0 + np.abs(bound))
-        crossed &= mask
+        crossed = outside & (zc - bound > _BOUND_TOL * (1.0 + np.abs(bound)))
         return crossed if crossed.any() else None
 
     def _excess(self, A, z0, du, K, bound) -> float:
         """The largest excess of a row outside ``K`` over its bound under ``du`` (0 if none)."""
-        zc = self._zc
-        A.dot(du, zc)
-        zc += z0
-        zc -= bound
-        zc[K] = 0.0
-        return max(0.0, float(zc.max()))
+        excess = A.dot(du) + z0 - bound
+        excess[K] = 0.0
+        return max(0.0, float(excess.max()))
 
     def _eq14(self, A, z0, K, target) -> tuple[np.ndarray, Status]:
         """(14) over the rows ``K``: ``du`` and its status; sets ``violation`` (and ``detail`` if overconstrained)."""
-        flags = K.tolist()  # (lists: a fraction of a numpy reduction's cost on a few rows)
-        k = flags.count(True)
+        k = int(np.count_nonzero(K))
         self._row = None  # the row, when there is one
         if k == 0:
             self.violation = 0.0
             return self._zeros, _CORRECTED
         if k == 1:  # the usual correction: one row, no matrix to build
-            self._row = i = flags.index(True)
+            self._row = i = int(np.flatnonzero(K)[0])
             a, r = A[i], float(target[i]) - float(z0[i])
             aa = float(a.dot(a))
             if aa > 1e-300:
@@ -222,8 +201,8 @@ class _BoundAnalytic(BoundBackend):
             self.detail = "the active row does not depend on the input (a zero row of A): u = u_nom"
             self.violation = abs(r)
             return self._zeros, _OVERCONSTRAINED
-        A_K = A.compress(K, 0)  # half the cost of A[K] on small matrices
-        r = np.subtract(target, z0)[K]
+        A_K = A[K]
+        r = (target - z0)[K]
         if k <= self.nu:
             du = self._min_norm(A_K, r)
             if du is not None:
@@ -254,9 +233,7 @@ class _BoundAnalytic(BoundBackend):
             u += du  # every row met, or a least-squares command that still holds every held row
             return status
         du_v, _ = self._eq14(A, problem.z_nom, violated, law.z)
-        z_rec = self._z_rec
-        A.dot(du_v, z_rec)
-        z_rec += problem.z_nom
+        z_rec = A.dot(du_v) + problem.z_nom
         held &= law.active
         np.copyto(self._bound, bound)
         self._bound[violated] = np.inf  # the held rows' bounds only
@@ -271,18 +248,16 @@ class _BoundAnalytic(BoundBackend):
 
     def _breaks(self, A, z0, du, rows, bound) -> bool:
         """Does ``du`` push one of ``rows`` past its bound?"""
-        zc = self._zc
-        A.dot(du, zc)
-        zc += z0
+        zc = A.dot(du) + z0
         return bool((rows & (zc > bound + _BOUND_TOL * (1.0 + np.abs(bound)))).any())
 
     def _min_norm(self, A_K: np.ndarray, r: np.ndarray) -> np.ndarray | None:
         """``A_K^T (A_K A_K^T)^-1 r``, or ``None`` when ``A_K`` is rank deficient."""
         M = A_K.dot(A_K.T)
-        scale = max(M.diagonal().tolist())
-        # LAPACK's Cholesky solve in one call (numpy.linalg costs ~10x more on small matrices)
+        scale = float(M.diagonal().max())
+        # LAPACK's Cholesky solve (posv): its pivots are the rank test (the class docstring)
         factor, y, info = self._posv(M, r)
-        if info != 0 or min(factor.diagonal().tolist()) ** 2 <= self.backend.rcond * scale:
+        if info != 0 or float(factor.diagonal().min()) ** 2 <= self.backend.rcond * scale:
             return None
         return A_K.T.dot(y)
 
@@ -308,8 +283,7 @@ class _BoundAnalytic(BoundBackend):
 
 def _residual(A_K: np.ndarray, du: np.ndarray, r: np.ndarray, equality: bool) -> float:
     """``max |A_K du - r|`` (or only the excess ``A_K du - r > 0`` on rows met as inequalities)."""
-    res = A_K.dot(du)
-    res -= r
+    res = A_K.dot(du) - r
     if equality:
-        return max(map(abs, res.tolist()))  # lists: ~3x cheaper than ndarray reductions on a few rows
-    return max(0.0, *res.tolist())
+        return float(np.abs(res).max())
+    return max(0.0, float(res.max()))
