@@ -69,8 +69,9 @@ CHECK_TOL = 1e-6
 QUANTILES = (("median", 50.0), ("p99", 99.0), ("p99.9", 99.9))
 SIZES = (40, 200, 400, 800)
 OBSTACLE_RADIUS = 0.05
-TABLE_HEIGHT = -0.05
-"""The table top (m): below the base link's sphere, which would otherwise start (and stay) through it."""
+TABLE_HEIGHT = -0.08
+"""The table top (m): below the base link's spheres (BodySpheres.panda: the lowest reaches z = -0.068 m), which would
+otherwise start (and stay) through it."""
 ROW_GAMMA = -5.0
 """The rows' ``gamma`` (every Constraint needs one; the ECBF does not use it)."""
 
