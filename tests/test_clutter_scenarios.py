@@ -17,6 +17,7 @@ import safetyfilter as sf
 from safetyfilter.harness import bench, metrics, simulate
 from safetyfilter.harness.motion import ObstacleMotion, SpherePath
 from safetyfilter.harness.scenarios import clutter
+from safetyfilter.laws.cbf import ECBF_POLE
 
 BOUND = {"discrete": 1e-9, "ecbf": 1e-5}
 """The penetration each law's documentation bounds while the QP is feasible (docs/whole-arm.md), metres."""
@@ -153,8 +154,12 @@ def test_the_hand_is_kept_clear_within_the_laws_bound_while_feasible(law, seed, 
     sc, clear = _hand_scenario(seed, acceleration, 0.5)
     assume(clear)
     traj = simulate(sc, law, "qp:daqp")
-    # the discrete law is exact for constant accelerations; the hand's jerk costs it at most |j| (2T)^3 / 6
-    _flagged_before_penetration(traj, BOUND[law] + jerk_bound(sc.motions[0].path, sc.dt))
+    if law == "discrete":  # exact for constant accelerations; the hand's jerk costs it at most |j| (2T)^3 / 6
+        bound = BOUND[law] + jerk_bound(sc.motions[0].path, sc.dt)
+    else:  # the still-layout figure plus the moving-plane term T a_g (1/p1 + 1/p2) / 2 (docs/whole-arm.md)
+        p1, p2 = (abs(p) for p in traj.meta.get("poles", (ECBF_POLE, ECBF_POLE)))
+        bound = BOUND[law] + sc.dt * acceleration * (1.0 / p1 + 1.0 / p2) / 2.0
+    _flagged_before_penetration(traj, bound)
 
 
 @settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])

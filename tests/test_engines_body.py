@@ -184,23 +184,26 @@ def test_a_compiled_body_step_allocates_nothing_and_releases_the_gil():
     assert sum(s.size_diff for s in grown) < 1024, grown[:5]
 
 
-def test_body_rows_of_another_robot_are_not_compiled():
-    """The body's frames are read in the filter's model: a body of a model whose frames differ runs on numpy
-    (whose steps name the mismatch), and engine='compiled' says why; the same model elsewhere is compiled."""
+def test_body_rows_of_another_robot_are_refused():
+    """The body's spheres sit where its own robot puts them: a filter on another model (a moved base, a renamed
+    frame) is refused at construction on both engines, naming the mismatch; the same model (another object,
+    another controlled frame) runs compiled."""
     import pinocchio as pin
 
     arm = sf.ArmClearance(BODY, [sf.HalfSpace(normal=[0, 0, -1.0], offset=[0.1], gamma=-5.0, name="t")], gamma=-5.0)
-    moved = sf.Manipulator.panda(dt=T, frame="panda_link7", base_position=[0.1, 0.0, 0.0])
-    assert sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=moved).engine == "compiled"
+    same = sf.Manipulator.panda(dt=T, frame="panda_link7")
+    assert sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=same).engine == "compiled"
+    moved = sf.Manipulator.panda(dt=T, base_position=[0.1, 0.0, 0.0])
     model = pin.Model(ROBOT.model)
     fid = int(BODY.frame_ids[5])
     frame = model.frames[fid]
     frame.name = "renamed"
     model.frames[fid] = frame
-    other = sf.Manipulator(model, "panda_hand_tcp", dt=T)
-    assert sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=other).engine == "numpy"
-    with pytest.raises(sf.ConfigurationError, match=r"constraint 'arm' \(ArmClearance: .*not the body's robot"):
-        sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=other, engine="compiled")
+    renamed = sf.Manipulator(model, "panda_hand_tcp", dt=T)
+    for other in (moved, renamed):
+        for engine in ("auto", "numpy", "compiled"):
+            with pytest.raises(sf.ConfigurationError, match=r"arm: the system's model .*not the body's robot"):
+                sf.SafetyFilter([arm], sf.ChatteringReduction(dt=T), system=other, engine=engine)
 
 
 @SETTINGS

@@ -377,6 +377,10 @@ class SafetyFilter:
         self._bytes = memoryview(work._buf)
         self._u_nom, self._u, self._z_nom = work.u_nom, work.u, work.z_nom
         self._rows = constraints.allocate(nu, system.identity_jacobian, h=work.h, hdot=work.hdot)
+        model = getattr(system, "model", None)
+        for con in constraints.joint:  # rows of a robot's body must be on this very robot (its model, its base)
+            if model is not None and hasattr(con, "_check_model"):
+                con._check_model(model)
         self._kernel = law.bind(constraints.gamma, constraints.relative_degree, getattr(system, "dt", None),
                                 out=LawResult(work.phi, work.active, work.binding, work.zhat, work.z_law),
                                 violation_tol=constraints.violation_tol)

@@ -354,12 +354,13 @@ class _BodyRows(Constraint):
         return self._kin
 
     def _check_model(self, model) -> None:
+        # the very model (a copy or a pickle of the robot compares equal): a robot placed elsewhere, with other
+        # joints locked or other frames would put the spheres where the body's robot (value_at, positions) does not
         robot = self.body.robot.model
-        ok = model is robot or (model.nv == robot.nv and model.nframes == robot.nframes and all(
-            model.frames[int(i)].name == robot.frames[int(i)].name for i in self.body.frame_ids))
-        if not ok:
+        if not (model is robot or model == robot):
             raise ConfigurationError(f"{self.name}: the system's model {model.name!r} is not the body's robot's "
-                                     f"{robot.name!r} (different joints or frames)")
+                                     f"{robot.name!r} (other joints, frames, placements or base): build the body "
+                                     "on the filter's robot, BodySpheres(robot, ...) or BodySpheres.panda(robot)")
         self._checked = model
 
     def value(self, position, rotation) -> np.ndarray:
