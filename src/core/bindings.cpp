@@ -390,7 +390,28 @@ NB_MODULE(_core, m) {
              f.keep.push_back(nb::cast(hdot_e));
              f.core->set_prediction(T, ints(rows), ints(blocks), ints(starts), A_e.data(), b_e.data(), hdot_e.data());
            })
+      .def("set_manipulator_prediction",
+           [](PyFilter& f, double T, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> rows,
+              nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> blocks,
+              nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> starts,
+              nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> sizes,
+              nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu> task, F64 A_e, F64 b_e, F64 hdot_e) {
+             auto ints = [](const nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>& a) {
+               return std::vector<int>(a.data(), a.data() + a.size());
+             };
+             if (f.core->kinematics() == nullptr) throw nb::value_error("the core does not compute this filter's kinematics");
+             f.keep.push_back(nb::cast(A_e));
+             f.keep.push_back(nb::cast(b_e));
+             f.keep.push_back(nb::cast(hdot_e));
+             std::vector<unsigned char> flags(task.data(), task.data() + task.size());
+             f.core->set_manipulator_prediction(T, ints(rows), ints(blocks), ints(starts), ints(sizes),
+                                                std::move(flags), A_e.data(), b_e.data(), hdot_e.data());
+           })
       .def_prop_ro("predicts", [](const PyFilter& f) { return f.core->predicts(); })
+      .def_prop_ro("predicting", [](const PyFilter& f) { return f.core->predicting(); })
+      .def_prop_ro("predicted_steps", [](const PyFilter& f) { return f.core->predicted_steps(); })
+      .def_prop_ro("numpy_steps", [](const PyFilter& f) { return f.core->numpy_steps(); })
+      .def("abandon", [](PyFilter& f) { return f.core->abandon(); })
       .def_prop_ro("prediction_failed", [](const PyFilter& f) { return f.core->prediction_failed(); })
       .def_prop_ro("prediction_miss", [](const PyFilter& f) { return f.core->prediction_miss(); })
       .def("prediction_missed", [](const PyFilter& f) { return f.core->prediction_missed(); })

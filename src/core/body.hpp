@@ -74,6 +74,7 @@ struct ArmRows {
   void prepare(RowView) const {}
   void evaluate(const Frame& f, RowView out) const {
     const BodyPoints& pts = (*f.bodies)[body];
+    const double t = f.ahead, half_t2 = 0.5 * t * t;
     int row = 0;
     for (const Obstacle& o : obstacles) {
       for (int q = 0; q < o.k; ++q) {
@@ -85,16 +86,22 @@ struct ArmRows {
           double* A = out.G + static_cast<std::ptrdiff_t>(row) * out.stride;
           if (o.kind == Obstacle::LINEAR) {
             const double* s = &o.S[3 * q];
-            out.h[row] = (s[0] * p[0] + s[1] * p[1] + s[2] * p[2]) + grow * o.Snorm[q] - o.d[q];
-            out.hdot[row] = (s[0] * pd[0] + s[1] * pd[1] + s[2] * pd[2]) - o.dv[q];
+            // at a predicted pose (ahead = t): the offset where its motion takes it, d + t d' + t^2 / 2 d''
+            const double d = t == 0.0 ? o.d[q] : o.d[q] + t * o.dv[q] + half_t2 * o.da[q];
+            const double dv = t == 0.0 ? o.dv[q] : o.dv[q] + t * o.da[q];
+            out.h[row] = (s[0] * p[0] + s[1] * p[1] + s[2] * p[2]) + grow * o.Snorm[q] - d;
+            out.hdot[row] = (s[0] * pd[0] + s[1] * pd[1] + s[2] * pd[2]) - dv;
             const double* J = pts.J(i, nv);
             for (int j = 0; j < nv; ++j) A[j] = s[0] * J[j] + s[1] * J[nv + j] + s[2] * J[2 * nv + j];
             out.c[row] = (s[0] * dr[0] + s[1] * dr[1] + s[2] * dr[2]) - o.da[q];
             continue;
           }
-          const double* c = &o.C[3 * q];
-          const double* cv = &o.Cv[3 * q];
           const double* ca = &o.Ca[3 * q];
+          double c[3], cv[3];  // (a predicted pose: the centre c + t c' + t^2 / 2 c'', moving at c' + t c'')
+          for (int a = 0; a < 3; ++a) {
+            c[a] = t == 0.0 ? o.C[3 * q + a] : o.C[3 * q + a] + t * o.Cv[3 * q + a] + half_t2 * ca[a];
+            cv[a] = t == 0.0 ? o.Cv[3 * q + a] : o.Cv[3 * q + a] + t * ca[a];
+          }
           const double delta[3] = {p[0] - c[0], p[1] - c[1], p[2] - c[2]};
           const double dd[3] = {pd[0] - cv[0], pd[1] - cv[1], pd[2] - cv[2]};
           const double rd[3] = {dr[0] - ca[0], dr[1] - ca[1], dr[2] - ca[2]};

@@ -56,6 +56,19 @@ class Kinematics {
   const double* jacobian() const;  // (6, nv) row-major
   const std::vector<BodyPoints>& bodies() const;
 
+  // The discrete law's predicted configurations (systems/manipulator.py: ManipulatorPredictor), on a Data of
+  // their own. predict_next: q1 = integrate(q, T v) (the frame's pose and the body points' positions: the rows'
+  // h there is all the prediction reads); predict_after: q2 = integrate(q1, T (v + T u)) after predict_next
+  // (pose, the frame Jacobian J(q2), the body points' positions and Jacobians, pdot = J_p v2; no drift).
+  void predict_next(const double* q, const double* v, double T);
+  void predict_after(const double* u);
+  const double* pred_position() const;
+  const double* pred_rotation() const;  // row-major
+  const double* pred_jacobian() const;  // (6, nv) row-major, after predict_after
+  const double* pred_q() const;         // q1 after predict_next, q2 after predict_after
+  const double* pred_v() const;         // v, then v2 = v + T u
+  const std::vector<BodyPoints>& pred_bodies() const;
+
  private:
   struct Impl;
   std::unique_ptr<Impl> impl_;

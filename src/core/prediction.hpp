@@ -5,10 +5,13 @@
 // integrator's own arithmetic (CartesianSystem.step, systems.cartesian.advance_pose), bit for bit.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <variant>
 #include <vector>
 
+#include "kinematics.hpp"
 #include "rows.hpp"
 
 namespace sfcore {
@@ -162,6 +165,140 @@ class CartesianPrediction {
   std::vector<double> h1_, hd1_, c1_, G1_, h2_, hd2_, c2_, G2_, h0_, u_at_;
   double p1_[3] = {0, 0, 0}, q1_[4] = {1, 0, 0, 0}, p2_[3] = {0, 0, 0}, q2_[4] = {1, 0, 0, 0};
   double state_twist_[6] = {0, 0, 0, 0, 0, 0}, zero_[6] = {0, 0, 0, 0, 0, 0}, Jl_[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+};
+
+}  // namespace sfcore
+
+namespace sfcore {
+
+// The same prediction on a manipulator whose kinematics the core computes (systems/manipulator.py:
+// ManipulatorPredictor and prediction.py are the reference): q1 = integrate(q, T v), q2 = integrate(q1,
+// T (v + T u)) through Pinocchio on the kinematics' own prediction Data; the task rows are evaluated at the
+// frame's predicted poses (zero twist) and mapped by the frame Jacobian at q2 (A_s = G2 J(q2)), the body rows
+// (joint rows, exact_prediction) at the predicted body points (A_s = dh/dq at q2: d q2 / d u = T^2 I).
+template <class Block>
+class ManipulatorPrediction {
+ public:
+  // task: per predicted block, whether its rows are task rows (G, c of stride 6) or joint rows (A, b)
+  ManipulatorPrediction(int m, int nu, double T, std::vector<int> rows, std::vector<int> blocks,
+                        std::vector<int> starts, std::vector<unsigned char> task, Kinematics* kin, double* A_e,
+                        double* b_e, double* hdot_e)
+      : m_(m), nu_(nu), T_(T), rows_(std::move(rows)), blocks_(std::move(blocks)), starts_(std::move(starts)),
+        task_(std::move(task)), kin_(kin), A_e_(A_e), b_e_(b_e), hdot_e_(hdot_e), h1_(m), hd1_(m), c1_(m),
+        G1_(6 * m), A1_(static_cast<std::size_t>(m) * nu), h2_(m), hd2_(m), c2_(m), G2_(6 * m),
+        A2_(static_cast<std::size_t>(m) * nu), h0_(m), u_at_(nu) {}
+
+  void prepare(const std::vector<Block>& blocks) {
+    for (int set = 0; set < 2; ++set)
+      for (std::size_t k = 0; k < blocks_.size(); ++k) {
+        RowView view = view_of(k, h0_.data(), h0_.data(), set == 0 ? G1_.data() : G2_.data(),
+                               set == 0 ? A1_.data() : A2_.data(), set == 0 ? c1_.data() : c2_.data());
+        std::visit([&](auto& blk) { blk.prepare(view); }, blocks[blocks_[k]]);
+      }
+  }
+
+  void plain(const double* A, const double* b, const double* hdot) const {
+    std::copy(A, A + static_cast<std::ptrdiff_t>(m_) * nu_, A_e_);
+    std::copy(b, b + m_, b_e_);
+    std::copy(hdot, hdot + m_, hdot_e_);
+  }
+
+  // h1 at q1, the sampled rates, and the model linearized at u_lin
+  void start(const std::vector<Block>& blocks, const double* qpos, const double* qvel, const double* A,
+             const double* b, const double* h, const double* hdot, const double* u_lin) {
+    plain(A, b, hdot);
+    kin_->predict_next(qpos, qvel, T_);
+    Frame f1;
+    f1.p = kin_->pred_position(); f1.R = kin_->pred_rotation(); f1.twist = zero_;
+    f1.qpos = kin_->pred_q(); f1.qvel = kin_->pred_v(); f1.ahead = T_; f1.bodies = &kin_->pred_bodies();
+    evaluate(blocks, f1, h1_.data(), hd1_.data(), G1_.data(), A1_.data(), c1_.data());
+    for (int i : rows_) {
+      h0_[i] = h[i];
+      hdot_e_[i] = (h1_[i] - h0_[i]) / T_;
+    }
+    evaluate_at(blocks, u_lin);
+    install();
+  }
+
+  // h2(u) at q2 and the enforced gradient there (task rows: G2 J(q2))
+  void evaluate_at(const std::vector<Block>& blocks, const double* u) {
+    for (int j = 0; j < nu_; ++j) u_at_[j] = u[j];
+    kin_->predict_after(u_at_.data());
+    Frame f2;
+    f2.p = kin_->pred_position(); f2.R = kin_->pred_rotation(); f2.twist = zero_;
+    f2.qpos = kin_->pred_q(); f2.qvel = kin_->pred_v(); f2.ahead = 2.0 * T_; f2.bodies = &kin_->pred_bodies();
+    evaluate(blocks, f2, h2_.data(), hd2_.data(), G2_.data(), A2_.data(), c2_.data());
+    const double* J = kin_->pred_jacobian();
+    for (std::size_t k = 0; k < blocks_.size(); ++k) {
+      if (!task_[k]) continue;
+      const int s = starts_[k], n = sizes_[k];
+      for (int i = s; i < s + n; ++i) {
+        const double* g = &G2_[6 * static_cast<std::size_t>(i)];
+        double* a = &A2_[static_cast<std::size_t>(i) * nu_];
+        for (int j = 0; j < nu_; ++j) {
+          double acc = 0.0;
+          for (int r = 0; r < 6; ++r) acc += g[r] * J[r * nu_ + j];
+          a[j] = acc;
+        }
+      }
+    }
+  }
+
+  void install() {
+    for (int i : rows_) {
+      const double* a2 = &A2_[static_cast<std::size_t>(i) * nu_];
+      double* a = A_e_ + static_cast<std::ptrdiff_t>(i) * nu_;
+      double au = 0.0;
+      for (int j = 0; j < nu_; ++j) {
+        a[j] = a2[j];
+        au += a2[j] * u_at_[j];
+      }
+      b_e_[i] = sampled(i) - au;
+    }
+  }
+
+  double residual(double tol, unsigned char* missed) const {
+    double worst = -std::numeric_limits<double>::infinity();
+    for (int i = 0; i < m_; ++i) missed[i] = 0;
+    for (int i : rows_) {
+      const double* a = A_e_ + static_cast<std::ptrdiff_t>(i) * nu_;
+      double model = 0.0;
+      for (int j = 0; j < nu_; ++j) model += a[j] * u_at_[j];
+      model += b_e_[i];
+      const double r = (sampled(i) - model) * (T_ * T_);
+      worst = std::max(worst, r);
+      missed[i] = r > tol;
+    }
+    return worst;
+  }
+
+  void set_sizes(std::vector<int> sizes) { sizes_ = std::move(sizes); }
+
+ private:
+  double sampled(int i) const { return (h2_[i] - 2.0 * h1_[i] + h0_[i]) / (T_ * T_); }
+
+  RowView view_of(std::size_t k, double* h, double* hdot, double* G, double* A, double* c) const {
+    const std::ptrdiff_t s = starts_[k];
+    if (task_[k]) return RowView{h + s, hdot + s, G + 6 * s, c + s, 6};
+    return RowView{h + s, hdot + s, A + s * nu_, c + s, nu_};  // (joint rows: A and b directly; b into c)
+  }
+
+  void evaluate(const std::vector<Block>& blocks, const Frame& f, double* h, double* hdot, double* G, double* A,
+                double* c) {
+    for (std::size_t k = 0; k < blocks_.size(); ++k) {
+      RowView view = view_of(k, h, hdot, G, A, c);
+      std::visit([&](auto& blk) { blk.evaluate(f, view); }, blocks[blocks_[k]]);
+    }
+  }
+
+  int m_, nu_;
+  double T_;
+  std::vector<int> rows_, blocks_, starts_, sizes_;
+  std::vector<unsigned char> task_;
+  Kinematics* kin_;
+  double *A_e_, *b_e_, *hdot_e_;
+  std::vector<double> h1_, hd1_, c1_, G1_, A1_, h2_, hd2_, c2_, G2_, A2_, h0_, u_at_;
+  double zero_[6] = {0, 0, 0, 0, 0, 0};
 };
 
 }  // namespace sfcore

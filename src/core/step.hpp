@@ -82,6 +82,7 @@ class Filter {
     lawout_ = LawOut{ws.phi, ws.zhat, ws.z_law, ws.active, ws.binding, ws.violated, ws.bound};
     A_e_ = ws.A; b_e_ = ws.b; hdot_e_ = ws.hdot;
     pred_missed_.assign(m, 0);
+    u_prev_.assign(nu, 0.0);
     int start = 0;
     for (auto& blk : blocks_) {
       const int k = std::visit([](auto& b) { return b.size(); }, blk);
@@ -167,7 +168,7 @@ class Filter {
 
   // z_nom, the law, the backend and the filter's checks (SafetyFilter.step after the rows)
   int finish_step(const Frame& frame) {
-    pred_failed_ = false;
+    pred_failed_ = predicting_ = false;
     nominal_z(ws_.A, ws_.b);
     bool predicted = false;
     if (!window_.rows.empty()) {  // the discrete law's exact prediction (SafetyFilter.step, prediction.py)
@@ -176,21 +177,32 @@ class Filter {
         law_.evaluate(ws_.h, ws_.hdot, ws_.z_nom, lawout_);
         predicted = any_active();
       }
-      if (predicted && (!pred_ || frame.q == nullptr || external_)) return NEEDS_NUMPY;  // a manipulator, a QP
+      // (a manipulator whose kinematics Python computes: the numpy engine's step)
+      const bool cartesian = pred_ && frame.q != nullptr;
+      const bool arm = mpred_ && frame.q == nullptr && frame.bodies != nullptr && frame.qpos != nullptr;
+      if (predicted && !cartesian && !arm) return to_numpy();
       if (predicted) {
-        pred_->start(blocks_, frame.p, frame.q, frame.twist, ws_.A, ws_.b, ws_.h, ws_.hdot,
-                     finite_command() ? ws_.u : ws_.u_nom);
+        for (int j = 0; j < nu_; ++j) u_prev_[j] = ws_.u[j];  // (the numpy engine's step starts from it)
+        const double* u_lin = finite_command() ? ws_.u : ws_.u_nom;
+        if (cartesian)
+          pred_->start(blocks_, frame.p, frame.q, frame.twist, ws_.A, ws_.b, ws_.h, ws_.hdot, u_lin);
+        else
+          mpred_->start(blocks_, frame.qpos, frame.qvel, ws_.A, ws_.b, ws_.h, ws_.hdot, u_lin);
         nominal_z(A_e_, b_e_);
         law_.evaluate(ws_.h, hdot_e_, ws_.z_nom, lawout_);
-      } else if (pred_) {
-        pred_->plain(ws_.A, ws_.b, ws_.hdot);
+      } else {
+        pred_plain();
       }
     } else {
       law_.evaluate(ws_.h, ws_.hdot, ws_.z_nom, lawout_);
     }
     for (int i = 0; i < m_; ++i)
       if (!std::isfinite(ws_.z_nom[i]) || !std::isfinite(lawout_.phi[i])) return fail(NOTE_NONFINITE);
-    if (external_) return external_step();
+    if (external_) {
+      predicting_ = predicted;
+      solves_ = 1;
+      return external_step();
+    }
     const Problem problem{A_e_, b_e_, ws_.z_nom, ws_.u_nom, &lawout_, &law_};
     const auto t0 = std::chrono::steady_clock::now();
     int status = backend_.solve(problem, ws_.u);
@@ -211,8 +223,36 @@ class Filter {
       status = INACCURATE;  // the detail names the rows (Python: prediction_missed)
     }
     if (lawout_.any_violated && (status == OK || status == CORRECTED)) status = RECOVERING;
+    if (predicted) ++predicted_steps_;
     status_ = status;
     return status;
+  }
+
+  // a step the core does not finish (the numpy engine's, from its start): the last command back in u, the
+  // linearization point of the numpy engine's prediction
+  int to_numpy() {
+    if (predicting_)
+      for (int j = 0; j < nu_; ++j) ws_.u[j] = u_prev_[j];
+    predicting_ = false;
+    ++numpy_steps_;
+    return NEEDS_NUMPY;
+  }
+
+  // the prediction of this filter's system (the Cartesian system's or a manipulator's)
+  void pred_plain() {
+    if (pred_) pred_->plain(ws_.A, ws_.b, ws_.hdot);
+    if (mpred_) mpred_->plain(ws_.A, ws_.b, ws_.hdot);
+  }
+  void pred_evaluate_at() {
+    if (mpred_) mpred_->evaluate_at(blocks_, ws_.u);
+    else pred_->evaluate_at(blocks_, ws_.u);
+  }
+  double pred_residual(double tol) {
+    return mpred_ ? mpred_->residual(tol, pred_missed_.data()) : pred_->residual(tol, pred_missed_.data());
+  }
+  void pred_install() {
+    if (mpred_) mpred_->install();
+    else pred_->install();
   }
 
   void nominal_z(const double* A, const double* b) {
@@ -232,11 +272,11 @@ class Filter {
     double miss = 0.0;
     for (int solves = 1; solves <= solves_max; ++solves) {
       if (!finite_command()) return status;
-      pred_->evaluate_at(blocks_, ws_.u);
-      miss = pred_->residual(tol, pred_missed_.data());
+      pred_evaluate_at();
+      miss = pred_residual(tol);
       if (!(miss > tol)) return status;
       if (solves == solves_max) break;
-      pred_->install();
+      pred_install();
       nominal_z(A_e_, b_e_);
       law_.evaluate(ws_.h, hdot_e_, ws_.z_nom, lawout_);
       status = backend_.solve(problem, ws_.u);
@@ -257,7 +297,18 @@ class Filter {
                                                          std::move(starts), A_e, b_e, hdot_e);
     pred_->prepare(blocks_);
   }
-  bool predicts() const { return static_cast<bool>(pred_); }
+  // the same on a manipulator whose kinematics the core computes (after set_kinematics); task: per block
+  void set_manipulator_prediction(double T, std::vector<int> rows, std::vector<int> blocks, std::vector<int> starts,
+                                  std::vector<int> sizes, std::vector<unsigned char> task, double* A_e, double* b_e,
+                                  double* hdot_e) {
+    A_e_ = A_e; b_e_ = b_e; hdot_e_ = hdot_e;
+    mpred_ = std::make_unique<ManipulatorPrediction<Block>>(m_, nu_, T, std::move(rows), std::move(blocks),
+                                                            std::move(starts), std::move(task), kin_.get(), A_e, b_e,
+                                                            hdot_e);
+    mpred_->set_sizes(std::move(sizes));
+    mpred_->prepare(blocks_);
+  }
+  bool predicts() const { return pred_ || mpred_; }
   bool prediction_failed() const { return pred_failed_; }
   double prediction_miss() const { return pred_miss_; }
   std::vector<int> prediction_missed() const {
@@ -286,20 +337,58 @@ class Filter {
     bool nominal = !lawout_.any_binding;
     for (int j = 0; j < nu_ && nominal; ++j)
       if (!(u_lo_[j] <= ws_.u_nom[j] && ws_.u_nom[j] <= u_hi_[j])) nominal = false;
-    if (!nominal) return qp_ ? qp_build() : NEEDS_BACKEND;
+    if (!nominal) return qp_ ? qp_build() : (predicting_ ? to_numpy() : NEEDS_BACKEND);
     for (int j = 0; j < nu_; ++j) ws_.u[j] = ws_.u_nom[j];
     for (int i = 0; i < m_; ++i) ws_.slack[i] = 0.0;
-    solve_time_ = 0.0;
+    if (solves_ == 1) solve_time_ = 0.0;
     violation_ = 0.0;
+    if (predicting_) return qp_newton(OK);
     status_ = lawout_.any_violated ? RECOVERING : OK;
     return status_;
   }
 
   int qp_build() {
-    qp_t0_ = std::chrono::steady_clock::now();
+    if (solves_ == 1) qp_t0_ = std::chrono::steady_clock::now();
     const double* bound = law_.fill_bound(lawout_);
-    if (!qp_->build(A_e_, ws_.z_nom, ws_.u_nom, bound, ws_.active)) return NEEDS_BACKEND;
+    if (!qp_->build(A_e_, ws_.z_nom, ws_.u_nom, bound, ws_.active)) return predicting_ ? to_numpy() : NEEDS_BACKEND;
     return NEEDS_SOLVE;
+  }
+
+  // a QP step's prediction iteration (SafetyFilter._newton; the analytic backend's is newton()): after a solve
+  // the QP met, predict at its command; while the true h two steps ahead exceeds the model by more than
+  // PREDICTION_TOL, install the model at the command and solve again (the nominal command, or another QP for
+  // Python to solve: NEEDS_SOLVE), NEWTON_SOLVES solves in all
+  int qp_newton(int status) {
+    constexpr double tol = 1e-13;  // prediction.PREDICTION_TOL
+    constexpr int solves_max = 3;  // prediction.NEWTON_SOLVES
+    if (finite_command()) {
+      pred_evaluate_at();
+      const double miss = pred_residual(tol);
+      if (miss > tol) {
+        if (solves_ < solves_max) {
+          pred_install();
+          nominal_z(A_e_, b_e_);
+          law_.evaluate(ws_.h, hdot_e_, ws_.z_nom, lawout_);
+          ++solves_;
+          return external_step();
+        }
+        pred_failed_ = true;
+        pred_miss_ = miss;
+      }
+    }
+    predicting_ = false;
+    ++predicted_steps_;
+    if (status == OK) {  // the nominal command (u = u_nom: nothing binds)
+      status_ = status;
+      if (pred_failed_) {
+        fallback_status_ = status;
+        status_ = INACCURATE;
+      } else if (lawout_.any_violated) {
+        status_ = RECOVERING;
+      }
+      return status_;
+    }
+    return qp_finish(status);
   }
 
  public:
@@ -316,14 +405,30 @@ class Filter {
     if (r < 0) return NEEDS_RESUME;
     solve_time_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - qp_t0_).count();
     for (int i = 0; i < m_; ++i) ws_.slack[i] = 0.0;
-    int status = CORRECTED;
     violation_ = qp_->violation();
+    if (predicting_) return qp_newton(CORRECTED);
+    return qp_finish(CORRECTED);
+  }
+
+  // a predicted QP step the core cannot finish (Python's resume of the QP): the numpy engine's step
+  int abandon() { return to_numpy(); }
+  bool predicting() const { return predicting_; }
+  long predicted_steps() const { return predicted_steps_; }
+  long numpy_steps() const { return numpy_steps_; }
+
+ private:
+  // the filter's checks of a QP command the core took (SafetyFilter._solve_and_check)
+  int qp_finish(int status) {
     if (!finite_command()) return last_resort(status);
     if (qp_->plain()) {  // the backend measured on u itself (its miss), within the tolerance
       const double miss = violation_ > 0.0 ? violation_ : 0.0;
       violation_ = violation_ > miss ? violation_ : miss;
     } else {
       status = measure(status);
+    }
+    if (pred_failed_ && status == CORRECTED) {
+      fallback_status_ = status;
+      status = INACCURATE;  // the detail names the rows (Python: prediction_missed)
     }
     if (lawout_.any_violated && status == CORRECTED) status = RECOVERING;
     status_ = status;
@@ -405,12 +510,16 @@ class Filter {
   LawOut lawout_{};
   PredictionWindow window_;
   std::unique_ptr<CartesianPrediction<Block>> pred_;
+  std::unique_ptr<ManipulatorPrediction<Block>> mpred_;
   std::unique_ptr<Kinematics> kin_;  // a manipulator's kinematics, when the core computes them
   double *A_e_ = nullptr, *b_e_ = nullptr, *hdot_e_ = nullptr;  // the rows the backend enforces
   std::vector<unsigned char> pred_missed_;
   std::unique_ptr<QPStage> qp_;
   std::chrono::steady_clock::time_point qp_t0_{};
-  bool pred_failed_ = false;
+  bool pred_failed_ = false, predicting_ = false;  // predicting_: a predicted QP step between its solves
+  int solves_ = 0;                                 // the backend solves of this step so far (a QP's)
+  long predicted_steps_ = 0, numpy_steps_ = 0;     // steps the core predicted, steps it handed to numpy
+  std::vector<double> u_prev_;                     // the last command (a predicted step's linearization point)
   double pred_miss_ = 0.0;
   int note_ = NOTE_NONE, status_ = OK, fallback_status_ = OK;
   double violation_ = 0.0, measured_ = 0.0, solve_time_ = 0.0;

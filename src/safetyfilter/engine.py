@@ -333,14 +333,19 @@ def build(filt, check_tol: float):
     filt._qp_rows = None
     bind_qp(filt, core)
     pred = filt._pred
-    if pred is not None:  # the discrete law's exact prediction: in the core on the Cartesian system (a
-        # manipulator's predicted steps, and a QP's, are the numpy engine's)
+    if pred is not None:  # the discrete law's exact prediction, in the core (prediction.hpp)
         core.set_prediction_window(np.ascontiguousarray(pred.idx, np.int64), np.ascontiguousarray(pred._a, float),
                                    float(pred.T), float(WINDOW))
+        predicted = {id(con) for con in prediction_constraints(filt.constraints, filt.system)}
+        cons = [(k, con) for k, con in enumerate(filt.constraints) if id(con) in predicted]
+        blocks = np.asarray([k for k, _ in cons], np.int64)
+        starts = np.asarray([filt.constraints.rows_of(con).start for _, con in cons], np.int64)
+        idx = np.ascontiguousarray(pred.idx, np.int64)
         if type(filt.system) is CartesianSystem:
-            predicted = {id(con) for con in prediction_constraints(filt.constraints, filt.system)}
-            blocks = [k for k, con in enumerate(filt.constraints) if id(con) in predicted]
-            starts = [filt.constraints.rows_of(con).start for con in filt.constraints if id(con) in predicted]
-            core.set_prediction(float(pred.T), np.ascontiguousarray(pred.idx, np.int64),
-                                np.asarray(blocks, np.int64), np.asarray(starts, np.int64), pred.A, pred.b, pred.hdot)
+            core.set_prediction(float(pred.T), idx, blocks, starts, pred.A, pred.b, pred.hdot)
+        elif is_manipulator(filt.system):  # (its kinematics in the core: their own prediction Data)
+            sizes = np.asarray([con.size for _, con in cons], np.int64)
+            task = np.asarray([con.space == "task" for _, con in cons], np.int64)
+            core.set_manipulator_prediction(float(pred.T), idx, blocks, starts, sizes, task, pred.A, pred.b,
+                                            pred.hdot)
     return core

@@ -690,10 +690,13 @@ class SafetyFilter:
             return self._step_numpy(state, u_nom, out)
         if code < 0:
             self._compiled_refusal(state, core.note)
-        if code == _NEEDS_SOLVE:  # a QP the core built: one solve through the solver's API, checked in the core
-            code = self._qp_solve(core)
+        if code == _NEEDS_SOLVE:  # a QP the core built: the solves through the solver's API, checked in the core
+            code = self._qp_solve(core)  # (the exact prediction's iteration: as many as the core asks, <= 3)
             if code == _NEEDS_RESUME:  # not plainly met (infeasible, a solver error, inaccurate): Python's rules
-                return self._qp_resume(state, core, out)
+                if not core.predicting:
+                    return self._qp_resume(state, core, out)
+                self._qp_first = None  # (a predicted step: the numpy engine's, from its start)
+                code = core.abandon()
         if code == _NEEDS_BACKEND:  # a QP step: the rows and the law from the core, the solve through the solver's API
             law = self._kernel.out
             law.any_violated, law.any_binding, law._bound_ready, law._filler = (core.any_violated, core.any_binding,
@@ -703,9 +706,11 @@ class SafetyFilter:
             res = self._solve_and_check(state, self._rows, law, out)
             _bind_qp(self)  # (a compacted QP that outgrew its block was rebuilt: the core writes the new arrays)
             return res
-        if code == _NEEDS_NUMPY:  # the discrete law's exact prediction: the numpy engine's step
+        if code == _NEEDS_NUMPY:  # a predicted step the core does not finish (see engine.py): the numpy engine's
             self._kernel.adopt(self._kernel.out)  # the core wrote its arrays: the kernel writes all of them anew
-            return self._step_numpy(state, u_nom, out)
+            res = self._step_numpy(state, u_nom, out)
+            _bind_qp(self)  # (a compacted QP that outgrew its block was rebuilt: the core writes the new arrays)
+            return res
         if self._pred is not None and not core.predicts:  # a step the core completed predicted nothing (a
             self._pred.plain(self._rows)  # manipulator: the enforced rows are the rows)
         status, violation, pending, detail = _STATUS_OF[code], core.violation, None, None
