@@ -447,3 +447,39 @@ def test_a_huge_joint_state_is_judged_as_on_the_numpy_engine():
         state.v[:] = [1e308, -1e308, 0, 0, 0, 0, 0]
         outcomes.append(_outcome(filt, state, np.zeros(7)))
     assert outcomes[0] == outcomes[1]
+
+
+@pytest.mark.parametrize("backend", ["qp:daqp", "qp:osqp", "qp:daqp+bounds"])
+def test_the_predicted_qp_steps_run_in_the_core_and_are_the_numpy_ones(backend):
+    """The discrete law's exact prediction with a QP backend (box + cone): the core iterates it (Newton: after
+    each QP solve it predicts at the command and asks Python for another solve while the model misses), so the
+    predicted steps no longer go to the numpy engine (``numpy_steps``: only those whose QP Python resumes, the
+    infeasible ones with input bounds); every step of the episode is the numpy engine's."""
+    normals = [[1.0, 0.2, 0.0], [-0.3, 1.0, 0.1]]
+    compiled, reference = pair(("box", "cone"), "discrete", backend, normals)
+    core = compiled._core
+    state = sf.CartesianState(position=[0.15, 0.0, 0.0], velocity=[0.6, 0.0, 0.0], angular_velocity=[0.0, 0.0, 3.0])
+    resumed = 0
+    for k in range(300):
+        push = np.array([5.0, 0, 0, 0, 0, 10.0]) if k < 150 else np.array([-5.0, 0, 0, 0, 0, -10.0])
+        before = core.numpy_steps
+        a, b = compiled.step(state, push), reference.step(state, push)
+        assert_same(a, b, backend, f"step {k}")
+        if core.numpy_steps > before:
+            resumed += 1
+            assert b.status not in ("ok", "corrected"), f"step {k}: a {b.status} step went to numpy"
+        reference.system.step(state, b.u, out=state)
+    assert core.predicted_steps > 100
+    assert resumed == core.numpy_steps
+    if "bounds" not in backend:
+        assert core.numpy_steps == 0
+
+
+@SETTINGS
+@given(backend=st.sampled_from(("qp:daqp", "qp:osqp", "qp:daqp+bounds")), state=states(),
+       u_nom=st.tuples(*[st.floats(-50, 50)] * 6), normals=normals_st)
+def test_one_predicted_qp_step_is_the_same_on_both_engines(backend, state, u_nom, normals):
+    compiled, reference = pair(("box", "cone", "sphere-out"), "discrete", backend, normals)
+    u = np.array(u_nom)
+    assert_same(compiled.step(state, u), reference.step(state, u), backend, f"{backend}")
+

@@ -232,3 +232,64 @@ def test_copies_of_a_compiled_arm_filter_step_the_same(clone):
         a, b = filt.step(state, u), twin.step(state, u)
         np.testing.assert_array_equal(a.u, b.u)
         assert a.status == b.status
+
+
+def _predicted_episode(law_rows, backend: str, steps: int, rtol: float, seed: int = 3):
+    """A closed loop of the discrete law on the Panda (random pushes, changed every 150 steps), both engines
+    on the numpy engine's states: the same status, detail kind and command on every step; the core's counters."""
+    from .test_engines import kind_of
+
+    made = [sf.SafetyFilter(law_rows(), sf.DiscreteInvarianceLaw(dt=T), make_backend(backend), system=ROBOT,
+                            engine=engine) for engine in ("compiled", "numpy")]
+    compiled, reference = made
+    assert compiled._pred is not None and compiled._core.predicts
+    rng = np.random.default_rng(seed)
+    state = ROBOT.state(ROBOT.q_home.copy(), np.zeros(ROBOT.nv))
+    push = np.zeros(ROBOT.nv)
+    for k in range(steps):
+        if k % 150 == 0:
+            push = rng.normal(0.0, 20.0, ROBOT.nv)
+        a, b = compiled.step(state, push), reference.step(state, push)
+        assert a.status == b.status, f"step {k}: {a.status} != {b.status}; {a.detail!r} / {b.detail!r}"
+        assert kind_of(a.detail) == kind_of(b.detail), f"step {k}: {a.detail!r} != {b.detail!r}"
+        scale = 1.0 + float(np.abs(b.u).max())
+        assert float(np.abs(a.u - b.u).max()) <= rtol * scale, f"step {k}: u {a.u} != {b.u}"
+        ROBOT.step(state, b.u, out=state)
+    return compiled._core
+
+
+def _panda_box() -> list:
+    box = sf.CartesianBox(P0 + np.array([-0.3, -0.4, -0.3]), P0 + np.array([0.2, 0.4, 0.3]), gamma=-5.0)
+    return [box, *sf.joint_limits(ROBOT)]
+
+
+def _moving_scene() -> list:
+    rows = scene(("table", "balls", "self"))
+    ball = sf.Sphere([0.45, 0.0, 0.45], 0.06, gamma=-5.0, keep="out", name="mover", velocity=[-0.3, 0.1, 0.0],
+                     acceleration=[0.0, 0.0, -0.5])
+    rows.insert(1, sf.ArmClearance(BODY, [ball], gamma=-6.0, margin=0.01, name="moving"))
+    return rows
+
+
+@pytest.mark.parametrize("backend", ["analytic", "qp:daqp", "qp:daqp+bounds"])
+def test_the_predicted_steps_on_the_panda_box_run_in_the_core_and_are_the_numpy_ones(backend):
+    """The Panda's task rows (a box on the hand): the core predicts through Pinocchio at q+ and q++ (its own
+    Data) and maps the rows by the frame Jacobian at q++; no predicted step goes to the numpy engine (but those
+    whose QP Python resumes)."""
+    core = _predicted_episode(_panda_box, backend, 600, 1e-11 if backend == "analytic" else 1e-6)
+    assert core.predicted_steps > 100
+    if "bounds" not in backend:
+        assert core.numpy_steps == 0
+
+
+@pytest.mark.parametrize("backend", ["analytic", "qp:daqp"])
+@pytest.mark.parametrize("rows", ["body", "moving"])
+def test_the_predicted_steps_on_the_body_rows_run_in_the_core_and_are_the_numpy_ones(rows, backend):
+    """The whole-arm rows (ArmClearance against a table and balls, a moving ball, SelfClearance): the sampled
+    pseudo input (h2 - 2 h1 + h) / T^2 divides the last bit of h at the predicted body points (the engines
+    compute them with other summation orders: 1e-16 m) by T^2 = 1e-6, so the commands agree to 1e-8 relative
+    there (1e-11 on the task rows above, whose h is bit for bit Pinocchio's pose)."""
+    make = {"body": lambda: scene(("table", "balls", "room", "box", "self")), "moving": _moving_scene}[rows]
+    core = _predicted_episode(make, backend, 450, 1e-8 if backend == "analytic" else 1e-6)
+    assert core.predicted_steps > 100
+    assert core.numpy_steps == 0

@@ -19,9 +19,14 @@ it through its persistent API from Python, and the core checks the solution as t
 whose solution is not plainly met (infeasible, a solver error, an inaccurate or malformed solution) is handed
 back to the backend in Python from that point (the recovery QP, the slack problem, the fallback), and equality
 mode runs in Python throughout. The discrete law's exact prediction
-(:mod:`safetyfilter.prediction`) runs in the core on the Cartesian system with the analytic backend; on a
-manipulator or with a QP backend, the steps it models are the numpy engine's. Subclasses of these are not taken
-for them (they may change what a step computes): they run on numpy.
+(:mod:`safetyfilter.prediction`) runs in the core on the Cartesian system and on a manipulator whose kinematics the
+core computes (the configurations ``q+``, ``q++`` through Pinocchio on the core's own prediction ``Data``: the task
+rows mapped by the frame Jacobian at ``q++``, the body rows at the predicted body points), with the analytic backend
+and with a QP backend (the core iterates it: after each solve it predicts at the command and, while the model
+misses, builds the QP on the new model for another solve through the solver's API, at most
+``prediction.NEWTON_SOLVES``). A predicted QP step whose solution Python would resume (infeasible, a solver error,
+an inaccurate solution, a compacted block too small) is the numpy engine's step, from its start. Subclasses of
+these are not taken for them (they may change what a step computes): they run on numpy.
 
 On a :class:`~safetyfilter.Manipulator` the core computes the kinematics too, with Pinocchio's C++ library on its
 own copy of the robot's model (handed over once by ``model.saveToString()``; ``src/core/kinematics.hpp``), and runs
