@@ -19,9 +19,14 @@ it through its persistent API from Python, and the core checks the solution as t
 whose solution is not plainly met (infeasible, a solver error, an inaccurate or malformed solution) is handed
 back to the backend in Python from that point (the recovery QP, the slack problem, the fallback), and equality
 mode runs in Python throughout. The discrete law's exact prediction
-(:mod:`safetyfilter.prediction`) runs in the core on the Cartesian system with the analytic backend; on a
-manipulator or with a QP backend, the steps it models are the numpy engine's. Subclasses of these are not taken
-for them (they may change what a step computes): they run on numpy.
+(:mod:`safetyfilter.prediction`) runs in the core on the Cartesian system and on a manipulator whose kinematics the
+core computes (the configurations ``q+``, ``q++`` through Pinocchio on the core's own prediction ``Data``: the task
+rows mapped by the frame Jacobian at ``q++``, the body rows at the predicted body points), with the analytic backend
+and with a QP backend (the core iterates it: after each solve it predicts at the command and, while the model
+misses, builds the QP on the new model for another solve through the solver's API, at most
+``prediction.NEWTON_SOLVES``). A predicted QP step whose solution Python would resume (infeasible, a solver error,
+an inaccurate solution, a compacted block too small) is the numpy engine's step, from its start. Subclasses of
+these are not taken for them (they may change what a step computes): they run on numpy.
 
 On a :class:`~safetyfilter.Manipulator` the core computes the kinematics too, with Pinocchio's C++ library on its
 own copy of the robot's model (handed over once by ``model.saveToString()``; ``src/core/kinematics.hpp``), and runs
@@ -333,14 +338,19 @@ def build(filt, check_tol: float):
     filt._qp_rows = None
     bind_qp(filt, core)
     pred = filt._pred
-    if pred is not None:  # the discrete law's exact prediction: in the core on the Cartesian system (a
-        # manipulator's predicted steps, and a QP's, are the numpy engine's)
+    if pred is not None:  # the discrete law's exact prediction, in the core (prediction.hpp)
         core.set_prediction_window(np.ascontiguousarray(pred.idx, np.int64), np.ascontiguousarray(pred._a, float),
                                    float(pred.T), float(WINDOW))
+        predicted = {id(con) for con in prediction_constraints(filt.constraints, filt.system)}
+        cons = [(k, con) for k, con in enumerate(filt.constraints) if id(con) in predicted]
+        blocks = np.asarray([k for k, _ in cons], np.int64)
+        starts = np.asarray([filt.constraints.rows_of(con).start for _, con in cons], np.int64)
+        idx = np.ascontiguousarray(pred.idx, np.int64)
         if type(filt.system) is CartesianSystem:
-            predicted = {id(con) for con in prediction_constraints(filt.constraints, filt.system)}
-            blocks = [k for k, con in enumerate(filt.constraints) if id(con) in predicted]
-            starts = [filt.constraints.rows_of(con).start for con in filt.constraints if id(con) in predicted]
-            core.set_prediction(float(pred.T), np.ascontiguousarray(pred.idx, np.int64),
-                                np.asarray(blocks, np.int64), np.asarray(starts, np.int64), pred.A, pred.b, pred.hdot)
+            core.set_prediction(float(pred.T), idx, blocks, starts, pred.A, pred.b, pred.hdot)
+        elif is_manipulator(filt.system):  # (its kinematics in the core: their own prediction Data)
+            sizes = np.asarray([con.size for _, con in cons], np.int64)
+            task = np.asarray([con.space == "task" for _, con in cons], np.int64)
+            core.set_manipulator_prediction(float(pred.T), idx, blocks, starts, sizes, task, pred.A, pred.b,
+                                            pred.hdot)
     return core
