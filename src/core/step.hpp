@@ -199,6 +199,10 @@ class Filter {
     for (int i = 0; i < m_; ++i)
       if (!std::isfinite(ws_.z_nom[i]) || !std::isfinite(lawout_.phi[i])) return fail(NOTE_NONFINITE);
     if (external_) {
+      // a predicted step outside the set: the recovery QP's first stage is an LP whose optimum need not be
+      // unique, so the solver's history (the core's solves before a hand-off) could pick another vertex than the
+      // numpy engine's from-scratch step does: such steps are the numpy engine's, from their start
+      if (predicted && lawout_.any_violated) return to_numpy();
       predicting_ = predicted;
       solves_ = 1;
       return external_step();
