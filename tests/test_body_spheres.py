@@ -67,17 +67,30 @@ def obstacles(rng, moving=False):
 # --- the sphere model -------------------------------------------------------------------------------------------
 
 
-def test_the_panda_model_covers_every_collision_vertex_in_the_links_frame(robot, body):
-    """Every mesh vertex, box corner and face-grid point (loaded by the fitting script, through pinocchio and
-    coal) lies inside a sphere of the committed table on its own frame; the table is what the script writes."""
+def test_the_panda_model_covers_every_face_on_a_fine_grid_in_the_links_frame(robot, body):
+    """Every point of a 32-step barycentric grid on every collision triangle and box face (loaded by the fitting
+    script, through pinocchio and coal) lies inside a sphere of the committed table on its own frame. The grid
+    is independent of the fit's 4 mm sub-triangles (the old vertex-and-4-step-grid fit failed this by 15 mm)."""
     mod = fit_script()
-    points = mod.link_points(robot)
-    assert set(points) == set(body.links)
-    for link, P in points.items():
+    tris = mod.link_triangles(robot)
+    assert set(tris) == set(body.links)
+    for link, T in tris.items():
+        P = mod.grid_points(T, 32)
         mine = [i for i, f in enumerate(body.links) if f == link]
         d = np.min([np.linalg.norm(P - body.offsets[i], axis=1) - body.radii[i] for i in mine], axis=0)
         assert d.max() <= 1e-12, (link, d.max())
     assert 20 <= body.size <= 30
+
+
+def test_the_panda_model_covers_every_sub_triangle_in_one_sphere(robot, body):
+    """The fit's guarantee: each sub-triangle's three corners lie in one sphere of its link, which (convex)
+    then holds the whole sub-triangle, so the faces are covered everywhere, not only at samples."""
+    mod = fit_script()
+    for link, T in mod.link_triangles(robot).items():
+        S = mod.subdivide(T, mod.SUB_EDGE)
+        assert np.linalg.norm(S - np.roll(S, 1, axis=1), axis=2).max() <= mod.SUB_EDGE + 1e-12
+        balls = [(body.offsets[i], body.radii[i]) for i, f in enumerate(body.links) if f == link]
+        assert mod.uncovered(S, balls) == 0, link
 
 
 def test_the_panda_model_covers_the_geometry_in_the_world_at_random_configurations(robot, body, rng):
@@ -145,6 +158,12 @@ def test_panda_model_refuses_another_robot(robot, tmp_path):
     free = sf.Manipulator.from_urdf(sf.systems.panda.urdf_path(), "panda_hand_tcp")
     with pytest.raises(sf.ConfigurationError, match="finger joints"):
         sf.BodySpheres.panda(free)
+    for open_at in (0.04, 1e-4):
+        opened = sf.Manipulator.from_urdf(sf.systems.panda.urdf_path(), "panda_hand_tcp", locked_joints={
+            "panda_finger_joint1": open_at, "panda_finger_joint2": 0.0})
+        with pytest.raises(sf.ConfigurationError, match=r"locked at panda_finger_joint1 = 0, panda_finger_joint2 = 0"
+                                                        r".*panda_leftfinger is at"):
+            sf.BodySpheres.panda(opened)
     model = two_link()
     with pytest.raises(sf.ConfigurationError, match="is not the Panda's: it has no frame panda_hand"):
         sf.BodySpheres.panda(sf.Manipulator(model, "tool"))

@@ -134,9 +134,9 @@ class BodySpheres(FixedParameters):
     def panda(cls, robot) -> BodySpheres:
         """The Franka Panda's body spheres (``safetyfilter.constraints.panda_spheres``), on ``robot``.
 
-        24 spheres on ``panda_link0`` .. ``panda_link7`` and ``panda_hand`` (the fingers, locked in
-        :meth:`safetyfilter.Manipulator.panda`, are covered by the hand's spheres); every vertex of the URDF's
-        collision meshes lies inside a sphere of its link.
+        24 spheres on ``panda_link0`` .. ``panda_link7`` and ``panda_hand`` (the fingers, locked closed as in
+        :meth:`safetyfilter.Manipulator.panda`, are covered by the hand's spheres); every point of every face of
+        the URDF's collision meshes and boxes lies inside a sphere of its link.
 
         Parameters
         ----------
@@ -153,9 +153,11 @@ class BodySpheres(FixedParameters):
             ``robot`` not a :class:`~safetyfilter.Manipulator`.
         ValueError
             ``robot``'s model is not the Panda's: a frame of the table is missing (named in the message), or
-            the finger joints are not locked.
+            the finger joints are not locked, or locked elsewhere than
+            ``safetyfilter.systems.panda.LOCKED_JOINTS`` (the fit's).
         """
-        from .panda_spheres import SPHERES
+        from ..systems.panda import LOCKED_JOINTS
+        from .panda_spheres import FINGER_OFFSETS, SPHERES
 
         model = getattr(robot, "model", None)
         if not callable(getattr(robot, "joint_dofs", None)) or model is None:
@@ -168,6 +170,16 @@ class BodySpheres(FixedParameters):
             raise ConfigurationError("BodySpheres.panda: the fingers' spheres are fitted with the finger joints locked "
                                      "(closed), as safetyfilter.Manipulator.panda() builds the robot; this model "
                                      "has them free")
+        hand = model.frames[model.getFrameId("panda_hand")].placement
+        for name, expected in FINGER_OFFSETS.items():
+            at = (hand.inverse() * model.frames[model.getFrameId(name)].placement).translation \
+                if model.existFrame(name) else np.full(3, np.nan)
+            if not np.abs(at - np.asarray(expected)).max() <= 1e-6:
+                locked = ", ".join(f"{j} = {v:g}" for j, v in LOCKED_JOINTS.items())
+                raise ConfigurationError(f"BodySpheres.panda: the fingers' spheres are fitted with the finger joints "
+                                         f"locked at {locked} (m), as safetyfilter.Manipulator.panda() builds the "
+                                         f"robot; in this model {name} is at {np.round(at, 6).tolist()} in panda_hand's "
+                                         f"frame, not {list(expected)}: lock the fingers there")
         return cls(robot, SPHERES)
 
     def positions(self, q) -> np.ndarray:
