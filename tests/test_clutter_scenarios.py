@@ -29,10 +29,10 @@ def body_index(traj) -> np.ndarray:
 
 def test_row_counts_and_a_clear_start():
     sc = sf.scenarios.get("panda-clutter")
-    assert sc.constraints.size == 411
-    assert sf.scenarios.get("panda-clutter", obstacles=6).constraints.size == 411 - 6 * 22
+    assert sc.constraints.size == 417
+    assert sf.scenarios.get("panda-clutter", obstacles=6).constraints.size == 417 - 6 * 22
     hand = sf.scenarios.get("panda-hand")
-    assert hand.constraints.size == 169
+    assert hand.constraints.size == 175
     for s in (sc, hand):
         rows = s.constraints.evaluate_state(s.system, s.initial_state)
         body = [i for i, lab in enumerate(s.constraints.labels) if lab.split(".")[0] in ("arm", "table", "self")]
@@ -99,7 +99,7 @@ def test_body_clearance_groups_every_body_row_by_link_and_by_constraint():
 @pytest.mark.parametrize("law", sf.LAW_NAMES)
 def test_a_short_run_of_every_law_shows_the_body_metrics(law):
     traj, row = bench.run_cell("panda-clutter", law, "qp:daqp", {"duration": 0.05})
-    assert row["n_rows"] == 411 and row["body_rows"] == 383
+    assert row["n_rows"] == 417 and row["body_rows"] == 389
     assert row["body_clearance_mm"] == pytest.approx(-traj.h[:, body_index(traj)].max() * 1e3)
     assert set(row["body_clearance_links"]) <= set(traj.constraints.constraints[0].body.links) | {"panda_link0"}
     assert set(row["body_clearance_constraints"]) == {"arm", "table", "self"}

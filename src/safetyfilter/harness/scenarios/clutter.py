@@ -85,7 +85,7 @@ made steps infeasible whenever a push turned joint 6."""
 
 def distal_pairs(body) -> np.ndarray:
     """The self-clearance pairs of :meth:`~safetyfilter.SelfClearance.default_pairs` with ``margin`` =
-    :data:`PAIR_MARGIN` that have a sphere on a :data:`DISTAL` link: 97 of the Panda's 185."""
+    :data:`PAIR_MARGIN` that have a sphere on a :data:`DISTAL` link: 103 of the Panda's 185."""
     from ...constraints.body import SelfClearance
 
     pairs = SelfClearance.default_pairs(body, margin=PAIR_MARGIN)
@@ -176,7 +176,7 @@ def _nominal(robot):
     return JointSpaceNominal(robot, admittance_soft(ref)), ref, p
 
 
-CLUTTER_SUMMARY = "a Panda pushed over a table with 12 still balls: the whole arm kept clear (411 body and joint rows)"
+CLUTTER_SUMMARY = "a Panda pushed over a table with 12 still balls: the whole arm kept clear (417 body and joint rows)"
 
 
 @register("panda-clutter", requires=_needs_the_panda, summary=CLUTTER_SUMMARY)
@@ -204,8 +204,8 @@ def panda_clutter(duration: float = 4.0, seed: int = 7, obstacles: int = 12, max
       sphere at the start and not overlapping another;
     - rows: the arm's 22 spheres without the base (:func:`arm_bodies`) against every ball (264 rows) and the
       table (22), self-clearance of the pairs with a sphere on ``panda_link7`` or the hand, clear by 1 cm at
-      ``q_home`` (:func:`distal_pairs`: 97 pairs), and :func:`~safetyfilter.joint_limits` as ``panda-box`` (28):
-      **411 rows** at the default
+      ``q_home`` (:func:`distal_pairs`: 103 pairs), and :func:`~safetyfilter.joint_limits` as ``panda-box`` (28):
+      **417 rows** at the default
       ``obstacles``; ``gamma`` = -2 m/s^2 on every body row (:data:`GAMMA_BODY`), no margin;
     - braking: :func:`~safetyfilter.braking_capacity` with the Panda's acceleration limits over the default run's
       states (``discrete``, ``qp:daqp``, every 10th of 4000 steps), on the rows within 3 cm of contact: the ball
@@ -307,8 +307,8 @@ def panda_hand(duration: float = 4.0, seed: int = 11, hand_radius: float = 0.07,
       cannot move aside), resting 0.2 s at each, every move minimum-jerk with peak acceleration
       ``hand_acceleration`` = 1 m/s^2. With ``hand_known`` (default) the rows get the hand's velocity and
       acceleration (a tracker that estimates them); ``False``: its position only, taken as still at every step;
-    - rows: the arm's 22 spheres without the base against the hand (22) and the table (22), 97 self pairs, 28
-      joint rows: **169 rows**; ``gamma`` -2 m/s^2 on the body rows;
+    - rows: the arm's 22 spheres without the base against the hand (22) and the table (22), 103 self pairs, 28
+      joint rows: **175 rows**; ``gamma`` -2 m/s^2 on the body rows;
     - braking: the hand's acceleration enters the rows' ``b`` (the pseudo input is the relative acceleration), so
       :func:`~safetyfilter.braking_capacity` over the default run's states (``discrete``, ``qp:daqp``, every
       10th step) includes it: on the hand's rows within 3 cm of contact the worst capacity was -7.2 m/s^2 (473
