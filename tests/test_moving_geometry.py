@@ -9,6 +9,7 @@ moving; the braking check is on the relative acceleration, and a row an update l
 
 from __future__ import annotations
 
+import ast
 import copy
 import math
 import pickle
@@ -419,3 +420,16 @@ def test_braking_capacity_is_on_the_relative_acceleration():
     assert before == pytest.approx(-3.0)
     assert after == pytest.approx(-2.0)
     assert math.isfinite(after)
+
+
+@pytest.mark.parametrize("make", [lambda **kw: sf.CartesianBox([0, 0, 0], [1, 1, 1], gamma=-1.0, **kw),
+                                  lambda **kw: sf.HalfSpace([0, 0, 1], 1.0, gamma=-1.0, **kw)])
+def test_the_advice_of_the_still_acceleration_error_works(make):
+    """The error for an acceleration on geometry built still says how to build it: doing so is accepted."""
+    still = make()
+    with pytest.raises(sf.ConfigurationError, match=r"build it with velocity=(\S+)") as err:
+        still.update(acceleration=[1.0, 0, 0] if isinstance(still, sf.CartesianBox) else 1.0)
+    advice = err.value.args[0].split("build it with velocity=")[1].split(" (or")[0]
+    moving = make(velocity=ast.literal_eval(advice))  # the advice, as written in the message
+    moving.update(acceleration=[1.0, 0, 0] if isinstance(moving, sf.CartesianBox) else 1.0)
+    assert moving.moving

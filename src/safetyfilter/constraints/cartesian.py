@@ -278,11 +278,12 @@ class CartesianBox(LinearPositionConstraint):
 
 def _refuse_still_acceleration(con, acc) -> None:
     if acc is not None and not con.moving and (acc != 0.0).any():
+        zero = "velocity=[0, 0, 0]" if isinstance(con, CartesianBox) else "velocity=0.0"  # what each takes
         raise ConfigurationError(
             f"{con.name}: acceleration: this {type(con).__name__} was built still (without velocity= or "
             "acceleration=), so the filters built on it do not model an accelerating offset (the discrete law's "
-            "exact prediction leaves its rows out): build it with velocity=0.0 (or acceleration=0.0) to update "
-            "its acceleration later")
+            f"exact prediction leaves its rows out): build it with {zero} (or acceleration={zero.split('=')[1]}) "
+            "to update its acceleration later")
 
 
 def _write_rates(con, vel, acc) -> None:
