@@ -205,7 +205,11 @@ def test_centre_coincidence_gives_finite_rows(robot, body):
     direction along the relative velocity, at rest along world x."""
     P = body.positions(robot.q_home)
     con = sf.ArmClearance(body, sf.Sphere(P[5], 0.05, -5.0, keep="out", name="ball"), -5.0)
-    pairs_body = sf.BodySpheres(robot, [body.spheres[3], body.spheres[3], body.spheres[12]])
+    # a sphere of another link put on sphere 3's centre at the home pose (a pair of one link is refused)
+    frame = next(f for f in ("panda_link5", "panda_link6") if f != body.spheres[3][0])
+    p_f, R_f = _frame_pose(robot, frame, robot.q_home)
+    offset = R_f.T @ (P[3] - p_f)
+    pairs_body = sf.BodySpheres(robot, [body.spheres[3], (frame, offset, 0.03), body.spheres[12]])
     self_con = sf.SelfClearance(pairs_body, -5.0, pairs=[[0, 1], [0, 2]])
     cs = sf.ConstraintSet([con, self_con])
     for v in (np.zeros(7), np.linspace(0.2, 0.8, 7)):
@@ -446,3 +450,31 @@ def test_the_discrete_laws_exact_prediction_covers_the_body_rows(robot, body):
     cons = scene(robot, body)
     cs = sf.ConstraintSet(cons)
     assert prediction_constraints(cs, robot) == cons[:3]
+
+
+def test_bad_inputs_found_by_the_probe_are_refused(robot, body):
+    """Pairs of one link (always overlapping), a sphere given twice, an empty or non-string name, obstacles that
+    are not iterable: each refused, naming what is wrong."""
+    same_link = [i for i, link in enumerate(body.links) if link == "panda_link0"][:2]
+    with pytest.raises(sf.ConfigurationError, match="two spheres of one link"):
+        sf.SelfClearance(body, -2.0, pairs=[same_link])
+    with pytest.raises(sf.ConfigurationError, match="given twice"):
+        sf.BodySpheres(robot, [("panda_link3", [0, 0, 0], 0.05), ("panda_link3", [0, 0, 0], 0.05)])
+    ball = sf.Sphere([0.5, 0, 0.4], 0.05, -2.0, keep="out", name="ball")
+    for name in ("", 5):
+        with pytest.raises(sf.ConfigurationError, match="name must be a non-empty string"):
+            sf.ArmClearance(body, ball, -2.0, name=name)
+        with pytest.raises(sf.ConfigurationError, match="name must be a non-empty string"):
+            sf.SelfClearance(body, -2.0, name=name)
+    with pytest.raises(TypeError, match="obstacles must be"):
+        sf.ArmClearance(body, None, -2.0)
+
+
+def _frame_pose(robot, frame: str, q) -> tuple:
+    """A frame's world position and rotation at ``q`` (Pinocchio's forward kinematics on a data of its own)."""
+    import pinocchio as pin
+
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    M = data.oMf[robot.model.getFrameId(frame)]
+    return M.translation.copy(), M.rotation.copy()

@@ -72,7 +72,7 @@ class BodySpheres(FixedParameters):
         radius)`` triple.
     ValueError
         No sphere, an unknown frame name (the message lists the model's body frames), an offset not (3,) or not
-        finite, or a radius not finite and > 0.
+        finite, a radius not finite and > 0, or one sphere given twice.
     """
 
     _parameters = ("robot", "spheres", "frame_ids", "offsets", "radii", "links", "size")
@@ -97,9 +97,13 @@ class BodySpheres(FixedParameters):
             r = real_number(radius, f"spheres[{k}]: radius", "a finite number > 0")
             if not (math.isfinite(r) and r > 0):
                 raise ConfigurationError(f"spheres[{k}]: radius must be a finite number > 0, got {radius!r}")
+            fid = model.getFrameId(frame)  # (a frame fixed in the world, as a base link's, is allowed: nothing
+            # moves its spheres, A = 0 on their obstacle rows, and they matter in self pairs with moving links)
+            if any(f == frame and np.array_equal(p, o) and q == float(r) for f, p, q in parsed):
+                raise ConfigurationError(f"spheres[{k}]: {(frame, o.tolist(), float(r))} is given twice")
             o.flags.writeable = False
             parsed.append((frame, o, float(r)))
-            ids.append(model.getFrameId(frame))
+            ids.append(fid)
         self.robot = robot
         self.spheres = tuple(parsed)
         self.frame_ids = np.array(ids, dtype=np.int64)
@@ -178,8 +182,8 @@ class BodySpheres(FixedParameters):
                 locked = ", ".join(f"{j} = {v:g}" for j, v in LOCKED_JOINTS.items())
                 raise ConfigurationError(f"BodySpheres.panda: the fingers' spheres are fitted with the finger joints "
                                          f"locked at {locked} (m), as safetyfilter.Manipulator.panda() builds the "
-                                         f"robot; in this model {name} is at {np.round(at, 6).tolist()} in panda_hand's "
-                                         f"frame, not {list(expected)}: lock the fingers there")
+                                         f"robot; in this model {name} is at {np.round(at, 6).tolist()} in "
+                                         f"panda_hand's frame, not {list(expected)}: lock the fingers there")
         return cls(robot, SPHERES)
 
     def positions(self, q) -> np.ndarray:
@@ -483,9 +487,14 @@ class ArmClearance(_BodyRows):
     _parameters = ("obstacles",)
 
     def __init__(self, body, obstacles, gamma, margin=0.0, name: str = "arm", *, violation_tol=None):
+        _check_name(name)
         if isinstance(obstacles, Constraint):
             obstacles = [obstacles]
-        obstacles = tuple(obstacles)
+        try:
+            obstacles = tuple(obstacles)
+        except TypeError:
+            raise TypeError(f"{name}: obstacles must be a Sphere, HalfSpace or CartesianBox, or an iterable of them, "
+                            f"got {type(obstacles).__name__}") from None
         if not obstacles:
             raise ConfigurationError(f"{name}: obstacles: give at least one Sphere, HalfSpace or CartesianBox")
         for k, obs in enumerate(obstacles):
@@ -627,10 +636,11 @@ class SelfClearance(_BodyRows):
     _parameters = ("pairs",)
 
     def __init__(self, body, gamma, margin=0.0, pairs=None, name: str = "self", *, violation_tol=None):
+        _check_name(name)
         if not isinstance(body, BodySpheres):
             raise TypeError(f"{name}: body must be a safetyfilter.BodySpheres, got {type(body).__name__}")
         m = nonnegative(margin, f"{name}: margin")
-        P = self.default_pairs(body, margin=m) if pairs is None else _as_pairs(pairs, body.size, name)
+        P = self.default_pairs(body, margin=m) if pairs is None else _as_pairs(pairs, body.size, name, body.links)
         if P.shape[0] == 0:
             raise ConfigurationError(f"{name}: pairs: there is no pair to keep apart")
         self.pairs = P
@@ -696,7 +706,7 @@ class SelfClearance(_BodyRows):
         return self.body.radii[i] + self.body.radii[j] + self.margin - np.linalg.norm(P[i] - P[j], axis=1)
 
 
-def _as_pairs(pairs, n: int, name: str) -> np.ndarray:
+def _as_pairs(pairs, n: int, name: str, links=None) -> np.ndarray:
     arr = np.asarray(pairs)
     if arr.size == 0:
         arr = np.zeros((0, 2), dtype=np.int64)
@@ -711,9 +721,20 @@ def _as_pairs(pairs, n: int, name: str) -> np.ndarray:
     same = np.flatnonzero(arr[:, 0] == arr[:, 1])
     if same.size:
         raise ConfigurationError(f"{name}: pairs {arr[same].tolist()} pair a sphere with itself")
+    if links is not None:
+        one = [[int(i), int(j)] for i, j in arr.tolist() if links[i] == links[j]]
+        if one:
+            raise ConfigurationError(f"{name}: pairs {one} pair two spheres of one link (they move together and may "
+                                     "overlap for good: such a row could never be met)")
     key = np.sort(arr, axis=1)
     _, counts = np.unique(key, axis=0, return_counts=True)
     if (counts > 1).any():
         raise ConfigurationError(f"{name}: pairs given more than once (in either order): "
                                  f"{np.unique(key, axis=0)[counts > 1].tolist()}")
     return arr
+
+
+def _check_name(name) -> None:
+    """A constraint's name labels its rows: a non-empty string."""
+    if not isinstance(name, str) or not name:
+        raise ConfigurationError(f"name must be a non-empty string (it labels the rows), got {name!r}")
