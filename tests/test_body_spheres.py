@@ -456,7 +456,7 @@ def test_bad_inputs_found_by_the_probe_are_refused(robot, body):
     """Pairs of one link (always overlapping), a sphere given twice, an empty or non-string name, obstacles that
     are not iterable: each refused, naming what is wrong."""
     same_link = [i for i, link in enumerate(body.links) if link == "panda_link0"][:2]
-    with pytest.raises(sf.ConfigurationError, match="two spheres of one link"):
+    with pytest.raises(sf.ConfigurationError, match="two spheres of one rigid body"):
         sf.SelfClearance(body, -2.0, pairs=[same_link])
     with pytest.raises(sf.ConfigurationError, match="given twice"):
         sf.BodySpheres(robot, [("panda_link3", [0, 0, 0], 0.05), ("panda_link3", [0, 0, 0], 0.05)])
@@ -478,3 +478,23 @@ def _frame_pose(robot, frame: str, q) -> tuple:
     pin.framesForwardKinematics(robot.model, data, q)
     M = data.oMf[robot.model.getFrameId(frame)]
     return M.translation.copy(), M.rotation.copy()
+
+
+def test_more_bad_inputs_found_by_the_second_probe_are_refused(robot, body):
+    """A self pair on one rigid body under two frame names (panda_link7 and panda_hand hang on one joint), a
+    bool as a sphere index, two rows given one label through dotted names, and a moved base: refused, saying
+    what is wrong."""
+    l7 = body.links.index("panda_link7")
+    hand = body.links.index("panda_hand")
+    with pytest.raises(sf.ConfigurationError, match="one rigid body"):
+        sf.SelfClearance(body, -2.0, pairs=[[l7, hand]])
+    with pytest.raises(sf.ConfigurationError, match="integer sphere indices"):
+        sf.SelfClearance(body, -2.0, pairs=np.array([[True, 20]], dtype=object))
+    ball = lambda name: sf.Sphere([0.5, 0, 0.4], 0.05, -2.0, keep="out", name=name)  # noqa: E731
+    a1 = sf.ArmClearance(body, ball("a.b"), -2.0, name="arm")
+    a2 = sf.ArmClearance(body, ball("b"), -2.0, name="arm.a")
+    with pytest.raises(sf.ConfigurationError, match="row labels must be unique"):
+        sf.ConstraintSet([a1, a2])
+    moved = sf.Manipulator.panda(dt=T, base_position=[0.1, 0.0, 0.0])
+    with pytest.raises(sf.ConfigurationError, match="the base is placed elsewhere"):
+        sf.SafetyFilter([a1], dt=T, system=moved)

@@ -174,8 +174,13 @@ def test_the_clutter_is_kept_clear_within_the_laws_bound_while_feasible(law, see
 @given(law=st.sampled_from(["discrete", "ecbf"]), seed=st.integers(0, 10_000))
 def test_the_long_runs_keep_the_arm_clear_within_the_laws_bound_while_feasible(law, seed):
     for name in ("panda-clutter", "panda-hand"):
-        _flagged_before_penetration(simulate(sf.scenarios.get(name, duration=2.5, seed=seed), law, "qp:daqp"),
-                                    BOUND[law])
+        sc = sf.scenarios.get(name, duration=2.5, seed=seed)
+        bound = BOUND[law]
+        if sc.motions and law == "discrete":  # the moving hand's jerk: |j| (2T)^3 / 6 (docs/laws.md)
+            bound += jerk_bound(sc.motions[0].path, sc.dt)  # (a run at seed 7241 reached 2.6e-9 m, its bound 5e-9)
+        elif sc.motions:  # ecbf: the moving-plane term, as in the hand test above
+            bound += sc.dt * sc.motions[0].path.max_acceleration * 2.0 / ECBF_POLE / 2.0
+        _flagged_before_penetration(simulate(sc, law, "qp:daqp"), bound)
 
 
 def test_a_hand_faster_than_the_arm_can_brake_is_reported_in_detail():

@@ -375,8 +375,9 @@ class _BodyRows(Constraint):
         robot = self.body.robot.model
         if not (model is robot or model == robot):
             raise ConfigurationError(f"{self.name}: the system's model {model.name!r} is not the body's robot's "
-                                     f"{robot.name!r} (other joints, frames, placements or base): build the body "
-                                     "on the filter's robot, BodySpheres(robot, ...) or BodySpheres.panda(robot)")
+                                     f"{robot.name!r} ({_model_difference(model, robot)}; the models must be equal, "
+                                     "exactly): build the body on the filter's robot, BodySpheres(robot, ...) or "
+                                     "BodySpheres.panda(robot)")
         self._checked = model
 
     def value(self, position, rotation) -> np.ndarray:
@@ -640,7 +641,10 @@ class SelfClearance(_BodyRows):
         if not isinstance(body, BodySpheres):
             raise TypeError(f"{name}: body must be a safetyfilter.BodySpheres, got {type(body).__name__}")
         m = nonnegative(margin, f"{name}: margin")
-        P = self.default_pairs(body, margin=m) if pairs is None else _as_pairs(pairs, body.size, name, body.links)
+        if pairs is None:
+            P = self.default_pairs(body, margin=m)
+        else:
+            P = _as_pairs(pairs, body.size, name, _parent_joints(body))
         if P.shape[0] == 0:
             raise ConfigurationError(f"{name}: pairs: there is no pair to keep apart")
         self.pairs = P
@@ -711,7 +715,7 @@ def _as_pairs(pairs, n: int, name: str, links=None) -> np.ndarray:
     if arr.size == 0:
         arr = np.zeros((0, 2), dtype=np.int64)
     integer = np.issubdtype(arr.dtype, np.integer) or (
-        arr.dtype == object and all(isinstance(x, (int, np.integer)) for x in arr.ravel()))
+        arr.dtype == object and all(isinstance(x, (int, np.integer)) and not isinstance(x, bool) for x in arr.ravel()))
     if arr.ndim != 2 or arr.shape[1] != 2 or not integer:
         raise ConfigurationError(f"{name}: pairs must be (P, 2) integer sphere indices, got {np.asarray(pairs)!r}")
     arr = arr.astype(np.int64)
@@ -721,11 +725,11 @@ def _as_pairs(pairs, n: int, name: str, links=None) -> np.ndarray:
     same = np.flatnonzero(arr[:, 0] == arr[:, 1])
     if same.size:
         raise ConfigurationError(f"{name}: pairs {arr[same].tolist()} pair a sphere with itself")
-    if links is not None:
+    if links is not None:  # (links: each sphere's parent joint: frames on one joint are one rigid body)
         one = [[int(i), int(j)] for i, j in arr.tolist() if links[i] == links[j]]
         if one:
-            raise ConfigurationError(f"{name}: pairs {one} pair two spheres of one link (they move together and may "
-                                     "overlap for good: such a row could never be met)")
+            raise ConfigurationError(f"{name}: pairs {one} pair two spheres of one rigid body (frames on one joint "
+                                     "move together and may overlap for good: such a row could never be met)")
     key = np.sort(arr, axis=1)
     _, counts = np.unique(key, axis=0, return_counts=True)
     if (counts > 1).any():
@@ -738,3 +742,27 @@ def _check_name(name) -> None:
     """A constraint's name labels its rows: a non-empty string."""
     if not isinstance(name, str) or not name:
         raise ConfigurationError(f"name must be a non-empty string (it labels the rows), got {name!r}")
+
+
+def _model_difference(a, b) -> str:
+    """What first differs between two Pinocchio models (for an error message)."""
+    if (a.nq, a.nv) != (b.nq, b.nv):
+        return f"nq, nv = {a.nq}, {a.nv} against {b.nq}, {b.nv}"
+    for k in range(min(a.njoints, b.njoints)):
+        if a.names[k] != b.names[k]:
+            return f"joint {k} is {a.names[k]!r} against {b.names[k]!r}"
+        if a.jointPlacements[k] != b.jointPlacements[k]:
+            moved = "the base is placed elsewhere" if k == 1 else f"joint {a.names[k]!r} is placed elsewhere"
+            return f"{moved}: {a.jointPlacements[k].translation.round(6).tolist()} against " \
+                   f"{b.jointPlacements[k].translation.round(6).tolist()}"
+    names_a, names_b = [f.name for f in a.frames], [f.name for f in b.frames]
+    if names_a != names_b:
+        diff = next((x, y) for x, y in zip([*names_a, None], [*names_b, None], strict=False) if x != y)
+        return f"frame {diff[0]!r} against {diff[1]!r}"
+    return "other inertias, limits or frame placements"
+
+
+def _parent_joints(body) -> list[int]:
+    """Each sphere's parent joint: spheres of frames on one joint are on one rigid body."""
+    frames = body.robot.model.frames
+    return [int(frames[int(f)].parentJoint) for f in body.frame_ids]

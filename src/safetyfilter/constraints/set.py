@@ -130,6 +130,12 @@ class ConstraintSet(FixedParameters):
         self.size = sum(con.size for con in self.constraints)
         self.task_size = sum(con.size for con in self.task)
         self.labels = tuple(lab for con in self.constraints for lab in con.labels)
+        if len(set(self.labels)) != len(self.labels):  # (names with dots can compose one label twice)
+            seen: set = set()
+            twice = sorted({lab for lab in self.labels if lab in seen or seen.add(lab)})
+            raise ConfigurationError(f"row labels must be unique (they name the rows in statuses and results); "
+                                     f"given twice: {twice[:5]}{' ...' if len(twice) > 5 else ''}: rename a "
+                                     "constraint or an obstacle")
         self.gamma = np.concatenate([con.gamma for con in self.constraints])
         self.relative_degree = np.concatenate([con.relative_degree for con in self.constraints])
         self.violation_tol = np.concatenate([as_violation_tol(con.violation_tol, f"{con.name}: violation_tol",

@@ -52,6 +52,9 @@ class Manipulator:
     of a Pinocchio frame (a link, a joint or a fixed frame of the URDF). ``q_home`` is a reference
     configuration (default: the neutral one), used by :meth:`state` when no ``q`` is given.
 
+    **The model is read at construction** by the filters built on the robot (the compiled core copies it):
+    do not edit ``model`` in place afterwards; build a new robot.
+
     **Copies**: ``copy.deepcopy`` and ``pickle`` keep the model (``pinocchio.Model`` pickles exactly, so a pickle
     is self-contained: no URDF is read again) and every attribute, and build the Pinocchio data and the
     kinematics views anew. :meth:`bind` gives a private kinematics workspace (what a filter takes).
