@@ -96,6 +96,8 @@ nitpick_ignore_regex = [
     (r"py:class", r"safetyfilter\.laws\.(base\.)?_Kernel"),
     # the private mixin that fixes parameters at construction (docs/concepts.md), a base class of the public ones
     (r"py:class", r"safetyfilter\._fixed\.FixedParameters"),
+    # the private base of ArmClearance and SelfClearance (their shared row machinery), shown as their base class
+    (r"py:class", r"safetyfilter\.constraints\.body\._BodyRows"),
     (r"py:class", r"(ArrayLike|NDArray|Callable|Iterable|Sequence|Mapping|Any|Path|TextIO|Figure|Axes)"),
     (r"py:class", r"(optional|default.*|array.like|array|float|int|bool|str|dict|list|tuple|None|callable)"),
     (r"py:class", r"(iterable|sequence)"),

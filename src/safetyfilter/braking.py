@@ -20,7 +20,7 @@ late and the robot leaves the set.
   acceleration and ``z_min`` is the strongest relative braking: a geometry accelerating towards the robot
   leaves less of the bounds for ``gamma``. The construction check uses the acceleration given then; an
   ``update()`` of a half-space's or box's motion is checked again on the next step of every filter built on
-  it (:func:`moving_rows_short`): while a row is short, every step's ``FilterResult.detail`` says so, whatever
+  it (``moving_rows_short``): while a row is short, every step's ``FilterResult.detail`` says so, whatever
   its status. A sphere's ``z_min`` depends on the state anyway (as below).
 - Other rows (spheres, the orientation cone, every task row of a manipulator) have a ``z_min`` that changes
   with the state: :func:`~safetyfilter.braking_capacity` reports it at a state (off the control loop), and a

@@ -464,7 +464,7 @@ class ArmClearance(_BodyRows):
     ----------
     body : safetyfilter.BodySpheres
         The spheres.
-    obstacles : safetyfilter.Constraint or iterable of them
+    obstacles : safetyfilter.Constraint or iterable
         :class:`~safetyfilter.Sphere`, :class:`~safetyfilter.HalfSpace` or :class:`~safetyfilter.CartesianBox`,
         with distinct names.
     gamma : float or array_like

@@ -43,13 +43,17 @@ class LinearPositionConstraint(Constraint):
         one per row (:attr:`~safetyfilter.Constraint.violation_tol`); default 1e-9.
     d_velocity, d_acceleration : numpy.ndarray, optional
         (k,): the offsets' rate (m/s) and its rate (m/s^2); default zero. Giving either (zeros included) makes
-        the rows :attr:`moving`.
+        the rows ``moving``.
 
     Attributes
     ----------
-    d, d_velocity, d_acceleration : numpy.ndarray
-        (k,) read-only: the offsets and their rates now. ``update()`` of the subclasses writes them in place
-        (the same arrays), so every filter built on the rows reads them on its next step.
+    d : numpy.ndarray
+        (k,) read-only: the offsets now. ``update()`` of the subclasses writes them in place (the same arrays),
+        so every filter built on the rows reads them on its next step; the same holds for the two rates below.
+    d_velocity : numpy.ndarray
+        (k,) read-only: the offsets' rate now (m/s).
+    d_acceleration : numpy.ndarray
+        (k,) read-only: the rate of that (m/s^2).
     moving : bool
         Built with a motion (``velocity=`` or ``acceleration=``, zeros included): the discrete law's exact
         prediction then models these rows too (on the Cartesian system), and ``update(acceleration=...)`` is
@@ -170,7 +174,7 @@ class CartesianBox(LinearPositionConstraint):
     **Moving bounds.** ``velocity`` and ``acceleration`` are the rates of the bounds at the step: (3,) (the box
     translates) or (2, 3) (``[rate of lower; rate of upper]``, m/s and m/s^2); default zero. The rows are then
     ``h = p_min(t) - p`` and ``p - p_max(t)`` with ``hdot`` and ``z`` relative to the moving bound
-    (:class:`LinearPositionConstraint`), so the laws brake for the bound's known motion; :meth:`update`
+    (:class:`~safetyfilter.constraints.LinearPositionConstraint`), so the laws brake for the bound's known motion; :meth:`update`
     changes bounds and rates between steps. The library does not advance the bounds between steps:
     ``lower``/``upper`` are where the bounds are at the step, until the next :meth:`update`.
 
@@ -186,7 +190,7 @@ class CartesianBox(LinearPositionConstraint):
         The prefix of the rows' labels.
     velocity, acceleration : array_like, optional
         The bounds' rates, (3,) or (2, 3) (see above); giving either makes the rows
-        :attr:`~LinearPositionConstraint.moving`.
+        ``moving``.
     violation_tol : float or array_like, optional
         How far above 0 a row's ``h`` may be and still count as inside the set, in the row's unit, a scalar or
         one per row (:attr:`~safetyfilter.Constraint.violation_tol`); default 1e-9.
@@ -251,7 +255,7 @@ class CartesianBox(LinearPositionConstraint):
             (the rows are fixed at construction).
         velocity, acceleration : array_like, optional
             The bounds' rates, (3,) or (2, 3); a non-zero ``acceleration`` only on a box built
-            :attr:`~LinearPositionConstraint.moving`.
+            ``moving``.
 
         Raises
         ------
@@ -308,7 +312,7 @@ class HalfSpace(LinearPositionConstraint):
     **Moving planes.** ``velocity`` and ``acceleration`` are the rates of the offsets at the step (scalar or
     (m,), in the offset's unit per second and per second squared, scaled with it); default zero. The rows'
     ``hdot = n . v - d_velocity`` and ``z = n . a - d_acceleration`` are relative to the moving plane
-    (:class:`LinearPositionConstraint`); :meth:`update` changes offsets and rates between steps. The library
+    (:class:`~safetyfilter.constraints.LinearPositionConstraint`); :meth:`update` changes offsets and rates between steps. The library
     does not advance the offsets between steps: ``offset`` is where the plane is at the step.
 
     Parameters
@@ -324,7 +328,7 @@ class HalfSpace(LinearPositionConstraint):
         The prefix of the rows' labels.
     velocity, acceleration : float or array_like, optional
         The offsets' rates, scalar or (m,); giving either makes the rows
-        :attr:`~LinearPositionConstraint.moving`.
+        ``moving``.
     violation_tol : float or array_like, optional
         How far above 0 a row's ``h`` may be and still count as inside the set, in the row's unit, a scalar or
         one per row (:attr:`~safetyfilter.Constraint.violation_tol`); default 1e-9.
@@ -393,7 +397,7 @@ class HalfSpace(LinearPositionConstraint):
             The new offsets, scalar or (m,), along the normals as given at construction.
         velocity, acceleration : float or array_like, optional
             Their rates, scalar or (m,); a non-zero ``acceleration`` only on planes built
-            :attr:`~LinearPositionConstraint.moving`.
+            ``moving``.
 
         Raises
         ------

@@ -23,38 +23,38 @@ from .paper import M_O, M_P, TABLE_I
 from .registry import register
 
 GAMMA_BODY = -2.0
-"""Braking of every body row (m/s^2 along the row's normal), as docs/whole-arm.md suggests: within the
+"""Braking of every body row (m/s^2 along the row's normal), as docs/whole-arm.md suggests; within the
 :func:`~safetyfilter.braking_capacity` of the ball, table and hand rows near contact over the default runs, not
 of the self rows across the wrist (see the factories' docstrings for the figures)."""
 
 STIFFNESS = 100.0
-"""The admittance's translational stiffness (N/m): softer than Table I's 600 N/m so that a person's push of tens
+"""The admittance's translational stiffness (N/m); softer than Table I's 600 N/m so that a person's push of tens
 of newtons moves the hand tens of centimetres (50 N: 0.5 m), as far as the table and the obstacles."""
 
 DAMPING = 2.0 * math.sqrt(STIFFNESS * M_P)
-"""The admittance's translational damping (N s/m): critical with the inertia ``M_P`` = 10 kg (63.2 N s/m)."""
+"""The admittance's translational damping (N s/m), critical with the inertia ``M_P`` = 10 kg (63.2 N s/m)."""
 
 DISTAL = ("panda_link7", "panda_hand")
-"""The links whose self-clearance pairs the scenarios keep: the wrist's last link and the hand (with its fingers)
+"""The links whose self-clearance pairs the scenarios keep, the wrist's last link and the hand (with its fingers)
 against every non-adjacent link. These are the links a push can fold back onto the arm; the other pairs (e.g.
 the elbow against the base) are left out to keep the step near 400 rows."""
 
 TABLE_HEIGHT = 0.0
-"""The table's top (m): the plane the robot's base stands on (the base frame's ``z = 0``)."""
+"""The table's top (m), the plane the robot's base stands on (the base frame's ``z = 0``)."""
 
 START_CLEARANCE = 0.05
 """The least distance (m) between an obstacle's surface and any body sphere's at the start pose."""
 
 CLUTTER_BOX = ((0.05, -0.5, 0.0), (0.8, 0.5, 0.75))
-"""The region obstacle centres are drawn from (m, the robot's base frame): in front of and beside the arm, up
+"""The region obstacle centres are drawn from (m, the robot's base frame), in front of and beside the arm, up
 to 0.75 m above the table (the ready pose's hand is at about 0.5 m)."""
 
 HAND_BOX = ((0.3, -0.35, 0.35), (0.65, 0.35, 0.8))
-"""The region the hand's waypoints are drawn from (m): around the forearm, wrist and hand at the ready pose, away
+"""The region the hand's waypoints are drawn from (m), around the forearm, wrist and hand at the ready pose, away
 from the base (whose links cannot move out of the way)."""
 
 HAND_START = (0.55, -0.55, 0.55)
-"""Where the hand waits at the start (m): in front of the robot and to its right, 0.4 m from the arm."""
+"""Where the hand waits at the start (m), in front of the robot and to its right, 0.4 m from the arm."""
 
 
 def admittance_soft(reference) -> CartesianAdmittance:
@@ -192,7 +192,7 @@ def panda_clutter(duration: float = 4.0, seed: int = 7, obstacles: int = 12, max
     - robot: :meth:`~safetyfilter.Manipulator.panda` (fingers locked), its base at the origin with the world's
       axes, standing on the table (the plane ``z = 0``); the run starts at rest at the ready pose ``q_home`` (the
       TCP at (0.307, 0, 0.487) m, pointing down) and the nominal holds that pose;
-    - nominal: the seed's admittance (:func:`~safetyfilter.harness.scenarios.paper.admittance`) made softer,
+    - nominal: the seed's admittance (``safetyfilter.harness.scenarios.paper.admittance``) made softer,
       ``K_p`` = 100 N/m, ``D_p`` = 63.2 N s/m (critical with ``M_p`` = 10 kg), rotation as Table I (``K_o`` 20,
       ``D_o`` 7, ``M_o`` 1/3): 50 N moves the hand 0.5 m, as far as the table and the balls;
     - the person's wrench: :class:`~safetyfilter.harness.RandomPushes` (``seed``, up to ``max_force`` = 30 N and
