@@ -174,8 +174,8 @@ class CartesianBox(LinearPositionConstraint):
     **Moving bounds.** ``velocity`` and ``acceleration`` are the rates of the bounds at the step: (3,) (the box
     translates) or (2, 3) (``[rate of lower; rate of upper]``, m/s and m/s^2); default zero. The rows are then
     ``h = p_min(t) - p`` and ``p - p_max(t)`` with ``hdot`` and ``z`` relative to the moving bound
-    (:class:`~safetyfilter.constraints.LinearPositionConstraint`), so the laws brake for the bound's known motion; :meth:`update`
-    changes bounds and rates between steps. The library does not advance the bounds between steps:
+    (:class:`~safetyfilter.constraints.LinearPositionConstraint`), so the laws brake for the bound's known
+    motion; :meth:`update` changes bounds and rates between steps. The library does not advance the bounds between steps:
     ``lower``/``upper`` are where the bounds are at the step, until the next :meth:`update`.
 
     Parameters
@@ -312,8 +312,8 @@ class HalfSpace(LinearPositionConstraint):
     **Moving planes.** ``velocity`` and ``acceleration`` are the rates of the offsets at the step (scalar or
     (m,), in the offset's unit per second and per second squared, scaled with it); default zero. The rows'
     ``hdot = n . v - d_velocity`` and ``z = n . a - d_acceleration`` are relative to the moving plane
-    (:class:`~safetyfilter.constraints.LinearPositionConstraint`); :meth:`update` changes offsets and rates between steps. The library
-    does not advance the offsets between steps: ``offset`` is where the plane is at the step.
+    (:class:`~safetyfilter.constraints.LinearPositionConstraint`); :meth:`update` changes offsets and rates
+    between steps. The library does not advance the offsets between steps: ``offset`` is where the plane is at the step.
 
     Parameters
     ----------
