@@ -175,8 +175,8 @@ class CartesianBox(LinearPositionConstraint):
     translates) or (2, 3) (``[rate of lower; rate of upper]``, m/s and m/s^2); default zero. The rows are then
     ``h = p_min(t) - p`` and ``p - p_max(t)`` with ``hdot`` and ``z`` relative to the moving bound
     (:class:`~safetyfilter.constraints.LinearPositionConstraint`), so the laws brake for the bound's known
-    motion; :meth:`update` changes bounds and rates between steps. The library does not advance the bounds between steps:
-    ``lower``/``upper`` are where the bounds are at the step, until the next :meth:`update`.
+    motion; :meth:`update` changes bounds and rates between steps. The library does not advance the bounds
+    between steps: ``lower``/``upper`` are where the bounds are at the step, until the next :meth:`update`.
 
     Parameters
     ----------
