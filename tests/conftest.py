@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import sys
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -64,3 +65,21 @@ def fd_check(constraint, state: sf.CartesianState, accel: np.ndarray, delta: flo
 
 
 __all__ = ["fd_check", "quat_multiply", "random_quaternion", "rotation_about"]
+
+
+def assert_no_growth(step, n: int) -> None:
+    """``step()`` ``n`` times keeps nothing allocated: traced memory of the package's own lines grows by less than
+    1 KiB (a step with ``out=`` makes no Python object per call). A few calls first warm this call site."""
+    for _ in range(20):
+        step()
+    tracemalloc.start()
+    try:
+        before = tracemalloc.take_snapshot()
+        for _ in range(n):
+            step()
+        after = tracemalloc.take_snapshot()
+    finally:
+        tracemalloc.stop()
+    grown = [s for s in after.compare_to(before, "lineno") if s.size_diff > 0
+             and any("safetyfilter" in f.filename for f in s.traceback)]
+    assert sum(s.size_diff for s in grown) < 1024, grown[:5]

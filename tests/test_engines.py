@@ -13,7 +13,6 @@ import copy
 import pickle
 import re
 import threading
-import tracemalloc
 
 import numpy as np
 import pytest
@@ -22,6 +21,7 @@ from hypothesis import strategies as st
 
 import safetyfilter as sf
 from safetyfilter import engine as engines
+from tests.conftest import assert_no_growth
 
 T = 1e-3
 LAWS = ("conventional", "reduced", "reduced-paper", "discrete", "ecbf", "dcbf")
@@ -211,17 +211,7 @@ def test_a_compiled_step_with_out_allocates_nothing():
     for _ in range(100):  # warm up (first-call caches)
         filt.step(state, u, out=out)
     assert out.status == "corrected"
-    tracemalloc.start()
-    try:
-        before = tracemalloc.take_snapshot()
-        for _ in range(2000):
-            filt.step(state, u, out=out)
-        after = tracemalloc.take_snapshot()
-    finally:
-        tracemalloc.stop()
-    grown = [s for s in after.compare_to(before, "lineno") if s.size_diff > 0
-             and any("safetyfilter" in f.filename for f in s.traceback)]
-    assert sum(s.size_diff for s in grown) < 1024, grown[:5]
+    assert_no_growth(lambda: filt.step(state, u, out=out), 2000)
 
 
 def test_a_compiled_step_releases_the_gil():

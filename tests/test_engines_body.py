@@ -20,6 +20,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import safetyfilter as sf
+from tests.conftest import assert_no_growth
 
 from .test_engines import LAWS, SETTINGS, T, assert_same, make_backend, make_law
 
@@ -161,7 +162,6 @@ def test_the_body_rows_read_the_obstacles_live_arrays():
 
 
 def test_a_compiled_body_step_allocates_nothing_and_releases_the_gil():
-    import tracemalloc
 
     # (no ball on a sphere's centre: the step is ok, not recovering, whose detail Python composes when read)
     filt = sf.SafetyFilter(scene(("table", "room", "box", "self")), sf.ChatteringReduction(dt=T), system=ROBOT,
@@ -171,17 +171,7 @@ def test_a_compiled_body_step_allocates_nothing_and_releases_the_gil():
         filt.step(state, u, out=out)
     assert out.status in ("ok", "corrected")
     assert filt._core.released_gil
-    tracemalloc.start()
-    try:
-        before = tracemalloc.take_snapshot()
-        for _ in range(500):
-            filt.step(state, u, out=out)
-        after = tracemalloc.take_snapshot()
-    finally:
-        tracemalloc.stop()
-    grown = [s for s in after.compare_to(before, "lineno") if s.size_diff > 0
-             and any("safetyfilter" in f.filename for f in s.traceback)]
-    assert sum(s.size_diff for s in grown) < 1024, grown[:5]
+    assert_no_growth(lambda: filt.step(state, u, out=out), 500)
 
 
 def test_body_rows_of_another_robot_are_refused():

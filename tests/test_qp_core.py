@@ -8,8 +8,6 @@ behind in memory.
 
 from __future__ import annotations
 
-import tracemalloc
-
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -17,6 +15,7 @@ from hypothesis import strategies as st
 
 import safetyfilter as sf
 from safetyfilter.backends import daqp_adapter
+from tests.conftest import assert_no_growth
 from tests.test_engines import assert_same
 
 T = 1e-3
@@ -188,17 +187,7 @@ def test_a_compiled_qp_step_with_out_leaves_nothing_behind():
     for _ in range(100):
         filt.step(state, u, out=out)
     assert out.status == "corrected" and out.binding.any() and filt.bound_backend._fresh[0]
-    tracemalloc.start()
-    try:
-        before = tracemalloc.take_snapshot()
-        for _ in range(2000):
-            filt.step(state, u, out=out)
-        after = tracemalloc.take_snapshot()
-    finally:
-        tracemalloc.stop()
-    grown = [s for s in after.compare_to(before, "lineno") if s.size_diff > 0
-             and any("safetyfilter" in f.filename for f in s.traceback)]
-    assert sum(s.size_diff for s in grown) < 1024, grown[:5]
+    assert_no_growth(lambda: filt.step(state, u, out=out), 2000)
 
 
 def test_equality_mode_stays_in_python_and_agrees():
