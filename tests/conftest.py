@@ -3,15 +3,23 @@
 from __future__ import annotations
 
 import importlib.metadata
+import os
 import sys
 import tracemalloc
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 import safetyfilter as sf
 from safetyfilter.rotations import quat_exp, quat_multiply, quat_to_matrix, rotvec_to_matrix
 from safetyfilter.systems import panda as panda_module
+
+# CI runs the property tests on fixed seeds (``.ci/run`` sets HYPOTHESIS_PROFILE=ci): a landing's verdict is the
+# same on every run, and what it found is reproducible; a local run draws new examples each time (the default
+# profile) and keeps what it found in .hypothesis/
+settings.register_profile("ci", derandomize=True, database=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 
 @pytest.fixture

@@ -17,6 +17,13 @@ binding's base class ``highspy._Highs`` (no callbacks, which it does not use) an
 first, so nothing reaches stdout; with a highspy that has no such class, ``Highs``, silenced right after.
 
 Soft rows: variables ``[du, s]``, rows ``A du - s <= up``, column bounds ``s >= 0``, Hessian ``diag(W, rho I)``.
+A solve error, retried: with ``qp_regularization_value = 0`` (the accurate setting, :mod:`.solvers`) and
+tolerances of 1e-10, HiGHS's QP solver sometimes stops with ``kSolveError`` on degenerate problems it solves
+with its default regularization (found by the recovery tests: duplicated rows and a nearly flat Hessian, the
+strict priority's stage 1). Such a ``run`` is repeated once with the default ``1e-7`` (the solution is checked
+against the rows as every solution is; the regularization moves it by about 3e-7, within the 1e-6 check), and
+the setting is put back for the next step. Only a second failure raises.
+
 Statuses: ``kOptimal`` returns ``du``; ``kInfeasible`` returns None (the backend relaxes or falls back), as do the
 iteration and time limits ("no solution found"); the others (solve error, model error, ...) and a ``run`` that
 returns ``kError`` raise :class:`SolverError`.
@@ -27,6 +34,9 @@ from __future__ import annotations
 import numpy as np
 
 from .adapter import QPSolver, SolverError, slack_problem
+
+DEFAULT_REGULARIZATION = 1e-7
+"""HiGHS's own default ``qp_regularization_value``: the retry of a ``run`` that stopped with a solve error."""
 
 
 class HighsSolver(QPSolver):
@@ -84,6 +94,22 @@ class HighsSolver(QPSolver):
                       M.kTimeLimit: "no solution within the time limit (highs)"}
         self._error = highspy.HighsStatus.kError
 
+    def _run_regularized(self) -> bool:
+        """``run`` again with HiGHS's default QP regularization (module doc); the setting restored after.
+        ``True`` if that run did not fail."""
+        h = self._h
+        if h.getModelStatus() != self._hs.HighsModelStatus.kSolveError:
+            return False
+        key = "qp_regularization_value"
+        status, kept = h.getOptionValue(key)
+        if status != self._hs.HighsStatus.kOk or kept >= DEFAULT_REGULARIZATION:
+            return False  # already regularized (a user's setting): nothing else to try
+        h.setOptionValue(key, DEFAULT_REGULARIZATION)
+        try:
+            return h.run() != self._error
+        finally:
+            h.setOptionValue(key, kept)
+
     def _check(self, status, what: str) -> None:
         if status == self._hs.HighsStatus.kError:
             raise SolverError(f"highs {what} failed")
@@ -102,8 +128,9 @@ class HighsSolver(QPSolver):
         lo = self.lower[nb:] if self.equality else self._lo_rows
         self._check(h.addRows(m, lo, self.upper[nb:], self._nnz, self._starts, self._index, values), "addRows")
         self._have_rows = True
-        if h.run() == self._error:
-            raise SolverError(f"highs run failed (model status {h.getModelStatus()})")
+        if h.run() == self._error and not self._run_regularized():
+            raise SolverError(f"highs run failed (model status {h.getModelStatus()}), and again with its default "
+                              f"QP regularization {DEFAULT_REGULARIZATION:g}")
         status = h.getModelStatus()
         if status == self._optimal:
             return np.array(h.getSolution().col_value[:nu])
