@@ -86,6 +86,10 @@ def assert_same(a: sf.FilterResult, b: sf.FilterResult, backend: str, where: str
     tol = 1e-11 if backend == "analytic" else 1e-6
     if a.status == "overconstrained":
         tol = 1e-9  # least squares by another factorization (SVD of the same matrix)
+    if a.status == "inaccurate" and a.detail and "did not converge" in a.detail:
+        # the discrete law's prediction stopped before it converged: its last iterate amplifies the engines'
+        # last-bit differences (docs/concepts.md: 3.5e-7 relative seen)
+        tol = 1e-5
     assert float(np.abs(a.u - b.u).max()) <= tol * scale, f"{where}: u {a.u} != {b.u}"
     for name in ("h", "hdot", "phi", "z_nom", "zhat", "z_law"):
         x, y = getattr(a, name), getattr(b, name)

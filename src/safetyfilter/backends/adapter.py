@@ -30,7 +30,18 @@ class SolverError(RuntimeError):
 
 
 class QPSolver:
-    """A solver compiled for ``m`` rows and ``nu`` inputs; see the module docstring for the problem."""
+    """A solver compiled for ``m`` rows and ``nu`` inputs; see the module docstring for the problem.
+
+    ``certifies`` (a class attribute): whether :meth:`solve` first asks :meth:`out_of_reach` and returns no
+    solution without calling the solver when a row is out of reach of the column bounds. It is on for the
+    solvers that take long to conclude "infeasible" on such a problem (ProxQP, OSQP, PIQP, Clarabel, HiGHS, and
+    the solvers behind qpsolvers and cvxpy: 1 to 200 ms, as many iterations as their limits allow), off for daqp
+    (an active-set solver that decides it in microseconds, on the hot path). ``margin`` is the backend's
+    ``check_tol``: the test declares a row out of reach only where no solution could pass the backend's check.
+    """
+
+    certifies = True
+    margin = 1e-6
 
     def __init__(self, spec: SolverSpec, H: np.ndarray, m: int, nu: int, nb: int, equality: bool,
                  slack_penalty: float | None, settings: dict, upper: np.ndarray, lower: np.ndarray):
@@ -50,6 +61,35 @@ class QPSolver:
         """``du`` (nu,), or ``None`` when there is no solution (infeasible, or none found: :attr:`reason` says
         which). Raises on a solver error. The returned array may be reused by the next call."""
         raise NotImplementedError
+
+    def out_of_reach(self, A: np.ndarray) -> bool:
+        """Whether some row's bound is out of reach of every ``x`` within the column bounds: a certificate that
+        the problem is infeasible, found without the solver. Sets :attr:`reason` when it is.
+
+        Row ``i`` is out of reach when ``min A_i x`` over the box ``lower[:nb] <= x <= upper[:nb]`` (the sum of
+        ``min(A_ij lower_j, A_ij upper_j)``) exceeds ``upper_i`` by more than ``margin (1 + |A_i|_1)`` (or, on
+        two-sided rows, the maximum falls short of ``lower_i`` by as much): then every ``x`` within the box
+        (and within ``margin`` of it) misses the row by more than ``margin``, which the backend's check would
+        refuse. Only boxed problems without slack are tested (a slack variable reaches any bound). Several rows
+        jointly out of reach are not detected: those the solver decides.
+        """
+        nb = self.nb
+        if not self.certifies or self.soft or nb == 0 or A.shape[1] != nb:
+            return False
+        lo, hi = self.lower[:nb], self.upper[:nb]
+        with np.errstate(invalid="ignore"):  # 0 * inf (a zero entry, an unbounded column): NaN, then ignored
+            low = np.nansum(np.fmin(A * lo, A * hi), axis=1)
+            scale = np.abs(A).sum(axis=1)
+            scale += 1.0
+            scale *= self.margin
+            out = bool(((low - self.upper[nb:]) > scale).any())
+            if not out and self.equality:
+                high = np.nansum(np.fmax(A * lo, A * hi), axis=1)
+                out = bool(((self.lower[nb:] - high) > scale).any())
+        if out:
+            self.reason = (f"infeasible: a row's bound is out of reach within the input bounds (found before "
+                           f"calling {self.spec.name})")
+        return out
 
 
 @dataclass(frozen=True, eq=False)

@@ -112,6 +112,8 @@ class ClarabelSolver(QPSolver):
             np.negative(self._b_lb, out=self._b_lb)
 
     def solve(self, A):
+        if self.out_of_reach(A):  # a certificate of infeasibility: the solver would take long to find it
+            return None
         finite = self._finite
         np.less(self._up, self._inf, out=finite)
         np.copyto(self._keep[:, 0], finite)

@@ -99,6 +99,8 @@ class CvxpySolver(QPSolver):
         self._fill = 0.0 if equality else 1.0  # a zeroed row reads 0 = 0 (equality) or 0 <= 1
 
     def solve(self, A):
+        if self.out_of_reach(A):  # a certificate of infeasibility: the solver would take long to find it
+            return None
         up = self.upper[self.nb:]
         np.less(up, self._inf, out=self._finite)
         np.multiply(A, self._finite[:, None], out=self._Am)

@@ -27,6 +27,8 @@ _OPTIMAL, _INFEASIBLE = 1, -1
 
 
 class DaqpSolver(QPSolver):
+    certifies = False  # daqp decides infeasibility in microseconds: no pre-test on the hot path
+
     def __init__(self, spec, H, m, nu, nb, equality, slack_penalty, settings, upper, lower):
         super().__init__(spec, H, m, nu, nb, equality, slack_penalty, settings, upper, lower)
         import daqp

@@ -115,6 +115,8 @@ class HighsSolver(QPSolver):
             raise SolverError(f"highs {what} failed")
 
     def solve(self, A):
+        if self.out_of_reach(A):  # a certificate of infeasibility: the solver would take long to find it
+            return None
         h, m, nb, nu = self._h, self.m, self.nb, self.nu
         if nb:
             h.changeColsBounds(nu, self._cols, self.lower[:nb], self.upper[:nb])

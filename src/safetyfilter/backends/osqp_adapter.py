@@ -115,6 +115,8 @@ class OsqpSolver(QPSolver):
         self._model.warm_start(x=self._zx, y=self._zy)
 
     def solve(self, A):
+        if self.out_of_reach(A):  # a certificate of infeasibility: the solver would take long to find it
+            return None
         self._Ax.put(self._A_pos, A)
         head = self._head
         np.minimum(self.upper, _OSQP_INF, out=self._u[head])

@@ -65,6 +65,8 @@ class PiqpSolver(QPSolver):
         self._two_sided = equality  # in inequality mode the rows' lower bounds are all -inf, always
 
     def solve(self, A):
+        if self.out_of_reach(A):  # a certificate of infeasibility: the solver would take long to find it
+            return None
         nu, nb = self.nu, self.nb
         finite, h_u = self._finite, self._h_u
         np.less(self._up, self._inf, out=finite)

@@ -76,6 +76,8 @@ class ProxqpSolver(QPSolver):
         return {"l_box": self._l_box, "u_box": self._u_box}
 
     def solve(self, A):
+        if self.out_of_reach(A):  # a certificate of infeasibility: the solver would take long to find it
+            return None
         qp = self._qp
         if self.soft:
             self._C[:, : self.nu] = A

@@ -73,13 +73,23 @@ class QPBackend(Backend):
     stage-1 excess (plus ``RECOVERY_MARGIN``, 1e-7 relative): the command closest to ``u_nom`` among those that
     bring the violated rows back as far as the held rows and the input bounds allow. The held rows are met;
     ``slack`` says how far each violated row misses its bound; ``detail`` says if a later stage found no solution
-    (then the earlier stage's command). Only if the held rows cannot be met within the bounds does the step relax
+    (then the earlier stage's command). On a first-order solver (OSQP, SCS: ``SolverSpec.first_order``) stage 2 is
+    not run and stage 1's command is kept (``detail`` says so): stage 2's feasible set is a sliver, on which ADMM
+    ran to its iteration limit (100-300 ms a step on the Panda) without a solution; stage 1's command differs from
+    stage 2's only by its ``RECOVERY_WEIGHT`` trade-off. Only if the held rows cannot be met within the bounds does
+    the step relax
     (``slack_penalty``) or fall back. In equality mode the priority is that of :class:`AnalyticBackend`: the
     violated rows' (14), clipped to the bounds, then the held rows' QP from that command.
 
     **Large sets**: with more than ``COMPACT_ABOVE`` (32) rows, the QP gets only the active rows (1000
     half-spaces of which 20 are near cost a 32-row QP); rows its solution pushes past their guard are added and
     the QP solved again, ``MAX_ROUNDS`` (4) rounds at most.
+
+    **Rows out of reach**: a row whose bound no command within the input bounds meets (``min A_i du`` over the
+    bounds above the row's bound by more than ``check_tol (1 + |A_i|_1)``) makes the problem infeasible for
+    certain; every solver but daqp is not asked then (:meth:`~safetyfilter.backends.adapter.QPSolver.out_of_reach`):
+    ProxQP, OSQP and the others took 100-300 ms to conclude it on the Panda's braking-limited steps, and their
+    next warm start began from the failed iterates. daqp decides it itself in microseconds.
 
     **Every step is checked**: ``u`` is tested against the backend's own rows and bounds; a violation beyond
     ``check_tol`` (1e-6) gives status ``inaccurate`` (``u`` is still the solver's, clipped into the input bounds
@@ -320,6 +330,7 @@ class _BoundQP(BoundBackend):
             self.ub[:], self.lb[:] = self.u_max, self.u_min  # the pattern adapters may read (adapter.py)
         args = (self.H, rows, nu, nb, self.equality)
         self.solver: QPSolver = make_solver(backend.spec, *args, None, backend.settings, self.upper, self.lower)
+        self.solver.margin = self.tol  # its test of rows out of reach refuses only what the check would
         self.soft: QPSolver | None = None
         if backend.slack_penalty is not None:
             soft_settings = {**backend.settings, **backend.spec.soft_settings, **backend.user_settings}
@@ -803,6 +814,7 @@ class _RecoveryQP:
         self._diag = (np.arange(rows), nu + np.arange(rows))
         self.solver = make_solver(backend.spec, H, 2 * rows, n, nb, False, None, backend.settings, self.upper,
                                   self.lower)
+        self.solver.margin = bound.tol
         self.violated, self.z_nom = np.zeros(rows, bool), np.zeros(rows)
         self._up_o, self._e, self._du = np.zeros(rows), np.zeros(rows), np.zeros(nu)
         self.note = ""
@@ -862,6 +874,10 @@ class _RecoveryQP:
         e = self._excess(A, du1, up, V)
         e += RECOVERY_MARGIN * (1.0 + np.abs(np.where(V, up, 0.0)))
         np.add(up, e, out=up, where=V)
+        if b.backend.spec.first_order:  # (SolverSpec.first_order: ADMM stalls on stage 2's sliver)
+            self.note = (f"{self.note}; " if self.note else "") + (
+                "the command of stage 1: stage 2, the closest to u_nom, is not run on a first-order solver")
+            return du1
         x, why = _attempt(b.solver, A)
         if x is not None:
             try:

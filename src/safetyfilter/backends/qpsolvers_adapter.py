@@ -41,6 +41,8 @@ class QpsolversSolver(QPSolver):
                           np.arange(0, k * n + 1, k, dtype=np.int32)), shape=(k, n))
 
     def solve(self, A):
+        if self.out_of_reach(A):  # a certificate of infeasibility: the solver would take long to find it
+            return None
         nb, nu = self.nb, self.nu
         up = self.upper[nb:]
         np.less(up, self._inf, out=self._finite)

@@ -63,6 +63,11 @@ class SolverSpec:
         Whether the solver takes only sparse matrices.
     note : str
         Why these settings.
+    first_order : bool
+        Whether the solver is a first-order method (ADMM: OSQP, SCS). The strict priority outside the set does
+        not run its second stage on such a solver (:class:`~safetyfilter.QPBackend`): that stage's feasible set
+        is a sliver 1e-7 wide, where ADMM stalls (OSQP: 100-300 ms to its iteration limit on the Panda's
+        recovering steps, then no solution) - the first stage's command is kept, as when the stage fails.
     """
 
     name: str
@@ -76,6 +81,7 @@ class SolverSpec:
     soft_settings: dict = field(default_factory=dict)
     sparse: bool = False
     note: str = ""
+    first_order: bool = False
 
     @property
     def label(self) -> str:
@@ -270,7 +276,7 @@ _QP = (
                {"eps_abs": 1e-6, "eps_rel": 1e-9},
                sparse=True, note="ADMM: its default eps 1e-3 violates rows by ~1e-3. eps 1e-7 and polishing (an "
                                  "exact solve on the identified active set); at 1e-9 it sometimes hits max_iter. The "
-                                 "slack problem sometimes fails (fallback)"),
+                                 "slack problem sometimes fails (fallback)", first_order=True),
     SolverSpec("quadprog", "qp", "qpsolvers", "quadprog", ("qpsolvers", "quadprog"), "quadprog", "gpl", {},
                note="Goldfarb-Idnani dual active set, exact; GPL, hence an optional extra"),
     SolverSpec("clarabel", "qp", "clarabel", "clarabel", ("clarabel",), "clarabel", "solvers",
@@ -297,7 +303,8 @@ _QP = (
     SolverSpec("scs", "qp", "qpsolvers", "scs", ("qpsolvers", "scs"), "scs", "cvxpy",
                {"eps_abs": 1e-10, "eps_rel": 0.0, "max_iters": 100000},
                {"eps_rel": 1e-12},
-               sparse=True, note="first-order conic (comes with cvxpy); slow to converge this tightly"),
+               sparse=True, note="first-order conic (comes with cvxpy); slow to converge this tightly",
+               first_order=True),
 )
 
 _CVXPY = (
@@ -306,7 +313,7 @@ _CVXPY = (
                {"tol_feas": 1e-10, "tol_ktratio": 1e-8}),
     SolverSpec("osqp", "cvxpy", "cvxpy", "OSQP", ("cvxpy", "osqp"), "cvxpy", "cvxpy",
                {"eps_abs": _TIGHT, "eps_rel": 0.0, "polishing": True, "polish_refine_iter": 10, "max_iter": 100000},
-               {"eps_abs": 1e-6, "eps_rel": 1e-9}),
+               {"eps_abs": 1e-6, "eps_rel": 1e-9}, first_order=True),
     SolverSpec("daqp", "cvxpy", "cvxpy", "DAQP", ("cvxpy", "daqp"), "cvxpy", "cvxpy",
                {"primal_tol": _TIGHT}),
     SolverSpec("piqp", "cvxpy", "cvxpy", "PIQP", ("cvxpy", "piqp"), "cvxpy", "cvxpy,solvers",
@@ -317,7 +324,7 @@ _CVXPY = (
                {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10,
                 "qp_regularization_value": 0.0}),
     SolverSpec("scs", "cvxpy", "cvxpy", "SCS", ("cvxpy", "scs"), "cvxpy", "cvxpy",
-               {"eps_abs": 1e-10, "eps_rel": 0.0, "max_iters": 100000}, {"eps_rel": 1e-12}),
+               {"eps_abs": 1e-10, "eps_rel": 0.0, "max_iters": 100000}, {"eps_rel": 1e-12}, first_order=True),
 )
 
 SOLVERS: dict[str, dict[str, SolverSpec]] = {
