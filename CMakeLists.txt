@@ -27,6 +27,13 @@ message(STATUS "Pinocchio ${pinocchio_VERSION}: ${PINOCCHIO_LIB}")
 # kinematics.cpp: the one file with Pinocchio's headers (most of the build time), beside the bindings
 nanobind_add_module(_core NB_STATIC src/core/bindings.cpp src/core/kinematics.cpp)
 target_include_directories(_core PRIVATE src/core)
+# numpy's C headers: bindings.cpp reads a state array's fields through their inline accessors (no numpy API call)
+execute_process(COMMAND "${Python_EXECUTABLE}" -c "import numpy; print(numpy.get_include())"
+  OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE NUMPY_INCLUDE RESULT_VARIABLE NUMPY_FAILED)
+if(NUMPY_FAILED OR NOT NUMPY_INCLUDE)
+  message(FATAL_ERROR "the build Python has no numpy (a build requirement: its C headers)")
+endif()
+target_include_directories(_core PRIVATE "${NUMPY_INCLUDE}")
 target_link_libraries(_core PRIVATE Eigen3::Eigen pinocchio::pinocchio_default)
 target_compile_options(_core PRIVATE -O2)
 # libpinocchio_default.so is in site-packages/cmeel.prefix/lib: installed, the extension is in

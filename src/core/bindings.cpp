@@ -5,8 +5,13 @@
 #include <nanobind/stl/vector.h>
 
 #include <algorithm>
+#include <cstdint>
+#include <cstring>
 #include <initializer_list>
 #include <memory>
+
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/ndarraytypes.h>  // the arrays' fields (step_fast); no numpy API call, no import_array
 
 #include "step.hpp"
 
@@ -307,6 +312,133 @@ struct PyFilter {
   }
 
   std::vector<nb::object> qp_keep;
+
+  // ---- the step from Python in one call (SafetyFilter.step's hot path) ----------------------------------------
+  // The state's arrays and u_nom are read from their numpy fields (Vec: an exact numpy float64 vector of the right
+  // size), anew every step (a state whose arrays were replaced or resized is read as it is now). Anything else is UNTAKEN: Python then takes its own path
+  // (the conversions above, or the numpy engine), whose errors and results are the reference. On an ok/corrected
+  // step the result given as out= (bound by bind_out) is filled here: the workspace's bytes and its scalars.
+  static constexpr int UNTAKEN = -3;  // the arguments are not the plain arrays this path reads
+  static constexpr int DONE = 11;     // the step is complete in out
+
+  nb::object ndarray_type, state_type;  // numpy.ndarray; CartesianState (step) or JointState (step_joint)
+  nb::object names[4];                  // the state's array attributes: position, quaternion, twist / q, v
+  bool joint = false;
+  nb::object statuses[2];               // Status.OK, Status.CORRECTED
+  nb::object out_obj, out_buf, ws_buf;  // the bound result, its byte buffer, the workspace's
+  unsigned char* out_bytes = nullptr;
+  const unsigned char* ws_bytes = nullptr;
+  std::size_t n_bytes = 0;
+  nb::object attr_status, attr_solve_time, attr_detail, attr_violation, attr_pending;
+
+  void bind_fast(nb::handle ndarray, nb::handle state, nb::tuple attrs, nb::handle ok, nb::handle corrected,
+                 nb::handle ws) {
+    ndarray_type = nb::borrow(ndarray);
+    state_type = nb::borrow(state);
+    joint = attrs.size() == 2;
+    for (std::size_t i = 0; i < attrs.size(); ++i) names[i] = nb::borrow(attrs[i]);
+    statuses[0] = nb::borrow(ok);
+    statuses[1] = nb::borrow(corrected);
+    auto a = nb::cast<nb::ndarray<uint8_t, nb::c_contig, nb::device::cpu>>(ws);
+    ws_buf = nb::borrow(ws);
+    ws_bytes = a.data();
+    n_bytes = a.size();
+    attr_status = nb::steal(PyUnicode_InternFromString("status"));  // (interned: SetAttr looks it up as is)
+    attr_solve_time = nb::steal(PyUnicode_InternFromString("solve_time"));
+    attr_detail = nb::steal(PyUnicode_InternFromString("_detail"));
+    attr_violation = nb::steal(PyUnicode_InternFromString("violation"));
+    attr_pending = nb::steal(PyUnicode_InternFromString("_pending"));
+  }
+
+  // out: the result step() fills on the steps this path completes (None: none); buf: its byte buffer
+  void bind_out(nb::handle out, nb::handle buf) {
+    if (out.is_none()) {
+      out_obj = nb::object(); out_buf = nb::object(); out_bytes = nullptr;
+      return;
+    }
+    auto a = nb::cast<nb::ndarray<uint8_t, nb::c_contig, nb::device::cpu>>(buf);
+    if (a.size() != n_bytes) throw nb::value_error("out: a buffer of another size than the workspace's");
+    out_obj = nb::borrow(out);
+    out_buf = nb::borrow(buf);
+    out_bytes = a.data();
+  }
+
+  // An exact numpy float64 vector of n numbers in native byte order, aligned, any stride: its data read from the
+  // array's own fields (numpy's ndarraytypes.h: inline accessors, no numpy API call), where an ndarray argument or
+  // the buffer protocol would cost more than the step. The caller holds a reference to the array.
+  struct Vec {
+    const double* data = nullptr;
+    std::ptrdiff_t stride = 0;  // in doubles
+    bool take(PyObject* o, PyObject* ndarray, npy_intp n) {
+      if (o == nullptr || Py_TYPE(o) != reinterpret_cast<PyTypeObject*>(ndarray)) return false;
+      auto* a = reinterpret_cast<PyArrayObject*>(o);
+      if (PyArray_NDIM(a) != 1 || PyArray_DIMS(a)[0] != n || PyArray_TYPE(a) != NPY_DOUBLE ||
+          PyArray_ISBYTESWAPPED(a) || !(PyArray_FLAGS(a) & NPY_ARRAY_ALIGNED) || PyArray_STRIDES(a)[0] % 8 != 0)
+        return false;
+      data = static_cast<const double*>(PyArray_DATA(a));
+      stride = PyArray_STRIDES(a)[0] / 8;
+      return true;
+    }
+    const double* ptr() const { return data; }
+    void copy(double* dst, npy_intp n) const {
+      for (npy_intp i = 0; i < n; ++i) dst[i] = data[i * stride];
+    }
+  };
+
+  int step_fast(nb::handle state, nb::handle u_nom, nb::handle out) {
+    PyObject* st = state.ptr();
+    if (Py_TYPE(st) != reinterpret_cast<PyTypeObject*>(state_type.ptr())) return UNTAKEN;
+    PyObject* nd = ndarray_type.ptr();
+    const npy_intp nu = core->input_dim();
+    Vec u;
+    if (!u.take(u_nom.ptr(), nd, nu)) return UNTAKEN;
+    int code;
+    if (joint) {
+      if (core->kinematics() == nullptr) return UNTAKEN;
+      nb::object q = nb::steal(PyObject_GetAttr(st, names[0].ptr()));
+      nb::object v = nb::steal(PyObject_GetAttr(st, names[1].ptr()));
+      if (!q.is_valid() || !v.is_valid()) {
+        PyErr_Clear();
+        return UNTAKEN;
+      }
+      Vec qv, vv;
+      if (!qv.take(q.ptr(), nd, static_cast<npy_intp>(nq)) || !vv.take(v.ptr(), nd, nu)) return UNTAKEN;
+      qv.copy(qbuf.data(), static_cast<npy_intp>(nq));
+      vv.copy(vbuf.data(), nu);
+      nb::gil_scoped_release release;
+      released_gil = PyGILState_Check() == 0;
+      code = core->step_joint(qbuf.data(), vbuf.data(), u.ptr(), u.stride);
+    } else {
+      nb::object a[3];
+      for (int i = 0; i < 3; ++i) {
+        a[i] = nb::steal(PyObject_GetAttr(st, names[i].ptr()));
+        if (!a[i].is_valid()) {
+          PyErr_Clear();
+          return UNTAKEN;
+        }
+      }
+      double pc[3], qc[4], tc[6];
+      Vec p, q, t;
+      if (!p.take(a[0].ptr(), nd, 3) || !q.take(a[1].ptr(), nd, 4) || !t.take(a[2].ptr(), nd, 6)) return UNTAKEN;
+      p.copy(pc, 3);
+      q.copy(qc, 4);
+      t.copy(tc, 6);
+      nb::gil_scoped_release release;
+      released_gil = PyGILState_Check() == 0;
+      code = core->step(pc, qc, tc, u.ptr(), u.stride);
+    }
+    if ((code != 0 && code != 1) || out_bytes == nullptr || out.ptr() != out_obj.ptr()) return code;
+    std::memcpy(out_bytes, ws_bytes, n_bytes);
+    PyObject* o = out.ptr();
+    nb::object solve_time = nb::float_(core->solve_time()), violation = nb::float_(core->violation());
+    if (PyObject_SetAttr(o, attr_status.ptr(), statuses[code].ptr()) != 0 ||
+        PyObject_SetAttr(o, attr_solve_time.ptr(), solve_time.ptr()) != 0 ||
+        PyObject_SetAttr(o, attr_detail.ptr(), Py_None) != 0 ||
+        PyObject_SetAttr(o, attr_violation.ptr(), violation.ptr()) != 0 ||
+        PyObject_SetAttr(o, attr_pending.ptr(), Py_None) != 0)
+      throw nb::python_error();
+    return DONE;
+  }
 };
 
 }  // namespace
@@ -323,6 +455,9 @@ NB_MODULE(_core, m) {
            nb::arg("robot") = nb::none())
       .def("step", &PyFilter::step)
       .def("step_joint", &PyFilter::step_joint)
+      .def("bind_fast", &PyFilter::bind_fast)
+      .def("bind_out", &PyFilter::bind_out, nb::arg("out").none(), nb::arg("buf").none())
+      .def("step_fast", &PyFilter::step_fast, nb::arg("state").none(), nb::arg("u_nom").none(), nb::arg("out").none())
       .def_prop_ro("computes_kinematics", [](const PyFilter& f) { return f.core->kinematics() != nullptr; })
       .def("frame_kinematics",  // the last step's frame kinematics (copies, for tests): p, R, twist, J, drift
            [](PyFilter& f) {

@@ -425,6 +425,10 @@ class SafetyFilter:
         """The engine that runs :meth:`step`: ``"compiled"`` or ``"numpy"`` (see :mod:`safetyfilter.engine`)."""
         self._core = _build_core(self, self._check_tol) if self.engine == "compiled" else None
         self._frame_step = type(system) is not CartesianSystem
+        if self._core is not None:  # the one-call step: the state's arrays by these names, read anew every step
+            names = ("q", "v") if self._frame_step else ("position", "quaternion", "twist")
+            self._core.bind_fast(np.ndarray, JointState if self._frame_step else CartesianState, names, Status.OK,
+                                 Status.CORRECTED, self._buf)
 
     def __getstate__(self) -> dict:
         # Only the configuration: the per-step buffers are views into one another (rows, law and backend
@@ -725,10 +729,23 @@ class SafetyFilter:
     def _step_compiled(self, state, u_nom, out: FilterResult | None) -> FilterResult:
         """:meth:`step` on the compiled core: the same rules, fused in C++; the details are composed here, from
         what the core wrote into this filter's workspace, only on the steps that have one."""
+        core = self._core
+        # one call: the state's and u_nom's arrays read in C++, and an ok/corrected step's result written into
+        # out there (bindings.cpp); arguments it does not take (_UNTAKEN) come the way below, whose errors and
+        # conversions are the reference
+        code = core.step_fast(state, u_nom, out)
+        if code == _DONE:
+            return out
+        if code == _UNTAKEN:
+            code, u_nom = self._core_step(core, state, u_nom)
+        return self._after_core(core, code, state, u_nom, out)
+
+    def _core_step(self, core, state, u_nom) -> tuple[int, np.ndarray]:
+        """The core's step on arguments its one-call path does not take (``step_fast``): any numeric ``u_nom``
+        (validated and copied), state arrays of any strides, or of another size or type (``_SHAPE``)."""
         if not (type(u_nom) is np.ndarray and u_nom.dtype is _F64 and u_nom.shape == self._u_shape):
             self._set_u_nom(u_nom)  # validates (the errors of the numpy engine), then the core reads the copy
             u_nom = self._u_nom
-        core = self._core
         try:
             if self._frame_step:  # a manipulator: the kinematics (Pinocchio's C++ library) in the core too
                 if type(state) is not JointState:  # (a JointState's sizes and finiteness: checked by the core)
@@ -740,6 +757,10 @@ class SafetyFilter:
                 code = core.step(state.position, state.quaternion, state.twist, u_nom)
         except TypeError:  # arrays the core cannot take (replaced by lists, 2-D, complex): the numpy engine's step
             code = _SHAPE
+        return code, u_nom
+
+    def _after_core(self, core, code: int, state, u_nom, out: FilterResult | None) -> FilterResult:
+        """The compiled step after the core's call: the codes it hands to Python, the result and its detail."""
         if code == _SHAPE:  # (its errors, or its fallback, are the reference for such a state)
             self._kernel.adopt(self._kernel.out)
             return self._step_numpy(state, u_nom, out)
@@ -943,6 +964,10 @@ class SafetyFilter:
                                      f"has {m} rows and {nu} inputs: use filter.new_result()")
         self._checked_out = out
         self._out_bytes = memoryview(out._buf)  # (the compiled step copies its workspace into it through this)
+        if self._core is not None and self._pred is None and not self._watched:
+            # the core fills it on ok/corrected steps (those need nothing from Python: no prediction's rows to
+            # copy, no braking note to join)
+            self._core.bind_out(out, out._buf)
 
     def _detail(self, status: Status, detail: str | None) -> str | None:
         """Why a step is not ok (computed only on such steps: nothing on the normal path): the backend's reason;
@@ -1135,6 +1160,9 @@ engine, the solve of the QP it built (``qp.hpp``), the backend's rules from the 
 _NOTE_NONUNIT, _NOTE_NONFINITE, _NOTE_INACCURATE, _NOTE_FALLBACK, _NOTE_NONFINITE_STATE = 1, 2, 3, 4, 5
 _SHAPE = -2
 """The compiled core's code for state arrays it cannot take (another size): the step is the numpy engine's."""
+_UNTAKEN, _DONE = -3, 11
+"""``step_fast``'s codes: arguments it does not read (Python's conversions then), and an ok/corrected step whose
+result it wrote into the bound ``out``."""
 
 _TRUSTED = (_BoundAnalytic, _BoundQP)
 """Bound backends of this library: their ``ok`` means ``u = u_nom`` (finite: the filter checked ``z_nom``)."""
