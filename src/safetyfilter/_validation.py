@@ -89,6 +89,59 @@ def strict_keywords(obj):
     return wrapper
 
 
+def own_keywords(func):
+    """:func:`strict_keywords` for a method on a control loop's hot path, without the wrapper's call: ``func``
+    ends in ``**unknown`` and calls :func:`refuse_keywords` when that is not empty (one ``if`` per call). Its
+    signature (``inspect.signature``, the docs) is shown without ``**unknown``.
+
+    The one difference from :func:`strict_keywords`: a call that gives an unknown keyword and also misses a
+    required argument raises Python's ``TypeError`` for the missing argument (the arguments are bound first).
+
+    Parameters
+    ----------
+    func : callable
+        A function whose last parameter is ``**unknown``.
+
+    Returns
+    -------
+    The same function, its ``__signature__`` without ``**unknown``.
+
+    Raises
+    ------
+    TypeError
+        If ``func`` has no ``**`` parameter last.
+    """
+    sig = inspect.signature(func)
+    params = list(sig.parameters.values())
+    if not params or params[-1].kind is not inspect.Parameter.VAR_KEYWORD:
+        raise TypeError(f"own_keywords takes a function whose last parameter is **kwargs, not {func.__qualname__}")
+    func.__signature__ = sig.replace(parameters=params[:-1])
+    return func
+
+
+def refuse_keywords(unknown: dict, func) -> None:
+    """Refuse the keywords ``unknown`` given to ``func`` (an :func:`own_keywords` function), as
+    :func:`strict_keywords` does: a :class:`~safetyfilter.ConfigurationError` naming them and the valid ones.
+
+    Parameters
+    ----------
+    unknown : dict
+        The keywords ``func``'s ``**unknown`` collected (not empty).
+    func : callable
+        The function (its shown signature gives the valid keywords; its qualified name, the message's).
+
+    Raises
+    ------
+    ConfigurationError
+        Always.
+    """
+    valid = [p.name for p in inspect.signature(func).parameters.values()
+             if p.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+             and p.name not in ("self", "cls")]
+    check_options(unknown, valid, func.__qualname__)
+    raise ConfigurationError(f"{func.__qualname__} takes no options {sorted(unknown)}")  # (not reached)
+
+
 def _has_bool_or_text(value) -> bool:
     """Whether ``value`` is, or holds, a bool or a string (numpy would read ``True`` as 1 and ``"2"`` as 2)."""
     if isinstance(value, (bool, np.bool_, str, bytes)):

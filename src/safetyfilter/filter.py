@@ -8,7 +8,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from ._validation import positive, strict_keywords
+from ._validation import own_keywords, positive, refuse_keywords, strict_keywords
 from .backends.analytic import AnalyticBackend, _BoundAnalytic
 from .backends.base import Backend, BoundBackend
 from .backends.qp import _BoundQP
@@ -500,8 +500,8 @@ class SafetyFilter:
         """
         return FilterResult(self.constraints.size, self.input_dim)
 
-    @strict_keywords
-    def step(self, state, u_nom, out: FilterResult | None = None) -> FilterResult:
+    @own_keywords  # (strict_keywords' check without its wrapper's call: this is the control loop's call)
+    def step(self, state, u_nom, out: FilterResult | None = None, **unknown) -> FilterResult:
         """Filter one nominal command.
 
         Parameters
@@ -522,9 +522,11 @@ class SafetyFilter:
             finite (the
             message names the rows and the culprit).
         ConfigurationError
-            ``out`` is not a result of this filter's size.
+            ``out`` is not a result of this filter's size, or an unknown keyword.
         """
-        if out is not None and out is not self._checked_out:
+        if unknown:
+            refuse_keywords(unknown, SafetyFilter.step)
+        if out is not self._checked_out and out is not None:
             self._check_out(out)
         if self._watched:
             self._check_motion()
