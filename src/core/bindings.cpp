@@ -427,6 +427,19 @@ struct PyFilter {
       released_gil = PyGILState_Check() == 0;
       code = core->step(pc, qc, tc, u.ptr(), u.stride);
     }
+    return fill_out(code, out);
+  }
+
+  // qp_result on the solver's x when it is a plain float64 vector (else UNTAKEN: Python calls qp_result), an
+  // ok/corrected step's result filled into the bound out as step_fast does
+  int qp_result_fast(nb::handle x, nb::handle out) {
+    Vec v;
+    if (!v.take(x.ptr(), ndarray_type.ptr(), core->input_dim())) return UNTAKEN;
+    return fill_out(core->qp_result(v.ptr(), v.stride), out);
+  }
+
+  // an ok/corrected step into the bound out (DONE), else the code as it is
+  int fill_out(int code, nb::handle out) {
     if ((code != 0 && code != 1) || out_bytes == nullptr || out.ptr() != out_obj.ptr()) return code;
     std::memcpy(out_bytes, ws_bytes, n_bytes);
     PyObject* o = out.ptr();
@@ -456,6 +469,7 @@ NB_MODULE(_core, m) {
       .def("step", &PyFilter::step)
       .def("step_joint", &PyFilter::step_joint)
       .def("bind_fast", &PyFilter::bind_fast)
+      .def("qp_result_fast", &PyFilter::qp_result_fast, nb::arg("x").none(), nb::arg("out").none())
       .def("bind_out", &PyFilter::bind_out, nb::arg("out").none(), nb::arg("buf").none())
       .def("step_fast", &PyFilter::step_fast, nb::arg("state").none(), nb::arg("u_nom").none(), nb::arg("out").none())
       .def_prop_ro("computes_kinematics", [](const PyFilter& f) { return f.core->kinematics() != nullptr; })

@@ -769,7 +769,9 @@ class SafetyFilter:
         if code < 0:
             self._compiled_refusal(state, core.note)
         if code == _NEEDS_SOLVE:  # a QP the core built: the solves through the solver's API, checked in the core
-            code = self._qp_solve(core)  # (the exact prediction's iteration: as many as the core asks, <= 3)
+            code = self._qp_solve(core, out)  # (the exact prediction's iteration: as many as the core asks, <= 3)
+            if code == _DONE:
+                return out
             if code == _NEEDS_RESUME:  # not plainly met (infeasible, a solver error, inaccurate): Python's rules
                 if not core.predicting:
                     return self._qp_resume(state, core, out)
@@ -802,9 +804,10 @@ class SafetyFilter:
                                                                                 violation, pending)
         return out
 
-    def _qp_solve(self, core) -> int:
+    def _qp_solve(self, core, out: FilterResult | None = None) -> int:
         """The solves of a QP the compiled core built (``qp.hpp``): the solver's own ``solve`` on the arrays the
-        core wrote, the solution to the core (which checks it, and may add rows and ask for another solve)."""
+        core wrote, the solution to the core (which checks it, and may add rows and ask for another solve; an
+        ok/corrected step's result it writes into a bound ``out``: ``_DONE``)."""
         if self._pred is not None and not core.predicts:  # (a manipulator: the enforced rows are the rows)
             self._pred.plain(self._rows)
         bound = self._solver
@@ -817,7 +820,9 @@ class SafetyFilter:
                 self._qp_first = (None, exc)
                 return _NEEDS_RESUME
             try:
-                code = core.qp_result(x)
+                code = core.qp_result_fast(x, out)
+                if code == _UNTAKEN:  # (not a float64 vector of nu: the conversion, or the error, of qp_result)
+                    code = core.qp_result(x)
             except TypeError:  # None, or not a float array the core takes: _BoundQP's checks say what it is
                 code = _NEEDS_RESUME
         if code == _NEEDS_RESUME:
