@@ -168,6 +168,8 @@ struct PyFilter {
   std::vector<double> qbuf, vbuf;  // the joint state, contiguous
   size_t nq = 0;
   bool released_gil = false;  // the last step ran without the GIL (checked inside it)
+  const double* ws_h = nullptr;  // the rows' h and the law's violated flags (a recovering step's pending detail)
+  const unsigned char* ws_violated = nullptr;
 
   // robot: None, or (model text from pinocchio.Model.saveToString(), frame id, [(frame ids, offsets, radii)]
   // of each set of body spheres): the core then computes the kinematics (step_joint)
@@ -187,6 +189,8 @@ struct PyFilter {
     Workspace w{f("u_nom"), f("u"), f("h"), f("hdot"), f("phi"), f("z_nom"), f("zhat"), f("z_law"), f("slack"),
                 flags("active"), flags("binding"), flags("violated"), f("A"), f("b"), f("bound"), f("G"), f("c"),
                 nb::cast<int>(ws["task_rows"]), nb::cast<bool>(ws["identity_jacobian"])};
+    ws_h = w.h;
+    ws_violated = w.violated;
     std::unique_ptr<Kinematics> kin;
     if (!robot.is_none()) {
       auto r = nb::cast<nb::tuple>(robot);
@@ -317,14 +321,20 @@ struct PyFilter {
   // The state's arrays and u_nom are read from their numpy fields (Vec: an exact numpy float64 vector of the right
   // size), anew every step (a state whose arrays were replaced or resized is read as it is now). Anything else is UNTAKEN: Python then takes its own path
   // (the conversions above, or the numpy engine), whose errors and results are the reference. On an ok/corrected
-  // step the result given as out= (bound by bind_out) is filled here: the workspace's bytes and its scalars.
+  // step, and a recovering one whose detail is left pending (fill_out), the result given as out= (bound by
+  // bind_out) is filled here: the workspace's bytes and its scalars.
   static constexpr int UNTAKEN = -3;  // the arguments are not the plain arrays this path reads
   static constexpr int DONE = 11;     // the step is complete in out
 
   nb::object ndarray_type, state_type;  // numpy.ndarray; CartesianState (step) or JointState (step_joint)
   nb::object names[4];                  // the state's array attributes: position, quaternion, twist / q, v
   bool joint = false;
-  nb::object statuses[2];               // Status.OK, Status.CORRECTED
+  nb::object statuses[3];               // Status.OK, Status.CORRECTED, Status.RECOVERING
+  // a recovering step (no input bounds: its detail is composed when first read, from what the step keeps):
+  // the filter's LawResult (its flags, as SafetyFilter._compiled_detail sets them), its filler, the row labels
+  nb::object law_out, filler, labels;
+  bool pending_recovering = false;
+  nb::object attr_any_violated, attr_any_binding, attr_bound_ready, attr_filler;
   nb::object out_obj, out_buf, ws_buf;  // the bound result, its byte buffer, the workspace's
   unsigned char* out_bytes = nullptr;
   const unsigned char* ws_bytes = nullptr;
@@ -332,7 +342,17 @@ struct PyFilter {
   nb::object attr_status, attr_solve_time, attr_detail, attr_violation, attr_pending;
 
   void bind_fast(nb::handle ndarray, nb::handle state, nb::tuple attrs, nb::handle ok, nb::handle corrected,
-                 nb::handle ws) {
+                 nb::handle recovering, nb::handle ws, nb::handle law, nb::handle fill, nb::handle row_labels,
+                 bool pending) {
+    statuses[2] = nb::borrow(recovering);
+    law_out = nb::borrow(law);
+    filler = nb::borrow(fill);
+    labels = nb::borrow(row_labels);
+    pending_recovering = pending;
+    attr_any_violated = nb::steal(PyUnicode_InternFromString("any_violated"));
+    attr_any_binding = nb::steal(PyUnicode_InternFromString("any_binding"));
+    attr_bound_ready = nb::steal(PyUnicode_InternFromString("_bound_ready"));
+    attr_filler = nb::steal(PyUnicode_InternFromString("_filler"));
     ndarray_type = nb::borrow(ndarray);
     state_type = nb::borrow(state);
     joint = attrs.size() == 2;
@@ -438,21 +458,64 @@ struct PyFilter {
     return fill_out(core->qp_result(v.ptr(), v.stride), out);
   }
 
-  // an ok/corrected step into the bound out (DONE), else the code as it is
+  // an ok/corrected step into the bound out (DONE), and a recovering one whose detail Python would leave pending
+  // (SafetyFilter._compiled_detail: no note, no input bounds); else the code as it is
   int fill_out(int code, nb::handle out) {
-    if ((code != 0 && code != 1) || out_bytes == nullptr || out.ptr() != out_obj.ptr()) return code;
+    if (out_bytes == nullptr || out.ptr() != out_obj.ptr()) return code;
+    nb::object pending = nb::none();
+    if (code == RECOVERING) {
+      if (!pending_recovering || core->note() != NOTE_NONE || core->prediction_failed()) return code;
+      const int m = core->size();
+      double worst = ws_h[0];  // max(h.tolist()): the first of the largest
+      for (int i = 1; i < m; ++i)
+        if (ws_h[i] > worst) worst = ws_h[i];
+      const std::string& more = core->backend_detail();
+      nb::object violated = nb::steal(PyBytes_FromStringAndSize(reinterpret_cast<const char*>(ws_violated), m));
+      if (!violated.is_valid()) throw nb::python_error();
+      pending = nb::make_tuple(labels, violated, worst, more.empty() ? nb::none() : nb::object(nb::str(more.c_str())));
+      PyObject* law = law_out.ptr();
+      if (PyObject_SetAttr(law, attr_any_violated.ptr(), core->any_violated() ? Py_True : Py_False) != 0 ||
+          PyObject_SetAttr(law, attr_any_binding.ptr(), core->any_binding() ? Py_True : Py_False) != 0 ||
+          PyObject_SetAttr(law, attr_bound_ready.ptr(), Py_False) != 0 ||
+          PyObject_SetAttr(law, attr_filler.ptr(), filler.ptr()) != 0)
+        throw nb::python_error();
+    } else if (code != 0 && code != 1) {
+      return code;
+    }
     std::memcpy(out_bytes, ws_bytes, n_bytes);
     PyObject* o = out.ptr();
     nb::object solve_time = nb::float_(core->solve_time()), violation = nb::float_(core->violation());
-    if (PyObject_SetAttr(o, attr_status.ptr(), statuses[code].ptr()) != 0 ||
+    if (PyObject_SetAttr(o, attr_status.ptr(), statuses[code == RECOVERING ? 2 : code].ptr()) != 0 ||
         PyObject_SetAttr(o, attr_solve_time.ptr(), solve_time.ptr()) != 0 ||
         PyObject_SetAttr(o, attr_detail.ptr(), Py_None) != 0 ||
         PyObject_SetAttr(o, attr_violation.ptr(), violation.ptr()) != 0 ||
-        PyObject_SetAttr(o, attr_pending.ptr(), Py_None) != 0)
+        PyObject_SetAttr(o, attr_pending.ptr(), pending.ptr()) != 0)
       throw nb::python_error();
     return DONE;
   }
 };
+
+// The core holds Python objects that hold it (the LawResult's filler is its bound fill_bound): the garbage
+// collector sees them through these, so a dropped filter is freed
+int filter_traverse(PyObject* self, visitproc visit, void* arg) {
+  Py_VISIT(Py_TYPE(self));
+  if (!nb::inst_ready(self)) return 0;
+  PyFilter* f = nb::inst_ptr<PyFilter>(self);
+  for (const nb::object* o : {&f->law_out, &f->filler, &f->out_obj, &f->out_buf, &f->labels, &f->state_type})
+    Py_VISIT(o->ptr());
+  return 0;
+}
+
+int filter_clear(PyObject* self) {
+  PyFilter* f = nb::inst_ptr<PyFilter>(self);
+  f->out_bytes = nullptr;  // (fill_out then fills nothing)
+  for (nb::object* o : {&f->law_out, &f->filler, &f->out_obj, &f->out_buf, &f->labels, &f->state_type}) o->reset();
+  return 0;
+}
+
+PyType_Slot filter_slots[] = {{Py_tp_traverse, reinterpret_cast<void*>(filter_traverse)},
+                              {Py_tp_clear, reinterpret_cast<void*>(filter_clear)},
+                              {0, nullptr}};
 
 }  // namespace
 
@@ -460,7 +523,7 @@ NB_MODULE(_core, m) {
   m.doc() = "The compiled core of safetyfilter (C++17, Eigen, Pinocchio): the fused filter step.";
   // the Pinocchio the core was built against: a process running another one must not hand it a model
   m.attr("pinocchio_version") = pinocchio_version();
-  nb::class_<PyFilter>(m, "Filter")
+  nb::class_<PyFilter>(m, "Filter", nb::type_slots(filter_slots))
       .def(nb::init<nb::list, nb::dict, In, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>, In, double,
                     double, double, nb::dict, bool, In, In, nb::object>(),
            nb::arg("blocks"), nb::arg("law"), nb::arg("gamma"), nb::arg("rd"), nb::arg("tol"), nb::arg("rcond"),

@@ -427,8 +427,11 @@ class SafetyFilter:
         self._frame_step = type(system) is not CartesianSystem
         if self._core is not None:  # the one-call step: the state's arrays by these names, read anew every step
             names = ("q", "v") if self._frame_step else ("position", "quaternion", "twist")
+            # (a recovering step without input bounds: its detail pending, as _compiled_detail leaves it)
+            pending = self._solver.u_min is None and self._solver.u_max is None
             self._core.bind_fast(np.ndarray, JointState if self._frame_step else CartesianState, names, Status.OK,
-                                 Status.CORRECTED, self._buf)
+                                 Status.CORRECTED, Status.RECOVERING, self._buf, self._kernel.out,
+                                 self._core.fill_bound, self.constraints.labels, pending)
 
     def __getstate__(self) -> dict:
         # Only the configuration: the per-step buffers are views into one another (rows, law and backend
@@ -972,8 +975,8 @@ class SafetyFilter:
         self._checked_out = out
         self._out_bytes = memoryview(out._buf)  # (the compiled step copies its workspace into it through this)
         if self._core is not None and self._pred is None and not self._watched:
-            # the core fills it on ok/corrected steps (those need nothing from Python: no prediction's rows to
-            # copy, no braking note to join)
+            # the core fills it on ok/corrected steps and recovering ones with a pending detail (those need
+            # nothing from Python: no prediction's rows to copy, no braking note to join)
             self._core.bind_out(out, out._buf)
 
     def _detail(self, status: Status, detail: str | None) -> str | None:
@@ -1168,8 +1171,8 @@ _NOTE_NONUNIT, _NOTE_NONFINITE, _NOTE_INACCURATE, _NOTE_FALLBACK, _NOTE_NONFINIT
 _SHAPE = -2
 """The compiled core's code for state arrays it cannot take (another size): the step is the numpy engine's."""
 _UNTAKEN, _DONE = -3, 11
-"""``step_fast``'s codes: arguments it does not read (Python's conversions then), and an ok/corrected step whose
-result it wrote into the bound ``out``."""
+"""``step_fast``'s codes: arguments it does not read (Python's conversions then), and a step whose result it wrote
+into the bound ``out`` (ok, corrected, or recovering with its detail pending)."""
 
 _TRUSTED = (_BoundAnalytic, _BoundQP)
 """Bound backends of this library: their ``ok`` means ``u = u_nom`` (finite: the filter checked ``z_nom``)."""
