@@ -43,6 +43,7 @@ class DaqpSolver(QPSolver):
         self._big, self._minus_big = np.full(nb + m, _DAQP_INF), np.full(nb + m, -_DAQP_INF)
         # where upper/lower (layout [bounds of du (nb); rows (m)]) go in daqp's arrays
         self._rows = slice(ns, ns + m)
+        self._whole = n == nu  # the solution is du itself (no slack variables): returned without a slice
         model = daqp.Model()
         flag, _ = model.setup(np.ascontiguousarray(H), np.zeros(n), A0, self._bu, self._bl,
                               np.zeros(ns + m, dtype=np.int32))
@@ -86,7 +87,7 @@ class DaqpSolver(QPSolver):
                 model.update(A=A, bupper=self._bu)
         x, _, flag, _ = model.solve()
         if flag == _OPTIMAL:
-            return x[:nu]
+            return x if self._whole else x[:nu]
         if flag == _INFEASIBLE:
             self.reason = "infeasible (daqp)"
             return None
