@@ -157,3 +157,35 @@ def test_an_unknown_keyword_is_refused_with_the_valid_ones():
         filt.step(sf.CartesianState([0.6, 0.2, -0.4]), np.zeros(6), outt=None)
     with pytest.raises(TypeError, match="takes from 3 to 4 positional arguments"):
         filt.step(sf.CartesianState([0.6, 0.2, -0.4]), np.zeros(6), None, None)
+
+
+class OwnJointState(sf.JointState):
+    """A subclass: the general path takes it (the system's validation, then the core)."""
+
+    __slots__ = ()
+
+
+@settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), scale=st.sampled_from((0.0, 5.0, 40.0)),
+       backend=st.sampled_from(("analytic", "qp:daqp")))
+def test_the_one_call_step_on_a_manipulator_gives_what_the_general_path_gives(seed, scale, backend):
+    """The Panda (the kinematics in the core): a joint state read from its fields, or the general path's ways."""
+    robot = sf.Manipulator.panda(dt=T)
+    p0, _ = robot.frame_pose(robot.q_home)
+    rng = np.random.default_rng(seed)
+    q, v = robot.random_configuration(rng, margin=0.05), rng.normal(size=robot.nv)
+    u = rng.normal(size=robot.nv) * scale
+
+    def make() -> sf.SafetyFilter:
+        box = sf.CartesianBox(p0 + np.array([-0.05, -0.05, -0.05]), p0 + np.array([0.05, 0.05, 0.05]), gamma=-5.0)
+        be = sf.QPBackend("daqp") if backend == "qp:daqp" else sf.AnalyticBackend()
+        return sf.SafetyFilter([box, *sf.joint_limits(robot)], sf.ChatteringReduction(dt=T), be, system=robot,
+                               engine="compiled", check_braking=False)
+
+    filt = make()
+    ref = filt.step(robot.state(q=q, v=v), u.copy(), out=filt.new_result())
+    view = robot.state(q=q, v=v)
+    view.q, view.v = strided(view.q), strided(view.v)
+    for state, u_given in ((view, strided(u)), (robot.state(q=q, v=v), u.tolist()), (OwnJointState(q, v), u)):
+        other = make()
+        same_result(other.step(state, u_given, out=other.new_result()), ref)
