@@ -5,8 +5,13 @@
 #include <nanobind/stl/vector.h>
 
 #include <algorithm>
+#include <cstdint>
+#include <cstring>
 #include <initializer_list>
 #include <memory>
+
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/ndarraytypes.h>  // the arrays' fields (step_fast); no numpy API call, no import_array
 
 #include "step.hpp"
 
@@ -163,6 +168,8 @@ struct PyFilter {
   std::vector<double> qbuf, vbuf;  // the joint state, contiguous
   size_t nq = 0;
   bool released_gil = false;  // the last step ran without the GIL (checked inside it)
+  const double* ws_h = nullptr;  // the rows' h and the law's violated flags (a recovering step's pending detail)
+  const unsigned char* ws_violated = nullptr;
 
   // robot: None, or (model text from pinocchio.Model.saveToString(), frame id, [(frame ids, offsets, radii)]
   // of each set of body spheres): the core then computes the kinematics (step_joint)
@@ -182,6 +189,8 @@ struct PyFilter {
     Workspace w{f("u_nom"), f("u"), f("h"), f("hdot"), f("phi"), f("z_nom"), f("zhat"), f("z_law"), f("slack"),
                 flags("active"), flags("binding"), flags("violated"), f("A"), f("b"), f("bound"), f("G"), f("c"),
                 nb::cast<int>(ws["task_rows"]), nb::cast<bool>(ws["identity_jacobian"])};
+    ws_h = w.h;
+    ws_violated = w.violated;
     std::unique_ptr<Kinematics> kin;
     if (!robot.is_none()) {
       auto r = nb::cast<nb::tuple>(robot);
@@ -307,7 +316,206 @@ struct PyFilter {
   }
 
   std::vector<nb::object> qp_keep;
+
+  // ---- the step from Python in one call (SafetyFilter.step's hot path) ----------------------------------------
+  // The state's arrays and u_nom are read from their numpy fields (Vec: an exact numpy float64 vector of the right
+  // size), anew every step (a state whose arrays were replaced or resized is read as it is now). Anything else is UNTAKEN: Python then takes its own path
+  // (the conversions above, or the numpy engine), whose errors and results are the reference. On an ok/corrected
+  // step, and a recovering one whose detail is left pending (fill_out), the result given as out= (bound by
+  // bind_out) is filled here: the workspace's bytes and its scalars.
+  static constexpr int UNTAKEN = -3;  // the arguments are not the plain arrays this path reads
+  static constexpr int DONE = 11;     // the step is complete in out
+
+  nb::object ndarray_type, state_type;  // numpy.ndarray; CartesianState (step) or JointState (step_joint)
+  nb::object names[4];                  // the state's array attributes: position, quaternion, twist / q, v
+  bool joint = false;
+  nb::object statuses[3];               // Status.OK, Status.CORRECTED, Status.RECOVERING
+  // a recovering step (no input bounds: its detail is composed when first read, from what the step keeps):
+  // the filter's LawResult (its flags, as SafetyFilter._compiled_detail sets them), its filler, the row labels
+  nb::object law_out, filler, labels;
+  bool pending_recovering = false;
+  nb::object attr_any_violated, attr_any_binding, attr_bound_ready, attr_filler;
+  nb::object out_obj, out_buf, ws_buf;  // the bound result, its byte buffer, the workspace's
+  unsigned char* out_bytes = nullptr;
+  const unsigned char* ws_bytes = nullptr;
+  std::size_t n_bytes = 0;
+  nb::object attr_status, attr_solve_time, attr_detail, attr_violation, attr_pending;
+
+  void bind_fast(nb::handle ndarray, nb::handle state, nb::tuple attrs, nb::handle ok, nb::handle corrected,
+                 nb::handle recovering, nb::handle ws, nb::handle law, nb::handle fill, nb::handle row_labels,
+                 bool pending) {
+    statuses[2] = nb::borrow(recovering);
+    law_out = nb::borrow(law);
+    filler = nb::borrow(fill);
+    labels = nb::borrow(row_labels);
+    pending_recovering = pending;
+    attr_any_violated = nb::steal(PyUnicode_InternFromString("any_violated"));
+    attr_any_binding = nb::steal(PyUnicode_InternFromString("any_binding"));
+    attr_bound_ready = nb::steal(PyUnicode_InternFromString("_bound_ready"));
+    attr_filler = nb::steal(PyUnicode_InternFromString("_filler"));
+    ndarray_type = nb::borrow(ndarray);
+    state_type = nb::borrow(state);
+    joint = attrs.size() == 2;
+    for (std::size_t i = 0; i < attrs.size(); ++i) names[i] = nb::borrow(attrs[i]);
+    statuses[0] = nb::borrow(ok);
+    statuses[1] = nb::borrow(corrected);
+    auto a = nb::cast<nb::ndarray<uint8_t, nb::c_contig, nb::device::cpu>>(ws);
+    ws_buf = nb::borrow(ws);
+    ws_bytes = a.data();
+    n_bytes = a.size();
+    attr_status = nb::steal(PyUnicode_InternFromString("status"));  // (interned: SetAttr looks it up as is)
+    attr_solve_time = nb::steal(PyUnicode_InternFromString("solve_time"));
+    attr_detail = nb::steal(PyUnicode_InternFromString("_detail"));
+    attr_violation = nb::steal(PyUnicode_InternFromString("violation"));
+    attr_pending = nb::steal(PyUnicode_InternFromString("_pending"));
+  }
+
+  // out: the result step() fills on the steps this path completes (None: none); buf: its byte buffer
+  void bind_out(nb::handle out, nb::handle buf) {
+    if (out.is_none()) {
+      out_obj = nb::object(); out_buf = nb::object(); out_bytes = nullptr;
+      return;
+    }
+    auto a = nb::cast<nb::ndarray<uint8_t, nb::c_contig, nb::device::cpu>>(buf);
+    if (a.size() != n_bytes) throw nb::value_error("out: a buffer of another size than the workspace's");
+    out_obj = nb::borrow(out);
+    out_buf = nb::borrow(buf);
+    out_bytes = a.data();
+  }
+
+  // An exact numpy float64 vector of n numbers in native byte order, aligned, any stride: its data read from the
+  // array's own fields (numpy's ndarraytypes.h: inline accessors, no numpy API call), where an ndarray argument or
+  // the buffer protocol would cost more than the step. The caller holds a reference to the array.
+  struct Vec {
+    const double* data = nullptr;
+    std::ptrdiff_t stride = 0;  // in doubles
+    bool take(PyObject* o, PyObject* ndarray, npy_intp n) {
+      if (o == nullptr || Py_TYPE(o) != reinterpret_cast<PyTypeObject*>(ndarray)) return false;
+      auto* a = reinterpret_cast<PyArrayObject*>(o);
+      if (PyArray_NDIM(a) != 1 || PyArray_DIMS(a)[0] != n || PyArray_TYPE(a) != NPY_DOUBLE ||
+          PyArray_ISBYTESWAPPED(a) || !(PyArray_FLAGS(a) & NPY_ARRAY_ALIGNED) || PyArray_STRIDES(a)[0] % 8 != 0)
+        return false;
+      data = static_cast<const double*>(PyArray_DATA(a));
+      stride = PyArray_STRIDES(a)[0] / 8;
+      return true;
+    }
+    const double* ptr() const { return data; }
+    void copy(double* dst, npy_intp n) const {
+      for (npy_intp i = 0; i < n; ++i) dst[i] = data[i * stride];
+    }
+  };
+
+  int step_fast(nb::handle state, nb::handle u_nom, nb::handle out) {
+    PyObject* st = state.ptr();
+    if (Py_TYPE(st) != reinterpret_cast<PyTypeObject*>(state_type.ptr())) return UNTAKEN;
+    PyObject* nd = ndarray_type.ptr();
+    const npy_intp nu = core->input_dim();
+    Vec u;
+    if (!u.take(u_nom.ptr(), nd, nu)) return UNTAKEN;
+    int code;
+    if (joint) {
+      if (core->kinematics() == nullptr) return UNTAKEN;
+      nb::object q = nb::steal(PyObject_GetAttr(st, names[0].ptr()));
+      nb::object v = nb::steal(PyObject_GetAttr(st, names[1].ptr()));
+      if (!q.is_valid() || !v.is_valid()) {
+        PyErr_Clear();
+        return UNTAKEN;
+      }
+      Vec qv, vv;
+      if (!qv.take(q.ptr(), nd, static_cast<npy_intp>(nq)) || !vv.take(v.ptr(), nd, nu)) return UNTAKEN;
+      qv.copy(qbuf.data(), static_cast<npy_intp>(nq));
+      vv.copy(vbuf.data(), nu);
+      nb::gil_scoped_release release;
+      released_gil = PyGILState_Check() == 0;
+      code = core->step_joint(qbuf.data(), vbuf.data(), u.ptr(), u.stride);
+    } else {
+      nb::object a[3];
+      for (int i = 0; i < 3; ++i) {
+        a[i] = nb::steal(PyObject_GetAttr(st, names[i].ptr()));
+        if (!a[i].is_valid()) {
+          PyErr_Clear();
+          return UNTAKEN;
+        }
+      }
+      double pc[3], qc[4], tc[6];
+      Vec p, q, t;
+      if (!p.take(a[0].ptr(), nd, 3) || !q.take(a[1].ptr(), nd, 4) || !t.take(a[2].ptr(), nd, 6)) return UNTAKEN;
+      p.copy(pc, 3);
+      q.copy(qc, 4);
+      t.copy(tc, 6);
+      nb::gil_scoped_release release;
+      released_gil = PyGILState_Check() == 0;
+      code = core->step(pc, qc, tc, u.ptr(), u.stride);
+    }
+    return fill_out(code, out);
+  }
+
+  // qp_result on the solver's x when it is a plain float64 vector (else UNTAKEN: Python calls qp_result), an
+  // ok/corrected step's result filled into the bound out as step_fast does
+  int qp_result_fast(nb::handle x, nb::handle out) {
+    Vec v;
+    if (!v.take(x.ptr(), ndarray_type.ptr(), core->input_dim())) return UNTAKEN;
+    return fill_out(core->qp_result(v.ptr(), v.stride), out);
+  }
+
+  // an ok/corrected step into the bound out (DONE), and a recovering one whose detail Python would leave pending
+  // (SafetyFilter._compiled_detail: no note, no input bounds); else the code as it is
+  int fill_out(int code, nb::handle out) {
+    if (out_bytes == nullptr || out.ptr() != out_obj.ptr()) return code;
+    nb::object pending = nb::none();
+    if (code == RECOVERING) {
+      if (!pending_recovering || core->note() != NOTE_NONE || core->prediction_failed()) return code;
+      const int m = core->size();
+      double worst = ws_h[0];  // max(h.tolist()): the first of the largest
+      for (int i = 1; i < m; ++i)
+        if (ws_h[i] > worst) worst = ws_h[i];
+      const std::string& more = core->backend_detail();
+      nb::object violated = nb::steal(PyBytes_FromStringAndSize(reinterpret_cast<const char*>(ws_violated), m));
+      if (!violated.is_valid()) throw nb::python_error();
+      pending = nb::make_tuple(labels, violated, worst, more.empty() ? nb::none() : nb::object(nb::str(more.c_str())));
+      PyObject* law = law_out.ptr();
+      if (PyObject_SetAttr(law, attr_any_violated.ptr(), core->any_violated() ? Py_True : Py_False) != 0 ||
+          PyObject_SetAttr(law, attr_any_binding.ptr(), core->any_binding() ? Py_True : Py_False) != 0 ||
+          PyObject_SetAttr(law, attr_bound_ready.ptr(), Py_False) != 0 ||
+          PyObject_SetAttr(law, attr_filler.ptr(), filler.ptr()) != 0)
+        throw nb::python_error();
+    } else if (code != 0 && code != 1) {
+      return code;
+    }
+    std::memcpy(out_bytes, ws_bytes, n_bytes);
+    PyObject* o = out.ptr();
+    nb::object solve_time = nb::float_(core->solve_time()), violation = nb::float_(core->violation());
+    if (PyObject_SetAttr(o, attr_status.ptr(), statuses[code == RECOVERING ? 2 : code].ptr()) != 0 ||
+        PyObject_SetAttr(o, attr_solve_time.ptr(), solve_time.ptr()) != 0 ||
+        PyObject_SetAttr(o, attr_detail.ptr(), Py_None) != 0 ||
+        PyObject_SetAttr(o, attr_violation.ptr(), violation.ptr()) != 0 ||
+        PyObject_SetAttr(o, attr_pending.ptr(), pending.ptr()) != 0)
+      throw nb::python_error();
+    return DONE;
+  }
 };
+
+// The core holds Python objects that hold it (the LawResult's filler is its bound fill_bound): the garbage
+// collector sees them through these, so a dropped filter is freed
+int filter_traverse(PyObject* self, visitproc visit, void* arg) {
+  Py_VISIT(Py_TYPE(self));
+  if (!nb::inst_ready(self)) return 0;
+  PyFilter* f = nb::inst_ptr<PyFilter>(self);
+  for (const nb::object* o : {&f->law_out, &f->filler, &f->out_obj, &f->out_buf, &f->labels, &f->state_type})
+    Py_VISIT(o->ptr());
+  return 0;
+}
+
+int filter_clear(PyObject* self) {
+  PyFilter* f = nb::inst_ptr<PyFilter>(self);
+  f->out_bytes = nullptr;  // (fill_out then fills nothing)
+  for (nb::object* o : {&f->law_out, &f->filler, &f->out_obj, &f->out_buf, &f->labels, &f->state_type}) o->reset();
+  return 0;
+}
+
+PyType_Slot filter_slots[] = {{Py_tp_traverse, reinterpret_cast<void*>(filter_traverse)},
+                              {Py_tp_clear, reinterpret_cast<void*>(filter_clear)},
+                              {0, nullptr}};
 
 }  // namespace
 
@@ -315,7 +523,7 @@ NB_MODULE(_core, m) {
   m.doc() = "The compiled core of safetyfilter (C++17, Eigen, Pinocchio): the fused filter step.";
   // the Pinocchio the core was built against: a process running another one must not hand it a model
   m.attr("pinocchio_version") = pinocchio_version();
-  nb::class_<PyFilter>(m, "Filter")
+  nb::class_<PyFilter>(m, "Filter", nb::type_slots(filter_slots))
       .def(nb::init<nb::list, nb::dict, In, nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>, In, double,
                     double, double, nb::dict, bool, In, In, nb::object>(),
            nb::arg("blocks"), nb::arg("law"), nb::arg("gamma"), nb::arg("rd"), nb::arg("tol"), nb::arg("rcond"),
@@ -323,6 +531,10 @@ NB_MODULE(_core, m) {
            nb::arg("robot") = nb::none())
       .def("step", &PyFilter::step)
       .def("step_joint", &PyFilter::step_joint)
+      .def("bind_fast", &PyFilter::bind_fast)
+      .def("qp_result_fast", &PyFilter::qp_result_fast, nb::arg("x").none(), nb::arg("out").none())
+      .def("bind_out", &PyFilter::bind_out, nb::arg("out").none(), nb::arg("buf").none())
+      .def("step_fast", &PyFilter::step_fast, nb::arg("state").none(), nb::arg("u_nom").none(), nb::arg("out").none())
       .def_prop_ro("computes_kinematics", [](const PyFilter& f) { return f.core->kinematics() != nullptr; })
       .def("frame_kinematics",  // the last step's frame kinematics (copies, for tests): p, R, twist, J, drift
            [](PyFilter& f) {

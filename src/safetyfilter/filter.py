@@ -8,7 +8,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from ._validation import positive, strict_keywords
+from ._validation import own_keywords, positive, refuse_keywords, strict_keywords
 from .backends.analytic import AnalyticBackend, _BoundAnalytic
 from .backends.base import Backend, BoundBackend
 from .backends.qp import _BoundQP
@@ -425,6 +425,13 @@ class SafetyFilter:
         """The engine that runs :meth:`step`: ``"compiled"`` or ``"numpy"`` (see :mod:`safetyfilter.engine`)."""
         self._core = _build_core(self, self._check_tol) if self.engine == "compiled" else None
         self._frame_step = type(system) is not CartesianSystem
+        if self._core is not None:  # the one-call step: the state's arrays by these names, read anew every step
+            names = ("q", "v") if self._frame_step else ("position", "quaternion", "twist")
+            # (a recovering step without input bounds: its detail pending, as _compiled_detail leaves it)
+            pending = self._solver.u_min is None and self._solver.u_max is None
+            self._core.bind_fast(np.ndarray, JointState if self._frame_step else CartesianState, names, Status.OK,
+                                 Status.CORRECTED, Status.RECOVERING, self._buf, self._kernel.out,
+                                 self._core.fill_bound, self.constraints.labels, pending)
 
     def __getstate__(self) -> dict:
         # Only the configuration: the per-step buffers are views into one another (rows, law and backend
@@ -496,8 +503,8 @@ class SafetyFilter:
         """
         return FilterResult(self.constraints.size, self.input_dim)
 
-    @strict_keywords
-    def step(self, state, u_nom, out: FilterResult | None = None) -> FilterResult:
+    @own_keywords  # (strict_keywords' check without its wrapper's call: this is the control loop's call)
+    def step(self, state, u_nom, out: FilterResult | None = None, **unknown) -> FilterResult:
         """Filter one nominal command.
 
         Parameters
@@ -518,9 +525,11 @@ class SafetyFilter:
             finite (the
             message names the rows and the culprit).
         ConfigurationError
-            ``out`` is not a result of this filter's size.
+            ``out`` is not a result of this filter's size, or an unknown keyword.
         """
-        if out is not None and out is not self._checked_out:
+        if unknown:
+            refuse_keywords(unknown, SafetyFilter.step)
+        if out is not self._checked_out and out is not None:
             self._check_out(out)
         if self._watched:
             self._check_motion()
@@ -725,10 +734,23 @@ class SafetyFilter:
     def _step_compiled(self, state, u_nom, out: FilterResult | None) -> FilterResult:
         """:meth:`step` on the compiled core: the same rules, fused in C++; the details are composed here, from
         what the core wrote into this filter's workspace, only on the steps that have one."""
+        core = self._core
+        # one call: the state's and u_nom's arrays read in C++, and an ok/corrected step's result written into
+        # out there (bindings.cpp); arguments it does not take (_UNTAKEN) come the way below, whose errors and
+        # conversions are the reference
+        code = core.step_fast(state, u_nom, out)
+        if code == _DONE:
+            return out
+        if code == _UNTAKEN:
+            code, u_nom = self._core_step(core, state, u_nom)
+        return self._after_core(core, code, state, u_nom, out)
+
+    def _core_step(self, core, state, u_nom) -> tuple[int, np.ndarray]:
+        """The core's step on arguments its one-call path does not take (``step_fast``): any numeric ``u_nom``
+        (validated and copied), state arrays of any strides, or of another size or type (``_SHAPE``)."""
         if not (type(u_nom) is np.ndarray and u_nom.dtype is _F64 and u_nom.shape == self._u_shape):
             self._set_u_nom(u_nom)  # validates (the errors of the numpy engine), then the core reads the copy
             u_nom = self._u_nom
-        core = self._core
         try:
             if self._frame_step:  # a manipulator: the kinematics (Pinocchio's C++ library) in the core too
                 if type(state) is not JointState:  # (a JointState's sizes and finiteness: checked by the core)
@@ -740,13 +762,19 @@ class SafetyFilter:
                 code = core.step(state.position, state.quaternion, state.twist, u_nom)
         except TypeError:  # arrays the core cannot take (replaced by lists, 2-D, complex): the numpy engine's step
             code = _SHAPE
+        return code, u_nom
+
+    def _after_core(self, core, code: int, state, u_nom, out: FilterResult | None) -> FilterResult:
+        """The compiled step after the core's call: the codes it hands to Python, the result and its detail."""
         if code == _SHAPE:  # (its errors, or its fallback, are the reference for such a state)
             self._kernel.adopt(self._kernel.out)
             return self._step_numpy(state, u_nom, out)
         if code < 0:
             self._compiled_refusal(state, core.note)
         if code == _NEEDS_SOLVE:  # a QP the core built: the solves through the solver's API, checked in the core
-            code = self._qp_solve(core)  # (the exact prediction's iteration: as many as the core asks, <= 3)
+            code = self._qp_solve(core, out)  # (the exact prediction's iteration: as many as the core asks, <= 3)
+            if code == _DONE:
+                return out
             if code == _NEEDS_RESUME:  # not plainly met (infeasible, a solver error, inaccurate): Python's rules
                 if not core.predicting:
                     return self._qp_resume(state, core, out)
@@ -779,9 +807,10 @@ class SafetyFilter:
                                                                                 violation, pending)
         return out
 
-    def _qp_solve(self, core) -> int:
+    def _qp_solve(self, core, out: FilterResult | None = None) -> int:
         """The solves of a QP the compiled core built (``qp.hpp``): the solver's own ``solve`` on the arrays the
-        core wrote, the solution to the core (which checks it, and may add rows and ask for another solve)."""
+        core wrote, the solution to the core (which checks it, and may add rows and ask for another solve; an
+        ok/corrected step's result it writes into a bound ``out``: ``_DONE``)."""
         if self._pred is not None and not core.predicts:  # (a manipulator: the enforced rows are the rows)
             self._pred.plain(self._rows)
         bound = self._solver
@@ -794,7 +823,9 @@ class SafetyFilter:
                 self._qp_first = (None, exc)
                 return _NEEDS_RESUME
             try:
-                code = core.qp_result(x)
+                code = core.qp_result_fast(x, out)
+                if code == _UNTAKEN:  # (not a float64 vector of nu: the conversion, or the error, of qp_result)
+                    code = core.qp_result(x)
             except TypeError:  # None, or not a float array the core takes: _BoundQP's checks say what it is
                 code = _NEEDS_RESUME
         if code == _NEEDS_RESUME:
@@ -943,6 +974,10 @@ class SafetyFilter:
                                      f"has {m} rows and {nu} inputs: use filter.new_result()")
         self._checked_out = out
         self._out_bytes = memoryview(out._buf)  # (the compiled step copies its workspace into it through this)
+        if self._core is not None and self._pred is None and not self._watched:
+            # the core fills it on ok/corrected steps and recovering ones with a pending detail (those need
+            # nothing from Python: no prediction's rows to copy, no braking note to join)
+            self._core.bind_out(out, out._buf)
 
     def _detail(self, status: Status, detail: str | None) -> str | None:
         """Why a step is not ok (computed only on such steps: nothing on the normal path): the backend's reason;
@@ -1135,6 +1170,9 @@ engine, the solve of the QP it built (``qp.hpp``), the backend's rules from the 
 _NOTE_NONUNIT, _NOTE_NONFINITE, _NOTE_INACCURATE, _NOTE_FALLBACK, _NOTE_NONFINITE_STATE = 1, 2, 3, 4, 5
 _SHAPE = -2
 """The compiled core's code for state arrays it cannot take (another size): the step is the numpy engine's."""
+_UNTAKEN, _DONE = -3, 11
+"""``step_fast``'s codes: arguments it does not read (Python's conversions then), and a step whose result it wrote
+into the bound ``out`` (ok, corrected, or recovering with its detail pending)."""
 
 _TRUSTED = (_BoundAnalytic, _BoundQP)
 """Bound backends of this library: their ``ok`` means ``u = u_nom`` (finite: the filter checked ``z_nom``)."""
