@@ -290,7 +290,7 @@ def test_bad_pairs_are_refused(body, pairs, match):
 
 def test_bad_arm_clearance_is_refused_naming_the_parameter(robot, body):
     ball = sf.Sphere([0, 0, 0], 0.1, -5.0, keep="out", name="ball")
-    with pytest.raises(TypeError, match=r"arm: obstacles\[0\] must be a safetyfilter.Sphere, HalfSpace or Cart"):
+    with pytest.raises(TypeError, match=r"arm: obstacles\[0\] must be a safetyfilter.Sphere, HalfSpace, CartesianBox"):
         sf.ArmClearance(body, [sf.OrientationCone([0, 0, 1], [0, 0, 1], 0.3, -5.0)], -5.0)
     with pytest.raises(sf.ConfigurationError, match="arm: obstacles: give at least one"):
         sf.ArmClearance(body, [], -5.0)

@@ -31,11 +31,18 @@ ROBOT = sf.Manipulator.panda(dt=T)
 BODY = sf.BodySpheres.panda(ROBOT)
 P0, _ = ROBOT.frame_pose(ROBOT.q_home)
 HOME = BODY.positions(ROBOT.q_home)
+SPHERE12 = sf.BodySpheres(ROBOT, [BODY.spheres[12]])
 
 
-def scene(kinds=("table", "balls", "room", "box", "self")) -> list:
+KINDS = ("table", "balls", "room", "box", "keepout", "self")
+SHELF = ([0.4, -0.4, 0.25], [0.75, 0.4, 0.3])
+"""A keep-out box (a shelf board, 5 cm thick) in front of the hand at the home pose, clear of every sphere there."""
+
+
+def scene(kinds=KINDS) -> list:
     """Whole-arm rows on the Panda: a table (half-space), balls to keep out of, a workspace ball to keep in,
-    a box (linear rows), the self pairs; ``centre``: a ball on a sphere's home centre (the coincidence rule)."""
+    a box (linear rows), a keep-out box (a shelf), the self pairs; ``centre``: a ball on a sphere's home centre
+    (the coincidence rule)."""
     rows = []
     obstacles = []
     if "table" in kinds:
@@ -49,6 +56,8 @@ def scene(kinds=("table", "balls", "room", "box", "self")) -> list:
         obstacles.append(sf.Sphere([0.0, 0.0, 0.4], 1.3, gamma=-5.0, name="room"))
     if "box" in kinds:
         obstacles.append(sf.CartesianBox([-1.0, -1.0, -0.1], [1.0, 1.0, 1.4], gamma=-5.0, name="cell"))
+    if "keepout" in kinds:
+        obstacles.append(sf.BoxObstacle(*SHELF, name="shelf"))
     if obstacles:
         rows.append(sf.ArmClearance(BODY, obstacles, gamma=-6.0, margin=0.01))
     if "self" in kinds:
@@ -57,8 +66,10 @@ def scene(kinds=("table", "balls", "room", "box", "self")) -> list:
     return [box, *rows, *sf.joint_limits(ROBOT)]
 
 
-def pair(law: str, backend: str, kinds=("table", "balls", "room", "box", "self")):
-    made = [sf.SafetyFilter(scene(kinds), make_law(law), make_backend(backend), system=ROBOT, engine=engine)
+def pair(law: str, backend: str, kinds=KINDS, rows=None):
+    """Both engines on ``scene(kinds)`` (or on ``rows()``)."""
+    made = [sf.SafetyFilter(scene(kinds) if rows is None else rows(), make_law(law), make_backend(backend),
+                            system=ROBOT, engine=engine)
             for engine in ("compiled", "numpy")]
     assert [f.engine for f in made] == ["compiled", "numpy"]
     return made
@@ -96,7 +107,7 @@ def test_one_step_on_the_body_rows_is_the_same_on_both_engines(law, backend, sam
     assert_same_rows(compiled, reference, f"{law} {backend}")
 
 
-@pytest.mark.parametrize("kinds", [("table",), ("balls",), ("room",), ("box",), ("self",)])
+@pytest.mark.parametrize("kinds", [("table",), ("balls",), ("room",), ("box",), ("keepout",), ("self",)])
 def test_each_obstacle_kind_is_the_same_on_both_engines(kinds):
     """Each kind of body row alone (a sign or an index wrong in one of them shows here by name)."""
     rng = np.random.default_rng(3)
@@ -118,6 +129,44 @@ def test_a_sphere_on_an_obstacle_centre_gives_the_same_finite_rows():
         assert np.isfinite(compiled._rows.A).all() and np.isfinite(compiled._rows.b).all()
         assert_same(a, b, "analytic", f"centre v={v[0]}")
         assert_same_rows(compiled, reference, f"centre v={v[0]}")
+
+
+def keepout_at(where: str, velocity=None) -> list:
+    """A keep-out box placed on sphere 12's home centre ``c``: that centre inside it (off-centre, or on its centre
+    where all six faces tie), on a face, on an edge, on a corner (the singular points of the box's rows)."""
+    c = HOME[12]
+    below, above = {"inside": ([0.05, 0.1, 0.2], [0.2, 0.15, 0.1]), "centre": ([0.1] * 3, [0.1] * 3),
+                    "face": ([0.1, 0.1, 0.0], [0.1, 0.1, 0.2]), "edge": ([0.0, 0.1, 0.0], [0.2] * 3),
+                    "corner": ([0.0] * 3, [0.2] * 3)}[where]
+    lower, upper = c - np.array(below), c + np.array(above)
+    kw = {} if velocity is None else {"velocity": velocity, "acceleration": [0.0, 0.4, -0.2]}
+    # (sphere 12 alone: its row is the one in question, and a recovery of one row is well conditioned, where
+    # many spheres deep in the box would make the engines' commands differ by round-off times its condition)
+    return [sf.ArmClearance(SPHERE12, sf.BoxObstacle(lower, upper, name="bin", **kw), gamma=-6.0)]
+
+
+@pytest.mark.parametrize("moving", [False, True])
+@pytest.mark.parametrize("where", ["inside", "centre", "face", "edge", "corner"])
+def test_a_sphere_on_a_keepout_boxs_face_edge_or_corner_gives_the_same_finite_rows(where, moving):
+    """Sphere 12's centre inside a keep-out box, on its face, edge or corner (still, or the box moving): finite
+    rows, the nearest face's normal (ties: the first of x-, x+, y-, y+, z-, z+) on both engines; h is the
+    documented signed distance there."""
+    velocity = [0.3, -0.2, 0.1] if moving else None
+    compiled, reference = pair("reduced", "analytic", rows=lambda: keepout_at(where, velocity))
+    depth = {"inside": 0.05, "centre": 0.1}.get(where, 0.0)
+    for v in (np.zeros(ROBOT.nv), np.full(ROBOT.nv, 0.3), np.full(ROBOT.nv, -0.3)):
+        state = ROBOT.state(v=v)
+        a, b = compiled.step(state, np.zeros(ROBOT.nv)), reference.step(state, np.zeros(ROBOT.nv))
+        for f in (compiled, reference):
+            assert np.isfinite(f._rows.A).all() and np.isfinite(f._rows.b).all() and np.isfinite(f._rows.hdot).all()
+            assert f._rows.h[0] == pytest.approx(BODY.radii[12] + depth, abs=1e-12)
+            assert np.linalg.norm(f._rows.A[0]) > 0  # a direction to recover along
+        assert_same(a, b, "analytic", f"{where} v={v[0]}")
+        assert_same_rows(compiled, reference, f"{where} v={v[0]}")
+    if where == "centre":  # a six-way tie: the first face, x-
+        kin = ROBOT.bind().kinematics(ROBOT.state())
+        J = BODY.kinematics(kin.model, kin.data, np.zeros(ROBOT.nv))["J"][12]
+        np.testing.assert_allclose(reference._rows.A[0], J[0], rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("backend", ["analytic", "qp:daqp"])
@@ -161,11 +210,32 @@ def test_the_body_rows_read_the_obstacles_live_arrays():
     np.testing.assert_allclose(after, reference, rtol=0, atol=1e-12)
 
 
+def test_the_body_rows_read_a_keepout_boxs_update():
+    """BoxObstacle.update writes the corners and the motion in place: the next compiled step reads them (the
+    same rows as a numpy filter built on the moved box); the copy a filter was not built on is not moved."""
+    shelf = sf.BoxObstacle(*SHELF, name="shelf")
+    arm = sf.ArmClearance(BODY, [shelf], gamma=-6.0)
+    law = sf.DiscreteInvarianceLaw(dt=T)  # (its prediction reads the box's motion too)
+    compiled = sf.SafetyFilter([arm], law, system=ROBOT, engine="compiled")
+    twin = copy.deepcopy(compiled)
+    state = ROBOT.state(v=np.full(ROBOT.nv, 0.2))
+    before = compiled.step(state, np.zeros(ROBOT.nv)).h.copy()
+    shelf.update(lower=np.array(SHELF[0]) - np.array([0.1, 0.0, 0.05]), velocity=[-0.5, 0.0, 0.2],
+                 acceleration=[0, 0, 1.0])
+    after = compiled.step(state, np.zeros(ROBOT.nv))
+    reference = sf.SafetyFilter([sf.ArmClearance(BODY, [shelf], gamma=-6.0)], law, system=ROBOT,
+                                engine="numpy").step(state, np.zeros(ROBOT.nv))
+    assert not np.array_equal(before, after.h)
+    np.testing.assert_allclose(after.h, reference.h, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(after.u, reference.u, rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(twin.step(state, np.zeros(ROBOT.nv)).h, before)
+
+
 def test_a_compiled_body_step_allocates_nothing_and_releases_the_gil():
 
     # (no ball on a sphere's centre: the step is ok, not recovering, whose detail Python composes when read)
-    filt = sf.SafetyFilter(scene(("table", "room", "box", "self")), sf.ChatteringReduction(dt=T), system=ROBOT,
-                           engine="compiled")
+    filt = sf.SafetyFilter(scene(("table", "room", "box", "keepout", "self")), sf.ChatteringReduction(dt=T),
+                           system=ROBOT, engine="compiled")
     state, u, out = ROBOT.state(v=np.full(ROBOT.nv, 0.2)), np.zeros(ROBOT.nv), filt.new_result()
     for _ in range(50):
         filt.step(state, u, out=out)
@@ -260,7 +330,9 @@ def _moving_scene() -> list:
     rows = scene(("table", "balls", "self"))
     ball = sf.Sphere([0.45, 0.0, 0.45], 0.06, gamma=-5.0, keep="out", name="mover", velocity=[-0.3, 0.1, 0.0],
                      acceleration=[0.0, 0.0, -0.5])
-    rows.insert(1, sf.ArmClearance(BODY, [ball], gamma=-6.0, margin=0.01, name="moving"))
+    shelf = sf.BoxObstacle([0.45, -0.3, 0.55], [0.7, 0.3, 0.75], name="lift", velocity=[-0.2, 0.05, -0.1],
+                           acceleration=[0.0, 0.2, -0.3])
+    rows.insert(1, sf.ArmClearance(BODY, [ball, shelf], gamma=-6.0, margin=0.01, name="moving"))
     return rows
 
 
@@ -282,7 +354,7 @@ def test_the_predicted_steps_on_the_body_rows_run_in_the_core_and_are_the_numpy_
     pseudo input (h2 - 2 h1 + h) / T^2 divides the last bit of h at the predicted body points (the engines
     compute them with other summation orders: 1e-16 m) by T^2 = 1e-6, so the commands agree to 1e-8 relative
     there (1e-11 on the task rows above, whose h is bit for bit Pinocchio's pose)."""
-    make = {"body": lambda: scene(("table", "balls", "room", "box", "self")), "moving": _moving_scene}[rows]
+    make = {"body": lambda: scene(KINDS), "moving": _moving_scene}[rows]
     core = _predicted_episode(make, backend, 450, 1e-8 if backend == "analytic" else 1e-6)
     assert core.predicted_steps > 100
     assert core.numpy_steps == 0

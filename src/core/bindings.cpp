@@ -63,6 +63,15 @@ Obstacle to_obstacle(const nb::tuple& spec, std::vector<nb::object>& keep) {
     o.R = live(spec[4], o.k, keep, "radius");
     return o;
   }
+  if (kind == "box") {  // ("box", lower (3,), upper (3,), velocity (3,), acceleration (3,))
+    o.kind = Obstacle::BOX;
+    o.k = 1;
+    o.lo = live(spec[1], 3, keep, "lower");
+    o.hi = live(spec[2], 3, keep, "upper");
+    o.bv = live(spec[3], 3, keep, "velocity");
+    o.ba = live(spec[4], 3, keep, "acceleration");
+    return o;
+  }
   throw nb::value_error(("unknown obstacle kind: " + kind).c_str());
 }
 

@@ -9,8 +9,16 @@
 // the curvature term is 0: as the keep-out Sphere row does (rows.hpp). Linear rows s . p <= d, grown by the
 // sphere's radius: h = s . p + (r + margin) |s| - d, hdot = s . pdot - d_velocity, A = s^T J_p,
 // b = s . drift_p - d_acceleration.
+//
+// Keep-out boxes [lo, hi] (BoxObstacle): h = (r + margin) - sd(p), sd the signed distance to the box: with
+// e = p - clamp(p, lo, hi) and d = |e|, sd = d outside, -min_k min(p_k - lo_k, hi_k - p_k) inside; n = e / d
+// outside, the nearest face's outward normal inside and wherever d < 1e-12 (faces within 1e-12 m of the
+// smallest gap: the first of x-, x+, y-, y+, z-, z+); with dd = pdot - box velocity: hdot = -n . dd,
+// A = -n^T J, b = -n . (drift - box acceleration) - (sum over the axes outside the slab of dd_k^2 - (n.dd)^2) / d
+// (0 where d < 1e-12).
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -50,13 +58,48 @@ inline void distance_row(double s, double R, const double* delta, const double* 
   *b = s * ((nx * rel_drift[0] + ny * rel_drift[1] + nz * rel_drift[2]) + (vv - nv_ * nv_) * inv);
 }
 
+// One keep-out box row (see the top of this file); lo, hi the box's corners at the row's time.
+inline void box_row(double grow, const double* p, const double* lo, const double* hi, const double* dd,
+                    const double* rel_drift, const double* J, int nv, double* h, double* hdot, double* A, double* b) {
+  double e[3], gaps[6];
+  for (int a = 0; a < 3; ++a) {
+    e[a] = p[a] - std::min(std::max(p[a], lo[a]), hi[a]);
+    gaps[2 * a] = p[a] - lo[a];
+    gaps[2 * a + 1] = hi[a] - p[a];
+  }
+  const double d = std::sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
+  double least = gaps[0];
+  for (int k = 1; k < 6; ++k) least = std::min(least, gaps[k]);
+  double n[3];
+  double curv = 0.0;
+  if (d >= 1e-12) {  // (constraints/body.py: _CENTRE)
+    const double inv = 1.0 / d;
+    for (int a = 0; a < 3; ++a) n[a] = e[a] * inv;
+    const double nd = n[0] * dd[0] + n[1] * dd[1] + n[2] * dd[2];
+    double out_dd = 0.0;  // dd^T D dd: the axes on which p is outside the box's slab
+    for (int a = 0; a < 3; ++a) out_dd += e[a] != 0.0 ? dd[a] * dd[a] : 0.0;
+    curv = (out_dd - nd * nd) * inv;
+  } else {  // inside, or on the surface: the nearest face (ties within 1e-12 m: the first; constraints/body.py)
+    int face = 0;
+    while (face < 5 && !(gaps[face] <= least + 1e-12)) ++face;
+    n[0] = n[1] = n[2] = 0.0;
+    n[face / 2] = face % 2 == 0 ? -1.0 : 1.0;
+  }
+  const double sd = d > 0.0 ? d : -least;
+  *h = grow - sd;
+  *hdot = -(n[0] * dd[0] + n[1] * dd[1] + n[2] * dd[2]);
+  for (int j = 0; j < nv; ++j) A[j] = -(n[0] * J[j] + n[1] * J[nv + j] + n[2] * J[2 * nv + j]);
+  *b = -((n[0] * rel_drift[0] + n[1] * rel_drift[1] + n[2] * rel_drift[2]) + curv);
+}
+
 // An obstacle of ArmClearance: its rows (k of them) against every sphere. Its geometry is read by pointer from
 // the constraint's own arrays (kept alive by the bindings): a moving obstacle's live centre / offset and rates.
 struct Obstacle {
-  enum Kind { KEEP_OUT = 0, KEEP_IN = 1, LINEAR = 2 };
+  enum Kind { KEEP_OUT = 0, KEEP_IN = 1, LINEAR = 2, BOX = 3 };
   int kind = KEEP_OUT;
   int k = 0;
   const double *C = nullptr, *Cv = nullptr, *Ca = nullptr, *R = nullptr;  // spheres: (k, 3) x 3, (k,)
+  const double *lo = nullptr, *hi = nullptr, *bv = nullptr, *ba = nullptr; // a keep-out box: (3,) x 4
   std::vector<double> S, Snorm;                                           // linear: (k, 3), |s| (k,)
   const double *d = nullptr, *dv = nullptr, *da = nullptr;                // linear: (k,) x 3
 };
@@ -94,6 +137,17 @@ struct ArmRows {
             const double* J = pts.J(i, nv);
             for (int j = 0; j < nv; ++j) A[j] = s[0] * J[j] + s[1] * J[nv + j] + s[2] * J[2 * nv + j];
             out.c[row] = (s[0] * dr[0] + s[1] * dr[1] + s[2] * dr[2]) - o.da[q];
+            continue;
+          }
+          if (o.kind == Obstacle::BOX) {
+            double lo[3], hi[3], dd[3], rd[3];  // (a predicted pose: corners + t v + t^2 / 2 a, moving at v + t a)
+            for (int a = 0; a < 3; ++a) {
+              lo[a] = t == 0.0 ? o.lo[a] : o.lo[a] + t * o.bv[a] + half_t2 * o.ba[a];
+              hi[a] = t == 0.0 ? o.hi[a] : o.hi[a] + t * o.bv[a] + half_t2 * o.ba[a];
+              dd[a] = pd[a] - (t == 0.0 ? o.bv[a] : o.bv[a] + t * o.ba[a]);
+              rd[a] = dr[a] - o.ba[a];
+            }
+            box_row(grow, p, lo, hi, dd, rd, pts.J(i, nv), nv, out.h + row, out.hdot + row, A, out.c + row);
             continue;
           }
           const double* ca = &o.Ca[3 * q];

@@ -32,6 +32,7 @@ from .braking import braking_capacity
 from .constraints import (
     ArmClearance,
     BodySpheres,
+    BoxObstacle,
     CartesianBox,
     Constraint,
     ConstraintSet,
@@ -101,6 +102,7 @@ __all__ = [
     "AnalyticBackend",
     "ArmClearance",
     "BodySpheres",
+    "BoxObstacle",
     "CartesianBox",
     "CartesianState",
     "CartesianSystem",

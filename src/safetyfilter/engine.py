@@ -68,9 +68,9 @@ else:
 _CORE_PINOCCHIO = getattr(_core, "pinocchio_version", None)
 
 try:  # the whole-arm rows (the body spheres)
-    from .constraints.body import ArmClearance, SelfClearance
+    from .constraints.body import ArmClearance, BoxObstacle, SelfClearance
 except ImportError:  # (not in this tree yet)
-    ArmClearance = SelfClearance = None
+    ArmClearance = BoxObstacle = SelfClearance = None
 _BODY_ROWS = tuple(cls for cls in (ArmClearance, SelfClearance) if cls is not None)
 
 _ROWS = (CartesianBox, HalfSpace, Sphere, OrientationCone, JointPositionLimits, JointVelocityLimits, *_BODY_ROWS)
@@ -220,6 +220,8 @@ def _obstacle(obs) -> tuple:
     if isinstance(obs, Sphere):
         return ("in" if obs.keep == "in" else "out", _live(obs.center), _live(obs.velocity), _live(obs.acceleration),
                 np.ascontiguousarray(obs.radius, dtype=float))
+    if isinstance(obs, BoxObstacle):
+        return ("box", _live(obs.lower), _live(obs.upper), _live(obs.velocity), _live(obs.acceleration))
     return ("linear", np.ascontiguousarray(obs.S, dtype=float), _live(obs.d), _live(obs.d_velocity),
             _live(obs.d_acceleration))
 

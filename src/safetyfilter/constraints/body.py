@@ -270,6 +270,120 @@ class BodySpheres(FixedParameters):
         return out
 
 
+@strict_keywords
+class BoxObstacle(FixedParameters):
+    """An axis-aligned box the whole arm keeps out of (a shelf, a bin, another robot's base): an obstacle of
+    :class:`ArmClearance`, not a constraint of its own.
+
+    The box is ``lower <= x <= upper`` in world coordinates (finite, ``lower < upper`` on every axis). It moves
+    rigidly: ``velocity`` and ``acceleration`` (3,) are the box's (both corners') at the step, zero by default;
+    at a pose ``t`` seconds after the step (the discrete law's prediction) its corners are ``lower + t v + t^2 /
+    2 a`` (and ``upper`` likewise), moving at ``v + t a``. The library does not advance the box between steps:
+    :meth:`update` puts it where it is at the step. :class:`ArmClearance` evaluates its rows at the predicted
+    times on every law (both engines), so an acceleration may be given to a box built still.
+
+    Parameters
+    ----------
+    lower, upper : array_like
+        The corners (3,), metres: finite, ``lower < upper`` on every axis.
+    name : str
+        The obstacle's name (the rows' labels: ``"<arm name>.<name>.out.<sphere index>"``).
+    velocity, acceleration : array_like, optional
+        The box's velocity (m/s) and acceleration (m/s^2) at the step, (3,); default zero.
+
+    Attributes
+    ----------
+    lower, upper : numpy.ndarray
+        (3,) read-only: the corners now (:meth:`update` writes them in place: every filter built on the box
+        reads them on its next step).
+    velocity, acceleration : numpy.ndarray
+        (3,) read-only: the box's motion now.
+    name : str
+        The name.
+    labels : tuple of str
+        ``("<name>.out",)``: the one row label an :class:`ArmClearance` repeats for every sphere.
+    size : int
+        1 (one row per body sphere).
+
+    Raises
+    ------
+    ValueError
+        A corner or rate that is not real numbers, not (3,) or not finite, ``lower >= upper`` on an axis
+        (named), or an empty or non-string ``name``.
+    """
+
+    _parameters = ("lower", "upper", "velocity", "acceleration", "name")
+    size = 1
+
+    def __init__(self, lower, upper, name: str = "box", *, velocity=None, acceleration=None):
+        _check_name(name)
+        lo, up = _box_corners(name, lower, upper)
+        self.name = name
+        self.lower, self.upper = lo, up
+        self.velocity = np.zeros(3) if velocity is None else _box_rate(name, velocity, "velocity")
+        self.acceleration = np.zeros(3) if acceleration is None else _box_rate(name, acceleration, "acceleration")
+
+    @property
+    def labels(self) -> tuple[str]:
+        """``("<name>.out",)`` (see the class docstring)."""
+        return (f"{self.name}.out",)
+
+    def __repr__(self) -> str:
+        return f"BoxObstacle({self.lower.tolist()}, {self.upper.tolist()}, name={self.name!r})"
+
+    @strict_keywords
+    def update(self, *, lower=None, upper=None, velocity=None, acceleration=None) -> None:
+        """Move the box between steps: new corners and/or its velocity and acceleration, written in place.
+
+        Every filter built on this box (both engines) reads the new values on its next step; copies and pickles
+        are independent and keep theirs. A keyword not given keeps its value, except that new corners (``lower``
+        or ``upper``) without ``velocity``/``acceleration`` set those to zero: a box given a new place without
+        its motion is taken as still from then on (not extrapolated), as :meth:`safetyfilter.Sphere.update`.
+
+        Parameters
+        ----------
+        lower, upper : array_like, optional
+            The new corners (3,) (one given: the other kept), validated as in the constructor.
+        velocity, acceleration : array_like, optional
+            The box's velocity and acceleration (3,).
+
+        Raises
+        ------
+        ValueError
+            A value the constructor refuses (its messages); nothing is written then.
+        """
+        name = self.name
+        new = lower is not None or upper is not None
+        if new:
+            lo, up = _box_corners(name, self.lower if lower is None else lower,
+                                  self.upper if upper is None else upper)
+        still = np.zeros(3) if new else None  # new corners without their motion: still (the rule above)
+        vel = still if velocity is None else _box_rate(name, velocity, "velocity")
+        acc = still if acceleration is None else _box_rate(name, acceleration, "acceleration")
+        if new:
+            self._write(lower=lo, upper=up)
+        if vel is not None:
+            self._write(velocity=vel)
+        if acc is not None:
+            self._write(acceleration=acc)
+
+
+def _box_corners(name: str, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """A keep-out box's corners (3,), finite, ``lower < upper`` on every axis."""
+    lo = np.ascontiguousarray(as_vector(lower, f"{name}: lower", 3))
+    up = np.ascontiguousarray(as_vector(upper, f"{name}: upper", 3))
+    if not (lo < up).all():
+        bad = [ax for ax, a, b in zip("xyz", lo, up, strict=True) if not a < b]
+        raise ConfigurationError(f"{name}: lower must be < upper on every axis (a box with volume), not on axis "
+                                 f"{', '.join(bad)} (lower={lo.tolist()}, upper={up.tolist()})")
+    return lo, up
+
+
+def _box_rate(name: str, value, what: str) -> np.ndarray:
+    """A keep-out box's velocity or acceleration: (3,), finite (the box moves rigidly)."""
+    return np.ascontiguousarray(as_vector(value, f"{name}: {what}", 3))
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a x b`` along axis 1 of (n, 3, ...) arrays (broadcast)."""
     ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
@@ -300,6 +414,44 @@ def _distance_rows(delta, ddelta, J, drift_rel, sign: float, h_off, h, hdot, A, 
     A *= sign
     curv = (dd - nd * nd) * inv
     np.multiply(np.einsum("ij,ij->i", n, drift_rel) + curv, sign, out=b)
+
+
+_FACE_TIE = 1e-12
+"""Faces whose gap is within this (m) of the smallest are a tie: the first in the order x-, x+, y-, y+, z-, z+
+is taken (a round-off of the centre cannot change the face, so both engines take the same one)."""
+_FACES = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0],
+                   [0.0, 0.0, 1.0]])
+
+
+def _box_distance(P: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple:
+    """The signed distance ``sd`` of the points ``P`` (n, 3) to the box ``[lo, hi]``, the offsets ``e = p -
+    clamp(p)``, their lengths ``d`` and the chosen face (index into ``_FACES``) of each point (the one rule of
+    :class:`ArmClearance`'s docstring)."""
+    e = P - np.minimum(np.maximum(P, lo), hi)
+    d = np.sqrt(np.einsum("ij,ij->i", e, e))
+    gaps = np.stack([P - lo, hi - P], axis=2).reshape(-1, 6)  # x-, x+, y-, y+, z-, z+
+    least = gaps.min(axis=1)
+    face = np.argmax(gaps <= (least + _FACE_TIE)[:, None], axis=1)  # the first face within the tie band
+    sd = np.where(d > 0.0, d, -least)
+    return sd, e, d, face
+
+
+def _box_rows(P, dd, J, drift_rel, pad, lo, hi, h, hdot, A, b) -> None:
+    """Keep-out rows ``h = pad - sd(p)`` of the box ``[lo, hi]`` (``dd`` the velocity relative to the box,
+    ``drift_rel`` the drift minus the box's acceleration); see :class:`ArmClearance`."""
+    sd, e, d, face = _box_distance(P, lo, hi)
+    smooth = d >= _CENTRE
+    inv = np.divide(1.0, d, out=np.zeros_like(d), where=smooth)
+    n = np.where(smooth[:, None], e * inv[:, None], _FACES[face])
+    nd = np.einsum("ij,ij->i", n, dd)
+    # dd^T (D - n n^T) dd / d, D the axes where the point is outside the slab (0 on a face, inside, at d < 1e-12)
+    out_dd = np.einsum("ij,ij->i", np.where(e != 0.0, dd, 0.0), dd)
+    curv = (out_dd - nd * nd) * inv
+    np.subtract(pad, sd, out=h)
+    np.negative(nd, out=hdot)
+    np.einsum("ni,nij->nj", n, J, out=A)
+    np.negative(A, out=A)
+    np.negative(np.einsum("ij,ij->i", n, drift_rel) + curv, out=b)
 
 
 def _obstacle_motion(obs, attr: str, shape) -> np.ndarray:
@@ -435,7 +587,7 @@ class _BodyRows(Constraint):
 class ArmClearance(_BodyRows):
     """Every body sphere kept clear of obstacles: rows ``h <= 0`` in joint space (relative degree 2).
 
-    Each obstacle is a constraint object describing the set a *point* would have to stay in; the rows apply it
+    Each obstacle describes the set a *point* would have to stay in (or out of); the rows apply it
     to each body sphere ``i`` (centre ``p_i``, radius ``r_i``) shrunk by ``r_i + margin``:
 
     - :class:`~safetyfilter.Sphere` ``keep="out"`` (balls of centre ``c_k``, radius ``R_k``):
@@ -443,18 +595,31 @@ class ArmClearance(_BodyRows):
     - :class:`~safetyfilter.Sphere` ``keep="in"`` (a workspace ball): ``h = |p_i - c_k| - (R_k - r_i - margin)``
       (the plain distance, without the point row's centre zone);
     - :class:`~safetyfilter.HalfSpace` and :class:`~safetyfilter.CartesianBox` rows ``s . p <= d`` (e.g. a
-      table): ``h = s . p_i + (r_i + margin) |s| - d``.
+      table, or a workcell the spheres stay inside): ``h = s . p_i + (r_i + margin) |s| - d``;
+    - :class:`~safetyfilter.BoxObstacle` (a box ``[lo, hi]`` to keep out of: a shelf, a bin): one row per
+      sphere, ``h = (r_i + margin) - sd(p_i)``, ``sd`` the signed distance to the box (below).
 
     With ``delta = p_i - c``, ``rho = |delta|``, ``n = delta / rho`` and ``ddelta = pdot_i - cdot``, a keep-out
     row has ``hdot = -n . ddelta``, ``A = -n^T J_p`` and ``b = -n . (drift_p - cddot) - (|ddelta|^2 -
     (n . ddelta)^2) / rho`` (keep-in: the opposite signs); a linear row ``hdot = s . pdot_i - ddot``, ``A = s^T
     J_p``, ``b = s . drift_p - dddot``. ``J_p`` and ``drift_p`` are the sphere's point kinematics
     (:class:`BodySpheres`); moving obstacles are read live each step (a sphere's ``velocity`` and
-    ``acceleration``, a linear row's ``d_velocity`` and ``d_acceleration``; geometry without them is still); at a
+    ``acceleration``, a linear row's ``d_velocity`` and ``d_acceleration``, a box's ``velocity`` and
+    ``acceleration``; geometry without them is still); at a
     pose the discrete law's prediction evaluates ``t`` seconds ahead, the geometry is taken at
     ``c + t c' + t^2 / 2 c''`` (exact for a constant acceleration over the two predicted steps).
     At a centre coincidence (``rho < 1e-12``) ``n`` is the relative velocity's direction, at rest world x, and the
     curvature term 0: the rows stay finite.
+
+    **Keep-out boxes.** With ``q = clamp(p, lo, hi)``, ``e = p - q`` and ``d = |e|``, the signed distance is
+    ``sd = d`` outside the box and ``sd = -min_k min(p_k - lo_k, hi_k - p_k)`` inside (minus the depth below the
+    nearest face). Its gradient ``n`` is ``e / d`` outside and, inside, the outward normal of the nearest face;
+    its Hessian is ``(D - n n^T) / d`` outside, with ``D`` the diagonal of the axes on which ``p`` is outside the
+    box's slab (0 in a face's region, a cylinder's about an edge, a point's about a corner), and 0 inside. With
+    the velocity relative to the box ``dd = pdot_i - v_box``: ``hdot = -n . dd``, ``A = -n^T J_p``, ``b = -n .
+    (drift_p - a_box) - dd^T (D - n n^T) dd / d``. Where ``d < 1e-12`` (a centre on the surface, or inside)
+    ``n`` is the outward normal of the nearest face and the curvature term 0; faces whose gaps are within
+    1e-12 m of the smallest are a tie, given to the first in the order x-, x+, y-, y+, z-, z+ (both engines).
 
     Rows are obstacle-row-major: for each obstacle (in order) and each of its rows, every sphere; labels
     ``"<name>.<obstacle name>.<obstacle row label>.<sphere index>"``. The obstacles' own ``gamma`` and
@@ -464,9 +629,9 @@ class ArmClearance(_BodyRows):
     ----------
     body : safetyfilter.BodySpheres
         The spheres.
-    obstacles : safetyfilter.Constraint or iterable
-        :class:`~safetyfilter.Sphere`, :class:`~safetyfilter.HalfSpace` or :class:`~safetyfilter.CartesianBox`,
-        with distinct names.
+    obstacles : safetyfilter.Constraint, safetyfilter.BoxObstacle or iterable
+        :class:`~safetyfilter.Sphere`, :class:`~safetyfilter.HalfSpace`, :class:`~safetyfilter.CartesianBox` or
+        :class:`~safetyfilter.BoxObstacle`, with distinct names.
     gamma : float or array_like
         The braking every row may count on (< 0, m/s^2 along the row's normal), a scalar or one per row.
     margin : float
@@ -489,19 +654,20 @@ class ArmClearance(_BodyRows):
 
     def __init__(self, body, obstacles, gamma, margin=0.0, name: str = "arm", *, violation_tol=None):
         _check_name(name)
-        if isinstance(obstacles, Constraint):
+        if isinstance(obstacles, (Constraint, BoxObstacle)):
             obstacles = [obstacles]
         try:
             obstacles = tuple(obstacles)
         except TypeError:
-            raise TypeError(f"{name}: obstacles must be a Sphere, HalfSpace or CartesianBox, or an iterable of them, "
-                            f"got {type(obstacles).__name__}") from None
+            raise TypeError(f"{name}: obstacles must be a Sphere, HalfSpace, CartesianBox or BoxObstacle, or an "
+                            f"iterable of them, got {type(obstacles).__name__}") from None
         if not obstacles:
-            raise ConfigurationError(f"{name}: obstacles: give at least one Sphere, HalfSpace or CartesianBox")
+            raise ConfigurationError(f"{name}: obstacles: give at least one Sphere, HalfSpace, CartesianBox or "
+                                     "BoxObstacle")
         for k, obs in enumerate(obstacles):
-            if not isinstance(obs, (Sphere, LinearPositionConstraint)):
-                raise TypeError(f"{name}: obstacles[{k}] must be a safetyfilter.Sphere, HalfSpace or CartesianBox, "
-                                f"got {type(obs).__name__}")
+            if not isinstance(obs, (Sphere, LinearPositionConstraint, BoxObstacle)):
+                raise TypeError(f"{name}: obstacles[{k}] must be a safetyfilter.Sphere, HalfSpace, CartesianBox or "
+                                f"BoxObstacle, got {type(obs).__name__}")
         names = [o.name for o in obstacles]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
@@ -565,6 +731,14 @@ class ArmClearance(_BodyRows):
                 else:
                     off = (obs.radius[:, None] - pad[None]).reshape(-1)
                     _distance_rows(delta, dd, Jr, dr, 1.0, off, h[sl], hdot[sl], A[sl], b[sl])
+            elif isinstance(obs, BoxObstacle):
+                bv, ba = obs.velocity, obs.acceleration
+                lo, hi = obs.lower, obs.upper
+                if t != 0.0:
+                    lo = lo + t * bv + (0.5 * t * t) * ba
+                    hi = hi + t * bv + (0.5 * t * t) * ba
+                    bv = bv + t * ba
+                _box_rows(p, pdot - bv, J, drift - ba, pad, lo, hi, h[sl], hdot[sl], A[sl], b[sl])
             else:
                 S = obs.S
                 dv = _obstacle_motion(obs, "d_velocity", obs.d.shape)
@@ -588,6 +762,8 @@ class ArmClearance(_BodyRows):
                     out.append((obs.radius[:, None] + pad[None] - rho).reshape(-1))
                 else:
                     out.append((rho - (obs.radius[:, None] - pad[None])).reshape(-1))
+            elif isinstance(obs, BoxObstacle):
+                out.append(pad - _box_distance(P, obs.lower, obs.upper)[0])
             else:
                 norm = np.linalg.norm(obs.S, axis=1)
                 out.append((obs.S @ P.T + norm[:, None] * pad[None] - obs.d[:, None]).reshape(-1))
