@@ -47,15 +47,23 @@ def fit_script():
     return mod
 
 
+def random_box(rng, name="shelf", **motion) -> sf.BoxObstacle:
+    """A keep-out box about the arm's workspace (some spheres inside it, some in its face, edge and corner
+    regions at random configurations)."""
+    c = rng.uniform(-0.3, 0.3, 3) + np.array([0.3, 0.0, 0.5])
+    half = rng.uniform(0.05, 0.3, 3)
+    return sf.BoxObstacle(c - half, c + half, name=name, **motion)
+
+
 def obstacles(rng, moving=False):
-    """A tilted plane, a box, three keep-out balls about the arm and a keep-in workspace ball."""
+    """A tilted plane, a box, three keep-out balls about the arm, a keep-in workspace ball and a keep-out box."""
     kw = {}
     centres = rng.uniform(-0.5, 0.5, (3, 3)) + np.array([0.3, 0, 0.5])
     balls = sf.Sphere(centres, rng.uniform(0.03, 0.1, 3), -5.0, keep="out",
                       name="balls")
     out = [sf.HalfSpace([0.2, -0.1, -1.0], 0.05, -5.0, name="table"),
            sf.CartesianBox([-1.2, -1.0, -0.4], [1.0, 1.1, 1.6], -5.0, name="room"), balls,
-           sf.Sphere([0.0, 0.0, 0.4], 1.4, -5.0, keep="in", name="ws")]
+           sf.Sphere([0.0, 0.0, 0.4], 1.4, -5.0, keep="in", name="ws"), random_box(rng)]
     if moving:
         if not hasattr(balls, "update"):
             pytest.skip("moving geometry (Sphere.update with velocity/acceleration) is not on this branch")
@@ -200,6 +208,69 @@ def test_moving_obstacle_rows_match_finite_differences(robot, body, rng):
     np.testing.assert_allclose(rows.A @ a + rows.b, (hp - 2 * rows.h + hm) / d**2, rtol=2e-5, atol=2e-5)
 
 
+def test_keepout_box_rows_match_finite_differences(robot, body, rng):
+    """The box's signed-distance rows along joint motions, spheres inside the box and in its face, edge and
+    corner regions (random boxes and configurations); a smaller step than the other rows' (a sphere near an
+    edge has curvature |dd|^2 / d, which a step of 1e-4 resolves only to 1e-4 relative)."""
+    regions = set()
+    for _ in range(25):
+        box = random_box(rng)
+        cs = sf.ConstraintSet([sf.ArmClearance(body, box, -5.0, margin=0.01)])
+        q, v, a = random_motion(robot, rng)
+        assert_rows_match_fd(robot, cs, q, v, a, delta=1e-5)
+        P = body.positions(q)
+        regions |= set(((P < box.lower) | (P > box.upper)).sum(axis=1).tolist())
+    assert regions == {0, 1, 2, 3}  # inside, a face's, an edge's and a corner's region were all checked
+
+
+def _box_moved_with_the_joints(robot, box, q, v, a):
+    """``at(t)``: the rows at time ``t`` with the box and the joints both advanced from ``t = 0`` (constant
+    accelerations)."""
+    lo, hi, bv, ba = box.lower.copy(), box.upper.copy(), box.velocity.copy(), box.acceleration.copy()
+    cs = sf.ConstraintSet([sf.ArmClearance(sf.BodySpheres.panda(robot), box, -5.0)])
+
+    def at(t):
+        move = bv * t + 0.5 * ba * t * t
+        box.update(lower=lo + move, upper=hi + move, velocity=bv + ba * t, acceleration=ba)
+        return cs.evaluate_state(robot, sf.JointState(pin.integrate(robot.model, q, v * t + 0.5 * a * t * t),
+                                                      v + a * t))
+
+    return at
+
+
+def test_moving_keepout_box_rows_match_finite_differences(robot, rng):
+    """With the box's own motion (both corners + v t + a t^2 / 2) advanced with the joints."""
+    d = 1e-5
+    for _ in range(5):
+        box = random_box(rng, velocity=rng.normal(size=3), acceleration=rng.normal(size=3))
+        q, v, a = random_motion(robot, rng)
+        at = _box_moved_with_the_joints(robot, box, q, v, a)
+        hm, hp = at(-d).h.copy(), at(d).h.copy()
+        rows = at(0.0)
+        np.testing.assert_allclose(rows.hdot, (hp - hm) / (2 * d), rtol=2e-5, atol=2e-5)
+        np.testing.assert_allclose(rows.A @ a + rows.b, (hp - 2 * rows.h + hm) / d**2, rtol=2e-5, atol=2e-5)
+
+
+def test_a_predicted_keepout_box_is_where_its_motion_takes_it(robot, body, rng):
+    """At a pose the discrete law's prediction evaluates t seconds ahead, the box is at corners + t v + t^2 / 2 a,
+    moving at v + t a: the rows equal those of a still-moving box put there."""
+    box = random_box(rng, velocity=rng.normal(size=3), acceleration=rng.normal(size=3))
+    t = 2e-3
+    shift = t * box.velocity + 0.5 * t * t * box.acceleration
+    there = sf.BoxObstacle(box.lower + shift, box.upper + shift, name="shelf",
+                           velocity=box.velocity + t * box.acceleration, acceleration=box.acceleration)
+    a, b = sf.ArmClearance(body, box, -5.0), sf.ArmClearance(body, there, -5.0)
+    kin = robot.bind().kinematics(robot.state(robot.random_configuration(rng), rng.normal(size=7)))
+    out = []
+    for con, ahead in ((a, t), (b, 0.0)):
+        kin.ahead = ahead
+        h, hdot, A, c = np.empty(con.size), np.empty(con.size), np.empty((con.size, 7)), np.empty(con.size)
+        con.evaluate(kin, h, hdot, A, c)
+        out.append((h, hdot, A, c))
+    for x, y in zip(*out, strict=True):
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-13)
+
+
 def test_centre_coincidence_gives_finite_rows(robot, body):
     """A sphere centre exactly on an obstacle's centre (and two body spheres on one point): finite rows, the
     direction along the relative velocity, at rest along world x."""
@@ -245,6 +316,7 @@ def test_rows_labels_and_order(robot, body, rng):
     assert arm.size == n * sum(o.size for o in obs)
     assert arm.labels[0] == "arm.table.plane.0" and arm.labels[n] == "arm.room.x_min.0"
     assert arm.labels[n * 7 + 3] == "arm.balls.out0.3"
+    assert arm.labels[n * 11 + 3] == "arm.shelf.out.3" and arm.size == n * 12  # a keep-out box: one row a sphere
     selfc = sf.SelfClearance(body, -5.0)
     i, j = selfc.pairs[0]
     assert selfc.labels[0] == f"self.{i}-{j}"
@@ -312,6 +384,67 @@ def test_bad_arm_clearance_is_refused_naming_the_parameter(robot, body):
         sf.ArmClearance(body, ball, -5.0).margin = 0.1
     with pytest.raises(sf.ConfigurationError, match="joint-space constraints need a system with joints"):
         sf.SafetyFilter(sf.ArmClearance(body, ball, -5.0), system=sf.CartesianSystem(T))
+
+
+@pytest.mark.parametrize(("args", "kw", "match"), [
+    (([0, 0, 0], [1, 1, 1]), {"name": ""}, "name must be a non-empty string"),
+    (([0, 0, 0], [1, 0, 1]), {}, r"box: lower must be < upper on every axis .*not on axis y \(lower="),
+    (([0, 2, 3], [1, 1, 1]), {}, "not on axis y, z"),
+    (([0, 0], [1, 1]), {}, r"box: lower must have shape \(3,\)"),
+    (([0, 0, 0], [1, 1, np.inf]), {}, "box: upper contains NaN or inf"),
+    (([0, 0, np.nan], [1, 1, 1]), {}, "box: lower contains NaN"),
+    (([0, 0, 0], [1, 1, 1]), {"velocity": [1, 2]}, r"box: velocity must have shape \(3,\)"),
+    (([0, 0, 0], [1, 1, 1]), {"acceleration": [0, np.nan, 0]}, "box: acceleration contains NaN"),
+    (([0, 0, 0], ["a", 1, 1]), {}, "box: upper must be real numbers"),
+])
+def test_bad_keepout_boxes_are_refused_naming_the_parameter(args, kw, match):
+    with pytest.raises(sf.ConfigurationError, match=match):
+        sf.BoxObstacle(*args, **kw)
+
+
+def test_keepout_box_update_follows_the_motion_rule_and_refuses_bad_values():
+    """``update``: a keyword not given keeps its value, new corners without their motion make the box still; a
+    bad value is refused with the constructor's message and nothing is written; the arrays stay read-only."""
+    box = sf.BoxObstacle([0, 0, 0], [1, 1, 1], name="bin", velocity=[1, 0, 0], acceleration=[0, 1, 0])
+    assert box.size == 1 and box.labels == ("bin.out",) and "bin" in repr(box)
+    box.update(velocity=[0, 0, 2])
+    np.testing.assert_array_equal(box.acceleration, [0, 1, 0])
+    np.testing.assert_array_equal(box.velocity, [0, 0, 2])
+    box.update(upper=[2, 2, 2])  # a new place without its motion: still
+    np.testing.assert_array_equal(box.lower, [0, 0, 0])
+    np.testing.assert_array_equal(box.upper, [2, 2, 2])
+    assert not box.velocity.any() and not box.acceleration.any()
+    box.update(acceleration=[0, 0, -1])  # (a box built still takes an acceleration too: the rows are predicted)
+    for bad, match in (({"lower": [3, 0, 0]}, "not on axis x"), ({"velocity": [np.nan] * 3}, "velocity"),
+                       ({"lower": [0.5, 0.5, 0.5], "velocity": [1, 2]}, r"velocity must have shape")):
+        with pytest.raises(sf.ConfigurationError, match=match):
+            box.update(**bad)
+        np.testing.assert_array_equal(box.lower, [0, 0, 0])  # nothing written
+        np.testing.assert_array_equal(box.acceleration, [0, 0, -1])
+    with pytest.raises(ValueError, match="read-only"):
+        box.lower[0] = 1.0
+    with pytest.raises(sf.ConfigurationError, match="fixed at construction"):
+        box.upper = np.ones(3)
+    with pytest.raises(sf.ConfigurationError, match="takes no option 'centre'; valid options: acceleration, lower"):
+        box.update(centre=[0, 0, 0])
+    with pytest.raises(sf.ConfigurationError, match="BoxObstacle takes no option 'gamma'"):
+        sf.BoxObstacle([0, 0, 0], [1, 1, 1], gamma=-5.0)  # (the rows' braking is ArmClearance's)
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_copies_of_a_keepout_box_are_independent_and_the_same(robot, body, rng, how):
+    copier = copy.deepcopy if how == "deepcopy" else (lambda x: pickle.loads(pickle.dumps(x)))
+    box = random_box(rng, velocity=[0.1, 0.0, 0.0])
+    twin = copier(box)
+    for name in ("lower", "upper", "velocity", "acceleration"):
+        np.testing.assert_array_equal(getattr(twin, name), getattr(box, name))
+    with pytest.raises(ValueError, match="read-only"):
+        twin.upper[0] = 0.0
+    q = robot.random_configuration(rng)
+    np.testing.assert_array_equal(sf.ArmClearance(body, twin, -5.0).value_at(q),
+                                  sf.ArmClearance(body, box, -5.0).value_at(q))
+    twin.update(lower=twin.lower - 1.0)
+    assert not np.array_equal(twin.lower, box.lower)  # the copy's arrays are its own
 
 
 def test_rows_refuse_another_robots_model(body):
@@ -396,22 +529,52 @@ BOUND = {"discrete": 1e-9, "ecbf": 1e-5}
 (round-off), the exponential CBF's first-order Euler model of the nonlinear rows."""
 
 
-def run_pushes(robot, body, seed, law, steps, n_balls):
-    rng = np.random.default_rng(seed)
-    q0 = robot.q_home + rng.uniform(-0.3, 0.3, 7)
+def _balls(rng, body, q0, n: int) -> list:
+    """``n`` keep-out balls that clear every sphere by 2 cm at ``q0``, as one Sphere."""
     P = body.positions(q0)
     centres, radii = [], []
-    while len(centres) < n_balls:  # balls that clear every sphere by 2 cm at the start
+    while len(centres) < n:
         c = rng.uniform([-0.2, -0.6, 0.05], [0.8, 0.6, 1.0])
         r = rng.uniform(0.03, 0.12)
         if (np.linalg.norm(P - c, axis=1) - body.radii - r > 0.02).all():
             centres.append(c)
             radii.append(r)
+    return [sf.Sphere(np.array(centres), np.array(radii), -2.0, keep="out", name="balls")]
+
+
+def _boxes(rng, body, q0, n: int, speed: float = 0.0) -> list:
+    """``n`` keep-out boxes (3 to 30 cm a side) that clear every sphere by 2 cm at ``q0``, moving at up to
+    ``speed`` (m/s, a constant velocity) in random directions."""
+    out = []
+    while len(out) < n:
+        c = rng.uniform([-0.2, -0.6, 0.05], [0.8, 0.6, 1.0])
+        half = rng.uniform(0.015, 0.15, 3)
+        v = rng.normal(size=3) * speed / np.sqrt(3.0)
+        box = sf.BoxObstacle(c - half, c + half, name=f"box{len(out)}", **({"velocity": v} if speed else {}))
+        if sf.ArmClearance(body, box, -2.0).value_at(q0).max() < -0.02:
+            out.append(box)
+    return out
+
+
+def _advance(obstacles, dt: float) -> None:
+    """Move the moving keep-out boxes by one step of their constant velocity (as a user's loop would)."""
+    for box in obstacles:
+        if isinstance(box, sf.BoxObstacle) and box.velocity.any():
+            box.update(lower=box.lower + dt * box.velocity, upper=box.upper + dt * box.velocity,
+                       velocity=box.velocity)
+
+
+def run_pushes(robot, body, seed, law, steps, n_balls, kind="balls"):
+    """Random pushes (changed every 50 steps) among ``n_balls`` obstacles of ``kind`` (``"balls"``,
+    ``"boxes"``, ``"moving-boxes"``: at up to 0.3 m/s), the table and self-clearance, on qp:daqp with the
+    Panda's acceleration limits; the largest body row ``h`` while every step is ok or corrected."""
+    rng = np.random.default_rng(seed)
+    q0 = robot.q_home + rng.uniform(-0.3, 0.3, 7)
+    obstacles = (_balls(rng, body, q0, n_balls) if kind == "balls" else
+                 _boxes(rng, body, q0, n_balls, speed=0.3 if kind == "moving-boxes" else 0.0))
     arm_body = sf.BodySpheres(robot, [s for s in body.spheres if s[0] != "panda_link0"])
     cons = [sf.ArmClearance(arm_body, sf.HalfSpace([0, 0, -1.0], 0.0, -2.0, name="table"), -2.0, name="table"),
-            sf.ArmClearance(body, sf.Sphere(np.array(centres), np.array(radii), -2.0, keep="out", name="balls"),
-                            -2.0),
-            sf.SelfClearance(body, -2.0), *sf.joint_limits(robot)]
+            sf.ArmClearance(body, obstacles, -2.0), sf.SelfClearance(body, -2.0), *sf.joint_limits(robot)]
     filt = sf.SafetyFilter(cons, law=sf.make_law(law, dt=T),
                            backend=sf.backend("qp:daqp", u_min=robot.u_min, u_max=robot.u_max), system=robot)
     body_rows = np.concatenate([np.arange(filt.constraints.rows_of(c).start, filt.constraints.rows_of(c).stop)
@@ -425,6 +588,7 @@ def run_pushes(robot, body, seed, law, steps, n_balls):
         if res.status not in (sf.Status.OK, sf.Status.CORRECTED):
             break  # the claim holds while the QP is feasible
         robot.step(state, res.u, out=state)
+        _advance(obstacles, T)
         h = filt.constraints.evaluate_state(robot, state).h[body_rows]
         worst = max(worst, float(h.max()))
     return worst
@@ -441,6 +605,23 @@ def test_no_sphere_penetrates_beyond_the_laws_bound(robot, body, seed, law):
 @given(seed=st.integers(0, 2**32 - 1), law=st.sampled_from(["discrete", "ecbf"]))
 def test_no_sphere_penetrates_beyond_the_laws_bound_long(robot, body, seed, law):
     assert run_pushes(robot, body, seed, law, 1000, 6) <= BOUND[law]
+
+
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), law=st.sampled_from(["discrete", "ecbf"]),
+       kind=st.sampled_from(["boxes", "moving-boxes"]))
+def test_no_sphere_penetrates_a_keepout_box_beyond_the_laws_bound(robot, body, seed, law, kind):
+    """The ball test's claim for keep-out boxes, still and moving: while the QP is feasible no body sphere
+    enters a box by more than the law's documented bound."""
+    assert run_pushes(robot, body, seed, law, 150, 3, kind) <= BOUND[law]
+
+
+@pytest.mark.slow
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), law=st.sampled_from(["discrete", "ecbf"]),
+       kind=st.sampled_from(["boxes", "moving-boxes"]))
+def test_no_sphere_penetrates_a_keepout_box_beyond_the_laws_bound_long(robot, body, seed, law, kind):
+    assert run_pushes(robot, body, seed, law, 1000, 6, kind) <= BOUND[law]
 
 
 def test_the_discrete_laws_exact_prediction_covers_the_body_rows(robot, body):
