@@ -54,8 +54,8 @@ SLACK = 1e6
 TOL = 1e-6  # the statuses' tolerance (docs/concepts.md)
 OSQP_RECOVERY_TOL = 1e-5  # how far OSQP's recovery stages may leave a violated row above its target, relative
 LAWS = tuple(sf.LAW_NAMES)
-ROW_TYPES = ("box", "halfspace", "sphere-in", "sphere-out", "cone", "joints", "panda-task")
-PANDA_ROWS = ("joints", "panda-task")
+ROW_TYPES = ("box", "halfspace", "sphere-in", "sphere-out", "cone", "joints", "panda-task", "panda-keepout")
+PANDA_ROWS = ("joints", "panda-task", "panda-keepout")
 BACKENDS = (("analytic", False), ("qp:daqp", False), ("qp:daqp", True), ("qp:osqp", False), ("qp:osqp", True))
 FAMILIES = ("inside", "boundary", "deep", "outside", "outward")
 INVARIANTS = ("met", "bounds", "deep", "penetration", "recovery", "detail", "finite")
@@ -73,6 +73,8 @@ KEEP_OUT_RADIUS = 0.1
 CONE_MAX = 0.5  # rad; axis zone max / 2 = 0.25
 _TETRA = np.array([[1.0, 1.0, 1.0], [1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0]]) / math.sqrt(3.0)
 SINGULAR_OFFSETS = (0.0, 1e-300, 1e-12, 1e-9, 1e-6, 1e-3, 2e-2)
+KEEPOUT_SIZE = 0.2  # panda-keepout: the row scale of the body spheres' keep-out box rows (m)
+KEEPOUT_PLACES = ("face", "edge", "corner", "inside", "centre")  # where a sphere centre is put on the box
 
 
 def cells(row_types=ROW_TYPES, laws=LAWS, backends=BACKENDS):
@@ -143,7 +145,27 @@ def constraints_of(row_type: str) -> list:
         return list(panda()[2])
     if row_type == "panda-task":
         return list(panda()[1])
+    if row_type == "panda-keepout":  # (a box of its own per cell: the states put it where they need it)
+        return [sf.ArmClearance(panda_body(), sf.BoxObstacle([2.0, 2.0, 2.0], [2.2, 2.2, 2.2], name="bin"),
+                                gamma=-6.0, margin=0.01, name="arm")]
     raise ValueError(row_type)
+
+
+KEEPOUT_SPHERES = (6, 23)
+"""panda-keepout's spheres: of the Panda's model, one on link 3 and one on the hand, at least 28 cm apart
+(surface to surface) within 0.5 rad of the home pose, so that a box of at most 10 cm a side put on one of them
+holds not the other: the cell is about the box row's singular points. Left out: several spheres of one link
+deep in one box, whose violated rows are nearly dependent (there the QP's stage-1 regularization trades a
+violated row's z against |du| beyond this matrix's recovery margins), and the spheres near the base, which
+some face normals do not see (A ~ 1e-17: the oracle's linear program calls such a row unbounded)."""
+
+
+@functools.lru_cache(maxsize=1)
+def panda_body() -> sf.BodySpheres:
+    """The panda-keepout cell's body spheres (``KEEPOUT_SPHERES``) on the panda-box robot."""
+    robot = panda()[0]
+    model = sf.BodySpheres.panda(robot)
+    return sf.BodySpheres(robot, [model.spheres[i] for i in KEEPOUT_SPHERES])
 
 
 def row_sizes(row_type: str, cons: sf.ConstraintSet) -> np.ndarray:
@@ -155,6 +177,8 @@ def row_sizes(row_type: str, cons: sf.ConstraintSet) -> np.ndarray:
         return np.full(m, 2 * KEEP_OUT_RADIUS)
     if row_type == "cone":
         return np.full(m, CONE_MAX)
+    if row_type == "panda-keepout":
+        return np.full(m, KEEPOUT_SIZE)
     robot, (box, cone), _ = panda()
     if row_type == "joints":
         rng = robot.position_upper - robot.position_lower
@@ -371,8 +395,85 @@ def _panda_rows_max(cell: Cell, q: np.ndarray, v: np.ndarray) -> float:
     return float(rows.h.max())
 
 
+def _keepout_corners(c: np.ndarray, place: str, gap: float, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Corners of a box with the point ``c`` on it (``place``: on a face, an edge, a corner, inside it, on its
+    centre) and pushed ``gap`` out of it along the outward normal ``n`` there (the third value; ``gap < 0``:
+    into it). Sizes 5 to 10 cm (``KEEPOUT_SPHERES``)."""
+    size = rng.uniform(0.05, 0.1, 3)
+    if place in ("inside", "centre"):
+        f = np.full(3, 0.5) if place == "centre" else rng.uniform(0.1, 0.9, 3)
+        lower = c - f * size
+        return lower, lower + size, np.array([-1.0, 0.0, 0.0])  # (the outward normal of the first face)
+    k = {"face": 1, "edge": 2, "corner": 3}[place]
+    axes = rng.permutation(3)[:k]  # the axes on which c is on a face
+    side = rng.choice([-1.0, 1.0], 3)
+    f = rng.uniform(0.1, 0.9, 3)  # across the other axes: within the face
+    f[axes] = np.where(side[axes] > 0, 1.0, 0.0)  # c on the upper face (f = 1) or the lower one (f = 0)
+    n = np.zeros(3)
+    n[axes] = np.where(side[axes] > 0, 1.0, -1.0)
+    n /= np.linalg.norm(n)
+    lower = c - f * size - gap * n  # the box moved by -gap n: c is gap out of it along n
+    return lower, lower + size, n
+
+
+def keepout_state(cell: Cell, family: str, rng):
+    """A state of the family for the panda-keepout cell: the box (updated in place) is put on a body sphere's
+    surface or centre (the singular points: inside, on a face, an edge, a corner; moving in or out), or clear
+    of every sphere (``inside``, ``deep``)."""
+    robot = cell.system
+    (arm,) = cell.filt.constraints.constraints
+    box, body = arm.obstacles[0], arm.body
+    amax, vmax = robot.acceleration_limit, robot.velocity_limit
+    q = robot.q_home + _unit(rng, 7) * rng.uniform(0, 0.5)
+    v = rng.uniform(-1, 1, 7) * vmax * 0.5
+    u_nom = rng.uniform(-1, 1, 7) * amax * rng.choice([0.0, 0.2, 0.9])
+    P = body.positions(q)
+    i = int(rng.integers(body.size))
+    grow = body.radii[i] + arm.margin
+    motion = {}
+    if family in ("boundary", "outside", "outward") and rng.uniform() < 0.5:  # a moving box
+        motion = {"velocity": _unit(rng) * rng.uniform(0, 1), "acceleration": _unit(rng) * rng.uniform(0, 3)}
+    if family == "boundary":  # sphere i touching the box (h = 0) on a face, an edge or a corner
+        lower, upper, _ = _keepout_corners(P[i], str(rng.choice(KEEPOUT_PLACES[:3])), grow, rng)
+    elif family == "outside":  # its centre inside, on the surface, or just out of it: the singular points
+        place = str(rng.choice(KEEPOUT_PLACES))
+        gap = 0.0 if place in ("inside", "centre") else float(rng.choice([0.0, *SINGULAR_OFFSETS[1:5], -1e-3]))
+        lower, upper, n = _keepout_corners(P[i], place, gap, rng)
+        v = v * rng.uniform(0, 2)
+    elif family == "outward":  # sphere i on or just clear of the surface, moving into the box or out of it
+        lower, upper, n = _keepout_corners(P[i], str(rng.choice(KEEPOUT_PLACES[:3])),
+                                           grow + float(rng.choice([0.0, 1e-9, 1e-4, 1e-2])), rng)
+        J = body.kinematics(*_model_data(robot, q, v), v)["J"][i]
+        sign = rng.choice([-1.0, 1.0], p=[0.8, 0.2])  # mostly inward (the fast approach), sometimes outward
+        v = np.linalg.lstsq(J, sign * n * rng.uniform(0.3, 2.0), rcond=None)[0] + rng.normal(size=7) * 0.05
+    else:  # inside: clear of every sphere by up to 10 cm; deep: 1.5 m away and slow
+        far = family == "deep"
+        for _ in range(50):
+            size = rng.uniform(0.05, 0.1, 3)
+            centre = P[i] + _unit(rng) * ((1.5 if far else rng.uniform(0.02, 0.1)) + grow + 0.5 * np.linalg.norm(size))
+            lower, upper = centre - 0.5 * size, centre + 0.5 * size
+            box.update(lower=lower, upper=upper)
+            if arm.value_at(q).max() <= (-KEEPOUT_SIZE / 4 if far else 0.0):
+                break
+        if far:
+            v, u_nom = v * 0.02, u_nom * 0.2
+    box.update(lower=lower, upper=upper, **motion)
+    state = sf.JointState(q, v)
+    if family == "inside" and rng.uniform() < 0.7:
+        _scale_into_kernel(cell, state, rng)
+    return state, u_nom
+
+
+def _model_data(robot, q, v) -> tuple:
+    """The robot's model and a data with this state's kinematics (for the spheres' Jacobians)."""
+    kin = robot.kinematics(sf.JointState(q, v))
+    return kin.model, kin.data
+
+
 def panda_state(cell: Cell, family: str, rng):
     """A state of the family for a Panda cell, and a nominal command (joint accelerations)."""
+    if cell.row_type == "panda-keepout":
+        return keepout_state(cell, family, rng)
     robot = cell.system
     lo, hi, vmax, amax = robot.position_lower, robot.position_upper, robot.velocity_limit, robot.acceleration_limit
     home = robot.q_home
@@ -577,6 +678,10 @@ def check_recovery(cell: Cell, res, rows, z, scale, tally: Tally, where: str) ->
     box = [(None if not np.isfinite(a) else float(a), None if not np.isfinite(c) else float(c))
            for a, c in zip(lo, hi, strict=True)]
     reach = [v for v in np.flatnonzero(violated).tolist() if np.any(A[v])]
+    if cell.backend_name == "analytic" and reach and np.linalg.matrix_rank(A[reach]) < len(reach):
+        # more violated rows than inputs, or dependent ones (many body spheres in one keep-out box): (14) over
+        # them is a least-squares command, which meets them not all (AnalyticBackend: "use a QPBackend there")
+        return fails
     if len(reach) >= 2:
         # several violated rows may pull against one another: the documented claim is about a command that gives
         # *every* violated row z_v <= max(bound_v, 0) at once (docs/backends.md, "Recovery"); without one, the
@@ -654,7 +759,7 @@ def episode(cell: Cell, rng, steps: int, tally: Tally, start: str = "inside") ->
     x0 = describe_state(state, np.zeros(cell.filt.input_dim))
     if cell.joint:
         robot = cell.system
-        ref = robot.q_home + _unit(rng, 7) * 0.1 if cell.row_type == "panda-task" else \
+        ref = robot.q_home + _unit(rng, 7) * 0.1 if cell.row_type in ("panda-task", "panda-keepout") else \
             0.5 * (robot.position_lower + robot.position_upper)
         scale_push = robot.acceleration_limit * 0.8
     else:

@@ -71,7 +71,7 @@ def run_episode(cell, seed, steps, start, engine="auto"):
 
 def test_the_matrix_is_complete():
     """Every row type, law, backend and bound setting is a cell (5 backend settings: analytic has no bounds)."""
-    assert len(CELLS) == len(fm.ROW_TYPES) * len(fm.LAWS) * 5 == 210
+    assert len(CELLS) == len(fm.ROW_TYPES) * len(fm.LAWS) * 5 == 240
     assert set(fm.LAWS) == {"conventional", "reduced", "reduced-paper", "discrete", "ecbf", "dcbf"}
 
 
