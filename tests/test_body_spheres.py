@@ -549,11 +549,16 @@ def _boxes(rng, body, q0, n: int, speed: float = 0.0) -> list:
     while len(out) < n:
         c = rng.uniform([-0.2, -0.6, 0.05], [0.8, 0.6, 1.0])
         half = rng.uniform(0.015, 0.15, 3)
-        v = rng.normal(size=3) * speed / np.sqrt(3.0)
+        v = _unit(rng) * rng.uniform(0.0, speed)
         box = sf.BoxObstacle(c - half, c + half, name=f"box{len(out)}", **({"velocity": v} if speed else {}))
         if sf.ArmClearance(body, box, -2.0).value_at(q0).max() < -0.02:
             out.append(box)
     return out
+
+
+def _unit(rng) -> np.ndarray:
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
 
 
 def _advance(obstacles, dt: float) -> None:
