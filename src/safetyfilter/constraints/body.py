@@ -293,11 +293,15 @@ class BoxObstacle(FixedParameters):
 
     Attributes
     ----------
-    lower, upper : numpy.ndarray
-        (3,) read-only: the corners now (:meth:`update` writes them in place: every filter built on the box
-        reads them on its next step).
-    velocity, acceleration : numpy.ndarray
-        (3,) read-only: the box's motion now.
+    lower : numpy.ndarray
+        (3,) read-only: the lower corner now (:meth:`update` writes the arrays in place: every filter built on
+        the box reads them on its next step).
+    upper : numpy.ndarray
+        (3,) read-only: the upper corner now.
+    velocity : numpy.ndarray
+        (3,) read-only: the box's velocity now (m/s).
+    acceleration : numpy.ndarray
+        (3,) read-only: the box's acceleration now (m/s^2).
     name : str
         The name.
     labels : tuple of str
