@@ -678,10 +678,6 @@ def check_recovery(cell: Cell, res, rows, z, scale, tally: Tally, where: str) ->
     box = [(None if not np.isfinite(a) else float(a), None if not np.isfinite(c) else float(c))
            for a, c in zip(lo, hi, strict=True)]
     reach = [v for v in np.flatnonzero(violated).tolist() if np.any(A[v])]
-    if cell.backend_name == "analytic" and reach and np.linalg.matrix_rank(A[reach]) < len(reach):
-        # more violated rows than inputs, or dependent ones (many body spheres in one keep-out box): (14) over
-        # them is a least-squares command, which meets them not all (AnalyticBackend: "use a QPBackend there")
-        return fails
     if len(reach) >= 2:
         # several violated rows may pull against one another: the documented claim is about a command that gives
         # *every* violated row z_v <= max(bound_v, 0) at once (docs/backends.md, "Recovery"); without one, the
