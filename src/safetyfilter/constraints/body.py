@@ -187,28 +187,44 @@ class BodySpheres(FixedParameters):
         return cls(robot, SPHERES)
 
     def positions(self, q) -> np.ndarray:
-        """The spheres' world centres at ``q`` (a copy; off the control loop).
+        """The spheres' world centres at ``q``, or at each row of ``q`` (N, nq) (a copy; off the control loop).
+
+        One forward-kinematics pass per configuration, every sphere from it: the centres are, bit for bit, the
+        ones a step at that configuration computes (:meth:`kinematics`).
 
         Parameters
         ----------
         q : array_like
-            The configuration (nq,).
+            A configuration (nq,) or configurations (N, nq).
 
         Returns
         -------
         numpy.ndarray
-            (n, 3) centres (m).
+            (n, 3) centres (m), or (N, n, 3).
 
         Raises
         ------
         ValueError
-            ``q`` not (nq,) or not finite.
+            ``q`` not (nq,) or (N, nq), or not finite.
         """
         import pinocchio as pin
 
-        q = as_vector(q, "q", self.robot.nq)
-        pin.forwardKinematics(self.robot.model, self._data, q)
-        return self._centres(self.robot.model, self._data)
+        Q = np.asarray(q, dtype=float)
+        if Q.ndim != 2:
+            q = as_vector(q, "q", self.robot.nq)
+            pin.forwardKinematics(self.robot.model, self._data, q)
+            return self._centres(self.robot.model, self._data)
+        if Q.shape[1] != self.robot.nq or not np.isfinite(Q).all():
+            raise ConfigurationError(f"q must be (nq,) or (N, nq) = (N, {self.robot.nq}) finite configurations, got "
+                                     f"shape {Q.shape}" + ("" if Q.shape[1:] != (self.robot.nq,) else " with NaN/inf"))
+        model, data, frames = self.robot.model, self._data, self._frames
+        R, t = np.empty((Q.shape[0], len(frames), 3, 3)), np.empty((Q.shape[0], len(frames), 3))
+        for k in range(Q.shape[0]):  # the frames' placements per state; the centres at once
+            pin.forwardKinematics(model, data, Q[k])
+            for f, fid in enumerate(frames):
+                M = pin.updateFramePlacement(model, data, fid)
+                R[k, f], t[k, f] = M.rotation, M.translation
+        return t[:, self._fidx] + np.einsum("knij,nj->kni", R[:, self._fidx], self.offsets)
 
     def _centres(self, model, data) -> np.ndarray:
         import pinocchio as pin
@@ -217,6 +233,7 @@ class BodySpheres(FixedParameters):
         for k, fid in enumerate(self._frames):
             M = pin.updateFramePlacement(model, data, fid)
             R[k], t[k] = M.rotation, M.translation
+        # (the same einsum as kinematics: the centres are the step's to the last bit)
         return t[self._fidx] + np.einsum("nij,nj->ni", R[self._fidx], self.offsets)
 
     def kinematics(self, model, data, v: np.ndarray, out: dict | None = None) -> dict:
@@ -406,6 +423,10 @@ class _BodyRows(Constraint):
     def value_at(self, q) -> np.ndarray:
         """``h`` at the configuration ``q``, or at each row of ``q`` (N, nq) (for metrics; off the control loop).
 
+        With the obstacles where they are now. One forward-kinematics pass per configuration, every row from it in
+        array operations; each value is, bit for bit, the ``h`` of a step of the numpy engine at that
+        configuration (the same operations in the same order).
+
         Parameters
         ----------
         q : array_like
@@ -421,14 +442,16 @@ class _BodyRows(Constraint):
         ValueError
             ``q`` not (nq,) or (N, nq), or not finite.
         """
-        Q = np.asarray(q, dtype=float)
-        if Q.ndim == 2:
-            return np.array([self.value_at(row) for row in Q]).reshape(Q.shape[0], self.size)
-        P = self.body.positions(q)
-        return self._values(P)
+        return self._values(self.body.positions(q))
 
     def _values(self, P: np.ndarray) -> np.ndarray:
+        """``h`` (..., size) at the sphere centres ``P`` (..., n, 3) of this body."""
         raise NotImplementedError
+
+
+def _distances(delta: np.ndarray) -> np.ndarray:
+    """``|delta|`` along the last axis, as :func:`_distance_rows` computes it (bit for bit)."""
+    return np.sqrt(np.einsum("...j,...j->...", delta, delta))
 
 
 @strict_keywords
@@ -579,19 +602,23 @@ class ArmClearance(_BodyRows):
                 b[sl] = (S @ drift.T - da[:, None]).reshape(-1)
 
     def _values(self, P: np.ndarray) -> np.ndarray:
+        # the operations of evaluate at t = 0 (h = sign (rho - off); a plane's S @ p.T + |s| pad - d), over any
+        # leading axes of P: the values are the step's to the last bit
         pad = self.body.radii + self.margin
+        lead = P.shape[:-2]
         out = []
         for obs in self.obstacles:
             if isinstance(obs, Sphere):
-                rho = np.linalg.norm(P[None] - obs.center[:, None], axis=2)
-                if obs.keep == "out":
-                    out.append((obs.radius[:, None] + pad[None] - rho).reshape(-1))
-                else:
-                    out.append((rho - (obs.radius[:, None] - pad[None])).reshape(-1))
+                rho = _distances(P[..., None, :, :] - obs.center[:, None])
+                out_ = obs.keep == "out"
+                sign = -1.0 if out_ else 1.0
+                off = obs.radius[:, None] + pad[None] if out_ else obs.radius[:, None] - pad[None]
+                out.append(((rho - off) * sign).reshape(*lead, -1))
             else:
-                norm = np.linalg.norm(obs.S, axis=1)
-                out.append((obs.S @ P.T + norm[:, None] * pad[None] - obs.d[:, None]).reshape(-1))
-        return np.concatenate(out)
+                norm = np.sqrt(np.einsum("ij,ij->i", obs.S, obs.S))
+                out.append((obs.S @ np.swapaxes(P, -1, -2) + norm[:, None] * pad[None]
+                            - obs.d[:, None]).reshape(*lead, -1))
+        return np.concatenate(out, axis=-1)
 
 
 @strict_keywords
@@ -706,8 +733,9 @@ class SelfClearance(_BodyRows):
         _distance_rows(p[i] - p[j], pdot[i] - pdot[j], J[i] - J[j], drift[i] - drift[j], -1.0, off, h, hdot, A, b)
 
     def _values(self, P: np.ndarray) -> np.ndarray:
-        i, j = self.pairs[:, 0], self.pairs[:, 1]
-        return self.body.radii[i] + self.body.radii[j] + self.margin - np.linalg.norm(P[i] - P[j], axis=1)
+        i, j = self.pairs[:, 0], self.pairs[:, 1]  # (evaluate's operations, over any leading axes of P)
+        off = self.body.radii[i] + self.body.radii[j] + self.margin
+        return (_distances(P[..., i, :] - P[..., j, :]) - off) * -1.0
 
 
 def _as_pairs(pairs, n: int, name: str, links=None) -> np.ndarray:

@@ -29,8 +29,9 @@ Where each acts, in the structure of :func:`~safetyfilter.harness.simulate` (the
   (:class:`~safetyfilter.harness.ComputedTorquePlant`): every link's mass and rotational inertia (lever unchanged)
   and the joint damping in a copy of the Pinocchio model that only the forward dynamics use (the computed
   torque keeps the nominal model). The filter's state is the desired one, so the model error reaches only
-  the robot's actual pose (``overshoot_actual``), never the filter. A plant without a physical model
-  (``perfect``) is refused.
+  the robot's actual pose (``overshoot_actual``), never the filter. A scenario that gives a
+  ``physical_plant`` (the whole-arm ones, whose default is ``perfect``) runs the model error on it instead of
+  its ``plant``; otherwise a plant without a physical model (``perfect``) is refused.
 """
 
 from __future__ import annotations
@@ -168,8 +169,9 @@ def perturb(scenario, delay: int = 0, noise: float = 0.0, model_error: float = 0
     Returns
     -------
     safetyfilter.harness.scenarios.Scenario
-        A new scenario whose ``perturbation`` is set, whose plant carries the model error, and whose ``params``
-        say both (for report headers); ``scenario`` itself if all three are zero.
+        A new scenario whose ``perturbation`` is set, whose plant carries the model error (its
+        ``physical_plant``'s, where it has one), and whose ``params`` say both (for report headers);
+        ``scenario`` itself if all three are zero.
 
     Raises
     ------
@@ -182,7 +184,10 @@ def perturb(scenario, delay: int = 0, noise: float = 0.0, model_error: float = 0
         return scenario
     changes = {"perturbation": p, "params": {**dict(scenario.params), "perturbation": p.describe()}}
     if p.model_error:
-        changes["plant"] = model_error_plant(scenario.plant, p.model_error)
+        physical = scenario.physical_plant
+        changes["plant"] = model_error_plant(scenario.plant if physical is None else physical, p.model_error)
+        if physical is not None:
+            changes["params"]["plant"] = changes["plant"].describe().get("plant", type(physical).__name__)
     return scenario.replace(**changes)
 
 

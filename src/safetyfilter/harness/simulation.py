@@ -436,13 +436,13 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
         measure = measurement.measure
         # the rows on the true desired state, beside the filter's (on the measured one): after the run where
         # the library evaluates them along a trajectory, else step by step
-        rows_true = None if _along(system, cons) else cons.allocate(filt.input_dim, system.identity_jacobian)
+        rows_true = None if _along(system, cons, motions) else cons.allocate(filt.input_dim, system.identity_jacobian)
     # the rows the backend enforced this step (the discrete law's prediction replaces some), for the realized
     # pseudo input z = A u + b
     A, b = filt._A, filt._b
     # rows on the actual state: after the run, vectorized, where the library knows how (Cartesian poses; a
     # manipulator's frame poses and joint limits)
-    batch = not exact and _along(system, cons)
+    batch = not exact and _along(system, cons, motions)
     rows_actual = None if exact or batch else cons.allocate(nu, system.identity_jacobian)
     bounds = scenario.input_bounds
     u_apply, z_real, u_nom = np.zeros(nu), np.zeros(m), np.zeros(nu)
@@ -510,18 +510,27 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
                        ratios if has_ratio else None, delay, noisy)
 
 
-def _along(system, cons: ConstraintSet) -> bool:
+def _along(system, cons: ConstraintSet, motions: tuple = ()) -> bool:
     """Whether the rows' ``h`` on recorded states can be evaluated after the run, along the whole trajectory
-    (:mod:`safetyfilter.constraints.batch`): Cartesian poses, or a manipulator's states with joint limits."""
-    return (isinstance(system, CartesianSystem) and not cons.joint) or (_is_manipulator(system)
-                                                                        and joint_rows_along(cons))
+    (:mod:`safetyfilter.constraints.batch`): Cartesian poses among still geometry, or a manipulator's states with
+    joint limits and body rows (moving geometry replayed state by state: :func:`_h_along`)."""
+    return (isinstance(system, CartesianSystem) and not cons.joint and not motions) or (
+        _is_manipulator(system) and joint_rows_along(cons))
 
 
-def _h_along(system, cons: ConstraintSet, states: dict[str, np.ndarray]) -> np.ndarray:
-    """``h`` (N, m) along recorded states (a set :func:`_along` takes)."""
+def _h_along(system, cons: ConstraintSet, states: dict[str, np.ndarray], motions: tuple = (),
+             times: np.ndarray | None = None) -> np.ndarray:
+    """``h`` (N, m) along recorded states (a set :func:`_along` takes). With ``motions`` the geometry is moved to
+    each step's time before its rows are evaluated (``motion.apply(t_k)``, as the run did: it ends where the run
+    left it, at the last step's time)."""
     if isinstance(system, CartesianSystem):
         return h_along(cons, states["position"], states["quaternion"])
-    return h_along_joint_states(cons, system, states["q"], states["v"])
+
+    def before_state(k: int) -> None:
+        for motion in motions:
+            motion.apply(times[k])
+
+    return h_along_joint_states(cons, system, states["q"], states["v"], before_state if motions else None)
 
 
 def _is_manipulator(system) -> bool:
@@ -542,15 +551,15 @@ def _trajectory(scenario, filt, plant, rec: _Recorder, times, W, step_ns, status
     des = rec.states(col, "desired")
     act = des if exact else rec.states(col, "actual")
     status, legend = _status_array(statuses)
-    cons = scenario.constraints
+    cons, motions = scenario.constraints, scenario.motions
     h_seen = None
     if noisy:  # the metrics measure the true desired state; the filter's view stays as h_seen
         h_seen = col["h"]
-        col["h"] = col["h_true"] if "h_true" in col else _h_along(scenario.system, cons, des)
+        col["h"] = col["h_true"] if "h_true" in col else _h_along(scenario.system, cons, des, motions, times)
     if exact:
         h_actual = col["h"]
     elif batch:
-        h_actual = _h_along(scenario.system, cons, act)
+        h_actual = _h_along(scenario.system, cons, act, motions, times)
     else:
         h_actual = col["h_actual"]
     meta = {**scenario.describe(), "description": scenario.description, **filt.law.describe(),

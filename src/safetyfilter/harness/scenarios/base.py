@@ -49,6 +49,9 @@ class Scenario:
     - ``perturbation``: a :class:`~safetyfilter.harness.perturbations.Perturbation` (command delay, measurement noise;
       set by :func:`~safetyfilter.harness.perturbations.perturb`, which also puts the model error into the plant), or
       ``None`` for a plain run.
+    - ``physical_plant``: a tracking robot with a physical model that a ``model_error`` perturbation runs on
+      instead of ``plant`` (e.g. the whole-arm scenarios' computed-torque robot beside their default perfect
+      tracking, which has no masses to get wrong), or ``None`` (default: the model error goes into ``plant``);
     - ``motions``: moving geometry, objects with ``apply(t)`` and ``describe()`` (e.g.
       :class:`~safetyfilter.harness.motion.ObstacleMotion`): a run calls ``apply(t_k)`` of each, in order, before
       the nominal and the filter of step ``k`` (and ``apply(0)`` before its first, warm-up, step, so a rerun starts
@@ -103,12 +106,14 @@ class Scenario:
     motions : tuple
         Objects with ``apply(t)`` and ``describe()`` moving the rows' geometry before each step (a list is
         stored as a tuple).
+    physical_plant : safetyfilter.harness.Plant or None
+        The tracking robot a model error runs on (see above), or ``None``.
 
     Raises
     ------
     TypeError
         ``nominal`` not a :class:`~safetyfilter.harness.Nominal`; ``plant`` without callable ``reset`` and
-        ``step``; ``check_braking`` not a bool; an element of ``constraints`` that is not a
+        ``step`` (or ``physical_plant``, when given); ``check_braking`` not a bool; an element of ``constraints`` that is not a
         :class:`~safetyfilter.Constraint`.
     ValueError
         ``dt`` or ``duration`` not finite and > 0, or ``duration < dt``; ``system.dt`` different from ``dt``;
@@ -139,6 +144,7 @@ class Scenario:
     params: Mapping[str, Any] = field(default_factory=dict)
     perturbation: Any = None
     motions: tuple = ()
+    physical_plant: Plant | None = None
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -154,9 +160,10 @@ class Scenario:
             set_(self, "constraints", ConstraintSet([cons] if isinstance(cons, Constraint) else list(cons)))
         if not isinstance(self.nominal, Nominal):
             raise TypeError(f"nominal must be a Nominal controller, got {type(self.nominal).__name__}")
-        for attr in ("reset", "step"):
-            if not callable(getattr(self.plant, attr, None)):
-                raise TypeError(f"plant must have reset() and step() (a Plant), got {type(self.plant).__name__}")
+        for name, plant in (("plant", self.plant), ("physical_plant", self.physical_plant)):
+            if (plant is not None or name == "plant") and not all(callable(getattr(plant, attr, None))
+                                                                  for attr in ("reset", "step")):
+                raise TypeError(f"{name} must have reset() and step() (a Plant), got {type(plant).__name__}")
         unknown = sorted(set(self.law_params) - set(LAW_PARAMETERS))
         if unknown:
             raise ConfigurationError(f"law_params: unknown {unknown}; allowed: {list(LAW_PARAMETERS)}")

@@ -168,6 +168,14 @@ def _robot_and_rows(plant_kind: str):
     return robot, body, arm, table, self_rows, joint_limits(robot), plant
 
 
+def _physical(robot, plant):
+    """The robot a model error runs on (``Scenario.physical_plant``): the computed-torque robot beside a perfect
+    tracking, which has no masses to get wrong; ``None`` when ``plant`` is the computed-torque one itself."""
+    from ..plants.computed_torque import ComputedTorquePlant
+
+    return ComputedTorquePlant(robot) if isinstance(plant, PerfectTracking) else None
+
+
 def _nominal(robot):
     from ..nominal.joint_space import JointSpaceNominal
 
@@ -217,8 +225,16 @@ def panda_clutter(duration: float = 4.0, seed: int = 7, obstacles: int = 12, max
     - input bounds: the Panda's joint acceleration limits (``robot.u_min``, ``robot.u_max``), so ``safetyfilter
       run`` picks ``qp:daqp``; QP backends built by name get ``slack_penalty`` 1e6 (an infeasible step returns the
       least-violating command, status ``relaxed``, its ``detail`` naming the rows);
-    - tracking robot: ``plant_kind="perfect"`` (default: the metrics are the filtered trajectory's, and the step
-      evaluates the rows once) or ``"computed-torque"`` (as ``panda-box``);
+    - tracking robot: ``plant_kind="perfect"`` (default: the metrics are the filtered trajectory's) or
+      ``"computed-torque"`` (as ``panda-box``: the metrics then include the actual robot's, e.g.
+      ``overshoot_actual``). A ``model_error`` perturbation needs masses to get wrong: with the default the
+      scenario runs it on the computed-torque robot (its ``physical_plant``; ``params["plant"]`` says
+      ``computed-torque``), so every perturbation of the ``families`` suite runs. Perfect stays the default
+      because the filtered (desired) trajectory, statuses and body rows are the same with either robot (the
+      filter sees the desired state) and the perfect one costs least: with computed-torque a 4 s run
+      (``discrete``, ``qp:daqp``) took about the same CPU here on ``panda-clutter`` and 1.8 times as much on
+      ``panda-hand`` (the actual robot's rows are evaluated after the run, the moving hand replayed step by
+      step);
     - ``duration`` 4 s, the law parameters: library defaults.
 
     Parameters
@@ -268,7 +284,7 @@ def panda_clutter(duration: float = 4.0, seed: int = 7, obstacles: int = 12, max
         name="panda-clutter", description=CLUTTER_SUMMARY, dt=TABLE_I["T_A"], duration=duration, system=robot,
         constraints=constraints, initial_state=robot.state(), nominal=nominal, reference=ref, wrench=wrench,
         plant=plant, input_bounds=(robot.u_min, robot.u_max), backend_options={"slack_penalty": SLACK_PENALTY},
-        seed=seed, doc=panda_clutter.__doc__,
+        seed=seed, doc=panda_clutter.__doc__, physical_plant=_physical(robot, plant),
         params={"robot": "panda", "plant": plant_kind, "rows": constraints.size, "obstacles": int(obstacles),
                 "obstacle_centres": centres.round(4).tolist(), "obstacle_radii": radii.round(4).tolist(),
                 "table_height": TABLE_HEIGHT, "gamma_body": GAMMA_BODY, "self_pairs": int(self_rows.size),
@@ -295,7 +311,8 @@ def panda_hand(duration: float = 4.0, seed: int = 11, hand_radius: float = 0.07,
 
     Chosen here:
 
-    - robot, table, start, tracking robot, self-clearance pairs and joint limits as ``panda-clutter``; the
+    - robot, table, start, tracking robot (a model error runs on the computed-torque one), self-clearance pairs
+      and joint limits as ``panda-clutter``; the
       nominal as there too: the admittance with ``K_p`` = 100 N/m, ``D_p`` = 63.2 N s/m (critical with
       ``M_p`` = 10 kg), rotation as Table I, towards the ready pose;
       random pushes only (``seed``, up to ``max_force`` = 30 N, ``max_torque`` = 3 N m);
@@ -369,7 +386,7 @@ def panda_hand(duration: float = 4.0, seed: int = 11, hand_radius: float = 0.07,
         constraints=constraints, initial_state=robot.state(), nominal=nominal, reference=ref,
         wrench=RandomPushes(seed, duration, max_force, max_torque), plant=plant,
         input_bounds=(robot.u_min, robot.u_max), backend_options={"slack_penalty": SLACK_PENALTY}, seed=seed,
-        doc=panda_hand.__doc__, motions=(motion,),
+        doc=panda_hand.__doc__, motions=(motion,), physical_plant=_physical(robot, plant),
         params={"robot": "panda", "plant": plant_kind, "rows": constraints.size, "hand_radius": float(hand_radius),
                 "hand_acceleration": float(hand_acceleration), "hand_known": hand_known,
                 "table_height": TABLE_HEIGHT, "gamma_body": GAMMA_BODY, "self_pairs": int(self_rows.size),
