@@ -552,12 +552,12 @@ def _run_case_task(item: tuple) -> dict:
 
 def run_grid(cases: Sequence[Case], jobs: int = 1, seed: int | None = None, duration: float | None = None,
              progress: Callable[[int, int], None] | None = None, scheduler: str | None = None,
-             episodes: int | None = None) -> list[dict]:
+             episodes: int | Sequence[int] | None = None) -> list[dict]:
     """Every case, in order, on :class:`~safetyfilter.harness.executor.Executor`: ``jobs`` worker processes of a local
     Dask cluster (1: in this process) or the Dask cluster at ``scheduler``. ``progress(done, total)`` counts runs.
     ``episodes``: run each case that many times (episode ``i`` with seed ``base + i``, each a task of its own) and
     return per case the summary of :func:`safetyfilter.harness.episodes.summarize` (``None``: one plain run per
-    case).
+    case); a sequence: one count per case (a suite's ``scenario_episodes``).
 
     Raises
     ------
@@ -571,9 +571,15 @@ def run_grid(cases: Sequence[Case], jobs: int = 1, seed: int | None = None, dura
 
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
-    if episodes is not None and (isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1):
-        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
-    tasks = [(c, e) for c in range(len(cases)) for e in ([None] if episodes is None else range(episodes))]
+    per_case = [episodes] * len(cases) if episodes is None or isinstance(episodes, int) else list(episodes)
+    if len(per_case) != len(cases):
+        raise ValueError(f"episodes: give one count per case ({len(cases)}), got {len(per_case)}")
+    for count in per_case:
+        if count is not None and (isinstance(count, bool) or not isinstance(count, int) or count < 1):
+            raise ValueError(f"episodes must be an integer >= 1, got {count!r}")
+    if None in per_case and episodes is not None:
+        raise ValueError("episodes: a count per case, each an integer >= 1 (None only for the whole grid)")
+    tasks = [(c, e) for c in range(len(cases)) for e in ([None] if episodes is None else range(per_case[c]))]
     rows: list[dict | None] = [None] * len(tasks)
     done = 0
     try:
@@ -597,12 +603,14 @@ def run_grid(cases: Sequence[Case], jobs: int = 1, seed: int | None = None, dura
         raise GridInterrupted([r for r in rows if r is not None], len(tasks)) from None
     if episodes is None:
         return rows
-    return [summarize(rows[c * episodes:(c + 1) * episodes]) for c in range(len(cases))]
+    starts = [sum(per_case[:c]) for c in range(len(cases) + 1)]
+    return [summarize(rows[starts[c]:starts[c + 1]]) for c in range(len(cases))]
 
 
 def header(cases: Sequence[Case], jobs: int, seed: int | None, duration: float | None, wall: float,
-           skipped: Sequence[str] = (), episodes: int | None = None) -> dict:
-    """What a report must say so that two can be compared: machine, versions, settings, jobs."""
+           skipped: Sequence[str] = (), episodes: int | dict | None = None) -> dict:
+    """What a report must say so that two can be compared: machine, versions, settings, jobs. ``episodes``: per
+    cell, or a dict of them per scenario."""
     env = report.environment()
     scen_names = list(dict.fromkeys(c.scenario for c in cases))
     law_names = list(dict.fromkeys(c.law for c in cases))
@@ -624,6 +632,10 @@ def header(cases: Sequence[Case], jobs: int, seed: int | None, duration: float |
     durations = {c.scenario: dict(c.options)["duration"] for c in cases if "duration" in dict(c.options)}
     if durations and duration is None:
         out["durations"] = ", ".join(f"{k} {v:g} s" for k, v in durations.items())
+    if episodes is not None and not isinstance(episodes, int):  # a count per scenario
+        counts = dict(episodes)
+        episodes = ", ".join(f"{k} {v}" for k, v in counts.items()) if len(set(counts.values())) > 1 else \
+            next(iter(counts.values()), 1)
     if episodes is not None:
         out["episodes"] = (f"{episodes} per cell, episode i with seed base + i (base: "
                            f"{seed if seed is not None else 'each scenario default'}); tables: mean ± 95 % "

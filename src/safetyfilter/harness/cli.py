@@ -307,10 +307,16 @@ def _bench(args) -> int:
             print(f"safetyfilter bench: skipping {name}: {why}", file=sys.stderr)
     duration = args.duration if args.duration is not None else suite.duration
     perturbations = [perturbation] if perturbation else suite.perturbations
-    episodes = args.episodes if args.episodes is not None else suite.episodes
     cases = bench.expand(runnable, laws, backends, perturbations, None if args.duration is not None
                          else suite.durations, args.engine)
-    runs = len(cases) * (episodes or 1)
+    # --episodes wins over the suite's counts (per scenario where it has them)
+    episodes = args.episodes if args.episodes is not None or suite.episodes is None else \
+        [suite.episodes_for(c.scenario) for c in cases]
+    if isinstance(episodes, list) and len(set(episodes)) <= 1:
+        episodes = episodes[0] if episodes else suite.episodes
+    runs = len(cases) * episodes if isinstance(episodes, int) else sum(episodes) if episodes else len(cases)
+    shown = episodes if not isinstance(episodes, list) else dict(zip([c.scenario for c in cases], episodes,
+                                                                     strict=True))
     jobs = min(args.jobs, max(1, runs))
     bar, progress = bench.progress_bar(runs)
     t0 = time.perf_counter()
@@ -329,7 +335,7 @@ def _bench(args) -> int:
         return 130
     except (ValueError, ImportError, OSError) as exc:
         return _fail(str(exc))
-    head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped, episodes)
+    head = bench.header(cases, jobs, args.seed, duration, time.perf_counter() - t0, skipped, shown)
     if args.scheduler:
         head["jobs"] = f"the Dask cluster at {args.scheduler}"
     print(bench.render(rows, head, args.format, per_episode=args.per_episode, full=args.full), end="")

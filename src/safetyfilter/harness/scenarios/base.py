@@ -112,9 +112,9 @@ class Scenario:
     Raises
     ------
     TypeError
-        ``nominal`` not a :class:`~safetyfilter.harness.Nominal`; ``plant`` without callable ``reset`` and
-        ``step`` (or ``physical_plant``, when given); ``check_braking`` not a bool; an element of ``constraints`` that is not a
-        :class:`~safetyfilter.Constraint`.
+        ``nominal`` not a :class:`~safetyfilter.harness.Nominal`; ``plant`` (or ``physical_plant``, when given)
+        without callable ``reset`` and ``step``; ``check_braking`` not a bool; an element of ``constraints`` that
+        is not a :class:`~safetyfilter.Constraint`.
     ValueError
         ``dt`` or ``duration`` not finite and > 0, or ``duration < dt``; ``system.dt`` different from ``dt``;
         no constraint, or two with one name; unknown ``law_params`` (the message lists the allowed ones);
