@@ -38,19 +38,22 @@ PANELS = (("switches", "chattering: switches", ""), ("overshoot_pos_mm", "oversh
           ("intervention_rot", "intervention |u - u_nom|, angular accelerations", "rad/s^2"),
           ("intervention_joint", "intervention |u - u_nom|, joint accelerations", "rad/s^2"),
           ("unmet", "steps missing their bound", "steps"))
-TABLE = ("switches", "overshoot_pos_mm", "overshoot_actual_pos_mm", "overshoot_actual_rot_mrad", "intervention_lin",
-         "intervention_rot", "intervention_joint", "unmet", "relaxed")
+TABLE = ("switches", "overshoot_pos_mm", "overshoot_actual_pos_mm", "overshoot_actual_rot_mrad", "body_clearance_mm",
+         "overshoot_body_mm", "overshoot_actual_body_mm", "intervention_lin", "intervention_rot", "intervention_joint",
+         "unmet", "relaxed")
 
 
 def run_suite(jobs: int, episodes: int | None, laws: list[str] | None) -> tuple[list[dict], dict, float]:
     suite = bench.suite("families")
     scen, law_list, backends = bench.resolve(suite, None, laws, None)
-    episodes = episodes or suite.episodes
     cases = bench.expand(scen, law_list, backends, suite.perturbations, suite.durations)
+    # --episodes: every scenario's count; else the suite's (fewer on the whole-arm scenarios)
+    counts = [episodes or suite.episodes_for(c.scenario) for c in cases]
     t0 = time.perf_counter()
-    rows = bench.run_grid(cases, jobs, None, None, episodes=episodes)
+    rows = bench.run_grid(cases, jobs, None, None, episodes=counts)
     wall = time.perf_counter() - t0
-    head = bench.header(cases, jobs, None, None, wall, episodes=episodes)
+    head = bench.header(cases, jobs, None, None, wall, episodes=dict(zip([c.scenario for c in cases], counts,
+                                                                         strict=True)))
     return rows, head, wall
 
 
