@@ -246,11 +246,17 @@ def binding_state():
 
 
 def measured_violation(filt, state, res) -> float:
-    """Largest excess of A u + b over zhat on the active rows, recomputed from the rows."""
+    """Largest excess of A u + b over zhat on the active rows, recomputed from the rows the step enforced: the
+    rows at ``state`` (checked), except where the discrete law's exact prediction models them (its linearized
+    sampled pseudo input, ``SafetyFilter.enforced_rows``: the cone rows' A depends on the predicted pose)."""
     rows = rows_at(filt, state)
+    A, b, _ = filt.enforced_rows()
+    if filt.law.name != "discrete":
+        np.testing.assert_allclose(A, rows.A, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b, rows.b, rtol=0, atol=1e-9 * (1 + np.abs(rows.b).max()))
     if not res.active.any():
         return 0.0
-    return max(0.0, float((rows.A @ res.u + rows.b - res.zhat)[res.active].max()))
+    return max(0.0, float((A @ res.u + b - res.zhat)[res.active].max()))
 
 
 @pytest.mark.parametrize("claim", [sf.Status.OK, sf.Status.CORRECTED])
