@@ -124,3 +124,25 @@ def test_a_first_order_solver_keeps_stage_one_of_the_priority_and_says_so(solver
     assert res.status == sf.Status.RECOVERING
     assert "stage 2, the closest to u_nom, is not run on a first-order solver" in res.detail
     assert np.abs(res.u).max() <= 30.0
+
+
+def test_a_daqp_solution_that_misses_a_row_out_of_reach_is_taken_as_infeasible(monkeypatch):
+    # a probe saw daqp return a solution (exit flag 1) on a QP whose row no bounded command reaches: the step said
+    # "inaccurate" where every certifying solver says "infeasible". daqp is not asked beforehand (the hot path):
+    # its solution is, when it misses its rows.
+    from safetyfilter.backends.daqp_adapter import DaqpSolver
+
+    box = sf.CartesianBox([-0.1, -1, -1], [0.1, 1, 1], gamma=-50.0)
+    state = sf.CartesianState([0.099, 0, 0], velocity=[1.0, 0, 0])
+    u_nom = np.array([5.0, 0, 0, 0, 0, 0])
+    expected = sf.SafetyFilter(box, dt=1e-3, backend=sf.QPBackend("proxqp", u_min=-10.0, u_max=10.0),
+                               check_braking=False, engine="numpy").step(state, u_nom)
+    assert expected.status == sf.Status.FALLBACK
+    monkeypatch.setattr(DaqpSolver, "solve", lambda self, A: np.zeros(self.nu))  # "solved": du = 0
+    for engine in ("compiled", "numpy"):
+        filt = sf.SafetyFilter(box, dt=1e-3, backend=sf.QPBackend("daqp", u_min=-10.0, u_max=10.0),
+                               check_braking=False, engine=engine)
+        res = filt.step(state, u_nom)
+        assert res.status == sf.Status.FALLBACK, (engine, res.detail)
+        assert "found after daqp returned a solution that misses it" in res.detail
+        np.testing.assert_allclose(res.u, expected.u, atol=1e-9)

@@ -154,3 +154,28 @@ def test_a_function_that_raises_at_the_size_probe_is_a_configuration_error_namin
     with pytest.raises(sf.ConfigurationError, match=r"bad_float.*ZeroDivisionError.*size="):
         sf.FunctionConstraint(bad_float, gamma=-2.0, name="f")
     assert sf.FunctionConstraint(bad_float, gamma=-2.0, size=1).size == 1  # with size=, no probe
+
+
+# ----------------------------------------------------------------- states whose arrays were replaced in place
+
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+@pytest.mark.parametrize("field, value", [("position", np.array([0.69, 0.2, -0.4, 7.0])),
+                                          ("position", np.array([0.69, 0.2])), ("position", "abc"),
+                                          ("twist", np.zeros(7)), ("position", np.zeros(3, complex))])
+def test_a_cartesian_state_array_replaced_by_another_size_is_refused_naming_it(engine, field, value):
+    # found by a probe: a 4-vector position stepped "corrected" (its 4th entry ignored); a short one fell back
+    filt = sf.SafetyFilter(sf.CartesianBox([0, 0, -1], [0.7, 0.7, 1], gamma=-18.0), dt=1e-3, engine=engine)
+    state = sf.CartesianState([0.69, 0.2, -0.4], velocity=[1.0, 0, 0])
+    setattr(state, field, value)
+    with pytest.raises(sf.StateError, match=rf"state\.{field} must be"):
+        filt.step(state, np.zeros(6))
+
+
+def test_a_joint_state_array_replaced_by_a_list_is_refused_naming_it():
+    pytest.importorskip("example_robot_data")
+    robot = sf.Manipulator.panda(dt=1e-3)
+    filt = sf.SafetyFilter(sf.joint_limits(robot), dt=1e-3, system=robot)
+    state = robot.state()
+    state.q = state.q.tolist()
+    with pytest.raises(sf.StateError, match=r"state\.q and state\.v must be float arrays"):
+        filt.step(state, np.zeros(robot.nv))

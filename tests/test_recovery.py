@@ -187,19 +187,29 @@ def test_highs_returns_on_a_recovering_step_it_used_to_cycle_on():
     assert res.detail and np.isfinite(res.u).all() and (np.abs(res.u) <= ub + 1e-9).all()
 
 
-def test_highs_recovers_where_its_unregularized_qp_stops_with_a_solve_error():
-    """Stage 1 of this step (three copies of one plane, a nearly flat Hessian) stops HiGHS with ``kSolveError``
+SOLVE_ERRORS = [  # (normals, position): stage 1 stopped HiGHS with kSolveError (the second: after the first fix)
+    ([[0.6246950475544243, 0.6246950475544243, 0.4685212856658182], [0.0, 1.0, 0.0], [0.0, 1.0, 0.0],
+      [0.0, 1.0, 0.0], [0.0, -1.0, 0.0]], [0.04201562118716424, -0.015625000000000014, 0.031511715890373174]),
+    ([[0.7280815819773799, 0.6131213321914779, 0.30656066609573895], [1.0, 0.0, 0.0],
+      [0.0, 0.7281850612831526, 0.6853805632814891], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]],
+     [-0.015624999999999997, 0.05561871359593716, 0.02780935679796858]),
+]
+
+
+@pytest.mark.parametrize("case", range(len(SOLVE_ERRORS)))
+def test_highs_recovers_where_its_unregularized_qp_stops_with_a_solve_error(case):
+    """Stage 1 of these steps (copies of one plane, a nearly flat Hessian) stops HiGHS with ``kSolveError``
     under the accurate settings (regularization 0, tolerances 1e-10); found by the random polytopes in CI. The
-    adapter runs it again with HiGHS's default regularization: the step recovers as on every other solver."""
+    adapter runs it again with HiGHS's defaults: the step recovers as on every other solver."""
     pytest.importorskip("highspy")
-    normals = np.array([[0.6246950475544243, 0.6246950475544243, 0.4685212856658182], [0.0, 1.0, 0.0],
-                        [0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0]])
-    state = sf.CartesianState([0.04201562118716424, -0.015625000000000014, 0.031511715890373174])
+    normals = np.array(SOLVE_ERRORS[case][0])
+    state = sf.CartesianState(SOLVE_ERRORS[case][1])
     lo = np.array([-5.0] * 3 + [-60.0] * 3)
     sample = (normals, np.zeros(5), state, np.zeros(6), lo, -lo)
     check_recovering_step("highs", sample)
     filt, _ = bounded_filter([sf.HalfSpace(normals, np.zeros(5), GAMMA, name="p")], "highs", lo, -lo)
     res = filt.step(state, np.zeros(6))
     assert res.status == sf.Status.RECOVERING, res.detail
-    setting = filt._solver._rec.solver._h.getOptionValue("qp_regularization_value")[1]
-    assert setting == 0.0  # the retry put the accurate setting back
+    h = filt._solver._rec.solver._h
+    assert h.getOptionValue("qp_regularization_value")[1] == 0.0  # the retry put the accurate settings back
+    assert h.getOptionValue("primal_feasibility_tolerance")[1] == 1e-10

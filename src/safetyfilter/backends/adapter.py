@@ -36,8 +36,9 @@ class QPSolver:
     solution without calling the solver when a row is out of reach of the column bounds. It is on for the
     solvers that take long to conclude "infeasible" on such a problem (ProxQP, OSQP, PIQP, Clarabel, HiGHS, and
     the solvers behind qpsolvers and cvxpy: 1 to 200 ms, as many iterations as their limits allow), off for daqp
-    (an active-set solver that decides it in microseconds, on the hot path). ``margin`` is the backend's
-    ``check_tol``: the test declares a row out of reach only where no solution could pass the backend's check.
+    (the hot path: the test costs a few microseconds in numpy); the backend asks it after a daqp solution that
+    misses its rows (daqp sometimes returns one on such a problem), so the outcome is the same. ``margin`` is the
+    backend's ``check_tol``: the test declares a row out of reach only where no solution could pass the backend's check.
     """
 
     certifies = True
@@ -74,7 +75,7 @@ class QPSolver:
         jointly out of reach are not detected: those the solver decides.
         """
         nb = self.nb
-        if not self.certifies or self.soft or nb == 0 or A.shape[1] != nb:
+        if self.soft or nb == 0 or A.shape[1] != nb:
             return False
         lo, hi = self.lower[:nb], self.upper[:nb]
         with np.errstate(invalid="ignore"):  # 0 * inf (a zero entry, an unbounded column): NaN, then ignored
@@ -87,8 +88,9 @@ class QPSolver:
                 high = np.nansum(np.fmax(A * lo, A * hi), axis=1)
                 out = bool(((self.lower[nb:] - high) > scale).any())
         if out:
-            self.reason = (f"infeasible: a row's bound is out of reach within the input bounds (found before "
-                           f"calling {self.spec.name})")
+            when = f"found before calling {self.spec.name}" if self.certifies else (
+                f"found after {self.spec.name} returned a solution that misses it")
+            self.reason = f"infeasible: a row's bound is out of reach within the input bounds ({when})"
         return out
 
 

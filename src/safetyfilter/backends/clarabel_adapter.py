@@ -6,8 +6,11 @@ once with a fixed sparsity pattern (the rows as a dense block, zeros stored expl
 values: Clarabel keeps its KKT structure and symbolic factorization. Data updates need ``presolve_enable =
 False`` (set here; the presolver would drop rows and make the update impossible).
 
-Rows, top to bottom: the ``m`` rows (``NonnegativeCone``: ``A du <= up``; in equality mode ``ZeroCone``:
-``A du = z``), then ``du_j <= ub_j`` and ``-du_j <= -lb_j`` for the input bounds that are finite (which ones is
+Rows, top to bottom: the ``m`` rows (``NonnegativeCone``: ``A du <= up``; in equality mode the rows whose two
+bounds are equal, the active rows, first, in a ``ZeroCone`` (``A du = z``), then the others, the guards, in a
+``NonnegativeCone``: the cones are fixed when a solver is built, so a step whose number of equality rows differs
+from the solver's builds a new one (allocates; the active set changed), and the rows are written in that
+order), then ``du_j <= ub_j`` and ``-du_j <= -lb_j`` for the input bounds that are finite (which ones is
 fixed at construction), then for the soft problem ``-s <= 0``. A row without a bound this step is **not**
 given an infinite right-hand side: its coefficients are set to zero and ``b = 1`` (``0 <= 1``; ``0 = 0`` in the
 zero cone). Clarabel takes no infinite ``b`` in a data update (1e30 gives ``InsufficientProgress``), and an
@@ -71,7 +74,7 @@ class ClarabelSolver(QPSolver):
         self._pos = np.ascontiguousarray(pos[:m, :nu])
         self._b = np.zeros(k)
         self._b_rows, self._b_ub, self._b_lb = self._b[:m], self._b[m:m + nub], self._b[m + nub:m + nub + nlb]
-        self._free = 0.0 if equality else 1.0  # b of a row without a bound: 0 = 0 or 0 <= 1
+        self._free = 1.0  # b of a row without a bound: 0 <= 1 (in equality mode such a row is a guard's slot)
         self._b_rows.fill(self._free)
         self._fill_bounds()
         self._up = upper[nb:]
@@ -82,19 +85,42 @@ class ClarabelSolver(QPSolver):
         self._P = scipy.sparse.triu(scipy.sparse.csc_matrix(sp.H), format="csc")
         self._q = np.zeros(n)
         self._Acl = Acl
-        self._cones = [clarabel.ZeroConeT(m)] if equality else [clarabel.NonnegativeConeT(m)]
-        if k > m:
-            self._cones.append(clarabel.NonnegativeConeT(k - m))
+        self._clarabel = clarabel
+        self._k_rest = k - m
+        self._lo_rows = lower[nb:]
+        self._order = np.arange(m)
+        self._n_eq = 0  # equality rows of the current cones (equality mode: the first rows)
+        self._cones = self._cones_for(0)
         self._options = clarabel.DefaultSettings()
         for key, value in {**self.settings, **_FORCED}.items():
             setattr(self._options, key, value)
-        self._clarabel = clarabel
         self._solver = self._new_solver()  # on the rows all zero: a neutral equilibration (module docstring)
         S = clarabel.SolverStatus
         self._solved, self._infeasible = S.Solved, S.PrimalInfeasible
         self._none = {S.PrimalInfeasible: "infeasible (clarabel)", S.AlmostPrimalInfeasible: "infeasible (clarabel)"}
         for status in (S.MaxIterations, S.MaxTime, S.InsufficientProgress, S.AlmostSolved):
             self._none[status] = f"no solution found (clarabel: {status}; possibly infeasible)"
+
+    def _cones_for(self, n_eq: int) -> list:
+        """The cones with ``n_eq`` equality rows first (equality mode), the other rows and the bounds after."""
+        cl, m = self._clarabel, self.m
+        cones = [cl.ZeroConeT(n_eq)] if n_eq else []
+        if m - n_eq + self._k_rest:
+            cones.append(cl.NonnegativeConeT(m - n_eq + self._k_rest))
+        return cones
+
+    def _order_rows(self, finite: np.ndarray) -> bool:
+        """Equality mode: this step's equality rows (both bounds equal) first in ``_order``; ``True`` if their
+        number differs from the current solver's (new cones, a new solver)."""
+        eq = finite & (self._lo_rows == self._up)
+        n_eq = int(np.count_nonzero(eq))
+        self._order[:n_eq] = np.flatnonzero(eq)
+        self._order[n_eq:] = np.flatnonzero(~eq)
+        if n_eq == self._n_eq:
+            return False
+        self._n_eq = n_eq
+        self._cones = self._cones_for(n_eq)
+        return True
 
     def _new_solver(self):
         """A solver built on the current data (its equilibration computed from it). Allocates."""
@@ -118,12 +144,20 @@ class ClarabelSolver(QPSolver):
         np.less(self._up, self._inf, out=finite)
         np.copyto(self._keep[:, 0], finite)
         np.multiply(A, self._keep, out=self._Ak)
-        self._data.put(self._pos, self._Ak)
         b_rows = self._b_rows
         b_rows.fill(self._free)
         np.copyto(b_rows, self._up, where=finite)
+        rebuild = False
+        if self.equality:  # the rows in cone order: the equalities first
+            rebuild = self._order_rows(finite)
+            self._Ak[:] = self._Ak[self._order]
+            b_rows[:] = b_rows[self._order]
+        self._data.put(self._pos, self._Ak)
         self._fill_bounds()
-        self._solver.update(A=self._data, b=self._b)
+        if rebuild:
+            self._solver = self._new_solver()
+        else:
+            self._solver.update(A=self._data, b=self._b)
         sol = self._solver.solve()
         status = sol.status
         if status != self._solved and status != self._infeasible:

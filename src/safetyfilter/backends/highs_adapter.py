@@ -17,12 +17,13 @@ binding's base class ``highspy._Highs`` (no callbacks, which it does not use) an
 first, so nothing reaches stdout; with a highspy that has no such class, ``Highs``, silenced right after.
 
 Soft rows: variables ``[du, s]``, rows ``A du - s <= up``, column bounds ``s >= 0``, Hessian ``diag(W, rho I)``.
-A solve error, retried: with ``qp_regularization_value = 0`` (the accurate setting, :mod:`.solvers`) and
-tolerances of 1e-10, HiGHS's QP solver sometimes stops with ``kSolveError`` on degenerate problems it solves
-with its default regularization (found by the recovery tests: duplicated rows and a nearly flat Hessian, the
-strict priority's stage 1). Such a ``run`` is repeated once with the default ``1e-7`` (the solution is checked
-against the rows as every solution is; the regularization moves it by about 3e-7, within the 1e-6 check), and
-the setting is put back for the next step. Only a second failure raises.
+A solve error, retried: with ``qp_regularization_value = 0`` and feasibility tolerances of 1e-10 (the accurate
+settings, :mod:`.solvers`), HiGHS's QP solver sometimes stops with ``kSolveError`` on degenerate problems it
+solves with its own defaults (found by the recovery tests: copies of one plane, a nearly flat Hessian, the strict
+priority's stage 1; the primal tolerance 1e-10 was the trigger in the cases examined). Such a ``run`` is
+repeated once with HiGHS's defaults for those three options (1e-7 each: the solution is checked against the rows
+as every solution is, within 1e-6), and the settings are put back for the next step. Only a second failure
+raises.
 
 Statuses: ``kOptimal`` returns ``du``; ``kInfeasible`` returns None (the backend relaxes or falls back), as do the
 iteration and time limits ("no solution found"); the others (solve error, model error, ...) and a ``run`` that
@@ -35,8 +36,9 @@ import numpy as np
 
 from .adapter import QPSolver, SolverError, slack_problem
 
-DEFAULT_REGULARIZATION = 1e-7
-"""HiGHS's own default ``qp_regularization_value``: the retry of a ``run`` that stopped with a solve error."""
+RETRY_SETTINGS = {"qp_regularization_value": 1e-7, "primal_feasibility_tolerance": 1e-7,
+                  "dual_feasibility_tolerance": 1e-7}
+"""HiGHS's own defaults for these options: the retry of a ``run`` that stopped with a solve error."""
 
 
 class HighsSolver(QPSolver):
@@ -94,21 +96,26 @@ class HighsSolver(QPSolver):
                       M.kTimeLimit: "no solution within the time limit (highs)"}
         self._error = highspy.HighsStatus.kError
 
-    def _run_regularized(self) -> bool:
-        """``run`` again with HiGHS's default QP regularization (module doc); the setting restored after.
-        ``True`` if that run did not fail."""
-        h = self._h
+    def _run_with_defaults(self) -> bool:
+        """``run`` again with HiGHS's defaults for the accurate options (:data:`RETRY_SETTINGS`, module doc), the
+        settings restored after. ``True`` if that run did not fail."""
+        h, ok = self._h, self._hs.HighsStatus.kOk
         if h.getModelStatus() != self._hs.HighsModelStatus.kSolveError:
             return False
-        key = "qp_regularization_value"
-        status, kept = h.getOptionValue(key)
-        if status != self._hs.HighsStatus.kOk or kept >= DEFAULT_REGULARIZATION:
-            return False  # already regularized (a user's setting): nothing else to try
-        h.setOptionValue(key, DEFAULT_REGULARIZATION)
+        kept = {}
+        for key, value in RETRY_SETTINGS.items():
+            status, current = h.getOptionValue(key)
+            if status == ok and current < value:
+                kept[key] = current
+        if not kept:
+            return False  # already at (or looser than) the defaults: nothing else to try
+        for key in kept:
+            h.setOptionValue(key, RETRY_SETTINGS[key])
         try:
             return h.run() != self._error
         finally:
-            h.setOptionValue(key, kept)
+            for key, value in kept.items():
+                h.setOptionValue(key, value)
 
     def _check(self, status, what: str) -> None:
         if status == self._hs.HighsStatus.kError:
@@ -130,9 +137,9 @@ class HighsSolver(QPSolver):
         lo = self.lower[nb:] if self.equality else self._lo_rows
         self._check(h.addRows(m, lo, self.upper[nb:], self._nnz, self._starts, self._index, values), "addRows")
         self._have_rows = True
-        if h.run() == self._error and not self._run_regularized():
+        if h.run() == self._error and not self._run_with_defaults():
             raise SolverError(f"highs run failed (model status {h.getModelStatus()}), and again with its default "
-                              f"QP regularization {DEFAULT_REGULARIZATION:g}")
+                              "QP regularization and tolerances")
         status = h.getModelStatus()
         if status == self._optimal:
             return np.array(h.getSolution().col_value[:nu])

@@ -73,7 +73,8 @@ class QPBackend(Backend):
     stage-1 excess (plus ``RECOVERY_MARGIN``, 1e-7 relative): the command closest to ``u_nom`` among those that
     bring the violated rows back as far as the held rows and the input bounds allow. The held rows are met;
     ``slack`` says how far each violated row misses its bound; ``detail`` says if a later stage found no solution
-    (then the earlier stage's command). On a first-order solver (OSQP, SCS: ``SolverSpec.first_order``) stage 2 is
+    (then the earlier stage's command; if stage 1 itself finds none, the step relaxes or falls back and ``detail``
+    says what stage 1's solver said). On a first-order solver (OSQP, SCS: ``SolverSpec.first_order``) stage 2 is
     not run and stage 1's command is kept (``detail`` says so): stage 2's feasible set is a sliver, on which ADMM
     ran to its iteration limit (100-300 ms a step on the Panda) without a solution; stage 1's command differs from
     stage 2's only by its ``RECOVERY_WEIGHT`` trade-off. Only if the held rows cannot be met within the bounds does
@@ -386,20 +387,13 @@ class _BoundQP(BoundBackend):
 
     def _hard(self, problem: Problem, first) -> Status:
         """The hard QP, then the relaxation, the strict priority or the fallback (``first``: the core's solve)."""
-        law, u, u_nom = problem.law, self.u, problem.u_nom
+        u, u_nom = self.u, problem.u_nom
         try:
             A, x = self._solve_hard(problem, first)
-            if x is None and law.any_violated:
-                priority = self._priority_equality(problem) if self.equality else self._priority(problem)
-                if priority is not None:
-                    return priority
-                A = self._fill_bounds(problem)  # the relaxed path and the fallback read this step's bounds
+            if x is None:
+                return self._no_solution(problem)
         except Exception as exc:  # any solver failure: the fallback is there for exactly this
             return self._fallback(problem, f"solver error: {type(exc).__name__}: {exc}")
-        if x is None:
-            if self.soft is None:
-                return self._fallback(problem, self.solver.reason + " and no slack_penalty")
-            return self._relaxed(problem)
         try:  # a malformed x (a list, a wrong size, (nu, 1)) fails here, at no cost to a well-formed one
             if self._plain:
                 v = self._check_command(problem, x)
@@ -415,9 +409,31 @@ class _BoundQP(BoundBackend):
             if v > 0.0 and self.has_bounds:  # within tolerance, but input bounds are hard: never a command outside
                 np.clip(u, self.u_min, self.u_max, out=u)
             return _CORRECTED
+        if not self.solver.certifies and self.solver.out_of_reach(A):
+            # a solver that does not test for rows out of reach (daqp) returned a solution that misses them: the
+            # problem is infeasible, decided as the others decide it before solving
+            try:
+                return self._no_solution(problem)
+            except Exception as exc:
+                return self._fallback(problem, f"solver error: {type(exc).__name__}: {exc}")
         if math.isfinite(v):
             return self._inaccurate(problem, v, A)
         return self._fallback(problem, "the solver returned NaN or inf")
+
+    def _no_solution(self, problem: Problem) -> Status:
+        """The hard QP has no solution: outside the set the strict priority, else (or if the held rows cannot be
+        met) the relaxation, or the fallback without ``slack_penalty``."""
+        why = self.solver.reason
+        if problem.law.any_violated:
+            priority = self._priority_equality(problem) if self.equality else self._priority(problem)
+            if priority is not None:
+                return priority
+            self._fill_bounds(problem)  # the relaxed path and the fallback read this step's bounds
+            if self._rec is not None and self._rec.failed:  # (inequality mode: stage 1 was tried this step)
+                why = f"{why}; the strict priority's stage 1 found no solution either ({self._rec.failed})"
+        if self.soft is None:
+            return self._fallback(problem, why + " and no slack_penalty")
+        return self._relaxed(problem)
 
     def _clip_to_bounds(self, problem: Problem, A: np.ndarray) -> tuple[float, float]:
         """Input bounds are hard: clip ``u`` into them. Returns (how far ``u`` was outside, the violation of
@@ -819,6 +835,7 @@ class _RecoveryQP:
         self._up_o, self._e, self._du = np.zeros(rows), np.zeros(rows), np.zeros(nu)
         self.note = ""
         self.partial = False  # only the first pass of stage 1 (no row accelerating outward) was solved
+        self.failed = ""  # why stage 1 found no solution (the held rows and the bounds: infeasible, or none found)
 
     def _excess(self, A: np.ndarray, du: np.ndarray, up: np.ndarray, V: np.ndarray) -> np.ndarray:
         """``max(A du - up, 0)`` on the rows ``V``, 0 elsewhere."""
@@ -833,7 +850,7 @@ class _RecoveryQP:
         """``du`` of the strict priority (module doc), or ``None`` if the held rows and the bounds cannot be
         met. Leaves the violated rows' raised bounds in the backend's ``upper`` (its check reads them)."""
         b, nu, rows, M = self.bound, self.nu, self.rows, self.M
-        self.note, self.partial = "", False
+        self.note, self.partial, self.failed = "", False, ""
         M[:rows, :nu] = A
         M[rows:, :nu] = A
         M[self._diag] = V
@@ -853,7 +870,8 @@ class _RecoveryQP:
             np.copyto(self.soft_up, up_o, where=V)
             x = self.solver.solve(M)
             if x is None:
-                return None  # the held rows and the bounds alone: infeasible
+                self.failed = self.solver.reason
+                return None  # the held rows and the bounds alone: infeasible (or no solution found)
             first = self._du
             first[:] = x[:nu]
             e = self._excess(A, first, up_o, V)
@@ -863,7 +881,8 @@ class _RecoveryQP:
         if first is None:
             x = self.solver.solve(M)  # (a solver error here: the step falls back, detail says so)
             if x is None:
-                return None  # the held rows and the bounds alone: infeasible
+                self.failed = self.solver.reason
+                return None  # the held rows and the bounds alone: infeasible (or no solution found)
         else:  # the first pass has a command: a failure of the second keeps it
             x, why = _attempt(self.solver, M)
             if x is None:

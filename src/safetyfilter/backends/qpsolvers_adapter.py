@@ -51,8 +51,12 @@ class QpsolversSolver(QPSolver):
         lb = self.lower[:nb] if nb else None
         ub = self.upper[:nb] if nb else None
         P, q, G, h, Aeq, beq = self._P, self._q, None, None, None, None
-        if k and self.equality:
-            Aeq, beq = self._matrix(A[rows]), up[rows]
+        if k and self.equality:  # the active rows (both bounds equal) are equalities, the guards inequalities
+            eq = self.lower[nb:][rows] == up[rows]
+            if eq.any():
+                Aeq, beq = self._matrix(A[rows[eq]]), up[rows[eq]]
+            if not eq.all():
+                G, h = self._matrix(A[rows[~eq]]), up[rows[~eq]]
         elif k and not self.soft:
             G, h = self._matrix(A[rows]), up[rows]
         elif k:

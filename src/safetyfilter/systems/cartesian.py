@@ -92,6 +92,13 @@ def _unit_quaternion(state) -> list[float]:
     """``state``'s quaternion as floats, after the checks of :meth:`CartesianSystem.validate_state`."""
     if not isinstance(state, CartesianState):
         raise TypeError(f"state must be a CartesianState, got {type(state).__name__}")
+    for name, size in (("position", 3), ("twist", 6)):  # replaced in place by another size or kind: refused
+        a = getattr(state, name)
+        if np.shape(a) != (size,) or np.iscomplexobj(a):
+            what = f"shape {np.shape(a)}" if not np.iscomplexobj(a) else "complex values"
+            raise StateError(f"state.{name} must be {size} real numbers (shape ({size},)), got {type(a).__name__} "
+                             f"of {what}: it was replaced in place; assign into it (state.{name}[:] = ...) or "
+                             "build a new CartesianState")
     q = state.quaternion
     if not isinstance(q, np.ndarray):  # replaced by something else
         raise StateError(f"state.quaternion must be a float array of 4 entries (w, x, y, z), got "

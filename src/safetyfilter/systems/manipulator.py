@@ -254,6 +254,10 @@ class Manipulator:
         if type(state) is not JointState and not isinstance(state, JointState):
             raise TypeError(f"state must be a JointState, got {type(state).__name__}")
         q, v = state.q, state.v
+        if not isinstance(q, np.ndarray) or not isinstance(v, np.ndarray):
+            raise StateError(f"state.q and state.v must be float arrays of shapes ({self.nq},) and ({self.nv},), got "
+                             f"{type(q).__name__} and {type(v).__name__}: replaced in place; assign into them "
+                             "(state.q[:] = ...) or build a new JointState")
         if q.shape != (self.nq,) or v.shape != (self.nv,):
             raise StateError(f"state must have q of shape ({self.nq},) and v of shape ({self.nv},) for "
                              f"{self.name!r}, got {q.shape} and {v.shape}")
