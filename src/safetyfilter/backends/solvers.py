@@ -264,13 +264,16 @@ _QP = (
     SolverSpec("proxqp", "qp", "proxqp", "proxqp", ("proxsuite",), "proxsuite", None,
                {"eps_abs": _TIGHT, "eps_rel": 0.0, "check_duality_gap": True, "eps_duality_gap_abs": _TIGHT,
                 "eps_duality_gap_rel": 0.0, "eps_primal_inf": 1e-4, "max_iter": 1000},
-               {"eps_abs": 1e-7, "eps_rel": 1e-12, "eps_duality_gap_rel": 1e-12, "max_iter": 500},
+               {"eps_abs": 1e-7, "eps_rel": 1e-12, "eps_duality_gap_rel": 1e-12, "max_iter": 500, "max_iter_in": 50},
                note="augmented Lagrangian; warm start from the previous step, preconditioner updated with the "
                     "rows, duality-gap check on; an infeasible verdict at its default threshold 1e-4 (fast: a few "
                     "iterations) is confirmed by a fresh solver at 1e-8 within 100 iterations (at 1e-4 it calls "
                     "some feasible problems with near-parallel rows infeasible; at 1e-8 alone, detecting a truly "
                     "infeasible step takes ~1e4 iterations, 60 ms); the slack problem (conditioned by the "
-                    "penalty) is slow: at most 500 iterations (~12 ms here), and it often fails (fallback)"),
+                    "penalty) is slow: at most 500 iterations of at most 50 inner ones (a failing one took 410 ms "
+                    "with the default 1500 inner iterations, 58 ms now, with the same statuses on saturation and "
+                    "panda-box), "
+                    "and it often fails (fallback)"),
     SolverSpec("osqp", "qp", "osqp", "osqp", ("osqp",), "osqp", None,
                {"eps_abs": 1e-7, "eps_rel": 0.0, "polishing": True, "polish_refine_iter": 10, "max_iter": 100000},
                {"eps_abs": 1e-6, "eps_rel": 1e-9},
