@@ -88,7 +88,7 @@ class QPBackend(Backend):
 
     **Rows out of reach**: a row whose bound no command within the input bounds meets (``min A_i du`` over the
     bounds above the row's bound by more than ``check_tol (1 + |A_i|_1)``) makes the problem infeasible for
-    certain; every solver but daqp is not asked then (:meth:`~safetyfilter.backends.adapter.QPSolver.out_of_reach`):
+    certain; every solver but daqp is not asked then (``QPSolver.out_of_reach`` in ``backends/adapter.py``):
     ProxQP, OSQP and the others took 100-300 ms to conclude it on the Panda's braking-limited steps, and their
     next warm start began from the failed iterates. daqp decides it itself in microseconds.
 
