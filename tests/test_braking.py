@@ -209,7 +209,7 @@ def test_rows_that_are_each_reachable_but_conflict_are_said_to_be_within_reach()
     A = np.zeros((2, 6))
     A[0, 0], A[1, 0] = 1.0, -1.0  # u_x <= -1 and -u_x <= -1: infeasible, each alone within +-5
     detail = out_of_reach_detail(("a", "b"), A, np.zeros(2), np.array([-1.0, -1.0]), -5 * np.ones(6), 5 * np.ones(6))
-    assert "no row's bound is out of the input bounds' reach alone" in detail
+    assert "no row's upper bound is out of the input bounds' reach alone" in detail
     assert out_of_reach_detail(("a", "b"), A, np.zeros(2), np.array([-1.0, -1.0]), None, None) is None
 
 

@@ -179,3 +179,47 @@ def test_a_joint_state_array_replaced_by_a_list_is_refused_naming_it():
     state.q = state.q.tolist()
     with pytest.raises(sf.StateError, match=r"state\.q and state\.v must be float arrays"):
         filt.step(state, np.zeros(robot.nv))
+
+
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+@pytest.mark.parametrize("value", [np.ma.masked_array([0.69, 0.2, -0.4], mask=[0, 1, 0]),
+                                   np.array(["0.69", "0.2", "-0.4"]), np.array([True, False, True]),
+                                   (True, 0.2, 0.1), np.array([0.69, 0.2, -0.4], dtype=object)])
+def test_a_cartesian_state_array_of_another_kind_is_refused_by_both_engines(engine, value):
+    # the second probe: a masked position stepped "corrected" compiled and "recovering" on numpy; text fell back
+    filt = sf.SafetyFilter(sf.CartesianBox([0, 0, -1], [0.7, 0.7, 1], gamma=-18.0), dt=1e-3, engine=engine)
+    state = sf.CartesianState([0.69, 0.2, -0.4], velocity=[1.0, 0, 0])
+    state.position = value
+    with pytest.raises(sf.StateError, match=r"state\.position must be 3 real numbers"):
+        filt.step(state, np.zeros(6))
+    with pytest.raises(sf.StateError, match=r"state\.position must be"):
+        sf.CartesianSystem(dt=1e-3).step(state, np.zeros(6))
+
+
+@pytest.mark.parametrize("value", [[0.69, 0.2, -0.4], np.array([0.69, 0.2, -0.4], np.float32),
+                                   np.repeat([0.69, 0.2, -0.4], 2)[::2], np.array([0, 0, 0])])
+def test_a_cartesian_state_array_of_numbers_steps_alike_on_both_engines(value):
+    results = []
+    for engine in ("compiled", "numpy"):
+        filt = sf.SafetyFilter(sf.CartesianBox([0, 0, -1], [0.7, 0.7, 1], gamma=-18.0), dt=1e-3, engine=engine)
+        state = sf.CartesianState([0.69, 0.2, -0.4], velocity=[1.0, 0, 0])
+        state.position = value
+        results.append(filt.step(state, np.zeros(6)))
+    assert results[0].status == results[1].status
+    np.testing.assert_allclose(results[0].u, results[1].u, rtol=1e-11, atol=1e-11)
+
+
+@pytest.mark.parametrize("kind", ["masked", "object", "text", "complex"])
+def test_a_joint_state_array_of_another_kind_is_refused_naming_it(kind):
+    pytest.importorskip("example_robot_data")
+    robot = sf.Manipulator.panda(dt=1e-3)
+    state = robot.state()
+    q = state.q
+    state.q = {"masked": np.ma.masked_array(q, mask=[0] * 6 + [1]), "object": q.astype(object),
+               "text": q.astype(str), "complex": q.astype(complex)}[kind]
+    for engine in ("compiled", "numpy"):
+        filt = sf.SafetyFilter(sf.joint_limits(robot), dt=1e-3, system=robot, engine=engine)
+        with pytest.raises(sf.StateError, match=r"state\.q must be 7 real numbers"):
+            filt.step(state, np.zeros(robot.nv))
+    with pytest.raises(sf.StateError, match=r"state\.q must be 7 real numbers"):
+        robot.step(state, np.zeros(robot.nv))

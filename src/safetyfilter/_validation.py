@@ -204,6 +204,25 @@ def user_array(value, name: str) -> np.ndarray:
     return np.array(arr, dtype=float)
 
 
+def state_array_problem(value, size: int) -> str | None:
+    """What is wrong with a state's array that was replaced in place (``None``: a plain real array of ``size``
+    entries): a masked array, another shape, or entries that are not real numbers (bool, complex, text, objects).
+    Lists and tuples of numbers, other float or int dtypes, views and read-only arrays are fine."""
+    if np.ma.isMaskedArray(value):
+        return "a masked array"
+    arr = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=object)
+    if arr.shape != (size,):
+        return f"{type(value).__name__} of shape {arr.shape}"
+    if arr.dtype == object and not isinstance(value, np.ndarray):  # a list or tuple: its entries
+        if not all(isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+                   for x in arr.tolist()):
+            return f"{type(value).__name__} holding non-numbers"
+        return None
+    if arr.dtype.kind not in "fiu":
+        return f"an array of dtype {arr.dtype}"
+    return None
+
+
 def as_vector(value, name: str, size: int | None = None, *, allow_inf: bool = False,
               error: type[ValueError] = ConfigurationError) -> np.ndarray:
     """Return ``value`` as a float64 1-D array, refusing wrong shapes, complex numbers and NaN (and inf unless

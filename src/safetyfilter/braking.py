@@ -149,7 +149,7 @@ def out_of_reach_detail(labels, A, b, zhat, u_min, u_max, *, report_none: bool =
     bad = unreachable_rows(A, b, zhat, u_min, u_max)
     idx = bad.nonzero()[0]
     if idx.size == 0:
-        return "no row's bound is out of the input bounds' reach alone" if report_none else None
+        return "no row's upper bound is out of the input bounds' reach alone" if report_none else None
     zmin = min_pseudo_input(A[idx], b[idx], u_min, u_max)
     rows = ", ".join(f"{labels[i]} (bound {zhat[i]:.4g}, reachable {z:.4g})"
                      for i, z in zip(idx.tolist(), zmin.tolist(), strict=True))

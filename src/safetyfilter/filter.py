@@ -752,13 +752,13 @@ class SafetyFilter:
             self._set_u_nom(u_nom)  # validates (the errors of the numpy engine), then the core reads the copy
             u_nom = self._u_nom
         try:
+            # (the one-call path took plain float arrays; what it did not take is checked as the numpy engine
+            # checks it: masked arrays, bools, text refused, naming the array)
             if self._frame_step:  # a manipulator: the kinematics (Pinocchio's C++ library) in the core too
-                if type(state) is not JointState:  # (a JointState's sizes and finiteness: checked by the core)
-                    self._validate(state)
+                self.system.validate_state(state)
                 code = core.step_joint(state.q, state.v, u_nom)
             else:
-                if type(state) is not CartesianState:
-                    _unit_quaternion(state)  # the numpy engine's TypeError
+                _unit_quaternion(state)
                 code = core.step(state.position, state.quaternion, state.twist, u_nom)
         except TypeError:  # arrays the core cannot take (replaced by lists, 2-D, complex): the numpy engine's step
             code = _SHAPE

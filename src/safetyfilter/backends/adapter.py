@@ -84,13 +84,15 @@ class QPSolver:
             scale += 1.0
             scale *= self.margin
             out = bool(((low - self.upper[nb:]) > scale).any())
+            what = "a row's bound is out of reach within the input bounds"
             if not out and self.equality:
                 high = np.nansum(np.fmax(A * lo, A * hi), axis=1)
                 out = bool(((self.lower[nb:] - high) > scale).any())
+                what = "an equality row's target is above what the input bounds reach"
         if out:
             when = f"found before calling {self.spec.name}" if self.certifies else (
                 f"found after {self.spec.name} returned a solution that misses it")
-            self.reason = f"infeasible: a row's bound is out of reach within the input bounds ({when})"
+            self.reason = f"infeasible: {what} ({when})"
         return out
 
 

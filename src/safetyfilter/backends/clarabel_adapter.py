@@ -99,7 +99,7 @@ class ClarabelSolver(QPSolver):
         self._solved, self._infeasible = S.Solved, S.PrimalInfeasible
         self._none = {S.PrimalInfeasible: "infeasible (clarabel)", S.AlmostPrimalInfeasible: "infeasible (clarabel)"}
         for status in (S.MaxIterations, S.MaxTime, S.InsufficientProgress, S.AlmostSolved):
-            self._none[status] = f"no solution found (clarabel: {status}; possibly infeasible)"
+            self._none[status] = f"no solution found (clarabel: {status}" + (")" if soft else "; possibly infeasible)")
 
     def _cones_for(self, n_eq: int) -> list:
         """The cones with ``n_eq`` equality rows first (equality mode), the other rows and the bounds after."""

@@ -136,6 +136,6 @@ class OsqpSolver(QPSolver):
             self.reason = f"infeasible (osqp: {name})"
             return None
         if status in self._no_solution:
-            self.reason = f"no solution found (osqp: {name}; likely infeasible)"
+            self.reason = f"no solution found (osqp: {name}" + (")" if self.soft else "; likely infeasible)")
             return None
         raise SolverError(f"osqp status {name}")

@@ -61,7 +61,8 @@ class PiqpSolver(QPSolver):
         self._solver = solver
         self._solved = piqp.PIQP_SOLVED
         self._none = {piqp.PIQP_PRIMAL_INFEASIBLE: "infeasible (piqp)",
-                      piqp.PIQP_MAX_ITER_REACHED: "no solution within max_iter (piqp; likely infeasible)"}
+                      piqp.PIQP_MAX_ITER_REACHED: "no solution within max_iter (piqp"
+                                                  + (")" if soft else "; likely infeasible)")}
         self._two_sided = equality  # in inequality mode the rows' lower bounds are all -inf, always
 
     def solve(self, A):

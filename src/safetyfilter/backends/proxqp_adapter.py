@@ -100,7 +100,8 @@ class ProxqpSolver(QPSolver):
             self.reason = "infeasible (proxqp)"
             return None
         if status == self._max_iter:  # how proxqp often ends on an infeasible problem (no certificate)
-            self.reason = "no solution within max_iter (proxqp; likely infeasible)"
+            # (the slack problem is always feasible: a limit reached there is only that)
+            self.reason = "no solution within max_iter (proxqp" + (")" if self.soft else "; likely infeasible)")
             return None
         raise SolverError(f"proxqp status {status.name}")
 

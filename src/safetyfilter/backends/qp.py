@@ -722,7 +722,7 @@ class _BoundQP(BoundBackend):
         except Exception as exc:
             return self._fallback(problem, f"infeasible, and the slack problem failed: {type(exc).__name__}: {exc}")
         if x is None:
-            return self._fallback(problem, f"infeasible, and the slack problem too: {self.soft.reason}")
+            return self._fallback(problem, f"infeasible, and the slack problem found no solution: {self.soft.reason}")
         try:
             v = self._check(A, x)
             np.add(problem.u_nom, x, out=u)

@@ -6,7 +6,14 @@ import math
 
 import numpy as np
 
-from .._validation import QUATERNION_TOLERANCE, as_unit_quaternion, as_vector, positive, strict_keywords
+from .._validation import (
+    QUATERNION_TOLERANCE,
+    as_unit_quaternion,
+    as_vector,
+    positive,
+    state_array_problem,
+    strict_keywords,
+)
 from ..errors import ConfigurationError, StateError
 from ..rotations import quat_to_matrix
 from .base import FrameKinematics
@@ -93,12 +100,11 @@ def _unit_quaternion(state) -> list[float]:
     if not isinstance(state, CartesianState):
         raise TypeError(f"state must be a CartesianState, got {type(state).__name__}")
     for name, size in (("position", 3), ("twist", 6)):  # replaced in place by another size or kind: refused
-        a = getattr(state, name)
-        if np.shape(a) != (size,) or np.iscomplexobj(a):
-            what = f"shape {np.shape(a)}" if not np.iscomplexobj(a) else "complex values"
-            raise StateError(f"state.{name} must be {size} real numbers (shape ({size},)), got {type(a).__name__} "
-                             f"of {what}: it was replaced in place; assign into it (state.{name}[:] = ...) or "
-                             "build a new CartesianState")
+        problem = state_array_problem(getattr(state, name), size)
+        if problem is not None:
+            raise StateError(f"state.{name} must be {size} real numbers (shape ({size},)), got {problem}: it was "
+                             f"replaced in place; assign into it (state.{name}[:] = ...) or build a new "
+                             "CartesianState")
     q = state.quaternion
     if not isinstance(q, np.ndarray):  # replaced by something else
         raise StateError(f"state.quaternion must be a float array of 4 entries (w, x, y, z), got "
@@ -405,9 +411,11 @@ class CartesianSystem:
 
         Raises
         ------
-        ValueError
-            ``u`` not of shape (6,), or no ``dt`` here nor in the system.
+        TypeError, ValueError
+            ``state`` as :meth:`validate_state` refuses it; ``u`` not of shape (6,), or no ``dt`` here nor in
+            the system.
         """
+        _unit_quaternion(state)  # (a state whose arrays were replaced in place: refused, naming them)
         T = self.dt if dt is None and self.dt is not None else self._step_size(dt)
         if type(u) is not np.ndarray or u.dtype != np.float64:
             u = np.asarray(u, dtype=float)

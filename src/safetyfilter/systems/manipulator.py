@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .._validation import as_vector, positive, strict_keywords
+from .._validation import as_vector, positive, state_array_problem, strict_keywords
 from ..errors import ConfigurationError, StateError
 from ..rotations import from_xyzw
 from .base import FrameKinematics
@@ -258,6 +258,11 @@ class Manipulator:
             raise StateError(f"state.q and state.v must be float arrays of shapes ({self.nq},) and ({self.nv},), got "
                              f"{type(q).__name__} and {type(v).__name__}: replaced in place; assign into them "
                              "(state.q[:] = ...) or build a new JointState")
+        for name, arr, size in (("q", q, self.nq), ("v", v, self.nv)):
+            problem = state_array_problem(arr, size)
+            if problem is not None and arr.shape == (size,):  # (another shape: the message below)
+                raise StateError(f"state.{name} must be {size} real numbers, got {problem}: replaced in place; "
+                                 f"assign into it (state.{name}[:] = ...) or build a new JointState")
         if q.shape != (self.nq,) or v.shape != (self.nv,):
             raise StateError(f"state must have q of shape ({self.nq},) and v of shape ({self.nv},) for "
                              f"{self.name!r}, got {q.shape} and {v.shape}")
@@ -325,9 +330,11 @@ class Manipulator:
 
         Raises
         ------
-        ValueError
-            ``u`` not of shape (nv,), or no ``dt`` here nor in the robot.
+        TypeError, ValueError
+            ``state`` as :meth:`validate_state` refuses it; ``u`` not of shape (nv,), or no ``dt`` here nor in
+            the robot.
         """
+        self.validate_state(state)  # (a state whose arrays were replaced in place: refused, naming them)
         T = self._step_size(dt)
         u = np.asarray(u, dtype=float)
         if u.shape != (self.nv,):
