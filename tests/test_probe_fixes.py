@@ -172,7 +172,6 @@ def test_a_cartesian_state_array_replaced_by_another_size_is_refused_naming_it(e
 
 
 def test_a_joint_state_array_replaced_by_a_list_is_refused_naming_it():
-    pytest.importorskip("example_robot_data")
     robot = sf.Manipulator.panda(dt=1e-3)
     filt = sf.SafetyFilter(sf.joint_limits(robot), dt=1e-3, system=robot)
     state = robot.state()
@@ -211,7 +210,6 @@ def test_a_cartesian_state_array_of_numbers_steps_alike_on_both_engines(value):
 
 @pytest.mark.parametrize("kind", ["masked", "object", "text", "complex"])
 def test_a_joint_state_array_of_another_kind_is_refused_naming_it(kind):
-    pytest.importorskip("example_robot_data")
     robot = sf.Manipulator.panda(dt=1e-3)
     state = robot.state()
     q = state.q
