@@ -35,16 +35,9 @@ inline void distance_row(double s, double R, const double* delta, const double* 
   const double rho = std::sqrt(dx * dx + dy * dy + dz * dz);
   const bool safe = rho >= 1e-12;  // (constraints/body.py: _CENTRE)
   const double inv = safe ? 1.0 / rho : 0.0;
-  double nx = dx * inv, ny = dy * inv, nz = dz * inv;
   const double vv = ddelta[0] * ddelta[0] + ddelta[1] * ddelta[1] + ddelta[2] * ddelta[2];
-  if (!safe) {  // on the centre: along the relative velocity (the one-sided rate), at rest along world x
-    const double speed = std::sqrt(vv);
-    if (speed > 0.0) {
-      nx = ddelta[0] / speed; ny = ddelta[1] / speed; nz = ddelta[2] / speed;
-    } else {
-      nx = 1.0; ny = 0.0; nz = 0.0;
-    }
-  }
+  double nx, ny, nz;
+  distance_normal(dx, dy, dz, inv, safe, ddelta, vv, nx, ny, nz);
   const double nv_ = nx * ddelta[0] + ny * ddelta[1] + nz * ddelta[2];
   *h = s * (rho - R);
   *hdot = s * nv_;

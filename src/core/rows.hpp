@@ -8,6 +8,20 @@
 
 namespace sfcore {
 
+// The unit normal of a distance row: (dx, dy, dz) / rho (inv = 1 / rho) off the centre; on it (!safe) along the
+// relative velocity w (|w|^2 = ww: the one-sided rate), at rest along world x. (The sphere rows, the body rows.)
+inline void distance_normal(double dx, double dy, double dz, double inv, bool safe, const double* w, double ww,
+                            double& nx, double& ny, double& nz) {
+  nx = dx * inv; ny = dy * inv; nz = dz * inv;
+  if (safe) return;
+  const double speed = std::sqrt(ww);
+  if (speed > 0.0) {
+    nx = w[0] / speed; ny = w[1] / speed; nz = w[2] / speed;
+  } else {
+    nx = 1.0; ny = 0.0; nz = 0.0;
+  }
+}
+
 struct BodyPoints;  // kinematics.hpp: the body spheres' points of the step
 
 // The frame of one step: position p, orientation as a unit quaternion q = (w, x, y, z) or a rotation matrix R
@@ -128,15 +142,8 @@ struct SphereRows {
       out.h[i] = (rho - r[i]) * sign;
       const bool safe = rho > 1e-12;
       const double inv = safe ? 1.0 / rho : 0.0;
-      double nx = dx * inv, ny = dy * inv, nz = dz * inv;
-      if (!safe) {  // at the centre: along the relative velocity (the one-sided rate), at rest along world x
-        const double speed = std::sqrt(ww);
-        if (speed > 0.0) {
-          nx = w[0] / speed; ny = w[1] / speed; nz = w[2] / speed;
-        } else {
-          nx = 1.0; ny = 0.0; nz = 0.0;
-        }
-      }
+      double nx, ny, nz;
+      distance_normal(dx, dy, dz, inv, safe, w, ww, nx, ny, nz);
       const double nw = nx * w[0] + ny * w[1] + nz * w[2];
       out.hdot[i] = nw * sign;
       g[0] = nx * sign; g[1] = ny * sign; g[2] = nz * sign;
