@@ -7,6 +7,7 @@ nothing behind: no Python work on its steps, no reference cycle that keeps a dro
 from __future__ import annotations
 
 import gc
+import re
 import sys
 import weakref
 
@@ -189,3 +190,50 @@ def test_the_one_call_step_on_a_manipulator_gives_what_the_general_path_gives(se
     for state, u_given in ((view, strided(u)), (robot.state(q=q, v=v), u.tolist()), (OwnJointState(q, v), u)):
         other = make()
         same_result(other.step(state, u_given, out=other.new_result()), ref)
+
+
+NAMED = r"(?:\[|, )([^\s(\[,]+) \(bound"  # the rows a "cannot brake rows [...]" detail names
+
+
+def bounded_filter(bound: float, engine: str) -> sf.SafetyFilter:
+    """The box and cone of ``make_filter`` on ``qp:daqp`` with input bounds ``|u| <= bound`` (below the rows'
+    braking at tight bounds: the braking check at construction is off, each step's detail names them)."""
+    box = sf.CartesianBox(lower=LOWER, upper=UPPER, gamma=-18.0)
+    cone = sf.OrientationCone(axis=[0, 1, 0], reference=[0, 1, 0], max_angle=np.deg2rad(9.0), gamma=-12.0)
+    return sf.SafetyFilter([box, cone], sf.ChatteringReduction(dt=T), sf.QPBackend("daqp", u_min=-bound, u_max=bound),
+                           engine=engine, check_braking=False)
+
+
+@pytest.mark.parametrize("bound", [2.0, 12.0, 40.0])
+@SETTINGS
+@given(case=cases())
+def test_a_bounded_recovering_step_names_the_rows_out_of_reach_on_every_path(bound, case):
+    """With input bounds a recovering step's detail names the rows whose bound is out of their reach (the core
+    decides only that none is, ``reach_clear``: then the detail is left pending); with ``out=``, without it, and on
+    the numpy engine: the same status and the same detail."""
+    p, q, v, w, u = case
+    filt = bounded_filter(bound, "compiled")
+    res = filt.step(sf.CartesianState(p, q, v, w), u.copy(), out=filt.new_result())
+    new = bounded_filter(bound, "compiled").step(sf.CartesianState(p, q, v, w), u.copy())
+    ref = bounded_filter(bound, "numpy").step(sf.CartesianState(p, q, v, w), u.copy())
+    assert res.status == new.status == ref.status
+    assert res.detail == new.detail
+    assert (res.detail is None) == (ref.detail is None)
+    if ref.detail is not None:
+        assert ("cannot brake rows" in res.detail) == ("cannot brake rows" in ref.detail), (res.detail, ref.detail)
+        assert re.findall(NAMED, res.detail) == re.findall(NAMED, ref.detail)
+
+
+@pytest.mark.parametrize("bound, out_of_reach", [(2.0, True), (400.0, False)])
+def test_a_bounded_recovering_step_leaves_its_detail_pending_only_with_every_row_in_reach(bound, out_of_reach):
+    """Past the box's upper x face, moving out: with bounds of 400 every row can brake (the detail names the rows
+    outside, composed when read); with bounds of 2 the x face cannot (its bound, -200, below -2: named)."""
+    filt = bounded_filter(bound, "compiled")
+    state, out = sf.CartesianState([0.701, 0.2, -0.4], velocity=[0.5, 0.0, 0.0]), filt.new_result()
+    res = filt.step(state, np.zeros(6), out=out)
+    assert res.status == "recovering"
+    assert (res._pending is None) == out_of_reach  # (the core left it pending: nothing composed on the step)
+    assert "recovering: outside the set on rows" in res.detail
+    assert ("cannot brake rows [box.x_max (bound" in res.detail) == out_of_reach, res.detail
+    ref = bounded_filter(bound, "numpy").step(state, np.zeros(6))
+    assert res.detail == ref.detail

@@ -339,10 +339,11 @@ struct PyFilter {
   nb::object names[4];                  // the state's array attributes: position, quaternion, twist / q, v
   bool joint = false;
   nb::object statuses[3];               // Status.OK, Status.CORRECTED, Status.RECOVERING
-  // a recovering step (no input bounds: its detail is composed when first read, from what the step keeps):
-  // the filter's LawResult (its flags, as SafetyFilter._compiled_detail sets them), its filler, the row labels
+  // a recovering step (its detail composed when first read, from what the step keeps): the filter's LawResult
+  // (its flags, as SafetyFilter._compiled_detail sets them), its filler, the row labels; bounded: the backend has
+  // input bounds (then only a step whose rows are all within their reach, reach_clear, leaves its detail pending)
   nb::object law_out, filler, labels;
-  bool pending_recovering = false;
+  bool bounded = false;
   nb::object attr_any_violated, attr_any_binding, attr_bound_ready, attr_filler;
   nb::object out_obj, out_buf, ws_buf;  // the bound result, its byte buffer, the workspace's
   unsigned char* out_bytes = nullptr;
@@ -352,12 +353,12 @@ struct PyFilter {
 
   void bind_fast(nb::handle ndarray, nb::handle state, nb::tuple attrs, nb::handle ok, nb::handle corrected,
                  nb::handle recovering, nb::handle ws, nb::handle law, nb::handle fill, nb::handle row_labels,
-                 bool pending) {
+                 bool input_bounds) {
     statuses[2] = nb::borrow(recovering);
     law_out = nb::borrow(law);
     filler = nb::borrow(fill);
     labels = nb::borrow(row_labels);
-    pending_recovering = pending;
+    bounded = input_bounds;
     attr_any_violated = nb::steal(PyUnicode_InternFromString("any_violated"));
     attr_any_binding = nb::steal(PyUnicode_InternFromString("any_binding"));
     attr_bound_ready = nb::steal(PyUnicode_InternFromString("_bound_ready"));
@@ -468,12 +469,12 @@ struct PyFilter {
   }
 
   // an ok/corrected step into the bound out (DONE), and a recovering one whose detail Python would leave pending
-  // (SafetyFilter._compiled_detail: no note, no input bounds); else the code as it is
+  // (SafetyFilter._compiled_detail: no note, no row out of the input bounds' reach); else the code as it is
   int fill_out(int code, nb::handle out) {
     if (out_bytes == nullptr || out.ptr() != out_obj.ptr()) return code;
     nb::object pending = nb::none();
     if (code == RECOVERING) {
-      if (!pending_recovering || core->note() != NOTE_NONE || core->prediction_failed()) return code;
+      if (core->note() != NOTE_NONE || core->prediction_failed() || (bounded && !core->reach_clear())) return code;
       const int m = core->size();
       double worst = ws_h[0];  // max(h.tolist()): the first of the largest
       for (int i = 1; i < m; ++i)
@@ -636,5 +637,6 @@ NB_MODULE(_core, m) {
       .def_prop_ro("prediction_failed", [](const PyFilter& f) { return f.core->prediction_failed(); })
       .def_prop_ro("prediction_miss", [](const PyFilter& f) { return f.core->prediction_miss(); })
       .def("prediction_missed", [](const PyFilter& f) { return f.core->prediction_missed(); })
-      .def("fill_bound", [](PyFilter& f) { f.core->fill_bound(); });
+      .def("fill_bound", [](PyFilter& f) { f.core->fill_bound(); })
+      .def("reach_clear", [](const PyFilter& f) { return f.core->reach_clear(); });
 }

@@ -6,6 +6,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <string>
 #include <variant>
 #include <vector>
@@ -331,6 +332,32 @@ class Filter {
   int status_before_fallback() const { return fallback_status_; }
   int size() const { return m_; }
   int input_dim() const { return nu_; }
+  // The braking check of a recovering step's detail (braking.unreachable_rows: a row whose bound zhat_i is below
+  // z_min_i = b_i + sum_j min(A_ij u_lo_j, A_ij u_hi_j) + tol (1 + |zhat_i|) is out of the input bounds' reach),
+  // decided here only where it is clear: true when every row is within reach by more than the round-off of the
+  // sum, so that the detail names no row and can be left pending; false when some row may be out of reach (Python
+  // then computes and names them: the reference). Only for a filter with input bounds (external, u_lo/u_hi set).
+  bool reach_clear() const {
+    if (u_lo_.size() != static_cast<std::size_t>(nu_) || u_hi_.size() != static_cast<std::size_t>(nu_)) return false;
+    constexpr double kReachTol = 1e-9;     // braking.REACH_TOLERANCE
+    constexpr double kRoundOff = 1e-12;    // beyond any difference of summation order over nu terms
+    for (int i = 0; i < m_; ++i) {
+      const double zhat = ws_.zhat[i];
+      if (zhat == std::numeric_limits<double>::infinity()) continue;  // no bound on this row
+      const double* a = ws_.A + static_cast<std::ptrdiff_t>(i) * nu_;
+      double zmin = ws_.b[i], size = std::abs(ws_.b[i]);
+      for (int j = 0; j < nu_; ++j) {
+        if (a[j] == 0.0) continue;  // (0 * inf: the row does not depend on that input)
+        const double t = a[j] * (a[j] > 0.0 ? u_lo_[j] : u_hi_[j]);
+        zmin += t;
+        size += std::abs(t);
+      }
+      if (zmin == -std::numeric_limits<double>::infinity()) continue;  // unlimited braking
+      const double limit = zhat + kReachTol * (1.0 + std::abs(zhat));
+      if (!(zmin + kRoundOff * (1.0 + size + std::abs(zhat)) < limit)) return false;  // (NaN too: Python decides)
+    }
+    return true;
+  }
   // the bound of every row (LawResult.fill_bound), for the Python side's detail
   void fill_bound() { law_.fill_bound(lawout_); }
 

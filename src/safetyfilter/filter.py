@@ -427,11 +427,12 @@ class SafetyFilter:
         self._frame_step = type(system) is not CartesianSystem
         if self._core is not None:  # the one-call step: the state's arrays by these names, read anew every step
             names = ("q", "v") if self._frame_step else ("position", "quaternion", "twist")
-            # (a recovering step without input bounds: its detail pending, as _compiled_detail leaves it)
-            pending = self._solver.u_min is None and self._solver.u_max is None
+            # (a recovering step's detail pending, as _compiled_detail leaves it: with input bounds, where the core
+            # finds every row within their reach)
+            bounded = self._solver.u_min is not None or self._solver.u_max is not None
             self._core.bind_fast(np.ndarray, JointState if self._frame_step else CartesianState, names, Status.OK,
                                  Status.CORRECTED, Status.RECOVERING, self._buf, self._kernel.out,
-                                 self._core.fill_bound, self.constraints.labels, pending)
+                                 self._core.fill_bound, self.constraints.labels, bounded)
 
     def __getstate__(self) -> dict:
         # Only the configuration: the per-step buffers are views into one another (rows, law and backend
@@ -879,7 +880,10 @@ class SafetyFilter:
             detail = self._join(detail, f"the exact prediction did not converge in {NEWTON_SOLVES} solves: two steps "
                                         f"ahead the command leaves rows {missed} above the model the backend met by "
                                         f"up to {core.prediction_miss:.3g}")
-        if status is Status.RECOVERING and self._solver.u_min is None and self._solver.u_max is None:
+        # a recovering step's detail is composed when first read (the same text): without input bounds, or with
+        # them where the core finds every row's bound within their reach (no row to name; else _detail names them)
+        if status is Status.RECOVERING and ((self._solver.u_min is None and self._solver.u_max is None)
+                                            or core.reach_clear()):
             return status, None, violation, (self.constraints.labels, law.violated.tobytes(),
                                               max(self._rows.h.tolist()), detail)
         return status, self._detail(status, detail), violation, None
