@@ -24,8 +24,9 @@ find_package(pinocchio CONFIG REQUIRED)
 get_target_property(PINOCCHIO_LIB pinocchio::pinocchio_default IMPORTED_LOCATION_RELEASE)
 get_filename_component(PINOCCHIO_LIBDIR "${PINOCCHIO_LIB}" DIRECTORY)
 message(STATUS "Pinocchio ${pinocchio_VERSION}: ${PINOCCHIO_LIB}")
-# kinematics.cpp: the one file with Pinocchio's headers (most of the build time), beside the bindings
-nanobind_add_module(_core NB_STATIC src/core/bindings.cpp src/core/kinematics.cpp)
+# kinematics.cpp and model_text.cpp: the files with Pinocchio's headers (most of the build time; the model's
+# deserialization apart, so that they compile in parallel), beside the bindings
+nanobind_add_module(_core NB_STATIC src/core/bindings.cpp src/core/kinematics.cpp src/core/model_text.cpp)
 target_include_directories(_core PRIVATE src/core)
 # numpy's C headers: bindings.cpp reads a state array's fields through their inline accessors (no numpy API call)
 execute_process(COMMAND "${Python_EXECUTABLE}" -c "import numpy; print(numpy.get_include())"

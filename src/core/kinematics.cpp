@@ -1,14 +1,15 @@
-// The robot's kinematics with Pinocchio (kinematics.hpp documents them): the one translation unit of the core
-// that includes Pinocchio's headers (they take most of the build's time: compiled beside the bindings).
+// The robot's kinematics with Pinocchio (kinematics.hpp documents them): with model_text.cpp, the translation units
+// of the core that include Pinocchio's headers (they take most of the build's time: compiled beside the bindings).
 #include "kinematics.hpp"
 
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/multibody.hpp>
-#include <pinocchio/serialization.hpp>
 
 #include <stdexcept>
+
+#include "model_text.hpp"
 
 namespace sfcore {
 
@@ -16,7 +17,7 @@ using Matrix6x = Eigen::Matrix<double, 6, Eigen::Dynamic>;
 
 struct Kinematics::Impl {
   Impl(const std::string& model_text, int frame) {
-    model_.loadFromString(model_text);
+    load_model_text(model_, model_text);
     data_ = pinocchio::Data(model_);
     if (frame < 0 || frame >= model_.nframes) throw std::out_of_range("the controlled frame is not in the model");
     frame_ = static_cast<pinocchio::FrameIndex>(frame);
