@@ -135,6 +135,83 @@ def test_a_compacted_qp_that_outgrows_its_block_is_rebuilt_and_the_core_follows(
     assert compiled.bound_backend.rows > rows_before and compiled._qp_rows == compiled.bound_backend.rows
 
 
+def tight_planes(seed: int, m: int = 60) -> sf.HalfSpace:
+    """``planes(m)`` with 20 more planes 0.1-1 mm away, normals all around: inactive at the states below (moving
+    along +x away from most of them), with guards a large correction of the planes ahead crosses, so that the
+    compacted QP needs its rounds of added rows."""
+    rng = np.random.default_rng(seed)
+    N = rng.normal(size=(m, 3))
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    cone = np.array([1.0, 0.0, 0.0]) + np.tan(np.deg2rad(30)) * rng.uniform(-1, 1, (12, 3)) * [0, 1, 1]
+    N[:12] = cone / np.linalg.norm(cone, axis=1, keepdims=True)
+    d = np.full(m, 1.0)
+    d[:12] = 0.01
+    d[12:32] = rng.uniform(1e-4, 1e-3, 20)
+    return sf.HalfSpace(N, d, gamma=-18.0, name="tight")
+
+
+small = st.floats(-2e-5, 2e-5)
+
+
+@st.composite
+def approach(draw):
+    """A state at the origin (+-20 um) moving along +x, and a nominal command of up to 3000 per input."""
+    p = [draw(small) for _ in range(3)]
+    v = [draw(st.floats(0.2, 1.0)), draw(st.floats(-0.05, 0.05)), draw(st.floats(-0.05, 0.05))]
+    u = np.array(draw(st.lists(st.floats(-3000, 3000), min_size=6, max_size=6)))
+    return sf.CartesianState(p, velocity=v), u
+
+
+def guards_met(filt: sf.SafetyFilter, state, res: sf.FilterResult, law) -> tuple[float, int]:
+    """The largest ``A u + b - bound`` over every row (the law's bound of each row, from its pure evaluate on rows
+    evaluated anew), and how many inactive rows end at their guard (within 1e-6: a row the QP had to hold)."""
+    cs = filt.constraints
+    rows = cs.evaluate_state(filt.system, state)
+    ref = law.evaluate(rows.h, rows.hdot, rows.A @ res.u_nom + rows.b, cs.gamma, cs.relative_degree)
+    excess = rows.A @ res.u + rows.b - ref.bound
+    return float(excess.max()), int((np.abs(excess[~ref.active]) <= 1e-6).sum())
+
+
+@SETTINGS
+@given(seed=st.integers(0, 3), bounded=st.booleans(), data=st.data())
+def test_a_compacted_qp_leaves_out_no_row_its_command_pushes_past_the_bound(seed, bounded, data):
+    """The compacted QP gathers the active rows and adds, round by round, the rows its solution pushes past
+    their guard (qp.hpp reads a row's bound only where ``A_i du`` exceeds the check tolerance: a row outside the
+    block has a bound of at least ``z_nom``). On every corrected step, every row of the set meets its bound
+    (recomputed independently on all rows), and the engines agree."""
+    bounds = {"u_min": -4000.0, "u_max": 4000.0} if bounded else {}
+    compiled, reference = (sf.SafetyFilter(tight_planes(seed), sf.make_law("reduced", dt=T),
+                                           sf.QPBackend("daqp", **bounds), check_braking=False, engine=e)
+                           for e in ("compiled", "numpy"))
+    law = sf.make_law("reduced", dt=T)
+    for state, u in data.draw(st.lists(approach(), min_size=2, max_size=6)):
+        a, b = compiled.step(state, u), reference.step(state, u)
+        assert_same(a, b, "daqp", f"seed {seed} bounded={bounded}")
+        if a.status == "corrected":
+            excess, _ = guards_met(compiled, state, a, law)
+            assert excess <= 1e-6, f"a row left out of the compacted QP misses its bound by {excess:.3g}"
+
+
+def test_the_compacted_qp_holds_rows_it_did_not_start_with():
+    """The states of the property above do reach the rounds: along a sequence, many corrected steps end with an
+    inactive row held at its guard (a row the first solve pushed past it), and every row meets its bound."""
+    law = sf.make_law("reduced", dt=T)
+    held = 0
+    for seed in range(2):
+        filt = sf.SafetyFilter(tight_planes(seed), sf.make_law("reduced", dt=T), sf.QPBackend("daqp"),
+                               check_braking=False, engine="compiled")
+        rng = np.random.default_rng(seed)
+        for _ in range(100):
+            state = sf.CartesianState(rng.uniform(-2e-5, 2e-5, 3),
+                                      velocity=[rng.uniform(0.2, 1.0), *rng.uniform(-0.05, 0.05, 2)])
+            res = filt.step(state, rng.uniform(-3000, 3000, 6))
+            assert res.status in ("ok", "corrected")
+            excess, at_guard = guards_met(filt, state, res, law)
+            assert excess <= 1e-6
+            held += at_guard > 0
+    assert held > 40
+
+
 @pytest.mark.parametrize("fault", ["raise", "none", "nan", "off", "way-off", "short", "list"])
 @pytest.mark.parametrize("kind", ["paper", "40"])
 def test_the_steps_the_core_hands_back_are_the_same_on_both_engines(monkeypatch, fault, kind):

@@ -5,12 +5,30 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <vector>
 
 namespace sfcore {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
+
+// f(i) for every i < m with flags[i] != 0, in increasing order; eight flags at a time (most rows of a large set
+// are inactive: a word of zeros is skipped at once)
+template <class F>
+inline void for_each_flagged(const unsigned char* flags, int m, F&& f) {
+  int i = 0;
+  for (; i + 8 <= m; i += 8) {
+    std::uint64_t w;
+    std::memcpy(&w, flags + i, 8);
+    if (w == 0) continue;
+    for (int j = i; j < i + 8; ++j)
+      if (flags[j]) f(j);
+  }
+  for (; i < m; ++i)
+    if (flags[i]) f(i);
+}
 
 // The per-row outputs, written into the filter's result block (views owned by Python).
 struct LawOut {
@@ -42,9 +60,14 @@ class Law {
   Law(const LawParams& p, std::vector<double> gamma, std::vector<int> rd, std::vector<double> tol)
       : p_(p), gamma_(std::move(gamma)), tol_(std::move(tol)), rd2_(rd.size()), m_(static_cast<int>(gamma_.size())) {
     for (int i = 0; i < m_; ++i) rd2_[i] = rd[i] == 2;
-    for (int i = 0; i < m_; ++i) has_rd1_ = has_rd1_ || !rd2_[i];
+    for (int i = 0; i < m_; ++i)
+      if (!rd2_[i]) rd1_rows_.push_back(i);
+    k_.assign(m_, 0.0);
+    for (int i = 0; i < m_; ++i) k_[i] = rd2_[i] ? -0.5 / gamma_[i] : 0.0;
     full_.assign(m_, 0.0);
     t_.assign(m_, 0.0);
+    act_.assign(m_, 0);
+    zs_.assign(m_, 0.0);
   }
 
   // Evaluate into out. Returns nothing; out.any_binding / any_violated say what happened.
@@ -69,15 +92,7 @@ class Law {
     switch (p_.kind) {
       case LawKind::Discrete:
       case LawKind::CBF:
-        if (!full_valid_) {  // an idle step of the discrete law: its kernel bound on every row
-          if (p_.kind == LawKind::Discrete) discrete_bound(bound); else cbf_bound(bound);
-        } else {
-          std::copy(full_.begin(), full_.end(), bound);
-        }
-        for (int i = 0; i < m_; ++i) {
-          bound[i] = std::max(bound[i], z_nom_[i]);
-          if (out.active[i]) bound[i] = out.zhat[i];
-        }
+        for (int i = 0; i < m_; ++i) bound[i] = kernel_bound_at(i, out);
         return bound;
       default:
         break;
@@ -86,34 +101,76 @@ class Law {
       std::copy(out.zhat, out.zhat + m_, bound);
       return bound;
     }
-    const double T = p_.dt, inv_dt = 1.0 / T;
-    for (int i = 0; i < m_; ++i) {
-      double g;
-      if (rd2_[i]) {  // z <= (sqrt(2a max(-(h + T hdot), 0)) - hdot) / T
-        double t = (hdot_[i] * T + h_[i]) * (2.0 * gamma_[i]);
-        t = std::sqrt(std::max(t, 0.0)) - hdot_[i];
-        g = t * inv_dt;
-      } else {
-        g = h_[i] * (-1.0 / T);
-      }
-      g = std::max(g, z_nom_[i]);
-      bound[i] = out.active[i] ? out.zhat[i] : g;
-    }
+    for (int i = 0; i < m_; ++i) bound[i] = out.active[i] ? out.zhat[i] : guard(i);
     return bound;
+  }
+
+  // fill_bound's bound of row i alone, the same arithmetic (the compacted QP reads it on the rows it gathers and
+  // on those a solution may push past their guard, not on all of them). On a row that is not active it is
+  // z_nom or more (or NaN), or +inf.
+  double bound_at(int i, const LawOut& out) const {
+    switch (p_.kind) {
+      case LawKind::Discrete:
+      case LawKind::CBF:
+        return kernel_bound_at(i, out);
+      default:
+        break;
+    }
+    if (p_.dt <= 0.0) return out.zhat[i];
+    return out.active[i] ? out.zhat[i] : guard(i);
   }
 
   int size() const { return m_; }
 
  private:
-  // phi = h + k max(hdot, 0)^2 with k = -1/(2 gamma) on rd-2 rows (the invariance function (6))
-  void phi_continuous(LawOut& out) {
-    for (int i = 0; i < m_; ++i) {
-      double t = std::max(hdot_[i], 0.0);
-      t = t * t;
-      t_[i] = t;
-      const double k = rd2_[i] ? -0.5 / gamma_[i] : 0.0;
-      out.phi[i] = t * k + h_[i];
+  // the guard of an inactive row: max(z <= (sqrt(2a max(-(h + T hdot), 0)) - hdot) / T on rd-2 rows, -h / T on
+  // rd-1 rows; z_nom)
+  double guard(int i) const {
+    const double T = p_.dt, inv_dt = 1.0 / T;
+    double g;
+    if (rd2_[i]) {
+      double t = (hdot_[i] * T + h_[i]) * (2.0 * gamma_[i]);
+      t = std::sqrt(std::max(t, 0.0)) - hdot_[i];
+      g = t * inv_dt;
+    } else {
+      g = h_[i] * (-1.0 / T);
     }
+    return std::max(g, z_nom_[i]);
+  }
+
+  // the discrete and CBF laws' bound of row i: max(their kernel bound, z_nom), zhat on active rows (an idle step
+  // of the discrete law computed no kernel bound: it is computed here)
+  double kernel_bound_at(int i, const LawOut& out) const {
+    double b = full_valid_ ? full_[i] : (p_.kind == LawKind::Discrete ? discrete_row(i) : cbf_row(i));
+    b = std::max(b, z_nom_[i]);
+    return out.active[i] ? out.zhat[i] : b;
+  }
+
+  // phi = h + k max(hdot, 0)^2 with k = -1/(2 gamma) on rd-2 rows (the invariance function (6)); active: phi >= 0
+  void phi_continuous(LawOut& out) {
+    const double* h = h_;
+    const double* hdot = hdot_;
+    const double* k = k_.data();
+    double* t2 = t_.data();
+    double* phi = out.phi;
+    unsigned char* active = out.active;
+    for (int i = 0; i < m_; ++i) {
+      double t = std::max(hdot[i], 0.0);
+      t = t * t;
+      t2[i] = t;
+      const double p = t * k[i] + h[i];
+      phi[i] = p;
+      active[i] = p >= 0.0;
+    }
+  }
+
+  // the active rows' indices (act_, na_); any?
+  bool collect_active(const LawOut& out) {
+    int n = 0;
+    int* act = act_.data();
+    for_each_flagged(out.active, m_, [&](int i) { act[n++] = i; });
+    na_ = n;
+    return n > 0;
   }
 
   double flag_violated(LawOut& out) {
@@ -149,22 +206,34 @@ class Law {
     out.any_binding = any;
   }
 
-  bool any_active(const LawOut& out) const {
-    for (int i = 0; i < m_; ++i)
-      if (out.active[i]) return true;
-    return false;
+  // finish with zhat known on the active rows only (zs_[k] of row act_[k]): the others get zhat = inf, so
+  // z = min(z_nom, inf) = z_nom and binding = (inf < z_nom) = false, written at once
+  void finish_active(LawOut& out) {
+    std::fill(out.zhat, out.zhat + m_, kInf);
+    std::copy(z_nom_, z_nom_ + m_, out.z);
+    std::fill(out.binding, out.binding + m_, 0);
+    bool any = false;
+    for (int k = 0; k < na_; ++k) {
+      const int i = act_[k];
+      const double zh = zs_[k];
+      out.zhat[i] = zh;
+      out.z[i] = std::min(z_nom_[i], zh);
+      out.binding[i] = zh < z_nom_[i];
+      any = any || out.binding[i];
+    }
+    out.any_binding = any;
   }
 
   // (13) as an upper bound, with the recovery rule of InvarianceLaw
   void conventional(LawOut& out) {
     phi_continuous(out);
-    for (int i = 0; i < m_; ++i) out.active[i] = out.phi[i] >= 0.0;
-    if (!any_active(out)) return idle(out);
+    if (!collect_active(out)) return idle(out);
     const double h_max = flag_violated(out);
     const bool recover = p_.recovery && h_max > 0.0;
     const double T = p_.dt;
-    for (int i = 0; i < m_; ++i) {
-      out.zhat[i] = gamma_[i];
+    for (int k = 0; k < na_; ++k) {  // (the others' zhat is inf: finish_active)
+      const int i = act_[k];
+      zs_[k] = gamma_[i];
       bool away;
       if (recover) {
         const double hp = std::max(h_[i], 0.0);
@@ -174,39 +243,36 @@ class Law {
       } else {
         away = hdot_[i] < 0.0;
       }
-      if (away && rd2_[i]) out.zhat[i] = 0.0;
+      if (away && rd2_[i]) zs_[k] = 0.0;
     }
-    finish(out);
+    finish_active(out);
   }
 
   // the chattering reduction (19)-(24), corrected or as printed
   void reduced(LawOut& out, bool paper) {
     const double T = p_.dt, n = p_.n, g = p_.g;
     phi_continuous(out);
-    for (int i = 0; i < m_; ++i) out.active[i] = out.phi[i] >= 0.0;
-    if (has_rd1_) {
-      for (int i = 0; i < m_; ++i) {
-        if (rd2_[i]) continue;
-        const double t = std::max(z_nom_[i] * T + h_[i], h_[i]);
-        out.active[i] = t >= 0.0;
-      }
+    for (const int i : rd1_rows_) {
+      const double t = std::max(z_nom_[i] * T + h_[i], h_[i]);
+      out.active[i] = t >= 0.0;
     }
-    if (!any_active(out)) return idle(out);
+    if (!collect_active(out)) return idle(out);
     flag_violated(out);
     const double a_h = -(1 - g) / ((n - 1) * T * T);
     const double a_v = -g / (n * T) - (1 - g) * n / ((n - 1) * T);
     const double inv_T2 = 1.0 / (T * T), minus_inv_T = -1.0 / T;
     if (paper) return reduced_paper(out, a_h, a_v, inv_T2, minus_inv_T);
-    for (int i = 0; i < m_; ++i) {
+    for (int k = 0; k < na_; ++k) {  // (the others' zhat is inf: finish_active)
+      const int i = act_[k];
       // the discriminant of (19) with max(hdot, 0)^2, its smaller-magnitude root
       const double disc = t_[i] * (-T * T) + h_[i] * h_[i];
       const bool rooted = h_[i] <= 0.0 && disc >= 0.0;
       double zh = (std::sqrt(std::max(disc, 0.0)) + h_[i]) * inv_T2;
-      if (out.active[i] && !rooted) zh = h_[i] * a_h + hdot_[i] * a_v;  // (22)
+      if (!rooted) zh = h_[i] * a_h + hdot_[i] * a_v;  // (22)
       if (!rd2_[i]) zh = h_[i] * minus_inv_T;
-      out.zhat[i] = std::max(zh, p_.gamma_min);
+      zs_[k] = std::max(zh, p_.gamma_min);
     }
-    finish(out);
+    finish_active(out);
   }
 
   void reduced_paper(LawOut& out, double a_h, double a_v, double inv_T2, double minus_inv_T) {
@@ -243,21 +309,19 @@ class Law {
 
   // D^-1 on its linear pieces, zhat = max((D^-1(d) - hdot) / T, gamma_min); rd-1: -h / T
   void discrete_bound(double* zhat) const {
+    for (int i = 0; i < m_; ++i) zhat[i] = discrete_row(i);
+  }
+  double discrete_row(int i) const {
     const double T = p_.dt;
-    for (int i = 0; i < m_; ++i) {
-      if (!rd2_[i]) {
-        zhat[i] = std::max(h_[i] * (-1.0 / T), p_.gamma_min);
-        continue;
-      }
-      const double a = std::abs(gamma_[i]);
-      const double d = hdot_[i] * -T - h_[i];
-      double t = std::max(d, 0.0) * (8.0 / (T * T * a)) + 1.0;
-      t = std::ceil((std::sqrt(t) - 1.0) * 0.5);
-      t = std::max(t, 1.0);  // the piece m holding d
-      double mv = (t - 1.0) * t * (0.5 * T * T * a) + d;
-      mv /= t * T;  // D^-1(d)
-      zhat[i] = std::max((mv - hdot_[i]) * (1.0 / T), p_.gamma_min);
-    }
+    if (!rd2_[i]) return std::max(h_[i] * (-1.0 / T), p_.gamma_min);
+    const double a = std::abs(gamma_[i]);
+    const double d = hdot_[i] * -T - h_[i];
+    double t = std::max(d, 0.0) * (8.0 / (T * T * a)) + 1.0;
+    t = std::ceil((std::sqrt(t) - 1.0) * 0.5);
+    t = std::max(t, 1.0);  // the piece m holding d
+    double mv = (t - 1.0) * t * (0.5 * T * T * a) + d;
+    mv /= t * T;  // D^-1(d)
+    return std::max((mv - hdot_[i]) * (1.0 / T), p_.gamma_min);
   }
 
   void discrete(LawOut& out) {
@@ -290,14 +354,16 @@ class Law {
     std::copy(out.zhat, out.zhat + m_, full_.begin());
     full_valid_ = true;
     for (int i = 0; i < m_; ++i) out.active[i] = out.zhat[i] <= z_nom_[i] || h_[i] >= 0.0;
-    if (!any_active(out)) return idle(out);
+    if (!collect_active(out)) return idle(out);
     flag_violated(out);
     finish(out);
   }
 
   void cbf_bound(double* full) const {
-    for (int i = 0; i < m_; ++i)
-      full[i] = rd2_[i] ? h_[i] * -p_.k0 + hdot_[i] * -p_.k1 : h_[i] * -p_.alpha + hdot_[i] * 0.0;
+    for (int i = 0; i < m_; ++i) full[i] = cbf_row(i);
+  }
+  double cbf_row(int i) const {
+    return rd2_[i] ? h_[i] * -p_.k0 + hdot_[i] * -p_.k1 : h_[i] * -p_.alpha + hdot_[i] * 0.0;
   }
 
   void cbf(LawOut& out) {
@@ -308,7 +374,7 @@ class Law {
       out.phi[i] = h_[i] + std::max(hdot_[i], 0.0) * inv_p1;
       out.active[i] = full_[i] <= z_nom_[i] || h_[i] >= 0.0;
     }
-    if (!any_active(out)) return idle(out);
+    if (!collect_active(out)) return idle(out);
     flag_violated(out);
     std::copy(full_.begin(), full_.end(), out.zhat);
     finish(out);
@@ -318,8 +384,12 @@ class Law {
   std::vector<double> gamma_, tol_;
   std::vector<char> rd2_;
   int m_;
-  bool has_rd1_ = false;
+  std::vector<int> rd1_rows_;  // the rd-1 rows (the reduction's activity test differs on them)
+  std::vector<double> k_;      // phi's factor: -1 / (2 gamma) on rd-2 rows, 0 on rd-1 rows
   std::vector<double> full_, t_;
+  std::vector<int> act_;       // the active rows of this step (na_ of them), in order
+  std::vector<double> zs_;     // their zhat (finish_active)
+  int na_ = 0;
   bool full_valid_ = false, bound_ready_ = false;
   const double *h_ = nullptr, *hdot_ = nullptr, *z_nom_ = nullptr;
 };

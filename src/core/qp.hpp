@@ -11,6 +11,9 @@
 #include <limits>
 #include <vector>
 
+#include "laws.hpp"
+#include "rows.hpp"
+
 namespace sfcore {
 
 // The arrays of one bound QPBackend (pointers into numpy arrays the Python side owns and keeps alive).
@@ -44,6 +47,7 @@ class QPStage {
     small_ = (c.two_sided ? 2 * n : n) <= 64;  // _BoundQP._small: max over a list, else ndarray.max
     idx_.assign(c.m, 0);
     crossed_.assign(c.m, 0);
+    zc_.assign(c.m, 0.0);
     t_.assign(std::max(n, c.m), 0.0);
     res_.assign(c.two_sided ? 2 * n : n, 0.0);
     x_.assign(c.nu, 0.0);
@@ -54,17 +58,24 @@ class QPStage {
 
   // _fill_bounds: this step's rows and bounds in du. false: more rows have a bound than the compact block holds
   // (Python's path rebuilds it), nothing written to the solver's arrays.
-  bool build(const double* A, const double* z_nom, const double* u_nom, const double* bound,
-             const unsigned char* active) {
+  // The compacted QP reads the law's bound only where it needs it (Law::bound_at): on the rows it gathers, and
+  // on the rows a solution may push past their guard (add_crossed); rows_full holds bound - z_nom on those rows
+  // only (_BoundQP.resume computes it on every row: the bound is Python's then, LawResult.fill_bound).
+  bool build(const double* A, const double* z_nom, const double* u_nom, Law& law, LawOut& out) {
     rounds_ = 0;
     A_ = A;
     u_nom_ = u_nom;
-    bound_ = bound;
-    double* rows = c_.compact ? a_.rows_full : a_.upper + c_.nb;
-    for (int i = 0; i < c_.m; ++i) rows[i] = bound[i] - z_nom[i];
+    z_nom_ = z_nom;
+    law_ = &law;
+    out_ = &out;
     if (c_.compact) {
-      for (int i = 0; i < c_.m; ++i) a_.select[i] = active[i] ? 1 : 0;
+      std::copy(out.active, out.active + c_.m, a_.select);  // (0 or 1: the law writes them as bools)
       if (!gather()) return false;
+    } else {
+      const double* bound = law.fill_bound(out);
+      bound_ = bound;
+      double* rows = a_.upper + c_.nb;
+      for (int i = 0; i < c_.m; ++i) rows[i] = bound[i] - z_nom[i];
     }
     for (int j = 0; j < c_.nb; ++j) {
       a_.upper[j] = u_hi_[j] - u_nom[j];
@@ -80,7 +91,9 @@ class QPStage {
   int take(const double* x, std::ptrdiff_t stride, double* u, const double* b) {
     for (int j = 0; j < c_.nu; ++j) x_[j] = x[j * stride];
     const double* xv = x_.data();
-    if (c_.compact && rounds_ < c_.max_rounds) {
+    if (c_.compact) {
+      // (after MAX_ROUNDS rounds the solution is checked all the same: rows it still pushes past their guard
+      // are Python's, whose _solve_hard says so in the detail)
       const int crossed = add_crossed(xv);
       if (crossed < 0) return -1;
       if (crossed > 0) {
@@ -109,39 +122,50 @@ class QPStage {
   double violation() const { return violation_; }
 
  private:
+  // bound - z_nom of row i (rows_full), from the law's bound of that row alone
+  double row_bound(int i) const { return law_->bound_at(i, *out_) - z_nom_[i]; }
+
   // the selected rows into Ac and the rows' bounds; the slots left free get no bound (_BoundQP._gather)
   bool gather() {
     int k = 0;
-    for (int i = 0; i < c_.m; ++i)
-      if (a_.select[i]) idx_[k++] = i;
+    int* idx = idx_.data();
+    for_each_flagged(a_.select, c_.m, [&](int i) { idx[k++] = i; });
+    k_ = k;
     if (k > a_.rows) return false;
     double* up = a_.upper + c_.nb;
     const int nu = c_.nu;
     for (int r = 0; r < k; ++r) {
-      const double* src = A_ + static_cast<std::ptrdiff_t>(idx_[r]) * nu;
+      const int i = idx_[r];
+      const double* src = A_ + static_cast<std::ptrdiff_t>(i) * nu;
       std::copy(src, src + nu, a_.Ac + static_cast<std::ptrdiff_t>(r) * nu);
-      up[r] = a_.rows_full[idx_[r]];
+      const double r_i = row_bound(i);  // (the same value again on a row gathered in an earlier round)
+      a_.rows_full[i] = r_i;
+      up[r] = r_i;
     }
     for (int r = k; r < a_.rows; ++r) up[r] = kInf;
     return true;
   }
 
   // _BoundQP._add_crossed: the rows outside the compacted QP that du = x pushes past their bound. Returns how
-  // many (selected now), or -1 when they would not fit the block (nothing selected: Python rebuilds it)
+  // many (selected now), or -1 when they would not fit the block (Python rebuilds it) or MAX_ROUNDS rounds are
+  // done (nothing selected then).
+  // A row outside the block is not active (the block starts with the active rows), so its bound is max(guard,
+  // z_nom) or +inf (Law::bound_at): bound - z_nom >= 0 (or NaN), hence z - (bound - z_nom) <= z, and a row
+  // with z = A_i du <= tol is not crossed whatever its bound; the bound is read on the others only.
   int add_crossed(const double* x) {
-    int crossed = 0, k = 0;
+    double* zc = zc_.data();
+    rows_times(A_, c_.m, c_.nu, x, nullptr, zc);
+    const double tol = c_.tol;
+    int crossed = 0;
     for (int i = 0; i < c_.m; ++i) {
-      const double* a = A_ + static_cast<std::ptrdiff_t>(i) * c_.nu;
-      double z = 0.0;
-      for (int j = 0; j < c_.nu; ++j) z += a[j] * x[j];
-      crossed_[i] = (z - a_.rows_full[i] > c_.tol) && !a_.select[i];
-      crossed += crossed_[i];
-      k += a_.select[i] || crossed_[i];
+      if (!(zc[i] > tol) || a_.select[i]) continue;
+      const double r_i = row_bound(i);
+      a_.rows_full[i] = r_i;
+      if (zc[i] - r_i > tol) crossed_[crossed++] = i;
     }
     if (crossed == 0) return 0;
-    if (k > a_.rows) return -1;
-    for (int i = 0; i < c_.m; ++i)
-      if (crossed_[i]) a_.select[i] = 1;
+    if (k_ + crossed > a_.rows || rounds_ == c_.max_rounds) return -1;
+    for (int r = 0; r < crossed; ++r) a_.select[crossed_[r]] = 1;
     return crossed;
   }
 
@@ -220,10 +244,12 @@ class QPStage {
   QPArrays a_;
   std::vector<double> u_lo_, u_hi_;
   bool plain_ = false, small_ = true;
-  const double *A_ = nullptr, *u_nom_ = nullptr, *bound_ = nullptr;
-  std::vector<int> idx_;
-  std::vector<unsigned char> crossed_;
-  std::vector<double> t_, res_, x_;
+  const double *A_ = nullptr, *u_nom_ = nullptr, *bound_ = nullptr, *z_nom_ = nullptr;
+  Law* law_ = nullptr;
+  LawOut* out_ = nullptr;
+  int k_ = 0;             // the rows in the compacted block
+  std::vector<int> idx_, crossed_;
+  std::vector<double> zc_, t_, res_, x_;
   int rounds_ = 0;
   double violation_ = 0.0;
 };

@@ -4,9 +4,46 @@
 #pragma once
 
 #include <cmath>
+#include <cstddef>
 #include <vector>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 namespace sfcore {
+
+// out_i = sum_j A_ij x_j (+ b_i when b is given) over the m rows of the row-major A (m, nu): each row's sum in
+// j order from 0.0, as the plain loop `s = 0; s += a_j x_j` rounds it (the same bits), four rows at a time in
+// SSE2's lanes where there is SSE2 (A is read once per call: it is the cost, 1000 rows of 6 are 48 kB)
+inline void rows_times(const double* A, int m, int nu, const double* x, const double* b, double* out) {
+  int i = 0;
+#if defined(__SSE2__)
+  for (; i + 4 <= m; i += 4) {
+    const double* a0 = A + static_cast<std::ptrdiff_t>(i) * nu;
+    const double* a1 = a0 + nu;
+    const double* a2 = a1 + nu;
+    const double* a3 = a2 + nu;
+    __m128d s01 = _mm_setzero_pd(), s23 = _mm_setzero_pd();
+    for (int j = 0; j < nu; ++j) {
+      const __m128d xj = _mm_set1_pd(x[j]);
+      s01 = _mm_add_pd(s01, _mm_mul_pd(_mm_set_pd(a1[j], a0[j]), xj));
+      s23 = _mm_add_pd(s23, _mm_mul_pd(_mm_set_pd(a3[j], a2[j]), xj));
+    }
+    if (b != nullptr) {
+      s01 = _mm_add_pd(s01, _mm_loadu_pd(b + i));
+      s23 = _mm_add_pd(s23, _mm_loadu_pd(b + i + 2));
+    }
+    _mm_storeu_pd(out + i, s01);
+    _mm_storeu_pd(out + i + 2, s23);
+  }
+#endif
+  for (; i < m; ++i) {
+    const double* a = A + static_cast<std::ptrdiff_t>(i) * nu;
+    double s = 0.0;
+    for (int j = 0; j < nu; ++j) s += a[j] * x[j];
+    out[i] = b != nullptr ? s + b[i] : s;
+  }
+}
 
 // The unit normal of a distance row: (dx, dy, dz) / rho (inv = 1 / rho) off the centre; on it (!safe) along the
 // relative velocity w (|w|^2 = ww: the one-sided rate), at rest along world x. (The sphere rows, the body rows.)

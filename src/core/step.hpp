@@ -259,14 +259,7 @@ class Filter {
     else pred_->install();
   }
 
-  void nominal_z(const double* A, const double* b) {
-    for (int i = 0; i < m_; ++i) {
-      double z = 0.0;
-      const double* a = A + static_cast<std::ptrdiff_t>(i) * nu_;
-      for (int j = 0; j < nu_; ++j) z += a[j] * ws_.u_nom[j];
-      ws_.z_nom[i] = z + b[i];
-    }
-  }
+  void nominal_z(const double* A, const double* b) { rows_times(A, m_, nu_, ws_.u_nom, b, ws_.z_nom); }
 
   // the prediction's iteration (SafetyFilter._newton): while the true h two steps ahead exceeds the model the
   // backend met by more than PREDICTION_TOL, install the model at the command and solve again (3 solves in all)
@@ -353,8 +346,7 @@ class Filter {
 
   int qp_build() {
     if (solves_ == 1) qp_t0_ = std::chrono::steady_clock::now();
-    const double* bound = law_.fill_bound(lawout_);
-    if (!qp_->build(A_e_, ws_.z_nom, ws_.u_nom, bound, ws_.active)) return predicting_ ? to_numpy() : NEEDS_BACKEND;
+    if (!qp_->build(A_e_, ws_.z_nom, ws_.u_nom, law_, lawout_)) return predicting_ ? to_numpy() : NEEDS_BACKEND;
     return NEEDS_SOLVE;
   }
 
