@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 import safetyfilter as sf
 from safetyfilter.backends import daqp_adapter
+from safetyfilter.backends import qp as qp_backend
 from tests.conftest import assert_no_growth
 from tests.test_engines import assert_same
 
@@ -210,6 +211,27 @@ def test_the_compacted_qp_holds_rows_it_did_not_start_with():
             assert excess <= 1e-6
             held += at_guard > 0
     assert held > 40
+
+
+def test_rows_still_crossed_after_the_last_round_are_the_backends_as_on_the_numpy_engine(monkeypatch):
+    """After its last round of added rows the compacted QP's solution is still tested against the guards: rows
+    it still pushes past them are Python's, whose backend says so in its detail, as the numpy engine's does
+    (MAX_ROUNDS set to 0 here: the first solve's round is the last)."""
+    monkeypatch.setattr(qp_backend, "MAX_ROUNDS", 0)
+    compiled, reference = (sf.SafetyFilter(tight_planes(0), sf.make_law("reduced", dt=T), sf.QPBackend("daqp"),
+                                           check_braking=False, engine=e) for e in ("compiled", "numpy"))
+    rng = np.random.default_rng(0)
+    reported = 0
+    for _ in range(60):
+        state = sf.CartesianState(rng.uniform(-2e-5, 2e-5, 3),
+                                  velocity=[rng.uniform(0.2, 1.0), *rng.uniform(-0.05, 0.05, 2)])
+        u = rng.uniform(-3000, 3000, 6)
+        a, b = compiled.step(state, u), reference.step(state, u)
+        assert_same(a, b, "daqp", "MAX_ROUNDS 0")
+        if a.status == "corrected":
+            assert compiled.bound_backend.detail == reference.bound_backend.detail
+            reported += reference.bound_backend.detail is not None
+    assert reported > 10
 
 
 @pytest.mark.parametrize("fault", ["raise", "none", "nan", "off", "way-off", "short", "list"])
