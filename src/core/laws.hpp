@@ -9,6 +9,9 @@
 #include <cstring>
 #include <limits>
 #include <vector>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 namespace sfcore {
 
@@ -64,6 +67,8 @@ class Law {
       if (!rd2_[i]) rd1_rows_.push_back(i);
     k_.assign(m_, 0.0);
     for (int i = 0; i < m_; ++i) k_[i] = rd2_[i] ? -0.5 / gamma_[i] : 0.0;
+    c2_.assign(m_, 0.0);
+    for (int i = 0; i < m_; ++i) c2_[i] = 2.0 * gamma_[i];
     full_.assign(m_, 0.0);
     t_.assign(m_, 0.0);
     act_.assign(m_, 0);
@@ -105,19 +110,35 @@ class Law {
     return bound;
   }
 
-  // fill_bound's bound of row i alone, the same arithmetic (the compacted QP reads it on the rows it gathers and
-  // on those a solution may push past their guard, not on all of them). On a row that is not active it is
-  // z_nom or more (or NaN), or +inf.
-  double bound_at(int i, const LawOut& out) const {
-    switch (p_.kind) {
-      case LawKind::Discrete:
-      case LawKind::CBF:
-        return kernel_bound_at(i, out);
-      default:
-        break;
+  // bound - z_nom on every row (the compacted QP's rows_full; the law's bound itself is left to fill_bound): the
+  // values of fill_bound's bound[i] - z_nom[i], the guards two rows at a time where there is SSE2 (maxpd(0, x)
+  // is std::max(x, 0.0), maxpd(zn, g) std::max(g, zn), sqrtpd rounds as sqrt: the same bits)
+  void fill_rows(LawOut& out, double* rows) {
+    const double* zn = z_nom_;
+    if (p_.kind == LawKind::Discrete || p_.kind == LawKind::CBF) {
+      const double* bound = fill_bound(out);
+      for (int i = 0; i < m_; ++i) rows[i] = bound[i] - zn[i];
+      return;
     }
-    if (p_.dt <= 0.0) return out.zhat[i];
-    return out.active[i] ? out.zhat[i] : guard(i);
+    if (p_.dt <= 0.0) {
+      for (int i = 0; i < m_; ++i) rows[i] = out.zhat[i] - zn[i];
+      return;
+    }
+    int i = 0;
+#if defined(__SSE2__)
+    const double T = p_.dt, inv_dt = 1.0 / T;
+    const __m128d zero = _mm_setzero_pd(), vT = _mm_set1_pd(T), vinv = _mm_set1_pd(inv_dt);
+    for (; i + 2 <= m_; i += 2) {  // (every row as rd-2 and inactive here; the others below)
+      const __m128d hd = _mm_loadu_pd(hdot_ + i), zi = _mm_loadu_pd(zn + i);
+      const __m128d q = _mm_max_pd(zero, _mm_mul_pd(_mm_add_pd(_mm_mul_pd(hd, vT), _mm_loadu_pd(h_ + i)),
+                                                    _mm_loadu_pd(c2_.data() + i)));
+      const __m128d g = _mm_mul_pd(_mm_sub_pd(_mm_sqrt_pd(q), hd), vinv);
+      _mm_storeu_pd(rows + i, _mm_sub_pd(_mm_max_pd(zi, g), zi));
+    }
+#endif
+    for (; i < m_; ++i) rows[i] = guard(i) - zn[i];
+    for (const int r : rd1_rows_) rows[r] = guard(r) - zn[r];
+    for_each_flagged(out.active, m_, [&](int r) { rows[r] = out.zhat[r] - zn[r]; });
   }
 
   int size() const { return m_; }
@@ -129,7 +150,7 @@ class Law {
     const double T = p_.dt, inv_dt = 1.0 / T;
     double g;
     if (rd2_[i]) {
-      double t = (hdot_[i] * T + h_[i]) * (2.0 * gamma_[i]);
+      double t = (hdot_[i] * T + h_[i]) * c2_[i];  // (c2 = 2 gamma)
       t = std::sqrt(std::max(t, 0.0)) - hdot_[i];
       g = t * inv_dt;
     } else {
@@ -154,7 +175,23 @@ class Law {
     double* t2 = t_.data();
     double* phi = out.phi;
     unsigned char* active = out.active;
-    for (int i = 0; i < m_; ++i) {
+    int i = 0;
+#if defined(__SSE2__)
+    // two rows at a time, the same operations (maxpd(0, hdot) is std::max(hdot, 0.0), NaN kept; a scalar max of
+    // a random sign compiles to a branch that mispredicts every other row)
+    const __m128d zero = _mm_setzero_pd();
+    for (; i + 2 <= m_; i += 2) {
+      __m128d t = _mm_max_pd(zero, _mm_loadu_pd(hdot + i));
+      t = _mm_mul_pd(t, t);
+      _mm_storeu_pd(t2 + i, t);
+      const __m128d p = _mm_add_pd(_mm_mul_pd(t, _mm_loadu_pd(k + i)), _mm_loadu_pd(h + i));
+      _mm_storeu_pd(phi + i, p);
+      const int ge = _mm_movemask_pd(_mm_cmpge_pd(p, zero));
+      active[i] = ge & 1;
+      active[i + 1] = (ge >> 1) & 1;
+    }
+#endif
+    for (; i < m_; ++i) {
       double t = std::max(hdot[i], 0.0);
       t = t * t;
       t2[i] = t;
@@ -173,15 +210,22 @@ class Law {
     return n > 0;
   }
 
-  double flag_violated(LawOut& out) {
-    double h_max = -kInf;
-    bool any = false;
+  void flag_violated(LawOut& out) {
+    const double* h = h_;
+    const double* tol = tol_.data();
+    unsigned char* violated = out.violated;
+    unsigned char any = 0;
     for (int i = 0; i < m_; ++i) {
-      h_max = std::max(h_max, h_[i]);
-      out.violated[i] = h_[i] > tol_[i];
-      any = any || out.violated[i];
+      const unsigned char v = h[i] > tol[i];
+      violated[i] = v;
+      any |= v;
     }
-    out.any_violated = any;
+    out.any_violated = any != 0;
+  }
+
+  double h_max() const {
+    double h_max = -kInf;
+    for (int i = 0; i < m_; ++i) h_max = std::max(h_max, h_[i]);
     return h_max;
   }
 
@@ -228,8 +272,8 @@ class Law {
   void conventional(LawOut& out) {
     phi_continuous(out);
     if (!collect_active(out)) return idle(out);
-    const double h_max = flag_violated(out);
-    const bool recover = p_.recovery && h_max > 0.0;
+    flag_violated(out);
+    const bool recover = p_.recovery && h_max() > 0.0;
     const double T = p_.dt;
     for (int k = 0; k < na_; ++k) {  // (the others' zhat is inf: finish_active)
       const int i = act_[k];
@@ -386,6 +430,7 @@ class Law {
   int m_;
   std::vector<int> rd1_rows_;  // the rd-1 rows (the reduction's activity test differs on them)
   std::vector<double> k_;      // phi's factor: -1 / (2 gamma) on rd-2 rows, 0 on rd-1 rows
+  std::vector<double> c2_;     // 2 gamma
   std::vector<double> full_, t_;
   std::vector<int> act_;       // the active rows of this step (na_ of them), in order
   std::vector<double> zs_;     // their zhat (finish_active)

@@ -47,7 +47,6 @@ class QPStage {
     small_ = (c.two_sided ? 2 * n : n) <= 64;  // _BoundQP._small: max over a list, else ndarray.max
     idx_.assign(c.m, 0);
     crossed_.assign(c.m, 0);
-    zc_.assign(c.m, 0.0);
     t_.assign(std::max(n, c.m), 0.0);
     res_.assign(c.two_sided ? 2 * n : n, 0.0);
     x_.assign(c.nu, 0.0);
@@ -58,17 +57,12 @@ class QPStage {
 
   // _fill_bounds: this step's rows and bounds in du. false: more rows have a bound than the compact block holds
   // (Python's path rebuilds it), nothing written to the solver's arrays.
-  // The compacted QP reads the law's bound only where it needs it (Law::bound_at): on the rows it gathers, and
-  // on the rows a solution may push past their guard (add_crossed); rows_full holds bound - z_nom on those rows
-  // only (_BoundQP.resume computes it on every row: the bound is Python's then, LawResult.fill_bound).
   bool build(const double* A, const double* z_nom, const double* u_nom, Law& law, LawOut& out) {
     rounds_ = 0;
     A_ = A;
     u_nom_ = u_nom;
-    z_nom_ = z_nom;
-    law_ = &law;
-    out_ = &out;
     if (c_.compact) {
+      law.fill_rows(out, a_.rows_full);  // (not the law's bound itself: Python reads it through fill_bound)
       std::copy(out.active, out.active + c_.m, a_.select);  // (0 or 1: the law writes them as bools)
       if (!gather()) return false;
     } else {
@@ -122,9 +116,6 @@ class QPStage {
   double violation() const { return violation_; }
 
  private:
-  // bound - z_nom of row i (rows_full), from the law's bound of that row alone
-  double row_bound(int i) const { return law_->bound_at(i, *out_) - z_nom_[i]; }
-
   // the selected rows into Ac and the rows' bounds; the slots left free get no bound (_BoundQP._gather)
   bool gather() {
     int k = 0;
@@ -138,9 +129,7 @@ class QPStage {
       const int i = idx_[r];
       const double* src = A_ + static_cast<std::ptrdiff_t>(i) * nu;
       std::copy(src, src + nu, a_.Ac + static_cast<std::ptrdiff_t>(r) * nu);
-      const double r_i = row_bound(i);  // (the same value again on a row gathered in an earlier round)
-      a_.rows_full[i] = r_i;
-      up[r] = r_i;
+      up[r] = a_.rows_full[i];
     }
     for (int r = k; r < a_.rows; ++r) up[r] = kInf;
     return true;
@@ -148,24 +137,47 @@ class QPStage {
 
   // _BoundQP._add_crossed: the rows outside the compacted QP that du = x pushes past their bound. Returns how
   // many (selected now), or -1 when they would not fit the block (Python rebuilds it) or MAX_ROUNDS rounds are
-  // done (nothing selected then).
-  // A row outside the block is not active (the block starts with the active rows), so its bound is max(guard,
-  // z_nom) or +inf (Law::bound_at): bound - z_nom >= 0 (or NaN), hence z - (bound - z_nom) <= z, and a row
-  // with z = A_i du <= tol is not crossed whatever its bound; the bound is read on the others only.
+  // done (nothing selected then). Branch-free: which rows have z - bound above or below tol is random.
   int add_crossed(const double* x) {
-    double* zc = zc_.data();
-    rows_times(A_, c_.m, c_.nu, x, nullptr, zc);
     const double tol = c_.tol;
-    int crossed = 0;
-    for (int i = 0; i < c_.m; ++i) {
-      if (!(zc[i] > tol) || a_.select[i]) continue;
-      const double r_i = row_bound(i);
-      a_.rows_full[i] = r_i;
-      if (zc[i] - r_i > tol) crossed_[crossed++] = i;
+    const double* rows = a_.rows_full;
+    const unsigned char* select = a_.select;
+    int* crossed_at = crossed_.data();
+    const int m = c_.m, nu = c_.nu;
+    int crossed = 0, i = 0;
+#if defined(__SSE2__)
+    // z = A_i x as rows_times computes it (the same bits), four rows at a time, tested as they come
+    const __m128d vtol = _mm_set1_pd(tol);
+    for (; i + 4 <= m; i += 4) {
+      const double* a0 = A_ + static_cast<std::ptrdiff_t>(i) * nu;
+      const double* a1 = a0 + nu;
+      const double* a2 = a1 + nu;
+      const double* a3 = a2 + nu;
+      __m128d s01 = _mm_setzero_pd(), s23 = _mm_setzero_pd();
+      for (int j = 0; j < nu; ++j) {
+        const __m128d xj = _mm_set1_pd(x[j]);
+        s01 = _mm_add_pd(s01, _mm_mul_pd(_mm_set_pd(a1[j], a0[j]), xj));
+        s23 = _mm_add_pd(s23, _mm_mul_pd(_mm_set_pd(a3[j], a2[j]), xj));
+      }
+      const int over = _mm_movemask_pd(_mm_cmpgt_pd(_mm_sub_pd(s01, _mm_loadu_pd(rows + i)), vtol)) |
+                       (_mm_movemask_pd(_mm_cmpgt_pd(_mm_sub_pd(s23, _mm_loadu_pd(rows + i + 2)), vtol)) << 2);
+      if (over == 0) continue;
+      for (int r = 0; r < 4; ++r) {
+        crossed_at[crossed] = i + r;
+        crossed += ((over >> r) & 1) & (select[i + r] == 0);
+      }
+    }
+#endif
+    for (; i < m; ++i) {
+      const double* a = A_ + static_cast<std::ptrdiff_t>(i) * nu;
+      double z = 0.0;
+      for (int j = 0; j < nu; ++j) z += a[j] * x[j];
+      crossed_at[crossed] = i;
+      crossed += (z - rows[i] > tol) & (select[i] == 0);
     }
     if (crossed == 0) return 0;
     if (k_ + crossed > a_.rows || rounds_ == c_.max_rounds) return -1;
-    for (int r = 0; r < crossed; ++r) a_.select[crossed_[r]] = 1;
+    for (int r = 0; r < crossed; ++r) a_.select[crossed_at[r]] = 1;
     return crossed;
   }
 
@@ -244,12 +256,10 @@ class QPStage {
   QPArrays a_;
   std::vector<double> u_lo_, u_hi_;
   bool plain_ = false, small_ = true;
-  const double *A_ = nullptr, *u_nom_ = nullptr, *bound_ = nullptr, *z_nom_ = nullptr;
-  Law* law_ = nullptr;
-  LawOut* out_ = nullptr;
+  const double *A_ = nullptr, *u_nom_ = nullptr, *bound_ = nullptr;
   int k_ = 0;             // the rows in the compacted block
   std::vector<int> idx_, crossed_;
-  std::vector<double> zc_, t_, res_, x_;
+  std::vector<double> t_, res_, x_;
   int rounds_ = 0;
   double violation_ = 0.0;
 };

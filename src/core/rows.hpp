@@ -117,18 +117,28 @@ struct LinearRows {
   }
   void evaluate(const Frame& f, RowView r) const {
     const double t = f.ahead;
-    for (int i = 0; i < size(); ++i) {
-      const double* s = &S[3 * i];
-      const double sp = s[0] * f.p[0] + s[1] * f.p[1] + s[2] * f.p[2];
-      const double sv = s[0] * f.twist[0] + s[1] * f.twist[1] + s[2] * f.twist[2];
-      if (t == 0.0) {
-        r.h[i] = sp - d[i];
-        r.hdot[i] = sv - dv[i];
-      } else {
-        r.h[i] = sp - (d[i] + t * dv[i] + (0.5 * t * t) * da[i]);
-        r.hdot[i] = sv - (dv[i] + t * da[i]);
+    // the frame's numbers in locals (the stores into the rows could alias them: they would be read anew per row)
+    const double p0 = f.p[0], p1 = f.p[1], p2 = f.p[2];
+    const double v0 = f.twist[0], v1 = f.twist[1], v2 = f.twist[2];
+    const double* Sp = S.data();
+    double *h = r.h, *hdot = r.hdot, *c = r.c;
+    const int n = size();
+    if (t == 0.0) {
+      for (int i = 0; i < n; ++i) {
+        const double* s = Sp + 3 * i;
+        h[i] = (s[0] * p0 + s[1] * p1 + s[2] * p2) - d[i];
+        hdot[i] = (s[0] * v0 + s[1] * v1 + s[2] * v2) - dv[i];
+        c[i] = 0.0 - da[i];
       }
-      r.c[i] = 0.0 - da[i];
+      return;
+    }
+    for (int i = 0; i < n; ++i) {
+      const double* s = Sp + 3 * i;
+      const double sp = s[0] * p0 + s[1] * p1 + s[2] * p2;
+      const double sv = s[0] * v0 + s[1] * v1 + s[2] * v2;
+      h[i] = sp - (d[i] + t * dv[i] + (0.5 * t * t) * da[i]);
+      hdot[i] = sv - (dv[i] + t * da[i]);
+      c[i] = 0.0 - da[i];
     }
   }
 };

@@ -381,8 +381,6 @@ class _BoundQP(BoundBackend):
             self._written[0] = 0
         self._bound = problem.law.fill_bound()
         if self.compact:
-            # (the core wrote bound - z_nom only on the rows it gathered or tested against their guard: qp.hpp)
-            np.subtract(self._bound, problem.z_nom, out=self._rows_full)
             self._idx = self._select.nonzero()[0]
             self._k = self._idx.shape[0]
         return self._hard(problem, (x, error, rounds))
