@@ -17,6 +17,16 @@ namespace sfcore {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
+// a[0..m) = +inf, two at a time where there is SSE2 (std::fill of a double is a scalar loop at -O2)
+inline void fill_inf(double* a, int m) {
+  int i = 0;
+#if defined(__SSE2__)
+  const __m128d inf = _mm_set1_pd(std::numeric_limits<double>::infinity());
+  for (; i + 2 <= m; i += 2) _mm_storeu_pd(a + i, inf);
+#endif
+  for (; i < m; ++i) a[i] = std::numeric_limits<double>::infinity();
+}
+
 // f(i) for every i < m with flags[i] != 0, in increasing order; eight flags at a time (most rows of a large set
 // are inactive: a word of zeros is skipped at once)
 template <class F>
@@ -70,7 +80,7 @@ class Law {
     c2_.assign(m_, 0.0);
     for (int i = 0; i < m_; ++i) c2_[i] = 2.0 * gamma_[i];
     full_.assign(m_, 0.0);
-    t_.assign(m_, 0.0);
+
     act_.assign(m_, 0);
     zs_.assign(m_, 0.0);
   }
@@ -172,7 +182,6 @@ class Law {
     const double* h = h_;
     const double* hdot = hdot_;
     const double* k = k_.data();
-    double* t2 = t_.data();
     double* phi = out.phi;
     unsigned char* active = out.active;
     int i = 0;
@@ -183,7 +192,6 @@ class Law {
     for (; i + 2 <= m_; i += 2) {
       __m128d t = _mm_max_pd(zero, _mm_loadu_pd(hdot + i));
       t = _mm_mul_pd(t, t);
-      _mm_storeu_pd(t2 + i, t);
       const __m128d p = _mm_add_pd(_mm_mul_pd(t, _mm_loadu_pd(k + i)), _mm_loadu_pd(h + i));
       _mm_storeu_pd(phi + i, p);
       const int ge = _mm_movemask_pd(_mm_cmpge_pd(p, zero));
@@ -194,7 +202,6 @@ class Law {
     for (; i < m_; ++i) {
       double t = std::max(hdot[i], 0.0);
       t = t * t;
-      t2[i] = t;
       const double p = t * k[i] + h[i];
       phi[i] = p;
       active[i] = p >= 0.0;
@@ -215,7 +222,16 @@ class Law {
     const double* tol = tol_.data();
     unsigned char* violated = out.violated;
     unsigned char any = 0;
-    for (int i = 0; i < m_; ++i) {
+    int i = 0;
+#if defined(__SSE2__)
+    for (; i + 2 <= m_; i += 2) {
+      const int v = _mm_movemask_pd(_mm_cmpgt_pd(_mm_loadu_pd(h + i), _mm_loadu_pd(tol + i)));
+      violated[i] = v & 1;
+      violated[i + 1] = (v >> 1) & 1;
+      any |= v;
+    }
+#endif
+    for (; i < m_; ++i) {
       const unsigned char v = h[i] > tol[i];
       violated[i] = v;
       any |= v;
@@ -253,7 +269,7 @@ class Law {
   // finish with zhat known on the active rows only (zs_[k] of row act_[k]): the others get zhat = inf, so
   // z = min(z_nom, inf) = z_nom and binding = (inf < z_nom) = false, written at once
   void finish_active(LawOut& out) {
-    std::fill(out.zhat, out.zhat + m_, kInf);
+    fill_inf(out.zhat, m_);
     std::copy(z_nom_, z_nom_ + m_, out.z);
     std::fill(out.binding, out.binding + m_, 0);
     bool any = false;
@@ -308,8 +324,10 @@ class Law {
     if (paper) return reduced_paper(out, a_h, a_v, inv_T2, minus_inv_T);
     for (int k = 0; k < na_; ++k) {  // (the others' zhat is inf: finish_active)
       const int i = act_[k];
-      // the discriminant of (19) with max(hdot, 0)^2, its smaller-magnitude root
-      const double disc = t_[i] * (-T * T) + h_[i] * h_[i];
+      // the discriminant of (19) with max(hdot, 0)^2 (phi's t, again), its smaller-magnitude root
+      double t = std::max(hdot_[i], 0.0);
+      t = t * t;
+      const double disc = t * (-T * T) + h_[i] * h_[i];
       const bool rooted = h_[i] <= 0.0 && disc >= 0.0;
       double zh = (std::sqrt(std::max(disc, 0.0)) + h_[i]) * inv_T2;
       if (!rooted) zh = h_[i] * a_h + hdot_[i] * a_v;  // (22)
@@ -431,7 +449,7 @@ class Law {
   std::vector<int> rd1_rows_;  // the rd-1 rows (the reduction's activity test differs on them)
   std::vector<double> k_;      // phi's factor: -1 / (2 gamma) on rd-2 rows, 0 on rd-1 rows
   std::vector<double> c2_;     // 2 gamma
-  std::vector<double> full_, t_;
+  std::vector<double> full_;
   std::vector<int> act_;       // the active rows of this step (na_ of them), in order
   std::vector<double> zs_;     // their zhat (finish_active)
   int na_ = 0;

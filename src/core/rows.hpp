@@ -12,6 +12,25 @@
 
 namespace sfcore {
 
+// every a_i and b_i finite: x - x is 0 exactly where x is finite, NaN where it is inf or NaN, and a sum with a
+// NaN is NaN (no branch per row; the rows of a step are finite but for a broken state)
+inline bool all_finite(const double* a, const double* b, int m) {
+  int i = 0;
+  double acc = 0.0;
+#if defined(__SSE2__)
+  __m128d v = _mm_setzero_pd();
+  for (; i + 2 <= m; i += 2) {
+    const __m128d x = _mm_loadu_pd(a + i), y = _mm_loadu_pd(b + i);
+    v = _mm_add_pd(v, _mm_add_pd(_mm_sub_pd(x, x), _mm_sub_pd(y, y)));
+  }
+  double lanes[2];
+  _mm_storeu_pd(lanes, v);
+  acc = lanes[0] + lanes[1];
+#endif
+  for (; i < m; ++i) acc += (a[i] - a[i]) + (b[i] - b[i]);
+  return acc == 0.0;
+}
+
 // out_i = sum_j A_ij x_j (+ b_i when b is given) over the m rows of the row-major A (m, nu): each row's sum in
 // j order from 0.0, as the plain loop `s = 0; s += a_j x_j` rounds it (the same bits), four rows at a time in
 // SSE2's lanes where there is SSE2 (A is read once per call: it is the cost, 1000 rows of 6 are 48 kB)

@@ -196,8 +196,7 @@ class Filter {
     } else {
       law_.evaluate(ws_.h, ws_.hdot, ws_.z_nom, lawout_);
     }
-    for (int i = 0; i < m_; ++i)
-      if (!std::isfinite(ws_.z_nom[i]) || !std::isfinite(lawout_.phi[i])) return fail(NOTE_NONFINITE);
+    if (!all_finite(ws_.z_nom, lawout_.phi, m_)) return fail(NOTE_NONFINITE);
     if (external_) {
       // a predicted step outside the set: the recovery QP's first stage is an LP whose optimum need not be
       // unique, so the solver's history (the core's solves before a hand-off) could pick another vertex than the
