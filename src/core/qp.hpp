@@ -11,6 +11,9 @@
 #include <limits>
 #include <vector>
 
+#include "laws.hpp"
+#include "rows.hpp"
+
 namespace sfcore {
 
 // The arrays of one bound QPBackend (pointers into numpy arrays the Python side owns and keeps alive).
@@ -54,17 +57,19 @@ class QPStage {
 
   // _fill_bounds: this step's rows and bounds in du. false: more rows have a bound than the compact block holds
   // (Python's path rebuilds it), nothing written to the solver's arrays.
-  bool build(const double* A, const double* z_nom, const double* u_nom, const double* bound,
-             const unsigned char* active) {
+  bool build(const double* A, const double* z_nom, const double* u_nom, Law& law, LawOut& out) {
     rounds_ = 0;
     A_ = A;
     u_nom_ = u_nom;
-    bound_ = bound;
-    double* rows = c_.compact ? a_.rows_full : a_.upper + c_.nb;
-    for (int i = 0; i < c_.m; ++i) rows[i] = bound[i] - z_nom[i];
     if (c_.compact) {
-      for (int i = 0; i < c_.m; ++i) a_.select[i] = active[i] ? 1 : 0;
+      law.fill_rows(out, a_.rows_full);  // (not the law's bound itself: Python reads it through fill_bound)
+      std::copy(out.active, out.active + c_.m, a_.select);  // (0 or 1: the law writes them as bools)
       if (!gather()) return false;
+    } else {
+      const double* bound = law.fill_bound(out);
+      bound_ = bound;
+      double* rows = a_.upper + c_.nb;
+      for (int i = 0; i < c_.m; ++i) rows[i] = bound[i] - z_nom[i];
     }
     for (int j = 0; j < c_.nb; ++j) {
       a_.upper[j] = u_hi_[j] - u_nom[j];
@@ -80,7 +85,9 @@ class QPStage {
   int take(const double* x, std::ptrdiff_t stride, double* u, const double* b) {
     for (int j = 0; j < c_.nu; ++j) x_[j] = x[j * stride];
     const double* xv = x_.data();
-    if (c_.compact && rounds_ < c_.max_rounds) {
+    if (c_.compact) {
+      // (after MAX_ROUNDS rounds the solution is checked all the same: rows it still pushes past their guard
+      // are Python's, whose _solve_hard says so in the detail)
       const int crossed = add_crossed(xv);
       if (crossed < 0) return -1;
       if (crossed > 0) {
@@ -112,36 +119,65 @@ class QPStage {
   // the selected rows into Ac and the rows' bounds; the slots left free get no bound (_BoundQP._gather)
   bool gather() {
     int k = 0;
-    for (int i = 0; i < c_.m; ++i)
-      if (a_.select[i]) idx_[k++] = i;
+    int* idx = idx_.data();
+    for_each_flagged(a_.select, c_.m, [&](int i) { idx[k++] = i; });
+    k_ = k;
     if (k > a_.rows) return false;
     double* up = a_.upper + c_.nb;
     const int nu = c_.nu;
     for (int r = 0; r < k; ++r) {
-      const double* src = A_ + static_cast<std::ptrdiff_t>(idx_[r]) * nu;
+      const int i = idx_[r];
+      const double* src = A_ + static_cast<std::ptrdiff_t>(i) * nu;
       std::copy(src, src + nu, a_.Ac + static_cast<std::ptrdiff_t>(r) * nu);
-      up[r] = a_.rows_full[idx_[r]];
+      up[r] = a_.rows_full[i];
     }
     for (int r = k; r < a_.rows; ++r) up[r] = kInf;
     return true;
   }
 
   // _BoundQP._add_crossed: the rows outside the compacted QP that du = x pushes past their bound. Returns how
-  // many (selected now), or -1 when they would not fit the block (nothing selected: Python rebuilds it)
+  // many (selected now), or -1 when they would not fit the block (Python rebuilds it) or MAX_ROUNDS rounds are
+  // done (nothing selected then). Branch-free: which rows have z - bound above or below tol is random.
   int add_crossed(const double* x) {
-    int crossed = 0, k = 0;
-    for (int i = 0; i < c_.m; ++i) {
-      const double* a = A_ + static_cast<std::ptrdiff_t>(i) * c_.nu;
+    const double tol = c_.tol;
+    const double* rows = a_.rows_full;
+    const unsigned char* select = a_.select;
+    int* crossed_at = crossed_.data();
+    const int m = c_.m, nu = c_.nu;
+    int crossed = 0, i = 0;
+#if defined(__SSE2__)
+    // z = A_i x as rows_times computes it (the same bits), four rows at a time, tested as they come
+    const __m128d vtol = _mm_set1_pd(tol);
+    for (; i + 4 <= m; i += 4) {
+      const double* a0 = A_ + static_cast<std::ptrdiff_t>(i) * nu;
+      const double* a1 = a0 + nu;
+      const double* a2 = a1 + nu;
+      const double* a3 = a2 + nu;
+      __m128d s01 = _mm_setzero_pd(), s23 = _mm_setzero_pd();
+      for (int j = 0; j < nu; ++j) {
+        const __m128d xj = _mm_set1_pd(x[j]);
+        s01 = _mm_add_pd(s01, _mm_mul_pd(_mm_set_pd(a1[j], a0[j]), xj));
+        s23 = _mm_add_pd(s23, _mm_mul_pd(_mm_set_pd(a3[j], a2[j]), xj));
+      }
+      const int over = _mm_movemask_pd(_mm_cmpgt_pd(_mm_sub_pd(s01, _mm_loadu_pd(rows + i)), vtol)) |
+                       (_mm_movemask_pd(_mm_cmpgt_pd(_mm_sub_pd(s23, _mm_loadu_pd(rows + i + 2)), vtol)) << 2);
+      if (over == 0) continue;
+      for (int r = 0; r < 4; ++r) {
+        crossed_at[crossed] = i + r;
+        crossed += ((over >> r) & 1) & (select[i + r] == 0);
+      }
+    }
+#endif
+    for (; i < m; ++i) {
+      const double* a = A_ + static_cast<std::ptrdiff_t>(i) * nu;
       double z = 0.0;
-      for (int j = 0; j < c_.nu; ++j) z += a[j] * x[j];
-      crossed_[i] = (z - a_.rows_full[i] > c_.tol) && !a_.select[i];
-      crossed += crossed_[i];
-      k += a_.select[i] || crossed_[i];
+      for (int j = 0; j < nu; ++j) z += a[j] * x[j];
+      crossed_at[crossed] = i;
+      crossed += (z - rows[i] > tol) & (select[i] == 0);
     }
     if (crossed == 0) return 0;
-    if (k > a_.rows) return -1;
-    for (int i = 0; i < c_.m; ++i)
-      if (crossed_[i]) a_.select[i] = 1;
+    if (k_ + crossed > a_.rows || rounds_ == c_.max_rounds) return -1;
+    for (int r = 0; r < crossed; ++r) a_.select[crossed_at[r]] = 1;
     return crossed;
   }
 
@@ -221,8 +257,8 @@ class QPStage {
   std::vector<double> u_lo_, u_hi_;
   bool plain_ = false, small_ = true;
   const double *A_ = nullptr, *u_nom_ = nullptr, *bound_ = nullptr;
-  std::vector<int> idx_;
-  std::vector<unsigned char> crossed_;
+  int k_ = 0;             // the rows in the compacted block
+  std::vector<int> idx_, crossed_;
   std::vector<double> t_, res_, x_;
   int rounds_ = 0;
   double violation_ = 0.0;

@@ -4,9 +4,65 @@
 #pragma once
 
 #include <cmath>
+#include <cstddef>
 #include <vector>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 namespace sfcore {
+
+// every a_i and b_i finite: x - x is 0 exactly where x is finite, NaN where it is inf or NaN, and a sum with a
+// NaN is NaN (no branch per row; the rows of a step are finite but for a broken state)
+inline bool all_finite(const double* a, const double* b, int m) {
+  int i = 0;
+  double acc = 0.0;
+#if defined(__SSE2__)
+  __m128d v = _mm_setzero_pd();
+  for (; i + 2 <= m; i += 2) {
+    const __m128d x = _mm_loadu_pd(a + i), y = _mm_loadu_pd(b + i);
+    v = _mm_add_pd(v, _mm_add_pd(_mm_sub_pd(x, x), _mm_sub_pd(y, y)));
+  }
+  double lanes[2];
+  _mm_storeu_pd(lanes, v);
+  acc = lanes[0] + lanes[1];
+#endif
+  for (; i < m; ++i) acc += (a[i] - a[i]) + (b[i] - b[i]);
+  return acc == 0.0;
+}
+
+// out_i = sum_j A_ij x_j (+ b_i when b is given) over the m rows of the row-major A (m, nu): each row's sum in
+// j order from 0.0, as the plain loop `s = 0; s += a_j x_j` rounds it (the same bits), four rows at a time in
+// SSE2's lanes where there is SSE2 (A is read once per call: it is the cost, 1000 rows of 6 are 48 kB)
+inline void rows_times(const double* A, int m, int nu, const double* x, const double* b, double* out) {
+  int i = 0;
+#if defined(__SSE2__)
+  for (; i + 4 <= m; i += 4) {
+    const double* a0 = A + static_cast<std::ptrdiff_t>(i) * nu;
+    const double* a1 = a0 + nu;
+    const double* a2 = a1 + nu;
+    const double* a3 = a2 + nu;
+    __m128d s01 = _mm_setzero_pd(), s23 = _mm_setzero_pd();
+    for (int j = 0; j < nu; ++j) {
+      const __m128d xj = _mm_set1_pd(x[j]);
+      s01 = _mm_add_pd(s01, _mm_mul_pd(_mm_set_pd(a1[j], a0[j]), xj));
+      s23 = _mm_add_pd(s23, _mm_mul_pd(_mm_set_pd(a3[j], a2[j]), xj));
+    }
+    if (b != nullptr) {
+      s01 = _mm_add_pd(s01, _mm_loadu_pd(b + i));
+      s23 = _mm_add_pd(s23, _mm_loadu_pd(b + i + 2));
+    }
+    _mm_storeu_pd(out + i, s01);
+    _mm_storeu_pd(out + i + 2, s23);
+  }
+#endif
+  for (; i < m; ++i) {
+    const double* a = A + static_cast<std::ptrdiff_t>(i) * nu;
+    double s = 0.0;
+    for (int j = 0; j < nu; ++j) s += a[j] * x[j];
+    out[i] = b != nullptr ? s + b[i] : s;
+  }
+}
 
 // The unit normal of a distance row: (dx, dy, dz) / rho (inv = 1 / rho) off the centre; on it (!safe) along the
 // relative velocity w (|w|^2 = ww: the one-sided rate), at rest along world x. (The sphere rows, the body rows.)
@@ -80,18 +136,28 @@ struct LinearRows {
   }
   void evaluate(const Frame& f, RowView r) const {
     const double t = f.ahead;
-    for (int i = 0; i < size(); ++i) {
-      const double* s = &S[3 * i];
-      const double sp = s[0] * f.p[0] + s[1] * f.p[1] + s[2] * f.p[2];
-      const double sv = s[0] * f.twist[0] + s[1] * f.twist[1] + s[2] * f.twist[2];
-      if (t == 0.0) {
-        r.h[i] = sp - d[i];
-        r.hdot[i] = sv - dv[i];
-      } else {
-        r.h[i] = sp - (d[i] + t * dv[i] + (0.5 * t * t) * da[i]);
-        r.hdot[i] = sv - (dv[i] + t * da[i]);
+    // the frame's numbers in locals (the stores into the rows could alias them: they would be read anew per row)
+    const double p0 = f.p[0], p1 = f.p[1], p2 = f.p[2];
+    const double v0 = f.twist[0], v1 = f.twist[1], v2 = f.twist[2];
+    const double* Sp = S.data();
+    double *h = r.h, *hdot = r.hdot, *c = r.c;
+    const int n = size();
+    if (t == 0.0) {
+      for (int i = 0; i < n; ++i) {
+        const double* s = Sp + 3 * i;
+        h[i] = (s[0] * p0 + s[1] * p1 + s[2] * p2) - d[i];
+        hdot[i] = (s[0] * v0 + s[1] * v1 + s[2] * v2) - dv[i];
+        c[i] = 0.0 - da[i];
       }
-      r.c[i] = 0.0 - da[i];
+      return;
+    }
+    for (int i = 0; i < n; ++i) {
+      const double* s = Sp + 3 * i;
+      const double sp = s[0] * p0 + s[1] * p1 + s[2] * p2;
+      const double sv = s[0] * v0 + s[1] * v1 + s[2] * v2;
+      h[i] = sp - (d[i] + t * dv[i] + (0.5 * t * t) * da[i]);
+      hdot[i] = sv - (dv[i] + t * da[i]);
+      c[i] = 0.0 - da[i];
     }
   }
 };
