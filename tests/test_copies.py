@@ -364,3 +364,27 @@ def test_copied_control_objects(how):
     for _ in range(5):
         u = rng.normal(size=robot.nv)
         np.testing.assert_array_equal(twin_plant.step(start, u).q.copy(), plant.step(start, u).q.copy())
+
+
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+@pytest.mark.parametrize("how", sorted(COPIES))
+def test_a_copied_result_keeps_its_arrays_one_buffer(how, engine):
+    """A deep-copied or unpickled ``FilterResult`` is one buffer as the original: written through ``out=`` its
+    arrays show the step (they were independent copies of the views: ``u`` stayed zero), and a write into an
+    array reaches ``copy()``."""
+    if engine == "compiled" and not sf.engine.available():
+        pytest.skip("the compiled core is not built here")
+    filt = sf.SafetyFilter([sf.CartesianBox(lower=BOX_LO, upper=BOX_HI, gamma=-18.0)], sf.InvarianceLaw(),
+                           sf.QPBackend("daqp", u_min=-400.0, u_max=400.0), check_braking=False, engine=engine)
+    state = sf.CartesianState([0.201, 0.0, 0.0], velocity=[0.5, 0.0, 0.0])
+    ref = filt.step(state, np.zeros(6))
+    out = COPIES[how](filt.new_result())
+    res = filt.step(state, np.zeros(6), out=out)
+    assert res is out and res.status == ref.status == sf.Status.RECOVERING
+    np.testing.assert_array_equal(res.u, ref.u)
+    np.testing.assert_array_equal(res.h, ref.h)
+    assert res.detail == ref.detail
+    again = COPIES[how](res)
+    again.u[:] = 5.0
+    np.testing.assert_array_equal(again.copy().u, 5.0)
+    assert again.detail == ref.detail and again.size == res.size

@@ -157,6 +157,12 @@ class FilterResult:
         return FilterResult._wrap(self._buf.copy(), self._sl, self.status, self.solve_time, self._detail,
                                   self.violation, self._pending)
 
+    def __reduce__(self):
+        # the arrays are views of one buffer: a pickle or deep copy of the slots would give independent arrays
+        # that neither the buffer (what copy() and an ``out=`` step write) nor one another see
+        return FilterResult._wrap, (self._buf, self._sl, self.status, self.solve_time, self._detail, self.violation,
+                                    self._pending)
+
     @property
     def ok(self) -> bool:
         """True when the command meets every row the backend was asked to enforce."""
