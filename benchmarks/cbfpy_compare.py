@@ -9,14 +9,17 @@ times our side only.
 
 **Part a, the box step.** The Cartesian double integrator (``CartesianSystem``, input ``u = [a; alpha]``, 6) in
 the ``paper-exp`` box (``CartesianBox``, 6 rows), law :class:`~safetyfilter.ExponentialCBF` (double pole
--100/s: ``k0 = 1e4``, ``k1 = 200``), backend ``qp:daqp``, no input bounds. In CBFpy: a ``CBFConfig`` with state
-``z = [p; v]``, ``f = [v; 0]``, ``g = [0; [I 0]]``, the six faces as the relative-degree-2 barriers ``h_2 = -h``
-(CBFpy's sign: ``h >= 0`` safe) and ``alpha = p1 h``, ``alpha_2 = p2 h``. CBFpy's constraint is
-``d/dt(hdot_2 + alpha_2(h_2)) >= -alpha(hdot_2 + alpha_2(h_2))``, i.e. ``b'' + (p1 + p2) b' + p1 p2 b >= 0`` with
-``b = -h``: our ECBF row ``z <= -k1 hdot - k0 h`` with ``k1 = p1 + p2``, ``k0 = p1 p2``. Its QP is the strict one
-(the relaxation off: ``relax_cbf=False`` in cbfpy 0.0.1, ``relax_qp=False`` from 0.0.3 on), objective
-``||u - u_des||^2`` (its default), no control bounds: the same QP as ours. The states: ``step_latency``'s
-``sample_states`` (positions near and on the faces, moving towards them).
+-100/s: ``k0 = 1e4``, ``k1 = 200``), no input bounds, backends ``analytic`` and ``qp:daqp`` (``--backend``,
+repeatable). On these rows (six axis-aligned faces on the acceleration, identity input map, no input bounds: at
+most one face per axis can bind) ``analytic`` returns the QP's optimum in closed form; the script prints how far
+its commands are from ``qp:daqp``'s on the states and checks both against the QP's KKT conditions. In CBFpy: a
+``CBFConfig`` with state ``z = [p; v]``, ``f = [v; 0]``, ``g = [0; [I 0]]``, the six faces as the
+relative-degree-2 barriers ``h_2 = -h`` (CBFpy's sign: ``h >= 0`` safe) and ``alpha = p1 h``, ``alpha_2 = p2 h``.
+CBFpy's constraint is ``d/dt(hdot_2 + alpha_2(h_2)) >= -alpha(hdot_2 + alpha_2(h_2))``, i.e. ``b'' + (p1 + p2) b'
++ p1 p2 b >= 0`` with ``b = -h``: our ECBF row ``z <= -k1 hdot - k0 h`` with ``k1 = p1 + p2``, ``k0 = p1 p2``.
+Its QP is the strict one (the relaxation off: ``relax_cbf=False`` in cbfpy 0.0.1, ``relax_qp=False`` from 0.0.3
+on), objective ``||u - u_des||^2`` (its default), no control bounds: the same QP as ours. The states:
+``step_latency``'s ``sample_states`` (positions near and on the faces, moving towards them).
 
 **Part b, the whole arm.** The Panda (``Manipulator.panda()``, input ``u = q_dd``), body spheres on its link
 frames (``BodySpheres.panda`` where the package has it, else the placeholder list :data:`PLACEHOLDER_SPHERES`,
@@ -172,14 +175,16 @@ def time_calls(call, inputs: list, n: int, warmup: int = 100) -> np.ndarray:
     return times
 
 
-def time_ours(filt: sf.SafetyFilter, states: list, n: int) -> Timing:
+def time_ours(filt: sf.SafetyFilter, states: list, n: int, label: str = "") -> Timing:
+    """``filt.step(state, u_nom, out=result)``; named ``ours ({engine})``, or ``ours, {label} ({engine})``."""
     res = filt.new_result()
     step = filt.step
 
     def call(state, u):
         step(state, u, out=res)
 
-    return Timing(f"ours ({filt.engine})", time_calls(call, states, n))
+    name = f"ours, {label} ({filt.engine})" if label else f"ours ({filt.engine})"
+    return Timing(name, time_calls(call, states, n))
 
 
 def time_cbfpy(cbf, inputs: list, n: int) -> Timing:
@@ -199,12 +204,13 @@ def time_cbfpy(cbf, inputs: list, n: int) -> Timing:
 def table(timings: list[Timing], ref: Timing | None) -> list[str]:
     """Median, p99, p99.9 (us) per side and each over ``ref``'s (the same statistic)."""
     names = [n for n, _ in QUANTILES]
-    head = (f"{'':24s} {'steps':>7s} | " + " ".join(f"{n:>8s}" for n in names)
+    w = max([24] + [len(t.name) for t in timings])
+    head = (f"{'':{w}s} {'steps':>7s} | " + " ".join(f"{n:>8s}" for n in names)
             + (f" | x {ref.name}: " + " ".join(f"{n:>7s}" for n in names) if ref else ""))
     lines = [head, "-" * len(head)]
     for t in timings:
         st = t.stats_us()
-        line = f"{t.name:24s} {t.times_ns.size:7d} | " + " ".join(f"{v:8.1f}" for v in st)
+        line = f"{t.name:{w}s} {t.times_ns.size:7d} | " + " ".join(f"{v:8.1f}" for v in st)
         if ref is not None:
             line += " | " + " " * (len(ref.name) + 4) + " ".join(
                 f"{a / b:7.2f}" for a, b in zip(st, ref.stats_us(), strict=True))
@@ -252,7 +258,7 @@ _SOLVERS: dict = {}
 
 def agreement(ours: list, cbf, inputs: list, tol: float) -> dict:
     """``max |u_ours - u_cbfpy|`` over the states where our step is ok/corrected and CBFpy's QP converged."""
-    worst, skipped, unconverged, iters = 0.0, {}, 0, []
+    worst, skipped, unconverged, iters, compared = 0.0, {}, 0, [], 0
     for res, (z, u) in zip(ours, inputs, strict=True):
         x, conv, it = cbfpy_qp(cbf, z, u, tol)
         iters.append(it)
@@ -263,8 +269,9 @@ def agreement(ours: list, cbf, inputs: list, tol: float) -> dict:
             skipped[str(res.status)] = skipped.get(str(res.status), 0) + 1
             continue
         worst = max(worst, float(np.abs(res.u - x).max()))
+        compared += 1
     return {"max_du": worst, "unconverged": unconverged, "ours_not_ok": skipped or "none", "states": len(inputs),
-            "max_iters": max(iters) if iters else 0}
+            "max_iters": max(iters) if iters else 0, "compared": compared}
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -278,9 +285,38 @@ def box_constraint() -> sf.CartesianBox:
     return sf.CartesianBox(lower=BOX_LOWER, upper=BOX_UPPER, gamma=-18.0)
 
 
-def box_filter(engine: str, poles=BOX_POLES) -> sf.SafetyFilter:
-    return sf.SafetyFilter(box_constraint(), law=sf.ExponentialCBF(poles=poles), backend=sf.backend("qp:daqp"),
+BOX_BACKENDS = ("analytic", "qp:daqp")
+"""The box part's default backends (``--backend``)."""
+
+
+def box_filter(engine: str, poles=BOX_POLES, backend: str = "qp:daqp") -> sf.SafetyFilter:
+    return sf.SafetyFilter(box_constraint(), law=sf.ExponentialCBF(poles=poles), backend=sf.backend(backend),
                            system=sf.CartesianSystem(dt=DT), engine=engine)
+
+
+def box_kkt_residual(states: list, results: list, poles=BOX_POLES) -> float:
+    """The largest KKT residual of ``results``' commands for ``min ||u - u_nom||^2 s.t. A u + b <= -k1 hdot - k0 h``
+    (every row of the box, the bound recomputed here from the rows and the poles, not taken from the filter):
+    primal feasibility (scaled by the bound's size), stationarity over the tight rows and the sign of their
+    multipliers. About 1e-14 when ``u`` is the QP's optimum."""
+    p1, p2 = (-float(x) for x in poles)
+    k0, k1 = p1 * p2, p1 + p2
+    cs, system = sf.ConstraintSet([box_constraint()]), sf.CartesianSystem(dt=DT)
+    worst = 0.0
+    for (state, u_nom), res in zip(states, results, strict=True):
+        rows = cs.evaluate_state(system, state)
+        bound = -k1 * rows.hdot - k0 * rows.h
+        scale = max(1.0, float(np.abs(bound).max()))
+        slack = rows.A @ res.u + rows.b - bound
+        tight = slack >= -1e-9 * scale
+        du = res.u - np.asarray(u_nom, float)
+        if tight.any():
+            lam = np.linalg.lstsq(rows.A[tight].T, -du, rcond=None)[0]
+            stat, sign = float(np.abs(rows.A[tight].T @ lam + du).max()), float(max(-lam.min(), 0.0))
+        else:
+            stat, sign = float(np.abs(du).max()), 0.0
+        worst = max(worst, float(slack.max()) / scale, stat, sign)
+    return worst
 
 
 def box_states(n: int, seed: int = 0) -> list[tuple]:
@@ -329,39 +365,87 @@ def cbfpy_box(tol: float = CBFPY_TOL, poles=BOX_POLES):
     return CBF.from_config(BoxConfig())
 
 
+def box_results(states: list, backend: str) -> tuple[list, str]:
+    """Our results on ``states`` from the engine the timings use (compiled where it runs, else numpy)."""
+    try:
+        filt = box_filter("compiled", backend=backend)
+    except sf.ConfigurationError:
+        filt = box_filter("numpy", backend=backend)
+    return [filt.step(s, u) for s, u in states], filt.engine
+
+
 def run_box(args, missing: str | None) -> None:
     states = box_states(args.states, args.seed)
     inputs = box_inputs(states)
+    backends = list(dict.fromkeys(args.backend or BOX_BACKENDS))
     print(f"\n## a. the box step: CartesianSystem (dt {DT:g}), CartesianBox (paper-exp, 6 rows), ExponentialCBF "
-          f"(poles {BOX_POLES}), qp:daqp; {len(states)} states (step_latency.sample_states, seed {args.seed})\n")
-    timings = []
-    for engine in ("compiled", "numpy"):
-        try:
-            filt = box_filter(engine)
-        except sf.ConfigurationError as exc:
-            print(f"(no {engine} engine: {exc})")
-            continue
-        timings.append(time_ours(filt, states, args.n if engine == "compiled" else args.n_slow))
-    ours = timings[0] if timings else None
+          f"(poles {BOX_POLES}), {', '.join(backends)}; {len(states)} states (step_latency.sample_states, seed "
+          f"{args.seed})\n")
+    timings, ours, compiled = [], {}, {}
+    for backend in backends:
+        for engine in ("compiled", "numpy"):
+            try:
+                filt = box_filter(engine, backend=backend)
+            except sf.ConfigurationError as exc:
+                print(f"(no {engine} engine for {backend}: {exc})")
+                continue
+            t = time_ours(filt, states, args.n if engine == "compiled" else args.n_slow, label=backend)
+            timings.append(t)
+            if engine == "compiled" or backend not in compiled:
+                compiled[backend] = t  # the reference of this backend's ratio: compiled where it runs
+    n_check = min(args.check, len(states))
+    for backend in backends:
+        ours[backend] = box_results(states[:n_check], backend)
+    checked = states[:n_check]
+    for backend, (results, engine) in ours.items():
+        statuses: dict = {}
+        for r in results:
+            statuses[str(r.status)] = statuses.get(str(r.status), 0) + 1
+        print(f"{backend} ({engine}) over {n_check} states: statuses {statuses}; KKT residual of its commands for "
+              f"min ||u - u_nom||^2 s.t. A u + b <= -k1 hdot - k0 h (all 6 rows): "
+              f"{box_kkt_residual(checked, results):.1e}")
+    names = list(ours)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            ra, rb = ours[a][0], ours[b][0]
+            du = max(float(np.abs(x.u - y.u).max()) for x, y in zip(ra, rb, strict=True))
+            same = sum(str(x.status) == str(y.status) for x, y in zip(ra, rb, strict=True))
+            print(f"{a} vs {b}: max |du| = {du:.1e} m/s^2 over {n_check} states, the same status on {same}")
+    agreements = {}
     if missing:
         print(missing)
     else:
         cbf = cbfpy_box()
         t = time_cbfpy(cbf, inputs, args.n_slow)
         timings.append(t)
-        numpy_filter = box_filter("numpy")
-        results = [numpy_filter.step(s, u) for s, u in states[: args.check]]
-        agree = agreement(results, cbf, inputs[: args.check], CBFPY_TOL)
-        tight = agreement(results, cbfpy_box(tol=args.check_tol), inputs[: args.check], args.check_tol)
+        tight_cbf = cbfpy_box(tol=args.check_tol)
         print(f"CBFpy compile (first call): {t.extra['compile_s']:.2f} s")
-        for tol, a in ((CBFPY_TOL, agree), (args.check_tol, tight)):
-            print(f"agreement at CBFpy solver_tol {tol:g}: max |u_ours - u_cbfpy| = {a['max_du']:.2e} m/s^2 over "
-                  f"{a['states']} states ({a['unconverged']} with CBFpy unconverged; our steps with "
-                  f"another status left out: {a['ours_not_ok']}; CBFpy iterations up to {a['max_iters']})")
-    binding = np.mean([box_filter("numpy").step(s, u).binding.any() for s, u in states[: args.check]])
+        for backend, (results, engine) in ours.items():
+            for tol, c in ((CBFPY_TOL, cbf), (args.check_tol, tight_cbf)):
+                a = agreement(results, c, inputs[:n_check], tol)
+                agreements.setdefault(backend, {})[tol] = a
+                print(f"agreement, {backend} ({engine}), CBFpy solver_tol {tol:g}: max |u_ours - u_cbfpy| = "
+                      f"{a['max_du']:.2e} m/s^2 over {a['states']} states ({a['unconverged']} with CBFpy "
+                      f"unconverged; our steps with another status left out: {a['ours_not_ok']}; CBFpy "
+                      f"iterations up to {a['max_iters']})")
+    binding = np.mean([r.binding.any() for r in next(iter(ours.values()))[0]]) if ours else float("nan")
     print(f"share of states with a binding row (ours): {binding:.0%}\n")
-    print("times in us; ratios: each statistic over ours (compiled) in this run")
-    print("\n".join(table(timings, ours)))
+    ref = compiled.get(backends[0])
+    print(f"times in us; ratios: each statistic over {ref.name if ref else '-'} in this run")
+    print("\n".join(table(timings, ref)))
+    if not missing:
+        cb = timings[-1]
+        print("\nsummary: CBFpy (jit) over ours, per backend (each statistic over the same of ours, this run)")
+        print(f"{'ours':28s} | {'median':>7s} {'p99':>7s} {'p99.9':>7s} | max |du| vs CBFpy at tol "
+              f"{CBFPY_TOL:g} (states compared)")
+        for backend in backends:
+            t = compiled.get(backend)
+            if t is None:
+                continue
+            r = [c / o for c, o in zip(cb.stats_us(), t.stats_us(), strict=True)]
+            a = agreements[backend][CBFPY_TOL]
+            print(f"{t.name:28s} | " + " ".join(f"{x:6.2f}x" for x in r)
+                  + f" | {a['max_du']:.1e} m/s^2 ({a['compared']})")
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -763,6 +847,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--part", choices=("box", "arm", "all"), default="all")
     ap.add_argument("--engine", default="auto", help="our engine for the arm rows (auto, compiled, numpy)")
+    ap.add_argument("--backend", action="append", default=None,
+                    help=f"our backend on the box (repeatable; default {' and '.join(BOX_BACKENDS)})")
     ap.add_argument("--sizes", type=int, nargs="+", default=list(SIZES), help="arm row counts (about)")
     ap.add_argument("--states", type=int, default=5000, help="box states")
     ap.add_argument("--n", type=int, default=100_000, help="timed steps of our compiled box step")
@@ -784,7 +870,8 @@ def main(argv=None) -> int:
                   "step(state, u_nom, out=result); CBFpy safety_filter(z, u_des).block_until_ready() on numpy inputs",
         "cbfpy settings": (f"strict QP (no relaxation), solver_tol {CBFPY_TOL:g} (its default) timed, "
                            f"{args.check_tol:g} in the tight check; objective ||u - u_des||^2, no control bounds"),
-        "ours": "qp:daqp (its defaults), no input bounds; ExponentialCBF",
+        "ours": (f"box: {', '.join(args.backend or BOX_BACKENDS)}; arm: qp:daqp (its defaults); no input bounds; "
+                 "ExponentialCBF"),
         "steps": (f"box: {args.n} compiled, {args.n_slow} numpy and CBFpy, over {args.states} states; arm: "
                   f"{args.n_arm} per side over {args.arm_states} states; seed {args.seed}"),
         "cbfpy": "missing" if missing else "installed",

@@ -98,9 +98,50 @@ def test_cli_without_cbfpy_says_skipped_and_times_ours(bench, monkeypatch, capsy
     assert "cbfpy: missing" in out and "SKIPPED the CBFpy side" in out
     assert not any(line.startswith("CBFpy (jit)") for line in out.splitlines()) and "skipped" in out
     assert "ours (numpy)" in out and "filter.engine = 'numpy'" in out
-    assert ("ours (compiled)" in out) == sf.engine.available()
+    for backend in ("analytic", "qp:daqp"):  # the box part's default backends, each on both engines
+        assert f"ours, {backend} (numpy)" in out
+        assert (f"ours, {backend} (compiled)" in out) == sf.engine.available()
+    assert "analytic vs qp:daqp: max |du|" in out
     for text in ("machine:", "versions:", "p99.9", "40 rows"):
         assert text in out
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_box_analytic_is_the_qp_optimum(bench, seed):
+    # the box part times analytic beside qp:daqp as the same QP: on its rows (one face per axis can bind, identity
+    # input map, no input bounds) both return the optimum of min ||u - u_nom||^2 s.t. A u + b <= -k1 hdot - k0 h
+    states = bench.box_states(80, seed=seed)
+    engine = "compiled" if sf.engine.available() else "numpy"
+    filters = {b: bench.box_filter(engine, backend=b) for b in ("analytic", "qp:daqp")}
+    out = {b: [f.step(s, u) for s, u in states] for b, f in filters.items()}
+    assert np.mean([r.binding.any() for r in out["analytic"]]) > 0.3  # the QPs do work
+    for a, q in zip(out["analytic"], out["qp:daqp"], strict=True):
+        assert str(a.status) == str(q.status)
+        np.testing.assert_allclose(a.u, q.u, rtol=1e-12, atol=1e-12)
+    for results in out.values():
+        assert bench.box_kkt_residual(states, results) <= 1e-9
+
+
+def test_box_kkt_residual_sees_a_command_off_the_optimum(bench):
+    # the check above can fail: u_nom itself (no correction) violates the binding rows' bounds
+    states = bench.box_states(40, seed=3)
+    filt = bench.box_filter("numpy", backend="analytic")
+    results = [filt.step(s, u) for s, u in states]
+    assert bench.box_kkt_residual(states, results) <= 1e-9
+    for r, (_, u) in zip(results, states, strict=True):
+        r.u[:] = u
+    assert bench.box_kkt_residual(states, results) > 1e-3
+
+
+@pytest.mark.slow
+def test_box_part_times_the_backends_asked_for(bench, monkeypatch, capsys):
+    for name in ("cbfpy", "jax", "qpax"):
+        monkeypatch.setitem(sys.modules, name, None)
+    args = ["--part", "box", "--states", "40", "--n", "60", "--n-slow", "30", "--check", "10", "--backend", "analytic"]
+    assert bench.main(args) == 0
+    out = capsys.readouterr().out
+    assert "ours, analytic (numpy)" in out and "qp:daqp" not in out.split("## a.")[1]
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -134,6 +175,11 @@ def test_box_commands_agree(bench, jax_mods):
     a = bench.agreement(results, bench.cbfpy_box(tol=tol), bench.box_inputs(states), tol)
     assert a["unconverged"] <= len(states) // 10
     assert a["max_du"] <= 1e-2
+    # the analytic backend's commands agree with CBFpy's to the same tolerance
+    filt = bench.box_filter("numpy", backend="analytic")
+    analytic = [filt.step(s, u) for s, u in states]
+    b = bench.agreement(analytic, bench.cbfpy_box(tol=tol), bench.box_inputs(states), tol)
+    assert b["compared"] >= len(states) // 2 and b["max_du"] <= 1e-2
 
 
 def test_arm_commands_agree(bench, panda, jax_mods):
