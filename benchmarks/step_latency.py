@@ -32,6 +32,20 @@ Part 2, scaling: one ``HalfSpace`` with 10, 100 and 1000 rows of which at most 2
 cone of normals around +x just ahead of the frame, the rest far away), for the fast backends; then the engines'
 table (as part 1b) for ``qp:daqp`` on the 1000 rows.
 
+Part 3, a paced loop (``--paced RATE``; only this part runs then): the compiled step (the ``paper-exp`` filter,
+the law chosen, each ``--engine-backend``) once per period of a loop paced at ``RATE`` Hz, as a robot's control
+loop runs it: each period sleeps (``time.sleep``) until ``--spin-us`` before its deadline, spins on
+``time.perf_counter_ns`` until the deadline, then times one ``step(state, u_nom, out=result)``, over
+``--paced-n`` periods (default 20,000: 20 s at 1 kHz), gc off and on. Beside it, measured the same way in the
+same run, an empty Python call with the step's signature (``empty_call(state, u_nom, out=result)``: the floor of
+this machine and of the timing itself), and the same two calls in a tight loop (``--engine-n`` back-to-back
+calls, no waiting). Each row: median, p99, p99.9, max and p99.9 / median; the paced rows also how late each
+period's timed call started after its deadline (p99.9 and max) and how many periods started after the next
+deadline had passed (missed). Then, for each tight loop, the calls above its p99.9 and above ``--slow-us``
+(default 8 us) over its median: how many, how many per ms of wall time, and the gaps between consecutive ones in
+wall time (median, and the share within 20 us of a whole number of ms), which shows a periodic event of the
+machine if there is one.
+
 Timings compare backends within one run only; the header says on what.
 """
 
@@ -122,6 +136,140 @@ def engine_table(timings: list[EngineTiming]) -> list[str]:
         lines.append(f"{t.engine:9s} {t.gc:3s} {t.times_ns.size:7d} | " + " ".join(f"{v:7.1f}" for v in st)
                      + " | " + " " * 15 + ratio)
     return lines
+
+
+def empty_call(state, u_nom, out=None):
+    """The step's signature, doing nothing: the baseline of the paced part (the cost of a Python call and of the
+    timing around it, and whatever the machine does meanwhile)."""
+    return out
+
+
+def tight_loop(call, out, pairs: list, n: int, gc_mode: str, warmup: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """``call(state, u_nom, out=out)`` ``n`` times back to back over ``pairs`` (cycled), gc ``on`` or ``off`` for
+    the loop: ``(start times, durations)`` in ns (``time.perf_counter_ns``)."""
+    k = len(pairs)
+    for i in range(warmup):
+        call(*pairs[i % k], out=out)
+    starts, times = np.empty(n, np.int64), np.empty(n, np.int64)
+    perf = time.perf_counter_ns
+    was = gc.isenabled()
+    gc.enable() if gc_mode == "on" else gc.disable()
+    try:
+        for i in range(n):
+            state, u = pairs[i % k]
+            t0 = perf()
+            call(state, u, out=out)
+            t1 = perf()
+            starts[i], times[i] = t0, t1 - t0
+    finally:
+        gc.enable() if was else gc.disable()
+    return starts, times
+
+
+def paced_loop(call, out, pairs: list, n: int, rate_hz: float, spin_ns: int, gc_mode: str,
+               warmup: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """``call(state, u_nom, out=out)`` once per period of a loop at ``rate_hz``, ``n`` periods, gc ``on`` or ``off``.
+
+    Period ``i`` has the deadline ``t_start + i T``. It sleeps (``time.sleep``) until ``spin_ns`` before the
+    deadline, spins on ``perf_counter_ns`` until the deadline, then times the call. A period that starts after its
+    deadline (the previous one overran, or the sleep woke late) times its call at once; the deadlines stay on the
+    grid (no catching up: a missed period is counted, not repeated). Returns ``(lateness, durations)`` in ns:
+    the timed call's start after its deadline, and its duration.
+    """
+    k = len(pairs)
+    for i in range(warmup):
+        call(*pairs[i % k], out=out)
+    period = round(1e9 / rate_hz)
+    late, times = np.empty(n, np.int64), np.empty(n, np.int64)
+    perf, sleep = time.perf_counter_ns, time.sleep
+    was = gc.isenabled()
+    gc.enable() if gc_mode == "on" else gc.disable()
+    try:
+        start = perf() + period
+        for i in range(n):
+            deadline = start + i * period
+            wait = deadline - spin_ns - perf()
+            if wait > 0:
+                sleep(wait * 1e-9)
+            while perf() < deadline:
+                pass
+            state, u = pairs[i % k]
+            t0 = perf()
+            call(state, u, out=out)
+            t1 = perf()
+            late[i], times[i] = t0 - deadline, t1 - t0
+    finally:
+        gc.enable() if was else gc.disable()
+    return late, times
+
+
+def slow_calls(starts: np.ndarray, times: np.ndarray, threshold_ns: float) -> dict:
+    """The calls of a tight loop slower than ``threshold_ns``: how many, how many per ms of the loop's wall time,
+    and the gaps (ms) between consecutive ones: median, and the share within 20 us of a whole number of ms."""
+    idx = np.flatnonzero(times > threshold_ns)
+    wall_ms = float(starts[-1] + times[-1] - starts[0]) * 1e-6 if starts.size else 0.0
+    gaps = np.diff(starts[idx]) * 1e-6
+    whole = np.abs(gaps - np.round(gaps)) <= 0.02
+    return {"count": int(idx.size), "per_ms": idx.size / wall_ms if wall_ms else float("nan"), "wall_ms": wall_ms,
+            "gap_median_ms": float(np.median(gaps)) if gaps.size else float("nan"),
+            "gap_whole_ms": float(np.mean(whole & (np.round(gaps) >= 1))) if gaps.size else float("nan"),
+            "excess_median_us": float(np.median(times[idx]) - np.median(times)) * 1e-3 if idx.size else float("nan")}
+
+
+PACED_QUANTILES = (("median", 50.0), ("p99", 99.0), ("p99.9", 99.9), ("max", 100.0))
+
+
+def paced_row(loop: str, what: str, gc_mode: str, times: np.ndarray, late: np.ndarray | None = None,
+              period_ns: int = 0) -> str:
+    """One line of part 3's table: the statistics (us), p99.9 / median, and for a paced loop the lateness."""
+    st = [float(np.percentile(times, q)) * 1e-3 for _, q in PACED_QUANTILES]
+    line = (f"{loop:8s} {what:22s} {gc_mode:3s} {times.size:7d} | " + " ".join(f"{v:7.2f}" for v in st)
+            + f" | {st[2] / st[0]:8.2f}")
+    if late is not None:
+        missed = int((late >= period_ns).sum()) if period_ns else 0
+        line += (f" | {np.percentile(late, 99.9) * 1e-3:7.1f} {late.max() * 1e-3:8.1f} {missed:6d}")
+    return line
+
+
+def run_paced(args, cs: sf.ConstraintSet, law_factory, pairs: list) -> None:
+    """Part 3: the compiled step and the empty call, paced at ``args.paced`` Hz and in a tight loop."""
+    rate, n, spin = float(args.paced), int(args.paced_n), int(args.spin_us * 1e3)
+    period = round(1e9 / rate)
+    head = (f"{'loop':8s} {'call':22s} {'gc':3s} {'calls':>7s} | " + " ".join(f"{q:>7s}" for q, _ in PACED_QUANTILES)
+            + f" | {'p99.9/md':>8s} | {'late p99.9':>7s} {'max':>8s} {'missed':>6s}")
+    calls = [("empty call", empty_call, None)]  # (name, call, out)
+    for backend in args.engine_backend or ["analytic", "qp:daqp"]:
+        try:
+            filt = sf.SafetyFilter(cs, law=law_factory(), backend=sf.backend(backend), engine="compiled")
+        except sf.ConfigurationError as exc:
+            print(f"(no compiled engine for {backend}: {exc})")
+            continue
+        calls.append((f"step, {backend}", filt.step, filt.new_result()))
+    print(f"\n## paced: the compiled step once per period at {rate:g} Hz ({n} periods), beside an empty call\n")
+    print(f"each period: time.sleep until {args.spin_us:g} us before its deadline, spin to the deadline, time one call "
+          f"(perf_counter_ns); tight: {args.engine_n} calls back to back; times in us; late: the timed call's start "
+          "after its deadline (us); missed: periods that started after the next deadline\n")
+    print(head)
+    print("-" * len(head))
+    slow = []
+    for what, call, out in calls:
+        for gc_mode in ("off", "on"):
+            starts, times = tight_loop(call, out, pairs, args.engine_n, gc_mode, args.warmup)
+            print(paced_row("tight", what, gc_mode, times))
+            if gc_mode == "off":
+                slow.append((what, starts, times))
+        for gc_mode in ("off", "on"):
+            late, times = paced_loop(call, out, pairs, n, rate, spin, gc_mode, args.warmup)
+            print(paced_row(f"{rate:g} Hz", what, gc_mode, times, late, period))
+    print(f"\nslow calls of the tight loops (gc off): above the loop's p99.9, and above its median + "
+          f"{args.slow_us:g} us; gaps: between consecutive slow calls in wall time")
+    for what, starts, times in slow:
+        for label, thr in (("> p99.9", np.percentile(times, 99.9)),
+                           (f"> median + {args.slow_us:g} us", np.median(times) + args.slow_us * 1e3)):
+            d = slow_calls(starts, times, thr)
+            print(f"  {what:22s} {label:20s} ({thr * 1e-3:6.2f} us): {d['count']:5d} in {d['wall_ms']:7.0f} ms "
+                  f"({d['per_ms']:.2f}/ms), {d['excess_median_us']:5.1f} us over the median; gaps median "
+                  f"{d['gap_median_ms']:.4f} ms, {d['gap_whole_ms']:.0%} within 20 us of a whole number of ms")
 
 
 def paper_exp() -> sf.ConstraintSet:
@@ -339,14 +487,25 @@ def main(argv=None) -> int:
     ap.add_argument("--no-engines", action="store_true", help="leave out part 1b (the engines)")
     ap.add_argument("--engine-backend", action="append", help="backends of part 1b (repeatable; default analytic "
                                                                "and qp:daqp)")
-    ap.add_argument("--quick", action="store_true", help="n=500, n-slow=100, engine-n 2000 and 500: a smoke test, "
-                                                         "not for quoting")
+    ap.add_argument("--paced", type=float, default=None, metavar="RATE",
+                    help="part 3 only: the compiled step in a loop paced at RATE Hz (e.g. 1000), beside an empty call")
+    ap.add_argument("--paced-n", type=int, default=20_000, help="periods per paced loop (part 3)")
+    ap.add_argument("--spin-us", type=float, default=200.0, help="part 3: sleep until this long before each "
+                                                                  "deadline, then spin")
+    ap.add_argument("--slow-us", type=float, default=8.0, help="part 3: a tight-loop call this much over its "
+                                                                "median counts as slow")
+    ap.add_argument("--quick", action="store_true", help="n=500, n-slow=100, engine-n 2000 and 500 (paced-n 500): "
+                                                         "a smoke test, not for quoting")
     args = ap.parse_args(argv)
     global OUT
     OUT = args.out
     if args.quick:
         args.n, args.n_slow, args.warmup = 500, 100, 50
-        args.engine_n, args.engine_n_numpy = 2000, 500
+        args.engine_n, args.engine_n_numpy, args.paced_n = 2000, 500, 500
+    if args.paced is not None and not (np.isfinite(args.paced) and 0 < args.paced <= 1e5):
+        ap.error(f"--paced must be a rate in Hz in (0, 100000], got {args.paced!r}")
+    if args.paced_n < 1 or args.spin_us < 0 or args.slow_us <= 0:
+        ap.error("--paced-n must be >= 1, --spin-us >= 0 and --slow-us > 0")
     warnings.simplefilter("ignore")  # qpsolvers/cvxpy warn on failed solves; the statuses count them
 
     def law_factory():
@@ -362,6 +521,9 @@ def main(argv=None) -> int:
     source = f"recorded states from {args.states}" if args.states else "sampled states (sample_states)"
 
     print("\n".join(header(args, law_factory())))
+    if args.paced is not None:
+        run_paced(args, paper_exp(), law_factory, [(s.state, s.u_nom) for s in samples])
+        return 0
     print(f"\n## paper-exp: box + cone, {paper_exp().size} rows, {len(samples)} {source}\n")
     cs = paper_exp()
     timings = []
