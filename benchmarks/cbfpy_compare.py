@@ -67,8 +67,10 @@ ARM_POLES = (-10.0, -10.0)
 """The ECBF's poles on the arm rows: OSCBF's examples' ``alpha(h) = alpha_2(h) = 10 h``."""
 CBFPY_TOL = 1e-3
 """CBFpy's default ``solver_tol`` (the timed setting)."""
-CHECK_TOL = 1e-6
-"""The tighter ``solver_tol`` of the agreement check (the QPs are the same if the gap closes with it)."""
+CHECK_TOL = 1e-4
+"""The tighter ``solver_tol`` of the agreement check (the QPs are the same if the gap closes with it). On the box
+states qpax converged at 1e-4 within 12 of its 30 iterations; at 3e-5 it reached the cap on most states, at 1e-5
+on all (cbfpy 0.0.3, qpax 0.1.4)."""
 QUANTILES = (("median", 50.0), ("p99", 99.0), ("p99.9", 99.9))
 SIZES = (40, 200, 400, 800)
 OBSTACLE_RADIUS = 0.05

@@ -170,11 +170,14 @@ def test_box_commands_agree(bench, jax_mods):
     filt = bench.box_filter("numpy")
     results = [filt.step(s, u) for s, u in states]
     assert np.mean([r.binding.any() for r in results]) > 0.3  # the QPs do work
-    # at CBFpy's default solver_tol (1e-3; at 1e-6 qpax hits its 30-iteration cap): agreement to that tolerance
+    # at CBFpy's default solver_tol (1e-3; from about 1e-5 on qpax hits its 30-iteration cap): agreement to that
+    # tolerance, and closer at the tight check's
     tol = bench.CBFPY_TOL
     a = bench.agreement(results, bench.cbfpy_box(tol=tol), bench.box_inputs(states), tol)
     assert a["unconverged"] <= len(states) // 10
     assert a["max_du"] <= 1e-2
+    t = bench.agreement(results, bench.cbfpy_box(tol=bench.CHECK_TOL), bench.box_inputs(states), bench.CHECK_TOL)
+    assert t["compared"] >= len(states) // 2 and t["max_du"] <= 1e-3
     # the analytic backend's commands agree with CBFpy's to the same tolerance
     filt = bench.box_filter("numpy", backend="analytic")
     analytic = [filt.step(s, u) for s, u in states]
