@@ -41,10 +41,12 @@ same run, an empty Python call with the step's signature (``empty_call(state, u_
 this machine and of the timing itself), and the same two calls in a tight loop (``--engine-n`` back-to-back
 calls, no waiting). Each row: median, p99, p99.9, max and p99.9 / median; the paced rows also how late each
 period's timed call started after its deadline (p99.9 and max) and how many periods started after the next
-deadline had passed (missed). Then, for each tight loop, the calls above its p99.9 and above ``--slow-us``
-(default 8 us) over its median: how many, how many per ms of wall time, and the gaps between consecutive ones in
-wall time (median, and the share within 20 us of a whole number of ms), which shows a periodic event of the
-machine if there is one.
+deadline had passed (missed). ``--fifo PRIO`` runs the paced loops under ``SCHED_FIFO`` (Linux; root or
+CAP_SYS_NICE). Then, for each tight loop, the calls above its p99.9 and above ``--slow-us``
+(default 8 us) over its median, and the loop's stalls (iterations, start to start, that long over their median:
+an event anywhere in the iteration, not only inside the timed call): how many, how many per ms of wall time, and
+the gaps between consecutive ones in wall time (median, and the share within 20 us of a whole number of ms),
+which shows a periodic event of the machine if there is one.
 
 Timings compare backends within one run only; the header says on what.
 """
@@ -54,6 +56,7 @@ from __future__ import annotations
 import argparse
 import gc
 import importlib.metadata
+import os
 import platform
 import sys
 import time
@@ -166,6 +169,26 @@ def tight_loop(call, out, pairs: list, n: int, gc_mode: str, warmup: int = 200) 
     return starts, times
 
 
+def fifo(priority: int | None):
+    """A context manager: the calling thread under ``SCHED_FIFO`` at ``priority`` (Linux, root or CAP_SYS_NICE),
+    its policy before restored on exit; ``None``: nothing changes. Raises ``OSError`` where it cannot be set."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def scope():
+        if priority is None:
+            yield
+            return
+        before = (os.sched_getscheduler(0), os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        try:
+            yield
+        finally:
+            os.sched_setscheduler(0, before[0], before[1])
+
+    return scope()
+
+
 def paced_loop(call, out, pairs: list, n: int, rate_hz: float, spin_ns: int, gc_mode: str,
                warmup: int = 200) -> tuple[np.ndarray, np.ndarray]:
     """``call(state, u_nom, out=out)`` once per period of a loop at ``rate_hz``, ``n`` periods, gc ``on`` or ``off``.
@@ -205,7 +228,10 @@ def paced_loop(call, out, pairs: list, n: int, rate_hz: float, spin_ns: int, gc_
 
 def slow_calls(starts: np.ndarray, times: np.ndarray, threshold_ns: float) -> dict:
     """The calls of a tight loop slower than ``threshold_ns``: how many, how many per ms of the loop's wall time,
-    and the gaps (ms) between consecutive ones: median, and the share within 20 us of a whole number of ms."""
+    and the gaps (ms) between consecutive ones: median, and the share within 20 us of a whole number of ms.
+
+    With ``times`` the loop's start-to-start intervals (``np.diff(starts)``, ``starts[:-1]``) instead, the same
+    for the loop's stalls: an event anywhere in an iteration, inside the timed call or not."""
     idx = np.flatnonzero(times > threshold_ns)
     wall_ms = float(starts[-1] + times[-1] - starts[0]) * 1e-6 if starts.size else 0.0
     gaps = np.diff(starts[idx]) * 1e-6
@@ -245,7 +271,10 @@ def run_paced(args, cs: sf.ConstraintSet, law_factory, pairs: list) -> None:
             print(f"(no compiled engine for {backend}: {exc})")
             continue
         calls.append((f"step, {backend}", filt.step, filt.new_result()))
-    print(f"\n## paced: the compiled step once per period at {rate:g} Hz ({n} periods), beside an empty call\n")
+    sched = (f"SCHED_FIFO priority {args.fifo} (--fifo; the tight loops: the default policy)" if args.fifo is not None
+             else "the default policy (SCHED_OTHER)")
+    print(f"\n## paced: the compiled step once per period at {rate:g} Hz ({n} periods), beside an empty call; "
+          f"the paced loops under {sched}\n")
     print(f"each period: time.sleep until {args.spin_us:g} us before its deadline, spin to the deadline, time one call "
           f"(perf_counter_ns); tight: {args.engine_n} calls back to back; times in us; late: the timed call's start "
           "after its deadline (us); missed: periods that started after the next deadline\n")
@@ -259,15 +288,20 @@ def run_paced(args, cs: sf.ConstraintSet, law_factory, pairs: list) -> None:
             if gc_mode == "off":
                 slow.append((what, starts, times))
         for gc_mode in ("off", "on"):
-            late, times = paced_loop(call, out, pairs, n, rate, spin, gc_mode, args.warmup)
+            with fifo(args.fifo):
+                late, times = paced_loop(call, out, pairs, n, rate, spin, gc_mode, args.warmup)
             print(paced_row(f"{rate:g} Hz", what, gc_mode, times, late, period))
     print(f"\nslow calls of the tight loops (gc off): above the loop's p99.9, and above its median + "
-          f"{args.slow_us:g} us; gaps: between consecutive slow calls in wall time")
+          f"{args.slow_us:g} us; stalls: iterations (start to start) over their median + {args.slow_us:g} us; "
+          "gaps: between consecutive ones in wall time")
     for what, starts, times in slow:
-        for label, thr in (("> p99.9", np.percentile(times, 99.9)),
-                           (f"> median + {args.slow_us:g} us", np.median(times) + args.slow_us * 1e3)):
-            d = slow_calls(starts, times, thr)
-            print(f"  {what:22s} {label:20s} ({thr * 1e-3:6.2f} us): {d['count']:5d} in {d['wall_ms']:7.0f} ms "
+        iters = np.diff(starts)
+        for label, t, st, thr in (
+                ("call > p99.9", times, starts, np.percentile(times, 99.9)),
+                (f"call > median + {args.slow_us:g}", times, starts, np.median(times) + args.slow_us * 1e3),
+                (f"stall > median + {args.slow_us:g}", iters, starts[:-1], np.median(iters) + args.slow_us * 1e3)):
+            d = slow_calls(st, t, thr)
+            print(f"  {what:18s} {label:20s} ({thr * 1e-3:6.2f} us): {d['count']:5d} in {d['wall_ms']:5.0f} ms "
                   f"({d['per_ms']:.2f}/ms), {d['excess_median_us']:5.1f} us over the median; gaps median "
                   f"{d['gap_median_ms']:.4f} ms, {d['gap_whole_ms']:.0%} within 20 us of a whole number of ms")
 
@@ -492,6 +526,8 @@ def main(argv=None) -> int:
     ap.add_argument("--paced-n", type=int, default=20_000, help="periods per paced loop (part 3)")
     ap.add_argument("--spin-us", type=float, default=200.0, help="part 3: sleep until this long before each "
                                                                   "deadline, then spin")
+    ap.add_argument("--fifo", type=int, default=None, metavar="PRIO",
+                    help="part 3: run the paced loops under SCHED_FIFO at PRIO (1-99; Linux, root or CAP_SYS_NICE)")
     ap.add_argument("--slow-us", type=float, default=8.0, help="part 3: a tight-loop call this much over its "
                                                                 "median counts as slow")
     ap.add_argument("--quick", action="store_true", help="n=500, n-slow=100, engine-n 2000 and 500 (paced-n 500): "
@@ -506,6 +542,16 @@ def main(argv=None) -> int:
         ap.error(f"--paced must be a rate in Hz in (0, 100000], got {args.paced!r}")
     if args.paced_n < 1 or args.spin_us < 0 or args.slow_us <= 0:
         ap.error("--paced-n must be >= 1, --spin-us >= 0 and --slow-us > 0")
+    if args.fifo is not None:
+        if args.paced is None:
+            ap.error("--fifo applies to the paced loops: give --paced RATE too")
+        if not hasattr(os, "SCHED_FIFO") or not 1 <= args.fifo <= 99:
+            ap.error(f"--fifo needs Linux's SCHED_FIFO and a priority in 1..99, got {args.fifo!r}")
+        try:
+            with fifo(args.fifo):
+                pass
+        except OSError as exc:
+            ap.error(f"--fifo {args.fifo}: SCHED_FIFO cannot be set here ({exc}); run as root or with CAP_SYS_NICE")
     warnings.simplefilter("ignore")  # qpsolvers/cvxpy warn on failed solves; the statuses count them
 
     def law_factory():

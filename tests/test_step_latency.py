@@ -146,8 +146,10 @@ def test_script_paced_part_prints_both_calls_both_loops_and_the_slow_calls(bench
     assert "p99.9/md" in out and "slow calls of the tight loops" in out and "## paper-exp" not in out
 
 
-@pytest.mark.parametrize("bad", [["--paced", "0"], ["--paced", "nan"], ["--paced", "1000", "--paced-n", "0"]])
+@pytest.mark.parametrize("bad", [["--paced", "0"], ["--paced", "nan"], ["--paced", "1000", "--paced-n", "0"],
+                                 ["--fifo", "10"], ["--paced", "1000", "--fifo", "0"]])
 def test_script_refuses_a_bad_pace(bench, bad, capsys):
     with pytest.raises(SystemExit):
         bench.main(bad)
-    assert "--paced" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--paced" in err or "--fifo" in err
