@@ -41,7 +41,8 @@ same run, an empty Python call with the step's signature (``empty_call(state, u_
 this machine and of the timing itself), and the same two calls in a tight loop (``--engine-n`` back-to-back
 calls, no waiting). Each row: median, p99, p99.9, max and p99.9 / median; the paced rows also how late each
 period's timed call started after its deadline (p99.9 and max) and how many periods started after the next
-deadline had passed (missed). ``--fifo PRIO`` runs the paced loops under ``SCHED_FIFO`` (Linux; root or
+deadline had passed (missed; the deadlines stay on a fixed grid, so the periods a stall passed run back to back
+after it). ``--fifo PRIO`` runs the paced loops under ``SCHED_FIFO`` (Linux; root or
 CAP_SYS_NICE). Then, for each tight loop, the calls above its p99.9 and above ``--slow-us``
 (default 8 us) over its median, and the loop's stalls (iterations, start to start, that long over their median:
 an event anywhere in the iteration, not only inside the timed call): how many, how many per ms of wall time, and
@@ -195,9 +196,10 @@ def paced_loop(call, out, pairs: list, n: int, rate_hz: float, spin_ns: int, gc_
 
     Period ``i`` has the deadline ``t_start + i T``. It sleeps (``time.sleep``) until ``spin_ns`` before the
     deadline, spins on ``perf_counter_ns`` until the deadline, then times the call. A period that starts after its
-    deadline (the previous one overran, or the sleep woke late) times its call at once; the deadlines stay on the
-    grid (no catching up: a missed period is counted, not repeated). Returns ``(lateness, durations)`` in ns:
-    the timed call's start after its deadline, and its duration.
+    deadline (the previous one overran, or the sleep woke late) times its call at once. The deadlines stay on the
+    grid, so after a stall the periods whose deadlines it passed run back to back until the loop is on time again
+    (each one late; ``paced_row`` counts those late by a period or more as missed). Returns
+    ``(lateness, durations)`` in ns: the timed call's start after its deadline, and its duration.
     """
     k = len(pairs)
     for i in range(warmup):
