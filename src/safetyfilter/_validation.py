@@ -208,6 +208,8 @@ def state_array_problem(value, size: int) -> str | None:
     """What is wrong with a state's array that was replaced in place (``None``: a plain real array of ``size``
     entries): a masked array, another shape, or entries that are not real numbers (bool, complex, text, objects).
     Lists and tuples of numbers, other float or int dtypes, views and read-only arrays are fine."""
+    if type(value) is np.ndarray and value.shape == (size,) and value.dtype.kind in "fiu":
+        return None  # the common case, first (a plain ndarray is no masked array: the checks below pass)
     if np.ma.isMaskedArray(value):
         return "a masked array"
     arr = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=object)

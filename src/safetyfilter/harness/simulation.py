@@ -291,19 +291,27 @@ class _Recorder:
     """The per-step record: one ``np.concatenate`` writes every recorded array of a step into a row of one
     float buffer (bools included); :meth:`columns` splits it by name afterwards.
 
-    ``fixed`` are arrays that live as long as the filter (its reused result, our buffers); the states' arrays
-    are looked up again each step only if the system or the plant replaces them (``refresh``).
+    ``fixed`` are arrays that live as long as the filter (its reused result, our buffers), each named, or a
+    block of several named columns: ``name -> (array, {column: slice of the array})`` (the filter result's
+    float and bool blocks: two copies per step instead of one per field); the states' arrays are looked up
+    again each step only if the system or the plant replaces them (``refresh``).
     """
 
-    def __init__(self, steps: int, fixed: dict[str, np.ndarray], desired: dict, actual: dict | None):
+    def __init__(self, steps: int, fixed: dict, desired: dict, actual: dict | None):
         self.slices: dict[str, slice] = {}
         width = 0
-        names = [*fixed, *(f"desired.{k}" for k in desired), *(f"actual.{k}" for k in (actual or {}))]
-        sizes = [a.size for a in (*fixed.values(), *desired.values(), *(actual or {}).values())]
-        for name, size in zip(names, sizes, strict=True):
-            self.slices[name] = slice(width, width + size)
-            width += size
-        self.fixed = tuple(fixed.values())
+        arrays = []
+        for name, entry in fixed.items():
+            arr, parts = entry if isinstance(entry, tuple) else (entry, None)
+            for col, sl in (parts or {name: slice(0, arr.size)}).items():
+                self.slices[col] = slice(width + sl.start, width + sl.stop)
+            arrays.append(arr)
+            width += arr.size
+        for prefix, fields in (("desired", desired), ("actual", actual or {})):
+            for k, arr in fields.items():
+                self.slices[f"{prefix}.{k}"] = slice(width, width + arr.size)
+                width += arr.size
+        self.fixed = tuple(arrays)
         self.buffer = np.zeros((steps, width))
         self.rows = list(self.buffer)
         self.desired_shapes = {k: a.shape for k, a in desired.items()}
@@ -319,6 +327,45 @@ class _Recorder:
     def states(self, col: dict, prefix: str) -> dict[str, np.ndarray]:
         shapes = self.desired_shapes if prefix == "desired" else self.actual_shapes
         return _with_views({k: col[f"{prefix}.{k}"].reshape((-1, *shape)) for k, shape in shapes.items()})
+
+
+def _result_blocks(res) -> dict:
+    """The filter result's float block (``INPUT_FIELDS``, then ``ROW_FIELDS``) and bool block (``ROW_FLAGS``)
+    as recorder entries: ``name -> (array, {field: slice})`` (views of its one buffer, which ``step(out=res)``
+    rewrites in place every step)."""
+    floats = res._buf[: 8 * res._sl[-1].stop].view(np.float64)
+    flags = res._buf[8 * res._sl[-1].stop:].view(np.bool_)
+    n_float = len(INPUT_FIELDS) + len(ROW_FIELDS)
+    names = (*INPUT_FIELDS, *ROW_FIELDS)
+    # (the result's own u_nom and u are recorded under other names: the run records its nominal and applied ones)
+    float_parts = {(f"result.{k}" if k in INPUT_FIELDS else k): res._sl[i] for i, k in enumerate(names)}
+    flag_parts = {k: res._sl[n_float + i] for i, k in enumerate(ROW_FLAGS)}
+    for name in STEP_FIELDS:  # the layout the blocks assume: every field of the result a view of its block
+        arr = getattr(res, name)
+        block, parts = (flags, flag_parts) if name in ROW_FLAGS else (floats, float_parts)
+        sl = parts[f"result.{name}" if name in INPUT_FIELDS else name]
+        if not (np.shares_memory(arr, block) and arr.size == sl.stop - sl.start):
+            raise RuntimeError(f"the filter result's {name} is not where the record expects it")
+    return {"result.floats": (floats, float_parts), "result.flags": (flags, flag_parts)}
+
+
+def _tracker(plant: Plant):
+    """The plant's ``_track`` (its steps along a whole desired trajectory, after the run), or ``None`` if it has
+    none or its class overrides the ``step`` that ``_track`` replays."""
+    track = getattr(type(plant), "_track", None)
+    if track is None or getattr(track, "step", None) is not type(plant).step:
+        return None
+    return plant._track
+
+
+def _advancer(system):
+    """The system's ``_advance(state, u, T, out)`` (its ``step`` after the checks) and its step ``T``, or
+    ``None`` if it has none or its class overrides ``step``."""
+    module = sys.modules.get("safetyfilter.systems.manipulator")  # (loaded with Pinocchio: no import here)
+    for base in (CartesianSystem, getattr(module, "Manipulator", None)):
+        if base is not None and isinstance(system, base) and type(system).step is base.step:
+            return system._advance, system._step_size(None)
+    return None
 
 
 def _status_array(statuses: list) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -444,6 +491,12 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
     # manipulator's frame poses and joint limits)
     batch = not exact and _along(system, cons, motions)
     rows_actual = None if exact or batch else cons.allocate(nu, system.identity_jacobian)
+    # no row needs the actual state during the run: the plant steps after it, along the recorded desired
+    # trajectory (the same steps on the same values; plants that know how do it without the per-step calls)
+    track = _tracker(plant) if rows_actual is None else None
+    # the system's step without its checks, on the state the filter has just checked (not on a noisy run: the
+    # filter checks the measured state there)
+    advance = None if noisy else _advancer(system)
     bounds = scenario.input_bounds
     u_apply, z_real, u_nom = np.zeros(nu), np.zeros(m), np.zeros(nu)
     u = u_apply if bounds is not None else res.u
@@ -451,8 +504,9 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
     u_cmd = np.zeros(nu) if delay else u
     ring = list(np.zeros((delay, nu)))
 
-    # the filter's fields (fields.STEP_FIELDS), the applied command and the realized pseudo input
-    fixed = {name: getattr(res, name) for name in STEP_FIELDS}
+    # the filter's fields (fields.STEP_FIELDS, two blocks of its result), the applied command and the realized
+    # pseudo input
+    fixed = _result_blocks(res)
     fixed.update(u_nom=u_nom, u=u, z=z_real, b=b)
     if rows_actual is not None:
         fixed["h_actual"] = rows_actual.h
@@ -461,16 +515,20 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
     if noisy and rows_true is not None:
         fixed["h_true"] = rows_true.h
     desired, actual = state_fields(x), state_fields(plant.state)
-    rec = _Recorder(n, fixed, desired, None if exact else actual)
+    in_loop = track is None and not exact  # the actual state recorded step by step
+    rec = _Recorder(n, fixed, desired, actual if in_loop else None)
     sources, refresh = rec.sources(x, plant.state), False
     record_rows, wrench_rows, tlist = rec.rows, list(W), times.tolist()
     step_ns, statuses, saturated, ratios = [], [], [], []
     has_ratio = hasattr(plant, "max_torque_ratio")
 
     fstep, sstep, pstep, command = filt.step, system.step, plant.step, nominal.command
+    step_plant = track is None
     concatenate, clock = np.concatenate, time.perf_counter_ns
     kinematics, evaluate = system.kinematics, cons.evaluate
     lo, hi = bounds if bounds is not None else (None, None)
+    if advance is not None:
+        advance, T = advance
     for k in range(n):
         w = wrench_rows[k]
         for motion in motions:
@@ -498,16 +556,35 @@ def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
         concatenate(sources, out=record_rows[k])
         step_ns.append(t1 - t0)
         statuses.append(res.status)
-        saturated.append(plant.saturated)
-        if has_ratio:
-            ratios.append(plant.max_torque_ratio)
-        x = sstep(x, u_cmd, out=x)
-        pstep(x, u_cmd, w)
+        if step_plant:
+            saturated.append(plant.saturated)
+            if has_ratio:
+                ratios.append(plant.max_torque_ratio)
+        x = sstep(x, u_cmd, out=x) if advance is None else advance(x, u_cmd, T, x)
+        if step_plant:
+            pstep(x, u_cmd, w)
         if k == 0:  # did the system and the plant write into the arrays found at the start?
-            refresh = not (_in_place(x, desired) and (exact or _in_place(plant.state, actual)))
+            refresh = not (_in_place(x, desired) and (not in_loop or _in_place(plant.state, actual)))
 
+    tracked = None
+    if track is not None:
+        system.validate_state(x)  # (the last desired state, which no filter step checked)
+        tracked = _track_along(track, rec, x, W, delay)
+        saturated, ratios = tracked[1], tracked[2]
     return _trajectory(scenario, filt, plant, rec, times, W, step_ns, statuses, saturated, exact, batch,
-                       ratios if has_ratio else None, delay, noisy)
+                       ratios if has_ratio and ratios is not None else None, delay, noisy,
+                       None if tracked is None else tracked[0])
+
+
+def _track_along(track, rec: _Recorder, x_end, W: np.ndarray, delay: int) -> tuple:
+    """The plant's ``_track`` along the run: the desired state at the end of each step (the recorded ones from
+    the second on, then ``x_end``), the applied commands and the wrenches."""
+    col = rec.columns()
+    ends = {k: np.concatenate([col[f"desired.{k}"][1:], arr.reshape(1, -1)]).reshape((-1, *arr.shape))
+            for k, arr in state_fields(x_end).items()}
+    accel = col["u_applied"] if delay else col["u"]
+    actual, saturated, ratios = track(ends, accel, W)
+    return _with_views(actual), saturated, ratios
 
 
 def _along(system, cons: ConstraintSet, motions: tuple = ()) -> bool:
@@ -546,10 +623,11 @@ def _in_place(state, fields: dict[str, np.ndarray]) -> bool:
 
 
 def _trajectory(scenario, filt, plant, rec: _Recorder, times, W, step_ns, statuses, saturated, exact: bool,
-                batch: bool, ratios: list | None, delay: int = 0, noisy: bool = False) -> Trajectory:
+                batch: bool, ratios: list | None, delay: int = 0, noisy: bool = False,
+                tracked: dict | None = None) -> Trajectory:
     col = rec.columns()
     des = rec.states(col, "desired")
-    act = des if exact else rec.states(col, "actual")
+    act = des if exact else (tracked if tracked is not None else rec.states(col, "actual"))
     status, legend = _status_array(statuses)
     cons, motions = scenario.constraints, scenario.motions
     h_seen = None

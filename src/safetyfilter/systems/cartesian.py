@@ -421,6 +421,12 @@ class CartesianSystem:
             u = np.asarray(u, dtype=float)
         if u.shape != (6,):
             raise StateError(f"u must have shape (6,), got {u.shape}")
+        return self._advance(state, u, T, out)
+
+    def _advance(self, state: CartesianState, u: np.ndarray, T: float, out: CartesianState | None = None
+                 ) -> CartesianState:
+        """:meth:`step` after its checks: ``state`` valid, ``u`` a float64 array (6,), ``T`` the step (the
+        simulation's loop calls it on the state the filter has just validated)."""
         twist = state.twist.tolist()
         position, quaternion = advance_pose(state.position.tolist(), state.quaternion.tolist(), twist, T)
         if out is None:

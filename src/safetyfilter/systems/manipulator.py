@@ -339,6 +339,11 @@ class Manipulator:
         u = np.asarray(u, dtype=float)
         if u.shape != (self.nv,):
             raise StateError(f"u must have shape ({self.nv},), got {u.shape}")
+        return self._advance(state, u, T, out)
+
+    def _advance(self, state: JointState, u: np.ndarray, T: float, out: JointState | None = None) -> JointState:
+        """:meth:`step` after its checks: ``state`` valid, ``u`` a float array (nv,), ``T`` the step (the
+        simulation's loop calls it on the state the filter has just validated)."""
         if out is None:
             out = state.copy()
         self._integrate(state.q, T * state.v, out.q)

@@ -8,7 +8,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..._validation import as_vector, nonnegative
-from ...systems.manipulator import JointState, Manipulator
+from ...systems.manipulator import JointState, Manipulator, _frame_state_from
 from ..nominal.base import Nominal
 
 try:  # Eigen's SVD through eigenpy (Pinocchio's own bindings need it): half the cost of numpy's on a 6 x 7 J
@@ -172,7 +172,9 @@ class JointSpaceNominal(Nominal):
         robot = self.robot
         robot.validate_state(state)
         kin = robot.kinematics(state)
-        frame = robot.frame_state(state, out=self._frame, kinematics=kin)  # no second kinematics pass
+        # the frame's pose and twist from those kinematics (robot.frame_state(state, out, kinematics=kin) without
+        # checking the state a second time)
+        frame = _frame_state_from(kin, self._frame)
         xdd = self._task_fn(t, frame, wrench, self.task_acceleration)
         if xdd is not None and xdd is not self.task_acceleration:
             self.task_acceleration[:] = xdd

@@ -165,5 +165,20 @@ class PerfectTracking(Plant):
         for dst, src in self._pairs:
             dst[...] = src
 
+    def _track(self, desired: dict, desired_accel, wrench) -> tuple[dict, np.ndarray, None]:
+        """:meth:`step` after step along a whole desired trajectory (``desired``: field -> (N, ...) the desired
+        state at the end of each step): the actual states at the start of the steps (this state, then the
+        desired ones), never saturated; the plant ends on the last desired state."""
+        start = state_fields(self.state)
+        if list(start) != list(desired):
+            raise ValueError(f"the desired states have the fields {list(desired)}, the plant's state {list(start)}")
+        actual = {k: np.concatenate([arr.reshape(1, *arr.shape), desired[k][:-1]]) for k, arr in start.items()}
+        for k, arr in start.items():
+            if len(desired[k]):
+                arr[...] = desired[k][-1]
+        return actual, np.zeros(len(next(iter(desired.values()))), dtype=bool), None
+
+    _track.step = step  # the step it replays: a subclass that overrides step is stepped step by step
+
     def describe(self) -> dict:
         return {"plant": "perfect"}

@@ -185,12 +185,44 @@ class ComputedTorquePlant(Plant):
         ValueError
             ``desired_accel`` not of shape (nv,); ``wrench`` not 6 finite numbers.
         """
+        self.robot.validate_state(desired_state)
+        if np.shape(desired_accel) != self._a.shape:
+            raise ValueError(f"desired_accel must have shape {self._a.shape}, got {np.shape(desired_accel)}")
+        if wrench is not None:
+            wrench = np.asarray(wrench, dtype=float)
+            if wrench.shape != (6,) or not math.isfinite(float(wrench @ wrench)):
+                raise ValueError(f"wrench must be 6 finite numbers [force; torque], got {wrench!r}")
+        self._advance(desired_state.q, desired_state.v, desired_accel, wrench)
+        return self.state
+
+    def _track(self, desired: dict, desired_accel: np.ndarray, wrench: np.ndarray
+               ) -> tuple[dict, np.ndarray, np.ndarray]:
+        """:meth:`step` after step along a whole desired trajectory (the simulation's path when no row needs the
+        actual state during the run): ``desired`` holds the desired state at the end of each step (``q``
+        (N, nq), ``v`` (N, nv), states the filter checked), ``desired_accel`` (N, nv) and ``wrench`` (N, 6)
+        (finite) those of each step. Returns the actual state at the start of each step (``q``, ``v``),
+        ``saturated`` and ``max_torque_ratio`` (N,) of the step that led to it (the first: the state before the
+        first step); the plant ends as after the N steps."""
+        Qd, Vd = desired["q"], desired["v"]
+        n, st, advance = len(Qd), self.state, self._advance
+        Q, V = np.empty((n, st.q.size)), np.empty((n, st.v.size))
+        sats, ratios = [], []
+        for k in range(n):
+            Q[k] = st.q
+            V[k] = st.v
+            sats.append(self.saturated)
+            ratios.append(self._max_ratio)
+            advance(Qd[k], Vd[k], desired_accel[k], wrench[k])
+        return {"q": Q, "v": V}, np.array(sats, dtype=bool), np.array(ratios, dtype=float)
+
+    _track.step = step  # the step it replays: a subclass that overrides step is stepped step by step
+
+    def _advance(self, desired_q, desired_v, desired_accel, wrench) -> None:
+        """One step after :meth:`step`'s checks (``wrench`` a finite float array (6,) or ``None``): the one place
+        of its arithmetic (:meth:`step` and :meth:`_track` call it)."""
         model, data, robot, st, sp = self.model, self.data, self.robot, self.state, self.setpoint
-        robot.validate_state(desired_state)
         q, v = st.q, st.v
         a, e = self._a, self._e
-        if np.shape(desired_accel) != a.shape:
-            raise ValueError(f"desired_accel must have shape {a.shape}, got {np.shape(desired_accel)}")
         # a = qdd_d + K_d (v_d - v) + K_p diff(q, q_d), in preallocated buffers (short arrays: calls dominate)
         np.subtract(sp.v, v, out=e)
         np.multiply(self.kd, e, out=a)
@@ -207,11 +239,8 @@ class ComputedTorquePlant(Plant):
         if wrench is None:
             ext[:] = 0.0
         else:
-            f = np.asarray(wrench, dtype=float)
-            if f.shape != (6,) or not math.isfinite(float(f @ f)):
-                raise ValueError(f"wrench must be 6 finite numbers [force; torque], got {wrench!r}")
             J = pin.computeFrameJacobian(model, data, q, robot.frame_id, _LWA)
-            np.dot(f, J, out=ext)
+            np.dot(wrench, J, out=ext)
             if self.compensate_wrench:
                 tau -= ext
         ratio, applied = self.torque_ratio, self.applied_torque
@@ -239,9 +268,8 @@ class ComputedTorquePlant(Plant):
             q += e
         else:
             q[:] = pin.integrate(model, q, e)
-        sp.q[:] = desired_state.q  # the next step's setpoint
-        sp.v[:] = desired_state.v
-        return st
+        sp.q[:] = desired_q  # the next step's setpoint
+        sp.v[:] = desired_v
 
     def frame_state(self, out=None):
         """The actual controlled frame as a :class:`~safetyfilter.CartesianState` (see ``Manipulator.frame_state``).

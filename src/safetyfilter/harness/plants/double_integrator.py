@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ..._validation import nonnegative, positive
 from ..plants.base import Plant
 
@@ -102,14 +104,56 @@ class PDDoubleIntegrator(Plant):
         wrench : numpy.ndarray
             (6,) the human wrench ``[f, tau]`` on the robot (N, N m).
         """
-        s, T = self.state, self.dt
-        px, py, pz = s.position.tolist()
-        qw, qx, qy, qz = s.quaternion.tolist()
-        vx, vy, vz, wx, wy, wz = s.twist.tolist()
-        dpx, dpy, dpz = desired_state.position.tolist()
-        dw, dx, dy, dz = desired_state.quaternion.tolist()
-        dvx, dvy, dvz, dwx, dwy, dwz = desired_state.twist.tolist()
-        fx, fy, fz, tx, ty, tz = wrench.tolist()
+        s = self.state
+        p, q, v, self.saturated = self._advance(s.position.tolist(), s.quaternion.tolist(), s.twist.tolist(),
+                                                desired_state.position.tolist(), desired_state.quaternion.tolist(),
+                                                desired_state.twist.tolist(), wrench.tolist())
+        s.position[...] = p
+        s.twist[...] = v
+        s.quaternion[...] = q
+
+    def _track(self, desired: dict, desired_accel, wrench) -> tuple[dict, np.ndarray, None]:
+        """:meth:`step` after step along a whole desired trajectory, on floats (the simulation's path when no row
+        needs the actual state during the run): ``desired`` holds the desired state at the end of each step
+        (``position`` (N, 3), ``quaternion`` (N, 4), ``twist`` (N, 6)), ``wrench`` (N, 6) the wrench of each
+        step. Returns the actual state at the start of each step (the same fields, (N, ...)), ``saturated``
+        (N,) (of the step that led to it; the first: the state before the first step) and ``None`` (no torque
+        ratio); the plant ends as after the N steps."""
+        s, advance = self.state, self._advance
+        p, q, v, sat = s.position.tolist(), s.quaternion.tolist(), s.twist.tolist(), self.saturated
+        P, Q, V, sats = [], [], [], []
+        for dp, dq, dv, w in zip(desired["position"].tolist(), desired["quaternion"].tolist(),
+                                 desired["twist"].tolist(), wrench.tolist(), strict=True):
+            P.append(p)
+            Q.append(q)
+            V.append(v)
+            sats.append(sat)
+            p, q, v, sat = advance(p, q, v, dp, dq, dv, w)
+        s.position[...] = p
+        s.twist[...] = v
+        s.quaternion[...] = q
+        self.saturated = sat
+        n = len(P)
+        actual = {"position": np.array(P, dtype=float).reshape(n, 3),
+                  "quaternion": np.array(Q, dtype=float).reshape(n, 4),
+                  "twist": np.array(V, dtype=float).reshape(n, 6)}
+        return actual, np.array(sats, dtype=bool), None
+
+    _track.step = step  # the step it replays: a subclass that overrides step is stepped step by step
+
+    def _advance(self, position, quaternion, twist, d_position, d_quaternion, d_twist, wrench
+                 ) -> tuple[tuple, tuple, tuple, bool]:
+        """One step on floats: the actual (``position``, ``quaternion``, ``twist``) towards the desired one under
+        ``wrench``; returns the new ``(position, quaternion, twist, saturated)`` (the one place of this
+        arithmetic: :meth:`step` and :meth:`_track` call it)."""
+        T = self.dt
+        px, py, pz = position
+        qw, qx, qy, qz = quaternion
+        vx, vy, vz, wx, wy, wz = twist
+        dpx, dpy, dpz = d_position
+        dw, dx, dy, dz = d_quaternion
+        dvx, dvy, dvz, dwx, dwy, dwz = d_twist
+        fx, fy, fz, tx, ty, tz = wrench
         K, D, lim = self.stiffness, self.damping, self.force_limit
         Fx, Fy, Fz = K * (dpx - px) + D * (dvx - vx), K * (dpy - py) + D * (dvy - vy), K * (dpz - pz) + D * (dvz - vz)
         # orientation error 2 sign(eta) eps of q_d * conj(q) = (eta, eps): 2 sin(theta/2) about the error axis,
@@ -126,14 +170,11 @@ class PDDoubleIntegrator(Plant):
         if sat:
             Fx, Fy, Fz = (min(max(F, -lim), lim) for F in (Fx, Fy, Fz))
             Cx, Cy, Cz = (min(max(C, -tlim), tlim) for C in (Cx, Cy, Cz))
-        self.saturated = sat
         # semi-implicit Euler: velocities first, then the pose on the new velocities
         c, d, dr = T / self.mass, self.viscous, self.rotational_viscous
         vx, vy, vz = vx + c * (Fx - d * vx + fx), vy + c * (Fy - d * vy + fy), vz + c * (Fz - d * vz + fz)
         c = T / self.inertia
         wx, wy, wz = wx + c * (Cx - dr * wx + tx), wy + c * (Cy - dr * wy + ty), wz + c * (Cz - dr * wz + tz)
-        s.position[...] = (px + T * vx, py + T * vy, pz + T * vz)
-        s.twist[...] = (vx, vy, vz, wx, wy, wz)
         # q+ = q + T/2 [0, w] * q, renormalized (the exponential map to first order: the robot's physics,
         # not the filter's model)
         h = 0.5 * T
@@ -142,5 +183,5 @@ class PDDoubleIntegrator(Plant):
         ny = qy + h * (wy * qw + wz * qx - wx * qz)
         nz = qz + h * (wz * qw + wx * qy - wy * qx)
         inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        s.quaternion[...] = (nw * inv, nx * inv, ny * inv, nz * inv)
-
+        return ((px + T * vx, py + T * vy, pz + T * vz), (nw * inv, nx * inv, ny * inv, nz * inv),
+                (vx, vy, vz, wx, wy, wz), sat)
