@@ -177,9 +177,10 @@ class Executor:
         os.dup2(devnull, 2)
         os.close(devnull)
         try:
-            self._cluster = distributed.LocalCluster(
-                n_workers=self.jobs, threads_per_worker=1, processes=True, dashboard_address=None,
-                host="127.0.0.1", silence_logs=50)
+            with _worker_start_method():
+                self._cluster = distributed.LocalCluster(
+                    n_workers=self.jobs, threads_per_worker=1, processes=True, dashboard_address=None,
+                    host="127.0.0.1", silence_logs=50)
             self._client = distributed.Client(self._cluster)
             self._client.register_plugin(_no_sigint_plugin()(), name="safetyfilter-no-sigint")
         except Exception:
@@ -286,6 +287,22 @@ class Executor:
             if main:
                 signal.signal(signal.SIGINT, old)
             sys.stderr.flush()
+
+
+def _worker_start_method():
+    """Dask's ``distributed.worker.multiprocessing-method`` for the local cluster's workers: ``forkserver`` where
+    the platform has it and Dask's setting is its default ``spawn``. A worker forked from the server, which has
+    ``distributed`` and its dependencies imported once, starts in about half the time of a fresh interpreter
+    (and closes at once); the workers are the same (each a new process, no state of this one). A setting other
+    than ``spawn`` (``fork``, or ``forkserver`` itself) is kept."""
+    import multiprocessing
+
+    import dask
+
+    method = dask.config.get("distributed.worker.multiprocessing-method", "spawn")
+    if method == "spawn" and "forkserver" in multiprocessing.get_all_start_methods():
+        method = "forkserver"
+    return dask.config.set({"distributed.worker.multiprocessing-method": method})
 
 
 CLOSE_TIMEOUT = 5.0
