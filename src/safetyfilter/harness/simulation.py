@@ -13,6 +13,15 @@ One control step ``k`` (time ``t_k = k T_A``), in this order:
 Before step 1, the scenario's ``motions`` move its geometry to time ``t_k`` (``motion.apply(t_k)``; the first, at
 ``t = 0``, also before the run's warm-up step).
 
+Step 5 feeds nothing back into steps 1-4: when no row needs the actual state during the run (the rows on it are
+evaluated after the run, or the plant is exact), the library's plants
+(:class:`~safetyfilter.harness.PDDoubleIntegrator`, :class:`~safetyfilter.harness.ComputedTorquePlant`,
+:class:`~safetyfilter.harness.PerfectTracking`) take their steps after the loop, along the recorded desired
+trajectory, commands and wrenches: the same steps on the same values (the trajectory is the same to the bit),
+without the per-step calls. A plant whose class overrides ``step`` is stepped in the loop, by that ``step``.
+Step 4 does not check the state again (the filter has just checked it; with ``noise``, where the filter checks
+the measured state, it does).
+
 A perturbed scenario (:mod:`safetyfilter.harness.perturbations`) changes two signals of this loop: with ``noise`` the
 nominal (1) and the filter (2) get the desired state plus noise, and with ``delay`` steps 4 and 5 use the
 command of step ``k - delay`` (zero before the first arrives); everything else is the same code.
@@ -394,6 +403,9 @@ def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str 
     scenario's ``check_braking`` (a row whose ``gamma`` the backend's input bounds cannot deliver is refused
     unless the scenario opts out). ``engine`` goes to the filter (:class:`~safetyfilter.SafetyFilter`'s
     ``engine``) and ``meta["engine"]`` records the engine that ran its steps (``"compiled"`` or ``"numpy"``).
+    The library's plants take their steps after the loop when no row needs the actual state during it (the
+    trajectory is the same to the bit; a plant whose class overrides ``step`` is stepped in the loop): see the
+    module ``safetyfilter.harness.simulation``.
 
     Parameters
     ----------
