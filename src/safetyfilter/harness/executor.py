@@ -177,7 +177,7 @@ class Executor:
         os.dup2(devnull, 2)
         os.close(devnull)
         try:
-            with _worker_start_method():
+            with _local_worker_settings():
                 self._cluster = distributed.LocalCluster(
                     n_workers=self.jobs, threads_per_worker=1, processes=True, dashboard_address=None,
                     host="127.0.0.1", silence_logs=50)
@@ -289,20 +289,34 @@ class Executor:
             sys.stderr.flush()
 
 
-def _worker_start_method():
-    """Dask's ``distributed.worker.multiprocessing-method`` for the local cluster's workers: ``forkserver`` where
-    the platform has it and Dask's setting is its default ``spawn``. A worker forked from the server, which has
-    ``distributed`` and its dependencies imported once, starts in about half the time of a fresh interpreter
-    (and closes at once); the workers are the same (each a new process, no state of this one). A setting other
-    than ``spawn`` (``fork``, or ``forkserver`` itself) is kept."""
+_DASK_TRIM_DEFAULT = 65536
+"""Dask's default ``distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_`` (bytes)."""
+
+
+def _local_worker_settings():
+    """Dask settings for the local cluster's worker processes (a ``dask.config.set`` context), neither of which
+    changes what a task computes:
+
+    - ``distributed.worker.multiprocessing-method``: ``forkserver`` where the platform has it and Dask's setting
+      is its default ``spawn``. A worker forked from the server, which has ``distributed`` and its dependencies
+      imported once, starts in about half the time of a fresh interpreter (and closes at once); each worker is
+      still a new process with nothing of this one's state. Another setting (``fork``) is kept.
+    - ``distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_`` unset where it is Dask's default (64 KiB):
+      that low threshold makes glibc return freed memory to the system at almost every ``free`` of the runs'
+      arrays, which made a run about 12 % slower in a worker than in this process; the runs' data are small and
+      the workers live as long as the grid. A threshold set in the environment or to another value is kept."""
     import multiprocessing
 
     import dask
 
+    settings = {}
     method = dask.config.get("distributed.worker.multiprocessing-method", "spawn")
     if method == "spawn" and "forkserver" in multiprocessing.get_all_start_methods():
-        method = "forkserver"
-    return dask.config.set({"distributed.worker.multiprocessing-method": method})
+        settings["distributed.worker.multiprocessing-method"] = "forkserver"
+    trim = dask.config.get("distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_", None)
+    if trim is not None and str(trim) == str(_DASK_TRIM_DEFAULT) and "MALLOC_TRIM_THRESHOLD_" not in os.environ:
+        settings["distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"] = None
+    return dask.config.set(settings)
 
 
 CLOSE_TIMEOUT = 5.0
