@@ -298,9 +298,11 @@ def _local_worker_settings():
     changes what a task computes:
 
     - ``distributed.worker.multiprocessing-method``: ``forkserver`` where the platform has it and Dask's setting
-      is its default ``spawn``. A worker forked from the server, which has ``distributed`` and its dependencies
-      imported once, starts in about half the time of a fresh interpreter (and closes at once); each worker is
-      still a new process with nothing of this one's state. Another setting (``fork``) is kept.
+      is its default ``spawn``: the workers are forked from a server that has ``distributed`` and its
+      dependencies imported once (each still a new process with nothing of this one's state). Measured on the
+      2-core development machine: the cluster closes in 0.04 s instead of 0.17 s; it starts in the same ~0.95 s
+      when the machine is idle, and faster when it is loaded (1.1-1.9 s against 1.5-2.1 s at a load average of
+      2-3). Another setting (``fork``) is kept.
     - ``distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_`` unset where it is Dask's default (64 KiB):
       that low threshold makes glibc return freed memory to the system at almost every ``free`` of the runs'
       arrays, which made a run about 12 % slower in a worker than in this process; the runs' data are small and
