@@ -177,9 +177,10 @@ class Executor:
         os.dup2(devnull, 2)
         os.close(devnull)
         try:
-            self._cluster = distributed.LocalCluster(
-                n_workers=self.jobs, threads_per_worker=1, processes=True, dashboard_address=None,
-                host="127.0.0.1", silence_logs=50)
+            with _local_worker_settings():
+                self._cluster = distributed.LocalCluster(
+                    n_workers=self.jobs, threads_per_worker=1, processes=True, dashboard_address=None,
+                    host="127.0.0.1", silence_logs=50)
             self._client = distributed.Client(self._cluster)
             self._client.register_plugin(_no_sigint_plugin()(), name="safetyfilter-no-sigint")
         except Exception:
@@ -286,6 +287,38 @@ class Executor:
             if main:
                 signal.signal(signal.SIGINT, old)
             sys.stderr.flush()
+
+
+_DASK_TRIM_DEFAULT = 65536
+"""Dask's default ``distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_`` (bytes)."""
+
+
+def _local_worker_settings():
+    """Dask settings for the local cluster's worker processes (a ``dask.config.set`` context), neither of which
+    changes what a task computes:
+
+    - ``distributed.worker.multiprocessing-method``: ``forkserver`` where the platform has it and Dask's setting
+      is its default ``spawn``: the workers are forked from a server that has ``distributed`` and its
+      dependencies imported once (each still a new process with nothing of this one's state). Measured on the
+      2-core development machine: the cluster closes in 0.04 s instead of 0.17 s; it starts in the same ~0.95 s
+      when the machine is idle, and faster when it is loaded (1.1-1.9 s against 1.5-2.1 s at a load average of
+      2-3). Another setting (``fork``) is kept.
+    - ``distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_`` unset where it is Dask's default (64 KiB):
+      that low threshold makes glibc return freed memory to the system at almost every ``free`` of the runs'
+      arrays, which made a run about 12 % slower in a worker than in this process; the runs' data are small and
+      the workers live as long as the grid. A threshold set in the environment or to another value is kept."""
+    import multiprocessing
+
+    import dask
+
+    settings = {}
+    method = dask.config.get("distributed.worker.multiprocessing-method", "spawn")
+    if method == "spawn" and "forkserver" in multiprocessing.get_all_start_methods():
+        settings["distributed.worker.multiprocessing-method"] = "forkserver"
+    trim = dask.config.get("distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_", None)
+    if trim is not None and str(trim) == str(_DASK_TRIM_DEFAULT) and "MALLOC_TRIM_THRESHOLD_" not in os.environ:
+        settings["distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"] = None
+    return dask.config.set(settings)
 
 
 CLOSE_TIMEOUT = 5.0
