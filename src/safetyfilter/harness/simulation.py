@@ -476,7 +476,7 @@ def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str 
 def _heap_frozen():
     """The objects that exist before the run out of the cyclic garbage collector's way during it
     (``gc.freeze``): its full collections then scan only what the run allocates, not the large heap of numpy,
-    Pinocchio and the solvers (about a tenth of a Cartesian run's time); the garbage the run makes is collected
+    Pinocchio and the solvers (measured: about 3 % of a run, within the noise); the garbage the run makes is collected
     as usual. Undone after the run; nothing is done if the collector is off or something else froze the heap."""
     freeze = gc.isenabled() and gc.get_freeze_count() == 0
     if freeze:
