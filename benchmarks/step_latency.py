@@ -98,7 +98,6 @@ def time_engines(make_filter, states: list, n_compiled: int, n_numpy: int, warmu
     (``(state, u_nom)`` pairs, cycled in order), gc on and gc off (``gc.disable()`` for the whole timed loop).
     A filter whose parts the compiled core does not run gets no compiled row."""
     out = []
-    perf = time.perf_counter_ns
     for engine, n in (("numpy", n_numpy), ("compiled", n_compiled)):
         try:
             filt = make_filter(engine)
@@ -111,18 +110,7 @@ def time_engines(make_filter, states: list, n_compiled: int, n_numpy: int, warmu
             state, u = states[i % len(states)]
             step(state, u, out=res)
         for mode in ("on", "off"):
-            times = np.empty(n, dtype=np.int64)
-            k = len(states)
-            was = gc.isenabled()
-            gc.enable() if mode == "on" else gc.disable()
-            try:
-                for i in range(n):
-                    state, u = states[i % k]
-                    t0 = perf()
-                    step(state, u, out=res)
-                    times[i] = perf() - t0
-            finally:
-                gc.enable() if was else gc.disable()
+            _, times = tight_loop(step, res, states, n, mode, warmup=0)  # (warmed up above, once for both)
             out.append(EngineTiming(engine, mode, times))
     return out
 

@@ -149,16 +149,8 @@ class QPStage {
     // z = A_i x as rows_times computes it (the same bits), four rows at a time, tested as they come
     const __m128d vtol = _mm_set1_pd(tol);
     for (; i + 4 <= m; i += 4) {
-      const double* a0 = A_ + static_cast<std::ptrdiff_t>(i) * nu;
-      const double* a1 = a0 + nu;
-      const double* a2 = a1 + nu;
-      const double* a3 = a2 + nu;
-      __m128d s01 = _mm_setzero_pd(), s23 = _mm_setzero_pd();
-      for (int j = 0; j < nu; ++j) {
-        const __m128d xj = _mm_set1_pd(x[j]);
-        s01 = _mm_add_pd(s01, _mm_mul_pd(_mm_set_pd(a1[j], a0[j]), xj));
-        s23 = _mm_add_pd(s23, _mm_mul_pd(_mm_set_pd(a3[j], a2[j]), xj));
-      }
+      __m128d s01, s23;
+      four_rows_times(A_, i, nu, x, s01, s23);
       const int over = _mm_movemask_pd(_mm_cmpgt_pd(_mm_sub_pd(s01, _mm_loadu_pd(rows + i)), vtol)) |
                        (_mm_movemask_pd(_mm_cmpgt_pd(_mm_sub_pd(s23, _mm_loadu_pd(rows + i + 2)), vtol)) << 2);
       if (over == 0) continue;

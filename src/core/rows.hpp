@@ -31,6 +31,24 @@ inline bool all_finite(const double* a, const double* b, int m) {
   return acc == 0.0;
 }
 
+#if defined(__SSE2__)
+// A_i x for the four rows i..i+3 of the row-major A (m, nu): rows i, i+1 in s01's lanes, i+2, i+3 in s23's, each
+// row's sum in j order from 0.0 (the plain loop's bits)
+inline void four_rows_times(const double* A, int i, int nu, const double* x, __m128d& s01, __m128d& s23) {
+  const double* a0 = A + static_cast<std::ptrdiff_t>(i) * nu;
+  const double* a1 = a0 + nu;
+  const double* a2 = a1 + nu;
+  const double* a3 = a2 + nu;
+  s01 = _mm_setzero_pd();
+  s23 = _mm_setzero_pd();
+  for (int j = 0; j < nu; ++j) {
+    const __m128d xj = _mm_set1_pd(x[j]);
+    s01 = _mm_add_pd(s01, _mm_mul_pd(_mm_set_pd(a1[j], a0[j]), xj));
+    s23 = _mm_add_pd(s23, _mm_mul_pd(_mm_set_pd(a3[j], a2[j]), xj));
+  }
+}
+#endif
+
 // out_i = sum_j A_ij x_j (+ b_i when b is given) over the m rows of the row-major A (m, nu): each row's sum in
 // j order from 0.0, as the plain loop `s = 0; s += a_j x_j` rounds it (the same bits), four rows at a time in
 // SSE2's lanes where there is SSE2 (A is read once per call: it is the cost, 1000 rows of 6 are 48 kB)
@@ -38,16 +56,8 @@ inline void rows_times(const double* A, int m, int nu, const double* x, const do
   int i = 0;
 #if defined(__SSE2__)
   for (; i + 4 <= m; i += 4) {
-    const double* a0 = A + static_cast<std::ptrdiff_t>(i) * nu;
-    const double* a1 = a0 + nu;
-    const double* a2 = a1 + nu;
-    const double* a3 = a2 + nu;
-    __m128d s01 = _mm_setzero_pd(), s23 = _mm_setzero_pd();
-    for (int j = 0; j < nu; ++j) {
-      const __m128d xj = _mm_set1_pd(x[j]);
-      s01 = _mm_add_pd(s01, _mm_mul_pd(_mm_set_pd(a1[j], a0[j]), xj));
-      s23 = _mm_add_pd(s23, _mm_mul_pd(_mm_set_pd(a3[j], a2[j]), xj));
-    }
+    __m128d s01, s23;
+    four_rows_times(A, i, nu, x, s01, s23);
     if (b != nullptr) {
       s01 = _mm_add_pd(s01, _mm_loadu_pd(b + i));
       s23 = _mm_add_pd(s23, _mm_loadu_pd(b + i + 2));
