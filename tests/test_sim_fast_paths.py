@@ -149,3 +149,39 @@ def test_the_last_desired_state_is_checked_before_the_plant_tracks_it(monkeypatc
     monkeypatch.setattr(type(system), "_advance", advance)
     with pytest.raises(sf.StateError, match="unit quaternion"):
         simulate(scen, "reduced", "analytic")
+
+
+def test_a_step_assigned_on_the_instance_is_stepped_in_the_loop():
+    """A wrapper assigned to ``plant.step`` or ``system.step`` (not the class's) is called every step, as the
+    loop always called them; the trajectory is the one that wrapper makes (here: a push on the plant's state)."""
+    sc = scenarios.get("paper-sim", duration=0.05)
+    plant, system = copy.deepcopy(sc.plant), sc.system
+    plant_calls, system_calls = [], []
+    plant_step, system_step = plant.step, system.step
+
+    def pushed(desired, accel, wrench):
+        plant_calls.append(1)
+        plant_step(desired, accel, wrench)
+        plant.state.position[1] += 1e-6
+
+    def logged(*args, **kwargs):
+        system_calls.append(1)
+        return system_step(*args, **kwargs)
+
+    plant.step, system.step = pushed, logged
+    traj = simulate(sc, "reduced", "analytic", plant=plant)
+    n = len(traj.t)
+    assert len(plant_calls) == n and len(system_calls) == n
+    # the trajectory the same wrapper makes as a subclass's step (the loop's path already)
+    ref_sc = scenarios.get("paper-sim", duration=0.05)
+    cls = type(ref_sc.plant)
+
+    def pushed_step(self, desired, accel, wrench):
+        cls.step(self, desired, accel, wrench)
+        self.state.position[1] += 1e-6
+
+    reference = copy.deepcopy(ref_sc.plant)
+    reference.__class__ = type("Pushed", (cls,), {"step": pushed_step})
+    assert_same_trajectory(traj, simulate(ref_sc, "reduced", "analytic", plant=reference))
+    plain = simulate(scenarios.get("paper-sim", duration=0.05), "reduced", "analytic")
+    assert not np.array_equal(traj.actual["position"], plain.actual["position"])

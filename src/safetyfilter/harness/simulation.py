@@ -18,7 +18,8 @@ evaluated after the run, or the plant is exact), the library's plants
 (:class:`~safetyfilter.harness.PDDoubleIntegrator`, :class:`~safetyfilter.harness.ComputedTorquePlant`,
 :class:`~safetyfilter.harness.PerfectTracking`) take their steps after the loop, along the recorded desired
 trajectory, commands and wrenches: the same steps on the same values (the trajectory is the same to the bit),
-without the per-step calls. A plant whose class overrides ``step`` is stepped in the loop, by that ``step``.
+without the per-step calls. A plant whose class overrides ``step``, or that has its own ``step`` assigned on the
+instance, is stepped in the loop, by that ``step``; likewise a system's own ``step``.
 Step 4 does not check the state again (the filter has just checked it; with ``noise``, where the filter checks
 the measured state, it does).
 
@@ -362,19 +363,21 @@ def _result_blocks(res) -> dict:
 
 def _tracker(plant: Plant):
     """The plant's ``_track`` (its steps along a whole desired trajectory, after the run), or ``None`` if it has
-    none or its class overrides the ``step`` that ``_track`` replays."""
+    none or its ``step`` is not the one ``_track`` replays (its class overrides it, or the instance has its own,
+    e.g. a wrapper assigned to ``plant.step``)."""
     track = getattr(type(plant), "_track", None)
-    if track is None or getattr(track, "step", None) is not type(plant).step:
+    if track is None or getattr(track, "step", None) is not getattr(plant.step, "__func__", None):
         return None
     return plant._track
 
 
 def _advancer(system):
     """The system's ``_advance(state, u, T, out)`` (its ``step`` after the checks) and its step ``T``, or
-    ``None`` if it has none or its class overrides ``step``."""
+    ``None`` if it has none or its ``step`` is not the library's (its class overrides it, or the instance has its
+    own, e.g. a wrapper assigned to ``system.step``)."""
     module = sys.modules.get("safetyfilter.systems.manipulator")  # (loaded with Pinocchio: no import here)
     for base in (CartesianSystem, getattr(module, "Manipulator", None)):
-        if base is not None and isinstance(system, base) and type(system).step is base.step:
+        if base is not None and isinstance(system, base) and getattr(system.step, "__func__", None) is base.step:
             return system._advance, system._step_size(None)
     return None
 
