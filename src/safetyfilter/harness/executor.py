@@ -306,7 +306,9 @@ def _local_worker_settings():
     - ``distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_`` unset where it is Dask's default (64 KiB):
       that low threshold makes glibc return freed memory to the system at almost every ``free`` of the runs'
       arrays, which made a run about 12 % slower in a worker than in this process; the runs' data are small and
-      the workers live as long as the grid. A threshold set in the environment or to another value is kept."""
+      the workers live as long as the grid. A threshold set in the environment or to another value is kept (under
+      the fork server, one configured for a later cluster of the same process reaches the workers' environment
+      but not glibc, which read it when the server started: set it in the environment before the first cluster)."""
     import multiprocessing
 
     import dask
