@@ -30,11 +30,9 @@ command of step ``k - delay`` (zero before the first arrives); everything else i
 
 from __future__ import annotations
 
-import gc
 import sys
 import time
 from collections.abc import Mapping
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -467,28 +465,11 @@ def simulate(scenario: Scenario | str, law: str | Law = "reduced", backend: str 
     plant = scenario.plant if plant is None else plant
     filt = SafetyFilter(scenario.constraints, law=law_obj, backend=backend_obj, system=scenario.system,
                         check_braking=scenario.check_braking, engine=engine)
-    with _heap_frozen():
-        traj = _run(scenario, filt, plant)
+    traj = _run(scenario, filt, plant)
     # the scenario's defaults this law or backend does not take (u_min/u_max: the input bounds, which the run
     # still applies by clipping the command)
     traj.meta["not_applied"] = sorted(set(skipped))
     return traj
-
-
-@contextmanager
-def _heap_frozen():
-    """The objects that exist before the run out of the cyclic garbage collector's way during it
-    (``gc.freeze``): its full collections then scan only what the run allocates, not the large heap of numpy,
-    Pinocchio and the solvers (measured: about 3 % of a run, within the noise); the garbage the run makes is collected
-    as usual. Undone after the run; nothing is done if the collector is off or something else froze the heap."""
-    freeze = gc.isenabled() and gc.get_freeze_count() == 0
-    if freeze:
-        gc.freeze()
-    try:
-        yield
-    finally:
-        if freeze:
-            gc.unfreeze()
 
 
 def _run(scenario: Scenario, filt: SafetyFilter, plant: Plant) -> Trajectory:
